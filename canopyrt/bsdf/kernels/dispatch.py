@@ -1,0 +1,158 @@
+"""Model dispatch and the array loops behind the Python classes.
+
+A model is an integer id and a per-band parameter table ``P`` of shape ``(bands, k)``; the
+loops run in parallel over directions (``prange``). The tracer dispatches materials the same way.
+"""
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from .brdf import brdf_eval_pdf, brdf_lobe_probs, brdf_sample
+from .dual_btdf import dual_btdf_eval_pdf, dual_btdf_lobe_probs, dual_btdf_sample
+from .lambertian import lambertian_eval_pdf, lambertian_lobe_probs, lambertian_sample
+from .leaf import leaf_eval_pdf, leaf_lobe_probs, leaf_sample
+
+LAMBERTIAN = 0  # P row: rho, tau
+BRDF = 1  # P row: kd, ks, n, alpha
+BTDF = 2  # P row: kL, n, alpha, alpha2, beta
+LEAF = 3  # P row: see kernels.leaf
+
+
+@njit(cache=True)
+def eval_pdf(model, P, b, wix, wiy, wiz, wox, woy, woz):
+    """``(f, pdf)`` of band ``b`` of a model."""
+    if model == LAMBERTIAN:
+        return lambertian_eval_pdf(wix, wiy, wiz, wox, woy, woz, P[b, 0], P[b, 1])
+    if model == BRDF:
+        return brdf_eval_pdf(wix, wiy, wiz, wox, woy, woz, P[b, 0], P[b, 1], P[b, 2], P[b, 3])
+    if model == BTDF:
+        return dual_btdf_eval_pdf(wix, wiy, wiz, wox, woy, woz,
+                                  P[b, 0], P[b, 1], P[b, 2], P[b, 3], P[b, 4])
+    return leaf_eval_pdf(wix, wiy, wiz, wox, woy, woz, P[b])
+
+
+@njit(cache=True)
+def sample(model, P, b, wix, wiy, wiz, u0, u1, u2):
+    """``(wo_x, wo_y, wo_z, f, pdf)`` of band ``b`` of a model."""
+    if model == LAMBERTIAN:
+        return lambertian_sample(wix, wiy, wiz, u0, u1, u2, P[b, 0], P[b, 1])
+    if model == BRDF:
+        return brdf_sample(wix, wiy, wiz, u0, u1, u2, P[b, 0], P[b, 1], P[b, 2], P[b, 3])
+    if model == BTDF:
+        return dual_btdf_sample(wix, wiy, wiz, u0, u1, u2,
+                                P[b, 0], P[b, 1], P[b, 2], P[b, 3], P[b, 4])
+    return leaf_sample(wix, wiy, wiz, u0, u1, u2, P[b])
+
+
+@njit(cache=True)
+def lobe_probs(model, P, b, wix, wiy, wiz):
+    """The probabilities with which ``sample`` picks its lobes, padded to five."""
+    if model == LAMBERTIAN:
+        pr = lambertian_lobe_probs(P[b, 0], P[b, 1])
+        return pr, 1.0 - pr, 0.0, 0.0, 0.0
+    if model == BRDF:
+        pd = brdf_lobe_probs(abs(wiz), P[b, 0], P[b, 1], P[b, 2])
+        return pd, 1.0 - pd, 0.0, 0.0, 0.0
+    if model == BTDF:
+        if wiz > 0.0:
+            pd, pa, pb = dual_btdf_lobe_probs(wix, wiy, wiz, P[b, 0], P[b, 1], P[b, 3], P[b, 4])
+        else:
+            pd, pa, pb = dual_btdf_lobe_probs(wix, wiy, -wiz, P[b, 0], P[b, 1], 1.0 - P[b, 3], P[b, 4])
+        return pd, pa, pb, 0.0, 0.0
+    return leaf_lobe_probs(wix, wiy, wiz, P[b])
+
+
+@njit(cache=True, parallel=True)
+def eval_map(model, P, wi, wo, f_out, pdf_out):
+    """Fill ``f_out, pdf_out`` (N, bands); ``wi`` and ``wo`` have N rows or one (broadcast)."""
+    n = f_out.shape[0]
+    nb = P.shape[0]
+    si = 1 if wi.shape[0] > 1 else 0
+    so = 1 if wo.shape[0] > 1 else 0
+    for k in prange(n):
+        i = k * si
+        o = k * so
+        for b in range(nb):
+            f, p = eval_pdf(model, P, b, wi[i, 0], wi[i, 1], wi[i, 2], wo[o, 0], wo[o, 1], wo[o, 2])
+            f_out[k, b] = f
+            pdf_out[k, b] = p
+
+
+@njit(cache=True, parallel=True)
+def sample_map(model, P, hero, wi, u, wo_out, w_out, pdf_out):
+    """Sample with band ``hero``'s lobes; every band gets its weight ``f_b |wo.z| / pdf_hero``."""
+    n = u.shape[0]
+    nb = P.shape[0]
+    si = 1 if wi.shape[0] > 1 else 0
+    for k in prange(n):
+        i = k * si
+        wix = wi[i, 0]
+        wiy = wi[i, 1]
+        wiz = wi[i, 2]
+        wox, woy, woz, f, pdf = sample(model, P, hero, wix, wiy, wiz, u[k, 0], u[k, 1], u[k, 2])
+        wo_out[k, 0] = wox
+        wo_out[k, 1] = woy
+        wo_out[k, 2] = woz
+        pdf_out[k] = pdf
+        for b in range(nb):
+            if pdf <= 0.0:
+                w_out[k, b] = 0.0
+            elif b == hero:
+                w_out[k, b] = f * abs(woz) / pdf
+            else:
+                fb, _ = eval_pdf(model, P, b, wix, wiy, wiz, wox, woy, woz)
+                w_out[k, b] = fb * abs(woz) / pdf
+
+
+@njit(cache=True, parallel=True)
+def albedo_map(model, P, wi, nodes, weights, refl_out, trans_out):
+    """Directional-hemispherical reflectance and transmittance, band by band, by quadrature.
+
+    The integral of ``f |cos|`` over the sphere equals the expectation of the sampling weight
+    over ``u`` in [0,1)^3. ``u0`` only picks a lobe, so each lobe is integrated on its own over
+    ``(u1, u2)`` with the Gauss-Legendre rule ``nodes, weights`` (on [0, 1]) and weighted by its
+    probability. The result is deterministic and accurate for sharp lobes, where quadrature over
+    directions fails. ``wi``: (M, 3); outputs (M, bands).
+    """
+    m = wi.shape[0]
+    nb = P.shape[0]
+    nq = nodes.shape[0]
+    for k in prange(m * nb):
+        j = k // nb
+        b = k % nb
+        wix = wi[j, 0]
+        wiy = wi[j, 1]
+        wiz = wi[j, 2]
+        probs = lobe_probs(model, P, b, wix, wiy, wiz)
+        r = 0.0
+        t = 0.0
+        start = 0.0
+        for lobe in range(5):
+            pl = probs[lobe]
+            if pl > 0.0:
+                u0 = start + 0.5 * pl
+                rl = 0.0
+                tl = 0.0
+                for q1 in range(nq):
+                    for q2 in range(nq):
+                        wox, woy, woz, f, pdf = sample(model, P, b, wix, wiy, wiz,
+                                                       u0, nodes[q1], nodes[q2])
+                        if pdf > 0.0:
+                            w = weights[q1] * weights[q2] * f * abs(woz) / pdf
+                            if woz * wiz > 0.0:
+                                rl += w
+                            else:
+                                tl += w
+                r += pl * rl
+                t += pl * tl
+            start += pl
+        refl_out[j, b] = r
+        trans_out[j, b] = t
+
+
+def gauss_legendre_01(n):
+    """Gauss-Legendre nodes and weights on [0, 1]."""
+    x, w = np.polynomial.legendre.leggauss(n)
+    return 0.5 * (x + 1.0), 0.5 * w

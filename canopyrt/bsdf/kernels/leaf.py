@@ -1,0 +1,109 @@
+"""A two-sided leaf: one reflection model per side and a transmission model, as numba kernels.
+
+Parameters come as one float64 row ``p`` of length :data:`LEAF_NPARAM` (per band)::
+
+    p[0:4]   front BRDF  kd, ks, n, alpha      (light arriving on the +z side)
+    p[4:8]   back BRDF   kd, ks, n, alpha
+    p[8:13]  BTDF        kL, n, alpha, alpha2, beta
+    p[13]    1 when the BTDF has its specular (dual-microfacet) part, 0 for diffuse only
+
+A Lambertian side is ``ks = 0``; a Lambertian transmittance ``tau`` is ``kL = tau, p[13] = 0``.
+"""
+
+import math
+
+from numba import njit
+
+from ..microfacet import fresnel_dielectric
+from .brdf import brdf_eval_pdf, brdf_lobe_probs, brdf_sample
+from .dual_btdf import dual_btdf_eval_pdf, dual_btdf_lobe_probs, dual_btdf_sample, specular_share
+
+LEAF_NPARAM = 14
+
+
+@njit(cache=True)
+def _side(p, wiz):
+    o = 0 if wiz > 0.0 else 4
+    return p[o], p[o + 1], p[o + 2], p[o + 3]
+
+
+@njit(cache=True)
+def leaf_reflect_prob(wix, wiy, wiz, p):
+    """Probability of sampling reflection: reflection against transmission albedo estimates."""
+    kd, ks, nr, _ = _side(p, wiz)
+    r = kd + ks * fresnel_dielectric(abs(wiz), nr)
+    t = p[8]
+    if p[13] > 0.0:
+        a2 = p[11] if wiz > 0.0 else 1.0 - p[11]
+        t += specular_share(wix, wiy, abs(wiz), p[9], a2, p[12])
+    tot = r + t
+    if tot > 0.0:
+        return r / tot
+    return 0.5
+
+
+@njit(cache=True)
+def _btdf_eval_pdf(wix, wiy, wiz, wox, woy, woz, p):
+    if p[13] > 0.0:
+        return dual_btdf_eval_pdf(wix, wiy, wiz, wox, woy, woz, p[8], p[9], p[10], p[11], p[12])
+    # diffuse transmission only: the dual model with its specular part switched off
+    if wiz * woz >= 0.0:
+        return 0.0, 0.0
+    return p[8] / math.pi, abs(woz) / math.pi
+
+
+@njit(cache=True)
+def leaf_eval_pdf(wix, wiy, wiz, wox, woy, woz, p):
+    """``(f, pdf)`` of the leaf: BRDF of the lit side for reflection, BTDF for transmission."""
+    if wiz == 0.0 or woz == 0.0:
+        return 0.0, 0.0
+    pr = leaf_reflect_prob(wix, wiy, wiz, p)
+    if wiz * woz > 0.0:
+        kd, ks, nr, ar = _side(p, wiz)
+        f, pdf = brdf_eval_pdf(wix, wiy, wiz, wox, woy, woz, kd, ks, nr, ar)
+        return f, pr * pdf
+    f, pdf = _btdf_eval_pdf(wix, wiy, wiz, wox, woy, woz, p)
+    return f, (1.0 - pr) * pdf
+
+
+@njit(cache=True)
+def leaf_lobe_probs(wix, wiy, wiz, p):
+    """Five lobe probabilities in sampling order: reflection diffuse, reflection specular,
+    transmission diffuse, slab A, slab B."""
+    pr = leaf_reflect_prob(wix, wiy, wiz, p)
+    kd, ks, nr, _ = _side(p, wiz)
+    prd = brdf_lobe_probs(abs(wiz), kd, ks, nr)
+    if p[13] > 0.0:
+        if wiz > 0.0:
+            pd, pa, pb = dual_btdf_lobe_probs(wix, wiy, wiz, p[8], p[9], p[11], p[12])
+        else:
+            pd, pa, pb = dual_btdf_lobe_probs(wix, wiy, -wiz, p[8], p[9], 1.0 - p[11], p[12])
+    else:
+        pd, pa, pb = 1.0, 0.0, 0.0
+    pt = 1.0 - pr
+    return pr * prd, pr * (1.0 - prd), pt * pd, pt * pa, pt * pb
+
+
+@njit(cache=True)
+def leaf_sample(wix, wiy, wiz, u0, u1, u2, p):
+    """Sample reflection or transmission; returns ``(wo_x, wo_y, wo_z, f, pdf)``."""
+    if wiz == 0.0:
+        return -wix, -wiy, -wiz, 0.0, 0.0
+    pr = leaf_reflect_prob(wix, wiy, wiz, p)
+    if u0 < pr:
+        kd, ks, nr, ar = _side(p, wiz)
+        wox, woy, woz, f, pdf = brdf_sample(wix, wiy, wiz, u0 / pr, u1, u2, kd, ks, nr, ar)
+        return wox, woy, woz, f, pr * pdf
+    v0 = (u0 - pr) / (1.0 - pr)
+    if p[13] > 0.0:
+        wox, woy, woz, f, pdf = dual_btdf_sample(
+            wix, wiy, wiz, v0, u1, u2, p[8], p[9], p[10], p[11], p[12])
+        return wox, woy, woz, f, (1.0 - pr) * pdf
+    r = math.sqrt(u1)
+    phi = 2.0 * math.pi * u2
+    woz = -math.sqrt(max(0.0, 1.0 - u1))
+    if wiz < 0.0:
+        woz = -woz
+    if woz == 0.0:
+        return -wix, -wiy, -wiz, 0.0, 0.0
+    return r * math.cos(phi), r * math.sin(phi), woz, p[8] / math.pi, (1.0 - pr) * abs(woz) / math.pi

@@ -1,0 +1,106 @@
+"""The two-sided leaf: reflection by the lit side's BRDF, transmission by the BTDF."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import BSDF
+from .brdf import MicrofacetBRDF
+from .dual_btdf import DualMicrofacetBTDF
+from .kernels import dispatch
+from .kernels.leaf import LEAF_NPARAM
+from .lambertian import Lambertian
+
+ALBEDO_CHECK_ANGLES = (0.0, 20.0, 40.0, 55.0, 70.0, 80.0, 87.0, 89.5)
+"""Incidence zeniths (degrees) at which a new leaf's albedo is checked, on both sides."""
+ALBEDO_TOLERANCE = 2e-3
+"""Quadrature allowance when refusing a leaf whose albedo exceeds 1."""
+
+
+def _reflection_columns(side, name):
+    if isinstance(side, MicrofacetBRDF):
+        return side.params  # kd, ks, n, alpha
+    if isinstance(side, Lambertian):
+        if np.any(side.params[:, 1] != 0.0):
+            raise ValueError(
+                f"{name} is a reflection model but {side!r} has a transmittance: give "
+                f"Lambertian(rho) for the {name} side and put transmission in btdf")
+        rho = side.params[:, :1]
+        one = np.ones_like(rho)
+        return np.hstack([rho, 0.0 * rho, 1.5 * one, 0.3 * one])
+    raise TypeError(f"{name} must be a MicrofacetBRDF or a Lambertian, got {type(side).__name__}")
+
+
+def _transmission_columns(btdf):
+    if isinstance(btdf, DualMicrofacetBTDF):
+        p = btdf.params
+        return np.hstack([p, np.ones((p.shape[0], 1))])
+    if isinstance(btdf, Lambertian):
+        if np.any(btdf.params[:, 0] != 0.0):
+            raise ValueError(
+                f"btdf is a transmission model but {btdf!r} has a reflectance: give "
+                "Lambertian(0.0, tau) and put reflection in front/back")
+        tau = btdf.params[:, 1:2]
+        one = np.ones_like(tau)
+        return np.hstack([tau, 1.5 * one, 0.3 * one, 0.5 * one, 0.0 * one, 0.0 * one])
+    raise TypeError(f"btdf must be a DualMicrofacetBTDF or a Lambertian, got {type(btdf).__name__}")
+
+
+class Leaf(BSDF):
+    """A leaf material: ``front`` and ``back`` reflection models and a ``btdf``.
+
+    ``front``/``back``: :class:`MicrofacetBRDF` or :class:`Lambertian` (reflectance only) for light
+    arriving on the ``+z`` / ``-z`` side (``back=None``: same as front); ``btdf``:
+    :class:`DualMicrofacetBTDF` or ``Lambertian(0.0, tau)``. Band counts must agree (or be 1).
+
+    A leaf whose directional albedo exceeds 1 (within a quadrature allowance of
+    :data:`ALBEDO_TOLERANCE`) at any checked incidence, on either side, in any band, is refused
+    with an error naming the band and its parameters; ``check=False`` skips the check.
+    """
+
+    _model = dispatch.LEAF
+
+    def __init__(self, front, back=None, btdf=None, *, check=True):
+        if back is None:
+            back = front
+        if btdf is None:
+            raise ValueError("btdf is required: give a DualMicrofacetBTDF or Lambertian(0.0, tau)")
+        parts = [_reflection_columns(front, "front"), _reflection_columns(back, "back"),
+                 _transmission_columns(btdf)]
+        n = max(p.shape[0] for p in parts)
+        for name, p in zip(("front", "back", "btdf"), parts):
+            if p.shape[0] not in (1, n):
+                raise ValueError(f"{name} has {p.shape[0]} bands but another part has {n}")
+        self._P = np.ascontiguousarray(np.hstack([np.broadcast_to(p, (n, p.shape[1])) for p in parts]))
+        assert self._P.shape[1] == LEAF_NPARAM
+        self._scalar = all(getattr(x, "_scalar") for x in (front, back, btdf))
+        self.front, self.back, self.btdf = front, back, btdf
+        if check:
+            self._check_albedo()
+
+    def _check_albedo(self):
+        for side in ("front", "back"):
+            r, t = self._albedo_parts(ALBEDO_CHECK_ANGLES, 1.0 if side == "front" else -1.0, nodes=32)
+            a = r + t
+            if np.any(a > 1.0 + ALBEDO_TOLERANCE):
+                j, b = np.unravel_index(np.argmax(a), a.shape)
+                p = self._P[b]
+                raise ValueError(
+                    f"leaf albedo {a[j, b]:.4f} > 1 in band {b}, light on the {side} side at "
+                    f"{ALBEDO_CHECK_ANGLES[j]} deg (reflectance {r[j, b]:.4f}, transmittance "
+                    f"{t[j, b]:.4f}); parameters: front kd={p[0]:.4g} ks={p[1]:.4g} n={p[2]:.4g} "
+                    f"alpha={p[3]:.4g}, back kd={p[4]:.4g} ks={p[5]:.4g} n={p[6]:.4g} alpha={p[7]:.4g}, "
+                    f"btdf kL={p[8]:.4g} n={p[9]:.4g} alpha={p[10]:.4g} alpha2={p[11]:.4g} "
+                    f"beta={p[12]:.4g}. Lower kd/ks/kL so that the leaf absorbs something.")
+
+    def matched_lambertian(self):
+        """The bi-Lambertian twin: per band, the same bihemispherical reflectance on each side
+        and the same bihemispherical transmittance (equal from both sides by reciprocity)."""
+        rf, tf = self.bihemispherical("front")
+        rb, _ = self.bihemispherical("back")
+        if self._scalar:
+            rf, rb, tf = float(rf), float(rb), float(tf)
+        return Leaf(Lambertian(rf), Lambertian(rb), Lambertian(0.0, tf), check=False)
+
+    def __repr__(self):
+        return f"Leaf(front={self.front!r}, back={self.back!r}, btdf={self.btdf!r})"
