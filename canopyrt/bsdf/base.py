@@ -13,9 +13,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kernels import dispatch
+from .kernels import albedo, dispatch
 
-_QUAD_NODES = 48  # Gauss-Legendre nodes per dimension and lobe for albedos
+_QUAD_NODES = 24  # Gauss-Legendre nodes per radial panel of the albedo rule
+_SAMPLING_NODES = 64  # per dimension, for lobes too sharp for a direction grid
+_QUAD_AZIMUTHS = 192  # azimuth nodes of the direction-space albedo rule
 
 
 def as_band_param(name, value, lo=None, hi=None, lo_open=False):
@@ -157,12 +159,13 @@ class BSDF:
         dispatch.sample_map(self._model, self._P, int(hero), a, np.ascontiguousarray(uu), wo, w, pdf)
         return wo, self._shape(w), pdf
 
-    def _albedo_parts(self, theta_i_deg, side=1.0, nodes=_QUAD_NODES):
+    def _albedo_parts(self, theta_i_deg, side=1.0, nodes=_QUAD_NODES, azimuths=_QUAD_AZIMUTHS):
         wi = incidence(theta_i_deg, side=side)
-        x, wq = dispatch.gauss_legendre_01(nodes)
+        x, wq = albedo.gauss_legendre_01(nodes)
+        xs, ws = albedo.gauss_legendre_01(_SAMPLING_NODES)
         r = np.empty((wi.shape[0], self.bands))
         t = np.empty((wi.shape[0], self.bands))
-        dispatch.albedo_map(self._model, self._P, wi, x, wq, r, t)
+        albedo.albedo_map(self._model, self._P, wi, x, wq, int(azimuths), xs, ws, r, t)
         return r, t
 
     def _out(self, a, theta_i_deg):
@@ -187,9 +190,9 @@ class BSDF:
     def bihemispherical(self, side="front", nodes=24):
         """Bihemispherical ``(reflectance, transmittance)`` under isotropic light on ``side``:
         ``2 int_0^1 X(mu) mu dmu`` by Gauss-Legendre in ``mu = cos(theta_i)``."""
-        x, wq = dispatch.gauss_legendre_01(nodes)
+        x, wq = albedo.gauss_legendre_01(nodes)
         theta = np.degrees(np.arccos(x))
-        r, t = self._albedo_parts(theta, _side_sign(side))
+        r, t = self._albedo_parts(theta, _side_sign(side), nodes=16, azimuths=128)
         k = 2.0 * wq * x
         rr, tt = k @ r, k @ t
         if self._scalar:

@@ -1,0 +1,1 @@
+"""Results: plots and reports built from canopyrt models and simulation outputs."""
