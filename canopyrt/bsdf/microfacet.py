@@ -54,15 +54,15 @@ def smith_lambda(wx, wy, wz, alpha):
     ``inf`` for a tangent direction (``w.z == 0``), so that ``G1 = 0`` there.
     """
     s2 = wx * wx + wy * wy
-    z2 = wz * wz
     if s2 <= 0.0:
         return 0.0
-    if z2 <= 0.0:
+    if wz == 0.0:
         return math.inf
-    x = alpha * alpha * s2 / z2
-    if x > 1e30:
-        # sqrt(1 + x) ~ sqrt(x): Lambda ~ (sqrt(x) - 1) / 2, written without forming inf/inf
-        return 0.5 * alpha * math.sqrt(s2) / math.sqrt(z2) - 0.5
+    t = alpha * math.sqrt(s2) / abs(wz)  # alpha tan(theta_w), without squaring a tiny w.z
+    if t > 1e15:
+        # sqrt(1 + t^2) = t + 1/(2t) + ...: Lambda = (t - 1)/2 to double precision
+        return 0.5 * t - 0.5
+    x = t * t
     return x / (2.0 * (1.0 + math.sqrt(1.0 + x)))
 
 

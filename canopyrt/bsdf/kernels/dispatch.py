@@ -57,9 +57,10 @@ def lobe_probs(model, P, b, wix, wiy, wiz):
         return pd, 1.0 - pd, 0.0, 0.0, 0.0
     if model == BTDF:
         if wiz > 0.0:
-            pd, pa, pb = dual_btdf_lobe_probs(wix, wiy, wiz, P[b, 0], P[b, 1], P[b, 3], P[b, 4])
+            pd, pa, pb = dual_btdf_lobe_probs(wix, wiy, wiz, P[b, 0], P[b, 1], P[b, 2], P[b, 3], P[b, 4])
         else:
-            pd, pa, pb = dual_btdf_lobe_probs(wix, wiy, -wiz, P[b, 0], P[b, 1], 1.0 - P[b, 3], P[b, 4])
+            pd, pa, pb = dual_btdf_lobe_probs(wix, wiy, -wiz, P[b, 0], P[b, 1], P[b, 2],
+                                              1.0 - P[b, 3], P[b, 4])
         return pd, pa, pb, 0.0, 0.0
     return leaf_lobe_probs(wix, wiy, wiz, P[b])
 

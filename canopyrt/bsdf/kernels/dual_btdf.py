@@ -43,24 +43,27 @@ def _mix(fa, fb, a2):
 
 
 @njit(cache=True)
-def specular_share(wix, wiy, wiz, n, alpha2, beta):
+def specular_share(wix, wiy, wiz, n, alpha, alpha2, beta):
     """Upper estimate of the specular albedo for light from the front, used to pick lobes.
 
-    ``(1 - F(wi.z))^2 exp(-beta / cos((1 - alpha2) t_e))``: the straight path's Fresnel losses
-    times an upper bound of the Beer factor, so that sampling weights stay bounded for large
-    ``beta``.
+    ``(1 - F(c; n)) exp(-beta / cos((1 - alpha2) t_e))``: the Beer factor's upper bound times
+    the transmittance of the first interface at ``c = min(1, wi.z (1 + Lambda(wi)))``, the
+    projected facet area seen from ``wi`` (``wi.z`` for a smooth face; larger for a rough face at
+    grazing light, whose facets turn toward it). Overestimating only costs a few wasted samples;
+    underestimating would make weights explode at grazing incidence.
     """
     eta = max(n, ETA_MIN)
     s2 = (wix * wix + wiy * wiy) / (eta * eta)
     t_e = math.acos(math.sqrt(max(0.0, 1.0 - s2)))
-    tr = 1.0 - fresnel_dielectric(wiz, eta)
-    return tr * tr * math.exp(-beta / math.cos((1.0 - alpha2) * t_e))
+    lam = smith_lambda(wix, wiy, wiz, max(alpha, ALPHA_MIN))
+    c = 1.0 if lam == math.inf else min(1.0, wiz * (1.0 + lam))
+    return (1.0 - fresnel_dielectric(c, eta)) * math.exp(-beta / math.cos((1.0 - alpha2) * t_e))
 
 
 @njit(cache=True)
-def dual_btdf_lobe_probs(wix, wiy, wiz, kL, n, alpha2, beta):
+def dual_btdf_lobe_probs(wix, wiy, wiz, kL, n, alpha, alpha2, beta):
     """``(p_diffuse, p_slab_a, p_slab_b)`` for light from the front (``wi.z > 0``)."""
-    tot = kL + specular_share(wix, wiy, wiz, n, alpha2, beta)
+    tot = kL + specular_share(wix, wiy, wiz, n, alpha, alpha2, beta)
     pd = kL / tot if tot > 0.0 else 1.0
     return pd, (1.0 - pd) * alpha2, (1.0 - pd) * (1.0 - alpha2)
 
@@ -166,7 +169,7 @@ def _front_eval_pdf(wix, wiy, wiz, wox, woy, woz, kL, eta, alpha, alpha2, beta):
     fa, pa, t_d = slab_a_front(wix, wiy, wiz, wox, woy, woz, eta, alpha)
     fb, pb, t_e = slab_b_front(wix, wiy, wiz, wox, woy, woz, eta, alpha)
     spec = attenuation(t_d, t_e, alpha2, beta) * _mix(fa, fb, alpha2)
-    pd, p_a, p_b = dual_btdf_lobe_probs(wix, wiy, wiz, kL, eta, alpha2, beta)
+    pd, p_a, p_b = dual_btdf_lobe_probs(wix, wiy, wiz, kL, eta, alpha, alpha2, beta)
     f = kL * INV_PI + spec
     pdf = pd * abs(woz) * INV_PI + p_a * pa + p_b * pb
     return f, pdf
@@ -190,7 +193,7 @@ def dual_btdf_eval_pdf(wix, wiy, wiz, wox, woy, woz, kL, n, alpha, alpha2, beta)
 @njit(cache=True)
 def _front_sample(wix, wiy, wiz, u0, u1, u2, kL, eta, alpha, alpha2, beta):
     """Sample for ``wi.z > 0``; returns ``(ok, wo)`` with ``wo.z < 0``."""
-    pd, p_a, p_b = dual_btdf_lobe_probs(wix, wiy, wiz, kL, eta, alpha2, beta)
+    pd, p_a, p_b = dual_btdf_lobe_probs(wix, wiy, wiz, kL, eta, alpha, alpha2, beta)
     if u0 < pd:
         wox, woy, woz = cosine_hemisphere(u1, u2, -1.0)
         return woz < 0.0, wox, woy, woz

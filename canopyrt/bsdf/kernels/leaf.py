@@ -35,7 +35,7 @@ def leaf_reflect_prob(wix, wiy, wiz, p):
     t = p[8]
     if p[13] > 0.0:
         a2 = p[11] if wiz > 0.0 else 1.0 - p[11]
-        t += specular_share(wix, wiy, abs(wiz), p[9], a2, p[12])
+        t += specular_share(wix, wiy, abs(wiz), p[9], p[10], a2, p[12])
     tot = r + t
     if tot > 0.0:
         return r / tot
@@ -75,9 +75,9 @@ def leaf_lobe_probs(wix, wiy, wiz, p):
     prd = brdf_lobe_probs(abs(wiz), kd, ks, nr)
     if p[13] > 0.0:
         if wiz > 0.0:
-            pd, pa, pb = dual_btdf_lobe_probs(wix, wiy, wiz, p[8], p[9], p[11], p[12])
+            pd, pa, pb = dual_btdf_lobe_probs(wix, wiy, wiz, p[8], p[9], p[10], p[11], p[12])
         else:
-            pd, pa, pb = dual_btdf_lobe_probs(wix, wiy, -wiz, p[8], p[9], 1.0 - p[11], p[12])
+            pd, pa, pb = dual_btdf_lobe_probs(wix, wiy, -wiz, p[8], p[9], p[10], 1.0 - p[11], p[12])
     else:
         pd, pa, pb = 1.0, 0.0, 0.0
     pt = 1.0 - pr
