@@ -36,7 +36,7 @@ def as_band_param(name, value, lo=None, hi=None, lo_open=False):
         if bad:
             rng = f"{'(' if lo_open else '['}{lo if lo is not None else '-inf'}, {hi if hi is not None else 'inf'}]"
             where = f" in band {b}" if arr.size > 1 else ""
-            raise ValueError(f"{name} = {v!r}{where} is outside its allowed range {rng}")
+            raise ValueError(f"{name} = {float(v)!r}{where} is outside its allowed range {rng}")
     return arr
 
 
