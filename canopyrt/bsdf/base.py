@@ -133,14 +133,20 @@ class BSDF:
         """Solid-angle pdf (1/sr) with which :meth:`sample` returns ``wo`` for ``wi``."""
         return self.eval_pdf(wi, wo)[1]
 
-    def sample(self, wi, u, hero=0):
+    def sample(self, wi, u, hero=None):
         """Sample outgoing directions.
 
         ``u``: (N, 3) uniform numbers in [0, 1): ``u[:, 0]`` picks the lobe, ``u[:, 1:]`` the
-        direction. With per-band parameters the ``hero`` band picks the direction and every band
-        is weighted by its own ``f |wo.z| / pdf``. Returns ``wo`` (N, 3), ``weight``
-        (``f |wo.z| / pdf``; (N,) or (N, bands)) and ``pdf`` (N,). A failed sample (e.g. total
-        internal reflection) has ``weight = pdf = 0`` and ``wo = -wi``.
+        direction. Returns ``wo`` (N, 3), ``weight`` (``f |wo.z| / pdf``; (N,) or (N, bands)) and
+        ``pdf`` (N,). A failed sample (e.g. total internal reflection) has ``weight = pdf = 0``
+        and ``wo = -wi``.
+
+        With per-band parameters, ``hero=None`` (default) is hero-wavelength sampling: each
+        sample draws the band that picks its direction uniformly (from ``u[:, 0]``) and ``pdf``
+        is the band-averaged pdf, so every band's weight is unbiased. ``hero=k`` lets band ``k``
+        pick every direction with its own pdf: cheaper, but unbiased for another band only
+        where band ``k`` can sample all of it (e.g. not when band ``k`` has ``kL = 0`` and the
+        other has ``kL > 0``).
         """
         uu = np.asarray(u, dtype=np.float64)
         if uu.ndim != 2 or uu.shape[1] != 3:
@@ -150,7 +156,9 @@ class BSDF:
         a = _directions("wi", wi)
         if a.shape[0] not in (1, uu.shape[0]):
             raise ValueError(f"wi has {a.shape[0]} rows but u has {uu.shape[0]}")
-        if not 0 <= int(hero) < self.bands:
+        if hero is None:
+            hero = -1
+        elif not 0 <= int(hero) < self.bands:
             raise ValueError(f"hero band {hero} does not exist: there are {self.bands} bands")
         n = uu.shape[0]
         wo = np.empty((n, 3))

@@ -83,7 +83,14 @@ def eval_map(model, P, wi, wo, f_out, pdf_out):
 
 @njit(cache=True, parallel=True)
 def sample_map(model, P, hero, wi, u, wo_out, w_out, pdf_out):
-    """Sample with band ``hero``'s lobes; every band gets its weight ``f_b |wo.z| / pdf_hero``."""
+    """Sample directions for all bands at once; every band gets the weight ``f_b |wo.z| / pdf``.
+
+    ``hero >= 0``: that band's lobes pick the direction and ``pdf`` is its pdf (unbiased for band
+    ``b`` only where the hero's pdf covers ``f_b``). ``hero < 0``: hero-wavelength sampling
+    (Wilkie et al. 2014): each sample picks its hero band uniformly (``u0`` is split between
+    that choice and the lobe choice) and ``pdf`` is the band-averaged pdf, unbiased for every
+    band wherever any band can sample.
+    """
     n = u.shape[0]
     nb = P.shape[0]
     si = 1 if wi.shape[0] > 1 else 0
@@ -92,16 +99,31 @@ def sample_map(model, P, hero, wi, u, wo_out, w_out, pdf_out):
         wix = wi[i, 0]
         wiy = wi[i, 1]
         wiz = wi[i, 2]
-        wox, woy, woz, f, pdf = sample(model, P, hero, wix, wiy, wiz, u[k, 0], u[k, 1], u[k, 2])
+        u0 = u[k, 0]
+        h = hero
+        if h < 0:
+            h = min(int(u0 * nb), nb - 1)
+            u0 = min(u0 * nb - h, 1.0 - 1e-16)
+        wox, woy, woz, f, pdf = sample(model, P, h, wix, wiy, wiz, u0, u[k, 1], u[k, 2])
         wo_out[k, 0] = wox
         wo_out[k, 1] = woy
         wo_out[k, 2] = woz
+        if pdf > 0.0 and hero < 0 and nb > 1:
+            tot = 0.0
+            for b in range(nb):
+                fb, pb = eval_pdf(model, P, b, wix, wiy, wiz, wox, woy, woz)
+                w_out[k, b] = fb * abs(woz)
+                tot += pb
+            pdf = tot / nb
+            for b in range(nb):
+                w_out[k, b] = w_out[k, b] / pdf
+        else:
+            for b in range(nb):
+                if pdf <= 0.0:
+                    w_out[k, b] = 0.0
+                elif b == h:
+                    w_out[k, b] = f * abs(woz) / pdf
+                else:
+                    fb, _ = eval_pdf(model, P, b, wix, wiy, wiz, wox, woy, woz)
+                    w_out[k, b] = fb * abs(woz) / pdf
         pdf_out[k] = pdf
-        for b in range(nb):
-            if pdf <= 0.0:
-                w_out[k, b] = 0.0
-            elif b == hero:
-                w_out[k, b] = f * abs(woz) / pdf
-            else:
-                fb, _ = eval_pdf(model, P, b, wix, wiy, wiz, wox, woy, woz)
-                w_out[k, b] = fb * abs(woz) / pdf

@@ -104,7 +104,9 @@ def slab_a_front(wix, wiy, wiz, wox, woy, woz, eta, alpha):
     lam_d = smith_lambda(dx, dy, adz, alpha)
     g2 = g2_transmission(lam_i, lam_d)
     t1 = 1.0 - fresnel_dielectric(wih, eta)
-    t2 = 1.0 - fresnel_dielectric(adz, 1.0 / eta)
+    # smooth exit: F from the air-side cosine |wo.z|, equal to F(|d.z|; 1/eta) but well
+    # conditioned near the critical angle (and so exactly reciprocal)
+    t2 = 1.0 - fresnel_dielectric(abs(woz), eta)
     common = wih * (-dh) * d / (wiz * adz * nrm2)
     f = common * t1 * t2 * g2
     # visible normals G1(wi) (wi.h) D / wi.z, Jacobian eta^2 |d.h| / |wi + eta d|^2 of h in d,
@@ -148,7 +150,8 @@ def slab_b_front(wix, wiy, wiz, wox, woy, woz, eta, alpha):
     lam_o = smith_lambda(wox, woy, woz, alpha)
     g2 = g2_transmission(lam_u, lam_o)
     t0 = 1.0 - fresnel_dielectric(wiz, eta)
-    t3 = 1.0 - fresnel_dielectric(uh, 1.0 / eta)
+    # rough exit: F from the air-side cosine |wo.h| (see slab A)
+    t3 = 1.0 - fresnel_dielectric(-woh, eta)
     common = uh * (-woh) * d / (uz * nrm2)
     f = t0 * t3 * g2 * common / abs(woz)
     # visible normals G1(u) (u.h) D / u.z and the Jacobian |wo.h| / |eta u + wo|^2
