@@ -17,7 +17,7 @@ after a warm-up (rounds cycle through all configurations, so load from other pro
 evenly); the load average is printed, as other work on the machine lowers every figure.
 Ratios are to Lambertian on the same path and thread count.
 
-    cd /work/main && python3 benchmarks/bsdf_throughput.py [--n 2000000] [--repeats 5]
+    python3 benchmarks/bsdf_throughput.py [--n 2000000] [--repeats 5]
 """
 
 from __future__ import annotations
