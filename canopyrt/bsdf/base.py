@@ -182,17 +182,17 @@ class BSDF:
 
     def reflectance(self, theta_i_deg, side="front"):
         """Directional-hemispherical reflectance at incidence ``theta_i_deg`` (degrees)."""
-        r, _ = self._albedo_parts(theta_i_deg, _side_sign(side))
+        r, _ = self._albedo_parts(theta_i_deg, side_sign(side))
         return self._out(r, theta_i_deg)
 
     def transmittance(self, theta_i_deg, side="front"):
         """Directional-hemispherical transmittance at incidence ``theta_i_deg`` (degrees)."""
-        _, t = self._albedo_parts(theta_i_deg, _side_sign(side))
+        _, t = self._albedo_parts(theta_i_deg, side_sign(side))
         return self._out(t, theta_i_deg)
 
     def albedo(self, theta_i_deg, side="front"):
         """Directional albedo (reflectance + transmittance) at incidence ``theta_i_deg``."""
-        r, t = self._albedo_parts(theta_i_deg, _side_sign(side))
+        r, t = self._albedo_parts(theta_i_deg, side_sign(side))
         return self._out(r + t, theta_i_deg)
 
     def bihemispherical(self, side="front", nodes=24):
@@ -200,7 +200,7 @@ class BSDF:
         ``2 int_0^1 X(mu) mu dmu`` by Gauss-Legendre in ``mu = cos(theta_i)``."""
         x, wq = albedo.gauss_legendre_01(nodes)
         theta = np.degrees(np.arccos(x))
-        r, t = self._albedo_parts(theta, _side_sign(side), nodes=16, azimuths=128)
+        r, t = self._albedo_parts(theta, side_sign(side), nodes=16, azimuths=128)
         k = 2.0 * wq * x
         rr, tt = k @ r, k @ t
         if self._scalar:
@@ -208,7 +208,8 @@ class BSDF:
         return rr, tt
 
 
-def _side_sign(side):
+def side_sign(side):
+    """``+1.0`` for ``'front'`` (or 1), ``-1.0`` for ``'back'`` (or -1)."""
     if side in ("front", 1, 1.0):
         return 1.0
     if side in ("back", -1, -1.0):

@@ -17,6 +17,7 @@ Conventions follow ``shared/design/leaf-bsdf.md``:
   internal reflection.
 * ``sample_vndf``: visible-normal sampling (Heitz 2018, "Sampling the GGX distribution of visible
   normals", JCGT 7(4)).
+* ``refraction_half_vector``: the generalized half vector of a refraction (Walter et al. 2007).
 * ``refract`` and ``reflect`` about a facet normal.
 """
 
@@ -204,3 +205,24 @@ def reflect(wx, wy, wz, hx, hy, hz):
     """Mirror ``w`` about the facet normal ``h``: ``2 (w.h) h - w``."""
     c = 2.0 * (wx * hx + wy * hy + wz * hz)
     return c * hx - wx, c * hy - wy, c * hz - wz
+
+
+@njit(cache=True)
+def refraction_half_vector(ix, iy, iz, ox, oy, oz, eta_i, eta_o):
+    """Generalized half vector of a refraction between ``i`` (index ``eta_i``) and ``o``
+    (index ``eta_o``), both pointing away from the interface (Walter et al. 2007, eq. 16).
+
+    Returns ``(hx, hy, hz, nrm2)``: ``h = -normalize(eta_i i + eta_o o)`` oriented to
+    ``h.z >= 0``, and ``nrm2 = |eta_i i + eta_o o|^2`` (the squared denominator of the
+    refraction Jacobian, ``(eta_i i.h + eta_o o.h)^2``). ``nrm2 == 0`` when undefined.
+    """
+    hx = -(eta_i * ix + eta_o * ox)
+    hy = -(eta_i * iy + eta_o * oy)
+    hz = -(eta_i * iz + eta_o * oz)
+    nrm2 = hx * hx + hy * hy + hz * hz
+    if nrm2 <= 0.0:
+        return 0.0, 0.0, 1.0, 0.0
+    inv = 1.0 / math.sqrt(nrm2)
+    if hz < 0.0:
+        inv = -inv
+    return hx * inv, hy * inv, hz * inv, nrm2

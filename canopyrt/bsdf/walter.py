@@ -9,14 +9,12 @@ dual-microfacet leaf against; unlike the leaf it ends inside the medium.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit, prange
 
 from .base import _pair, as_band_param
 from .kernels.dual_btdf import ALPHA_MIN, ETA_MIN
-from .microfacet import fresnel_dielectric, ggx_d, smith_g1
+from .microfacet import fresnel_dielectric, ggx_d, refraction_half_vector, smith_g1
 
 
 @njit(cache=True)
@@ -26,18 +24,9 @@ def walter_btdf_scalar(wix, wiy, wiz, wox, woy, woz, n, alpha):
         return 0.0
     eta = max(n, ETA_MIN)
     alpha = max(alpha, ALPHA_MIN)
-    hx = -(wix + eta * wox)
-    hy = -(wiy + eta * woy)
-    hz = -(wiz + eta * woz)
-    nrm2 = hx * hx + hy * hy + hz * hz
+    hx, hy, hz, nrm2 = refraction_half_vector(wix, wiy, wiz, wox, woy, woz, 1.0, eta)
     if nrm2 <= 0.0:
         return 0.0
-    inv = 1.0 / math.sqrt(nrm2)
-    if hz < 0.0:
-        inv = -inv
-    hx *= inv
-    hy *= inv
-    hz *= inv
     ih = wix * hx + wiy * hy + wiz * hz
     oh = wox * hx + woy * hy + woz * hz
     if ih <= 0.0 or oh >= 0.0:

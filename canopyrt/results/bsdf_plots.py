@@ -28,6 +28,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..bsdf.base import side_sign
+
 KINDS = ("btdf", "brdf")
 """``"btdf"``: exit on the far side (transmission); ``"brdf"``: exit on the lit side (reflection)."""
 
@@ -38,14 +40,6 @@ _LINESTYLES = ("-", "--", "-.", ":")
 
 
 # ----------------------------------------------------------------------------------- geometry
-
-def _side_sign(side):
-    if side in ("front", 1, 1.0):
-        return 1.0
-    if side in ("back", -1, -1.0):
-        return -1.0
-    raise ValueError(f"side must be 'front' or 'back', got {side!r}")
-
 
 def _check_kind(kind):
     if kind not in KINDS:
@@ -78,14 +72,14 @@ def _theta_list(theta_i_deg_list):
 def incident_direction(theta_i_deg, side="front"):
     """Unit vector toward the light at zenith ``theta_i_deg`` (degrees), azimuth 0, on ``side``."""
     t = math.radians(_check_theta_i(theta_i_deg))
-    return np.array([math.sin(t), 0.0, _side_sign(side) * math.cos(t)])
+    return np.array([math.sin(t), 0.0, side_sign(side) * math.cos(t)])
 
 
 def exit_directions(theta_o_deg, phi_o_deg, kind="btdf", side="front"):
     """Exit unit vectors for zeniths ``theta_o_deg`` and azimuths ``phi_o_deg`` (degrees,
     broadcast against each other), on the far (``btdf``) or lit (``brdf``) side of the leaf
     for light on ``side``. Returns an array of shape ``broadcast(theta, phi).shape + (3,)``."""
-    s = _side_sign(side) * (-1.0 if _check_kind(kind) == "btdf" else 1.0)
+    s = side_sign(side) * (-1.0 if _check_kind(kind) == "btdf" else 1.0)
     t = np.radians(np.asarray(theta_o_deg, dtype=np.float64))
     p = np.radians(np.asarray(phi_o_deg, dtype=np.float64))
     t, p = np.broadcast_arrays(t, p)
@@ -143,7 +137,7 @@ def hemisphere_grid(model, theta_i_deg, kind="btdf", band=0, *, side="front", n_
     directions (cell centres: zenith in (0, 90), azimuth in (0, 360) degrees) on the far
     (``kind="btdf"``) or lit (``"brdf"``) hemisphere. Returns a :class:`HemisphereGrid`."""
     kind = _check_kind(kind)
-    side_name = "front" if _side_sign(side) > 0 else "back"
+    side_name = "front" if side_sign(side) > 0 else "back"
     n_theta, n_phi = int(n_theta), int(n_phi)
     if n_theta < 1 or n_phi < 3:
         raise ValueError(f"grid too small: n_theta={n_theta} (>= 1), n_phi={n_phi} (>= 3)")
@@ -323,7 +317,7 @@ def principal_plane(model, theta_i_deg_list, kind="btdf", band=0, *, side="front
             ax.set_ylim(bottom=0.0)
         ax.grid(True, alpha=0.3)
         ax.set_title(f"{_KIND_TITLE[k]} in the principal plane, light on the "
-                     f"{'front' if _side_sign(side) > 0 else 'back'} side "
+                     f"{'front' if side_sign(side) > 0 else 'back'} side "
                      f"(× marks the {where} direction)", fontsize=9)
         ax.legend(fontsize=8)
     band_txt = f", band {band}" if band else ""

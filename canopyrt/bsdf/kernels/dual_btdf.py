@@ -19,6 +19,7 @@ from ..microfacet import (
     g2_transmission,
     ggx_d,
     refract,
+    refraction_half_vector,
     sample_vndf,
     smith_lambda,
 )
@@ -81,18 +82,9 @@ def slab_a_front(wix, wiy, wiz, wox, woy, woz, eta, alpha):
     dz = -math.sqrt(max(0.0, 1.0 - s2o / (eta * eta)))
     adz = -dz
     t_d = math.acos(min(1.0, adz))
-    hx = -(wix + eta * dx)
-    hy = -(wiy + eta * dy)
-    hz = -(wiz + eta * dz)
-    nrm2 = hx * hx + hy * hy + hz * hz
+    hx, hy, hz, nrm2 = refraction_half_vector(wix, wiy, wiz, dx, dy, dz, 1.0, eta)
     if nrm2 <= 0.0 or adz <= 0.0:
         return 0.0, 0.0, t_d
-    inv = 1.0 / math.sqrt(nrm2)
-    if hz < 0.0:
-        inv = -inv
-    hx *= inv
-    hy *= inv
-    hz *= inv
     wih = wix * hx + wiy * hy + wiz * hz
     dh = dx * hx + dy * hy + dz * hz
     if wih <= 0.0 or dh >= 0.0:
@@ -127,18 +119,9 @@ def slab_b_front(wix, wiy, wiz, wox, woy, woz, eta, alpha):
     uy = wiy / eta
     uz = math.sqrt(max(0.0, 1.0 - s2i / (eta * eta)))
     t_e = math.acos(min(1.0, uz))
-    hx = -(eta * ux + wox)
-    hy = -(eta * uy + woy)
-    hz = -(eta * uz + woz)
-    nrm2 = hx * hx + hy * hy + hz * hz
+    hx, hy, hz, nrm2 = refraction_half_vector(ux, uy, uz, wox, woy, woz, eta, 1.0)
     if nrm2 <= 0.0 or uz <= 0.0:
         return 0.0, 0.0, t_e
-    inv = 1.0 / math.sqrt(nrm2)
-    if hz < 0.0:
-        inv = -inv
-    hx *= inv
-    hy *= inv
-    hz *= inv
     uh = ux * hx + uy * hy + uz * hz
     woh = wox * hx + woy * hy + woz * hz
     if uh <= 0.0 or woh >= 0.0:
