@@ -129,8 +129,8 @@ def test_matched_lambertian_conserves_hemispherical_energy():
     assert abs(twin.btdf.tau - tf) < 4 * stf + 1e-3
     assert abs(twin.btdf.tau - tb) < 4 * stb + 1e-3
     # and the twin's own hemispherical values are its parameters
-    assert twin.bihemispherical("front")[0] == pytest.approx(twin.front.rho, abs=1e-7)
-    assert twin.bihemispherical("back")[1] == pytest.approx(twin.btdf.tau, abs=1e-7)
+    assert twin.bihemispherical("front")[0] == pytest.approx(twin.front.rho, abs=1e-6)
+    assert twin.bihemispherical("back")[1] == pytest.approx(twin.btdf.tau, abs=1e-6)
 
 
 def test_matched_lambertian_per_band():

@@ -195,12 +195,14 @@ class BSDF:
         r, t = self._albedo_parts(theta_i_deg, side_sign(side))
         return self._out(r + t, theta_i_deg)
 
-    def bihemispherical(self, side="front", nodes=24):
+    def bihemispherical(self, side="front", nodes=16):
         """Bihemispherical ``(reflectance, transmittance)`` under isotropic light on ``side``:
-        ``2 int_0^1 X(mu) mu dmu`` by Gauss-Legendre in ``mu = cos(theta_i)``."""
+        ``2 int_0^1 X(mu) mu dmu`` by Gauss-Legendre in ``mu = cos(theta_i)`` (``nodes`` points),
+        each directional value by a coarser direction rule than :meth:`albedo` (8 radial nodes
+        per panel, 64 azimuths): accurate to ~1e-4 and fast enough for thousands of bands."""
         x, wq = albedo.gauss_legendre_01(nodes)
         theta = np.degrees(np.arccos(x))
-        r, t = self._albedo_parts(theta, side_sign(side), nodes=16, azimuths=128)
+        r, t = self._albedo_parts(theta, side_sign(side), nodes=8, azimuths=64)
         k = 2.0 * wq * x
         rr, tt = k @ r, k @ t
         if self._scalar:

@@ -81,7 +81,7 @@ class Leaf(BSDF):
     def _check_albedo(self):
         for side in ("front", "back"):
             r, t = self._albedo_parts(ALBEDO_CHECK_ANGLES, 1.0 if side == "front" else -1.0,
-                                      nodes=12, azimuths=96)
+                                      nodes=8, azimuths=48)
             a = r + t
             if np.any(a > 1.0 + ALBEDO_TOLERANCE):
                 j, b = np.unravel_index(np.argmax(a), a.shape)
