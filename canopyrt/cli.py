@@ -19,7 +19,7 @@ import sys
 from . import __version__
 from .commands import CommandError
 
-COMMANDS = ("canopyrt.commands.bsdf",)
+COMMANDS = ("canopyrt.commands.bsdf", "canopyrt.commands.fit")
 """Modules providing the subcommands, in the order ``--help`` lists them."""
 
 EXIT_USAGE = 2

@@ -206,12 +206,17 @@ def test_nan_rows_dropped(tmp_path):
     assert ds["bctf"].shape == (1, 1)
 
 
-def test_negative_and_infinite_values_dropped():
+def test_infinite_values_dropped_negative_kept():
+    """Infinite readings are errors; small negative ones are noise at low signal and are kept
+    (dropping them would bias fits at absorbing wavelengths upward)."""
     df = pd.DataFrame([("s", 0, 0, 0, 500, 0.1), ("s", 0, 0, 0, 600, -0.01),
                        ("s", 0, 0, 0, 700, np.inf), ("s", 0, 0, 0, 800, 0.0)], columns=COLUMNS)
     ds, msgs = _read_warn(df)
-    assert len(msgs) == 1 and "dropped 2 of 4 rows with a negative or infinite bctf" in msgs[0]
-    np.testing.assert_array_equal(ds["wavelength"].values, [500.0, 800.0])
+    assert len(msgs) == 2
+    assert any("dropped 1 of 4 rows with an infinite bctf" in m for m in msgs)
+    assert any("kept 1 of 4 rows with a negative bctf" in m for m in msgs)
+    np.testing.assert_array_equal(ds["wavelength"].values, [500.0, 600.0, 800.0])
+    assert ds["bctf"].sel(wavelength=600.0).item() == -0.01
 
 
 def test_duplicates_averaged():
@@ -224,7 +229,7 @@ def test_duplicates_averaged():
 
 
 def test_nothing_left(tmp_path):
-    rows = [("s", 95, 0, 0, 500, 0.1), ("s", 0, 0, 0, 500, -1.0), ("s", 0, 0, 0, "", 0.1)]
+    rows = [("s", 95, 0, 0, 500, 0.1), ("s", 0, 0, 0, 500, float("inf")), ("s", 0, 0, 0, "", 0.1)]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         with pytest.raises(ValueError, match="no valid measurement is left after dropping all 3"):
@@ -318,7 +323,7 @@ def test_synthetic_from_datasets():
     # interpolated to other wavelengths: linear in the parameters
     c = synthetic_goniometer(pds, wavelengths=[550.0], noise=None)
     assert c["true_kL"].item() == pytest.approx(0.5 * (sp["kL"][0] + sp["kL"][1]))
-    # format (3) style BRDF lobes per side
+    # leaf-set style BRDF lobes per side
     lobe = {"kd": ([0.1, 0.2], [0.3, 0.4]), "ks": ([0.3, 0.3], [0.1, 0.1]),
             "n": ([1.5, 1.5], [1.4, 1.4]), "alpha": ([0.2, 0.3], [0.4, 0.5])}
     lobes = xr.Dataset({f"{side}_{p}": ("wavelength", v[k]) for p, v in lobe.items()

@@ -27,7 +27,7 @@ at the top of the file starting with ``#`` are skipped (room for notes on the in
 A view is one ``(sample, theta_i, theta_o, phi_o)``; the wavelengths need not be the same for
 every view (missing combinations become NaN).
 
-The same data as an :class:`xarray.Dataset` ("format (1)"): dims ``("view", "wavelength")``;
+The same data as an :class:`xarray.Dataset` (the *measurement dataset*): dims ``("view", "wavelength")``;
 coordinates ``wavelength`` (nm, ascending) and, per view, ``sample``, ``theta_i``, ``theta_o``,
 ``phi_o`` (degrees); one data variable ``bctf`` or ``bcrf`` (view, wavelength), NaN where not
 measured; attributes ``quantity`` and ``source``. Such a dataset is stored as NetCDF (``.nc``).
@@ -79,7 +79,7 @@ def _warn(msg):
 
 
 def read_measurements(source, quantity=None) -> xr.Dataset:
-    """Read goniometer measurements into the measurement dataset (format (1), module docstring).
+    """Read goniometer measurements into the measurement dataset (module docstring).
 
     ``source``: path (``str`` / ``Path``) of a CSV file in the long layout of the module docstring
     or of a NetCDF file (``.nc``) holding such a dataset; or an :class:`xarray.Dataset` in that
@@ -90,8 +90,9 @@ def read_measurements(source, quantity=None) -> xr.Dataset:
     Checks, each with a message saying what was wrong: missing columns (a ``ValueError`` naming
     them); rows with non-numeric or missing (NaN) values, angles outside ``0 <= theta_i < 90``,
     ``0 <= theta_o < 90``, ``0 <= phi_o <= 360`` (``phi_o = 360`` becomes 0), wavelengths that are
-    not positive, and negative or infinite reflectance factors are dropped with a
-    :class:`MeasurementWarning` counting them; repeated ``(sample, theta_i, theta_o, phi_o,
+    not positive, and infinite reflectance factors are dropped with a
+    :class:`MeasurementWarning` counting them; negative values (noise at low signal) are kept,
+    with a warning counting them; repeated ``(sample, theta_i, theta_o, phi_o,
     wavelength)`` rows are averaged (warning); if no row is left, ``ValueError``.
 
     Returns views sorted by ``(sample, theta_i, theta_o, phi_o)``, wavelengths ascending, NaN
@@ -197,7 +198,7 @@ def _pick_quantity(names, quantity, where):
 
 
 def _dataset_to_frame(ds, quantity, where="the dataset"):
-    """A format-(1) dataset as a long table (NaN values = not measured, silently left out)."""
+    """A measurement dataset as a long table (NaN values = not measured, silently left out)."""
     names = set(ds.data_vars) | set(ds.coords)
     if quantity is None and ds.attrs.get("quantity") in QUANTITIES and ds.attrs["quantity"] in ds:
         quantity = ds.attrs["quantity"]
@@ -324,8 +325,14 @@ def _normalize(df, quantity, name):
     wl = df["wavelength"].to_numpy()
     drop(~(np.isfinite(wl) & (wl > 0)), "with a wavelength that is not a positive number of nm")
     val = df[q].to_numpy()
-    drop(~np.isfinite(val) | (val < 0),
-         f"with a negative or infinite {q} (reflectance factors are >= 0)")
+    drop(~np.isfinite(val), f"with an infinite {q}")
+    neg = np.isfinite(val) & (val < 0)
+    if neg.any():
+        # noise at absorbing wavelengths makes small negative readings legitimate: dropping them
+        # would bias the fit upward there, so they are kept as measured
+        _warn(f"{where}: kept {int(neg.sum())} of {total} rows with a negative {q} "
+              f"(as low as {val[neg].min():.3g}): instrument noise at low signal is fitted "
+              "as measured; remove such rows first if they are errors")
 
     if len(df) == 0:
         why = "; ".join(f"{k} {r}" for k, r in dropped)
@@ -355,7 +362,7 @@ def _unit(k):
 
 def make_dataset(sample, theta_i, theta_o, phi_o, wavelength, values, quantity, source,
                  attrs=None) -> xr.Dataset:
-    """Assemble a measurement dataset (format (1)) from per-view arrays (length ``view``),
+    """Assemble a measurement dataset from per-view arrays (length ``view``),
     ``wavelength`` (nm, ascending) and ``values`` (view, wavelength). No checks beyond shapes."""
     if quantity not in QUANTITIES:
         raise ValueError(f"quantity must be 'bctf' or 'bcrf', not {quantity!r}")
@@ -400,7 +407,7 @@ def _quantity_of(ds):
 
 
 def write_measurements(ds, path):
-    """Write a measurement dataset (format (1)) to ``path``: ``.csv`` gives the long table of the
+    """Write a measurement dataset to ``path``: ``.csv`` gives the long table of the
     module docstring (NaN values, i.e. unmeasured combinations, are left out; other variables
     and attributes are not kept), ``.nc`` a NetCDF file (h5netcdf) with everything. Returns the
     path as a :class:`pathlib.Path`."""

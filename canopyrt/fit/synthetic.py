@@ -198,11 +198,11 @@ def _snr(noise, wavelengths):
 
 def synthetic_goniometer(params, model="btdf", wavelengths=None, noise="paper",
                          leaf_variation=0.0, sample="synthetic", seed=0, side="front"):
-    """Measurements (format (1) dataset) generated from parameter spectra on the GRIT-T pattern.
+    """Measurements (a measurement dataset, as :func:`read_measurements` returns) generated from parameter spectra on the GRIT-T pattern.
 
     ``params``: dict of parameter name -> scalar or array over ``wavelengths``, or an
-    :class:`xarray.Dataset` with those variables over ``wavelength`` (fit results, format (2), or
-    a shipped leaf set, format (3); for a BRDF the names ``<side>_kd`` etc. are accepted),
+    :class:`xarray.Dataset` with those variables over ``wavelength`` (fit results of :func:`fit_btdf`, or
+    a shipped leaf set of :mod:`canopyrt.leaves`; for a BRDF the names ``<side>_kd`` etc. are accepted),
     interpolated linearly to ``wavelengths`` if those are given. ``model``: ``"btdf"``
     (:class:`~canopyrt.bsdf.DualMicrofacetBTDF`: kL, n, alpha, alpha2, beta; values are BCTF =
     pi * eval) or ``"brdf"`` (:class:`~canopyrt.bsdf.MicrofacetBRDF`: kd, ks, n, alpha; BCRF).

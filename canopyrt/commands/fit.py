@@ -1,0 +1,487 @@
+"""``canopyrt fit``: fit a leaf BSDF model to goniometer measurements, wavelength by wavelength.
+
+    canopyrt fit measurements.csv -o params.nc                       # 450-2300 nm ... all measured
+    canopyrt fit oak.csv -o oak.nc --wavelengths 450:2300 --smooth-nm 10 --remove-outliers
+    canopyrt fit refl.nc -o refl_params.nc --model brdf --wavelengths 550,670,850
+    canopyrt fit oak.csv -o oak.nc --init n=1.4 alpha=0.5 --bounds n=1:2 --workers 2
+
+Reads the measurements (CSV or NetCDF, layout in :mod:`canopyrt.fit.measurements`), fits the
+dual-microfacet BTDF (``bctf`` data) or the Lambertian + GGX BRDF (``bcrf`` data) at every selected
+wavelength (:func:`canopyrt.fit.fit_btdf` / :func:`canopyrt.fit.fit_brdf`), writes the parameter
+spectra as NetCDF (the fit result dataset; its ``command`` attribute holds the command line) and,
+unless ``--no-report``, a report next to it (:func:`canopyrt.fit.report.fit_report`: NRMSE and
+parameter figures like Roth et al. 2021, Figs. 11-12, and ``<stem>.md`` with Tables III-IV style
+summaries). Prints a short summary at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import math
+import os
+import shlex
+import sys
+import warnings
+
+from . import CommandError
+
+PARAMETERS = {"btdf": ("kL", "n", "alpha", "alpha2", "beta"), "brdf": ("kd", "ks", "n", "alpha")}
+"""Fitted parameters per model (the names of the fit result's variables)."""
+
+MODEL_OF_QUANTITY = {"bctf": "btdf", "bcrf": "brdf"}
+"""The model fitted by default to each measured quantity."""
+
+SAMPLE_LIST_LIMIT = 12
+
+
+# ----------------------------------------------------------------------------------- parsing
+
+class WavelengthSpec:
+    """A parsed ``--wavelengths`` value: a range ``lo:hi`` (every measured wavelength in it), a
+    grid ``lo:hi:step`` (``lo, lo + step, ... <= hi``) or an explicit list ``a,b,c`` (nm).
+    :meth:`select` maps it onto the measured wavelengths."""
+
+    def __init__(self, text, lo=None, hi=None, step=None, values=None):
+        self.text, self.lo, self.hi, self.step, self.values = text, lo, hi, step, values
+
+    @property
+    def kind(self):
+        return "list" if self.values is not None else ("grid" if self.step is not None else "range")
+
+    def targets(self):
+        """The requested wavelengths (nm) of a grid or list (None for a range)."""
+        import numpy as np
+
+        if self.values is not None:
+            return np.asarray(self.values, dtype=np.float64)
+        if self.step is not None:
+            n = int(math.floor((self.hi - self.lo) / self.step + 1e-9)) + 1
+            return self.lo + self.step * np.arange(n)
+        return None
+
+    def select(self, measured, tolerance=0.5):
+        """The measured wavelengths (nm, ascending, unique) this spec picks from ``measured``.
+
+        Range: all measured wavelengths in ``[lo, hi]``. Grid: for each grid point, the nearest
+        measured wavelength within ``step / 2`` (grid points without one are skipped). List: for
+        each value the nearest measured wavelength within ``tolerance`` nm, else a
+        :class:`~canopyrt.commands.CommandError` naming the nearest one. Raises a
+        ``CommandError`` if nothing is selected."""
+        import numpy as np
+
+        wl = np.asarray(measured, dtype=np.float64)
+        if wl.size == 0:
+            raise CommandError("the measurements hold no wavelength")
+        span = f"{wl.min():g}-{wl.max():g} nm"
+        if self.kind == "range":
+            out = wl[(wl >= self.lo) & (wl <= self.hi)]
+        else:
+            tol = self.step / 2.0 if self.kind == "grid" else tolerance
+            picked = []
+            for t in self.targets():
+                k = int(np.argmin(np.abs(wl - t)))
+                if abs(wl[k] - t) <= tol + 1e-9:
+                    picked.append(wl[k])
+                elif self.kind == "list":
+                    raise CommandError(f"--wavelengths {self.text}: {t:g} nm was not measured (the "
+                                       f"nearest measured wavelength is {wl[k]:g} nm; the data cover "
+                                       f"{span})")
+            out = np.unique(np.asarray(picked, dtype=np.float64))
+        if out.size == 0:
+            raise CommandError(f"--wavelengths {self.text} selects no measured wavelength: the "
+                               f"measurements cover {span}")
+        return out
+
+
+def parse_wavelengths(text):
+    """Parse a ``--wavelengths`` value (nm): ``"lo:hi"``, ``"lo:hi:step"`` or ``"a,b,c"`` (a
+    single number is a one-element list). Raises ``CommandError`` with what to change."""
+    s = str(text).strip()
+    usage = "use lo:hi (e.g. 450:2300), lo:hi:step (e.g. 450:2300:10) or a list (e.g. 550,670,850), in nm"
+    if not s:
+        raise CommandError(f"--wavelengths is empty: {usage}")
+    try:
+        if ":" in s:
+            parts = [p.strip() for p in s.split(":")]
+            if len(parts) not in (2, 3) or not all(parts):
+                raise ValueError
+            nums = [float(p) for p in parts]
+            if not all(math.isfinite(x) for x in nums):
+                raise ValueError
+        else:
+            parts = [p.strip() for p in s.split(",")]
+            if not all(parts):
+                raise ValueError
+            nums = [float(p) for p in parts]
+            if not all(math.isfinite(x) for x in nums):
+                raise ValueError
+    except ValueError:
+        raise CommandError(f"--wavelengths {s!r} is not understood: {usage}") from None
+    if ":" not in s:
+        if any(x <= 0 for x in nums):
+            raise CommandError(f"--wavelengths {s}: wavelengths must be > 0 nm")
+        return WavelengthSpec(s, values=sorted(set(nums)))
+    lo, hi = nums[0], nums[1]
+    if not 0 < lo <= hi:
+        raise CommandError(f"--wavelengths {s}: need 0 < lo <= hi (nm), got lo = {lo:g}, hi = {hi:g}")
+    step = None
+    if len(nums) == 3:
+        step = nums[2]
+        if not step > 0:
+            raise CommandError(f"--wavelengths {s}: the step must be > 0 nm, got {step:g}")
+    return WavelengthSpec(s, lo=lo, hi=hi, step=step)
+
+
+def _canonical(name, model, option, item):
+    names = PARAMETERS[model]
+    for p in names:
+        if name == p:
+            return p
+    for p in names:
+        if name.lower() == p.lower():
+            return p
+    raise CommandError(f"{option} {item}: the {model} model has no parameter {name!r}; its parameters "
+                       f"are {', '.join(names)}")
+
+
+def _number(text, option, item):
+    try:
+        x = float(text)
+    except ValueError:
+        raise CommandError(f"{option} {item}: {text.strip()!r} is not a number") from None
+    if not math.isfinite(x):
+        raise CommandError(f"{option} {item}: the value must be finite, got {text.strip()!r}")
+    return x
+
+
+def _items(values):
+    """Flatten ``action="append", nargs="+"`` lists."""
+    out = []
+    for v in values or ():
+        out.extend([v] if isinstance(v, str) else list(v))
+    return out
+
+
+def parse_init(items, model):
+    """``["n=1.4", "alpha=0.5"]`` -> ``{"n": 1.4, "alpha": 0.5}`` for ``model`` (``"btdf"`` or
+    ``"brdf"``); names are matched ignoring case. Raises ``CommandError`` naming the bad item."""
+    out = {}
+    for item in _items(items):
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip() or not value.strip():
+            raise CommandError(f"--init {item}: expected NAME=VALUE, e.g. --init n=1.4")
+        p = _canonical(name.strip(), model, "--init", item)
+        out[p] = _number(value, "--init", item)
+    return out
+
+
+def parse_bounds(items, model):
+    """``["n=1:2"]`` -> ``{"n": (1.0, 2.0)}`` for ``model``; ``lo < hi`` required. Raises
+    ``CommandError`` naming the bad item."""
+    out = {}
+    for item in _items(items):
+        name, sep, value = item.partition("=")
+        lo_hi = value.split(":")
+        if not sep or not name.strip() or len(lo_hi) != 2 or not all(x.strip() for x in lo_hi):
+            raise CommandError(f"--bounds {item}: expected NAME=LO:HI, e.g. --bounds n=1:2.5")
+        p = _canonical(name.strip(), model, "--bounds", item)
+        lo, hi = (_number(x, "--bounds", item) for x in lo_hi)
+        if not lo < hi:
+            raise CommandError(f"--bounds {item}: the lower bound must be below the upper one")
+        out[p] = (lo, hi)
+    return out
+
+
+def add_parser(subparsers):
+    """Add ``fit`` to the top-level sub-parser action."""
+    p = subparsers.add_parser(
+        "fit", formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        help="fit a leaf BTDF/BRDF to goniometer measurements",
+        description="Fit the dual-microfacet BTDF (transmission, bctf) or the Lambertian + GGX BRDF "
+                    "(reflection, bcrf) to goniometer measurements, one Levenberg-Marquardt fit per "
+                    "wavelength over all source and view angles (Roth et al. 2021, eq. 31). Writes the "
+                    "parameter spectra as NetCDF and a report (figures + markdown) next to them.")
+    p.add_argument("measurements", metavar="MEASUREMENTS",
+                   help="measurement file: CSV (columns sample, theta_i, theta_o, phi_o, wavelength, "
+                        "bctf or bcrf) or NetCDF (.nc)")
+    p.add_argument("-o", "--output", default="params.nc", help="NetCDF file to write the fit result to")
+    p.add_argument("--wavelengths", default=None, metavar="SPEC",
+                   help="wavelengths to fit, nm: lo:hi (every measured one in the range), lo:hi:step, "
+                        "or a list a,b,c (default: all measured)")
+    p.add_argument("--model", choices=("btdf", "brdf"), default=None,
+                   help="model to fit (default: btdf for bctf data, brdf for bcrf data)")
+    p.add_argument("--sample", default=None, metavar="NAME",
+                   help="fit only this sample (default: every sample, each on its own)")
+    g = p.add_argument_group("fit options")
+    g.add_argument("--smooth-nm", dest="smooth_nm", type=float, default=0.0, metavar="NM",
+                   help="moving-average window over wavelength applied to the data first (the paper "
+                        "used 10); 0 = none")
+    g.add_argument("--remove-outliers", dest="remove_outliers", action="store_true",
+                   help="drop IQR outliers among the views at each wavelength before fitting")
+    g.add_argument("--no-stability", dest="stability", action="store_false",
+                   help="turn off the multi-regression stability restarts")
+    g.add_argument("--stability-threshold", dest="stability_threshold", type=float, default=0.1,
+                   metavar="DN", help="restart a fit whose n differs by more than this from the "
+                                      "previous wavelength's")
+    g.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="parallel worker processes/threads (default: the fit's own choice)")
+    g.add_argument("--init", action="append", nargs="+", default=None, metavar="NAME=VALUE",
+                   help="initial value of a parameter (default: Table II of the paper), e.g. n=1.4")
+    g.add_argument("--bounds", action="append", nargs="+", default=None, metavar="NAME=LO:HI",
+                   help="bounds of a parameter (default: Table II of the paper), e.g. n=1:2.5")
+    r = p.add_argument_group("output")
+    r.add_argument("--report-dir", dest="report_dir", default=None, metavar="DIR",
+                   help="folder for the report (default: the output's folder)")
+    r.add_argument("--no-report", dest="report", action="store_false", help="write no report")
+    r.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+    p.set_defaults(_run=run, _prog="canopyrt fit")
+
+
+def command_line(args):
+    """The ``canopyrt fit ...`` command line equivalent to the parsed ``args`` (a string)."""
+    argv = ["canopyrt", "fit", str(args.measurements), "-o", str(args.output)]
+    if args.wavelengths is not None:
+        argv += ["--wavelengths", str(args.wavelengths)]
+    if args.model is not None:
+        argv += ["--model", args.model]
+    if args.sample is not None:
+        argv += ["--sample", str(args.sample)]
+    if args.smooth_nm:
+        argv += ["--smooth-nm", f"{args.smooth_nm:g}"]
+    if args.remove_outliers:
+        argv.append("--remove-outliers")
+    if not args.stability:
+        argv.append("--no-stability")
+    if args.stability_threshold != 0.1:
+        argv += ["--stability-threshold", f"{args.stability_threshold:g}"]
+    if args.workers is not None:
+        argv += ["--workers", str(args.workers)]
+    if args.init:
+        argv += ["--init", *_items(args.init)]
+    if args.bounds:
+        argv += ["--bounds", *_items(args.bounds)]
+    if args.report_dir is not None:
+        argv += ["--report-dir", str(args.report_dir)]
+    if not args.report:
+        argv.append("--no-report")
+    if args.quiet:
+        argv.append("--quiet")
+    return shlex.join(argv)
+
+
+# ----------------------------------------------------------------------------------- plumbing
+# Looked up at run time so that tests can replace them (monkeypatch) and `canopyrt --help` stays fast.
+
+def _read_measurements(path):
+    from ..fit.measurements import read_measurements
+
+    return read_measurements(path)
+
+
+def _fit_function(model):
+    """The fit function of ``model``: ``fit_btdf`` or ``fit_brdf``."""
+    try:
+        if model == "btdf":
+            from ..fit.btdf import fit_btdf as fn
+        else:
+            from ..fit.brdf import fit_brdf as fn
+    except ImportError as exc:  # pragma: no cover - only while the fit engine is missing
+        raise CommandError(f"the {model} fit is not available in this installation ({exc})") from exc
+    return fn
+
+
+def _warning_printer(prog):
+    def show(message, category, filename, lineno, file=None, line=None):
+        text = " ".join(str(message).split())
+        print(f"{prog}: warning: {text}", file=sys.stderr)
+    return show
+
+
+def _check_options(args):
+    out = os.path.abspath(args.output)
+    folder = os.path.dirname(out)
+    if not os.path.isdir(folder):
+        raise CommandError(f"cannot write {args.output}: folder {folder} does not exist")
+    if os.path.isdir(out):
+        raise CommandError(f"-o {args.output} is a folder: give a file name such as params.nc")
+    if not os.path.exists(args.measurements):
+        raise CommandError(f"measurement file {args.measurements} does not exist")
+    if os.path.isdir(args.measurements):
+        raise CommandError(f"{args.measurements} is a folder: give a .csv or .nc measurement file")
+    if os.path.abspath(args.measurements) == out:
+        raise CommandError("-o would overwrite the measurement file: give another output name")
+    if not (math.isfinite(args.smooth_nm) and args.smooth_nm >= 0):
+        raise CommandError(f"--smooth-nm must be >= 0 nm (0 = no smoothing), got {args.smooth_nm:g}")
+    if not (math.isfinite(args.stability_threshold) and args.stability_threshold > 0):
+        raise CommandError(f"--stability-threshold must be > 0, got {args.stability_threshold:g} "
+                           f"(use --no-stability to turn the restarts off)")
+    if args.workers is not None and args.workers < 1:
+        raise CommandError(f"--workers must be >= 1, got {args.workers}")
+    return out
+
+
+def _select_sample(meas, name):
+    import numpy as np
+
+    samples = [str(s) for s in np.asarray(meas["sample"].values)]
+    present = sorted(set(samples))
+    if name not in present:
+        shown = ", ".join(present[:SAMPLE_LIST_LIMIT]) + (" ..." if len(present) > SAMPLE_LIST_LIMIT else "")
+        raise CommandError(f"--sample {name}: no such sample in the measurements; they hold {shown}")
+    keep = np.flatnonzero(np.asarray(samples) == name)
+    return meas.isel(view=keep)
+
+
+def _defaults(model):
+    """``(init, bounds)``: the fit's default initial values and bounds (Table II), or empty dicts
+    if the fit module does not publish them."""
+    try:
+        mod = importlib.import_module(f"canopyrt.fit.{model}")
+    except ImportError:  # pragma: no cover - only while the fit engine is missing
+        return {}, {}
+    return dict(getattr(mod, "DEFAULT_INIT", {})), dict(getattr(mod, "DEFAULT_BOUNDS", {}))
+
+
+def check_start(model, init, bounds):
+    """Check that every parameter's initial value (``--init`` or the default) lies inside its
+    bounds (``--bounds`` or the default); a ``CommandError`` says which option to change."""
+    d_init, d_bounds = _defaults(model)
+    for p in PARAMETERS[model]:
+        x = init.get(p, d_init.get(p))
+        lo_hi = bounds.get(p, d_bounds.get(p))
+        if x is None or lo_hi is None:
+            continue
+        lo, hi = (float(v) for v in lo_hi)
+        if lo <= x <= hi:
+            continue
+        start = f"--init {p}={x:g}" if p in init else f"the default initial value {p} = {x:g}"
+        where = f"--bounds {p}={lo:g}:{hi:g}" if p in bounds else f"the default bounds {lo:g}..{hi:g} of {p}"
+        fix = (f"give --init {p}=VALUE inside them" if p not in init else
+               f"change --init {p} or give --bounds {p}=LO:HI" if p not in bounds else
+               f"change --init {p} or --bounds {p}")
+        raise CommandError(f"{start} lies outside {where}: {fix}")
+
+
+def _fit_kwargs(wavelengths, args, init, bounds):
+    """Keyword arguments for the fit function from the options."""
+    kw = {"wavelengths": wavelengths, "smooth_nm": args.smooth_nm,
+          "remove_outliers": bool(args.remove_outliers),
+          "stability": bool(args.stability), "stability_threshold": args.stability_threshold,
+          "progress": not args.quiet}
+    if args.sample is not None:
+        kw["sample"] = args.sample
+    if args.workers is not None:
+        kw["workers"] = args.workers
+    if init:
+        kw["init"] = init
+    if bounds:
+        kw["bounds"] = bounds
+    return kw
+
+
+def _netcdf_ready(ds):
+    """A copy of ``ds`` whose attributes NetCDF can store (bools as 0/1, None as "", lists as
+    comma lists); boolean variables are left to xarray, which stores them as int8 and reads them
+    back as bool."""
+    import numpy as np
+
+    ds = ds.copy()
+
+    def clean(attrs):
+        for k, v in list(attrs.items()):
+            if isinstance(v, (bool, np.bool_)):
+                attrs[k] = int(v)
+            elif v is None:
+                attrs[k] = ""
+            elif isinstance(v, (list, tuple)):
+                attrs[k] = ",".join(str(x) for x in v)
+            elif isinstance(v, dict):
+                attrs[k] = str(v)
+
+    clean(ds.attrs)
+    for name in ds.variables:
+        clean(ds[name].attrs)
+    return ds
+
+
+def _summary(result, wl, model, paths, out):
+    from ..fit.report import mean_nrmse, success_share, _samples
+
+    lines = []
+    rng = f"{wl.min():g}-{wl.max():g} nm" if wl.size > 1 else f"{wl[0]:g} nm"
+    for name, res in _samples(result):
+        who = f"sample {name}: " if name is not None else ""
+        m = mean_nrmse(res)
+        mtxt = f"mean NRMSE 450-2300 nm {m:.4g}" if math.isfinite(m) else "no wavelength in 450-2300 nm"
+        lines.append(f"{who}fitted {res.sizes['wavelength']} wavelengths ({rng}) with the {model} model, "
+                     f"{100 * success_share(res):.1f} % successful, {mtxt}")
+    lines.append(f"wrote {out}")
+    if paths:
+        lines.append("report: " + ", ".join(str(p) for p in paths.values()))
+    return lines
+
+
+def run(args) -> int:
+    """``canopyrt fit``: read, fit, write the NetCDF result and the report, print a summary."""
+    import numpy as np
+
+    out = _check_options(args)
+    spec = parse_wavelengths(args.wavelengths) if args.wavelengths is not None else None
+
+    prog = getattr(args, "_prog", "canopyrt fit")
+    with warnings.catch_warnings():
+        warnings.simplefilter("default")
+        warnings.showwarning = _warning_printer(prog)
+        try:
+            meas = _read_measurements(args.measurements)
+        except (OSError, KeyError, TypeError) as exc:
+            raise CommandError(f"cannot read {args.measurements}: {exc}") from exc
+        except ValueError as exc:
+            where = "" if os.path.basename(args.measurements) in str(exc) else f"{args.measurements}: "
+            raise CommandError(f"{where}{exc}") from exc
+
+        quantity = str(meas.attrs.get("quantity", "bctf" if "bctf" in meas else "bcrf"))
+        model = args.model or MODEL_OF_QUANTITY.get(quantity)
+        if model is None:
+            raise CommandError(f"{args.measurements}: unknown quantity {quantity!r}; give --model")
+        if MODEL_OF_QUANTITY.get(quantity, model) != model:
+            want = MODEL_OF_QUANTITY[quantity]
+            what = "transmission (bctf)" if quantity == "bctf" else "reflection (bcrf)"
+            raise CommandError(f"--model {model} does not fit {what} measurements: use --model {want} "
+                               f"(or leave --model out)")
+        init = parse_init(args.init, model)
+        bounds = parse_bounds(args.bounds, model)
+        check_start(model, init, bounds)
+
+        if args.sample is not None:
+            meas = _select_sample(meas, args.sample)
+        measured = np.asarray(meas["wavelength"].values, dtype=np.float64)
+        wl = spec.select(measured) if spec is not None else measured
+
+        fn = _fit_function(model)
+        kwargs = _fit_kwargs(wl, args, init, bounds)
+        result = fn(meas, **kwargs)
+
+    command = command_line(args)
+    result = result.assign_attrs(command=command)
+    try:
+        _netcdf_ready(result).to_netcdf(out, engine="h5netcdf")
+    except (OSError, ValueError, TypeError) as exc:
+        raise CommandError(f"cannot write {args.output}: {exc}") from exc
+
+    paths = {}
+    if args.report:
+        report_dir = args.report_dir if args.report_dir is not None else os.path.dirname(out)
+        stem = os.path.splitext(os.path.basename(out))[0]
+        from ..fit.report import fit_report
+
+        try:
+            paths = fit_report(result, meas, out_dir=report_dir, stem=stem, command=command)
+        except OSError as exc:
+            raise CommandError(f"cannot write the report to {report_dir}: {exc}") from exc
+    if not args.quiet:
+        fitted = np.asarray(result["wavelength"].values, dtype=np.float64)
+        for line in _summary(result, fitted, model, paths, out):
+            print(line)
+    return 0

@@ -1,0 +1,39 @@
+"""Fitting the Lambertian + GGX leaf BRDF to goniometer reflectance factors (BCRF)."""
+
+from __future__ import annotations
+
+import xarray as xr
+
+from .engine import BRDF, fit_spectra
+
+DEFAULT_INIT = dict(BRDF.init)
+"""Initial values: kd 0.05, ks 0.3, n 1.5, alpha 0.3."""
+DEFAULT_BOUNDS = {p: (BRDF.lower[p], BRDF.upper[p]) for p in BRDF.params}
+"""Bounds: kd [0, 0.6], ks [0, 1], n [1, 2.5], alpha [0.02, 1].
+
+Chosen for leaves: kd is a leaf's diffuse reflectance (below ~0.6 at any wavelength), ks a
+scale of the Fresnel-weighted lobe (0..1), n the cuticle's index for the Fresnel term (as the
+BTDF's ``n``, 1..2.5), alpha the GGX roughness (0.02: nearly a mirror, where the 15-deg view
+grid can no longer resolve the lobe; 1: nearly diffuse). The starting point is a dark, moderately
+glossy leaf in the visible. Note that ``ks`` and ``n`` are strongly correlated (both scale the
+lobe; ``n`` only through the angular shape of the Fresnel factor), so ``n`` is poorly determined
+when the specular lobe is weak.
+"""
+
+
+def fit_brdf(measurements, wavelengths=None, sample=None, init=None, bounds=None,
+             stability=True, stability_threshold=0.1, smooth_nm=0, remove_outliers=False,
+             workers=None, progress=True) -> xr.Dataset:
+    """Fit :class:`~canopyrt.bsdf.MicrofacetBRDF` ``(kd, ks, n, alpha)`` per wavelength.
+
+    The model value of a view is the BCRF ``pi * f_R(wi, wo)`` (dimensionless) with the
+    observer on the source's side (``wo.z > 0``, mirror direction at ``phi_o = 180``). Arguments,
+    processing and the returned dataset (fit-result dataset, parameters ``kd, ks, n, alpha``) are those
+    of :func:`canopyrt.fit.fit_btdf`, with the defaults :data:`DEFAULT_INIT` and
+    :data:`DEFAULT_BOUNDS`; the stability procedure watches ``n`` here too. Measurements must
+    hold ``bcrf`` (reflectance factors).
+    """
+    return fit_spectra(BRDF, measurements, wavelengths=wavelengths, sample=sample, init=init,
+                       bounds=bounds, stability=stability,
+                       stability_threshold=stability_threshold, smooth_nm=smooth_nm,
+                       remove_outliers=remove_outliers, workers=workers, progress=progress)

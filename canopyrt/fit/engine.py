@@ -1,0 +1,760 @@
+"""The per-wavelength Levenberg-Marquardt engine behind :func:`~canopyrt.fit.fit_btdf` and
+:func:`~canopyrt.fit.fit_brdf` (Roth et al. 2021, Sec. V).
+
+For every wavelength, all views of one sample (every source and view angle) are fitted at once,
+minimizing the paper's eq. 31, ``X^2 = sum (measured - modelled)^2`` over the views measured at
+that wavelength (NaN views are skipped), with lmfit's ``leastsq`` (MINPACK Levenberg-Marquardt;
+bounds through lmfit's sine transform). The model values and the Jacobian come from the numba
+kernels of :mod:`canopyrt.fit.kernels`; lmfit is given the Jacobian (``Dfun``), so a fit costs
+a few milliseconds.
+
+Processing steps, in this order:
+
+1. **Smoothing** (``smooth_nm > 0``): a moving average along wavelength per view, over all samples
+   whose wavelength lies within ``+-smooth_nm/2`` of the centre (11 samples for ``smooth_nm=10``
+   at 1-nm spacing; fewer at the ends of the data, none across a view's missing values, which stay
+   missing). It is applied to the whole measured range *before* the fitted wavelengths are
+   selected, so the first and last fitted wavelengths are smoothed with their neighbours.
+2. **Outlier removal** (``remove_outliers=True``): per wavelength and source angle, the views whose
+   value is below ``Q1 - 1.5 IQR`` of that source angle's values are dropped (set to NaN). The
+   paper removed "outliers in the data below the 25th percentile interquartile range": low values
+   of the measured data (a view whose field of view was not filled), not residuals. The high side
+   is *not* tested: the specular peak is a genuine, and the most informative, high tail.
+   Limitation of the rule: a strong specular peak widens the IQR of a source angle's values until
+   the fence falls below zero (e.g. nadir source, peak/diffuse ratio ~50), and then no drop-out
+   is caught there; it is effective for fairly diffuse samples and oblique sources.
+3. **Fit** per wavelength from the initial values (Table II defaults for the BTDF), then the
+   **multi-regression stability procedure** (``stability=True``): iterating over wavelengths in
+   ascending order, when ``|n - n_previous| > stability_threshold`` (``n_previous``: the final
+   ``n`` of the previous wavelength), the fit is restarted from the midpoint between the previous
+   wavelength's parameters and the current ones, up to ``MAX_RESTARTS = 3`` times, stopping as
+   soon as ``n`` is within the threshold. The result kept is that of the **last** restart: the
+   procedure aims for consistent spectra (paper: "seeks input parameters that result in
+   consistent results across wavelengths"), and along the long, flat valleys of the
+   strongly correlated parameters (``kL``-``n``, ``n``-``beta``, Table IV) the restarts reach
+   nearly equal ``X^2`` at parameters closer to the neighbours'; keeping the lowest ``X^2``
+   would pick among those by noise. A restart whose fit raises or returns non-finite parameters
+   is not kept. The default threshold 0.1 is about a tenth of ``n``'s Table II range above 1
+   and several times the standard error of ``n`` at the paper's SNR > 500.
+4. **Outputs** per wavelength (the fit-result dataset): the parameters; their standard errors
+   (``sqrt`` of the diagonal of lmfit's covariance, scaled by the reduced chi-square; NaN when
+   lmfit cannot estimate it); these assume the same noise on every view, as eq. 31 does: with
+   noise proportional to the signal (a constant SNR) the few views of the specular peak
+   dominate ``X^2`` and the actual scatter of ``n`` and ``alpha`` is larger than the standard
+   error (about 2x for a moderately peaked leaf, up to ~8x for a peak 50x the diffuse level at
+   SNR 500, in this project's tests); the correlation matrix (NaN when unavailable); ``nrmse`` = RMSE /
+   mean measured value over all fitted views and ``nrmse_by_source`` per source angle (NaN when
+   the mean is not positive or no view is left); ``restarts`` (stability restarts used); ``nfev``
+   (residual evaluations of all fits at that wavelength, as lmfit counts them: each Jacobian,
+   three model evaluations, is not counted); ``success``, defined as: lmfit reports success (MINPACK
+   ``ier`` 1-4) **and** every standard error is finite **and** no parameter lies within
+   ``PIN_RTOL`` (0.1 %) of the bound range from a bound (pinned: the data would have the
+   parameter elsewhere, its standard error is then meaningless). Fits that fail (singular
+   Jacobian, too few views, a tiny or negative signal at absorbing wavelengths, parameters
+   pinned) finish and are flagged ``success=False``; nothing raises.
+
+Parallel runs: the wavelengths are split into ``workers`` contiguous chunks, each processed
+sequentially by its own chain of tasks (blocks of ``BLOCK`` wavelengths, each block started
+from the last parameters of the one before) in a :class:`concurrent.futures.ProcessPoolExecutor`.
+On Linux the processes are forked (the kernels are compiled in the parent first; the workers run
+only serial numba code and MINPACK, never a numba threading layer, so forking is safe even after
+the parent used parallel numba code); elsewhere the platform's default start method is used
+(``spawn``: the kernels load from numba's on-disk cache, and a calling script needs the usual
+``if __name__ == "__main__":`` guard). The stability procedure runs within each chain; at a
+chunk seam the chain restarts, primed by ``SEAM_OVERLAP`` wavelengths before the seam that are
+fitted again and discarded, so the first wavelength of a chunk is compared with a neighbour as
+in a sequential run (results can differ from a one-worker run only through the chains' different
+histories). ``workers=1`` runs in-process.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import datetime as _dt
+import math
+import multiprocessing
+import os
+import sys
+import warnings
+from dataclasses import dataclass
+
+import lmfit
+import numpy as np
+import xarray as xr
+
+from . import kernels as K
+
+MAX_RESTARTS = 3
+"""Restarts of the stability procedure per wavelength (the paper's three iterations)."""
+PIN_RTOL = 1e-3
+"""A parameter within this fraction of ``upper - lower`` from a bound counts as pinned."""
+START_RTOL = 1e-3
+"""Starting values are moved at least this fraction of ``upper - lower`` inside the bounds: a
+parameter started exactly on a bound cannot move under lmfit's sine bounds transform."""
+MAX_NFEV = 400
+"""Residual evaluations allowed per fit (lmfit ``max_nfev``); a fit that needs more fails."""
+BLOCK = 16
+"""Wavelengths per task sent to a worker process (progress-bar granularity)."""
+SEAM_OVERLAP = 6
+"""Wavelengths fitted before a chunk seam (and discarded) to prime the stability chain."""
+MIN_CHUNK = 24
+"""With ``workers=None``, at most one worker per this many wavelengths."""
+IQR_FACTOR = 1.5
+"""Outlier fence: values below ``Q1 - IQR_FACTOR * (Q3 - Q1)`` are dropped."""
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """What the engine needs to know about a model."""
+
+    model: str  # "btdf" | "brdf"
+    quantity: str  # "bctf" | "bcrf"
+    params: tuple
+    init: dict
+    lower: dict
+    upper: dict
+    long_names: dict
+    stability_param: str = "n"
+
+
+BTDF = ModelSpec(
+    model="btdf", quantity="bctf", params=K.BTDF_PARAMS,
+    init={"kL": 0.3, "n": 1.5, "alpha": 1.0, "alpha2": 0.4, "beta": 1.0},
+    lower={"kL": 0.003, "n": 1.0, "alpha": 0.2, "alpha2": 0.2, "beta": 0.001},
+    upper={"kL": 0.6, "n": 2.5, "alpha": 3.0, "alpha2": 0.8, "beta": 4.0},
+    long_names={"kL": "Lambertian transmittance coefficient", "n": "refractive index",
+                "alpha": "GGX roughness of the rough face",
+                "alpha2": "weight of the slab rough on the front face",
+                "beta": "optical depth of the Beer attenuation"},
+)
+"""Dual-microfacet BTDF, initial values and bounds of the paper's Table II."""
+
+BRDF = ModelSpec(
+    model="brdf", quantity="bcrf", params=K.BRDF_PARAMS,
+    init={"kd": 0.05, "ks": 0.3, "n": 1.5, "alpha": 0.3},
+    lower={"kd": 0.0, "ks": 0.0, "n": 1.0, "alpha": 0.02},
+    upper={"kd": 0.6, "ks": 1.0, "n": 2.5, "alpha": 1.0},
+    long_names={"kd": "diffuse (Lambertian) reflectance", "ks": "specular scale",
+                "n": "surface refractive index (Fresnel)", "alpha": "GGX roughness"},
+)
+"""Lambertian + GGX BRDF; defaults documented in :func:`canopyrt.fit.fit_brdf`."""
+
+SPECS = {"btdf": BTDF, "brdf": BRDF}
+_KERNELS = {"btdf": (K.bctf_residual, K.bctf_jacobian), "brdf": (K.bcrf_residual, K.bcrf_jacobian)}
+
+
+# --------------------------------------------------------------------------------- preprocessing
+
+
+def moving_average(values, wavelengths, width_nm):
+    """Moving average along the last axis (wavelength, nm) of ``values``, NaN-aware.
+
+    Each output is the mean of the finite inputs whose wavelength lies within ``+-width_nm / 2``
+    of its own (inclusive); NaN inputs stay NaN and do not contribute. Works for any (ascending)
+    wavelength spacing. ``width_nm <= 0`` returns a copy.
+    """
+    v = np.array(values, dtype=np.float64)
+    if width_nm is None or width_nm <= 0 or v.shape[-1] < 2:
+        return v
+    wl = np.asarray(wavelengths, dtype=np.float64)
+    half = 0.5 * float(width_nm) * (1.0 + 1e-9) + 1e-9
+    lo = np.searchsorted(wl, wl - half, side="left")
+    hi = np.searchsorted(wl, wl + half, side="right")
+    ok = np.isfinite(v)
+    z = np.where(ok, v, 0.0)
+    shape = v.shape[:-1] + (1,)
+    cs = np.concatenate([np.zeros(shape), np.cumsum(z, axis=-1)], axis=-1)
+    cn = np.concatenate([np.zeros(shape), np.cumsum(ok, axis=-1)], axis=-1)
+    s = cs[..., hi] - cs[..., lo]
+    c = cn[..., hi] - cn[..., lo]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = s / c
+    out[~ok] = np.nan
+    return out
+
+
+def low_outliers(values, groups, factor=IQR_FACTOR):
+    """Boolean mask (same shape as ``values``, (view, wavelength)) of low outliers.
+
+    Per wavelength and per group of views (``groups``: one label per view, e.g. the source
+    zenith), a finite value is an outlier when it is below ``Q1 - factor * (Q3 - Q1)`` of the
+    group's finite values at that wavelength (groups with fewer than 4 values are left alone).
+    """
+    v = np.asarray(values, dtype=np.float64)
+    g = np.asarray(groups)
+    mask = np.zeros(v.shape, dtype=bool)
+    for label in np.unique(g):
+        sel = g == label
+        sub = v[sel]
+        count = np.isfinite(sub).sum(axis=0)
+        if not np.any(count >= 4):
+            continue
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            q1, q3 = np.nanpercentile(sub, [25.0, 75.0], axis=0)
+        fence = q1 - factor * (q3 - q1)
+        out = (sub < fence[None, :]) & (count >= 4)[None, :]
+        mask[sel] = out
+    return mask
+
+
+# --------------------------------------------------------------------------------- one fit
+
+
+class _Fitter:
+    """Fits one model to one wavelength's views; holds the geometry and bounds (picklable data)."""
+
+    def __init__(self, model, dirs, source_index, n_sources, lower, upper):
+        self.spec = SPECS[model]
+        self.names = self.spec.params
+        self.np = len(self.names)
+        self.residual_kernel, self.jacobian_kernel = _KERNELS[model]
+        self.dirs = np.ascontiguousarray(dirs, dtype=np.float64)
+        self.source_index = np.asarray(source_index, dtype=np.int64)
+        self.n_sources = int(n_sources)
+        self.lower = np.asarray(lower, dtype=np.float64)
+        self.upper = np.asarray(upper, dtype=np.float64)
+        span = self.upper - self.lower
+        self.start_lo = self.lower + START_RTOL * span
+        self.start_hi = self.upper - START_RTOL * span
+        self.pin = PIN_RTOL * span
+
+    def failure(self, nfev=0):
+        npar = self.np
+        return {"p": np.full(npar, np.nan), "se": np.full(npar, np.nan),
+                "corr": np.full((npar, npar), np.nan), "nrmse": np.nan,
+                "nrmse_src": np.full(self.n_sources, np.nan), "success": False,
+                "nfev": int(nfev), "chi2": np.inf}
+
+    def prepare(self, y):
+        """Select the measured views of one wavelength; False when too few remain."""
+        valid = np.isfinite(y)
+        self.m = int(valid.sum())
+        if self.m < self.np + 1:
+            return False
+        self.d = np.ascontiguousarray(self.dirs[valid])
+        self.y = np.ascontiguousarray(y[valid], dtype=np.float64)
+        self.src = self.source_index[valid]
+        self.pbuf = np.empty(self.np)
+        self.rbuf = np.empty(self.m)
+        self.jbuf = np.empty((self.m, self.np))
+        return True
+
+    def _residual(self, params):
+        pb = self.pbuf
+        for j, name in enumerate(self.names):
+            pb[j] = params[name].value
+        self.residual_kernel(self.d, self.y, pb, self.rbuf)
+        return self.rbuf.copy()
+
+    def _jacobian(self, params):
+        pb = self.pbuf
+        for j, name in enumerate(self.names):
+            pb[j] = params[name].value
+        self.jacobian_kernel(self.d, pb, self.jbuf)
+        return self.jbuf
+
+    def fit(self, start):
+        """One lmfit ``leastsq`` fit from ``start`` (clipped inside the bounds); a result dict."""
+        start = np.clip(np.asarray(start, dtype=np.float64), self.start_lo, self.start_hi)
+        params = lmfit.Parameters()
+        for j, name in enumerate(self.names):
+            params.add(name, value=float(start[j]), min=float(self.lower[j]),
+                       max=float(self.upper[j]))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            mini = lmfit.Minimizer(self._residual, params, nan_policy="raise")
+            out = mini.leastsq(Dfun=self._jacobian, max_nfev=MAX_NFEV)
+        p = np.array([out.params[name].value for name in self.names], dtype=np.float64)
+        if not np.all(np.isfinite(p)):
+            return self.failure(out.nfev)
+        npar = self.np
+        se = np.full(npar, np.nan)
+        corr = np.full((npar, npar), np.nan)
+        cov = getattr(out, "covar", None)
+        if out.errorbars and cov is not None and np.shape(cov) == (npar, npar):
+            cov = np.asarray(cov, dtype=np.float64)
+            d = np.diag(cov)
+            good = np.isfinite(d) & (d >= 0)
+            se[good] = np.sqrt(d[good])
+            with np.errstate(invalid="ignore", divide="ignore"):
+                corr = cov / np.outer(se, se)
+            corr[~np.isfinite(corr)] = np.nan
+            np.fill_diagonal(corr, np.where(good, 1.0, np.nan))
+        # residual, NRMSE at the final parameters (from the kernel, not lmfit's buffers)
+        r = np.empty(self.m)
+        chi2 = float(self.residual_kernel(self.d, self.y, p, r))
+        nrmse = _nrmse(r, self.y)
+        by_src = np.full(self.n_sources, np.nan)
+        for s in range(self.n_sources):
+            sel = self.src == s
+            if sel.any():
+                by_src[s] = _nrmse(r[sel], self.y[sel])
+        pinned = np.any((p - self.lower < self.pin) | (self.upper - p < self.pin))
+        success = bool(out.success) and bool(np.all(np.isfinite(se))) and not pinned
+        return {"p": p, "se": se, "corr": corr, "nrmse": nrmse, "nrmse_src": by_src,
+                "success": success, "nfev": int(out.nfev), "chi2": chi2}
+
+
+def _nrmse(r, y):
+    """RMSE / mean of the measured values; NaN if that mean is not positive."""
+    if r.size == 0:
+        return np.nan
+    mean = float(np.mean(y))
+    if not (mean > 0.0):
+        return np.nan
+    return math.sqrt(float(np.mean(r * r))) / mean
+
+
+def _fit_wavelength(fitter, y, init, prev, stability, threshold, k_stab):
+    """Fit one wavelength with the stability procedure; result dict with ``restarts``."""
+    try:
+        if not fitter.prepare(y):
+            res = fitter.failure()
+            res["restarts"] = 0
+            return res
+        res = fitter.fit(init)
+    except Exception:  # noqa: BLE001 - a failed fit is a result, never an error
+        res = fitter.failure()
+        res["restarts"] = 0
+        return res
+    nfev = res["nfev"]
+    restarts = 0
+    if stability and prev is not None and np.all(np.isfinite(prev)) and np.all(np.isfinite(res["p"])):
+        while restarts < MAX_RESTARTS and abs(res["p"][k_stab] - prev[k_stab]) > threshold:
+            start = 0.5 * (prev + res["p"])
+            restarts += 1
+            try:
+                new = fitter.fit(start)
+            except Exception:  # noqa: BLE001
+                new = None
+            if new is None:
+                break
+            nfev += new["nfev"]
+            if not np.all(np.isfinite(new["p"])):
+                break
+            res = new
+    res["nfev"] = nfev
+    res["restarts"] = restarts
+    return res
+
+
+def run_block(task):
+    """Fit a contiguous block of wavelengths in order (worker entry point; picklable ``task``).
+
+    ``task`` keys: ``model``, ``dirs`` (m, 6), ``source_index`` (m,), ``n_sources``, ``values``
+    (m, nb), ``init``, ``lower``, ``upper`` (arrays in parameter order), ``stability``,
+    ``threshold``, ``prev`` (parameters of the wavelength before the block, or None).
+    Returns a dict of stacked arrays over the block plus ``last`` (final parameters).
+    """
+    return _run_block(task, None)
+
+
+def _run_block(task, callback):
+    spec = SPECS[task["model"]]
+    fitter = _Fitter(task["model"], task["dirs"], task["source_index"], task["n_sources"],
+                     task["lower"], task["upper"])
+    init = np.asarray(task["init"], dtype=np.float64)
+    k_stab = spec.params.index(spec.stability_param)
+    values = np.asarray(task["values"], dtype=np.float64)
+    nb = values.shape[1]
+    npar = len(spec.params)
+    out = {"p": np.empty((nb, npar)), "se": np.empty((nb, npar)), "corr": np.empty((nb, npar, npar)),
+           "nrmse": np.empty(nb), "nrmse_src": np.empty((nb, fitter.n_sources)),
+           "success": np.empty(nb, dtype=bool), "restarts": np.empty(nb, dtype=np.int64),
+           "nfev": np.empty(nb, dtype=np.int64)}
+    prev = task.get("prev")
+    prev = None if prev is None else np.asarray(prev, dtype=np.float64)
+    for j in range(nb):
+        res = _fit_wavelength(fitter, values[:, j], init, prev, task["stability"],
+                              task["threshold"], k_stab)
+        for key in out:
+            out[key][j] = res[key]
+        if np.all(np.isfinite(res["p"])):
+            prev = res["p"]
+        if callback is not None:
+            callback(j)
+    out["last"] = prev
+    return out
+
+
+# --------------------------------------------------------------------------------- driver
+
+
+def _default_workers(n_wl):
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cores = os.cpu_count() or 1
+    return max(1, min(cores, math.ceil(n_wl / MIN_CHUNK)))
+
+
+def _warm_up(model):
+    """Compile (or load from cache) the numba kernels before forking workers."""
+    spec = SPECS[model]
+    res, jac = _KERNELS[model]
+    d = K.goniometer_dirs([30.0], [15.0], [180.0], transmission=spec.quantity == "bctf")
+    p = np.array([spec.init[k] for k in spec.params])
+    res(d, np.zeros(1), p, np.empty(1))
+    jac(d, p, np.empty((1, len(p))))
+
+
+class _Chains:
+    """Schedule contiguous chunks of wavelengths as chains of blocks; collect the results."""
+
+    def __init__(self, n_wl, n_chains):
+        edges = np.linspace(0, n_wl, n_chains + 1).round().astype(int)
+        self.chunks = [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+
+    def first_blocks(self):
+        """``[(chain, start, stop, keep_from)]``: each chain's first block (with seam priming)."""
+        blocks = []
+        for c, (a, b) in enumerate(self.chunks):
+            s = max(0, a - SEAM_OVERLAP) if c > 0 else a
+            blocks.append((c, s, min(b, s + BLOCK + (a - s)), a))
+        return blocks
+
+    def next_block(self, chain, stop):
+        b = self.chunks[chain][1]
+        if stop >= b:
+            return None
+        return (chain, stop, min(b, stop + BLOCK), stop)
+
+
+def _run_fits(model, dirs, source_index, n_sources, values, init, lower, upper, stability,
+              threshold, workers, progress, executor_box, desc):
+    """Fit every column of ``values`` (view, wavelength); stacked result arrays."""
+    n_wl = values.shape[1]
+    npar = len(SPECS[model].params)
+    out = {"p": np.full((n_wl, npar), np.nan), "se": np.full((n_wl, npar), np.nan),
+           "corr": np.full((n_wl, npar, npar), np.nan), "nrmse": np.full(n_wl, np.nan),
+           "nrmse_src": np.full((n_wl, n_sources), np.nan),
+           "success": np.zeros(n_wl, dtype=bool), "restarts": np.zeros(n_wl, dtype=np.int64),
+           "nfev": np.zeros(n_wl, dtype=np.int64)}
+    base = {"model": model, "dirs": dirs, "source_index": source_index, "n_sources": n_sources,
+            "init": init, "lower": lower, "upper": upper, "stability": bool(stability),
+            "threshold": float(threshold)}
+    from tqdm.auto import tqdm
+
+    _warm_up(model)
+    if workers <= 1 or n_wl < 2:
+        with tqdm(total=n_wl, desc=desc, unit="wl", disable=not progress, leave=True) as bar:
+            task = dict(base, values=values, prev=None)
+            res = _run_block(task, lambda j: bar.update(1))
+        for key in out:
+            out[key][:] = res[key]
+        return out
+
+    chains = _Chains(n_wl, workers)
+    if executor_box.get("pool") is None:
+        try:
+            ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else None)
+            executor_box["pool"] = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+        except (OSError, ValueError, NotImplementedError):
+            executor_box["pool"] = None
+    pool = executor_box.get("pool")
+    if pool is None:  # no processes available: run in-process
+        return _run_fits(model, dirs, source_index, n_sources, values, init, lower, upper,
+                         stability, threshold, 1, progress, executor_box, desc)
+
+    def submit(block, prev):
+        c, s, e, keep = block
+        task = dict(base, values=np.ascontiguousarray(values[:, s:e]), prev=prev)
+        pending[pool.submit(run_block, task)] = block
+
+    pending = {}
+    filled = np.zeros(n_wl, dtype=bool)
+    broken = False
+    with tqdm(total=n_wl, desc=desc, unit="wl", disable=not progress, leave=True) as bar:
+        try:
+            for block in chains.first_blocks():
+                submit(block, None)
+        except Exception:  # noqa: BLE001 - e.g. BrokenProcessPool: finish in-process below
+            broken = True
+        while pending:
+            done, _ = cf.wait(list(pending), return_when=cf.FIRST_COMPLETED)
+            for fut in done:
+                c, s, e, keep = pending.pop(fut)
+                try:
+                    res = fut.result()
+                except Exception:  # noqa: BLE001 - a worker died: finish in-process below
+                    broken = True
+                    continue
+                off = keep - s
+                for key in out:
+                    out[key][keep:e] = res[key][off:]
+                filled[keep:e] = True
+                bar.update(e - keep)
+                nxt = chains.next_block(c, e)
+                if nxt is not None and not broken:
+                    try:
+                        submit(nxt, res["last"])
+                    except Exception:  # noqa: BLE001
+                        broken = True
+        if broken:
+            executor_box["pool"] = None
+            pool.shutdown(wait=False, cancel_futures=True)
+            i = 0
+            while i < n_wl:
+                if filled[i]:
+                    i += 1
+                    continue
+                j = i
+                while j < n_wl and not filled[j]:
+                    j += 1
+                prev = out["p"][i - 1] if i > 0 and np.all(np.isfinite(out["p"][i - 1])) else None
+                res = _run_block(dict(base, values=values[:, i:j], prev=prev), lambda k: bar.update(1))
+                for key in out:
+                    out[key][i:j] = res[key]
+                filled[i:j] = True
+                i = j
+    return out
+
+
+# --------------------------------------------------------------------------------- public engine
+
+
+def _check_params(spec, init, bounds):
+    names = spec.params
+    for what, d in (("init", init), ("bounds", bounds)):
+        if d is None:
+            continue
+        if not isinstance(d, dict):
+            raise TypeError(f"{what}= must be a dict keyed by parameter name ({', '.join(names)}), "
+                            f"not {type(d).__name__}")
+        bad = [k for k in d if k not in names]
+        if bad:
+            raise ValueError(f"{what}= has unknown parameters {bad}; the {spec.model.upper()} "
+                             f"parameters are {', '.join(names)}")
+    ini = dict(spec.init)
+    lo = dict(spec.lower)
+    hi = dict(spec.upper)
+    for k, v in (bounds or {}).items():
+        try:
+            a, b = (float(x) for x in v)
+        except (TypeError, ValueError):
+            raise ValueError(f"bounds[{k!r}] must be a (lower, upper) pair of numbers, "
+                             f"not {v!r}") from None
+        if not (np.isfinite(a) and np.isfinite(b) and a < b):
+            raise ValueError(f"bounds[{k!r}] = ({a:g}, {b:g}) must be finite with lower < upper")
+        lo[k], hi[k] = a, b
+    for k, v in (init or {}).items():
+        try:
+            ini[k] = float(v)
+        except (TypeError, ValueError):
+            raise ValueError(f"init[{k!r}] must be a number, not {v!r}") from None
+    for k in names:
+        if not (lo[k] <= ini[k] <= hi[k]):
+            raise ValueError(f"initial {k} = {ini[k]:g} lies outside its bounds [{lo[k]:g}, "
+                             f"{hi[k]:g}]: change init[{k!r}] or bounds[{k!r}]")
+    return ([ini[k] for k in names], [lo[k] for k in names], [hi[k] for k in names])
+
+
+def _is_measurement_dataset(ds, q):
+    if not isinstance(ds, xr.Dataset) or q not in ds.data_vars:
+        return False
+    if set(ds[q].dims) != {"view", "wavelength"}:
+        return False
+    for k in ("sample", "theta_i", "theta_o", "phi_o"):
+        if k not in ds.coords and k not in ds.data_vars:
+            return False
+        if ds[k].dims != ("view",):
+            return False
+    return "wavelength" in ds.coords and ds["wavelength"].dims == ("wavelength",)
+
+
+def _load(measurements, spec):
+    """The measurement dataset holding ``spec.quantity``."""
+    other = "bcrf" if spec.quantity == "bctf" else "bctf"
+    if _is_measurement_dataset(measurements, spec.quantity):
+        ds = measurements
+        wl = ds["wavelength"].values
+        if wl.size > 1 and np.any(np.diff(wl) <= 0):
+            ds = ds.sortby("wavelength")
+        return ds
+    if isinstance(measurements, xr.Dataset) and spec.quantity not in measurements \
+            and other in measurements:
+        raise ValueError(_wrong_quantity(spec, other))
+    # paths (CSV, NetCDF), DataFrames and datasets that need normalizing go through the reader
+    # (imported on use: a measurement dataset never needs it, nor pandas)
+    from .measurements import read_measurements
+
+    try:
+        ds = read_measurements(measurements, quantity=spec.quantity)
+    except ValueError as err:
+        try:
+            alt = read_measurements(measurements, quantity=other)
+        except Exception:  # noqa: BLE001
+            raise err from None
+        del alt
+        raise ValueError(_wrong_quantity(spec, other)) from None
+    return ds
+
+
+def _wrong_quantity(spec, other):
+    fn = "fit_brdf" if spec.model == "btdf" else "fit_btdf"
+    return (f"the measurements hold {other!r}, not {spec.quantity!r}: fit_{spec.model} fits "
+            f"{'transmittance (bctf)' if spec.quantity == 'bctf' else 'reflectance (bcrf)'} "
+            f"factors; use {fn} for {other!r}")
+
+
+def _select_wavelengths(all_wl, wavelengths):
+    """Indices of the fitted wavelengths in ``all_wl`` (None, (lo, hi) tuple, or a list)."""
+    all_wl = np.asarray(all_wl, dtype=np.float64)
+    rng_txt = f"{all_wl[0]:g}-{all_wl[-1]:g} nm ({all_wl.size} wavelengths)"
+    if wavelengths is None:
+        return np.arange(all_wl.size)
+    if isinstance(wavelengths, tuple) and len(wavelengths) == 2:
+        lo, hi = (float(x) for x in wavelengths)
+        if lo > hi:
+            raise ValueError(f"wavelengths=(lo, hi) needs lo <= hi, got ({lo:g}, {hi:g})")
+        idx = np.flatnonzero((all_wl >= lo - 1e-9) & (all_wl <= hi + 1e-9))
+        if idx.size == 0:
+            raise ValueError(f"no measured wavelength lies in {lo:g}-{hi:g} nm; "
+                             f"the data cover {rng_txt}")
+        return idx
+    req = np.atleast_1d(np.asarray(wavelengths, dtype=np.float64))
+    if req.ndim != 1 or req.size == 0:
+        raise ValueError("wavelengths must be None, a (lo, hi) tuple in nm, or a list of "
+                         "wavelengths (nm)")
+    pos = np.searchsorted(all_wl, req)
+    idx = np.empty(req.size, dtype=np.int64)
+    missing = []
+    for i, (w, j) in enumerate(zip(req, pos)):
+        best = None
+        for c in (j - 1, j):
+            if 0 <= c < all_wl.size and abs(all_wl[c] - w) <= 1e-6 * max(1.0, abs(w)):
+                best = c
+        if best is None:
+            missing.append(w)
+        else:
+            idx[i] = best
+    if missing:
+        shown = ", ".join(f"{w:g}" for w in missing[:5]) + (" ..." if len(missing) > 5 else "")
+        raise ValueError(f"wavelengths {shown} nm were not measured; the data cover {rng_txt} "
+                         "(give a (lo, hi) tuple to fit a range)")
+    return np.unique(idx)
+
+
+def _samples(ds, sample):
+    names = list(dict.fromkeys(str(s) for s in np.asarray(ds["sample"].values)))
+    if sample is None:
+        return names, False
+    chosen = [sample] if isinstance(sample, str) else [str(s) for s in sample]
+    bad = [s for s in chosen if s not in names]
+    if bad:
+        raise ValueError(f"sample(s) {bad} not in the measurements; they hold {names}")
+    return chosen, not isinstance(sample, str)
+
+
+def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bounds=None,
+                stability=True, stability_threshold=0.1, smooth_nm=0, remove_outliers=False,
+                workers=None, progress=True):
+    """Fit ``spec``'s model per wavelength (see the module docstring); returns the fit-result dataset.
+
+    Arguments as :func:`canopyrt.fit.fit_btdf`; ``spec`` is :data:`BTDF` or :data:`BRDF`.
+    """
+    if isinstance(spec, str):
+        spec = SPECS[spec]
+    ini, lo, hi = _check_params(spec, init, bounds)
+    threshold = float(stability_threshold)
+    if stability and not (threshold > 0 and np.isfinite(threshold)):
+        raise ValueError(f"stability_threshold must be a positive number (|delta n| between "
+                         f"neighbouring wavelengths), not {stability_threshold!r}; use "
+                         "stability=False to turn the procedure off")
+    smooth_nm = float(smooth_nm or 0.0)
+    if not (smooth_nm >= 0 and np.isfinite(smooth_nm)):
+        raise ValueError(f"smooth_nm must be >= 0 nm (0 = no smoothing), not {smooth_nm!r}")
+    if workers is not None:
+        workers = int(workers)
+        if workers < 1:
+            raise ValueError(f"workers must be >= 1 (or None for one per core), not {workers}")
+
+    ds = _load(measurements, spec)
+    q = spec.quantity
+    all_wl = np.asarray(ds["wavelength"].values, dtype=np.float64)
+    idx = _select_wavelengths(all_wl, wavelengths)
+    names, multi = _samples(ds, sample)
+    if sample is None and len(names) > 1:
+        multi = True
+    values_all = np.asarray(ds[q].transpose("view", "wavelength").values, dtype=np.float64)
+    view_sample = np.asarray(ds["sample"].values).astype(str)
+    ti_all = np.asarray(ds["theta_i"].values, dtype=np.float64)
+    dirs_all = K.goniometer_dirs(ti_all, ds["theta_o"].values, ds["phi_o"].values,
+                                 transmission=(q == "bctf"))
+    n_wl = idx.size
+    if workers is None:
+        workers = _default_workers(n_wl)
+    workers = max(1, min(workers, n_wl))
+
+    results = []
+    box = {"pool": None}
+    try:
+        for name in names:
+            sel = view_sample == name
+            vals = values_all[sel]
+            if smooth_nm > 0:
+                vals = moving_average(vals, all_wl, smooth_nm)
+            vals = vals[:, idx]
+            if remove_outliers:
+                vals = np.where(low_outliers(vals, ti_all[sel]), np.nan, vals)
+            sources = np.unique(ti_all[sel])
+            src_index = np.searchsorted(sources, ti_all[sel])
+            desc = f"fit {spec.model}" + (f" {name}" if len(names) > 1 else "")
+            raw = _run_fits(spec.model, dirs_all[sel], src_index, sources.size, vals, ini, lo, hi,
+                            stability, threshold, workers, progress, box, desc)
+            results.append(_to_dataset(spec, raw, all_wl[idx], sources, name, ds, ini, lo, hi,
+                                       smooth_nm, remove_outliers, stability, threshold))
+    finally:
+        if box.get("pool") is not None:
+            box["pool"].shutdown(wait=True, cancel_futures=True)
+    if not multi:
+        return results[0]
+    out = xr.concat(results, dim=xr.DataArray(names, dims="sample", name="sample"),
+                    join="outer", combine_attrs="drop_conflicts")
+    out.attrs = dict(results[0].attrs)
+    out.attrs["sample"] = ",".join(names)
+    out["success"] = out["success"].fillna(False).astype(bool)
+    return out
+
+
+def _to_dataset(spec, raw, wl, sources, name, ds, ini, lo, hi, smooth_nm, remove_outliers,
+                stability, threshold):
+    from .. import __version__
+
+    names = list(spec.params)
+    data = {}
+    coords = {"wavelength": ("wavelength", wl, {"units": "nm", "long_name": "wavelength"}),
+              "theta_i": ("theta_i", sources, {"units": "deg", "long_name": "source zenith"}),
+              "param": ("param", names), "param2": ("param2", names)}
+    for j, p in enumerate(names):
+        data[p] = ("wavelength", raw["p"][:, j], {"units": "1", "long_name": spec.long_names[p]})
+        data[p + "_stderr"] = ("wavelength", raw["se"][:, j], {
+            "units": "1", "long_name": f"standard error of {p} (lmfit covariance, scaled by the "
+                                       "reduced chi-square)"})
+    data["correlation"] = (("wavelength", "param", "param2"), raw["corr"], {
+        "units": "1", "long_name": "parameter correlation matrix (lmfit)"})
+    data["nrmse"] = ("wavelength", raw["nrmse"], {
+        "units": "1", "long_name": "RMSE / mean measured value over all fitted views"})
+    data["nrmse_by_source"] = (("wavelength", "theta_i"), raw["nrmse_src"], {
+        "units": "1", "long_name": "RMSE / mean measured value per source zenith"})
+    data["success"] = ("wavelength", raw["success"].astype(bool), {
+        "long_name": "lmfit success, finite standard errors and no parameter pinned at a bound"})
+    data["restarts"] = ("wavelength", raw["restarts"].astype(np.int64), {
+        "long_name": "stability-procedure restarts used"})
+    data["nfev"] = ("wavelength", raw["nfev"].astype(np.int64), {
+        "long_name": "residual evaluations (all fits at this wavelength)"})
+    attrs = {"model": spec.model, "sample": name, "parameters": ",".join(names)}
+    for j, p in enumerate(names):
+        attrs[f"init_{p}"] = float(ini[j])
+        attrs[f"lower_{p}"] = float(lo[j])
+        attrs[f"upper_{p}"] = float(hi[j])
+    attrs.update({
+        "smoothing_nm": float(smooth_nm),
+        "outlier_removal": int(bool(remove_outliers)),
+        "stability_threshold": float(threshold) if stability else 0.0,
+        "canopyrt_version": __version__,
+        "source": str(ds.attrs.get("source", "")),
+        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+    })
+    return xr.Dataset(data, coords=coords, attrs=attrs)

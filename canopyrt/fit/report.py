@@ -1,0 +1,670 @@
+"""The report of a leaf BSDF fit: figures like Roth et al. (2021), Figs. 11-12, and a markdown summary.
+
+:func:`fit_report` takes a fit result (the dataset :func:`canopyrt.fit.fit_btdf` /
+:func:`canopyrt.fit.fit_brdf` return: one variable per parameter and its ``_stderr``,
+``correlation``, ``nrmse``, ``nrmse_by_source``, ``success``, ``restarts``, ``nfev`` over
+``wavelength`` in nm, optionally with a leading ``sample`` dimension) and writes, in ``out_dir``:
+
+* ``<stem>.md``: the command and inputs, the mean NRMSE over 450-2300 nm overall and per source
+  zenith (the paper's Table III), the share of successful fits, the largest parameter
+  correlations at 450, 550, 650, 850, 1060, 1550 and 2050 nm (Table IV), the parameter ranges
+  and the provenance (canopyrt version, machine, date); one section per sample;
+* ``<stem>_nrmse.png`` (Fig. 11: NRMSE against wavelength, one line per source zenith) and
+  ``<stem>_parameters.png`` (Fig. 12: each parameter against wavelength with its standard-error
+  band; wavelengths whose fit failed are shaded); with several samples, one pair of figures per
+  sample, ``<stem>_<sample>_nrmse.png`` and ``<stem>_<sample>_parameters.png``.
+
+The numbers behind the tables are also available without writing anything:
+:func:`mean_nrmse`, :func:`mean_nrmse_by_source`, :func:`success_share`,
+:func:`correlation_table`, :func:`parameter_ranges`.
+
+NRMSE is the root-mean-square difference between model and measurement divided by the mean
+measurement (dimensionless), as in the paper. matplotlib is imported lazily and the figures are
+drawn on an Agg canvas without touching ``pyplot``'s global state.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import os
+import platform
+import re
+
+import numpy as np
+
+NRMSE_RANGE_NM = (450.0, 2300.0)
+"""Wavelength range (nm, inclusive) of the mean NRMSE, as in the paper's Table III (the detector
+noise below 450 nm and above 2300 nm is left out)."""
+
+CORRELATION_WAVELENGTHS_NM = (450.0, 550.0, 650.0, 850.0, 1060.0, 1550.0, 2050.0)
+"""Wavelengths (nm) of the correlation table, as in the paper's Table IV."""
+
+CORRELATION_TOLERANCE_NM = 5.0
+"""A fitted wavelength within this distance (nm) of a table wavelength stands in for it."""
+
+CORRELATION_THRESHOLD = 0.3
+"""Parameter pairs with ``|r|`` at least this large at some table wavelength get a column."""
+
+CORRELATION_MIN_PAIRS = 6
+"""The correlation table shows at least this many pairs (the strongest), as the paper's six."""
+
+_BOUND_RTOL = 1e-6
+_LINESTYLES = ("-", "--", "-.", ":")
+
+
+# ----------------------------------------------------------------------------------- helpers
+
+def parameter_names(result):
+    """The fitted parameter names of ``result``, in order: the ``parameters`` attribute (comma
+    list), else the ``param`` coordinate of ``correlation``, else every variable with a matching
+    ``_stderr`` variable."""
+    text = str(result.attrs.get("parameters", "")).strip()
+    if text:
+        return [p.strip() for p in text.split(",") if p.strip()]
+    if "param" in result.coords:
+        return [str(p) for p in result["param"].values]
+    return [v[: -len("_stderr")] for v in result.data_vars
+            if str(v).endswith("_stderr") and str(v)[: -len("_stderr")] in result.data_vars]
+
+
+def _samples(result):
+    """``[(name, one-sample result)]``: one entry per sample of a leading ``sample`` dimension,
+    else one entry named after the ``sample`` attribute (or ``None``)."""
+    if "sample" in result.dims:
+        names = [str(s) for s in result["sample"].values]
+        return [(name, result.isel(sample=i)) for i, name in enumerate(names)]
+    name = result.attrs.get("sample")
+    return [(str(name) if name not in (None, "") else None, result)]
+
+
+def _wavelengths(res):
+    return np.asarray(res["wavelength"].values, dtype=np.float64)
+
+
+def _in_range(wl, lo_hi):
+    lo, hi = lo_hi
+    return (wl >= lo) & (wl <= hi)
+
+
+def _fmt(x, digits=4):
+    """A number for a table: ``-`` for NaN/None, else ``digits`` significant digits."""
+    if x is None:
+        return "-"
+    try:
+        x = float(x)
+    except (TypeError, ValueError):
+        return str(x)
+    if not math.isfinite(x):
+        return "-"
+    if x == 0.0:
+        return "0"
+    return f"{x:.{digits}g}"
+
+
+def _fmt_r(r):
+    """A correlation coefficient with sign and two decimals, ``-`` for NaN."""
+    return f"{float(r):+.2f}" if r is not None and math.isfinite(float(r)) else "-"
+
+
+def _fmt_wl(w):
+    return f"{float(w):g}"
+
+
+def _runs(mask):
+    """``[(start, stop)]`` index ranges (stop exclusive) where the boolean ``mask`` is True."""
+    m = np.asarray(mask, dtype=bool)
+    if m.size == 0:
+        return []
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], m.astype(np.int8), [0]])))
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2])]
+
+
+def _ranges_text(wl, mask, limit=12):
+    """The wavelengths where ``mask`` holds as compact ranges: ``"350-372, 1405 nm"``."""
+    parts = []
+    for a, b in _runs(mask):
+        parts.append(_fmt_wl(wl[a]) if b - a == 1 else f"{_fmt_wl(wl[a])}-{_fmt_wl(wl[b - 1])}")
+    if not parts:
+        return "none"
+    more = f" and {len(parts) - limit} more ranges" if len(parts) > limit else ""
+    return ", ".join(parts[:limit]) + more + " nm"
+
+
+def _success(res):
+    if "success" not in res:
+        return np.ones(res.sizes["wavelength"], dtype=bool)
+    return np.asarray(res["success"].values).astype(bool)
+
+
+# ----------------------------------------------------------------------------------- numbers
+
+def mean_nrmse(result, wavelength_range=NRMSE_RANGE_NM):
+    """Mean of ``nrmse`` (dimensionless) over the fitted wavelengths inside ``wavelength_range``
+    (nm, inclusive; default 450-2300 nm as in the paper's Table III), ignoring NaN (fits that
+    produced no value). Returns a float (NaN when no finite value is in range), or a dict
+    ``{sample: float}`` when ``result`` has a ``sample`` dimension."""
+    if "sample" in result.dims:
+        return {name: mean_nrmse(r, wavelength_range) for name, r in _samples(result)}
+    wl = _wavelengths(result)
+    vals = np.asarray(result["nrmse"].values, dtype=np.float64)[_in_range(wl, wavelength_range)]
+    vals = vals[np.isfinite(vals)]
+    return float(np.mean(vals)) if vals.size else float("nan")
+
+
+def mean_nrmse_by_source(result, wavelength_range=NRMSE_RANGE_NM):
+    """``{theta_i (deg): mean NRMSE over wavelength_range}`` from ``nrmse_by_source`` (NaN
+    ignored) for a one-sample result; ``{}`` if the result has no ``nrmse_by_source``."""
+    if "nrmse_by_source" not in result:
+        return {}
+    wl = _wavelengths(result)
+    sel = _in_range(wl, wavelength_range)
+    da = result["nrmse_by_source"].transpose("wavelength", "theta_i")
+    vals = np.asarray(da.values, dtype=np.float64)[sel]
+    out = {}
+    for j, t in enumerate(np.asarray(da["theta_i"].values, dtype=np.float64)):
+        col = vals[:, j]
+        col = col[np.isfinite(col)]
+        out[float(t)] = float(np.mean(col)) if col.size else float("nan")
+    return out
+
+
+def success_share(result):
+    """Fraction (0..1) of fitted wavelengths whose fit succeeded (``success``); a dict per
+    sample when ``result`` has a ``sample`` dimension."""
+    if "sample" in result.dims:
+        return {name: success_share(r) for name, r in _samples(result)}
+    ok = _success(result)
+    return float(np.mean(ok)) if ok.size else float("nan")
+
+
+def _pairs(names):
+    return [(names[i], names[j]) for i in range(len(names)) for j in range(i + 1, len(names))]
+
+
+def correlation_table(result, wavelengths=CORRELATION_WAVELENGTHS_NM, tolerance=CORRELATION_TOLERANCE_NM,
+                      threshold=CORRELATION_THRESHOLD, min_pairs=CORRELATION_MIN_PAIRS):
+    """The largest parameter correlations at the table wavelengths (the paper's Table IV), for a
+    one-sample result.
+
+    Each wavelength of ``wavelengths`` (nm) is represented by the nearest fitted wavelength within
+    ``tolerance`` nm, or left out. The pair columns are those with ``|r| >= threshold`` at one or
+    more of the rows, topped up with the next strongest pairs to at least ``min_pairs`` columns,
+    ordered by decreasing mean ``|r|`` over the rows. Returns a dict: ``rows`` (list of dicts with
+    ``target`` and ``wavelength`` in nm, ``values`` = ``{pair: r}`` over all pairs, ``top`` = the
+    pair with the largest finite ``|r|`` or ``None``), ``pairs`` (the chosen columns, as
+    ``(p, q)`` tuples), ``mean`` (``{pair: mean r over rows}``)."""
+    names = parameter_names(result)
+    pairs = _pairs(names)
+    wl = _wavelengths(result)
+    rows = []
+    if "correlation" in result and wl.size and pairs:
+        corr = result["correlation"].transpose("wavelength", "param", "param2")
+        pidx = {str(p): i for i, p in enumerate(corr["param"].values)}
+        qidx = {str(p): i for i, p in enumerate(corr["param2"].values)}
+        mat = np.asarray(corr.values, dtype=np.float64)
+        for target in wavelengths:
+            k = int(np.argmin(np.abs(wl - float(target))))
+            if abs(wl[k] - float(target)) > tolerance:
+                continue
+            values = {}
+            for p, q in pairs:
+                r = mat[k, pidx[p], qidx[q]] if p in pidx and q in qidx else np.nan
+                values[(p, q)] = float(r)
+            finite = [(abs(r), pq) for pq, r in values.items() if math.isfinite(r)]
+            top = max(finite)[1] if finite else None
+            rows.append({"target": float(target), "wavelength": float(wl[k]), "values": values,
+                         "top": top})
+
+    def mean_abs(pq):
+        v = [abs(r["values"][pq]) for r in rows if math.isfinite(r["values"][pq])]
+        return float(np.mean(v)) if v else -1.0
+
+    def max_abs(pq):
+        v = [abs(r["values"][pq]) for r in rows if math.isfinite(r["values"][pq])]
+        return max(v) if v else -1.0
+
+    ranked = sorted(pairs, key=lambda pq: (-mean_abs(pq), pairs.index(pq)))
+    chosen = [pq for pq in ranked if max_abs(pq) >= threshold]
+    for pq in sorted(pairs, key=lambda pq: (-max_abs(pq), pairs.index(pq))):
+        if len(chosen) >= min_pairs:
+            break
+        if pq not in chosen and max_abs(pq) >= 0.0:
+            chosen.append(pq)
+    chosen.sort(key=lambda pq: (-mean_abs(pq), pairs.index(pq)))
+    mean = {}
+    for pq in chosen:
+        v = [r["values"][pq] for r in rows if math.isfinite(r["values"][pq])]
+        mean[pq] = float(np.mean(v)) if v else float("nan")
+    return {"rows": rows, "pairs": chosen, "mean": mean}
+
+
+def parameter_ranges(result):
+    """Per parameter of a one-sample result: ``{name: dict}`` with ``min``, ``median``, ``max``
+    over the successful fits (all fits if none succeeded; NaN ignored), ``lower``/``upper`` (the
+    fit bounds from the ``lower_<p>``/``upper_<p>`` attributes, NaN if absent), ``at_bound`` (how
+    many fitted wavelengths lie on a bound, relative 1e-6) and ``median_stderr``."""
+    ok = _success(result)
+    out = {}
+    for p in parameter_names(result):
+        v = np.asarray(result[p].values, dtype=np.float64)
+        use = v[ok] if ok.any() else v
+        use = use[np.isfinite(use)]
+        lo = float(result.attrs.get(f"lower_{p}", np.nan))
+        hi = float(result.attrs.get(f"upper_{p}", np.nan))
+        fin = v[np.isfinite(v)]
+        at = 0
+        for b in (lo, hi):
+            if math.isfinite(b):
+                at += int(np.count_nonzero(np.abs(fin - b) <= _BOUND_RTOL * max(1.0, abs(b))))
+        se = np.asarray(result[f"{p}_stderr"].values, dtype=np.float64) if f"{p}_stderr" in result else np.array([])
+        se = se[np.isfinite(se)]
+        out[p] = {"min": float(np.min(use)) if use.size else float("nan"),
+                  "median": float(np.median(use)) if use.size else float("nan"),
+                  "max": float(np.max(use)) if use.size else float("nan"),
+                  "lower": lo, "upper": hi, "at_bound": at,
+                  "median_stderr": float(np.median(se)) if se.size else float("nan")}
+    return out
+
+
+# ----------------------------------------------------------------------------------- figures
+
+def _new_figure(figsize):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _cell_edges(wl):
+    """Edges halfway between wavelengths (the outer ones half a spacing out), for shading."""
+    if wl.size == 1:
+        return np.array([wl[0] - 0.5, wl[0] + 0.5])
+    mid = 0.5 * (wl[1:] + wl[:-1])
+    return np.concatenate([[wl[0] - (mid[0] - wl[0])], mid, [wl[-1] + (wl[-1] - mid[-1])]])
+
+
+def _shade_failures(ax, wl, ok, label=True):
+    edges = _cell_edges(wl)
+    first = True
+    for a, b in _runs(~ok):
+        ax.axvspan(edges[a], edges[b], color="tab:red", alpha=0.15, lw=0,
+                   label="fit failed" if (label and first) else None)
+        first = False
+
+
+def _title(kind, sample, result):
+    model = str(result.attrs.get("model", "")).upper() or "model"
+    who = f"sample {sample}" if sample else str(result.attrs.get("source", "")) or "fit"
+    return f"{model} fit, {who}: {kind}"
+
+
+def _use_log(values):
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v) & (v > 0)]
+    return v.size > 1 and float(v.max()) / float(v.min()) > 30.0
+
+
+def nrmse_figure(result, measurements=None, sample=None, log=None):
+    """Fig. 11 style: NRMSE (dimensionless) against wavelength (nm) for a one-sample result,
+    one line per source zenith (``nrmse_by_source``) and the overall ``nrmse`` in black; the
+    range outside 450-2300 nm is greyed, failed fits shaded. ``log``: logarithmic y axis (default:
+    when the values span more than a factor 30). With ``measurements`` (format of
+    :func:`canopyrt.fit.read_measurements`), a lower panel shows the mean measured value per
+    source zenith, to tell a poor fit from a weak signal. Returns a matplotlib ``Figure``."""
+    from matplotlib import colormaps
+
+    wl = _wavelengths(result)
+    ok = _success(result)
+    meas = _measurement_means(measurements, sample, wl) if measurements is not None else None
+    fig = _new_figure((8.0, 6.6 if meas is not None else 4.4))
+    if meas is not None:
+        ax, ax2 = fig.subplots(2, 1, sharex=True, height_ratios=(2.2, 1.0))
+    else:
+        ax, ax2 = fig.subplots(1, 1), None
+    marker = "o" if wl.size <= 40 else None
+    thetas = np.array([])
+    if "nrmse_by_source" in result:
+        da = result["nrmse_by_source"].transpose("wavelength", "theta_i")
+        thetas = np.asarray(da["theta_i"].values, dtype=np.float64)
+    # one colour and line style per source zenith, the same in both panels
+    every = np.unique(np.concatenate([thetas, list(meas[2]) if meas is not None else []]))
+    palette = colormaps["viridis"](np.linspace(0.0, 0.85, max(1, every.size)))
+    style = {float(t): (palette[j], _LINESTYLES[j % len(_LINESTYLES)]) for j, t in enumerate(every)}
+    all_vals = [np.asarray(result["nrmse"].values, dtype=np.float64)]
+    for j, t in enumerate(thetas):
+        y = np.asarray(da.values[:, j], dtype=np.float64)
+        all_vals.append(y)
+        c, ls = style[float(t)]
+        ax.plot(wl, y, color=c, linestyle=ls, lw=1.0, marker=marker, ms=3, label=f"θi = {t:g}°")
+    ax.plot(wl, all_vals[0], color="black", lw=1.2, marker=marker, ms=3, label="all views")
+    if log is None:
+        log = _use_log(np.concatenate(all_vals))
+    if log:
+        ax.set_yscale("log")
+    else:
+        ax.set_ylim(bottom=0.0)
+    _shade_failures(ax, wl, ok)
+    lo, hi = NRMSE_RANGE_NM
+    if wl.min() < lo:
+        ax.axvspan(wl.min(), lo, color="grey", alpha=0.12, lw=0, label="outside 450-2300 nm")
+    if wl.max() > hi:
+        ax.axvspan(hi, wl.max(), color="grey", alpha=0.12, lw=0,
+                   label=None if wl.min() < lo else "outside 450-2300 nm")
+    ax.set_ylabel("NRMSE (RMSE / mean)")
+    ax.grid(True, alpha=0.3, which="both")
+    ax.legend(fontsize=8, ncols=2)
+    ax.set_title(_title("NRMSE against wavelength (cf. Roth et al. 2021, Fig. 11)", sample, result),
+                 fontsize=9)
+    if ax2 is not None:
+        q, mwl, means = meas
+        mmark = "o" if mwl.size <= 40 else None
+        for t, y in means.items():
+            c, ls = style[float(t)]
+            ax2.plot(mwl, y, color=c, linestyle=ls, lw=1.0, marker=mmark, ms=3, label=f"θi = {t:g}°")
+        ax2.set_ylabel(f"mean measured {q.upper()}")
+        ax2.grid(True, alpha=0.3)
+        ax2.set_ylim(bottom=0.0)
+        ax2.legend(fontsize=7, ncols=2)
+        ax2.set_xlabel("wavelength (nm)")
+    else:
+        ax.set_xlabel("wavelength (nm)")
+    return fig
+
+
+def _measurement_means(measurements, sample, wl):
+    """``(quantity, wavelengths, {theta_i: mean measured value})`` over the measured wavelengths
+    within the fitted range ``wl`` (nm), for the views of ``sample`` (all views if ``sample`` is
+    None or not among them); None when the measurements hold neither bctf nor bcrf."""
+    q = str(measurements.attrs.get("quantity", "bctf"))
+    if q not in measurements:
+        q = "bctf" if "bctf" in measurements else ("bcrf" if "bcrf" in measurements else None)
+    if q is None:
+        return None
+    ds = measurements
+    if sample is not None and "sample" in ds.coords:
+        keep = np.asarray(ds["sample"].values).astype(str) == str(sample)
+        if keep.any():
+            ds = ds.isel(view=np.flatnonzero(keep))
+    mwl = np.asarray(ds["wavelength"].values, dtype=np.float64)
+    inside = (mwl >= wl.min()) & (mwl <= wl.max()) if wl.size else np.ones(mwl.shape, bool)
+    data = np.asarray(ds[q].transpose("view", "wavelength").values, dtype=np.float64)[:, inside]
+    ti = np.asarray(ds["theta_i"].values, dtype=np.float64)
+    out = {}
+    for t in np.unique(ti):
+        with _quiet_nanmean():
+            out[float(t)] = np.nanmean(data[ti == t], axis=0)
+    return q, mwl[inside], out
+
+
+class _quiet_nanmean:
+    """Silence numpy's 'Mean of empty slice' warning (all-NaN wavelengths give NaN)."""
+
+    def __enter__(self):
+        import warnings
+
+        self._ctx = warnings.catch_warnings()
+        self._ctx.__enter__()
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return self
+
+    def __exit__(self, *exc):
+        return self._ctx.__exit__(*exc)
+
+
+_PARAM_LABEL = {"kL": "kL (Lambertian transmittance)", "n": "n (refractive index)",
+                "alpha": "α (GGX roughness)", "alpha2": "α2 (weight of the rough-front slab)",
+                "beta": "β (optical depth)", "kd": "kd (diffuse reflectance)",
+                "ks": "ks (specular scale)"}
+
+
+def parameters_figure(result, sample=None):
+    """Fig. 12 style: each fitted parameter against wavelength (nm) for a one-sample result, with
+    a ±1 standard-error band (``<p>_stderr``), the fit bounds as dashed lines and failed fits
+    (``success`` False) shaded red. Returns a matplotlib ``Figure``."""
+    names = parameter_names(result)
+    wl = _wavelengths(result)
+    ok = _success(result)
+    ncols = 3 if len(names) > 4 else 2
+    nrows = max(1, math.ceil(len(names) / ncols))
+    fig = _new_figure((4.0 * ncols, 3.0 * nrows + 0.4))
+    axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
+    marker = "o" if wl.size <= 40 else None
+    for ax, p in zip(axes, names):
+        y = np.asarray(result[p].values, dtype=np.float64)
+        ax.plot(wl, y, color="tab:blue", lw=1.1, marker=marker, ms=3, label=p)
+        if f"{p}_stderr" in result:
+            se = np.asarray(result[f"{p}_stderr"].values, dtype=np.float64)
+            good = np.isfinite(se) & np.isfinite(y)
+            if good.any():
+                ax.fill_between(wl, y - np.where(good, se, 0), y + np.where(good, se, 0), where=good,
+                                color="tab:blue", alpha=0.25, lw=0, label="± 1 std. error")
+        # the fit bounds, drawn when they are near the values (a far bound would squash the curve)
+        fin = y[np.isfinite(y)]
+        ylo, yhi = (float(fin.min()), float(fin.max())) if fin.size else (0.0, 1.0)
+        reach = 0.5 * max(yhi - ylo, 0.1 * max(abs(ylo), abs(yhi)), 1e-12)
+        first = True
+        for key in ("lower", "upper"):
+            b = result.attrs.get(f"{key}_{p}")
+            try:
+                b = float(b)
+            except (TypeError, ValueError):
+                continue
+            if math.isfinite(b) and ylo - reach <= b <= yhi + reach:
+                ax.axhline(b, color="grey", ls="--", lw=0.8, label="fit bound" if first else None)
+                first = False
+        _shade_failures(ax, wl, ok)
+        ax.set_title(_PARAM_LABEL.get(p, p), fontsize=9)
+        ax.set_xlabel("wavelength (nm)")
+        ax.grid(True, alpha=0.3)
+    for ax in axes[len(names):]:
+        ax.set_visible(False)
+    if names:
+        axes[0].legend(fontsize=7)  # every panel has the same lines, bands and shading
+    fig.suptitle(_title("parameters against wavelength (cf. Roth et al. 2021, Fig. 12)", sample, result),
+                 fontsize=9)
+    return fig
+
+
+# ----------------------------------------------------------------------------------- markdown
+
+def _safe(name):
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", str(name)).strip("_") or "sample"
+
+
+def _md_table(header, rows):
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def _pair_label(pq):
+    return f"{pq[0]}, {pq[1]}"
+
+
+def _inputs_section(result, measurements, command):
+    a = result.attrs
+    lines = ["## Inputs", ""]
+    if command:
+        lines += ["Command:", "", "```", str(command), "```", ""]
+    rows = [("model", a.get("model", "?")), ("parameters", a.get("parameters", ",".join(parameter_names(result)))),
+            ("source", a.get("source", "?"))]
+    if "sample" in result.dims:
+        rows.append(("samples", ", ".join(str(s) for s in result["sample"].values)))
+    elif a.get("sample") not in (None, ""):
+        rows.append(("sample", a.get("sample")))
+    wl = _wavelengths(result)
+    if wl.size:
+        step = np.diff(wl)
+        step_txt = f", step {_fmt_wl(np.median(step))} nm" if step.size else ""
+        rows.append(("fitted wavelengths", f"{wl.size} ({_fmt_wl(wl[0])}-{_fmt_wl(wl[-1])} nm{step_txt})"))
+    sm = a.get("smoothing_nm", 0)
+    rows.append(("moving average", f"{_fmt(sm)} nm" if sm not in (None, "", 0, 0.0) else "none"))
+    rows.append(("IQR outlier removal", "yes" if str(a.get("outlier_removal", 0)) in ("1", "True", "true") else "no"))
+    thr = a.get("stability_threshold")
+    rows.append(("stability threshold on n", "off" if thr in (None, "", 0, 0.0) else _fmt(thr)))
+    inits = [f"{p} = {_fmt(a[f'init_{p}'])}" for p in parameter_names(result) if f"init_{p}" in a]
+    if inits:
+        rows.append(("initial values", ", ".join(inits)))
+    if measurements is not None:
+        ma = measurements.attrs
+        q = str(ma.get("quantity", ""))
+        rows.append(("measurements", f"{ma.get('source', '?')} ({q.upper() or '?'}, "
+                                     f"{measurements.sizes.get('view', 0)} views, "
+                                     f"{measurements.sizes.get('wavelength', 0)} wavelengths)"))
+        if "theta_i" in measurements.coords:
+            ti = np.asarray(measurements["theta_i"].values, dtype=np.float64)
+            counts = ", ".join(f"{t:g}° ({int(np.count_nonzero(ti == t))} views)" for t in np.unique(ti))
+            rows.append(("source zeniths", counts))
+        if "sample" in measurements.coords:
+            rows.append(("measured samples", ", ".join(sorted({str(s) for s in measurements["sample"].values}))))
+    lines.append(_md_table(("item", "value"), rows))
+    return lines
+
+
+def _sample_section(name, res, figures, level="##"):
+    lines = []
+    head = f"{level} Sample {name}" if name is not None else f"{level} Fit quality"
+    lines += [head, ""]
+    sub = level + "#"
+    wl = _wavelengths(res)
+    ok = _success(res)
+    lo, hi = NRMSE_RANGE_NM
+    inrange = _in_range(wl, NRMSE_RANGE_NM)
+    m = mean_nrmse(res)
+    # Table III
+    lines += [f"{sub} Mean NRMSE, {lo:g}-{hi:g} nm (cf. Table III)", ""]
+    n_in = int(np.count_nonzero(inrange & np.isfinite(np.asarray(res["nrmse"].values, dtype=float))))
+    if n_in:
+        rows = [("all views", _fmt(m), n_in)]
+        for t, v in mean_nrmse_by_source(res).items():
+            rows.append((f"θi = {t:g}°", _fmt(v), n_in))
+        lines.append(_md_table(("views", "mean NRMSE", "wavelengths"), rows))
+    else:
+        allm = mean_nrmse(res, (-np.inf, np.inf))
+        lines.append(f"No fitted wavelength lies in {lo:g}-{hi:g} nm; the mean NRMSE over all "
+                     f"{wl.size} fitted wavelengths is {_fmt(allm)}.")
+    lines.append("")
+    # success
+    share = success_share(res)
+    lines += [f"{sub} Fit success", "",
+              f"Successful fits: {int(ok.sum())} of {ok.size} wavelengths ({100 * share:.1f} %)."
+              if ok.size else "No wavelength was fitted."]
+    if ok.size and not ok.all():
+        lines.append(f"Failed at: {_ranges_text(wl, ~ok)}.")
+    if "restarts" in res:
+        r = np.asarray(res["restarts"].values)
+        lines.append(f"Stability restarts: {int(np.count_nonzero(r > 0))} wavelengths restarted, "
+                     f"{int(r.sum())} restarts in all.")
+    if "nfev" in res:
+        nf = np.asarray(res["nfev"].values, dtype=float)
+        if nf.size:
+            lines.append(f"Function evaluations per wavelength: median {np.median(nf):g}, max {nf.max():g}.")
+    lines.append("")
+    # Table IV
+    tab = correlation_table(res)
+    lines += [f"{sub} Largest parameter correlations (cf. Table IV)", ""]
+    if tab["rows"]:
+        header = ["wavelength (nm)", *[_pair_label(pq) for pq in tab["pairs"]], "strongest pair"]
+        rows = []
+        for r in tab["rows"]:
+            wtxt = _fmt_wl(r["target"])
+            if abs(r["wavelength"] - r["target"]) > 1e-9:
+                wtxt += f" (fit at {_fmt_wl(r['wavelength'])})"
+            top = r["top"]
+            toptxt = f"{_pair_label(top)} ({r['values'][top]:+.3f})" if top else "-"
+            rows.append([wtxt, *[_fmt_r(r["values"][pq]) for pq in tab["pairs"]], toptxt])
+        rows.append(["mean", *[_fmt_r(tab["mean"][pq]) for pq in tab["pairs"]], ""])
+        lines.append(_md_table(header, rows))
+        lines += ["", f"Columns: pairs with |r| >= {CORRELATION_THRESHOLD:g} at one or more of these "
+                      f"wavelengths (at least the {CORRELATION_MIN_PAIRS} strongest), by decreasing mean |r|; "
+                      f"a table wavelength is represented by the nearest fitted one within "
+                      f"{CORRELATION_TOLERANCE_NM:g} nm."]
+    else:
+        lines.append("None of 450, 550, 650, 850, 1060, 1550, 2050 nm was fitted (within "
+                     f"{CORRELATION_TOLERANCE_NM:g} nm), or the result has no correlations.")
+    lines.append("")
+    # ranges
+    pr = parameter_ranges(res)
+    lines += [f"{sub} Parameter ranges", ""]
+    rows = [(p, _fmt(d["min"]), _fmt(d["median"]), _fmt(d["max"]), _fmt(d["median_stderr"]),
+             f"{_fmt(d['lower'])} .. {_fmt(d['upper'])}", d["at_bound"]) for p, d in pr.items()]
+    lines.append(_md_table(("parameter", "min", "median", "max", "median std. error", "bounds",
+                            "wavelengths at a bound"), rows))
+    lines += ["", "(min / median / max over the successful fits.)", ""]
+    # figures
+    if figures:
+        lines += [f"{sub} Figures", ""]
+        for label, path in figures:
+            lines.append(f"![{label}]({os.path.basename(path)})")
+            lines.append("")
+    return lines
+
+
+def _provenance(result):
+    from .. import __version__
+
+    cpus = os.cpu_count()
+    rows = [("canopyrt (report)", __version__),
+            ("canopyrt (fit)", result.attrs.get("canopyrt_version", "?")),
+            ("fit created", result.attrs.get("created", "?")),
+            ("report written", _dt.datetime.now().astimezone().isoformat(timespec="seconds")),
+            ("machine", f"{platform.node() or '?'} ({platform.system()} {platform.release()}, "
+                        f"{platform.machine()}, {cpus} CPUs)"),
+            ("python", platform.python_version())]
+    return ["## Provenance", "", _md_table(("item", "value"), rows), ""]
+
+
+def fit_report(result, measurements=None, out_dir=".", stem="fit", *, command=None, dpi=110):
+    """Write the figures and the markdown report of a fit result; returns ``{name: path}``.
+
+    ``result``: a fit result dataset (see the module docstring); a leading ``sample`` dimension
+    gives one section (and one pair of figures) per sample. ``measurements``: optionally the
+    measurement dataset that was fitted (adds its description to the inputs section and a
+    measured-signal panel to the NRMSE figure). ``out_dir``: existing or creatable folder;
+    ``stem``: file name stem. ``command``: the command line to quote (default: the result's
+    ``command`` attribute). ``dpi``: figure resolution.
+
+    Keys of the returned dict: ``"markdown"`` and, per sample, ``"nrmse"``/``"parameters"``
+    (single sample) or ``"nrmse/<sample>"``/``"parameters/<sample>"`` (several samples)."""
+    if "nrmse" not in result or "wavelength" not in result.dims:
+        raise ValueError("this is not a fit result: it needs an 'nrmse' variable over 'wavelength' "
+                         "(the dataset fit_btdf / fit_brdf return)")
+    missing = [p for p in parameter_names(result) if p not in result]
+    if missing:
+        raise ValueError(f"the fit result lacks the parameter variables {', '.join(missing)}")
+    os.makedirs(out_dir, exist_ok=True)
+    if command is None:
+        command = result.attrs.get("command")
+    multi = "sample" in result.dims
+    paths = {}
+    sections = []
+    for name, res in _samples(result):
+        suffix = f"_{_safe(name)}" if multi else ""
+        f_nrmse = os.path.join(out_dir, f"{stem}{suffix}_nrmse.png")
+        fig = nrmse_figure(res, measurements, sample=name)
+        fig.savefig(f_nrmse, dpi=dpi)
+        f_par = os.path.join(out_dir, f"{stem}{suffix}_parameters.png")
+        fig = parameters_figure(res, sample=name)
+        fig.savefig(f_par, dpi=dpi)
+        key = f"/{name}" if multi else ""
+        paths[f"nrmse{key}"] = f_nrmse
+        paths[f"parameters{key}"] = f_par
+        figs = [("NRMSE against wavelength", f_nrmse), ("parameters against wavelength", f_par)]
+        sections += _sample_section(name if multi or name else None, res, figs)
+    model = str(result.attrs.get("model", "")).upper() or "leaf BSDF"
+    lines = [f"# {model} fit report: {stem}", ""]
+    if multi:
+        rows = [(name, _fmt(mean_nrmse(r)), f"{100 * success_share(r):.1f} %") for name, r in _samples(result)]
+        lines += ["Samples fitted:", "", _md_table(("sample", "mean NRMSE 450-2300 nm", "successful fits"), rows), ""]
+    lines += _inputs_section(result, measurements, command)
+    lines.append("")
+    lines += sections
+    lines += _provenance(result)
+    md = os.path.join(out_dir, f"{stem}.md")
+    with open(md, "w", encoding="utf-8") as fh:
+        fh.write("\n".join(lines).rstrip() + "\n")
+    paths = {"markdown": md, **paths}
+    return paths

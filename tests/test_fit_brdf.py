@@ -1,0 +1,99 @@
+"""Tests of fit_brdf (Lambertian + GGX BRDF fitted to reflectance factors, BCRF).
+
+Independent reference: measurements made by the local generator of test_fit_btdf (GRIT-T
+pattern, observer on the source's side, values ``pi * MicrofacetBRDF(...).eval`` through the
+public class). Tolerances: noise-free recovery to 1 % with NRMSE < 1e-3 (the issue's target);
+noisy NRMSE against the linearized expectation ``sum sigma_i^2 (1 - h_ii)`` (Jacobian by central
+differences of the class) within 4 standard errors.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from canopyrt.bsdf import MicrofacetBRDF
+from canopyrt.fit import kernels as K
+from canopyrt.fit.brdf import DEFAULT_BOUNDS, DEFAULT_INIT, fit_brdf
+
+from test_fit_btdf import clean_values, goniometer, pattern, stack
+
+NAMES = ("kd", "ks", "n", "alpha")
+
+TRUE_SETS = [
+    dict(kd=0.05, ks=0.30, n=1.50, alpha=0.30),
+    dict(kd=0.40, ks=0.10, n=1.40, alpha=0.60),
+    dict(kd=0.02, ks=0.80, n=1.80, alpha=0.15),
+    dict(kd=0.25, ks=0.50, n=1.30, alpha=0.90),
+    dict(kd=0.10, ks=0.20, n=2.20, alpha=0.05),
+]
+
+
+def test_bcrf_kernels_match_class_eval():
+    ti, to, po = pattern()
+    d = K.goniometer_dirs(ti, to, po, transmission=False)
+    p = np.array([0.05, 0.3, 1.5, 0.3])
+    out = np.empty(len(d))
+    K.bcrf_model(d, p, out)
+    assert np.allclose(out, np.pi * MicrofacetBRDF(*p).eval(d[:, :3], d[:, 3:]), rtol=1e-12, atol=1e-15)
+    jac = np.empty((len(d), 4))
+    K.bcrf_jacobian(d, p, jac)
+    for j in range(4):
+        h = 1e-6
+        a, b = np.empty(len(d)), np.empty(len(d))
+        pp = p.copy()
+        pp[j] += h
+        K.bcrf_model(d, pp, a)
+        pp[j] -= 2 * h
+        K.bcrf_model(d, pp, b)
+        num = (a - b) / (2 * h)
+        assert np.max(np.abs(num - jac[:, j])) <= 1e-5 * np.max(np.abs(num)) + 1e-9, j
+
+
+def test_noise_free_recovery_and_format():
+    wl = np.arange(500.0, 500.0 + len(TRUE_SETS))
+    res = fit_brdf(goniometer(stack(TRUE_SETS), wl, model="brdf"), workers=1, progress=False)
+    for i, true in enumerate(TRUE_SETS):
+        for k in NAMES:
+            assert float(res[k].values[i]) == pytest.approx(true[k], rel=0.01), (i, k)
+        assert res["nrmse"].values[i] < 1e-3 and bool(res["success"].values[i])
+    expect = set(NAMES) | {k + "_stderr" for k in NAMES} | {
+        "correlation", "nrmse", "nrmse_by_source", "success", "restarts", "nfev"}
+    assert set(res.data_vars) == expect
+    assert list(res["param"].values) == list(NAMES)
+    assert res.attrs["model"] == "brdf" and res.attrs["parameters"] == "kd,ks,n,alpha"
+    for k in NAMES:
+        assert res.attrs[f"init_{k}"] == DEFAULT_INIT[k]
+        assert (res.attrs[f"lower_{k}"], res.attrs[f"upper_{k}"]) == DEFAULT_BOUNDS[k]
+
+
+def test_noisy_nrmse_tracks_the_noise():
+    true = TRUE_SETS[0]
+    W, snr = 24, 100.0
+    y = clean_values(true, 1, "brdf")[:, 0]
+    J = np.empty((y.size, 4))
+    for j, k in enumerate(NAMES):
+        a, b = dict(true), dict(true)
+        a[k] += 1e-6
+        b[k] -= 1e-6
+        J[:, j] = (clean_values(a, 1, "brdf")[:, 0] - clean_values(b, 1, "brdf")[:, 0]) / 2e-6
+    H = J @ np.linalg.solve(J.T @ J, J.T)
+    S = np.diag(y / snr)
+    A = S @ (np.eye(y.size) - H) @ S
+    e_rss, sd = np.trace(A), np.sqrt(2 * np.trace(A @ A) / W)
+    ds = goniometer(true, np.arange(600.0, 600.0 + W), snr=snr, seed=4, model="brdf")
+    res = fit_brdf(ds, workers=1, progress=False)
+    rss = (res["nrmse"].values * ds["bcrf"].values.mean(axis=0)) ** 2 * y.size
+    assert abs(rss.mean() - e_rss) < 4 * sd, (rss.mean(), e_rss, sd)
+
+
+def test_lambertian_leaf_and_wrong_quantity():
+    """A leaf without specular lobe (ks = 0): ks is pinned at its lower bound, n and alpha are
+    undetermined: flagged, not raised. Transmittance data are refused with a pointer."""
+    res = fit_brdf(goniometer(dict(kd=0.3, ks=0.0, n=1.5, alpha=0.3), [500.0, 501.0], model="brdf"),
+                   workers=1, progress=False)
+    assert not res["success"].any()
+    assert res["kd"].values == pytest.approx([0.3, 0.3], rel=1e-3)
+    with pytest.raises(ValueError, match="fit_btdf"):
+        fit_brdf(goniometer(dict(kL=0.2, n=1.4, alpha=0.5, alpha2=0.6, beta=0.8), [500.0]),
+                 progress=False)
