@@ -20,7 +20,8 @@ CSV layout (long format, one row per measured value, header line required)::
   mirror direction is ``phi_o = 180``.
 * ``wavelength``: nm.
 * ``bctf`` (transmission) **or** ``bcrf`` (reflection): the biconical transmittance or reflectance
-  factor, dimensionless, ``= pi * BSDF`` (BSDF in 1/sr), ``>= 0``.
+  factor, dimensionless, ``= pi * BSDF`` (BSDF in 1/sr); small negative values (instrument noise
+  at low signal) are kept as measured.
 
 Column names are matched ignoring case and surrounding spaces; extra columns are ignored; lines
 at the top of the file starting with ``#`` are skipped (room for notes on the instrument).
