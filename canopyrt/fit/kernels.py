@@ -105,14 +105,20 @@ def bctf_model(dirs, p, out):
 
 
 @njit(cache=True)
-def bctf_residual(dirs, meas, p, out):
-    """``model - meas`` (BCTF) into ``out``; returns the sum of squares (paper eq. 31)."""
-    bctf_model(dirs, p, out)
+def _subtract_sum_squares(out, meas):
+    """``out -= meas`` in place; returns the sum of squares of the result."""
     s = 0.0
     for k in range(out.shape[0]):
         out[k] -= meas[k]
         s += out[k] * out[k]
     return s
+
+
+@njit(cache=True)
+def bctf_residual(dirs, meas, p, out):
+    """``model - meas`` (BCTF) into ``out``; returns the sum of squares (paper eq. 31)."""
+    bctf_model(dirs, p, out)
+    return _subtract_sum_squares(out, meas)
 
 
 @njit(cache=True)
@@ -178,11 +184,7 @@ def bcrf_model(dirs, p, out):
 def bcrf_residual(dirs, meas, p, out):
     """``model - meas`` (BCRF) into ``out``; returns the sum of squares."""
     bcrf_model(dirs, p, out)
-    s = 0.0
-    for k in range(out.shape[0]):
-        out[k] -= meas[k]
-        s += out[k] * out[k]
-    return s
+    return _subtract_sum_squares(out, meas)
 
 
 @njit(cache=True)
