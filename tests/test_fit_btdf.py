@@ -320,7 +320,7 @@ def test_nan_views_are_skipped():
 # ------------------------------------------------------------- the fit-result dataset
 
 
-def test_output_has_exactly_format_2():
+def test_output_has_exactly_the_fit_result_layout():
     res = fit_btdf(goniometer(TRUE_SETS[0], [550.0, 551.0]), workers=1, progress=False)
     expect = set(NAMES) | {k + "_stderr" for k in NAMES} | {
         "correlation", "nrmse", "nrmse_by_source", "success", "restarts", "nfev"}

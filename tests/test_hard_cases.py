@@ -27,7 +27,7 @@ from canopyrt.bsdf import DualMicrofacetBTDF, Lambertian, Leaf, MicrofacetBRDF, 
 from canopyrt.bsdf.leaf import ALBEDO_CHECK_ANGLES, ALBEDO_TOLERANCE
 
 ONE_MINUS = np.nextafter(1.0, 0.0)
-WEIGHT_BOUND = 1e3  # the brief's "at least" bound on any sampling weight
+WEIGHT_BOUND = 1e3  # a generous bound on any sampling weight (bounded weights: design page)
 
 # ---------------------------------------------------------------------------------------------
 # the grid
@@ -324,18 +324,16 @@ def test_grid_sample_btdf_only_weight_bound():
 
 @pytest.mark.parametrize("case", ["btdf_kL1_n1.0001_a1e-3", "leaf_kL0_alpha2_0"])
 def test_weight_bounded_at_grazing_incidence(case):
-    """Minimal reproductions of weights >= 1e3 found by the grid/probes (reference: the brief's
-    bound; the design page's claim that weights stay bounded). At grazing incidence the lobe
-    probabilities come from the macro-normal Fresnel (``specular_share`` = (1 - F(wi.z))^2 ...,
-    ``ks F(|wi.z|)``), which underestimates the rough-surface specular transmittance by orders
-    of magnitude (and overestimates specular reflection), so the rarely chosen lobe carries
-    weights ~ (its albedo) / (its probability)."""
+    """Regression cases at grazing incidence (reference: the design page's claim that weights
+    stay bounded). Lobe probabilities once came from the macro-normal Fresnel, which
+    underestimates a rough face's specular transmittance by orders of magnitude at grazing
+    light, so the rarely chosen lobe carried weights up to ~1e6 (growing like 1/wi.z); they now
+    use an upper estimate (projected facet area), and the weights must stay small."""
     if case.startswith("btdf"):
         m = DualMicrofacetBTDF(kL=1.0, n=1.0001, alpha=1e-3, alpha2=0.0, beta=0.0)
         wi = np.array([math.sqrt(1 - 1e-14), 0.0, 1e-7])
     else:
-        # an ordinary leaf (passes the albedo check); weights grow like 1/wi.z: 65 at
-        # wi.z = 1e-3, 6.5e3 at 1e-5, 6.5e5 at 1e-7
+        # an ordinary leaf (passes the albedo check); weights used to grow like 1/wi.z
         m = Leaf(MicrofacetBRDF(0.1, 0.3, 1.5, 0.3), None, DualMicrofacetBTDF(0.0, 1.5, 0.3, 0.0, 1.0))
         wi = np.array([math.sqrt(1 - 1e-10), 0.0, 1e-5])
     rng = np.random.default_rng(8)

@@ -67,7 +67,7 @@ def _prospect(ds):
     return np.asarray(wl, float), np.asarray(r, float), np.asarray(t, float)
 
 
-def test_available_and_format(sets):
+def test_available_and_file_layout(sets):
     assert available() == list(NAMES)
     for name, ds in sets.items():
         assert np.array_equal(ds["wavelength"].values, np.arange(400.0, 2501.0))

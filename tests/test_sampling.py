@@ -323,7 +323,7 @@ def test_weight_per_band_hero(model, hero, mu):
 # 3. directional albedos: sampling vs deterministic quadrature vs direct quadrature
 # --------------------------------------------------------------------------------------------
 
-DHT_ALLOWANCE = 1e-3  # the brief's allowance for the u-space quadrature behind dht()/albedo()
+DHT_ALLOWANCE = 1e-3  # allowance for the deterministic quadrature behind dht()/albedo()
 
 # (id, model factory, theta_i [deg], side)
 ALBEDO_CASES = [
@@ -390,7 +390,7 @@ def albedo_data(cid):
 
 
 def _parts(bsdf):
-    """Which albedos the brief names for a model: DHT, reflectance, or leaf albedo (+ parts)."""
+    """Which albedos a model offers: DHT, reflectance, or leaf albedo (+ parts)."""
     if isinstance(bsdf, DualMicrofacetBTDF):
         return ("T",)
     if isinstance(bsdf, MicrofacetBRDF):
