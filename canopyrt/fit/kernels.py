@@ -30,7 +30,14 @@ import numpy as np
 from numba import njit
 
 from ..bsdf.kernels.brdf import brdf_eval_pdf
-from ..bsdf.kernels.dual_btdf import ALPHA_MIN, ETA_MIN, _mix, slab_a_front, slab_b_front
+from ..bsdf.kernels.dual_btdf import (
+    ALPHA_MIN,
+    ETA_MIN,
+    _mix,
+    attenuation,
+    slab_a_front,
+    slab_b_front,
+)
 
 BTDF_PARAMS = ("kL", "n", "alpha", "alpha2", "beta")
 """Parameter order of the BCTF kernels."""
@@ -41,24 +48,12 @@ _FD_REL = 1e-7
 
 
 def goniometer_dirs(theta_i, theta_o, phi_o, transmission=True):
-    """Unit direction pairs ``(m, 6)`` of goniometer views (angles in degrees).
+    """Unit direction pairs ``(m, 6)`` of goniometer views (angles in degrees), the geometry of
+    :func:`canopyrt.fit.measurements.view_directions` packed as ``(wi, wo)`` rows."""
+    from .measurements import view_directions
 
-    Source at azimuth 0 on the front side, ``wi = (sin ti, 0, cos ti)``; observer
-    ``wo = (sin to cos po, sin to sin po, -cos to)`` on the back side for transmission
-    (``transmission=True``), ``+cos to`` for reflection.
-    """
-    ti = np.radians(np.asarray(theta_i, dtype=np.float64))
-    to = np.radians(np.asarray(theta_o, dtype=np.float64))
-    po = np.radians(np.asarray(phi_o, dtype=np.float64))
-    ti, to, po = np.broadcast_arrays(ti, to, po)
-    d = np.empty(ti.shape + (6,))
-    d[..., 0] = np.sin(ti)
-    d[..., 1] = 0.0
-    d[..., 2] = np.cos(ti)
-    d[..., 3] = np.sin(to) * np.cos(po)
-    d[..., 4] = np.sin(to) * np.sin(po)
-    d[..., 5] = (-1.0 if transmission else 1.0) * np.cos(to)
-    return d.reshape(-1, 6)
+    wi, wo = view_directions(theta_i, theta_o, phi_o, "bctf" if transmission else "bcrf")
+    return np.ascontiguousarray(np.concatenate([wi.reshape(-1, 3), wo.reshape(-1, 3)], axis=1))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -71,8 +66,7 @@ def _btdf_spec(wix, wiy, wiz, wox, woy, woz, eta, alpha, a2, beta):
     fa, _pa, t_d = slab_a_front(wix, wiy, wiz, wox, woy, woz, eta, alpha)
     fb, _pb, t_e = slab_b_front(wix, wiy, wiz, wox, woy, woz, eta, alpha)
     c = math.cos(a2 * t_d + (1.0 - a2) * t_e)
-    t = math.exp(-beta / c) if beta > 0.0 else 1.0
-    return t * _mix(fa, fb, a2), fa, fb, c, t_d, t_e
+    return attenuation(t_d, t_e, a2, beta) * _mix(fa, fb, a2), fa, fb, c, t_d, t_e
 
 
 @njit(cache=True)
