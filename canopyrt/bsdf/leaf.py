@@ -25,6 +25,10 @@ def _reflection_columns(side, name):
             raise ValueError(
                 f"{name} is a reflection model but {side!r} has a transmittance: give "
                 f"Lambertian(rho) for the {name} side and put transmission in btdf")
+        if np.any(side.params[:, 2] != side.params[:, 0]):
+            raise ValueError(
+                f"{name} is one side of the leaf but {side!r} has a separate rho_back: give "
+                f"Lambertian(rho) for the {name} side (the other side is the other argument)")
         rho = side.params[:, :1]
         one = np.ones_like(rho)
         return np.hstack([rho, 0.0 * rho, 1.5 * one, 0.3 * one])
@@ -36,7 +40,7 @@ def _transmission_columns(btdf):
         p = btdf.params
         return np.hstack([p, np.ones((p.shape[0], 1))])
     if isinstance(btdf, Lambertian):
-        if np.any(btdf.params[:, 0] != 0.0):
+        if np.any(btdf.params[:, 0] != 0.0) or np.any(btdf.params[:, 2] != 0.0):
             raise ValueError(
                 f"btdf is a transmission model but {btdf!r} has a reflectance: give "
                 "Lambertian(0.0, tau) and put reflection in front/back")

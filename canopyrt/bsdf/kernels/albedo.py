@@ -26,6 +26,11 @@ from numba import njit, prange
 from .dispatch import BRDF, BTDF, LAMBERTIAN, eval_pdf, lobe_probs, sample
 from .dual_btdf import ALPHA_MIN, ETA_MIN
 
+# numba's on-disk cache (cache=True) is keyed on this file only: it does not notice changes to
+# the kernels these loops call from .dispatch and the model modules. After changing a model's
+# kernel or parameter row, touch this module too (or clear __pycache__), or the albedos keep
+# running the old compiled code.
+
 SHARP_WIDTH = 2e-3
 """Lobe width (rad) below which the sampling-space rule is used."""
 GRADING = 3.0
@@ -36,7 +41,7 @@ GRADING = 3.0
 def lobe_width(model, P, b):
     """Angular width (rad) of the sharpest lobe of band ``b``, in direction space."""
     w = math.pi
-    if model == LAMBERTIAN:
+    if model == LAMBERTIAN:  # diffuse on both sides, whatever the row (rho, tau, rho_back)
         return w
     if model == BRDF:
         if P[b, 1] > 0.0:

@@ -14,7 +14,7 @@ from .dual_btdf import dual_btdf_eval_pdf, dual_btdf_lobe_probs, dual_btdf_sampl
 from .lambertian import lambertian_eval_pdf, lambertian_lobe_probs, lambertian_sample
 from .leaf import leaf_eval_pdf, leaf_lobe_probs, leaf_sample
 
-LAMBERTIAN = 0  # P row: rho, tau
+LAMBERTIAN = 0  # P row: rho (front), tau, rho_back
 BRDF = 1  # P row: kd, ks, n, alpha
 BTDF = 2  # P row: kL, n, alpha, alpha2, beta
 LEAF = 3  # P row: see kernels.leaf
@@ -24,7 +24,7 @@ LEAF = 3  # P row: see kernels.leaf
 def eval_pdf(model, P, b, wix, wiy, wiz, wox, woy, woz):
     """``(f, pdf)`` of band ``b`` of a model."""
     if model == LAMBERTIAN:
-        return lambertian_eval_pdf(wix, wiy, wiz, wox, woy, woz, P[b, 0], P[b, 1])
+        return lambertian_eval_pdf(wix, wiy, wiz, wox, woy, woz, P[b, 0], P[b, 1], P[b, 2])
     if model == BRDF:
         return brdf_eval_pdf(wix, wiy, wiz, wox, woy, woz, P[b, 0], P[b, 1], P[b, 2], P[b, 3])
     if model == BTDF:
@@ -37,7 +37,7 @@ def eval_pdf(model, P, b, wix, wiy, wiz, wox, woy, woz):
 def sample(model, P, b, wix, wiy, wiz, u0, u1, u2):
     """``(wo_x, wo_y, wo_z, f, pdf)`` of band ``b`` of a model."""
     if model == LAMBERTIAN:
-        return lambertian_sample(wix, wiy, wiz, u0, u1, u2, P[b, 0], P[b, 1])
+        return lambertian_sample(wix, wiy, wiz, u0, u1, u2, P[b, 0], P[b, 1], P[b, 2])
     if model == BRDF:
         return brdf_sample(wix, wiy, wiz, u0, u1, u2, P[b, 0], P[b, 1], P[b, 2], P[b, 3])
     if model == BTDF:
@@ -50,7 +50,7 @@ def sample(model, P, b, wix, wiy, wiz, u0, u1, u2):
 def lobe_probs(model, P, b, wix, wiy, wiz):
     """The probabilities with which ``sample`` picks its lobes, padded to five."""
     if model == LAMBERTIAN:
-        pr = lambertian_lobe_probs(P[b, 0], P[b, 1])
+        pr = lambertian_lobe_probs(wiz, P[b, 0], P[b, 1], P[b, 2])
         return pr, 1.0 - pr, 0.0, 0.0, 0.0
     if model == BRDF:
         pd = brdf_lobe_probs(abs(wiz), P[b, 0], P[b, 1], P[b, 2])
