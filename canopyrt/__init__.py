@@ -1,3 +1,9 @@
 """canopyrt: Monte Carlo photon tracing in plant canopies with fitted leaf BSDFs."""
 
 __version__ = "0.1.0"
+
+
+def load_scene(path_or_dict, base_dir=None, variant=None):
+    """Read and validate a scene file or dict: see :func:`canopyrt.config.load_scene`."""
+    from .config import load_scene as _load
+    return _load(path_or_dict, base_dir, variant)

@@ -1,0 +1,39 @@
+"""``canopyrt plan scene.toml``: validate a scene, build its geometry and print the summary."""
+
+from __future__ import annotations
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "plan", help="check a scene file and print what it contains",
+        description="Validate a scene file, build its canopy and print the summary: LAI achieved "
+                    "per canopy entry, leaf and triangle counts, materials, bands, illumination, "
+                    "sensors and a memory estimate.")
+    p.add_argument("scene", help="scene file (TOML)")
+    p.add_argument("--variant", help="apply the scene's [variants.NAME] table")
+    p.add_argument("--export", metavar="FILE",
+                   help="also write the built triangles (wrapped into the plot) to an OBJ or PLY "
+                        "file, one group per canopy group")
+    p.add_argument("--plot", metavar="PNG",
+                   help="draw the scene (top and side views, leaf area density profile, leaf "
+                        "angles against the requested distribution) to this image")
+    p.set_defaults(_run=run, _prog="canopyrt plan")
+
+
+def run(args) -> int:
+    from ..config import load_scene
+    from ..geometry import build_geometry
+    from ..geometry.summary import scene_summary
+
+    scene = load_scene(args.scene, variant=args.variant)
+    geo = build_geometry(scene, progress=len(scene.canopy) > 1)
+    print(scene_summary(scene, geo))
+    if args.export:
+        from ..geometry.mesh import write_mesh
+        write_mesh(args.export, geo.vertices, geo.triangles, geo.group, geo.group_names)
+        print(f"wrote {geo.ntriangles:,} triangles to {args.export}")
+    if args.plot:
+        from ..results.scene_plots import scene_figure
+        scene_figure(scene, geo).savefig(args.plot, dpi=110)
+        print(f"wrote {args.plot}")
+    return 0

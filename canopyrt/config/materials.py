@@ -1,0 +1,231 @@
+"""Materials of a scene: bi-Lambertian sheets and fitted leaves, resolved to the scene's bands.
+
+::
+
+    [materials.leaf]
+    kind = "lambertian"
+    reflectance = 0.45            # front (+normal) side; number, list per band, or table file
+    back_reflectance = 0.40       # optional, default = reflectance
+    transmittance = 0.45          # optional, default 0 (opaque)
+
+    [materials.maple]
+    kind = "fitted"
+    leaf = "maple"                # a shipped set (canopyrt.leaves), or: path = "params.nc"
+
+    [materials.maple_flat]
+    kind = "matched_lambertian"   # the bi-Lambertian twin of a fitted material of the scene:
+    of = "maple"                  # same bihemispherical reflectance per side and transmittance
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import SceneError, closest, one_of
+from .reader import Node
+from .spectral import spectral_values
+
+KINDS = ("lambertian", "fitted", "matched_lambertian")
+
+
+@dataclass(frozen=True)
+class LambertianMaterial:
+    """Diffuse reflectance per side and diffuse transmittance, per band (fractions)."""
+
+    name: str
+    reflectance: np.ndarray
+    back_reflectance: np.ndarray
+    transmittance: np.ndarray
+    sources: dict = field(default_factory=dict)
+    kind: str = "lambertian"
+
+    @property
+    def opaque(self) -> bool:
+        return bool(np.all(self.transmittance == 0.0))
+
+    def bsdf(self):
+        """The :class:`canopyrt.bsdf.Lambertian` of this material over the scene's bands."""
+        from ..bsdf import Lambertian
+        return Lambertian(self.reflectance, self.transmittance, rho_back=self.back_reflectance)
+
+    def describe(self) -> str:
+        twin = f" (bi-Lambertian twin of {self.sources['twin_of']!r})" if "twin_of" in self.sources else ""
+
+        def s(a):
+            return f"{a[0]:.4g}" if np.all(a == a[0]) else f"{a.min():.4g}-{a.max():.4g}"
+        back = "" if np.allclose(self.back_reflectance, self.reflectance, rtol=1e-6, atol=0) else \
+            f", back reflectance {s(self.back_reflectance)}"
+        return (f"lambertian{twin}: reflectance {s(self.reflectance)}{back}, transmittance "
+                f"{s(self.transmittance)}")
+
+
+@dataclass(frozen=True)
+class FittedMaterial:
+    """A fitted leaf: BRDF lobes per side and the dual-microfacet BTDF (Roth et al. 2021),
+    its parameters interpolated at the scene's bands (an :class:`xarray.Dataset`)."""
+
+    name: str
+    parameters: object
+    leaf: str | None = None
+    path: str | None = None
+    kind: str = "fitted"
+
+    opaque = False
+
+    def bsdf(self, check: bool = True):
+        """The :class:`canopyrt.bsdf.Leaf` of this material over the scene's bands."""
+        from ..bsdf import DualMicrofacetBTDF, Leaf, MicrofacetBRDF
+
+        p = {k: self.parameters[k].values for k in self.parameters.data_vars}
+        front = MicrofacetBRDF(p["front_kd"], p["front_ks"], p["front_n"], p["front_alpha"])
+        back = MicrofacetBRDF(p["back_kd"], p["back_ks"], p["back_n"], p["back_alpha"])
+        btdf = DualMicrofacetBTDF(p["kL"], p["n"], p["alpha"], p["alpha2"], p["beta"])
+        return Leaf(front, back, btdf, check=check)
+
+    def describe(self) -> str:
+        src = f"shipped set {self.leaf!r}" if self.leaf else self.path
+        return f"fitted leaf ({src}): BRDF lobes per side + dual-microfacet BTDF"
+
+
+def parse_material(node: Node, name: str, wavelengths: np.ndarray):
+    """One ``[materials.<name>]`` table."""
+    kind = node.str("kind", choices=KINDS)
+    if kind == "matched_lambertian":
+        node.allow("kind", "of", context="a matched_lambertian material")
+        of = node.str("of", hint="name of a fitted material of this scene")
+        return _PendingTwin(name, of, node.key("of"))
+    if kind == "lambertian":
+        node.allow("kind", "reflectance", "back_reflectance", "transmittance", context="a lambertian material")
+        rho, s1 = spectral_values(node, "reflectance", wavelengths, what="reflectance")
+        rho_b, s2 = spectral_values(node, "back_reflectance", wavelengths, default=np.nan,
+                                    what="back reflectance")
+        if not node.has("back_reflectance"):
+            rho_b = rho.copy()
+        tau, s3 = spectral_values(node, "transmittance", wavelengths, default=0.0, what="transmittance")
+        for side, r, key in (("", rho, "reflectance"), ("back ", rho_b, "back_reflectance")):
+            tot = r + tau
+            if np.any(tot > 1.0):
+                i = int(np.argmax(tot))
+                raise node.error(None, f"{side}reflectance + transmittance = {tot[i]:.6g} > 1 at "
+                                       f"{wavelengths[i]:g} nm ({key} {r[i]:.6g}, transmittance "
+                                       f"{tau[i]:.6g}): a leaf cannot scatter more light than it "
+                                       f"receives; lower one of them")
+        sources = {k: s for k, s in (("reflectance", s1), ("back_reflectance", s2),
+                                     ("transmittance", s3)) if s}
+        return LambertianMaterial(name, rho, rho_b, tau, sources)
+    # fitted
+    node.allow("kind", "leaf", "path", context="a fitted material")
+    if node.has("leaf") == node.has("path"):
+        raise node.error(None, "give either leaf = \"<shipped set>\" or path = \"<parameters.nc>\" "
+                               "for a fitted material, not " + ("both" if node.has("leaf") else "neither"))
+    from .. import leaves
+
+    if node.has("leaf"):
+        leaf = node.str("leaf")
+        names = leaves.available()
+        if leaf.lower() not in names:
+            raise node.error("leaf", f"unknown shipped leaf set {leaf!r}{closest(leaf, names)} "
+                                     f"(available: {one_of(names)}); or give path = \"<parameters.nc>\"")
+        try:
+            ds = leaves.leaf_parameters(leaf.lower(), wavelengths)
+        except ValueError as exc:
+            raise node.error("leaf", f"{exc}; change the scene's bands") from None
+        return FittedMaterial(name, ds, leaf=leaf.lower())
+    full = node.path_value("path", what="leaf parameter file")
+    ds = _read_parameter_file(node, full, wavelengths)
+    return FittedMaterial(name, ds, path=full)
+
+
+def _read_parameter_file(node: Node, full: str, wavelengths: np.ndarray):
+    import xarray as xr
+
+    from ..leaves import PARAMETERS
+
+    try:
+        with xr.open_dataset(full) as f:
+            ds = f.load()
+    except Exception as exc:  # noqa: BLE001 - any reader failure is the user's file
+        raise node.error("path", f"cannot read {full} as NetCDF ({type(exc).__name__}: {exc}); "
+                                 "give a file written by canopyrt fit or canopyrt.leaves") from None
+    missing = [k for k in PARAMETERS if k not in ds.data_vars]
+    if missing:
+        raise node.error("path", f"{full} lacks the leaf parameters {', '.join(missing)}: a fitted "
+                                 f"leaf file holds {', '.join(PARAMETERS)} over wavelength (nm)")
+    if "wavelength" not in ds.coords:
+        raise node.error("path", f"{full} has no 'wavelength' coordinate (nm)")
+    grid = np.asarray(ds["wavelength"].values, dtype=np.float64)
+    lo, hi = float(grid.min()), float(grid.max())
+    outside = (wavelengths < lo) | (wavelengths > hi)
+    if np.any(outside):
+        raise node.error("path", f"band {wavelengths[outside][0]:g} nm is outside the range of "
+                                 f"{full}, {lo:g}-{hi:g} nm: change the scene's bands or the file")
+    ds = ds[list(PARAMETERS)].astype(np.float64).sortby("wavelength")
+    if grid.size == 1:
+        out = ds.sel(wavelength=np.full(wavelengths.size, grid[0])).assign_coords(wavelength=wavelengths)
+    else:
+        out = ds.interp(wavelength=wavelengths)
+    for k in PARAMETERS:
+        if not np.all(np.isfinite(out[k].values)):
+            raise node.error("path", f"parameter {k} in {full} is not finite at the scene's bands")
+    return out
+
+
+@dataclass(frozen=True)
+class _PendingTwin:
+    name: str
+    of: str
+    path: str
+
+
+def resolve_twins(materials: dict) -> dict:
+    """Replace each ``matched_lambertian`` entry by the bi-Lambertian twin of the fitted material
+    it names: per band, the fitted leaf's bihemispherical reflectance on each side and its
+    bihemispherical transmittance (:meth:`canopyrt.bsdf.Leaf.matched_lambertian`)."""
+    out = dict(materials)
+    for name, m in materials.items():
+        if not isinstance(m, _PendingTwin):
+            continue
+        src = materials.get(m.of)
+        if src is None or isinstance(src, _PendingTwin):
+            fitted = [k for k, v in materials.items() if getattr(v, "kind", "") == "fitted"]
+            raise SceneError(m.path, f"{m.of!r} is not a fitted material of this scene"
+                                     f"{closest(m.of, fitted)} (fitted materials: "
+                                     f"{one_of(fitted) if fitted else 'none'})")
+        if src.kind != "fitted":
+            raise SceneError(m.path, f"{m.of!r} is a {src.kind} material; a matched_lambertian twin "
+                                     "is made of a fitted one")
+        twin = src.bsdf(check=False).matched_lambertian()
+        rf = np.atleast_1d(twin.front.rho).astype(np.float64)
+        rb = np.atleast_1d(twin.back.rho).astype(np.float64)
+        tf = np.atleast_1d(twin.btdf.tau).astype(np.float64)
+        out[name] = LambertianMaterial(name, rf, rb, tf, {"twin_of": m.of})
+    return out
+
+
+def combine_sides(front, back, path: str):
+    """The two-sided material of a leaf whose front side is ``front`` and back side ``back``
+    (both the same kind); transmission must agree (it is the same from both sides)."""
+    if front is back:
+        return front
+    name = f"{front.name}|{back.name}"
+    if front.kind != back.kind:
+        raise SceneError(path, f"front material {front.name!r} is {front.kind} but back material "
+                               f"{back.name!r} is {back.kind}: use materials of the same kind")
+    if front.kind == "lambertian":
+        if not np.allclose(front.transmittance, back.transmittance, rtol=0, atol=1e-12):
+            raise SceneError(path, f"front {front.name!r} and back {back.name!r} have different "
+                                   "transmittance; light passes a leaf the same way from both sides, "
+                                   "so give both the same transmittance")
+        return LambertianMaterial(name, front.reflectance, back.back_reflectance, front.transmittance,
+                                  {**back.sources, **front.sources})
+    btdf = ("kL", "n", "alpha", "alpha2", "beta")
+    for k in btdf:
+        if not np.allclose(front.parameters[k].values, back.parameters[k].values, rtol=0, atol=1e-12):
+            raise SceneError(path, f"front {front.name!r} and back {back.name!r} have different BTDF "
+                                   f"parameters ({k}); transmission is one property of the leaf")
+    p = front.parameters.copy()
+    for k in ("kd", "ks", "n", "alpha"):
+        p[f"back_{k}"] = back.parameters[f"back_{k}"]
+    return FittedMaterial(name, p, leaf=front.leaf, path=front.path)

@@ -1,0 +1,292 @@
+"""The validated scene: :func:`load_scene` reads a TOML file or dict into a :class:`Scene`."""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import os
+import tomllib
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .canopy import MaterialRef, parse_canopy, parse_material_ref
+from .errors import SceneError, closest, one_of
+from .materials import combine_sides, parse_material, resolve_twins
+from .reader import Node
+from .sensors import parse_sensor
+from .spectral import Spectral, parse_spectral
+
+SKIES = ("isotropic", "cie_overcast")
+TOP_KEYS = ("name", "description", "plot", "spectral", "materials", "canopy", "ground",
+            "illumination", "sensors", "simulation", "variants")
+
+
+@dataclass(frozen=True)
+class Plot:
+    """The periodic plot ``[0, Lx] x [0, Ly]`` (metres); the ground is ``z = 0``."""
+
+    size: tuple[float, float]
+
+    @property
+    def area(self) -> float:
+        return self.size[0] * self.size[1]
+
+
+@dataclass(frozen=True)
+class Illumination:
+    """Sun zenith and azimuth (degrees; azimuth clockwise from north = +y, so 90 = east = +x),
+    the diffuse share of the incident horizontal irradiance, and the sky radiance model."""
+
+    sun_zenith: float
+    sun_azimuth: float
+    diffuse_fraction: float
+    sky: str = "isotropic"
+
+    def sun_direction(self) -> np.ndarray:
+        """Unit vector of the direction sunlight travels (downward, ``z < 0``)."""
+        t, p = np.radians(self.sun_zenith), np.radians(self.sun_azimuth)
+        to_sun = np.array([np.sin(t) * np.sin(p), np.sin(t) * np.cos(p), np.cos(t)])
+        return -to_sun
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """Photon count, seed, highest scattering order (``None``: no limit) and batch size."""
+
+    photons: int = 1_000_000
+    seed: int = 1
+    max_order: int | None = None
+    batch_size: int | None = None
+
+
+@dataclass
+class Scene:
+    """A validated scene. Materials are resolved to the scene's bands.
+
+    ``materials``: declared materials by name; ``canopy``: the entries in file order;
+    ``ground``: the ground's material; ``source``: the file it came from (or ``None``);
+    ``config``: the input as a plain dict (with file paths resolved); ``sha256``: hash of that
+    dict plus the contents of every file it references.
+    """
+
+    plot: Plot
+    spectral: Spectral
+    materials: dict
+    canopy: list
+    ground: object
+    illumination: Illumination
+    sensors: list
+    simulation: Simulation
+    name: str = "scene"
+    description: str = ""
+    variant: str | None = None
+    variants: tuple = ()
+    source: str | None = None
+    base_dir: str = "."
+    config: dict = field(default_factory=dict)
+    files: list = field(default_factory=list)
+
+    @property
+    def wavelengths(self) -> np.ndarray:
+        return self.spectral.wavelengths
+
+    def material(self, ref: MaterialRef):
+        """The two-sided material a canopy entry's reference stands for."""
+        return combine_sides(self.materials[ref.front], self.materials[ref.back], ref.key)
+
+    sha256: str = ""
+
+
+def _hash(config: dict, files: list) -> str:
+    """SHA-256 of the scene dict and the contents of the files it references (at load time)."""
+    h = hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode())
+    for f in sorted(set(files)):
+        with open(f, "rb") as fh:
+            h.update(hashlib.sha256(fh.read()).digest())
+    return h.hexdigest()
+
+
+def load_scene(path_or_dict, base_dir: str | None = None, variant: str | None = None) -> Scene:
+    """Read and validate a scene.
+
+    ``path_or_dict``: a TOML file path, or the equivalent dict (as ``tomllib`` would parse it).
+    Relative file paths in the scene resolve against the scene file's directory (for a dict:
+    ``base_dir``, default the working directory). ``variant``: the name of a ``[variants.<name>]``
+    table to apply (see :func:`apply_variant`); every variant of the file is validated either way.
+    Raises :class:`SceneError` naming the key path (``canopy[1].lai``) and what to change.
+    """
+    source = None
+    if isinstance(path_or_dict, dict):
+        data = copy.deepcopy(path_or_dict)
+        base = os.path.abspath(base_dir or os.getcwd())
+    elif isinstance(path_or_dict, (str, os.PathLike)):
+        source = os.fspath(path_or_dict)
+        if not os.path.isfile(source):
+            raise SceneError("", f"no such scene file {source!r} ({os.path.abspath(source)})")
+        try:
+            with open(source, "rb") as fh:
+                data = tomllib.load(fh)
+        except tomllib.TOMLDecodeError as exc:
+            raise SceneError("", f"not valid TOML: {exc}", source) from None
+        except UnicodeDecodeError:
+            raise SceneError("", "not a text file: a scene is a TOML file", source) from None
+        base = os.path.abspath(base_dir or os.path.dirname(os.path.abspath(source)))
+    else:
+        raise TypeError(f"load_scene takes a TOML path or a dict, got {type(path_or_dict).__name__}")
+    try:
+        variants = data.get("variants", {})
+        if not isinstance(variants, dict):
+            raise SceneError("variants", "must be a table of [variants.<name>] tables")
+        if variant is not None and variant not in variants:
+            raise SceneError("variants", f"no variant {variant!r}{closest(variant, variants)}; the scene "
+                                         f"has {one_of(list(variants)) if variants else 'no variants'}")
+        base_data = {k: v for k, v in data.items() if k != "variants"}
+        scene = None
+        for vname, patch in variants.items():
+            merged = apply_variant(base_data, patch, f"variants.{vname}")
+            try:
+                sc = _parse(merged, base, source)
+            except SceneError as err:
+                raise SceneError(err.path, f"{err.reason} (with [variants.{vname}] applied)") from None
+            if vname == variant:
+                scene = sc
+        if scene is None:
+            scene = _parse(base_data, base, source)
+        scene.variant = variant
+        scene.variants = tuple(variants)
+        if variant is not None:
+            scene.name = f"{scene.name}[{variant}]"
+        return scene
+    except SceneError as err:
+        if source and not err.source:
+            raise err.located(source) from None
+        raise
+
+
+def apply_variant(base: dict, patch, path: str) -> dict:
+    """``base`` with ``patch`` merged in: tables merge key by key, arrays of tables merge entry by
+    entry (``canopy = [{}, { lai = 5.0 }]`` changes the second entry's LAI only), anything else is
+    replaced. Errors in the merged scene name the base key path."""
+    if not isinstance(patch, dict):
+        raise SceneError(path, "must be a table holding the keys to change, e.g. "
+                               "[variants.planophile] canopy = [{ lad = \"planophile\" }]")
+    out = copy.deepcopy(base)
+    for k, v in patch.items():
+        if k in ("variants",):
+            raise SceneError(f"{path}.{k}", "variants cannot nest")
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = apply_variant(out[k], v, f"{path}.{k}")
+        elif isinstance(v, list) and isinstance(out.get(k), list) and v and all(isinstance(x, dict) for x in v) \
+                and all(isinstance(x, dict) for x in out[k]):
+            merged = list(out[k])
+            for i, item in enumerate(v):
+                if i < len(merged):
+                    merged[i] = apply_variant(merged[i], item, f"{path}.{k}[{i}]")
+                else:
+                    merged.append(copy.deepcopy(item))
+            out[k] = merged
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+class _FileLog(Node):
+    """A Node that records every file it resolves (for the scene hash)."""
+
+    def __init__(self, data, path, base_dir, log):
+        super().__init__(data, path, base_dir)
+        self._log = log
+
+    def table(self, key, default=...):
+        n = super().table(key) if default is ... else super().table(key, default)
+        return None if n is None else _FileLog(n.data, n.path, n.base_dir, self._log)
+
+    def tables(self, key):
+        return [_FileLog(n.data, n.path, n.base_dir, self._log) for n in super().tables(key)]
+
+    def resolve_file(self, path, value, what="file"):
+        full = super().resolve_file(path, value, what)
+        self._log.append(full)
+        return full
+
+
+def _parse(data: dict, base: str, source: str | None) -> Scene:
+    files: list[str] = []
+    root = _FileLog(data, "", base, files)
+    root.allow(*TOP_KEYS, context="a scene")
+    name = root.str("name", os.path.splitext(os.path.basename(source))[0] if source else "scene")
+    description = root.str("description", "")
+
+    p = root.table("plot")
+    p.allow("size")
+    lx, ly = p.floats("size", length=2, lo=0.0, lo_open=True, unit="m",
+                      hint="size = [Lx, Ly] of the periodic plot in metres")
+    plot = Plot((lx, ly))
+
+    spectral = parse_spectral(root.table("spectral"))
+    lam = spectral.wavelengths
+
+    mats_node = root.table("materials")
+    if not mats_node.data:
+        raise mats_node.error(None, "no materials: define at least the ground's, e.g. "
+                                    "[materials.soil] kind = \"lambertian\", reflectance = 0.2")
+    materials = {}
+    for mname in mats_node.data:
+        if "|" in mname:
+            raise mats_node.error(mname, "material names cannot contain '|'")
+        materials[mname] = parse_material(mats_node.table(mname), mname, lam)
+    materials = resolve_twins(materials)
+
+    canopy = []
+    names = set()
+    for i, node in enumerate(root.tables("canopy")):
+        entry = parse_canopy(node, i, materials, plot.size)
+        if entry.name in names:
+            raise node.error("name", f"{entry.name!r} is already used by another canopy entry: "
+                                     "give each a unique name")
+        names.add(entry.name)
+        canopy.append(entry)
+
+    g = root.table("ground")
+    g.allow("material")
+    gref = parse_material_ref(g, "material", materials)
+    if gref.front != gref.back:
+        raise g.error("material", "the ground has one side: give a single material name")
+    ground = materials[gref.front]
+    if ground.kind != "lambertian":
+        raise g.error("material", f"{gref.front!r} is a {ground.kind} material; the ground must be "
+                                  "a lambertian material (reflectance only)")
+    if not ground.opaque:
+        raise g.error("material", f"{gref.front!r} has a transmittance; the ground is opaque: use "
+                                  "a material without transmittance")
+
+    il = root.table("illumination")
+    il.allow("sun_zenith", "sun_azimuth", "diffuse_fraction", "sky")
+    illumination = Illumination(
+        sun_zenith=il.float("sun_zenith", lo=0.0, hi=90.0, hi_open=True, unit="degrees",
+                            hint="the sun must be above the horizon"),
+        sun_azimuth=il.float("sun_azimuth", 0.0, unit="degrees") % 360.0,
+        diffuse_fraction=il.float("diffuse_fraction", 0.0, lo=0.0, hi=1.0,
+                                  hint="a fraction of the incident irradiance, 0 to 1"),
+        sky=il.str("sky", "isotropic", choices=SKIES))
+
+    taken: set = set()
+    sensors = [parse_sensor(n, i, plot.size, taken) for i, n in enumerate(root.tables("sensors"))]
+
+    s = root.table("simulation", {})
+    s.allow("photons", "seed", "max_order", "batch_size")
+    simulation = Simulation(
+        photons=s.int("photons", 1_000_000, lo=1, hint="number of photons to trace"),
+        seed=s.int("seed", 1, lo=0, hi=2**63 - 1),
+        max_order=s.int("max_order", None, lo=1, hint="highest scattering order to trace"),
+        batch_size=s.int("batch_size", None, lo=1))
+
+    config = json.loads(json.dumps(data, default=str))
+    return Scene(plot, spectral, materials, canopy, ground, illumination, sensors, simulation,
+                 name=name, description=description, source=os.path.abspath(source) if source else None,
+                 base_dir=base, config=config, files=files, sha256=_hash(config, files))
+
+
+__all__ = ["Scene", "Plot", "Illumination", "Simulation", "load_scene", "apply_variant", "SceneError"]

@@ -1,0 +1,187 @@
+"""Scene -> triangles: :func:`build_geometry` runs the builder of every canopy entry."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..config.canopy import MeshCanopy, RandomLeaves, Trees
+from ..config.errors import SceneError, closest
+from .crowns import Crown
+from .leaves import random_leaves
+from .periodic import wrap_mesh
+from .scene_geometry import EntrySummary, Geometry
+from .trees import crown_leaves, tree_positions, trunk_mesh
+
+
+class _Collector:
+    """Accumulates wrapped triangles with their material, group and leaf ids."""
+
+    def __init__(self, scene):
+        self.scene = scene
+        self.plot = scene.plot.size
+        self.v, self.t, self.m, self.g, self.l = [], [], [], [], []
+        self.nv = 0
+        self.nleaf = 0
+        self.materials, self.material_names, self.group_names = [], [], []
+
+    def material_id(self, ref) -> int:
+        if ref.key not in self.material_names:
+            self.material_names.append(ref.key)
+            self.materials.append(self.scene.material(ref))
+        return self.material_names.index(ref.key)
+
+    def group_id(self, name: str) -> int:
+        if name not in self.group_names:
+            self.group_names.append(name)
+        return self.group_names.index(name)
+
+    def add(self, vertices, triangles, material, group, leaf=None) -> tuple[int, float, float]:
+        """Wrap and add triangles; ``material`` (T,) ids; ``leaf`` (T,) local leaf ids or None.
+        Returns (triangle count, non-opaque area, opaque area)."""
+        if triangles.shape[0] == 0:
+            return 0, 0.0, 0.0
+        v2, t2, parent = wrap_mesh(vertices, triangles, *self.plot)
+        mat = np.asarray(material, dtype=np.int32)[parent]
+        self.v.append(v2)
+        self.t.append(t2 + self.nv)
+        self.nv += v2.shape[0]
+        self.m.append(mat)
+        self.g.append(np.full(t2.shape[0], group, dtype=np.int32))
+        self.l.append(np.full(t2.shape[0], -1, np.int64) if leaf is None else leaf[parent] + self.nleaf)
+        c = v2[t2]
+        area = 0.5 * np.linalg.norm(np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]), axis=1)
+        opaque = np.array([bool(getattr(m, "opaque", False)) for m in self.materials])[mat]
+        return int(t2.shape[0]), float(area[~opaque].sum()), float(area[opaque].sum())
+
+    def geometry(self, entries) -> Geometry:
+        def cat(parts, shape, dtype):
+            return np.concatenate(parts).astype(dtype, copy=False) if parts else np.zeros(shape, dtype)
+        return Geometry(cat(self.v, (0, 3), np.float64), cat(self.t, (0, 3), np.int64),
+                        cat(self.m, (0,), np.int32), cat(self.g, (0,), np.int32), cat(self.l, (0,), np.int64),
+                        self.materials, self.material_names, self.group_names, self.plot, entries)
+
+
+def build_geometry(scene, progress: bool = False) -> Geometry:
+    """Triangles of every canopy entry of ``scene`` (a :class:`canopyrt.config.Scene`), wrapped
+    into the periodic plot. Deterministic: each entry draws from its own ``seed``.
+    ``progress``: print a tqdm bar over the entries. Raises :class:`SceneError` (key path
+    ``canopy[i]``) for what only shows at build time (leaves that do not fit crowns, bad meshes)."""
+    col = _Collector(scene)
+    entries = []
+    items = list(enumerate(scene.canopy))
+    if progress:
+        from tqdm.auto import tqdm
+        items = tqdm(items, desc="building canopy", unit="entry")
+    for i, entry in items:
+        path = f"canopy[{i}]"
+        try:
+            if isinstance(entry, RandomLeaves):
+                entries.append(_random_leaves(col, entry, scene))
+            elif isinstance(entry, Trees):
+                entries.append(_trees(col, entry, scene))
+            elif isinstance(entry, MeshCanopy):
+                entries.append(_mesh(col, entry, path))
+            else:  # pragma: no cover - config only makes the three kinds
+                raise TypeError(f"unknown canopy entry {entry!r}")
+        except SceneError:
+            raise
+        except (ValueError, FileNotFoundError) as exc:
+            raise SceneError(path, str(exc)) from None
+    return col.geometry(entries)
+
+
+def _summary(name, kind, leaves, counts, plot_area, requested=None, notes=()):
+    ntri, leaf_area, woody = counts
+    return EntrySummary(name, kind, leaves, ntri, leaf_area, woody, leaf_area / plot_area, requested,
+                        list(notes))
+
+
+def _size_note(leaf, used) -> list:
+    if abs(used / leaf.size - 1.0) > 1e-12:
+        return [f"leaf size {used:.6g} m (requested {leaf.size:g} m, rescaled by "
+                f"{100 * (used / leaf.size - 1):+.2g} % so that whole leaves give the LAI exactly)"]
+    return []
+
+
+def _random_leaves(col, e: RandomLeaves, scene) -> EntrySummary:
+    rng = np.random.default_rng(e.seed)
+    ls = random_leaves(e.lai, scene.plot.size, e.height, e.leaf.lad.make(), e.leaf.shape, e.leaf.size, rng)
+    mid = col.material_id(e.leaf.material)
+    counts = col.add(ls.vertices, ls.triangles, np.full(ls.triangles.shape[0], mid), col.group_id(e.name), ls.leaf)
+    col.nleaf += ls.count
+    return _summary(e.name, e.kind, ls.count, counts, scene.plot.area, e.lai, _size_note(e.leaf, ls.size))
+
+
+def _trees(col, e: Trees, scene) -> EntrySummary:
+    rng = np.random.default_rng(e.seed)
+    if e.table:
+        rows = e.crowns()
+    else:
+        xy = tree_positions(e.positions, e.count, scene.plot.size, rng)
+        rows = [(x, y, e.crown_radius, e.crown_height, e.crown_base, e.trunk_radius) for x, y in xy]
+    crowns = [Crown(e.crown, r[0], r[1], r[4], r[3], r[2]) for r in rows]
+    if e.lai is not None:
+        area = e.lai * scene.plot.area
+    else:
+        area = np.array([e.leaf_area_density * c.volume for c in crowns])
+    ls = crown_leaves(crowns, area, e.leaf.lad.make(), e.leaf.shape, e.leaf.size, rng)
+    mid = col.material_id(e.leaf.material)
+    gid = col.group_id(e.name)
+    c1 = col.add(ls.vertices, ls.triangles, np.full(ls.triangles.shape[0], mid), gid, ls.leaf)
+    col.nleaf += ls.count
+    total = list(c1)
+    notes = _size_note(e.leaf, ls.size)
+    notes.append(f"{len(crowns)} {e.crown} crowns, {sum(c.volume for c in crowns):.4g} m^3 in all")
+    trunks = [(c, r[5]) for c, r in zip(crowns, rows) if r[5] is not None]
+    if trunks:
+        tid = col.material_id(e.trunk_material)
+        parts = [trunk_mesh(c.x, c.y, rad, c.base) for c, rad in trunks]
+        tv, tt, off = [], [], 0
+        for v, t in parts:
+            tv.append(v)
+            tt.append(t + off)
+            off += v.shape[0]
+        tt = np.vstack(tt)
+        c2 = col.add(np.vstack(tv), tt, np.full(tt.shape[0], tid), col.group_id(f"{e.name}_trunks"))
+        total = [a + b for a, b in zip(total, c2)]
+        notes.append(f"{len(trunks)} trunks")
+    requested = e.lai if e.lai is not None else None
+    return _summary(e.name, e.kind, ls.count, tuple(total), scene.plot.area, requested, notes)
+
+
+def _mesh(col, e: MeshCanopy, path: str) -> EntrySummary:
+    from .mesh import load_mesh
+
+    md = load_mesh(e.path, scale=e.scale, rotate=e.rotate, translate=e.translate, up=e.up,
+                   degenerate=e.degenerate)
+    names = md.group_names if e.map_by == "group" else md.material_names
+    per_face = md.group if e.map_by == "group" else md.material
+    for k in e.materials:
+        if k not in names:
+            raise SceneError(f"{path}.materials.{k}", f"{k!r} is not a mesh {e.map_by} of "
+                                                      f"{e.path}{closest(k, names)} (its {e.map_by}s: "
+                                                      f"{', '.join(repr(n) for n in names) or 'none'})")
+    ids = np.empty(len(names), dtype=np.int64)
+    for j, n in enumerate(names):
+        ref = e.materials.get(n, e.material)
+        if ref is None:
+            unmapped = [repr(x) for x in names if x not in e.materials]
+            raise SceneError(f"{path}.materials", f"mesh {e.map_by}s {', '.join(unmapped)} of {e.path} "
+                                                  "have no material: map them or give material = "
+                                                  "\"<name>\" as the default")
+        ids[j] = col.material_id(ref)
+    mat = ids[per_face]
+    notes = []
+    if md.dropped_nonfinite or md.dropped_degenerate:
+        notes.append(f"dropped {md.dropped_nonfinite} triangles with non-finite vertices and "
+                     f"{md.dropped_degenerate} with zero area")
+    counts = [0, 0.0, 0.0]
+    gnames = md.group_names
+    for gi, gname in enumerate(gnames):
+        sel = md.group == gi
+        if not np.any(sel):
+            continue
+        label = e.name if len(gnames) == 1 else f"{e.name}/{gname}"
+        c = col.add(md.vertices, md.triangles[sel], mat[sel], col.group_id(label))
+        counts = [a + b for a, b in zip(counts, c)]
+    return _summary(e.name, e.kind, 0, tuple(counts), col.plot[0] * col.plot[1], None, notes)

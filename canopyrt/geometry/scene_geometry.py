@@ -1,0 +1,101 @@
+"""The triangles of a whole scene, with per-triangle material and group ids."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class EntrySummary:
+    """What one ``[[canopy]]`` entry became: counts, areas (m^2), LAI and notes."""
+
+    name: str
+    kind: str
+    leaves: int            # leaves (procedural), or 0 for meshes
+    triangles: int         # after wrapping into the plot
+    leaf_area: float       # one-sided area of non-opaque surfaces, m^2
+    woody_area: float      # area of opaque surfaces (trunks, bark), m^2
+    lai: float             # leaf_area / plot area
+    requested_lai: float | None = None
+    notes: list = field(default_factory=list)
+
+
+@dataclass
+class Geometry:
+    """Scene triangles inside the plot ``[0, Lx] x [0, Ly]`` (pieces of leaves overhanging an
+    edge are cut and moved to the opposite side, so the periodic plot sees each part once).
+
+    ``vertices`` (V, 3) float64 m; ``triangles`` (T, 3) int64 with right-hand normals on the
+    front side; ``material`` (T,) index into ``materials`` (the effective two-sided materials,
+    named in ``material_names``); ``group`` (T,) index into ``group_names``; ``leaf`` (T,) the
+    leaf (element) each triangle belongs to, counted over the whole scene (-1: not a leaf, e.g.
+    trunks and imported meshes); ``entries``: one :class:`EntrySummary` per canopy entry.
+    """
+
+    vertices: np.ndarray
+    triangles: np.ndarray
+    material: np.ndarray
+    group: np.ndarray
+    leaf: np.ndarray
+    materials: list
+    material_names: list
+    group_names: list
+    plot: tuple
+    entries: list = field(default_factory=list)
+
+    @property
+    def ntriangles(self) -> int:
+        return int(self.triangles.shape[0])
+
+    def corners(self) -> np.ndarray:
+        """(T, 3, 3) corner coordinates."""
+        return self.vertices[self.triangles]
+
+    def triangle_areas(self) -> np.ndarray:
+        """Area of each triangle, m^2."""
+        c = self.corners()
+        return 0.5 * np.linalg.norm(np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]), axis=1)
+
+    def normals(self) -> np.ndarray:
+        """Unit front normal of each triangle (T, 3)."""
+        c = self.corners()
+        n = np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0])
+        return n / np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
+
+    def leaf_area(self, group: str | None = None) -> float:
+        """One-sided area of non-opaque surfaces (m^2), of one group or all."""
+        opaque = np.array([bool(getattr(m, "opaque", False)) for m in self.materials], dtype=bool)
+        keep = ~opaque[self.material] if self.materials else np.ones(self.ntriangles, bool)
+        if group is not None:
+            keep &= self.group == self.group_names.index(group)
+        return float(self.triangle_areas()[keep].sum())
+
+    def lai(self, group: str | None = None) -> float:
+        """Leaf area index: :meth:`leaf_area` per plot area."""
+        return self.leaf_area(group) / (self.plot[0] * self.plot[1])
+
+    def g_function(self, view_zenith_deg, view_azimuth_deg=0.0, group: str | None = None) -> np.ndarray:
+        """Area-weighted mean ``|n . v|`` of the leaves (the G-function of the built canopy)
+        for view zenith(s) in degrees: compare with the LAD's analytic G."""
+        a = self.triangle_areas()
+        n = self.normals()
+        keep = self.leaf >= 0
+        if group is not None:
+            keep &= self.group == self.group_names.index(group)
+        t = np.radians(np.atleast_1d(np.asarray(view_zenith_deg, dtype=np.float64)))
+        p = np.radians(view_azimuth_deg)
+        v = np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)], axis=1)
+        w = a[keep]
+        return np.abs(n[keep] @ v.T).T @ w / w.sum()
+
+    def nbytes(self) -> int:
+        """Memory held by the arrays, bytes."""
+        return int(sum(x.nbytes for x in (self.vertices, self.triangles, self.material, self.group, self.leaf)))
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        if self.vertices.size == 0:
+            z = np.zeros(3)
+            return z, z
+        return self.vertices.min(axis=0), self.vertices.max(axis=0)

@@ -1,0 +1,100 @@
+"""A readable summary of a scene and its built geometry (what ``canopyrt plan`` prints)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+EMBREE_BYTES_PER_TRIANGLE = 64 + 12
+"""Estimate of Embree's memory per triangle: BVH nodes and leaf data (~64 B, typical of Embree's
+BVH4 with compressed triangle leaves) plus 32-bit indices (12 B)."""
+EMBREE_BYTES_PER_VERTEX = 16
+"""Embree's float32 vertex buffer (x, y, z padded to 16 B)."""
+
+
+def memory_estimate(scene, geo) -> dict:
+    """Bytes needed to trace the scene, by part (an estimate; the benchmark measures it)."""
+    ntri, nv = geo.ntriangles, geo.vertices.shape[0]
+    nb = scene.spectral.nbands
+    tallies = 8 * 2 * nb * (8 + sum(getattr(s, "nx", 0) * getattr(s, "ny", 0) for s in scene.sensors))
+    return {"geometry arrays": geo.nbytes(),
+            "embree scene": ntri * EMBREE_BYTES_PER_TRIANGLE + nv * EMBREE_BYTES_PER_VERTEX,
+            "tallies": tallies}
+
+
+def _mb(n: float) -> str:
+    return f"{n / 2**20:,.1f} MiB" if n >= 2**20 else f"{n / 2**10:,.1f} KiB"
+
+
+def _bands(lam: np.ndarray) -> str:
+    if lam.size <= 6:
+        return ", ".join(f"{x:g}" for x in lam) + " nm"
+    return f"{lam[0]:g}-{lam[-1]:g} nm"
+
+
+def scene_summary(scene, geo, effects: list[str] | None = None) -> str:
+    """Multi-line text: plot, bands, materials, canopy entries (LAI asked and achieved, leaf and
+    triangle counts), ground, illumination, sensors, simulation and a memory estimate."""
+    out = []
+    src = f" ({scene.source})" if scene.source else ""
+    out.append(f"scene {scene.name}{src}")
+    if scene.description:
+        out.append(f"  {scene.description}")
+    out.append(f"  sha256 {scene.sha256}")
+    if scene.variants:
+        out.append(f"  variants: {', '.join(scene.variants)} (select one with --variant NAME)")
+    lx, ly = scene.plot.size
+    out.append(f"plot: {lx:g} x {ly:g} m, periodic sideways; ground z = 0")
+    sp = scene.spectral
+    width = "" if sp.widths is None else (f", {sp.widths[0]:g} nm wide" if np.all(sp.widths == sp.widths[0])
+                                          else ", widths given")
+    out.append(f"bands: {sp.nbands} ({_bands(sp.wavelengths)}{width})")
+    out.append("materials:")
+    for name, m in scene.materials.items():
+        out.append(f"  {name}: {m.describe()}")
+    out.append("canopy:")
+    if not geo.entries:
+        out.append("  (none: bare ground)")
+    for e, entry in zip(geo.entries, scene.canopy):
+        asked = f" (asked {e.requested_lai:g})" if e.requested_lai is not None else ""
+        line = f"  {e.name} [{e.kind}]: LAI {e.lai:.4f}{asked}, leaf area {e.leaf_area:,.4g} m^2"
+        if e.leaves:
+            line += f", {e.leaves:,} leaves"
+        line += f", {e.triangles:,} triangles"
+        out.append(line)
+        if e.kind in ("random_leaves", "trees"):
+            lad = entry.leaf.lad
+            lad_s = lad.name if lad.name != "beta" else f"beta(mu={lad.mu:g}, nu={lad.nu:g})"
+            mat = entry.leaf.material.key
+            desc = f"    {entry.leaf.shape} leaves, size {entry.leaf.size:g} m, {lad_s} angles, material {mat}"
+            if e.kind == "random_leaves":
+                desc += f", heights {entry.height[0]:g}-{entry.height[1]:g} m"
+            out.append(desc)
+        else:
+            out.append(f"    from {entry.path}")
+        if e.woody_area:
+            out.append(f"    woody (opaque) area {e.woody_area:,.4g} m^2")
+        for note in e.notes:
+            out.append(f"    {note}")
+    out.append(f"  total: LAI {geo.lai():.4f}, {geo.ntriangles:,} triangles, {geo.vertices.shape[0]:,} vertices")
+    gname = next(n for n, m in scene.materials.items() if m is scene.ground)
+    out.append(f"ground: {gname}")
+    il = scene.illumination
+    sky = f", diffuse fraction {il.diffuse_fraction:g} ({il.sky} sky)" if il.diffuse_fraction > 0 else ""
+    out.append(f"illumination: sun zenith {il.sun_zenith:g} deg, azimuth {il.sun_azimuth:g} deg{sky}")
+    if scene.sensors:
+        out.append("sensors:")
+        for s in scene.sensors:
+            if s.kind == "ground_map":
+                out.append(f"  {s.name} [ground_map]: {s.cell:g} m cells, {s.nx} x {s.ny}")
+            else:
+                out.append(f"  {s.name} [{s.kind}]")
+    sim = scene.simulation
+    order = "no limit" if sim.max_order is None else f"up to order {sim.max_order}"
+    out.append(f"simulation: {sim.photons:,} photons, seed {sim.seed}, scattering {order}")
+    mem = memory_estimate(scene, geo)
+    out.append("memory (estimate): " + ", ".join(f"{k} {_mb(v)}" for k, v in mem.items())
+               + f"; total {_mb(sum(mem.values()))}")
+    if effects:
+        out.append("effects:")
+        out.extend(f"  {x}" for x in effects)
+    return "\n".join(out)
