@@ -7,3 +7,11 @@ def load_scene(path_or_dict, base_dir=None, variant=None):
     """Read and validate a scene file or dict: see :func:`canopyrt.config.load_scene`."""
     from .config import load_scene as _load
     return _load(path_or_dict, base_dir, variant)
+
+
+def run(scene, photons=None, seed=None, threads=None, batch_size=None, progress=True, variant=None):
+    """Trace a scene (path, dict or Scene) and return the result Dataset: see
+    :func:`canopyrt.trace.run.run`."""
+    from .trace.run import run as _run
+    return _run(scene, photons=photons, seed=seed, threads=threads, batch_size=batch_size,
+                progress=progress, variant=variant)

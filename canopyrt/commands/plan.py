@@ -8,7 +8,7 @@ def add_parser(subparsers) -> None:
         "plan", help="check a scene file and print what it contains",
         description="Validate a scene file, build its canopy and print the summary: LAI achieved "
                     "per canopy entry, leaf and triangle counts, materials, bands, illumination, "
-                    "sensors and a memory estimate.")
+                    "sensors, a memory estimate and the effects the tracer will simulate.")
     p.add_argument("scene", help="scene file (TOML)")
     p.add_argument("--variant", help="apply the scene's [variants.NAME] table")
     p.add_argument("--export", metavar="FILE",
@@ -26,8 +26,10 @@ def run(args) -> int:
     from ..geometry.summary import scene_summary
 
     scene = load_scene(args.scene, variant=args.variant)
+    from ..trace.plan import make_plan
+
     geo = build_geometry(scene, progress=len(scene.canopy) > 1)
-    print(scene_summary(scene, geo))
+    print(scene_summary(scene, geo, effects=make_plan(scene, geo).effects))
     if args.export:
         from ..geometry.mesh import write_mesh
         write_mesh(args.export, geo.vertices, geo.triangles, geo.group, geo.group_names)

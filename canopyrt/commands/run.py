@@ -1,0 +1,49 @@
+"""``canopyrt run scene.toml -o out.nc``: trace a scene and save the result as NetCDF."""
+
+from __future__ import annotations
+
+import os
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "run", help="trace a scene and save the fluxes (NetCDF)",
+        description="Trace a scene file: canopy and ground absorption, reflectance, ground "
+                    "irradiance (total and direct), absorption profile and by group, sensor maps, "
+                    "each with its Monte Carlo standard error. Saved as NetCDF (xarray).")
+    p.add_argument("scene", help="scene file (TOML)")
+    p.add_argument("-o", "--output", help="NetCDF file to write (default: <scene name>.nc in the "
+                                          "working directory)")
+    p.add_argument("--photons", type=int, help="photons to trace (default: the scene's simulation.photons)")
+    p.add_argument("--seed", type=int, help="random seed (default: the scene's simulation.seed)")
+    p.add_argument("--threads", type=int, help="worker threads (default: all cores)")
+    p.add_argument("--batch-size", type=int, help="photons per batch (results do not depend on it)")
+    p.add_argument("--variant", help="apply the scene's [variants.NAME] table")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(_run=run, _prog="canopyrt run")
+
+
+def run(args) -> int:
+    from ..config import load_scene
+    from ..trace.run import run as trace_run
+    from . import CommandError
+
+    if args.photons is not None and args.photons < 1:
+        raise CommandError(f"--photons must be >= 1, got {args.photons}")
+    if args.threads is not None and args.threads < 1:
+        raise CommandError(f"--threads must be >= 1, got {args.threads}")
+    scene = load_scene(args.scene, variant=args.variant)
+    out = args.output or f"{scene.name.replace('[', '_').replace(']', '')}.nc"
+    ds = trace_run(scene, photons=args.photons, seed=args.seed, threads=args.threads,
+                   batch_size=args.batch_size, progress=not args.quiet)
+    ds.to_netcdf(out, engine="h5netcdf")
+    paths = ds.attrs["photons"] / max(ds.attrs["elapsed_s"], 1e-9)
+    print(f"{ds.attrs['photons']:,} photons in {ds.attrs['elapsed_s']:.2f} s ({paths:,.0f} paths/s); "
+          f"wrote {os.path.abspath(out)}")
+    for v in ("canopy_absorption", "ground_absorption", "canopy_reflectance", "ground_irradiance",
+              "ground_irradiance_direct"):
+        vals = ", ".join(f"{m:.4f} +- {s:.4f}" for m, s in zip(ds[v].values, ds[f"{v}_stderr"].values))
+        print(f"  {v:26s} {vals}")
+    print(f"  bands (nm): {', '.join(f'{x:g}' for x in ds.wavelength.values[:8])}"
+          + (" ..." if ds.sizes['wavelength'] > 8 else ""))
+    return 0

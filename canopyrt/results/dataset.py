@@ -1,0 +1,104 @@
+"""The result contract of :func:`canopyrt.run`: tallies as a labelled :class:`xarray.Dataset`.
+
+Data variables (fractions of the incident horizontal irradiance, per ``wavelength`` in nm):
+``canopy_absorption``, ``ground_absorption``, ``canopy_reflectance`` (everything leaving the top),
+``ground_irradiance`` (all light reaching the ground), ``ground_irradiance_direct`` (sunlight
+reaching it uncollided), ``truncated`` (weight stopped by ``max_order``), ``absorption_profile``
+(``wavelength``, ``height``: absorbed per layer), ``absorption_by_group`` (``wavelength``,
+``group``) and per sensor ``<name>_irradiance`` (``wavelength``, ``y``, ``x``: irradiance per cell
+over the incident irradiance; ``<name>_irradiance_map`` when that name is taken, as for a sensor
+named ``ground``). Each has ``<name>_stderr``, the Monte Carlo standard error from
+independent photon blocks.
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+
+import numpy as np
+import xarray as xr
+
+from .. import __version__
+from ..trace import kernels as K
+
+SCALARS = (("canopy_absorption", K.T_CANOPY, "absorbed by the canopy"),
+           ("ground_absorption", K.T_GROUND, "absorbed by the ground"),
+           ("canopy_reflectance", K.T_REFLECT, "leaving the scene upward (scene albedo)"),
+           ("ground_irradiance", K.T_GIRR, "reaching the ground, all orders"),
+           ("ground_irradiance_direct", K.T_GDIR, "sunlight reaching the ground uncollided"),
+           ("truncated", K.T_TRUNC, "stopped by the scattering-order limit (max_order)"))
+
+
+RESERVED = {n for n, _, _ in SCALARS} | {"absorption_profile", "absorption_by_group"}
+
+
+def sensor_variable(sensor: str, quantity: str) -> str:
+    """``<sensor>_<quantity>``, or ``<sensor>_<quantity>_map`` when that name is one of the
+    scene-wide variables (a ground_map sensor named ``ground`` gives ``ground_irradiance_map``,
+    since ``ground_irradiance`` is the plot-mean over wavelength)."""
+    name = f"{sensor}_{quantity}"
+    return f"{name}_map" if name in RESERVED else name
+
+
+def trace_dataset(scene, geo, plan, totals, seed: int) -> xr.Dataset:
+    """Assemble the Dataset from the engine's block sums."""
+    lay = plan.layout
+    mean = totals.mean()
+    se = totals.stderr()
+    lam = plan.wavelengths
+    unit = "1 (fraction of incident horizontal irradiance)"
+    data = {}
+
+    def put(name, dims, m, s, desc, coords_unit=unit):
+        data[name] = (dims, m, {"units": coords_unit, "long_name": desc})
+        data[f"{name}_stderr"] = (dims, s, {"units": coords_unit,
+                                            "long_name": f"Monte Carlo standard error of {name}"})
+
+    for name, which, desc in SCALARS:
+        put(name, ("wavelength",), lay.view(mean, which), lay.view(se, which), f"fraction {desc}")
+    put("absorption_profile", ("wavelength", "height"), lay.view(mean, K.T_PROFILE).T,
+        lay.view(se, K.T_PROFILE).T, "fraction absorbed by leaves in each height layer")
+    ng = len(geo.group_names)
+    put("absorption_by_group", ("wavelength", "group"), lay.view(mean, K.T_GROUPS)[:ng].T,
+        lay.view(se, K.T_GROUPS)[:ng].T, "fraction absorbed by each canopy group")
+    coords = {"wavelength": ("wavelength", lam, {"units": "nm", "long_name": "band centre"}),
+              "height": ("height", (np.arange(lay.nlayers) + 0.5) * plan.layer_dz,
+                         {"units": "m", "long_name": "layer centre height"}),
+              "group": ("group", np.array(geo.group_names if ng else [], dtype=object))}
+    gm = plan.ground_map
+    if gm is not None:
+        cell_frac = (gm.cell * gm.cell) / (scene.plot.size[0] * scene.plot.size[1])
+        m = np.moveaxis(lay.view(mean, K.T_GMAP), -1, 0) / cell_frac
+        s = np.moveaxis(lay.view(se, K.T_GMAP), -1, 0) / cell_frac
+        vname = sensor_variable(gm.name, "irradiance")
+        put(vname, ("wavelength", "y", "x"), m, s,
+            f"irradiance reaching each {gm.cell:g} m ground cell over the incident irradiance")
+        coords["x"] = ("x", (np.arange(gm.nx) + 0.5) * gm.cell, {"units": "m", "long_name": "cell centre x (east)"})
+        coords["y"] = ("y", (np.arange(gm.ny) + 0.5) * gm.cell, {"units": "m", "long_name": "cell centre y (north)"})
+    if scene.spectral.widths is not None:
+        coords["band_width"] = ("wavelength", scene.spectral.widths, {"units": "nm"})
+    il = scene.illumination
+    attrs = {
+        "title": f"canopyrt result for scene {scene.name}",
+        "scene": scene.name,
+        "scene_source": scene.source or "",
+        "scene_sha256": scene.sha256,
+        "photons": int(totals.photons),
+        "seed": int(seed),
+        "canopyrt_version": __version__,
+        "elapsed_s": float(totals.elapsed),
+        "effects": "; ".join(plan.effects),
+        "sun_zenith_deg": il.sun_zenith,
+        "sun_azimuth_deg": il.sun_azimuth,
+        "diffuse_fraction": il.diffuse_fraction,
+        "sky": il.sky,
+        "plot_size_m": list(scene.plot.size),
+        "lai": geo.lai(),
+        "stat_blocks": int(totals.blocks.shape[0]),
+        "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "scene_config": json.dumps(scene.config, sort_keys=True),
+    }
+    for k, v in totals.counters.items():
+        attrs[f"rays_{k}"] = int(v)
+    return xr.Dataset(data, coords=coords, attrs=attrs)

@@ -1,0 +1,172 @@
+"""The wavefront loop: batches of photons traced to the end, on threads, summed in photon order.
+
+A batch is a run of whole tally atoms (:data:`canopyrt.trace.plan.ATOM` photons). Its photons
+start together; every iteration runs one Embree query for all live photons and one numba
+kernel that resolves the segments, then compacts the survivors. Batches run on a pool of
+threads (Embree and the numba kernels release the GIL) and their atom tallies are summed into
+:data:`~canopyrt.trace.plan.STAT_BLOCKS` blocks strictly in photon order, so a result depends on
+the seed and the photon count only, not on the batch size or the thread count.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import kernels as K
+from .plan import ATOM, STAT_BLOCKS
+from .sources import start_photons_kernel
+
+DEFAULT_BATCH = 1 << 15
+"""Photons per batch when the scene does not set ``simulation.batch_size``."""
+
+
+@dataclass
+class TraceTotals:
+    """Block sums of every tally (``blocks`` (nblocks, L), photon counts per block ``sizes``),
+    ray counters by kind, and the wall time (s)."""
+
+    blocks: np.ndarray
+    sizes: np.ndarray
+    counters: dict
+    elapsed: float
+    photons: int
+
+    @property
+    def total(self) -> np.ndarray:
+        return self.blocks.sum(axis=0)
+
+    def mean(self) -> np.ndarray:
+        """Per-photon mean of every tally (a fraction of the incident irradiance)."""
+        return self.total / self.photons
+
+    def stderr(self) -> np.ndarray:
+        """Standard error of :meth:`mean` from the spread of the independent blocks."""
+        k = self.blocks.shape[0]
+        if k < 2:
+            return np.full(self.blocks.shape[1], np.nan)
+        mu = self.mean()
+        dev = self.blocks - self.sizes[:, None] * mu[None, :]
+        return np.sqrt(k / (k - 1) * (dev ** 2).sum(axis=0)) / self.photons
+
+
+class _Context:
+    def __init__(self, geo, plan, embree, seed):
+        self.plan = plan
+        self.embree = embree
+        self.seed = int(seed)
+        self.normals = np.ascontiguousarray(geo.normals()) if geo.ntriangles else np.zeros((1, 3))
+        self.tri_mat = np.ascontiguousarray(geo.material, dtype=np.int64) if geo.ntriangles else np.zeros(1, np.int64)
+        self.tri_group = np.ascontiguousarray(geo.group, dtype=np.int64) if geo.ntriangles else np.zeros(1, np.int64)
+        self.plot = geo.plot
+
+
+def _trace_batch(ctx: _Context, first: int, count: int):
+    """Trace photons ``first .. first+count-1`` to the end; returns (atom rows, counters)."""
+    plan = ctx.plan
+    lay = plan.layout
+    nb = plan.nbands
+    lx, ly = ctx.plot
+    pos = np.empty((count, 3))
+    dirn = np.empty((count, 3))
+    kind = np.empty(count, np.int8)
+    s = plan.sun_direction
+    start_photons_kernel(ctx.seed, first, count, lx, ly, plan.z_top, float(s[0]), float(s[1]), float(s[2]),
+                         plan.diffuse_fraction, plan.cie_overcast, 0, pos, dirn, kind)
+    w = np.ones((count, nb))
+    photon = np.arange(first, first + count, dtype=np.int64)
+    event = np.ones(count, np.int64)
+    order = np.zeros(count, np.int64)
+    flags = (K.UNCOLLIDED | np.where(kind == 1, K.SKY, 0)).astype(np.int64)
+    walls = np.zeros(count, np.int64)
+    alive = np.ones(count, np.int8)
+    prim = np.empty(count, np.int32)
+    thit = np.empty(count)
+    tfar = np.empty(count)
+    endkind = np.empty(count, np.int64)
+    natoms = -(-count // ATOM)
+    acc = np.zeros((natoms, lay.length))
+    counters = np.zeros(K.NCOUNTERS, np.int64)
+    wbefore = np.empty(nb)
+    mats = plan.materials
+    gm = plan.ground_map
+    n = count
+    while n > 0:
+        K.segment_limits(pos, dirn, n, lx, ly, plan.z_top, tfar, endkind)
+        ctx.embree.intersect(pos[:n], dirn[:n], tfar[:n], prim[:n], thit[:n])
+        counters[K.C_QUERIES] += n
+        K.bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thit, tfar, endkind,
+                 ctx.normals, ctx.tri_mat, ctx.tri_group, mats.model, mats.params, mats.ground,
+                 lx, ly, plan.z_top, plan.eps, ctx.seed, plan.max_order, plan.rr_threshold, acc,
+                 first, ATOM, lay.off, nb, plan.layer_dz, lay.nlayers,
+                 gm.cell if gm else 1.0, lay.gm_nx, lay.gm_ny, wbefore, counters)
+        n = K.compact(n, alive, pos, dirn, w, photon, event, order, flags, walls)
+    return acc, counters
+
+
+COUNTER_NAMES = ("embree_queries", "leaf_events", "ground_events", "wall_crossings", "escapes",
+                 "microfacet_events", "roulette_kills", "order_truncations", "stuck_photons")
+
+
+def trace(geo, plan, embree, photons: int, seed: int, threads: int | None = None,
+          batch_size: int | None = None, progress: bool = True) -> TraceTotals:
+    """Trace ``photons`` photons of ``plan`` through ``geo``; see the module docstring."""
+    photons = int(photons)
+    if photons < 1:
+        raise ValueError(f"photons must be >= 1, got {photons}")
+    threads = int(threads or os.cpu_count() or 1)
+    batch = int(batch_size or DEFAULT_BATCH)
+    batch = max(ATOM, (batch // ATOM) * ATOM)
+    natoms = -(-photons // ATOM)
+    nblocks = min(STAT_BLOCKS, natoms)
+    L = plan.layout.length
+    blocks = np.zeros((nblocks, L))
+    sizes = np.zeros(nblocks)
+    counters = np.zeros(K.NCOUNTERS, np.int64)
+    ctx = _Context(geo, plan, embree, seed)
+    starts = list(range(0, photons, batch))
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=photons, unit="photon", unit_scale=True, desc="tracing", smoothing=0.1)
+    t0 = time.perf_counter()
+
+    def job(first):
+        return first, _trace_batch(ctx, first, min(batch, photons - first))
+
+    def ordered_results(pool):
+        # a sliding window of 2 x threads batches in flight: memory stays flat in photon count
+        pending = deque()
+        it = iter(starts)
+        for first in it:
+            pending.append(pool.submit(job, first))
+            if len(pending) >= 2 * threads:
+                break
+        while pending:
+            yield pending.popleft().result()
+            nxt = next(it, None)
+            if nxt is not None:
+                pending.append(pool.submit(job, nxt))
+
+    try:
+        with ThreadPoolExecutor(max_workers=threads) as pool:
+            for first, (acc, cnt) in ordered_results(pool):   # in photon order
+                counters += cnt
+                a0 = first // ATOM
+                for j in range(acc.shape[0]):
+                    atom = a0 + j
+                    blk = atom * nblocks // natoms
+                    blocks[blk] += acc[j]
+                    sizes[blk] += min(ATOM, photons - atom * ATOM)
+                if bar is not None:
+                    bar.update(min(batch, photons - first))
+    finally:
+        if bar is not None:
+            bar.close()
+    elapsed = time.perf_counter() - t0
+    return TraceTotals(blocks, sizes, dict(zip(COUNTER_NAMES, (int(c) for c in counters))), elapsed, photons)

@@ -1,0 +1,337 @@
+"""The numba kernels of the wavefront loop: segment limits, events (leaf, ground, wall, escape)
+with scattering, tallies and Russian roulette, and stable compaction of the live photons.
+
+Tally vectors: each photon belongs to an *atom* (a fixed run of consecutive photon indices); its
+events add to that atom's row of ``acc`` in the order the kernel meets them (iteration by
+iteration, photon by photon), which depends on the atom alone. Offsets into a row are in
+``off`` (see :class:`canopyrt.trace.plan.Layout`). Every event adds ``w_before - w_after``
+where it happens, so a row's tallies sum to the atom's emitted energy to rounding.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ..bsdf.kernels.dispatch import LAMBERTIAN, eval_pdf, sample
+from .rng import uniform
+
+# where a segment ends when nothing is hit before it
+END_WALL_X = 0
+END_WALL_Y = 1
+END_GROUND = 2
+END_TOP = 3
+
+# photon flags
+UNCOLLIDED = 1
+SKY = 2
+
+# tally offsets (indices into ``off``)
+T_CANOPY, T_GROUND, T_REFLECT, T_GIRR, T_GDIR, T_TRUNC, T_PROFILE, T_GROUPS, T_GMAP = range(9)
+
+# counters
+C_QUERIES, C_LEAF, C_GROUND, C_WALL, C_ESCAPE, C_MICROFACET, C_ROULETTE, C_TRUNCATED, C_STUCK = range(9)
+NCOUNTERS = 9
+
+MAX_WALLS = 100_000
+"""Wall crossings after which a photon that never meets anything (a horizontal ray in an empty
+layer) is stopped; its weight is tallied as truncated and counted."""
+
+
+@njit(cache=True, nogil=True)
+def segment_limits(pos, dirn, n, lx, ly, ztop, tfar, endkind):
+    """Distance from each origin to the plot wall, the ground or the top plane along its
+    direction, whichever comes first, and which one it is."""
+    for i in range(n):
+        x, y, z = pos[i, 0], pos[i, 1], pos[i, 2]
+        dx, dy, dz = dirn[i, 0], dirn[i, 1], dirn[i, 2]
+        t = math.inf
+        k = END_TOP
+        if dx > 0.0:
+            t = (lx - x) / dx
+            k = END_WALL_X
+        elif dx < 0.0:
+            t = -x / dx
+            k = END_WALL_X
+        if dy > 0.0:
+            ty = (ly - y) / dy
+            if ty < t:
+                t = ty
+                k = END_WALL_Y
+        elif dy < 0.0:
+            ty = -y / dy
+            if ty < t:
+                t = ty
+                k = END_WALL_Y
+        if dz < 0.0:
+            tz = -z / dz
+            if tz <= t:
+                t = tz
+                k = END_GROUND
+        elif dz > 0.0:
+            tz = (ztop - z) / dz
+            if tz <= t:
+                t = tz
+                k = END_TOP
+        tfar[i] = max(t, 0.0)
+        endkind[i] = k
+
+
+@njit(cache=True, nogil=True)
+def onb(nx, ny, nz):
+    """Tangents ``t1, t2`` with ``(t1, t2, n)`` right-handed orthonormal (Duff et al. 2017)."""
+    s = 1.0 if nz >= 0.0 else -1.0
+    a = -1.0 / (s + nz)
+    b = nx * ny * a
+    return (1.0 + s * nx * nx * a, s * b, -s * nx), (b, s + ny * ny * a, -ny)
+
+
+@njit(cache=True, nogil=True)
+def cosine_dir(u1, u2, sign):
+    r = math.sqrt(u1)
+    phi = 2.0 * math.pi * u2
+    return r * math.cos(phi), r * math.sin(phi), sign * math.sqrt(max(0.0, 1.0 - u1))
+
+
+@njit(cache=True, nogil=True)
+def _roulette(w, i, nb, threshold, seed, ph, ev, counters):
+    """Russian roulette on the largest band weight; returns False if the photon is killed."""
+    if threshold <= 0.0:
+        return True
+    wmax = 0.0
+    for b in range(nb):
+        if w[i, b] > wmax:
+            wmax = w[i, b]
+    if wmax >= threshold:
+        return True
+    if wmax <= 0.0:
+        return False
+    q = wmax / threshold
+    if uniform(seed, ph, ev, 4) < q:
+        for b in range(nb):
+            w[i, b] = w[i, b] / q
+        return True
+    counters[C_ROULETTE] += 1
+    return False
+
+
+@njit(cache=True, nogil=True)
+def bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thit, tfar, endkind,
+           normals, tri_mat, tri_group, model, params, ground_rho, lx, ly, ztop, eps, seed,
+           max_order, rr_threshold, acc, first_atom_photon, atom_size, off, nb, layer_dz, nlayers,
+           gm_cell, gm_nx, gm_ny, wbefore, counters):
+    """Resolve one segment per live photon (rows ``0..n-1``): a leaf hit scatters, the ground
+    absorbs and reflects, the top plane lets the photon escape, a wall wraps it to the opposite
+    side. Tallies go to ``acc[atom]``; dead photons get ``alive = 0``."""
+    for i in range(n):
+        ph = photon[i]
+        a = (ph - first_atom_photon) // atom_size
+        row = acc[a]
+        p = prim[i]
+        if p >= 0:
+            # ---- leaf event -------------------------------------------------------------
+            counters[C_LEAF] += 1
+            t = thit[i]
+            hx = pos[i, 0] + t * dirn[i, 0]
+            hy = pos[i, 1] + t * dirn[i, 1]
+            hz = pos[i, 2] + t * dirn[i, 2]
+            lay = min(max(int(hz / layer_dz), 0), nlayers - 1)
+            g = tri_group[p]
+            if max_order > 0 and order[i] >= max_order:
+                for b in range(nb):
+                    row[off[T_TRUNC] + b] += w[i, b]
+                    w[i, b] = 0.0
+                alive[i] = 0
+                counters[C_TRUNCATED] += 1
+                continue
+            nx, ny, nz = normals[p, 0], normals[p, 1], normals[p, 2]
+            t1, t2 = onb(nx, ny, nz)
+            # wi = -direction, in the leaf frame
+            wix = -(dirn[i, 0] * t1[0] + dirn[i, 1] * t1[1] + dirn[i, 2] * t1[2])
+            wiy = -(dirn[i, 0] * t2[0] + dirn[i, 1] * t2[1] + dirn[i, 2] * t2[2])
+            wiz = -(dirn[i, 0] * nx + dirn[i, 1] * ny + dirn[i, 2] * nz)
+            m = tri_mat[p]
+            P = params[m]
+            ev = event[i]
+            u0 = uniform(seed, ph, ev, 0)
+            u1 = uniform(seed, ph, ev, 1)
+            u2 = uniform(seed, ph, ev, 2)
+            for b in range(nb):
+                wbefore[b] = w[i, b]
+            wox = 0.0
+            woy = 0.0
+            woz = 0.0
+            ok = wiz != 0.0
+            if ok and model[m] == LAMBERTIAN:
+                front = wiz > 0.0
+                sr = 0.0
+                st = 0.0
+                for b in range(nb):
+                    sr += w[i, b] * (P[b, 0] if front else P[b, 2])
+                    st += w[i, b] * P[b, 1]
+                if sr + st <= 0.0:
+                    ok = False
+                else:
+                    pr = sr / (sr + st)
+                    side = 1.0 if front else -1.0
+                    if u0 < pr:
+                        for b in range(nb):
+                            w[i, b] = w[i, b] * (P[b, 0] if front else P[b, 2]) / pr
+                    else:
+                        side = -side
+                        for b in range(nb):
+                            w[i, b] = w[i, b] * P[b, 1] / (1.0 - pr)
+                    wox, woy, woz = cosine_dir(u1, u2, side)
+            elif ok:
+                counters[C_MICROFACET] += 1
+                h = 0
+                if nb > 1:
+                    h = min(int(uniform(seed, ph, ev, 3) * nb), nb - 1)
+                wox, woy, woz, f, pdf = sample(model[m], P, h, wix, wiy, wiz, u0, u1, u2)
+                if pdf <= 0.0 or not (pdf < math.inf):
+                    ok = False
+                elif nb == 1:
+                    w[i, 0] = w[i, 0] * f * abs(woz) / pdf
+                else:
+                    tot = 0.0
+                    for b in range(nb):
+                        fb, pb = eval_pdf(model[m], P, b, wix, wiy, wiz, wox, woy, woz)
+                        w[i, b] = w[i, b] * fb * abs(woz)
+                        tot += pb
+                    pavg = tot / nb
+                    for b in range(nb):
+                        w[i, b] = w[i, b] / pavg
+            if ok:
+                order[i] += 1
+                flags[i] = flags[i] & ~UNCOLLIDED
+                event[i] = ev + 1
+                ok = _roulette(w, i, nb, rr_threshold, seed, ph, ev, counters)
+            if not ok:
+                for b in range(nb):
+                    w[i, b] = 0.0
+            for b in range(nb):
+                d = wbefore[b] - w[i, b]
+                row[off[T_CANOPY] + b] += d
+                row[off[T_PROFILE] + lay * nb + b] += d
+                row[off[T_GROUPS] + g * nb + b] += d
+            if not ok:
+                alive[i] = 0
+                continue
+            # new direction in world space, origin offset to the side it leaves by
+            dx = wox * t1[0] + woy * t2[0] + woz * nx
+            dy = wox * t1[1] + woy * t2[1] + woz * ny
+            dz = wox * t1[2] + woy * t2[2] + woz * nz
+            s = eps if woz > 0.0 else -eps
+            pos[i, 0] = hx + s * nx
+            pos[i, 1] = hy + s * ny
+            pos[i, 2] = max(hz + s * nz, 0.0)
+            norm = math.sqrt(dx * dx + dy * dy + dz * dz)
+            dirn[i, 0] = dx / norm
+            dirn[i, 1] = dy / norm
+            dirn[i, 2] = dz / norm
+            walls[i] = 0
+            continue
+        k = endkind[i]
+        if k == END_GROUND:
+            # ---- ground: z = 0, analytic ------------------------------------------------
+            counters[C_GROUND] += 1
+            t = -pos[i, 2] / dirn[i, 2]
+            gx = min(max(pos[i, 0] + t * dirn[i, 0], 0.0), lx)
+            gy = min(max(pos[i, 1] + t * dirn[i, 1], 0.0), ly)
+            cell = -1
+            if gm_nx > 0:
+                cx = min(int(gx / gm_cell), gm_nx - 1)
+                cy = min(int(gy / gm_cell), gm_ny - 1)
+                cell = cy * gm_nx + cx
+            direct = (flags[i] & UNCOLLIDED) != 0 and (flags[i] & SKY) == 0
+            for b in range(nb):
+                row[off[T_GIRR] + b] += w[i, b]
+                if direct:
+                    row[off[T_GDIR] + b] += w[i, b]
+                if cell >= 0:
+                    row[off[T_GMAP] + cell * nb + b] += w[i, b]
+            if max_order > 0 and order[i] >= max_order:
+                for b in range(nb):
+                    row[off[T_TRUNC] + b] += w[i, b]
+                    w[i, b] = 0.0
+                alive[i] = 0
+                counters[C_TRUNCATED] += 1
+                continue
+            ev = event[i]
+            for b in range(nb):
+                wbefore[b] = w[i, b]
+                w[i, b] = w[i, b] * ground_rho[b]
+            order[i] += 1
+            flags[i] = flags[i] & ~UNCOLLIDED
+            event[i] = ev + 1
+            ok = _roulette(w, i, nb, rr_threshold, seed, ph, ev, counters)
+            if not ok:
+                for b in range(nb):
+                    w[i, b] = 0.0
+            for b in range(nb):
+                row[off[T_GROUND] + b] += wbefore[b] - w[i, b]
+            if not ok:
+                alive[i] = 0
+                continue
+            dx, dy, dz = cosine_dir(uniform(seed, ph, ev, 1), uniform(seed, ph, ev, 2), 1.0)
+            pos[i, 0] = gx
+            pos[i, 1] = gy
+            pos[i, 2] = 0.0
+            dirn[i, 0] = dx
+            dirn[i, 1] = dy
+            dirn[i, 2] = dz
+            walls[i] = 0
+            continue
+        if k == END_TOP:
+            counters[C_ESCAPE] += 1
+            for b in range(nb):
+                row[off[T_REFLECT] + b] += w[i, b]
+                w[i, b] = 0.0
+            alive[i] = 0
+            continue
+        # ---- plot wall: continue from the opposite side ------------------------------------
+        counters[C_WALL] += 1
+        t = tfar[i]
+        x = pos[i, 0] + t * dirn[i, 0]
+        y = pos[i, 1] + t * dirn[i, 1]
+        z = pos[i, 2] + t * dirn[i, 2]
+        if k == END_WALL_X:
+            x = 0.0 if dirn[i, 0] > 0.0 else lx
+            y = min(max(y, 0.0), ly)
+        else:
+            y = 0.0 if dirn[i, 1] > 0.0 else ly
+            x = min(max(x, 0.0), lx)
+        pos[i, 0] = x
+        pos[i, 1] = y
+        pos[i, 2] = min(max(z, 0.0), ztop)
+        walls[i] += 1
+        if walls[i] > MAX_WALLS:
+            for b in range(nb):
+                row[off[T_TRUNC] + b] += w[i, b]
+                w[i, b] = 0.0
+            alive[i] = 0
+            counters[C_STUCK] += 1
+
+
+@njit(cache=True, nogil=True)
+def compact(n, alive, pos, dirn, w, photon, event, order, flags, walls):
+    """Move live photons to the front, keeping their order; returns their count."""
+    j = 0
+    for i in range(n):
+        if alive[i]:
+            if j != i:
+                for c in range(3):
+                    pos[j, c] = pos[i, c]
+                    dirn[j, c] = dirn[i, c]
+                for b in range(w.shape[1]):
+                    w[j, b] = w[i, b]
+                photon[j] = photon[i]
+                event[j] = event[i]
+                order[j] = order[i]
+                flags[j] = flags[i]
+                walls[j] = walls[i]
+            alive[j] = 1
+            j += 1
+    return j

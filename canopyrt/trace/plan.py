@@ -1,0 +1,122 @@
+"""The plan: what a scene needs the engine to do, decided once before tracing.
+
+:func:`make_plan` reads the scene and its geometry and enables only what they call for: the
+microfacet kernels only with fitted leaves, the sky only with a diffuse fraction, the ground map
+tally only with a ground_map sensor, a scattering-order limit only when ``max_order`` is set.
+``canopyrt plan`` prints :attr:`Plan.effects` and results store it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import kernels as K
+from .materials import MaterialTable, pack_materials
+
+PROFILE_LAYERS = 20
+"""Height layers of the absorption profile, equal from the ground to the canopy top."""
+RR_THRESHOLD = 0.05
+"""Russian roulette starts when a photon's largest band weight falls below this."""
+ATOM = 256
+"""Photons per tally atom: results are summed atom by atom in photon order, so they do not
+depend on batch size or thread count."""
+STAT_BLOCKS = 32
+"""Independent photon blocks the standard errors come from."""
+
+
+@dataclass
+class Layout:
+    """Where each tally lives in an atom's row (offsets in :mod:`canopyrt.trace.kernels`)."""
+
+    nb: int
+    nlayers: int
+    ngroups: int
+    gm_nx: int
+    gm_ny: int
+    off: np.ndarray = field(init=False)
+    length: int = field(init=False)
+
+    def __post_init__(self):
+        sizes = [self.nb] * 6 + [self.nlayers * self.nb, self.ngroups * self.nb,
+                                 self.gm_nx * self.gm_ny * self.nb]
+        self.off = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+        self.length = int(sum(sizes))
+
+    def view(self, vec: np.ndarray, which: int) -> np.ndarray:
+        """The slice of ``vec`` (last axis = row) holding tally ``which``, shaped per band."""
+        o = int(self.off[which])
+        if which < K.T_PROFILE:
+            return vec[..., o:o + self.nb]
+        if which == K.T_PROFILE:
+            return vec[..., o:o + self.nlayers * self.nb].reshape(vec.shape[:-1] + (self.nlayers, self.nb))
+        if which == K.T_GROUPS:
+            return vec[..., o:o + self.ngroups * self.nb].reshape(vec.shape[:-1] + (self.ngroups, self.nb))
+        return vec[..., o:o + self.gm_nx * self.gm_ny * self.nb].reshape(
+            vec.shape[:-1] + (self.gm_ny, self.gm_nx, self.nb))
+
+
+@dataclass
+class Plan:
+    """Everything the engine needs besides the geometry, and the list of effects it simulates."""
+
+    wavelengths: np.ndarray
+    materials: MaterialTable
+    layout: Layout
+    z_top: float
+    eps: float
+    layer_dz: float
+    max_order: int
+    rr_threshold: float
+    sun_direction: np.ndarray
+    diffuse_fraction: float
+    cie_overcast: bool
+    ground_map: object
+    effects: list
+
+    @property
+    def nbands(self) -> int:
+        return int(self.wavelengths.size)
+
+
+def make_plan(scene, geo) -> Plan:
+    """The plan of ``scene`` with its built ``geo`` (a :class:`canopyrt.geometry.Geometry`)."""
+    lam = scene.wavelengths
+    mats = pack_materials(geo.materials, scene.ground, lam.size)
+    zmax = float(geo.vertices[:, 2].max()) if geo.ntriangles else 0.0
+    scale = max(scene.plot.size[0], scene.plot.size[1], zmax, 1e-3)
+    eps = 2e-6 * scale
+    z_top = zmax + max(1e-3, 1e-4 * scale)
+    gm = next((s for s in scene.sensors if s.kind == "ground_map"), None)
+    layout = Layout(lam.size, PROFILE_LAYERS, max(len(geo.group_names), 1),
+                    gm.nx if gm else 0, gm.ny if gm else 0)
+    il = scene.illumination
+    sim = scene.simulation
+    effects = []
+    if il.diffuse_fraction < 1.0:
+        effects.append(f"sun beam at zenith {il.sun_zenith:g} deg, azimuth {il.sun_azimuth:g} deg")
+    if il.diffuse_fraction > 0.0:
+        effects.append(f"diffuse sky ({il.sky}), {100 * il.diffuse_fraction:g} % of the irradiance")
+    if geo.ntriangles:
+        if mats.lambertian:
+            effects.append(f"bi-Lambertian leaves: all {lam.size} bands ride on one path")
+        else:
+            fitted = [n for n, k in zip(mats.names, mats.kinds) if k == "fitted"]
+            effects.append(f"fitted leaves ({', '.join(fitted)}): microfacet kernels, hero-band "
+                           f"sampling with band-averaged pdf over {lam.size} bands")
+    else:
+        effects.append("no canopy: bare ground")
+    effects.append("Lambertian ground (analytic plane z = 0)")
+    effects.append("periodic plot walls")
+    if sim.max_order is not None:
+        effects.append(f"scattering truncated after order {sim.max_order}")
+    effects.append(f"Russian roulette below weight {RR_THRESHOLD:g}")
+    tallies = ["canopy/ground absorption", "reflectance", "ground irradiance (total, direct)",
+               f"absorption profile ({PROFILE_LAYERS} layers)", "absorption by group"]
+    if gm:
+        tallies.append(f"ground map '{gm.name}' ({gm.nx} x {gm.ny} cells)")
+    effects.append("tallies: " + ", ".join(tallies))
+    return Plan(lam, mats, layout, z_top, eps, z_top / PROFILE_LAYERS,
+                0 if sim.max_order is None else int(sim.max_order), RR_THRESHOLD,
+                il.sun_direction(), il.diffuse_fraction, il.sky == "cie_overcast", gm, effects)

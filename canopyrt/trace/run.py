@@ -1,0 +1,36 @@
+"""``canopyrt.run(scene)``: build, plan, trace, and return the labelled result."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def run(scene, photons: int | None = None, seed: int | None = None, threads: int | None = None,
+        batch_size: int | None = None, progress: bool = True, variant: str | None = None):
+    """Trace a scene and return an :class:`xarray.Dataset` of fluxes with standard errors.
+
+    ``scene``: a :class:`canopyrt.config.Scene`, a TOML path or a scene dict (``variant`` picks
+    one of its ``[variants]``). ``photons``, ``seed``, ``batch_size``: override the scene's
+    ``[simulation]``; ``threads``: worker threads (default: all cores). Fluxes are fractions of
+    the incident horizontal irradiance, per band; every tally ``x`` has ``x_stderr`` beside it.
+    The result depends on the scene, the seed and the photon count only.
+    """
+    from ..config import Scene, load_scene
+    from ..geometry import build_geometry
+    from ..results.dataset import trace_dataset
+    from .embree import EmbreeScene
+    from .engine import trace
+    from .plan import make_plan
+
+    if not isinstance(scene, Scene):
+        scene = load_scene(scene, variant=variant)
+    sim = scene.simulation
+    photons = int(sim.photons if photons is None else photons)
+    seed = int(sim.seed if seed is None else seed)
+    geo = build_geometry(scene)
+    plan = make_plan(scene, geo)
+    emb = EmbreeScene(geo.vertices, geo.triangles) if geo.ntriangles else EmbreeScene(
+        np.zeros((0, 3)), np.zeros((0, 3), np.int64))
+    totals = trace(geo, plan, emb, photons, seed, threads=threads,
+                   batch_size=batch_size or sim.batch_size, progress=progress)
+    return trace_dataset(scene, geo, plan, totals, seed)
