@@ -188,8 +188,10 @@ def test_hard_cases_keep_closure(case, tmp_path):
         canopy = [leaves(lai=1.0, lad="vertical", height=(0.0, 0.3), size=0.15)]
     elif case == "big_leaf":
         canopy = [leaves(lai=1.0, size=1.5, lad="planophile", height=(0.5, 3.0))]
-    elif case == "mixed_sizes":
-        canopy = [leaves(lai=0.5, size=1e-3, seed=2), leaves(lai=0.5, size=1.0, seed=3, height=(0.0, 3.0))]
+    elif case == "mixed_sizes":   # 0.1 mm and 10 m leaves in one 10 x 10 m scene
+        kw["plot"] = (10.0, 10.0)
+        canopy = [leaves(lai=2e-5, size=1e-4, seed=2, height=(0.5, 1.0)),
+                  leaves(lai=math.pi, size=10.0, seed=3, lad="planophile", height=(0.0, 20.0))]
     elif case == "along_wall":
         kw.update(sun=60.0, azimuth=0.0)   # travel parallel to the x walls
     elif case == "far_mesh":
@@ -198,6 +200,8 @@ def test_hard_cases_keep_closure(case, tmp_path):
         write_mesh(str(tmp_path / "far.obj"), geo.vertices + np.array([1e5, 1e5, 0.0]), geo.triangles)
         canopy = [{"kind": "mesh", "path": str(tmp_path / "far.obj"), "material": "leaf"}]
     ds = run(scene(canopy, photons=4000, diffuse=0.2, **kw))
+    if case == "mixed_sizes":
+        assert ds.attrs["lai"] > math.pi - 1e-6
     for v in ds.data_vars:
         assert np.all(np.isfinite(ds[v].values)), v
     np.testing.assert_allclose(closure(ds), 1.0, rtol=0, atol=1e-9)
@@ -221,3 +225,37 @@ def test_result_contract_and_netcdf(tmp_path):
     import xarray as xr
     back = xr.open_dataset(path, engine="h5netcdf")
     np.testing.assert_array_equal(back.canopy_absorption.values, ds.canopy_absorption.values)
+
+
+def _references():
+    import os
+    import sys
+    here = os.path.dirname(os.path.abspath(__file__))
+    if here not in sys.path:
+        sys.path.insert(0, here)
+    from references import canopy_analytic
+    return canopy_analytic
+
+
+@pytest.mark.parametrize("band", ["RED", "NIR"])
+@pytest.mark.parametrize("lai", [1.0, 3.0])
+def test_horizontal_leaves_two_stream(band, lai):
+    """Multiple scattering: horizontal leaves make an exact two-stream problem (extinction k per
+    unit LAI in every direction; tests/references/canopy_analytic.py solves it by matrix
+    exponentials). Small disks (diameter 1/200 of the layer depth, where the hotspot
+    correlation of finite leaves is below the tolerance) with RAMI's leaf and soil optics; the
+    tolerance is 1 % of the reference plus 3 Monte Carlo standard errors."""
+    ref = _references()
+    opt = getattr(ref, f"RAMI_{band}")
+    d = scene([leaves(lai=lai, lad="horizontal", size=0.0125, height=(0.0, 5.0), seed=4)],
+              rho=opt["rho"], tau=opt["tau"], soil=opt["rho_g"], plot=(2.0, 2.0), sun=30.0,
+              photons=200_000)
+    geo = build_geometry(load_scene(d))
+    a = geo.triangle_areas().sum() / geo.entries[0].leaves
+    k = ref.extinction_finite_leaves(a, 4.0)
+    exp = ref.two_stream_horizontal(opt["rho"], opt["tau"], opt["rho_g"], lai, k=k)
+    ds = run(d)
+    for ours, theirs in (("canopy_reflectance", "albedo"), ("canopy_absorption", "canopy_absorption"),
+                         ("ground_irradiance", "ground_irradiance"), ("ground_absorption", "ground_absorption")):
+        got, se = float(ds[ours][0]), float(ds[f"{ours}_stderr"][0])
+        assert abs(got - exp[theirs]) < 0.01 * exp[theirs] + 3 * se, (ours, got, exp[theirs], se)

@@ -88,6 +88,8 @@ def trace_dataset(scene, geo, plan, totals, seed: int) -> xr.Dataset:
         "seed": int(seed),
         "canopyrt_version": __version__,
         "elapsed_s": float(totals.elapsed),
+        "threads": int(totals.threads),
+        "embree_share": float(totals.embree_seconds / max(totals.elapsed * totals.threads, 1e-12)),
         "effects": "; ".join(plan.effects),
         "sun_zenith_deg": il.sun_zenith,
         "sun_azimuth_deg": il.sun_azimuth,

@@ -36,6 +36,8 @@ class TraceTotals:
     counters: dict
     elapsed: float
     photons: int
+    embree_seconds: float = 0.0   # summed over threads
+    threads: int = 1
 
     @property
     def total(self) -> np.ndarray:
@@ -66,8 +68,10 @@ class _Context:
         self.plot = geo.plot
 
 
-def _trace_batch(ctx: _Context, first: int, count: int):
-    """Trace photons ``first .. first+count-1`` to the end; returns (atom rows, counters)."""
+def _trace_batch(ctx: _Context, first: int, count: int, ray_log=None):
+    """Trace photons ``first .. first+count-1`` to the end; returns (atom rows, counters,
+    seconds spent inside Embree). ``ray_log``: a list that receives a copy of every Embree
+    query's (origins, directions, tfar), for benchmarks that replay them."""
     plan = ctx.plan
     lay = plan.layout
     nb = plan.nbands
@@ -96,9 +100,14 @@ def _trace_batch(ctx: _Context, first: int, count: int):
     mats = plan.materials
     gm = plan.ground_map
     n = count
+    t_embree = 0.0
     while n > 0:
         K.segment_limits(pos, dirn, n, lx, ly, plan.z_top, tfar, endkind)
+        if ray_log is not None:
+            ray_log.append((pos[:n].copy(), dirn[:n].copy(), tfar[:n].copy()))
+        t0 = time.perf_counter()
         ctx.embree.intersect(pos[:n], dirn[:n], tfar[:n], prim[:n], thit[:n])
+        t_embree += time.perf_counter() - t0
         counters[K.C_QUERIES] += n
         K.bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thit, tfar, endkind,
                  ctx.normals, ctx.tri_mat, ctx.tri_group, mats.model, mats.params, mats.ground,
@@ -106,7 +115,7 @@ def _trace_batch(ctx: _Context, first: int, count: int):
                  first, ATOM, lay.off, nb, plan.layer_dz, lay.nlayers,
                  gm.cell if gm else 1.0, lay.gm_nx, lay.gm_ny, wbefore, counters)
         n = K.compact(n, alive, pos, dirn, w, photon, event, order, flags, walls)
-    return acc, counters
+    return acc, counters, t_embree
 
 
 COUNTER_NAMES = ("embree_queries", "leaf_events", "ground_events", "wall_crossings", "escapes",
@@ -135,6 +144,7 @@ def trace(geo, plan, embree, photons: int, seed: int, threads: int | None = None
         from tqdm.auto import tqdm
         bar = tqdm(total=photons, unit="photon", unit_scale=True, desc="tracing", smoothing=0.1)
     t0 = time.perf_counter()
+    t_embree = 0.0
 
     def job(first):
         return first, _trace_batch(ctx, first, min(batch, photons - first))
@@ -155,8 +165,9 @@ def trace(geo, plan, embree, photons: int, seed: int, threads: int | None = None
 
     try:
         with ThreadPoolExecutor(max_workers=threads) as pool:
-            for first, (acc, cnt) in ordered_results(pool):   # in photon order
+            for first, (acc, cnt, te) in ordered_results(pool):   # in photon order
                 counters += cnt
+                t_embree += te
                 a0 = first // ATOM
                 for j in range(acc.shape[0]):
                     atom = a0 + j
@@ -169,4 +180,5 @@ def trace(geo, plan, embree, photons: int, seed: int, threads: int | None = None
         if bar is not None:
             bar.close()
     elapsed = time.perf_counter() - t0
-    return TraceTotals(blocks, sizes, dict(zip(COUNTER_NAMES, (int(c) for c in counters))), elapsed, photons)
+    return TraceTotals(blocks, sizes, dict(zip(COUNTER_NAMES, (int(c) for c in counters))), elapsed,
+                       photons, t_embree, threads)
