@@ -66,6 +66,8 @@ class _Context:
         self.tri_mat = np.ascontiguousarray(geo.material, dtype=np.int64) if geo.ntriangles else np.zeros(1, np.int64)
         self.tri_group = np.ascontiguousarray(geo.group, dtype=np.int64) if geo.ntriangles else np.zeros(1, np.int64)
         self.plot = geo.plot
+        self.prim_map = embree.prim_map if getattr(embree, "prim_map", None) is not None \
+            else np.arange(max(geo.ntriangles, 1), dtype=np.int64)
 
 
 def _trace_batch(ctx: _Context, first: int, count: int, ray_log=None):
@@ -102,7 +104,7 @@ def _trace_batch(ctx: _Context, first: int, count: int, ray_log=None):
     n = count
     t_embree = 0.0
     while n > 0:
-        K.segment_limits(pos, dirn, n, lx, ly, plan.z_top, tfar, endkind)
+        K.segment_limits(pos, dirn, n, lx, ly, plan.z_top, plan.halo, tfar, endkind)
         if ray_log is not None:
             ray_log.append((pos[:n].copy(), dirn[:n].copy(), tfar[:n].copy()))
         t0 = time.perf_counter()
@@ -110,8 +112,8 @@ def _trace_batch(ctx: _Context, first: int, count: int, ray_log=None):
         t_embree += time.perf_counter() - t0
         counters[K.C_QUERIES] += n
         K.bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thit, tfar, endkind,
-                 ctx.normals, ctx.tri_mat, ctx.tri_group, mats.model, mats.params, mats.ground,
-                 lx, ly, plan.z_top, plan.eps, ctx.seed, plan.max_order, plan.rr_threshold, acc,
+                 ctx.prim_map, ctx.normals, ctx.tri_mat, ctx.tri_group, mats.model, mats.params,
+                 mats.ground, lx, ly, plan.z_top, plan.halo, plan.eps, ctx.seed, plan.max_order, plan.rr_threshold, acc,
                  first, ATOM, lay.off, nb, plan.layer_dz, lay.nlayers,
                  gm.cell if gm else 1.0, lay.gm_nx, lay.gm_ny, wbefore, counters)
         n = K.compact(n, alive, pos, dirn, w, photon, event, order, flags, walls)

@@ -41,8 +41,9 @@ layer) is stopped; its weight is tallied as truncated and counted."""
 
 
 @njit(cache=True, nogil=True)
-def segment_limits(pos, dirn, n, lx, ly, ztop, tfar, endkind):
-    """Distance from each origin to the plot wall, the ground or the top plane along its
+def segment_limits(pos, dirn, n, lx, ly, ztop, halo, tfar, endkind):
+    """Distance from each origin (inside the plot) to the wall of the extended box
+    ``[-halo, Lx + halo] x [-halo, Ly + halo]``, the ground or the top plane along its
     direction, whichever comes first, and which one it is."""
     for i in range(n):
         x, y, z = pos[i, 0], pos[i, 1], pos[i, 2]
@@ -50,18 +51,18 @@ def segment_limits(pos, dirn, n, lx, ly, ztop, tfar, endkind):
         t = math.inf
         k = END_TOP
         if dx > 0.0:
-            t = (lx - x) / dx
+            t = (lx + halo - x) / dx
             k = END_WALL_X
         elif dx < 0.0:
-            t = -x / dx
+            t = (-halo - x) / dx
             k = END_WALL_X
         if dy > 0.0:
-            ty = (ly - y) / dy
+            ty = (ly + halo - y) / dy
             if ty < t:
                 t = ty
                 k = END_WALL_Y
         elif dy < 0.0:
-            ty = -y / dy
+            ty = (-halo - y) / dy
             if ty < t:
                 t = ty
                 k = END_WALL_Y
@@ -86,6 +87,20 @@ def onb(nx, ny, nz):
     a = -1.0 / (s + nz)
     b = nx * ny * a
     return (1.0 + s * nx * nx * a, s * b, -s * nx), (b, s + ny * ny * a, -ny)
+
+
+@njit(cache=True, nogil=True)
+def wrap(v, size):
+    """``v`` moved by a multiple of ``size`` into ``[0, size]`` (one step suffices within the halo)."""
+    if v < 0.0:
+        v += size
+        if v < 0.0:
+            v = v - size * math.floor(v / size)
+    elif v > size:
+        v -= size
+        if v > size:
+            v = v - size * math.floor(v / size)
+    return min(max(v, 0.0), size)
 
 
 @njit(cache=True, nogil=True)
@@ -119,7 +134,7 @@ def _roulette(w, i, nb, threshold, seed, ph, ev, counters):
 
 @njit(cache=True, nogil=True)
 def bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thit, tfar, endkind,
-           normals, tri_mat, tri_group, model, params, ground_rho, lx, ly, ztop, eps, seed,
+           prim_map, normals, tri_mat, tri_group, model, params, ground_rho, lx, ly, ztop, halo, eps, seed,
            max_order, rr_threshold, acc, first_atom_photon, atom_size, off, nb, layer_dz, nlayers,
            gm_cell, gm_nx, gm_ny, wbefore, counters):
     """Resolve one segment per live photon (rows ``0..n-1``): a leaf hit scatters, the ground
@@ -131,11 +146,12 @@ def bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thi
         row = acc[a]
         p = prim[i]
         if p >= 0:
+            p = prim_map[p]
             # ---- leaf event -------------------------------------------------------------
             counters[C_LEAF] += 1
             t = thit[i]
-            hx = pos[i, 0] + t * dirn[i, 0]
-            hy = pos[i, 1] + t * dirn[i, 1]
+            hx = wrap(pos[i, 0] + t * dirn[i, 0], lx)   # a hit on a halo copy is the original
+            hy = wrap(pos[i, 1] + t * dirn[i, 1], ly)
             hz = pos[i, 2] + t * dirn[i, 2]
             lay = min(max(int(hz / layer_dz), 0), nlayers - 1)
             g = tri_group[p]
@@ -238,8 +254,8 @@ def bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thi
             # ---- ground: z = 0, analytic ------------------------------------------------
             counters[C_GROUND] += 1
             t = -pos[i, 2] / dirn[i, 2]
-            gx = min(max(pos[i, 0] + t * dirn[i, 0], 0.0), lx)
-            gy = min(max(pos[i, 1] + t * dirn[i, 1], 0.0), ly)
+            gx = wrap(pos[i, 0] + t * dirn[i, 0], lx)
+            gy = wrap(pos[i, 1] + t * dirn[i, 1], ly)
             cell = -1
             if gm_nx > 0:
                 cx = min(int(gx / gm_cell), gm_nx - 1)
@@ -297,12 +313,13 @@ def bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thi
         x = pos[i, 0] + t * dirn[i, 0]
         y = pos[i, 1] + t * dirn[i, 1]
         z = pos[i, 2] + t * dirn[i, 2]
+        # the exit point of the extended box, moved back into the plot by one plot size
         if k == END_WALL_X:
-            x = 0.0 if dirn[i, 0] > 0.0 else lx
-            y = min(max(y, 0.0), ly)
+            x = halo if dirn[i, 0] > 0.0 else lx - halo
+            y = wrap(y, ly)
         else:
-            y = 0.0 if dirn[i, 1] > 0.0 else ly
-            x = min(max(x, 0.0), lx)
+            y = halo if dirn[i, 1] > 0.0 else ly - halo
+            x = wrap(x, lx)
         pos[i, 0] = x
         pos[i, 1] = y
         pos[i, 2] = min(max(z, 0.0), ztop)

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import kernels as K
+from .halo import halo_width
 from .materials import MaterialTable, pack_materials
 
 PROFILE_LAYERS = 20
@@ -65,6 +66,7 @@ class Plan:
     materials: MaterialTable
     layout: Layout
     z_top: float
+    halo: float
     eps: float
     layer_dz: float
     max_order: int
@@ -108,7 +110,12 @@ def make_plan(scene, geo) -> Plan:
     else:
         effects.append("no canopy: bare ground")
     effects.append("Lambertian ground (analytic plane z = 0)")
-    effects.append("periodic plot walls")
+    halo = halo_width(scene.plot.size, z_top) if geo.ntriangles else 0.0
+    if halo > 0:
+        effects.append(f"periodic plot walls; copies of the leaves within {halo:.3g} m of the walls "
+                       "let rays cross them without stopping")
+    else:
+        effects.append("periodic plot walls")
     if sim.max_order is not None:
         effects.append(f"scattering truncated after order {sim.max_order}")
     effects.append(f"Russian roulette below weight {RR_THRESHOLD:g}")
@@ -117,6 +124,6 @@ def make_plan(scene, geo) -> Plan:
     if gm:
         tallies.append(f"ground map '{gm.name}' ({gm.nx} x {gm.ny} cells)")
     effects.append("tallies: " + ", ".join(tallies))
-    return Plan(lam, mats, layout, z_top, eps, z_top / PROFILE_LAYERS,
+    return Plan(lam, mats, layout, z_top, halo, eps, z_top / PROFILE_LAYERS,
                 0 if sim.max_order is None else int(sim.max_order), RR_THRESHOLD,
                 il.sun_direction(), il.diffuse_fraction, il.sky == "cie_overcast", gm, effects)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import numpy as np
-
 
 def run(scene, photons: int | None = None, seed: int | None = None, threads: int | None = None,
         batch_size: int | None = None, progress: bool = True, variant: str | None = None):
@@ -29,8 +27,11 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     seed = int(sim.seed if seed is None else seed)
     geo = build_geometry(scene)
     plan = make_plan(scene, geo)
-    emb = EmbreeScene(geo.vertices, geo.triangles) if geo.ntriangles else EmbreeScene(
-        np.zeros((0, 3)), np.zeros((0, 3), np.int64))
+    from .halo import halo_copies
+
+    v2, t2, prim_map = halo_copies(geo.vertices, geo.triangles, scene.plot.size, plan.halo)
+    emb = EmbreeScene(v2, t2)
+    emb.prim_map = prim_map
     totals = trace(geo, plan, emb, photons, seed, threads=threads,
                    batch_size=batch_size or sim.batch_size, progress=progress)
     return trace_dataset(scene, geo, plan, totals, seed)
