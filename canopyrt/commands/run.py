@@ -40,10 +40,12 @@ def run(args) -> int:
     paths = ds.attrs["photons"] / max(ds.attrs["elapsed_s"], 1e-9)
     print(f"{ds.attrs['photons']:,} photons in {ds.attrs['elapsed_s']:.2f} s ({paths:,.0f} paths/s); "
           f"wrote {os.path.abspath(out)}")
+    lam = ds.wavelength.values
+    show = list(range(lam.size)) if lam.size <= 4 else [0, lam.size // 2, lam.size - 1]
+    print(f"  {'band (nm)':26s} " + "".join(f"{lam[b]:>18g}" for b in show)
+          + ("   (first, middle, last band)" if lam.size > 4 else ""))
     for v in ("canopy_absorption", "ground_absorption", "canopy_reflectance", "ground_irradiance",
               "ground_irradiance_direct"):
-        vals = ", ".join(f"{m:.4f} +- {s:.4f}" for m, s in zip(ds[v].values, ds[f"{v}_stderr"].values))
-        print(f"  {v:26s} {vals}")
-    print(f"  bands (nm): {', '.join(f'{x:g}' for x in ds.wavelength.values[:8])}"
-          + (" ..." if ds.sizes['wavelength'] > 8 else ""))
+        m, s = ds[v].values, ds[f"{v}_stderr"].values
+        print(f"  {v:26s} " + "".join(f"{m[b]:>9.4f} +- {s[b]:.4f}" for b in show))
     return 0

@@ -1,0 +1,36 @@
+"""``canopyrt run``: writes the NetCDF result, prints what it holds, and reports user errors
+on one line with exit code 2."""
+
+import os
+
+import numpy as np
+import xarray as xr
+
+from canopyrt.cli import main
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+QUICK = os.path.join(ROOT, "scenes", "quickstart.toml")
+
+
+def test_run_writes_netcdf(tmp_path, capsys):
+    out = tmp_path / "q.nc"
+    assert main(["run", QUICK, "-o", str(out), "--photons", "3000", "--seed", "4", "--quiet",
+                 "--threads", "2"]) == 0
+    text = capsys.readouterr().out
+    ds = xr.open_dataset(out, engine="h5netcdf")
+    assert ds.attrs["photons"] == 3000 and ds.attrs["seed"] == 4
+    # the printed numbers are the saved ones
+    assert f"{ds.canopy_absorption.values[0]:.4f} +- {ds.canopy_absorption_stderr.values[0]:.4f}" in text
+    total = ds.canopy_absorption + ds.ground_absorption + ds.canopy_reflectance + ds.truncated
+    np.testing.assert_allclose(total.values, 1.0, atol=1e-9)
+    assert "ground_irradiance_map" in ds and ds.ground_irradiance_map.dims == ("wavelength", "y", "x")
+
+
+def test_run_user_errors(tmp_path, capsys):
+    assert main(["run", QUICK, "--photons", "0", "-o", str(tmp_path / "x.nc")]) == 2
+    assert "--photons must be >= 1" in capsys.readouterr().err
+    assert main(["run", str(tmp_path / "missing.toml")]) == 2
+    err = capsys.readouterr().err
+    assert "no such scene file" in err and err.count("\n") == 1
+    assert main(["run", QUICK, "--variant", "nope", "-o", str(tmp_path / "x.nc")]) == 2
+    assert "no variant 'nope'" in capsys.readouterr().err
