@@ -133,6 +133,32 @@ def _roulette(w, i, nb, threshold, seed, ph, ev, counters):
 
 
 @njit(cache=True, nogil=True)
+def _truncate(w, i, nb, row, off_trunc, alive, counters):
+    """The scattering-order limit: the photon's weight goes to the truncated tally."""
+    for b in range(nb):
+        row[off_trunc + b] += w[i, b]
+        w[i, b] = 0.0
+    alive[i] = 0
+    counters[C_TRUNCATED] += 1
+
+
+@njit(cache=True, nogil=True)
+def _scattered(ok, w, i, nb, order, flags, event, ev, rr_threshold, seed, ph, counters):
+    """After a scattering event: count the order, clear the uncollided flag, advance the event
+    and play Russian roulette; a failed scatter or a killed photon has its weights zeroed.
+    Returns whether the photon lives on."""
+    if ok:
+        order[i] += 1
+        flags[i] = flags[i] & ~UNCOLLIDED
+        event[i] = ev + 1
+        ok = _roulette(w, i, nb, rr_threshold, seed, ph, ev, counters)
+    if not ok:
+        for b in range(nb):
+            w[i, b] = 0.0
+    return ok
+
+
+@njit(cache=True, nogil=True)
 def bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thit, tfar, endkind,
            prim_map, normals, tri_mat, tri_group, model, params, ground_rho, lx, ly, ztop, halo, eps, seed,
            max_order, rr_threshold, acc, first_atom_photon, atom_size, off, nb, layer_dz, nlayers,
@@ -156,11 +182,7 @@ def bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thi
             lay = min(max(int(hz / layer_dz), 0), nlayers - 1)
             g = tri_group[p]
             if max_order > 0 and order[i] >= max_order:
-                for b in range(nb):
-                    row[off[T_TRUNC] + b] += w[i, b]
-                    w[i, b] = 0.0
-                alive[i] = 0
-                counters[C_TRUNCATED] += 1
+                _truncate(w, i, nb, row, off[T_TRUNC], alive, counters)
                 continue
             nx, ny, nz = normals[p, 0], normals[p, 1], normals[p, 2]
             t1, t2 = onb(nx, ny, nz)
@@ -219,14 +241,7 @@ def bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thi
                     pavg = tot / nb
                     for b in range(nb):
                         w[i, b] = w[i, b] / pavg
-            if ok:
-                order[i] += 1
-                flags[i] = flags[i] & ~UNCOLLIDED
-                event[i] = ev + 1
-                ok = _roulette(w, i, nb, rr_threshold, seed, ph, ev, counters)
-            if not ok:
-                for b in range(nb):
-                    w[i, b] = 0.0
+            ok = _scattered(ok, w, i, nb, order, flags, event, ev, rr_threshold, seed, ph, counters)
             for b in range(nb):
                 d = wbefore[b] - w[i, b]
                 row[off[T_CANOPY] + b] += d
@@ -269,23 +284,13 @@ def bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thi
                 if cell >= 0:
                     row[off[T_GMAP] + cell * nb + b] += w[i, b]
             if max_order > 0 and order[i] >= max_order:
-                for b in range(nb):
-                    row[off[T_TRUNC] + b] += w[i, b]
-                    w[i, b] = 0.0
-                alive[i] = 0
-                counters[C_TRUNCATED] += 1
+                _truncate(w, i, nb, row, off[T_TRUNC], alive, counters)
                 continue
             ev = event[i]
             for b in range(nb):
                 wbefore[b] = w[i, b]
                 w[i, b] = w[i, b] * ground_rho[b]
-            order[i] += 1
-            flags[i] = flags[i] & ~UNCOLLIDED
-            event[i] = ev + 1
-            ok = _roulette(w, i, nb, rr_threshold, seed, ph, ev, counters)
-            if not ok:
-                for b in range(nb):
-                    w[i, b] = 0.0
+            ok = _scattered(True, w, i, nb, order, flags, event, ev, rr_threshold, seed, ph, counters)
             for b in range(nb):
                 row[off[T_GROUND] + b] += wbefore[b] - w[i, b]
             if not ok:
