@@ -148,6 +148,8 @@ def test_periodic_shift(tmp_path):
 
 
 def test_hero_band_matches_single_bands():
+    # fitted oak leaves traced with 3 bands on one path (hero band + band-averaged pdf) against
+    # each band traced alone (its own sampling, another seed): equal within 4 standard errors
     mats = {"oak": {"kind": "fitted", "leaf": "oak"}}
     bands = (500.0, 680.0, 850.0)
     d = scene([leaves(lai=2.0, material="oak")], bands=bands, materials=mats, photons=20_000, soil=0.1)
@@ -155,7 +157,6 @@ def test_hero_band_matches_single_bands():
     for i, lam in enumerate(bands):
         one = copy.deepcopy(d)
         one["spectral"]["bands"] = [lam]
-        one["materials"]["leaf"] = {"kind": "lambertian", "reflectance": 0.4, "transmittance": 0.4}
         one["materials"]["soil"]["reflectance"] = [0.1]
         ds = run(one, seed=7)
         for v in ("canopy_absorption", "canopy_reflectance", "ground_irradiance"):
