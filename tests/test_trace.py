@@ -157,6 +157,7 @@ def test_hero_band_matches_single_bands():
     for i, lam in enumerate(bands):
         one = copy.deepcopy(d)
         one["spectral"]["bands"] = [lam]
+        one["materials"]["leaf"] = {"kind": "lambertian", "reflectance": 0.4, "transmittance": 0.4}  # unused
         one["materials"]["soil"]["reflectance"] = [0.1]
         ds = run(one, seed=7)
         for v in ("canopy_absorption", "canopy_reflectance", "ground_irradiance"):
