@@ -1,0 +1,385 @@
+"""Photon tracer throughput on its benchmark canopy, against the raw Embree ceiling (prints
+figures, asserts nothing).
+
+Scene: 100,000 random square leaves (200,000 triangles, plus the pieces cut at the plot edges),
+LAI 1 over a 10 x 10 m periodic plot, leaf centres at z in [1, 3] m, spherical leaf angles,
+bi-Lambertian leaves with reflectance = transmittance = 0.45, Lambertian soil of reflectance
+0.2, sun at zenith 30 deg, one band (550 nm), no diffuse light.
+
+What it prints:
+
+1. raw Embree rays/s on the rays the tracer itself shoots, in the Embree scene it builds (both
+   taken from a warm-up ``canopyrt.run``): one batch of 65,536 photons is traced with a ray
+   log, then every recorded query is replayed (a) through
+   ``canopyrt.trace.embree.EmbreeScene.intersect`` (float64 in and out, conversion included)
+   and (b) through bare ``embreex`` ``run(o32, d32, dists=t32, output=1)`` on float32 copies
+   made beforehand (no conversion timed); with 1 thread, and with 2 (each query split in two
+   halves, one per Python thread); each timed repeat replays the log several times (at least
+   1e6 rays); best of 3, the cases taken in turn; ``cpu/wall`` (process
+   CPU time over wall time) near the thread count shows the threads really ran at once, below
+   it that another process held a core;
+2. the tracer (``canopyrt.run``): complete photon paths/s and Embree rays/s (queries over
+   elapsed time) for 1e6 photons at 1 and 2 threads, best of 2 after a warm-up run (which
+   compiles or loads the numba kernels); Embree queries and events of each kind per path;
+   ``embree_share``, the share of thread time spent inside Embree;
+3. the ceiling: raw 2-thread rays/s over queries per path, next to the achieved paths/s;
+4. peak resident memory of a fresh process tracing 1e6 photons and of one tracing 1e8 photons
+   (1e7 with ``--quick``), and their ratio (one of 65,536 photons shows the set-up's share);
+5. the targets, met or not: >= 1,000,000 complete paths/s on 2 cores, >= 70 % of thread time
+   inside Embree, peak memory flat in photon count within 10 %.
+
+Other processes on the machine slow some runs; the load average is printed before and after
+each part. The full run takes 5 to 8 minutes on two cores (the 1e8-photon process most of it):
+
+    python3 benchmarks/trace_throughput.py [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import threading
+import time
+from importlib.metadata import version
+
+import numpy as np
+
+PLOT = 10.0
+LEAVES = 100_000
+RECORD_PHOTONS = 65_536
+REPLAY_RAYS = 1_000_000       # at least this many rays per timed replay
+TRACE_PHOTONS = 1_000_000
+SEED = 1
+
+TARGET_PATHS = 1_000_000      # complete paths/s on 2 cores
+TARGET_SHARE = 0.70           # share of thread time inside Embree
+TARGET_MEMORY = 0.10          # peak RSS may grow by at most this much from 1e6 photons up
+
+
+def scene_dict() -> dict:
+    """The benchmark scene as a scene dict (see the module docstring)."""
+    # every leaf shape has area pi size^2: 1e5 leaves of that area on 100 m^2 give LAI 1
+    size = float(np.sqrt(PLOT * PLOT / (LEAVES * np.pi)))
+    return {
+        "name": "trace-benchmark",
+        "plot": {"size": [PLOT, PLOT]},
+        "spectral": {"bands": [550.0]},
+        "materials": {"leaf": {"kind": "lambertian", "reflectance": [0.45], "transmittance": [0.45]},
+                      "soil": {"kind": "lambertian", "reflectance": [0.2]}},
+        "canopy": [{"kind": "random_leaves", "name": "leaves", "lai": 1.0, "shape": "square", "size": size,
+                    "height": [1.0, 3.0], "lad": "spherical", "material": "leaf", "seed": 1}],
+        "ground": {"material": "soil"},
+        "illumination": {"sun_zenith": 30.0, "sun_azimuth": 180.0, "diffuse_fraction": 0.0},
+    }
+
+
+# -- the child process of the memory measurement -------------------------------------------------
+
+def child(photons: int) -> None:
+    """Trace ``photons`` photons on 2 threads and print one JSON line: peak RSS (MB), timing."""
+    import canopyrt
+    ds = canopyrt.run(scene_dict(), photons=photons, seed=SEED, threads=2, progress=False)
+    rss_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss   # kilobytes on Linux
+    print(json.dumps({"photons": photons, "maxrss_mb": rss_kb / 1024.0, "elapsed_s": ds.attrs["elapsed_s"],
+                      "embree_share": ds.attrs["embree_share"]}))
+
+
+def run_child(photons: int) -> dict:
+    p = subprocess.run([sys.executable, os.path.abspath(__file__), "--child", str(photons)],
+                       capture_output=True, text=True, check=False)
+    if p.returncode != 0:
+        raise RuntimeError(f"child process for {photons} photons failed:\n{p.stderr[-3000:]}")
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+# -- helpers -------------------------------------------------------------------------------------
+
+def machine_lines() -> list[str]:
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return [
+        f"date:     {datetime.datetime.now().astimezone().isoformat(timespec='seconds')}",
+        f"platform: {platform.platform()}",
+        f"cpu:      {cpu}, {os.cpu_count()} cores (usable: {usable})",
+        f"python {platform.python_version()}, numpy {np.__version__}, numba {version('numba')}, "
+        f"embreex {version('embreex')}",
+    ]
+
+
+def load() -> str:
+    a = os.getloadavg()
+    return f"load average {a[0]:.2f} / {a[1]:.2f} / {a[2]:.2f} (1 / 5 / 15 min)"
+
+
+def on_threads(work):
+    """Run every callable in ``work`` at once, each on its own Python thread."""
+    ts = [threading.Thread(target=w) for w in work]
+    for t in ts:
+        t.start()
+    for t in ts:
+        t.join()
+
+
+def exp10(n: int) -> str:
+    """``1e8`` for 100_000_000."""
+    e = int(round(np.log10(n)))
+    return f"1e{e}" if 10 ** e == n else f"{n:,}"
+
+
+def verdict(ok: bool) -> str:
+    return "met" if ok else "NOT met"
+
+
+# -- the measurement -----------------------------------------------------------------------------
+
+def warm_up_and_capture(photons: int = 2 * RECORD_PHOTONS):
+    """Run ``canopyrt.run`` once (compiling or loading the numba kernels) and capture the
+    geometry, plan and Embree scene it hands to the engine, so the replay uses exactly the
+    tracer's set-up. Returns (geo, plan, embree, seconds)."""
+    import canopyrt
+    from canopyrt.trace import engine
+
+    seen = {}
+    original = engine.trace
+
+    def spy(geo, plan, embree, *args, **kwargs):
+        seen.update(geo=geo, plan=plan, embree=embree)
+        return original(geo, plan, embree, *args, **kwargs)
+
+    engine.trace = spy
+    try:
+        t0 = time.perf_counter()
+        canopyrt.run(scene_dict(), photons=photons, seed=SEED, threads=2, progress=False)
+        seconds = time.perf_counter() - t0
+    finally:
+        engine.trace = original
+    if not seen:
+        raise RuntimeError("canopyrt.run did not call canopyrt.trace.engine.trace: update this benchmark")
+    return seen["geo"], seen["plan"], seen["embree"], seconds
+
+
+def raw_replay(geo, plan, emb, repeats: int = 3) -> dict:
+    """Part 1: record one batch's Embree queries, replay them; returns rays/s by case."""
+    from canopyrt.trace.engine import _Context, _trace_batch
+
+    ctx = _Context(geo, plan, emb, SEED)
+    log: list = []
+    _trace_batch(ctx, 0, RECORD_PHOTONS, ray_log=log)
+    nrays = sum(o.shape[0] for o, _, _ in log)
+    sizes = [o.shape[0] for o, _, _ in log]
+    passes = -(-REPLAY_RAYS // nrays)      # replays per timed repeat: about a second of work
+    copies = repeats * passes
+    print(f"\n1. raw Embree on the tracer's own rays: one batch of {RECORD_PHOTONS:,} photons, "
+          f"{len(log)} queries, {nrays:,} rays ({nrays / RECORD_PHOTONS:.3f} per path); "
+          f"query sizes {sizes[0]:,} ... {sizes[-1]:,}; each repeat replays them {passes} times; "
+          f"best of {repeats}")
+    print(f"   {load()}")
+
+    # float64 halves for EmbreeScene.intersect (views: rows are contiguous), outputs
+    def halves(n):
+        return [(0, n // 2), (n // 2, n)]
+
+    q64 = []     # per query: [(o, d, tf, prim, t) for each half]
+    for o, d, tf in log:
+        n = o.shape[0]
+        q64.append([(o[a:b], d[a:b], tf[a:b], np.empty(b - a, np.int32), np.empty(b - a))
+                    for a, b in halves(n)])
+    full64 = [(o, d, tf, np.empty(o.shape[0], np.int32), np.empty(o.shape[0])) for o, d, tf in log]
+
+    # float32 copies for bare embreex, made now; tfar is overwritten in place by embreex, so
+    # one fresh copy per pass
+    off = emb.offset
+    q32 = []     # per query: [(o32, d32, [t32 per pass]) for each half]
+    for o, d, tf in log:
+        n = o.shape[0]
+        q32.append([(np.ascontiguousarray(o[a:b] - off, np.float32), np.ascontiguousarray(d[a:b], np.float32),
+                     [np.ascontiguousarray(tf[a:b], np.float32) for _ in range(copies)])
+                    for a, b in halves(n)])
+    full32 = [(np.ascontiguousarray(o - off, np.float32), np.ascontiguousarray(d, np.float32),
+               [np.ascontiguousarray(tf, np.float32) for _ in range(copies)]) for o, d, tf in log]
+    scene = emb._scene
+
+    def es_serial(i):
+        for _ in range(passes):
+            for o, d, tf, p, t in full64:
+                emb.intersect(o, d, tf, p, t)
+
+    def es_internal2(i):
+        for _ in range(passes):
+            for o, d, tf, p, t in full64:
+                emb.intersect(o, d, tf, p, t, threads=2)
+
+    def es_half(h):
+        def go():
+            for _ in range(passes):
+                for q in q64:
+                    o, d, tf, p, t = q[h]
+                    emb.intersect(o, d, tf, p, t)
+        return go
+
+    def bare_serial(i):
+        for k in range(passes):
+            for o32, d32, t32s in full32:
+                scene.run(o32, d32, dists=t32s[i * passes + k], query="INTERSECT", output=1)
+
+    def bare_half(h, i):
+        def go():
+            for k in range(passes):
+                for q in q32:
+                    o32, d32, t32s = q[h]
+                    scene.run(o32, d32, dists=t32s[i * passes + k], query="INTERSECT", output=1)
+        return go
+
+    cases = [
+        ("EmbreeScene.intersect", 1, es_serial),
+        ("EmbreeScene.intersect", 2, lambda i: on_threads([es_half(0), es_half(1)])),
+        ("EmbreeScene.intersect(threads=2)", 2, es_internal2),
+        ("bare embreex run, float32", 1, bare_serial),
+        ("bare embreex run, float32", 2, lambda i: on_threads([bare_half(0, i), bare_half(1, i)])),
+    ]
+    for o, d, tf, p, t in full64:          # hit fraction, a sanity figure
+        emb.intersect(o, d, tf, p, t)
+    hits = sum(int((p >= 0).sum()) for _, _, _, p, _ in full64)
+    print(f"   {'replay':<36}{'threads':>8}{'Mrays/s':>10}{'cpu/wall':>10}")
+    # round robin (every case once per repeat), so a burst of load elsewhere spoils one
+    # repeat of several cases rather than every repeat of one case
+    best = {}
+    for i in range(repeats):
+        for label, threads, fn in cases:
+            c0, w0 = time.process_time(), time.perf_counter()
+            fn(i)
+            wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+            if (label, threads) not in best or wall < best[(label, threads)][0]:
+                best[(label, threads)] = (wall, cpu)
+    rates = {}
+    for label, threads, _ in cases:
+        wall, cpu = best[(label, threads)]
+        rates[(label, threads)] = passes * nrays / wall
+        print(f"   {label:<36}{threads:>8}{passes * nrays / wall / 1e6:>10.3f}{cpu / wall:>10.2f}")
+    print(f"   hit fraction of the replayed rays {hits / nrays:.4f}; 2 vs 1 thread: intersect "
+          f"{rates[('EmbreeScene.intersect', 2)] / rates[('EmbreeScene.intersect', 1)]:.2f}x, bare "
+          f"{rates[('bare embreex run, float32', 2)] / rates[('bare embreex run, float32', 1)]:.2f}x")
+    print(f"   {load()}")
+    return {"es1": rates[("EmbreeScene.intersect", 1)], "es2": rates[("EmbreeScene.intersect", 2)],
+            "bare1": rates[("bare embreex run, float32", 1)], "bare2": rates[("bare embreex run, float32", 2)],
+            "replay_queries_per_path": nrays / RECORD_PHOTONS}
+
+
+def tracer(repeats: int = 2) -> dict:
+    """Part 2: canopyrt.run at 1 and 2 threads; returns the best Dataset attrs per thread count."""
+    import canopyrt
+
+    sd = scene_dict()
+    print(f"\n2. the tracer, canopyrt.run, {TRACE_PHOTONS:,} photons, best of {repeats} (after the warm-up run)")
+    print(f"   {load()}")
+    best = {}
+    for _ in range(repeats):          # round robin, as in part 1
+        for threads in (1, 2):
+            ds = canopyrt.run(sd, photons=TRACE_PHOTONS, seed=SEED, threads=threads, progress=False)
+            a = dict(ds.attrs)
+            if threads not in best or a["elapsed_s"] < best[threads]["elapsed_s"]:
+                best[threads] = a
+    print(f"   {'threads':>7}{'elapsed s':>11}{'paths/s':>12}{'Embree Mrays/s':>16}{'embree_share':>14}")
+    for threads, a in best.items():
+        el = a["elapsed_s"]
+        print(f"   {threads:>7}{el:>11.3f}{a['photons'] / el:>12,.0f}"
+              f"{a['rays_embree_queries'] / el / 1e6:>16.3f}{a['embree_share']:>14.3f}")
+    print(f"   2 vs 1 thread: {best[1]['elapsed_s'] / best[2]['elapsed_s']:.2f}x")
+    a = best[2]
+    print("   per complete path (2-thread run; counts do not depend on the thread count):")
+    keys = [k for k in a if k.startswith("rays_")]
+    for k in keys:
+        print(f"     {k[5:]:<22}{a[k] / a['photons']:>10.4f}{a[k]:>14,}")
+    same = all(best[1][k] == best[2][k] for k in keys)
+    print(f"   ray counters equal at 1 and 2 threads: {same}")
+    print(f"   {load()}")
+    return best
+
+
+def memory(quick: bool) -> dict:
+    """Part 4: peak RSS of fresh processes at 1e6 and 1e8 (1e7 quick) photons."""
+    big = 10_000_000 if quick else 100_000_000
+    print(f"\n4. peak resident memory of a fresh process (canopyrt.run on 2 threads, ru_maxrss)"
+          + (" -- QUICK: 1e7 photons instead of 1e8" if quick else ""))
+    print(f"   {load()}")
+    rows = []
+    for n in (RECORD_PHOTONS, TRACE_PHOTONS, big):   # the first: set-up cost, for reference
+        t0 = time.perf_counter()
+        r = run_child(n)
+        r["wall_s"] = time.perf_counter() - t0
+        rows.append(r)
+    print(f"   {'photons':>13}{'peak RSS MB':>13}{'trace s':>10}{'paths/s':>12}{'embree_share':>14}{'process s':>11}")
+    for r in rows:
+        print(f"   {r['photons']:>13,}{r['maxrss_mb']:>13.1f}{r['elapsed_s']:>10.1f}"
+              f"{r['photons'] / r['elapsed_s']:>12,.0f}{r['embree_share']:>14.3f}{r['wall_s']:>11.1f}")
+    ratio = rows[2]["maxrss_mb"] / rows[1]["maxrss_mb"]
+    print(f"   ratio {exp10(rows[2]['photons'])} / {exp10(rows[1]['photons'])} photons: {ratio:.3f}")
+    print(f"   {load()}")
+    return {"rows": rows, "ratio": ratio, "big": big}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true",
+                    help="measure memory at 1e6 and 1e7 photons instead of 1e6 and 1e8")
+    ap.add_argument("--child", type=int, metavar="PHOTONS", help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.child is not None:
+        child(args.child)
+        return
+
+    print("canopyrt photon tracer throughput" + (" (--quick)" if args.quick else ""))
+    for line in machine_lines():
+        print(line)
+    print(load())
+
+    geo, plan, emb, warm = warm_up_and_capture()
+    print(f"scene: {geo.entries[0].leaves:,} leaves, {geo.ntriangles:,} triangles "
+          f"({emb.ntriangles:,} in Embree), LAI {geo.lai():.4f}, leaf rho = tau = 0.45, soil 0.2, "
+          f"sun zenith 30 deg, 550 nm, no diffuse light")
+    print(f"warm-up: canopyrt.run of {2 * RECORD_PHOTONS:,} photons on 2 threads, {warm:.1f} s "
+          f"(geometry, Embree build, numba compilation or cache load)")
+    print("effects: " + "; ".join(plan.effects))
+
+    raw = raw_replay(geo, plan, emb)
+    best = tracer()
+
+    a2 = best[2]
+    qpp = a2["rays_embree_queries"] / a2["photons"]
+    paths2 = a2["photons"] / a2["elapsed_s"]
+    print(f"\n3. the ceiling: raw 2-thread rays/s over {qpp:.3f} Embree queries per path")
+    print(f"   {'raw rays on 2 threads':<36}{'Mrays/s':>10}{'paths/s ceiling':>17}{'achieved':>11}{'share':>8}")
+    for label, key in (("bare embreex run, float32", "bare2"), ("EmbreeScene.intersect", "es2")):
+        ceiling = raw[key] / qpp
+        print(f"   {label:<36}{raw[key] / 1e6:>10.3f}{ceiling:>17,.0f}{paths2:>11,.0f}{paths2 / ceiling:>8.1%}")
+
+    mem = memory(args.quick)
+
+    print("\n5. targets")
+    share2 = a2["embree_share"]
+    grow = mem["ratio"] - 1.0
+    print(f"   {'target':<48}{'figure':>14}  verdict")
+    print(f"   {'>= 1,000,000 complete paths/s on 2 cores':<48}{paths2:>14,.0f}  {verdict(paths2 >= TARGET_PATHS)}")
+    print(f"   {'>= 70 % of thread time inside Embree (2 cores)':<48}{share2:>14.1%}  {verdict(share2 >= TARGET_SHARE)}")
+    label = f"peak memory flat within 10 % (1e6 -> {exp10(mem['big'])})"
+    print(f"   {label:<48}{grow:>+14.1%}  {verdict(abs(grow) <= TARGET_MEMORY)}"
+          + ("  (--quick: 1e7, not 1e8)" if args.quick else ""))
+    print(f"\n{load()}")
+
+
+if __name__ == "__main__":
+    main()
