@@ -153,20 +153,23 @@ def test_tfar_rounded_toward_zero():
     np.testing.assert_array_equal(t, [1.0, tfar[1], 1.0, 0.5, 1.0, 1.0])
 
 
-def test_origin_on_a_triangle_reports_it_at_t0():
-    """tnear is 0: an origin exactly on a triangle hits it at t = 0 whichever way the ray points,
-    even with tfar = 0; moved off the surface to the side it leaves by, the ray clears it."""
+def test_origin_near_a_triangle():
+    """tnear is 0. An origin exactly on a triangle may or may not report it (at t = 0: Embree's
+    non-robust mode does not promise either), which is why the tracer moves every new origin
+    off the surface to the side it leaves by; moved off, the ray clears the surface it left and
+    hits the one it faces."""
     scene = EmbreeScene(np.array([[0, 0, 1], [1, 0, 1], [0, 1, 1.0], [0, 0, 3], [1, 0, 3], [0, 1, 3.0]]),
                         np.array([[0, 1, 2], [3, 4, 5]]))
-    o = np.array([[0.25, 0.25, 1.0]] * 4 + [[0.25, 0.25, 1.0 + 1e-4], [0.25, 0.25, 1.0 - 1e-4], [0.25, 0.25, 0.5]])
-    d = np.array([[0, 0, 1.0], [0, 0, -1.0], [0, 0, 1.0], [0.6, 0, 0.8], [0, 0, 1.0], [0, 0, 1.0], [0, 0, 1.0]])
-    tfar = np.array([5.0, 5.0, 0.0, 5.0, 5.0, 5.0, 0.0])
+    o = np.array([[0.25, 0.25, 1.0]] * 2 + [[0.25, 0.25, 1.0 + 1e-4], [0.25, 0.25, 1.0 - 1e-4], [0.25, 0.25, 0.5]])
+    d = np.array([[0, 0, 1.0], [0, 0, -1.0], [0, 0, 1.0], [0, 0, 1.0], [0, 0, 1.0]])
+    tfar = np.array([5.0, 5.0, 5.0, 5.0, 0.0])
     prim, t = run(scene, o, d, tfar)
-    np.testing.assert_array_equal(prim, [0, 0, 0, 0, 1, 0, -1])
-    assert np.all(t[:4] == 0.0)
-    np.testing.assert_allclose(t[4], 2.0 - 1e-4, rtol=1e-6)    # offset up: passes on to z = 3
-    np.testing.assert_allclose(t[5], 1e-4, rtol=1e-3)          # offset below, moving up: hits
-    assert t[6] == 0.0                                         # tfar = 0, off the surface: miss
+    assert prim[0] in (0, 1) and prim[1] in (0, -1)               # on the surface: either way
+    assert np.all(t[:2][prim[:2] == 0] == 0.0)
+    np.testing.assert_array_equal(prim[2:], [1, 0, -1])
+    np.testing.assert_allclose(t[2], 2.0 - 1e-4, rtol=1e-6)    # offset up: passes on to z = 3
+    np.testing.assert_allclose(t[3], 1e-4, rtol=1e-3)          # offset below, moving up: hits
+    assert t[4] == 0.0                                         # tfar = 0, off the surface: miss
 
 
 def test_thread_count_does_not_change_answers(case, monkeypatch):
@@ -294,8 +297,9 @@ def test_argument_errors(case):
 
 def test_no_ray_slips_through_the_shared_edge_of_a_leaf():
     """A square leaf is two triangles sharing a diagonal: rays aimed exactly at points of that
-    diagonal must hit one of them (Embree's triangle test is watertight along shared edges;
-    embreex also sets its robust scene flag), else light would leak through leaf seams."""
+    diagonal must hit one of them (Embree's triangle test is watertight along shared edges,
+    also without the robust scene flag, which EmbreeScene leaves off for speed), else light
+    would leak through leaf seams."""
     rng = np.random.default_rng(11)
     n = 2000
     # tilted unit squares, corners c0..c3; triangles (c0, c1, c2) and (c0, c2, c3) share c0-c2

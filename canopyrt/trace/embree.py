@@ -23,8 +23,8 @@ this class is pinned by ``tests/test_trace_embree.py``):
 - The lengths of ``dists`` and ``directions`` are not checked against ``origins`` (a short
   array is read past its end), nor is the second dimension (must be 3); a ``directions`` of
   shape (1, 3) is used for every ray. This class checks all of it before calling.
-- ``tnear`` is always 0: a ray whose origin lies on a triangle reports that triangle at
-  ``t = 0`` (or ``-0``), whichever way it points; ``tfar = 0`` reports only such triangles;
+- ``tnear`` is always 0: a ray whose origin lies exactly on a triangle may report it at
+  ``t = 0`` (robust mode always does; the non-robust mode used here does not promise either);
   ``tfar = inf`` is fine; a hit at exactly ``t = tfar`` counts. The caller offsets new origins
   off the surface they leave.
 - ``query="OCCLUDED"`` returns 0 (blocked within tfar) or -1 per ray; ``"DISTANCE"`` returns
@@ -174,7 +174,7 @@ class EmbreeScene:
 
         t0 = time.perf_counter()
         v32 = np.ascontiguousarray(v - off, dtype=np.float32)
-        scene = rtcore_scene.EmbreeScene()
+        scene = rtcore_scene.EmbreeScene(robust=False)
         self._mesh = TriangleMesh(scene, v32, np.ascontiguousarray(tri, dtype=np.int32))
         t1 = time.perf_counter()
         # embreex commits (builds the BVH) on the first query: do it now, with no rays
@@ -247,8 +247,8 @@ class EmbreeScene:
         contiguous chunks run in parallel (at least :data:`MIN_CHUNK` rays each); the answers
         do not depend on it.
 
-        ``tnear`` is 0: a ray starting on a triangle reports it at ``t = 0``; offset origins
-        off the surface they leave. A hit is never reported beyond ``tfar`` (``tfar`` is
+        ``tnear`` is 0: a ray starting exactly on a triangle may report it at ``t = 0``; offset
+        origins off the surface they leave. A hit is never reported beyond ``tfar`` (``tfar`` is
         rounded toward zero in float32). Raises ``ValueError``, before anything is written, for
         wrong shapes or dtypes and for negative or NaN ``tfar``.
         """
