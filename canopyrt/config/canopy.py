@@ -31,11 +31,6 @@ class LadSpec:
     mu: float | None = None
     nu: float | None = None
 
-    def make(self):
-        """The :class:`canopyrt.geometry.lad.LeafAngleDistribution`."""
-        from ..geometry.lad import make_lad
-        return make_lad(self.name, mu=self.mu, nu=self.nu)
-
     def to_config(self):
         return self.name if self.name != "beta" else {"kind": "beta", "mu": self.mu, "nu": self.nu}
 

@@ -7,10 +7,16 @@ import numpy as np
 from ..config.canopy import MeshCanopy, RandomLeaves, Trees
 from ..config.errors import SceneError, closest
 from .crowns import Crown
+from .lad import make_lad
 from .leaves import random_leaves
 from .periodic import wrap_mesh
 from .scene_geometry import EntrySummary, Geometry
 from .trees import crown_leaves, tree_positions, trunk_mesh
+
+
+def lad_of(spec):
+    """The :class:`~canopyrt.geometry.lad.LeafAngleDistribution` of a config ``LadSpec``."""
+    return make_lad(spec.name, mu=spec.mu, nu=spec.nu)
 
 
 class _Collector:
@@ -105,7 +111,7 @@ def _size_note(leaf, used) -> list:
 
 def _random_leaves(col, e: RandomLeaves, scene) -> EntrySummary:
     rng = np.random.default_rng(e.seed)
-    ls = random_leaves(e.lai, scene.plot.size, e.height, e.leaf.lad.make(), e.leaf.shape, e.leaf.size, rng)
+    ls = random_leaves(e.lai, scene.plot.size, e.height, lad_of(e.leaf.lad), e.leaf.shape, e.leaf.size, rng)
     mid = col.material_id(e.leaf.material)
     counts = col.add(ls.vertices, ls.triangles, np.full(ls.triangles.shape[0], mid), col.group_id(e.name), ls.leaf)
     col.nleaf += ls.count
@@ -124,7 +130,7 @@ def _trees(col, e: Trees, scene) -> EntrySummary:
         area = e.lai * scene.plot.area
     else:
         area = np.array([e.leaf_area_density * c.volume for c in crowns])
-    ls = crown_leaves(crowns, area, e.leaf.lad.make(), e.leaf.shape, e.leaf.size, rng)
+    ls = crown_leaves(crowns, area, lad_of(e.leaf.lad), e.leaf.shape, e.leaf.size, rng)
     mid = col.material_id(e.leaf.material)
     gid = col.group_id(e.name)
     c1 = col.add(ls.vertices, ls.triangles, np.full(ls.triangles.shape[0], mid), gid, ls.leaf)

@@ -36,6 +36,8 @@ def scene_figure(scene, geo, seed: int = 0):
     from matplotlib.collections import PolyCollection
     from matplotlib.figure import Figure
 
+    from ..geometry.build import lad_of
+
     fig = Figure(figsize=(12, 8.5), layout="constrained")
     FigureCanvasAgg(fig)
     ax = fig.subplots(2, 2)
@@ -83,7 +85,7 @@ def scene_figure(scene, geo, seed: int = 0):
         t = np.degrees(np.arccos(np.clip(n[sel][first][:, 2], -1.0, 1.0)))
         ang.hist(t, bins=np.linspace(0, 90, 31), density=True, histtype="step", color=colors[g],
                  label=f"{entry.name} leaves")
-        lad = entry.leaf.lad.make()
+        lad = lad_of(entry.leaf.lad)
         if not lad.is_delta:
             ang.plot(np.degrees(theta), lad.pdf(theta) * np.pi / 180, "--", color=colors[g],
                      label=f"{lad.name} g($\\theta$)")
