@@ -383,3 +383,27 @@ def test_fitted_parameter_file(tmp_path):
     d["spectral"]["bands"] = [550.0, 950.0]
     with pytest.raises(SceneError, match=r"band 950 nm is outside the range of .*oak\.nc, 500-900 nm"):
         load_scene(d, base_dir=str(tmp_path))
+
+
+def test_matched_lambertian_twin():
+    # reference: the fitted leaf's own bihemispherical reflectance (each side) and transmittance,
+    # computed here through canopyrt.bsdf directly
+    from canopyrt.leaves import load_leaf
+    d = base_dict()
+    d["materials"]["twin_a"] = {"kind": "matched_lambertian", "leaf": "maple"}
+    d["materials"]["twin_b"] = {"kind": "matched_lambertian", "of": "maple"}
+    s = load_scene(d)
+    leaf = load_leaf("maple", [550.0, 865.0], check=False)
+    rf, tf = leaf.bihemispherical("front")
+    rb, _ = leaf.bihemispherical("back")
+    for name in ("twin_a", "twin_b"):
+        m = s.materials[name]
+        np.testing.assert_allclose(m.reflectance, rf, rtol=1e-12)
+        np.testing.assert_allclose(m.back_reflectance, rb, rtol=1e-12)
+        np.testing.assert_allclose(m.transmittance, tf, rtol=1e-12)
+    d["materials"]["twin_c"] = {"kind": "matched_lambertian", "of": "leaf"}
+    with pytest.raises(SceneError, match=r"materials\.twin_c\.of: 'leaf' is a lambertian material"):
+        load_scene(d)
+    d["materials"]["twin_c"] = {"kind": "matched_lambertian", "leaf": "maple", "of": "maple"}
+    with pytest.raises(SceneError, match=r"materials\.twin_c: give one of .* not of and leaf"):
+        load_scene(d)

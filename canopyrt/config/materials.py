@@ -13,8 +13,9 @@
     leaf = "maple"                # a shipped set (canopyrt.leaves), or: path = "params.nc"
 
     [materials.maple_flat]
-    kind = "matched_lambertian"   # the bi-Lambertian twin of a fitted material of the scene:
-    of = "maple"                  # same bihemispherical reflectance per side and transmittance
+    kind = "matched_lambertian"   # the bi-Lambertian twin of a fitted leaf: the same
+    leaf = "maple"                # bihemispherical reflectance per side and transmittance per
+                                  # band; or path = "params.nc", or of = "<fitted material>"
 """
 
 from __future__ import annotations
@@ -51,7 +52,7 @@ class LambertianMaterial:
         return Lambertian(self.reflectance, self.transmittance, rho_back=self.back_reflectance)
 
     def describe(self) -> str:
-        twin = f" (bi-Lambertian twin of {self.sources['twin_of']!r})" if "twin_of" in self.sources else ""
+        twin = f" (bi-Lambertian twin of {self.sources['twin_of']})" if "twin_of" in self.sources else ""
 
         def s(a):
             return f"{a[0]:.4g}" if np.all(a == a[0]) else f"{a.min():.4g}-{a.max():.4g}"
@@ -93,9 +94,16 @@ def parse_material(node: Node, name: str, wavelengths: np.ndarray):
     """One ``[materials.<name>]`` table."""
     kind = node.str("kind", choices=KINDS)
     if kind == "matched_lambertian":
-        node.allow("kind", "of", context="a matched_lambertian material")
-        of = node.str("of", hint="name of a fitted material of this scene")
-        return _PendingTwin(name, of, node.key("of"))
+        node.allow("kind", "of", "leaf", "path", context="a matched_lambertian material")
+        given = [k for k in ("of", "leaf", "path") if node.has(k)]
+        if len(given) != 1:
+            raise node.error(None, "give one of leaf = \"<shipped set>\", path = \"<parameters.nc>\" "
+                                   "or of = \"<fitted material of this scene>\" for a matched_lambertian "
+                                   "material" + (f", not {' and '.join(given)}" if given else ""))
+        if node.has("of"):
+            of = node.str("of", hint="name of a fitted material of this scene")
+            return _PendingTwin(name, of, node.key("of"))
+        return twin_of(_fitted(node, name, wavelengths), name)
     if kind == "lambertian":
         node.allow("kind", "reflectance", "back_reflectance", "transmittance", context="a lambertian material")
         rho, s1 = spectral_values(node, "reflectance", wavelengths, what="reflectance")
@@ -115,8 +123,12 @@ def parse_material(node: Node, name: str, wavelengths: np.ndarray):
         sources = {k: s for k, s in (("reflectance", s1), ("back_reflectance", s2),
                                      ("transmittance", s3)) if s}
         return LambertianMaterial(name, rho, rho_b, tau, sources)
-    # fitted
     node.allow("kind", "leaf", "path", context="a fitted material")
+    return _fitted(node, name, wavelengths)
+
+
+def _fitted(node: Node, name: str, wavelengths: np.ndarray):
+    """A fitted leaf from ``leaf = "<shipped set>"`` or ``path = "<parameters.nc>"``."""
     if node.has("leaf") == node.has("path"):
         raise node.error(None, "give either leaf = \"<shipped set>\" or path = \"<parameters.nc>\" "
                                "for a fitted material, not " + ("both" if node.has("leaf") else "neither"))
@@ -196,12 +208,18 @@ def resolve_twins(materials: dict) -> dict:
         if src.kind != "fitted":
             raise SceneError(m.path, f"{m.of!r} is a {src.kind} material; a matched_lambertian twin "
                                      "is made of a fitted one")
-        twin = src.bsdf(check=False).matched_lambertian()
-        rf = np.atleast_1d(twin.front.rho).astype(np.float64)
-        rb = np.atleast_1d(twin.back.rho).astype(np.float64)
-        tf = np.atleast_1d(twin.btdf.tau).astype(np.float64)
-        out[name] = LambertianMaterial(name, rf, rb, tf, {"twin_of": m.of})
+        out[name] = twin_of(src, name, f"material {m.of!r}")
     return out
+
+
+def twin_of(fitted, name: str, label: str | None = None) -> LambertianMaterial:
+    """The bi-Lambertian twin of a fitted material, per band (see :func:`resolve_twins`)."""
+    twin = fitted.bsdf(check=False).matched_lambertian()
+    rf = np.atleast_1d(twin.front.rho).astype(np.float64)
+    rb = np.atleast_1d(twin.back.rho).astype(np.float64)
+    tf = np.atleast_1d(twin.btdf.tau).astype(np.float64)
+    src = label or (f"shipped set {fitted.leaf!r}" if fitted.leaf else fitted.path)
+    return LambertianMaterial(name, rf, rb, tf, {"twin_of": src})
 
 
 def combine_sides(front, back, path: str):
