@@ -3,7 +3,7 @@
 This module only dispatches: every command is a module of :mod:`canopyrt.commands` listed in
 :data:`COMMANDS`, exposing ``add_parser(subparsers)`` and ``run(args)`` (see that package's
 docstring). Commands planned by the architecture: ``run``, ``plan``, ``fit``, ``bsdf``,
-``experiment``; ``run``, ``plan``, ``fit`` and ``bsdf`` exist so far.
+``experiment``; all exist.
 
 User errors (a :class:`canopyrt.commands.CommandError` or a ``ValueError`` raised while checking
 parameters) are printed as one line ``canopyrt: error: ...`` on stderr with exit code 2, like
@@ -19,8 +19,8 @@ import sys
 from . import __version__
 from .commands import CommandError
 
-COMMANDS = ("canopyrt.commands.run", "canopyrt.commands.plan", "canopyrt.commands.bsdf",
-            "canopyrt.commands.fit")
+COMMANDS = ("canopyrt.commands.run", "canopyrt.commands.plan", "canopyrt.commands.experiment",
+            "canopyrt.commands.bsdf", "canopyrt.commands.fit")
 """Modules providing the subcommands, in the order ``--help`` lists them."""
 
 EXIT_USAGE = 2

@@ -1,0 +1,44 @@
+"""``canopyrt experiment FILE.toml``: run an experiment's variants and sweeps, write the
+combined NetCDF and ``report.md``."""
+
+from __future__ import annotations
+
+import shlex
+import sys
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "experiment", help="run variants and sweeps of a scene and compare them",
+        description="Run every case of an experiment file (variants x sweep points; cached runs "
+                    "are reused, so an interrupted experiment resumes), then write "
+                    "<out>/experiment.nc and <out>/report.md with each compared variable, its "
+                    "difference to the reference variant and that difference's standard error.")
+    p.add_argument("file", help="experiment file (TOML)")
+    p.add_argument("-o", "--out", help="output directory (default: <name>_results beside the file)")
+    p.add_argument("--threads", type=int, help="worker threads per run (default: all cores)")
+    p.add_argument("--check", action="store_true", help="validate every case and list them; trace nothing")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(_run=run, _prog="canopyrt experiment")
+
+
+def run(args) -> int:
+    from ..experiment import run_experiment
+    from ..experiment.spec import load_experiment
+
+    if args.check:
+        exp = load_experiment(args.file)
+        print(f"experiment {exp.name}: {len(exp.cases)} cases, reference {exp.reference!r}, "
+              f"compare {', '.join(exp.compare)}")
+        for c in exp.cases:
+            pt = ", ".join(f"{k} = {v}" for k, v in zip(exp.axes, c.point))
+            print(f"  {c.variant}{'  ' + pt if pt else ''}: {c.photons:,} photons, seed {c.seed}")
+        return 0
+    command = "canopyrt " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ["experiment"] \
+        else f"canopyrt experiment {args.file}"
+    ds = run_experiment(args.file, out_dir=args.out, threads=args.threads, progress=not args.quiet,
+                        command=command)
+    out = ds.attrs["output_dir"]
+    print(f"{ds.attrs['cases']} cases ({ds.attrs['cases_traced']} traced, {ds.attrs['cases_cached']} "
+          f"from the cache); wrote {out}/experiment.nc and {out}/report.md")
+    return 0

@@ -1,0 +1,131 @@
+"""``report.md`` and figures of an experiment: each compared variable per case, its difference
+to the reference with the standard error, and whether it is significant."""
+
+from __future__ import annotations
+
+import datetime
+import itertools
+import os
+import platform
+
+import numpy as np
+
+from .runner import SIGNIFICANCE, axis_names
+
+MAX_BANDS_LISTED = 6
+"""With more bands than this the tables show the band mean (weighted by band width)."""
+
+
+def _machine() -> str:
+    cpu = platform.processor() or ""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return f"{platform.platform()}, {cpu or 'unknown CPU'}, {os.cpu_count()} cores"
+
+
+def _band_reduce(da, widths):
+    if "wavelength" not in da.dims or da.sizes["wavelength"] <= MAX_BANDS_LISTED:
+        return da, False
+    w = widths if widths is not None else np.ones(da.sizes["wavelength"])
+    w = da["wavelength"].copy(data=np.asarray(w, dtype=float))
+    return (da * w).sum("wavelength") / w.sum(), True
+
+
+def _se_band_reduce(da, widths):
+    if "wavelength" not in da.dims or da.sizes["wavelength"] <= MAX_BANDS_LISTED:
+        return da
+    w = widths if widths is not None else np.ones(da.sizes["wavelength"])
+    w = da["wavelength"].copy(data=np.asarray(w, dtype=float))
+    # bands of one run share photons: their errors are correlated, so add them linearly (an upper bound)
+    return (da * w).sum("wavelength") / w.sum()
+
+
+def write_report(exp, ds, out_dir: str, command: str) -> str:
+    """Write ``report.md`` (and ``<var>.png`` for swept experiments) into ``out_dir``."""
+    from .. import __version__
+
+    os.makedirs(out_dir, exist_ok=True)
+    widths = exp.cases[0].scene.spectral.widths
+    dims = axis_names(exp.axes)
+    lines = [f"# Experiment {exp.name}", "",
+             f"- command: `{command}`",
+             f"- canopyrt {__version__}; machine: {_machine()}",
+             f"- date: {datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')}",
+             f"- reference variant: `{exp.reference}`; variants: {', '.join(f'`{v}`' for v in exp.variants)}",
+             f"- photons per case: {exp.cases[0].photons:,}; independent seeds per case (base seed {exp.seed})",
+             f"- a difference is **significant** when it exceeds {SIGNIFICANCE:g} standard errors "
+             "(errors of the two independent runs added in quadrature)", ""]
+    if exp.sweep:
+        lines.append("Sweep: " + "; ".join(f"`{k}` = {v}" for k, v in exp.sweep.items()))
+        lines.append("")
+    points = list(itertools.product(*[ds[d].values for d in dims])) if dims else [()]
+    for var in exp.compare:
+        val, banded = _band_reduce(ds[var], widths)
+        se = _se_band_reduce(ds[f"{var}_stderr"], widths)
+        dif, _ = _band_reduce(ds[f"{var}_diff"], widths)
+        dse = _se_band_reduce(ds[f"{var}_diff_stderr"], widths)
+        units = ds[var].attrs.get("units", "")
+        lines.append(f"## {var}" + (" (mean over bands, weighted by band width)" if banded else ""))
+        lines.append("")
+        lines.append(f"{ds[var].attrs.get('long_name', '')} [{units}]")
+        lines.append("")
+        extra = [d for d in val.dims if d not in ("variant", *dims)]
+        head = dims + extra + ["variant", "value", "difference to reference", "significant"]
+        lines.append("| " + " | ".join(head) + " |")
+        lines.append("|" + "---|" * len(head))
+        extra_vals = list(itertools.product(*[val[d].values for d in extra])) if extra else [()]
+        for pt in points:
+            for ev in extra_vals:
+                sel = {**dict(zip(dims, pt)), **dict(zip(extra, ev))}
+                for v in exp.variants:
+                    s = {**sel, "variant": v}
+                    m, e = float(val.sel(s)), float(se.sel(s))
+                    cells = [f"{x:g}" for x in pt] + [f"{x:g}" if isinstance(x, float) else str(x) for x in ev]
+                    if v == exp.reference:
+                        cells += [f"`{v}`", f"{m:.5f} ± {e:.5f}", "(reference)", ""]
+                    else:
+                        d, de = float(dif.sel(s)), float(dse.sel(s))
+                        sig = abs(d) > SIGNIFICANCE * de and de > 0
+                        cells += [f"`{v}`", f"{m:.5f} ± {e:.5f}", f"{d:+.5f} ± {de:.5f}", "yes" if sig else "no"]
+                    lines.append("| " + " | ".join(cells) + " |")
+        lines.append("")
+        if dims:
+            png = f"{var}.png"
+            _figure(exp, val, se, dims, var, os.path.join(out_dir, png))
+            lines.append(f"![{var} against {dims[0]}]({png})")
+            lines.append("")
+    path = os.path.join(out_dir, "report.md")
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write("\n".join(lines))
+    return path
+
+
+def _figure(exp, val, se, dims, var, path):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6.4, 4.2), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    x = dims[0]
+    fixed = {d: val[d].values[0] for d in dims[1:]}
+    for v in exp.variants:
+        m = val.sel(variant=v, **fixed)
+        e = se.sel(variant=v, **fixed)
+        other = [d for d in m.dims if d != x]
+        if other:   # a line per band (first bands only)
+            for b in m[other[0]].values[:MAX_BANDS_LISTED]:
+                ax.errorbar(m[x].values, m.sel({other[0]: b}).values, yerr=e.sel({other[0]: b}).values,
+                            marker="o", capsize=3, label=f"{v}, {b:g}")
+        else:
+            ax.errorbar(m[x].values, m.values, yerr=e.values, marker="o", capsize=3, label=v)
+    ax.set(xlabel=f"{x} ({exp.axes[0]})", ylabel=var,
+           title=var + (f" at {fixed}" if fixed else ""))
+    ax.legend(fontsize="small")
+    fig.savefig(path, dpi=110)

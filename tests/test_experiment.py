@@ -1,0 +1,140 @@
+"""Experiments: differences against a reference with standard errors, checked against
+independent answers (zero for an identical variant; a direct two-run comparison), the run
+cache, resuming, and validation before anything runs."""
+
+import copy
+import os
+
+import numpy as np
+import pytest
+
+import canopyrt.trace.run as trace_run
+from canopyrt import load_scene
+from canopyrt.config import SceneError
+from canopyrt.experiment import run_experiment
+from canopyrt.experiment.spec import load_experiment
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+SCENE = {
+    "plot": {"size": [2.0, 2.0]}, "spectral": {"bands": [550.0, 865.0]},
+    "materials": {"leaf": {"kind": "lambertian", "reflectance": [0.1, 0.4], "transmittance": [0.05, 0.4]},
+                  "soil": {"kind": "lambertian", "reflectance": 0.2}},
+    "canopy": [{"kind": "random_leaves", "lai": 2.0, "height": [0.2, 1.2], "size": 0.04, "material": "leaf"}],
+    "ground": {"material": "soil"}, "illumination": {"sun_zenith": 30.0},
+    "simulation": {"photons": 8000},
+}
+
+
+def experiment(**over):
+    e = {"scene": copy.deepcopy(SCENE), "reference": "base",
+         "compare": ["canopy_absorption", "ground_irradiance", "canopy_reflectance"],
+         "variants": {"base": {}, "same": {}},
+         "sweep": {"illumination.sun_zenith": [0.0, 45.0]}}
+    e.update(over)
+    return e
+
+
+def test_identical_variant_differs_by_noise_only(tmp_path):
+    # reference: zero. The two variants are the same scene traced with independent seeds
+    ds = run_experiment(experiment(), out_dir=str(tmp_path), progress=False)
+    for v in ("canopy_absorption", "ground_irradiance", "canopy_reflectance"):
+        d = ds[f"{v}_diff"].sel(variant="same")
+        se = ds[f"{v}_diff_stderr"].sel(variant="same")
+        assert np.all(np.abs(d) < 3 * se + 1e-12), v
+        assert np.all(ds[f"{v}_diff"].sel(variant="base") == 0.0)
+    assert ds.canopy_absorption.dims == ("variant", "sun_zenith", "wavelength")
+    report = (tmp_path / "report.md").read_text()
+    assert "| 45 | 865 | `same` |" in report and "canopy_absorption.png" in report
+    assert (tmp_path / "canopy_absorption.png").stat().st_size > 5000
+
+
+def test_difference_equals_direct_comparison(tmp_path):
+    # reference: two runs made by hand with the cases' seeds; the experiment's difference and its
+    # error must be exactly theirs
+    e = experiment(variants={"base": {}, "bright": {"materials": {"leaf": {
+        "kind": "lambertian", "reflectance": [0.2, 0.8], "transmittance": [0.05, 0.2]}}}}, sweep={})
+    ds = run_experiment(e, out_dir=str(tmp_path), progress=False)
+    exp = load_experiment(e)
+    base_case, bright_case = exp.cases
+    a = trace_run.run(base_case.scene, photons=8000, seed=base_case.seed, progress=False)
+    bright = copy.deepcopy(SCENE)
+    bright["materials"]["leaf"] = {"kind": "lambertian", "reflectance": [0.2, 0.8], "transmittance": [0.05, 0.2]}
+    b = trace_run.run(load_scene(bright), photons=8000, seed=bright_case.seed, progress=False)
+    for v in ("canopy_absorption", "ground_irradiance"):
+        np.testing.assert_array_equal(ds[f"{v}_diff"].sel(variant="bright").values, b[v].values - a[v].values)
+        np.testing.assert_allclose(ds[f"{v}_diff_stderr"].sel(variant="bright").values,
+                                   np.hypot(a[f"{v}_stderr"].values, b[f"{v}_stderr"].values), rtol=1e-12)
+    assert bool(ds.canopy_absorption_significant.sel(variant="bright").all())
+
+
+def test_cache_and_resume(tmp_path, monkeypatch):
+    e = experiment()
+    full = run_experiment(e, out_dir=str(tmp_path / "a"), progress=False)
+    # the cache: the second run traces nothing and gives the identical dataset
+    real = trace_run.run
+
+    def refuse(*a, **k):
+        raise AssertionError("traced although cached")
+    monkeypatch.setattr(trace_run, "run", refuse)
+    again = run_experiment(e, out_dir=str(tmp_path / "a"), progress=False)
+    for v in full.data_vars:
+        np.testing.assert_array_equal(full[v].values, again[v].values)
+    assert again.attrs["cases_traced"] == 0
+    # resuming: an experiment interrupted after two cases, then run again, equals the full one
+    calls = {"n": 0}
+
+    def flaky(*a, **k):
+        calls["n"] += 1
+        if calls["n"] > 2:
+            raise KeyboardInterrupt
+        return real(*a, **k)
+    monkeypatch.setattr(trace_run, "run", flaky)
+    with pytest.raises(KeyboardInterrupt):
+        run_experiment(e, out_dir=str(tmp_path / "b"), progress=False)
+    monkeypatch.setattr(trace_run, "run", real)
+    resumed = run_experiment(e, out_dir=str(tmp_path / "b"), progress=False)
+    assert resumed.attrs["cases_traced"] == 2 and resumed.attrs["cases_cached"] == 2
+    for v in full.data_vars:
+        np.testing.assert_array_equal(full[v].values, resumed[v].values)
+
+
+@pytest.mark.parametrize("change,path,fragment", [
+    ({"variants": {"base": {}, "x": {"illumination": {"sun_zenit": 10.0}}}}, "illumination.sun_zenit",
+     "did you mean 'sun_zenith'? (valid keys"),
+    ({"variants": {"base": {}, "x": {"canopy[3].lai": 1.0}}}, "variants.x.canopy[3].lai", "out of range"),
+    ({"sweep": {"illumination.sun_zenith": ["high"]}}, "illumination.sun_zenith", "must be a number"),
+    ({"sweep": {"illumination.sun_zenith": 30.0}}, "sweep.illumination.sun_zenith", "non-empty list"),
+    ({"reference": "bse"}, "reference", "did you mean 'base'"),
+    ({"compare": ["canopy_absorbtion"]}, "compare", "did you mean 'canopy_absorption'"),
+])
+def test_validation_before_running(change, path, fragment, monkeypatch):
+    monkeypatch.setattr(trace_run, "run", lambda *a, **k: (_ for _ in ()).throw(AssertionError("ran")))
+    with pytest.raises(SceneError) as ei:
+        run_experiment(experiment(**change), progress=False)
+    assert ei.value.path == path, str(ei.value)
+    assert fragment in str(ei.value)
+
+
+def test_shipped_experiment_validates():
+    exp = load_experiment(os.path.join(ROOT, "experiments", "leaf_model_sun", "experiment.toml"))
+    assert len(exp.cases) == 6 and exp.reference == "lambertian"
+    kinds = {c.variant: c.scene.materials["maple"].kind for c in exp.cases}
+    assert kinds == {"fitted": "fitted", "lambertian": "lambertian"}
+
+
+def test_cli_check_and_run(tmp_path, capsys):
+    from canopyrt.cli import main
+    import tomllib  # noqa: F401  (the file below is TOML)
+    f = tmp_path / "exp.toml"
+    f.write_text(f'scene = "{os.path.join(ROOT, "scenes", "quickstart.toml")}"\n'
+                 'reference = "a"\ncompare = ["canopy_absorption"]\nphotons = 2000\n'
+                 '[variants.a]\n[variants.b]\n"canopy[0].lad" = "planophile"\n')
+    assert main(["experiment", str(f), "--check"]) == 0
+    assert "2 cases, reference 'a'" in capsys.readouterr().out
+    assert main(["experiment", str(f), "-o", str(tmp_path / "out"), "--quiet"]) == 0
+    assert "2 cases (2 traced, 0 from the cache)" in capsys.readouterr().out
+    assert (tmp_path / "out" / "report.md").exists() and (tmp_path / "out" / "experiment.nc").exists()
+    f.write_text(f.read_text().replace('reference = "a"', 'reference = "c"'))
+    assert main(["experiment", str(f), "--check"]) == 2
+    assert "reference: 'c' is not a defined variant" in capsys.readouterr().err
