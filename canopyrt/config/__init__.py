@@ -14,9 +14,9 @@ from .canopy import CROWNS, LAD_NAMES, SHAPES, LadSpec, LeafSpec, MaterialRef, M
 from .errors import SceneError
 from .materials import FittedMaterial, LambertianMaterial
 from .scene import Illumination, Plot, Scene, Simulation, load_scene
-from .sensors import GroundMap
+from .sensors import GroundMap, PlaneMap
 from .spectral import Spectral
 
 __all__ = ["load_scene", "Scene", "SceneError", "Plot", "Spectral", "Illumination", "Simulation",
            "LambertianMaterial", "FittedMaterial", "RandomLeaves", "Trees", "MeshCanopy", "LadSpec",
-           "LeafSpec", "MaterialRef", "GroundMap", "LAD_NAMES", "SHAPES", "CROWNS"]
+           "LeafSpec", "MaterialRef", "GroundMap", "PlaneMap", "LAD_NAMES", "SHAPES", "CROWNS"]

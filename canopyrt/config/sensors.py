@@ -21,9 +21,22 @@ class GroundMap:
     kind: str = "ground_map"
 
 
-def _ground_map(node: Node, name: str, plot) -> GroundMap:
-    node.allow("kind", "name", "cell", context="a ground_map sensor")
-    cell = node.float("cell", lo=0.0, lo_open=True, unit="m", hint="side of the square ground cells")
+@dataclass(frozen=True)
+class PlaneMap:
+    """Irradiance crossing the horizontal plane at ``height`` (m) downward (and upward), on a
+    grid of square ``cell`` x ``cell`` m cells: what a grid of upward (downward) facing
+    cosine sensors at that height would read."""
+
+    name: str
+    cell: float
+    nx: int
+    ny: int
+    height: float
+    kind: str = "plane_map"
+
+
+def _grid(node: Node, plot) -> tuple[float, int, int]:
+    cell = node.float("cell", lo=0.0, lo_open=True, unit="m", hint="side of the square cells")
     n = []
     for side in plot:
         k = side / cell
@@ -35,10 +48,24 @@ def _ground_map(node: Node, name: str, plot) -> GroundMap:
         n.append(int(round(k)))
     if n[0] * n[1] > 4_000_000:
         raise node.error("cell", f"{cell:g} m gives {n[0] * n[1]} cells: use a larger cell")
-    return GroundMap(name, cell, n[0], n[1])
+    return cell, n[0], n[1]
 
 
-SENSOR_KINDS = {"ground_map": _ground_map}
+def _ground_map(node: Node, name: str, plot) -> GroundMap:
+    node.allow("kind", "name", "cell", context="a ground_map sensor")
+    return GroundMap(name, *_grid(node, plot))
+
+
+def _plane_map(node: Node, name: str, plot) -> PlaneMap:
+    node.allow("kind", "name", "cell", "height", context="a plane_map sensor")
+    h = node.float("height", unit="m", hint="height of the sensor plane above the ground")
+    if h <= 0.0:
+        raise node.error("height", f"{h:g} m is not above the ground: give a height > 0 m "
+                                   "(for the ground itself use kind = \"ground_map\")")
+    return PlaneMap(name, *_grid(node, plot), height=h)
+
+
+SENSOR_KINDS = {"ground_map": _ground_map, "plane_map": _plane_map}
 """Sensor kind -> ``parser(node, name, plot) -> sensor``."""
 
 
@@ -54,4 +81,4 @@ def parse_sensor(node: Node, index: int, plot, taken: set):
     return SENSOR_KINDS[kind](node, name, plot)
 
 
-__all__ = ["GroundMap", "SENSOR_KINDS", "parse_sensor"]
+__all__ = ["GroundMap", "PlaneMap", "SENSOR_KINDS", "parse_sensor"]

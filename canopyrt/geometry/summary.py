@@ -15,7 +15,9 @@ def memory_estimate(scene, geo) -> dict:
     """Bytes needed to trace the scene, by part (an estimate; the benchmark measures it)."""
     ntri, nv = geo.ntriangles, geo.vertices.shape[0]
     nb = scene.spectral.nbands
-    tallies = 8 * 2 * nb * (8 + sum(getattr(s, "nx", 0) * getattr(s, "ny", 0) for s in scene.sensors))
+    cells = sum(getattr(s, "nx", 0) * getattr(s, "ny", 0) * (2 if s.kind == "plane_map" else 1)
+                for s in scene.sensors)
+    tallies = 8 * 2 * nb * (8 + cells)
     return {"geometry arrays": geo.nbytes(),
             "embree scene": ntri * EMBREE_BYTES_PER_TRIANGLE + nv * EMBREE_BYTES_PER_VERTEX,
             "tallies": tallies}
@@ -86,6 +88,9 @@ def scene_summary(scene, geo, effects: list[str] | None = None) -> str:
         for s in scene.sensors:
             if s.kind == "ground_map":
                 out.append(f"  {s.name} [ground_map]: {s.cell:g} m cells, {s.nx} x {s.ny}")
+            elif s.kind == "plane_map":
+                out.append(f"  {s.name} [plane_map]: plane at {s.height:g} m, {s.cell:g} m cells, "
+                           f"{s.nx} x {s.ny}, downward and upward")
             else:
                 out.append(f"  {s.name} [{s.kind}]")
     sim = scene.simulation

@@ -7,7 +7,8 @@ reaching it uncollided), ``truncated`` (weight stopped by ``max_order``), ``abso
 (``wavelength``, ``height``: absorbed per layer), ``absorption_by_group`` (``wavelength``,
 ``group``) and per sensor ``<name>_irradiance`` (``wavelength``, ``y``, ``x``: irradiance per cell
 over the incident irradiance; ``<name>_irradiance_map`` when that name is taken, as for a sensor
-named ``ground``). Each has ``<name>_stderr``, the Monte Carlo standard error from
+named ``ground``); a plane map gives ``<name>_irradiance`` (downward) and ``<name>_irradiance_up``
+across its plane; maps on another grid than the first get dims ``<name>_y``, ``<name>_x``. Each has ``<name>_stderr``, the Monte Carlo standard error from
 independent photon blocks.
 """
 
@@ -66,16 +67,26 @@ def trace_dataset(scene, geo, plan, totals, seed: int) -> xr.Dataset:
               "height": ("height", (np.arange(lay.nlayers) + 0.5) * plan.layer_dz,
                          {"units": "m", "long_name": "layer centre height"}),
               "group": ("group", np.array(geo.group_names if ng else [], dtype=object))}
-    gm = plan.ground_map
-    if gm is not None:
-        cell_frac = (gm.cell * gm.cell) / (scene.plot.size[0] * scene.plot.size[1])
-        m = np.moveaxis(lay.view(mean, K.T_GMAP), -1, 0) / cell_frac
-        s = np.moveaxis(lay.view(se, K.T_GMAP), -1, 0) / cell_frac
-        vname = sensor_variable(gm.name, "irradiance")
-        put(vname, ("wavelength", "y", "x"), m, s,
-            f"irradiance reaching each {gm.cell:g} m ground cell over the incident irradiance")
-        coords["x"] = ("x", (np.arange(gm.nx) + 0.5) * gm.cell, {"units": "m", "long_name": "cell centre x (east)"})
-        coords["y"] = ("y", (np.arange(gm.ny) + 0.5) * gm.cell, {"units": "m", "long_name": "cell centre y (north)"})
+    grids = {}
+    for k, m in enumerate(plan.maps):
+        # maps on the first map's grid use dims (y, x); others get their own (<name>_y, <name>_x)
+        key = (m.cell, m.nx, m.ny)
+        if not grids:
+            grids[key] = ("y", "x")
+        dy, dx = grids.get(key, (f"{m.name}_y", f"{m.name}_x"))
+        grids.setdefault(key, (dy, dx))
+        cell_frac = (m.cell * m.cell) / (scene.plot.size[0] * scene.plot.size[1])
+        parts = [(False, "irradiance", "downward" if m.kind == "plane_map" else "reaching")]
+        if m.kind == "plane_map":
+            parts.append((True, "irradiance_up", "upward"))
+        for up, q, word in parts:
+            mm = np.moveaxis(lay.map_view(mean, k, up), -1, 0) / cell_frac
+            ss = np.moveaxis(lay.map_view(se, k, up), -1, 0) / cell_frac
+            where = "ground cell" if m.kind == "ground_map" else f"cell of the plane at {m.height:g} m"
+            put(sensor_variable(m.name, q), ("wavelength", dy, dx), mm, ss,
+                f"irradiance {word} each {m.cell:g} m {where} over the incident irradiance")
+        coords[dx] = (dx, (np.arange(m.nx) + 0.5) * m.cell, {"units": "m", "long_name": "cell centre x (east)"})
+        coords[dy] = (dy, (np.arange(m.ny) + 0.5) * m.cell, {"units": "m", "long_name": "cell centre y (north)"})
     if scene.spectral.widths is not None:
         coords["band_width"] = ("wavelength", scene.spectral.widths, {"units": "nm"})
     il = scene.illumination

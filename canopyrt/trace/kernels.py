@@ -29,7 +29,7 @@ UNCOLLIDED = 1
 SKY = 2
 
 # tally offsets (indices into ``off``)
-T_CANOPY, T_GROUND, T_REFLECT, T_GIRR, T_GDIR, T_TRUNC, T_PROFILE, T_GROUPS, T_GMAP = range(9)
+T_CANOPY, T_GROUND, T_REFLECT, T_GIRR, T_GDIR, T_TRUNC, T_PROFILE, T_GROUPS = range(8)
 
 # counters
 C_QUERIES, C_LEAF, C_GROUND, C_WALL, C_ESCAPE, C_MICROFACET, C_ROULETTE, C_TRUNCATED, C_STUCK = range(9)
@@ -162,15 +162,37 @@ def _scattered(ok, w, i, nb, order, flags, event, ev, rr_threshold, seed, ph, co
 def bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thit, tfar, endkind,
            prim_map, normals, tri_mat, tri_group, model, params, ground_rho, lx, ly, ztop, halo, eps, seed,
            max_order, rr_threshold, acc, first_atom_photon, atom_size, off, nb, layer_dz, nlayers,
-           gm_cell, gm_nx, gm_ny, wbefore, counters):
+           map_z, map_cell, map_nx, map_ny, map_off, wbefore, counters):
     """Resolve one segment per live photon (rows ``0..n-1``): a leaf hit scatters, the ground
     absorbs and reflects, the top plane lets the photon escape, a wall wraps it to the opposite
     side. Tallies go to ``acc[atom]``; dead photons get ``alive = 0``."""
+    nmaps = map_z.shape[0]
     for i in range(n):
         ph = photon[i]
         a = (ph - first_atom_photon) // atom_size
         row = acc[a]
         p = prim[i]
+        # ---- plane maps: flux crossing z = map_z on this segment (down: z0 > h >= z1) -------
+        if nmaps > 0:
+            z0 = pos[i, 2]
+            dzi = dirn[i, 2]
+            tseg = thit[i] if p >= 0 else tfar[i]
+            z1 = z0 + tseg * dzi
+            for k in range(nmaps):
+                h = map_z[k]
+                if h < 0.0:
+                    continue
+                down = dzi < 0.0 and z0 > h and h >= z1
+                up = dzi > 0.0 and z0 < h and h <= z1
+                if down or up:
+                    tc = (h - z0) / dzi
+                    cx = min(int(wrap(pos[i, 0] + tc * dirn[i, 0], lx) / map_cell[k]), map_nx[k] - 1)
+                    cy = min(int(wrap(pos[i, 1] + tc * dirn[i, 1], ly) / map_cell[k]), map_ny[k] - 1)
+                    o = map_off[k] + (cy * map_nx[k] + cx) * nb
+                    if up:
+                        o += map_nx[k] * map_ny[k] * nb
+                    for b in range(nb):
+                        row[o + b] += w[i, b]
         if p >= 0:
             p = prim_map[p]
             # ---- leaf event -------------------------------------------------------------
@@ -271,18 +293,18 @@ def bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thi
             t = -pos[i, 2] / dirn[i, 2]
             gx = wrap(pos[i, 0] + t * dirn[i, 0], lx)
             gy = wrap(pos[i, 1] + t * dirn[i, 1], ly)
-            cell = -1
-            if gm_nx > 0:
-                cx = min(int(gx / gm_cell), gm_nx - 1)
-                cy = min(int(gy / gm_cell), gm_ny - 1)
-                cell = cy * gm_nx + cx
             direct = (flags[i] & UNCOLLIDED) != 0 and (flags[i] & SKY) == 0
             for b in range(nb):
                 row[off[T_GIRR] + b] += w[i, b]
                 if direct:
                     row[off[T_GDIR] + b] += w[i, b]
-                if cell >= 0:
-                    row[off[T_GMAP] + cell * nb + b] += w[i, b]
+            for k in range(nmaps):
+                if map_z[k] < 0.0:   # a ground map
+                    cx = min(int(gx / map_cell[k]), map_nx[k] - 1)
+                    cy = min(int(gy / map_cell[k]), map_ny[k] - 1)
+                    o = map_off[k] + (cy * map_nx[k] + cx) * nb
+                    for b in range(nb):
+                        row[o + b] += w[i, b]
             if max_order > 0 and order[i] >= max_order:
                 _truncate(w, i, nb, row, off[T_TRUNC], alive, counters)
                 continue

@@ -2,7 +2,7 @@
 
 :func:`make_plan` reads the scene and its geometry and enables only what they call for: the
 microfacet kernels only with fitted leaves, the sky only with a diffuse fraction, the ground map
-tally only with a ground_map sensor, a scattering-order limit only when ``max_order`` is set.
+tallies only for the map sensors the scene has, a scattering-order limit only when ``max_order`` is set.
 ``canopyrt plan`` prints :attr:`Plan.effects` and results store it.
 """
 
@@ -29,21 +29,36 @@ STAT_BLOCKS = 32
 
 @dataclass
 class Layout:
-    """Where each tally lives in an atom's row (offsets in :mod:`canopyrt.trace.kernels`)."""
+    """Where each tally lives in an atom's row (offsets in :mod:`canopyrt.trace.kernels`):
+    the per-band scalars, the profile, the groups, then each map sensor's cells (a plane map
+    has a downward block followed by an upward one)."""
 
     nb: int
     nlayers: int
     ngroups: int
-    gm_nx: int
-    gm_ny: int
+    maps: list = field(default_factory=list)
     off: np.ndarray = field(init=False)
+    map_off: np.ndarray = field(init=False)
     length: int = field(init=False)
 
     def __post_init__(self):
-        sizes = [self.nb] * 6 + [self.nlayers * self.nb, self.ngroups * self.nb,
-                                 self.gm_nx * self.gm_ny * self.nb]
+        sizes = [self.nb] * 6 + [self.nlayers * self.nb, self.ngroups * self.nb]
         self.off = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
-        self.length = int(sum(sizes))
+        pos = int(sum(sizes))
+        offs = []
+        for m in self.maps:
+            offs.append(pos)
+            pos += m.nx * m.ny * self.nb * (2 if m.kind == "plane_map" else 1)
+        self.map_off = np.asarray(offs, dtype=np.int64)
+        self.length = pos
+
+    def map_arrays(self):
+        """``(z, cell, nx, ny, off)`` per map for the kernel; ``z = -1`` marks a ground map."""
+        m = self.maps
+        return (np.array([x.height if x.kind == "plane_map" else -1.0 for x in m], dtype=np.float64),
+                np.array([x.cell for x in m], dtype=np.float64),
+                np.array([x.nx for x in m], dtype=np.int64), np.array([x.ny for x in m], dtype=np.int64),
+                self.map_off.copy())
 
     def view(self, vec: np.ndarray, which: int) -> np.ndarray:
         """The slice of ``vec`` (last axis = row) holding tally ``which``, shaped per band."""
@@ -52,10 +67,14 @@ class Layout:
             return vec[..., o:o + self.nb]
         if which == K.T_PROFILE:
             return vec[..., o:o + self.nlayers * self.nb].reshape(vec.shape[:-1] + (self.nlayers, self.nb))
-        if which == K.T_GROUPS:
-            return vec[..., o:o + self.ngroups * self.nb].reshape(vec.shape[:-1] + (self.ngroups, self.nb))
-        return vec[..., o:o + self.gm_nx * self.gm_ny * self.nb].reshape(
-            vec.shape[:-1] + (self.gm_ny, self.gm_nx, self.nb))
+        return vec[..., o:o + self.ngroups * self.nb].reshape(vec.shape[:-1] + (self.ngroups, self.nb))
+
+    def map_view(self, vec: np.ndarray, k: int, up: bool = False) -> np.ndarray:
+        """Map ``k``'s cells, shaped (..., ny, nx, nb); ``up``: a plane map's upward block."""
+        m = self.maps[k]
+        size = m.nx * m.ny * self.nb
+        o = int(self.map_off[k]) + (size if up else 0)
+        return vec[..., o:o + size].reshape(vec.shape[:-1] + (m.ny, m.nx, self.nb))
 
 
 @dataclass
@@ -74,7 +93,7 @@ class Plan:
     sun_direction: np.ndarray
     diffuse_fraction: float
     cie_overcast: bool
-    ground_map: object
+    maps: list
     effects: list
 
     @property
@@ -89,10 +108,10 @@ def make_plan(scene, geo) -> Plan:
     zmax = float(geo.vertices[:, 2].max()) if geo.ntriangles else 0.0
     scale = max(scene.plot.size[0], scene.plot.size[1], zmax, 1e-3)
     eps = 2e-6 * scale
-    z_top = zmax + max(1e-3, 1e-4 * scale)
-    gm = next((s for s in scene.sensors if s.kind == "ground_map"), None)
-    layout = Layout(lam.size, PROFILE_LAYERS, max(len(geo.group_names), 1),
-                    gm.nx if gm else 0, gm.ny if gm else 0)
+    maps = [s for s in scene.sensors if s.kind in ("ground_map", "plane_map")]
+    top = max([zmax] + [m.height for m in maps if m.kind == "plane_map"])
+    z_top = top + max(1e-3, 1e-4 * scale)
+    layout = Layout(lam.size, PROFILE_LAYERS, max(len(geo.group_names), 1), maps)
     il = scene.illumination
     sim = scene.simulation
     effects = []
@@ -121,9 +140,10 @@ def make_plan(scene, geo) -> Plan:
     effects.append(f"Russian roulette below weight {RR_THRESHOLD:g}")
     tallies = ["canopy/ground absorption", "reflectance", "ground irradiance (total, direct)",
                f"absorption profile ({PROFILE_LAYERS} layers)", "absorption by group"]
-    if gm:
-        tallies.append(f"ground map '{gm.name}' ({gm.nx} x {gm.ny} cells)")
+    for m in maps:
+        where = "ground" if m.kind == "ground_map" else f"plane at {m.height:g} m, down and up"
+        tallies.append(f"{m.kind} '{m.name}' ({where}, {m.nx} x {m.ny} cells)")
     effects.append("tallies: " + ", ".join(tallies))
     return Plan(lam, mats, layout, z_top, halo, eps, z_top / PROFILE_LAYERS,
                 0 if sim.max_order is None else int(sim.max_order), RR_THRESHOLD,
-                il.sun_direction(), il.diffuse_fraction, il.sky == "cie_overcast", gm, effects)
+                il.sun_direction(), il.diffuse_fraction, il.sky == "cie_overcast", maps, effects)
