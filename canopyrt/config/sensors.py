@@ -65,7 +65,56 @@ def _plane_map(node: Node, name: str, plot) -> PlaneMap:
     return PlaneMap(name, *_grid(node, plot), height=h)
 
 
-SENSOR_KINDS = {"ground_map": _ground_map, "plane_map": _plane_map}
+LAI2200_RINGS = ((0.0, 13.0), (16.0, 28.0), (32.0, 43.0), (47.0, 58.0), (61.0, 74.0))
+"""View-zenith rings (degrees) of the LI-COR LAI-2000/2200 optical sensor."""
+
+
+@dataclass(frozen=True)
+class Hemispherical:
+    """An upward view from ``(x, y, height)`` (m): the gap fraction (share of lines of sight that
+    reach the sky) per view-zenith ring, from ``rays`` visibility rays spread evenly over the
+    rings' solid angle; no scattering."""
+
+    name: str
+    x: float
+    y: float
+    height: float
+    rays: int
+    rings: tuple
+    kind: str = "hemispherical"
+
+
+def _hemispherical(node: Node, name: str, plot) -> Hemispherical:
+    node.allow("kind", "name", "position", "height", "rays", "rings", context="a hemispherical sensor")
+    x, y = node.floats("position", length=2, unit="m", hint="position = [x, y] inside the plot, metres")
+    for v, side, axis in ((x, plot[0], "x"), (y, plot[1], "y")):
+        if not 0.0 <= v <= side:
+            raise node.error("position", f"{axis} = {v:g} m is outside the plot [0, {side:g}] m: "
+                                         "give a position inside it")
+    h = node.float("height", 0.0, unit="m", hint="height above the ground, metres")
+    if h < 0.0:
+        raise node.error("height", f"{h:g} m is below the ground: give a height >= 0 m")
+    rays = node.int("rays", 20_000, lo=100, hi=100_000_000)
+    rings = LAI2200_RINGS
+    if node.has("rings"):
+        raw = node.raw("rings")
+        if not isinstance(raw, list) or not raw:
+            raise node.error("rings", "must be a list of [from, to] zenith pairs in degrees")
+        rings = []
+        for i, r in enumerate(raw):
+            sub = Node({"r": r}, f"{node.key('rings')}[{i}]", node.base_dir)
+            a, b = sub.floats("r", length=2, lo=0.0, unit="degrees")
+            if not a < b <= 90.0:
+                raise sub.error(None, f"[{a:g}, {b:g}] is not a zenith ring: give from < to <= 90 degrees")
+            rings.append((a, b))
+        rings = tuple(sorted(rings))
+        for (a0, b0), (a1, b1) in zip(rings, rings[1:]):
+            if a1 < b0:
+                raise node.error("rings", f"rings [{a0:g}, {b0:g}] and [{a1:g}, {b1:g}] overlap")
+    return Hemispherical(name, x, y, h, rays, tuple(rings))
+
+
+SENSOR_KINDS = {"ground_map": _ground_map, "plane_map": _plane_map, "hemispherical": _hemispherical}
 """Sensor kind -> ``parser(node, name, plot) -> sensor``."""
 
 
@@ -81,4 +130,4 @@ def parse_sensor(node: Node, index: int, plot, taken: set):
     return SENSOR_KINDS[kind](node, name, plot)
 
 
-__all__ = ["GroundMap", "PlaneMap", "SENSOR_KINDS", "parse_sensor"]
+__all__ = ["GroundMap", "PlaneMap", "Hemispherical", "LAI2200_RINGS", "SENSOR_KINDS", "parse_sensor"]

@@ -115,3 +115,24 @@ def trace_dataset(scene, geo, plan, totals, seed: int) -> xr.Dataset:
     for k, v in totals.counters.items():
         attrs[f"rays_{k}"] = int(v)
     return xr.Dataset(data, coords=coords, attrs=attrs)
+
+
+def add_hemispherical(ds: xr.Dataset, sensor, gap: np.ndarray, n: np.ndarray) -> None:
+    """Add a hemispherical sensor's ``<name>_gap_fraction`` (over ``<name>_ring``, binomial
+    standard error) and ``<name>_lai_effective`` (Miller's integral) to ``ds`` in place."""
+    from ..sensors.hemispherical import miller_lai
+
+    rings = np.asarray(sensor.rings, dtype=np.float64)
+    dim = f"{sensor.name}_ring"
+    se = np.sqrt(gap * (1.0 - gap) / n)
+    ds.coords[dim] = (dim, rings.mean(axis=1), {"units": "degree", "long_name": "ring centre view zenith"})
+    ds.coords[f"{dim}_from"] = (dim, rings[:, 0], {"units": "degree"})
+    ds.coords[f"{dim}_to"] = (dim, rings[:, 1], {"units": "degree"})
+    ds[f"{sensor.name}_gap_fraction"] = (dim, gap, {
+        "units": "1", "long_name": f"gap fraction per view-zenith ring seen from ({sensor.x:g}, {sensor.y:g}, "
+                                    f"{sensor.height:g}) m", "rays_per_ring": int(n[0])})
+    ds[f"{sensor.name}_gap_fraction_stderr"] = (dim, se, {"units": "1", "long_name": "binomial standard error"})
+    lai, lai_se = miller_lai(gap, rings, se)
+    ds[f"{sensor.name}_lai_effective"] = ((), lai, {"units": "m2 m-2", "long_name":
+                                                      "effective LAI by Miller's integral over the rings"})
+    ds[f"{sensor.name}_lai_effective_stderr"] = ((), lai_se, {"units": "m2 m-2"})

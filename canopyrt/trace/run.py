@@ -34,4 +34,12 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     emb.prim_map = prim_map
     totals = trace(geo, plan, emb, photons, seed, threads=threads,
                    batch_size=batch_size or sim.batch_size, progress=progress)
-    return trace_dataset(scene, geo, plan, totals, seed)
+    ds = trace_dataset(scene, geo, plan, totals, seed)
+    hemi = [s for s in scene.sensors if s.kind == "hemispherical"]
+    if hemi:
+        from ..results.dataset import add_hemispherical
+        from ..sensors.hemispherical import gap_fractions
+        for s in hemi:
+            gap, n = gap_fractions(s, emb, scene.plot.size, plan.halo, plan.z_top, plan.eps, seed)
+            add_hemispherical(ds, s, gap, n)
+    return ds

@@ -1,0 +1,2 @@
+"""Sensors that need more than the photon tallies: :mod:`.hemispherical` (gap fraction per
+view-zenith ring and effective LAI, from visibility rays)."""
