@@ -407,3 +407,33 @@ def test_matched_lambertian_twin():
     d["materials"]["twin_c"] = {"kind": "matched_lambertian", "leaf": "maple", "of": "maple"}
     with pytest.raises(SceneError, match=r"materials\.twin_c: give one of .* not of and leaf"):
         load_scene(d)
+
+
+def test_sun_from_time_and_place():
+    # reference: the worked example of the NREL solar position algorithm (Reda & Andreas 2004,
+    # Solar Energy 76:577, Table A5.1): 2003-10-17 12:30:30 at UTC-7, 39.742476 N, 105.1786 W,
+    # 1830.14 m -> topocentric zenith 50.11162 deg, azimuth 194.34024 deg (their pressure and
+    # temperature differ slightly from pvlib's defaults: 1e-3 deg of refraction)
+    import datetime
+    d = base_dict()
+    d["illumination"] = {"time": datetime.datetime(2003, 10, 17, 12, 30, 30,
+                                                   tzinfo=datetime.timezone(datetime.timedelta(hours=-7))),
+                         "latitude": 39.742476, "longitude": -105.1786, "altitude": 1830.14}
+    il = load_scene(d).illumination
+    assert abs(il.sun_zenith - 50.11162) < 1e-3 and abs(il.sun_azimuth - 194.34024) < 1e-3
+    d["illumination"]["time"] = "2003-10-17T12:30:30-07:00"     # the same as a string
+    assert abs(load_scene(d).illumination.sun_zenith - 50.11162) < 1e-3
+    for change, path, fragment in [
+            ({"time": "2003-10-17T12:30:30"}, "illumination.time", "has no UTC offset"),
+            ({"time": "2003-10-17T02:00:00-07:00"}, "illumination.time", "the sun is below the horizon"),
+            ({"sun_zenith": 30.0}, "illumination.sun_zenith", "cannot be given with time"),
+            ({"time": "noon"}, "illumination.time", "is not an ISO 8601 date-time")]:
+        bad = copy.deepcopy(d)
+        bad["illumination"].update(change)
+        with pytest.raises(SceneError) as ei:
+            load_scene(bad)
+        assert ei.value.path == path and fragment in str(ei.value), str(ei.value)
+    bad = base_dict()
+    bad["illumination"]["latitude"] = 40.0
+    with pytest.raises(SceneError, match=r"illumination\.latitude: is used with time"):
+        load_scene(bad)

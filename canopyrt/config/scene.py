@@ -43,6 +43,9 @@ class Illumination:
     sun_azimuth: float
     diffuse_fraction: float
     sky: str = "isotropic"
+    time: str | None = None          # ISO 8601, when the position came from time and place
+    latitude: float | None = None
+    longitude: float | None = None
 
     def sun_direction(self) -> np.ndarray:
         """Unit vector of the direction sunlight travels (downward, ``z < 0``)."""
@@ -97,6 +100,25 @@ class Scene:
         return combine_sides(self.materials[ref.front], self.materials[ref.back], ref.key)
 
     sha256: str = ""
+
+
+def _sun_from_time(il: Node):
+    """Sun zenith and azimuth from ``time``, ``latitude``, ``longitude`` (and ``altitude``)."""
+    from .sun import parse_time, sun_position
+
+    for k in ("sun_zenith", "sun_azimuth"):
+        if il.has(k):
+            raise il.error(k, "cannot be given with time: the time and place set the sun position; "
+                              "remove one of them")
+    t = parse_time(il.key("time"), il.raw("time"))
+    lat = il.float("latitude", lo=-90.0, hi=90.0, unit="degrees north")
+    lon = il.float("longitude", lo=-180.0, hi=180.0, unit="degrees east")
+    alt = il.float("altitude", 0.0, lo=-500.0, hi=9000.0, unit="m")
+    zen, azi = sun_position(t, lat, lon, alt)
+    if zen >= 90.0:
+        raise il.error("time", f"the sun is below the horizon at {t.isoformat()} at latitude {lat:g}, "
+                               f"longitude {lon:g} (zenith {zen:.2f} deg): choose a daytime")
+    return zen, azi, {"time": t.isoformat(), "latitude": lat, "longitude": lon}
 
 
 def _hash(config: dict, files: list) -> str:
@@ -263,14 +285,24 @@ def _parse(data: dict, base: str, source: str | None) -> Scene:
                                   "a material without transmittance")
 
     il = root.table("illumination")
-    il.allow("sun_zenith", "sun_azimuth", "diffuse_fraction", "sky")
+    il.allow("sun_zenith", "sun_azimuth", "diffuse_fraction", "sky", "time", "latitude", "longitude",
+             "altitude")
+    place = {}
+    if il.has("time"):
+        zen, azi, place = _sun_from_time(il)
+    else:
+        for k in ("latitude", "longitude", "altitude"):
+            if il.has(k):
+                raise il.error(k, "is used with time = <date-time>: give time too, or remove it")
+        zen = il.float("sun_zenith", lo=0.0, hi=90.0, hi_open=True, unit="degrees",
+                       hint="the sun must be above the horizon; or give time, latitude and longitude")
+        azi = il.float("sun_azimuth", 0.0, unit="degrees")
     illumination = Illumination(
-        sun_zenith=il.float("sun_zenith", lo=0.0, hi=90.0, hi_open=True, unit="degrees",
-                            hint="the sun must be above the horizon"),
-        sun_azimuth=il.float("sun_azimuth", 0.0, unit="degrees") % 360.0,
+        sun_zenith=zen,
+        sun_azimuth=azi % 360.0,
         diffuse_fraction=il.float("diffuse_fraction", 0.0, lo=0.0, hi=1.0,
                                   hint="a fraction of the incident irradiance, 0 to 1"),
-        sky=il.str("sky", "isotropic", choices=SKIES))
+        sky=il.str("sky", "isotropic", choices=SKIES), **place)
 
     taken: set = set()
     sensors = [parse_sensor(n, i, plot.size, taken) for i, n in enumerate(root.tables("sensors"))]

@@ -82,7 +82,8 @@ def scene_summary(scene, geo, effects: list[str] | None = None) -> str:
     out.append(f"ground: {gname}")
     il = scene.illumination
     sky = f", diffuse fraction {il.diffuse_fraction:g} ({il.sky} sky)" if il.diffuse_fraction > 0 else ""
-    out.append(f"illumination: sun zenith {il.sun_zenith:g} deg, azimuth {il.sun_azimuth:g} deg{sky}")
+    when = f" (at {il.time}, {il.latitude:g} N {il.longitude:g} E)" if il.time else ""
+    out.append(f"illumination: sun zenith {il.sun_zenith:.4g} deg, azimuth {il.sun_azimuth:.4g} deg{when}{sky}")
     if scene.sensors:
         out.append("sensors:")
         for s in scene.sensors:

@@ -106,6 +106,8 @@ def trace_dataset(scene, geo, plan, totals, seed: int) -> xr.Dataset:
         "sun_azimuth_deg": il.sun_azimuth,
         "diffuse_fraction": il.diffuse_fraction,
         "sky": il.sky,
+        "sun_from": (f"time {il.time}, latitude {il.latitude:g}, longitude {il.longitude:g} (NREL SPA via pvlib)"
+                     if il.time else "sun_zenith and sun_azimuth given"),
         "plot_size_m": list(scene.plot.size),
         "lai": geo.lai(),
         "stat_blocks": int(totals.blocks.shape[0]),
