@@ -49,6 +49,10 @@ def test_net_flux_through_a_plane_is_absorbed_below():
 def test_plane_above_the_canopy_sees_incident_and_reflected():
     ds = run(with_sensors({"kind": "plane_map", "name": "top", "height": 3.0, "cell": 1.0}))
     np.testing.assert_allclose(ds.top_irradiance.mean(("x", "y")).values, 1.0, rtol=0, atol=1e-12)
+    # above the canopy the direct part is the sun's share of the incident light (0.7 here, within
+    # the sampling error of the sun/sky choice)
+    d = float(ds.top_irradiance_direct.mean(("x", "y"))[0])
+    assert abs(d - 0.7) < 4 * np.sqrt(0.7 * 0.3 / 20_000)
     np.testing.assert_allclose(ds.top_irradiance_up.mean(("x", "y")).values, ds.canopy_reflectance.values,
                                rtol=0, atol=1e-12)
     # incident light is uniform over the plot: every cell within 5 standard errors of 1
@@ -61,9 +65,12 @@ def test_plane_near_the_ground_equals_the_ground_maps():
                      {"kind": "ground_map", "name": "g1", "cell": 0.5},
                      {"kind": "ground_map", "name": "g2", "cell": 1.0})
     ds = run(d)
-    # no leaf lies below 0.2 m: what crosses 1 mm going down reaches the ground
+    # no leaf lies below 0.2 m: what crosses 1 mm going down reaches the ground, and its direct
+    # part is the ground's direct irradiance
     np.testing.assert_allclose(ds.low_irradiance.mean(("x", "y")).values, ds.ground_irradiance.values,
                                rtol=1e-12)
+    np.testing.assert_allclose(ds.low_irradiance_direct.mean(("x", "y")).values,
+                               ds.ground_irradiance_direct.values, rtol=1e-12)
     np.testing.assert_allclose(ds.g1_irradiance.mean(("x", "y")).values, ds.ground_irradiance.values, rtol=1e-12)
     np.testing.assert_allclose(ds.g2_irradiance.mean(("g2_x", "g2_y")).values, ds.ground_irradiance.values,
                                rtol=1e-12)

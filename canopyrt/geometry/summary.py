@@ -15,7 +15,7 @@ def memory_estimate(scene, geo) -> dict:
     """Bytes needed to trace the scene, by part (an estimate; the benchmark measures it)."""
     ntri, nv = geo.ntriangles, geo.vertices.shape[0]
     nb = scene.spectral.nbands
-    cells = sum(getattr(s, "nx", 0) * getattr(s, "ny", 0) * (2 if s.kind == "plane_map" else 1)
+    cells = sum(getattr(s, "nx", 0) * getattr(s, "ny", 0) * (3 if s.kind == "plane_map" else 1)
                 for s in scene.sensors)
     tallies = 8 * 2 * nb * (8 + cells)
     return {"geometry arrays": geo.nbytes(),

@@ -7,8 +7,8 @@ reaching it uncollided), ``truncated`` (weight stopped by ``max_order``), ``abso
 (``wavelength``, ``height``: absorbed per layer), ``absorption_by_group`` (``wavelength``,
 ``group``) and per sensor ``<name>_irradiance`` (``wavelength``, ``y``, ``x``: irradiance per cell
 over the incident irradiance; ``<name>_irradiance_map`` when that name is taken, as for a sensor
-named ``ground``); a plane map gives ``<name>_irradiance`` (downward) and ``<name>_irradiance_up``
-across its plane; maps on another grid than the first get dims ``<name>_y``, ``<name>_x``. Each has ``<name>_stderr``, the Monte Carlo standard error from
+named ``ground``); a plane map gives ``<name>_irradiance`` (downward), ``<name>_irradiance_up``
+and ``<name>_irradiance_direct`` (downward sunlight that met nothing) across its plane; maps on another grid than the first get dims ``<name>_y``, ``<name>_x``. Each has ``<name>_stderr``, the Monte Carlo standard error from
 independent photon blocks.
 """
 
@@ -76,12 +76,12 @@ def trace_dataset(scene, geo, plan, totals, seed: int) -> xr.Dataset:
         dy, dx = grids.get(key, (f"{m.name}_y", f"{m.name}_x"))
         grids.setdefault(key, (dy, dx))
         cell_frac = (m.cell * m.cell) / (scene.plot.size[0] * scene.plot.size[1])
-        parts = [(False, "irradiance", "downward" if m.kind == "plane_map" else "reaching")]
+        parts = [(0, "irradiance", "downward" if m.kind == "plane_map" else "reaching")]
         if m.kind == "plane_map":
-            parts.append((True, "irradiance_up", "upward"))
-        for up, q, word in parts:
-            mm = np.moveaxis(lay.map_view(mean, k, up), -1, 0) / cell_frac
-            ss = np.moveaxis(lay.map_view(se, k, up), -1, 0) / cell_frac
+            parts += [(1, "irradiance_up", "upward"), (2, "irradiance_direct", "downward uncollided sunlight")]
+        for block, q, word in parts:
+            mm = np.moveaxis(lay.map_view(mean, k, block), -1, 0) / cell_frac
+            ss = np.moveaxis(lay.map_view(se, k, block), -1, 0) / cell_frac
             where = "ground cell" if m.kind == "ground_map" else f"cell of the plane at {m.height:g} m"
             put(sensor_variable(m.name, q), ("wavelength", dy, dx), mm, ss,
                 f"irradiance {word} each {m.cell:g} m {where} over the incident irradiance")

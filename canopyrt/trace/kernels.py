@@ -188,11 +188,15 @@ def bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thi
                     tc = (h - z0) / dzi
                     cx = min(int(wrap(pos[i, 0] + tc * dirn[i, 0], lx) / map_cell[k]), map_nx[k] - 1)
                     cy = min(int(wrap(pos[i, 1] + tc * dirn[i, 1], ly) / map_cell[k]), map_ny[k] - 1)
+                    size = map_nx[k] * map_ny[k] * nb
                     o = map_off[k] + (cy * map_nx[k] + cx) * nb
                     if up:
-                        o += map_nx[k] * map_ny[k] * nb
+                        o += size
                     for b in range(nb):
                         row[o + b] += w[i, b]
+                    if down and (flags[i] & UNCOLLIDED) != 0 and (flags[i] & SKY) == 0:
+                        for b in range(nb):   # the direct (uncollided sunlight) part
+                            row[o + 2 * size + b] += w[i, b]
         if p >= 0:
             p = prim_map[p]
             # ---- leaf event -------------------------------------------------------------

@@ -31,7 +31,7 @@ STAT_BLOCKS = 32
 class Layout:
     """Where each tally lives in an atom's row (offsets in :mod:`canopyrt.trace.kernels`):
     the per-band scalars, the profile, the groups, then each map sensor's cells (a plane map
-    has a downward block followed by an upward one)."""
+    has a downward block, an upward one and a direct (uncollided sunlight) one)."""
 
     nb: int
     nlayers: int
@@ -48,7 +48,7 @@ class Layout:
         offs = []
         for m in self.maps:
             offs.append(pos)
-            pos += m.nx * m.ny * self.nb * (2 if m.kind == "plane_map" else 1)
+            pos += m.nx * m.ny * self.nb * (3 if m.kind == "plane_map" else 1)
         self.map_off = np.asarray(offs, dtype=np.int64)
         self.length = pos
 
@@ -69,11 +69,12 @@ class Layout:
             return vec[..., o:o + self.nlayers * self.nb].reshape(vec.shape[:-1] + (self.nlayers, self.nb))
         return vec[..., o:o + self.ngroups * self.nb].reshape(vec.shape[:-1] + (self.ngroups, self.nb))
 
-    def map_view(self, vec: np.ndarray, k: int, up: bool = False) -> np.ndarray:
-        """Map ``k``'s cells, shaped (..., ny, nx, nb); ``up``: a plane map's upward block."""
+    def map_view(self, vec: np.ndarray, k: int, block: int = 0) -> np.ndarray:
+        """Map ``k``'s cells, shaped (..., ny, nx, nb); a plane map's ``block`` 0 is downward,
+        1 upward, 2 the downward sunlight that met nothing on its way (direct)."""
         m = self.maps[k]
         size = m.nx * m.ny * self.nb
-        o = int(self.map_off[k]) + (size if up else 0)
+        o = int(self.map_off[k]) + block * size
         return vec[..., o:o + size].reshape(vec.shape[:-1] + (m.ny, m.nx, self.nb))
 
 
