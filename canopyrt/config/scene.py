@@ -46,6 +46,19 @@ class Illumination:
     time: str | None = None          # ISO 8601, when the position came from time and place
     latitude: float | None = None
     longitude: float | None = None
+    ppfd: float | None = None        # incident PPFD, umol m-2 s-1 (400-700 nm, horizontal)
+    spectrum: object = None          # None, "flat", or (wavelength nm, W m-2 nm-1) arrays
+    spectrum_source: str | None = None
+
+    @property
+    def par_units(self) -> bool:
+        """Whether results can be given in PPFD (an incident PPFD or spectrum was given)."""
+        return self.ppfd is not None or isinstance(self.spectrum, tuple)
+
+    def band_ppfd(self, centres, widths):
+        """Incident photon flux per band, umol m-2 s-1 (see :mod:`canopyrt.spectra.par`)."""
+        from ..spectra.par import band_photon_flux
+        return band_photon_flux(centres, widths, self.spectrum, self.ppfd)
 
     def sun_direction(self) -> np.ndarray:
         """Unit vector of the direction sunlight travels (downward, ``z < 0``)."""
@@ -100,6 +113,36 @@ class Scene:
         return combine_sides(self.materials[ref.front], self.materials[ref.back], ref.key)
 
     sha256: str = ""
+
+
+def _par_source(il: Node, spectral) -> dict:
+    """``ppfd`` (umol m-2 s-1) and ``spectrum`` ("flat" or a table of W m-2 nm-1) of the light."""
+    if not (il.has("ppfd") or il.has("spectrum")):
+        return {}
+    from ..spectra.par import covers_par
+    from .spectral import read_table
+
+    ppfd = il.float("ppfd", None, lo=0.0, lo_open=True, unit="umol m-2 s-1")
+    spec = il.raw("spectrum", "flat")
+    source = None
+    if spec == "flat":
+        if ppfd is None:
+            raise il.error("ppfd", "missing: a flat spectrum needs the incident PPFD (umol m-2 s-1); or "
+                                   "give spectrum = \"<table of W m-2 nm-1>\"")
+        spectrum = "flat"
+    elif isinstance(spec, str):
+        full = il.resolve_file(il.key("spectrum"), spec, what="solar spectrum table")
+        t = read_table(il.key("spectrum"), full)
+        if t[0, 0] > 400.0 or t[-1, 0] < 700.0 or np.any(t[:, 1] < 0):
+            raise il.error("spectrum", f"{full} must cover 400-700 nm with non-negative W m-2 nm-1")
+        spectrum, source = (t[:, 0], t[:, 1]), full
+    else:
+        raise il.error("spectrum", "must be \"flat\" or the path of a table (nm, W m-2 nm-1)")
+    if spectral.widths is None or not covers_par(spectral.wavelengths, spectral.widths):
+        raise il.error("ppfd" if il.has("ppfd") else "spectrum",
+                       "PPFD results need bands that tile 400-700 nm: use e.g. [spectral] range = "
+                       "[400.0, 700.0, 10.0]")
+    return {"ppfd": ppfd, "spectrum": spectrum, "spectrum_source": source}
 
 
 def _sun_from_time(il: Node):
@@ -286,7 +329,7 @@ def _parse(data: dict, base: str, source: str | None) -> Scene:
 
     il = root.table("illumination")
     il.allow("sun_zenith", "sun_azimuth", "diffuse_fraction", "sky", "time", "latitude", "longitude",
-             "altitude")
+             "altitude", "ppfd", "spectrum")
     place = {}
     if il.has("time"):
         zen, azi, place = _sun_from_time(il)
@@ -302,7 +345,7 @@ def _parse(data: dict, base: str, source: str | None) -> Scene:
         sun_azimuth=azi % 360.0,
         diffuse_fraction=il.float("diffuse_fraction", 0.0, lo=0.0, hi=1.0,
                                   hint="a fraction of the incident irradiance, 0 to 1"),
-        sky=il.str("sky", "isotropic", choices=SKIES), **place)
+        sky=il.str("sky", "isotropic", choices=SKIES), **place, **_par_source(il, spectral))
 
     taken: set = set()
     sensors = [parse_sensor(n, i, plot.size, taken) for i, n in enumerate(root.tables("sensors"))]

@@ -9,7 +9,9 @@ reaching it uncollided), ``truncated`` (weight stopped by ``max_order``), ``abso
 over the incident irradiance; ``<name>_irradiance_map`` when that name is taken, as for a sensor
 named ``ground``); a plane map gives ``<name>_irradiance`` (downward), ``<name>_irradiance_up``
 and ``<name>_irradiance_direct`` (downward sunlight that met nothing) across its plane; maps on another grid than the first get dims ``<name>_y``, ``<name>_x``. Each has ``<name>_stderr``, the Monte Carlo standard error from
-independent photon blocks.
+independent photon blocks. With an incident PPFD or spectrum (``[illumination] ppfd``,
+``spectrum``) there are also ``ground_ppfd``, ``ground_ppfd_direct``, ``<map>_ppfd`` (and a plane
+map's ``<name>_ppfd_direct``) in umol m-2 s-1, and ``incident_ppfd``.
 """
 
 from __future__ import annotations
@@ -42,6 +44,46 @@ def sensor_variable(sensor: str, quantity: str) -> str:
     return f"{name}_map" if name in RESERVED else name
 
 
+def il_par(scene) -> bool:
+    return bool(getattr(scene.illumination, "par_units", False))
+
+
+def _weighted(totals, view, q):
+    """Mean and standard error of ``sum_b tally_b q_b`` from the block sums (bands of one run
+    are correlated, so the error comes from the weighted block sums, not the band errors)."""
+    blocks = view(totals.blocks) @ q                   # (K, ...)
+    n = totals.photons
+    mean = blocks.sum(axis=0) / n
+    k = blocks.shape[0]
+    if k < 2:
+        return mean, np.full_like(mean, np.nan)
+    dev = blocks - totals.sizes.reshape((k,) + (1,) * (blocks.ndim - 1)) * mean[None]
+    return mean, np.sqrt(k / (k - 1) * (dev ** 2).sum(axis=0)) / n
+
+
+def _add_ppfd(scene, plan, totals, lay, data, put):
+    """PPFD (umol m-2 s-1) of the ground and of the downward maps, from the incident photon flux
+    per band."""
+    q = scene.illumination.band_ppfd(scene.wavelengths, scene.spectral.widths)
+    unit = "umol m-2 s-1"
+    m, s = _weighted(totals, lambda v: lay.view(v, K.T_GIRR), q)
+    put("ground_ppfd", (), m, s, "PPFD reaching the ground (400-700 nm)", unit)
+    m, s = _weighted(totals, lambda v: lay.view(v, K.T_GDIR), q)
+    put("ground_ppfd_direct", (), m, s, "PPFD of sunlight reaching the ground uncollided", unit)
+    area = scene.plot.size[0] * scene.plot.size[1]
+    dims = {}
+    for k, mp in enumerate(plan.maps):
+        key = (mp.cell, mp.nx, mp.ny)
+        dims.setdefault(key, ("y", "x") if not dims else (f"{mp.name}_y", f"{mp.name}_x"))
+        frac = mp.cell * mp.cell / area
+        blocks = [(0, "ppfd")] + ([(2, "ppfd_direct")] if mp.kind == "plane_map" else [])
+        for blk, qname in blocks:
+            m, s = _weighted(totals, lambda v, k=k, blk=blk: lay.map_view(v, k, blk), q)
+            put(sensor_variable(mp.name, qname), dims[key], m / frac, s / frac,
+                f"PPFD per cell ({'ground' if mp.kind == 'ground_map' else f'plane at {mp.height:g} m'})", unit)
+    data["incident_ppfd"] = ((), float(q.sum()), {"units": unit, "long_name": "incident PPFD (400-700 nm)"})
+
+
 def trace_dataset(scene, geo, plan, totals, seed: int) -> xr.Dataset:
     """Assemble the Dataset from the engine's block sums."""
     lay = plan.layout
@@ -51,7 +93,7 @@ def trace_dataset(scene, geo, plan, totals, seed: int) -> xr.Dataset:
     unit = "1 (fraction of incident horizontal irradiance)"
     data = {}
 
-    def put(name, dims, m, s, desc, coords_unit=unit):
+    def put(name, dims, m, s, desc, coords_unit=unit):  # noqa: E306
         data[name] = (dims, m, {"units": coords_unit, "long_name": desc})
         data[f"{name}_stderr"] = (dims, s, {"units": coords_unit,
                                             "long_name": f"Monte Carlo standard error of {name}"})
@@ -87,6 +129,8 @@ def trace_dataset(scene, geo, plan, totals, seed: int) -> xr.Dataset:
                 f"irradiance {word} each {m.cell:g} m {where} over the incident irradiance")
         coords[dx] = (dx, (np.arange(m.nx) + 0.5) * m.cell, {"units": "m", "long_name": "cell centre x (east)"})
         coords[dy] = (dy, (np.arange(m.ny) + 0.5) * m.cell, {"units": "m", "long_name": "cell centre y (north)"})
+    if il_par(scene):
+        _add_ppfd(scene, plan, totals, lay, data, put)
     if scene.spectral.widths is not None:
         coords["band_width"] = ("wavelength", scene.spectral.widths, {"units": "nm"})
     il = scene.illumination

@@ -1,0 +1,1 @@
+"""Spectra: photon units and PAR integration (:mod:`.par`)."""

@@ -1,0 +1,65 @@
+"""PPFD results: photon-unit conversion against hand calculations, and PAR-weighted results
+against the per-band fractions they come from."""
+
+import copy
+
+import numpy as np
+import pytest
+
+import canopyrt
+from canopyrt.config import SceneError, load_scene
+from canopyrt.spectra.par import band_photon_flux, covers_par, photon_flux_density
+
+H, C, NA = 6.62607015e-34, 2.99792458e8, 6.02214076e23
+
+BASE = {"plot": {"size": [2.0, 2.0]}, "spectral": {"range": [400.0, 700.0, 100.0]},
+        "materials": {"leaf": {"kind": "lambertian", "reflectance": [0.05, 0.1, 0.06],
+                               "transmittance": [0.03, 0.08, 0.04]},
+                      "soil": {"kind": "lambertian", "reflectance": 0.1}},
+        "canopy": [{"kind": "random_leaves", "lai": 2.0, "height": [0.2, 1.2], "size": 0.04, "material": "leaf"}],
+        "ground": {"material": "soil"}, "illumination": {"sun_zenith": 30.0, "diffuse_fraction": 0.2, "ppfd": 1500.0},
+        "sensors": [{"kind": "ground_map", "name": "g", "cell": 1.0},
+                    {"kind": "plane_map", "name": "p", "height": 0.1, "cell": 0.5}],
+        "simulation": {"photons": 10_000}}
+
+
+def test_photon_units_by_hand():
+    # 1 W m-2 nm-1 at 550 nm: 550e-9 / (h c) photons per joule, / NA * 1e6 -> umol (about 4.6)
+    assert abs(photon_flux_density(550.0, 1.0) - 550e-9 / (H * C) / NA * 1e6) < 1e-12
+    assert abs(photon_flux_density(550.0, 1.0) - 4.598) < 1e-3
+    # a flat 1 W m-2 nm-1 spectrum: each 100 nm band holds (l2^2 - l1^2) / 2 nm^2 x 1e-9 / (h c NA) x 1e6
+    q = band_photon_flux([450.0, 550.0, 650.0], [100.0] * 3, (np.array([380.0, 720.0]), np.array([1.0, 1.0])))
+    hand = [(b ** 2 - a ** 2) / 2 * 1e-9 / (H * C * NA) * 1e6 for a, b in ((400, 500), (500, 600), (600, 700))]
+    np.testing.assert_allclose(q, hand, rtol=1e-9)
+    # a flat photon spectrum with the PPFD given: each band gets its share of the 300 nm
+    np.testing.assert_allclose(band_photon_flux([420.0, 550.0], [40.0, 260.0], "flat", 1500.0), [200.0, 1300.0])
+    assert covers_par([450.0, 550.0, 650.0], [100.0] * 3) and not covers_par([450.0, 650.0], [100.0] * 2)
+
+
+def test_ppfd_results_weight_the_band_fractions():
+    ds = canopyrt.run(load_scene(BASE), progress=False)
+    # hand calculation for the flat spectrum: 500 umol m-2 s-1 in each 100 nm band
+    np.testing.assert_allclose(float(ds.ground_ppfd), 500.0 * float(ds.ground_irradiance.sum()), rtol=1e-12)
+    np.testing.assert_allclose(float(ds.ground_ppfd_direct), 500.0 * float(ds.ground_irradiance_direct.sum()),
+                               rtol=1e-12)
+    np.testing.assert_allclose(ds.g_ppfd.values, 500.0 * ds.g_irradiance.sum("wavelength").values, rtol=1e-12)
+    np.testing.assert_allclose(ds.p_ppfd_direct.mean().values, ds.ground_ppfd_direct.values, rtol=1e-12)
+    assert float(ds.incident_ppfd) == 1500.0 and ds.ground_ppfd.attrs["units"] == "umol m-2 s-1"
+    # the PPFD's error comes from the photon blocks: between the correlated-band bound (sum of
+    # the band errors) and the independent-band value
+    se_b = 500.0 * ds.ground_irradiance_stderr.values
+    assert np.sqrt((se_b ** 2).sum()) * 0.99 <= float(ds.ground_ppfd_stderr) <= se_b.sum() * 1.0001
+
+
+def test_ppfd_needs_par_bands(tmp_path):
+    d = copy.deepcopy(BASE)
+    d["spectral"] = {"bands": [550.0, 650.0], "widths": [100.0]}
+    d["materials"]["leaf"] = {"kind": "lambertian", "reflectance": 0.1, "transmittance": 0.05}
+    with pytest.raises(SceneError, match=r"illumination\.ppfd: PPFD results need bands that tile 400-700 nm"):
+        load_scene(d)
+    d = copy.deepcopy(BASE)
+    del d["illumination"]["ppfd"]
+    (tmp_path / "sun.csv").write_text("450,1.2\n800,1.0\n")
+    d["illumination"]["spectrum"] = str(tmp_path / "sun.csv")
+    with pytest.raises(SceneError, match=r"must cover 400-700 nm"):
+        load_scene(d)
