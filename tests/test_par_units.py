@@ -63,3 +63,12 @@ def test_ppfd_needs_par_bands(tmp_path):
     d["illumination"]["spectrum"] = str(tmp_path / "sun.csv")
     with pytest.raises(SceneError, match=r"must cover 400-700 nm"):
         load_scene(d)
+
+
+def test_ppfd_of_point_sensors():
+    d = copy.deepcopy(BASE)
+    d["sensors"] = [{"kind": "quantum", "name": "q", "position": [1.0, 1.0], "height": 0.1, "radius": 0.3},
+                    {"kind": "line", "name": "l", "start": [0.0, 1.0], "end": [2.0, 1.0], "height": 0.1, "count": 4}]
+    ds = canopyrt.run(load_scene(d), progress=False)
+    np.testing.assert_allclose(float(ds.q_ppfd), 500.0 * float(ds.q_irradiance.sum()), rtol=1e-12)
+    np.testing.assert_allclose(ds.l_ppfd.values, 500.0 * ds.l_irradiance.sum("wavelength").values, rtol=1e-12)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
+import numpy as np
+
 from .reader import Node
 
 IDENT = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
@@ -65,6 +67,88 @@ def _plane_map(node: Node, name: str, plot) -> PlaneMap:
     return PlaneMap(name, *_grid(node, plot), height=h)
 
 
+@dataclass(frozen=True)
+class Quantum:
+    """A horizontal, upward-facing cosine sensor (a quantum or pyranometer head) at
+    ``(x, y, height)`` m: the downward flux through a disk of ``radius`` m (its collecting
+    area in the simulation: larger disks average more photons)."""
+
+    name: str
+    x: float
+    y: float
+    height: float
+    radius: float
+    kind: str = "quantum"
+
+    def elements(self):
+        """``(height, cx, cy, ux, uy, half_length, half_width, radius)`` rows."""
+        return [(self.height, self.x, self.y, 1.0, 0.0, 0.0, 0.0, self.radius)]
+
+
+@dataclass(frozen=True)
+class Line:
+    """A line of ``count`` upward-facing sensors from ``start`` to ``end`` (x, y in m) at
+    ``height`` (a ceptometer bar): each a ``width``-wide rectangle of the segment's length over
+    ``count``."""
+
+    name: str
+    start: tuple
+    end: tuple
+    height: float
+    count: int
+    width: float
+    kind: str = "line"
+
+    @property
+    def length(self) -> float:
+        return float(np.hypot(self.end[0] - self.start[0], self.end[1] - self.start[1]))
+
+    def elements(self):
+        (x0, y0), (x1, y1) = self.start, self.end
+        ux, uy = (x1 - x0) / self.length, (y1 - y0) / self.length
+        step = self.length / self.count
+        return [(self.height, x0 + (i + 0.5) * step * ux, y0 + (i + 0.5) * step * uy, ux, uy,
+                 step / 2, self.width / 2, 0.0) for i in range(self.count)]
+
+
+def _point(node: Node, key: str, plot) -> tuple:
+    x, y = node.floats(key, length=2, unit="m", hint=f"{key} = [x, y] inside the plot, metres")
+    for v, side, axis in ((x, plot[0], "x"), (y, plot[1], "y")):
+        if not 0.0 <= v <= side:
+            raise node.error(key, f"{axis} = {v:g} m is outside the plot [0, {side:g}] m: "
+                                  "give a position inside it")
+    return x, y
+
+
+def _height_above(node: Node) -> float:
+    h = node.float("height", unit="m", hint="height of the sensor above the ground, metres")
+    if h <= 0.0:
+        raise node.error("height", f"{h:g} m is not above the ground: give a height > 0 m")
+    return h
+
+
+def _quantum(node: Node, name: str, plot) -> Quantum:
+    node.allow("kind", "name", "position", "height", "radius", context="a quantum sensor")
+    x, y = _point(node, "position", plot)
+    h = _height_above(node)
+    r = node.float("radius", 0.05, lo=0.0, lo_open=True, unit="m", hint="collecting disk radius, metres")
+    if 2 * r > min(plot):
+        raise node.error("radius", f"{r:g} m is too large for the {plot[0]:g} x {plot[1]:g} m plot")
+    return Quantum(name, x, y, h, r)
+
+
+def _line(node: Node, name: str, plot) -> Line:
+    node.allow("kind", "name", "start", "end", "height", "count", "width", context="a line sensor")
+    a = _point(node, "start", plot)
+    b = _point(node, "end", plot)
+    if a == b:
+        raise node.error("end", "is the same point as start: give a line of some length")
+    h = _height_above(node)
+    count = node.int("count", 80, lo=1, hi=100_000, hint="number of sensors along the line")
+    width = node.float("width", 0.02, lo=0.0, lo_open=True, unit="m", hint="width of each sensor, metres")
+    return Line(name, a, b, h, count, width)
+
+
 LAI2200_RINGS = ((0.0, 13.0), (16.0, 28.0), (32.0, 43.0), (47.0, 58.0), (61.0, 74.0))
 """View-zenith rings (degrees) of the LI-COR LAI-2000/2200 optical sensor."""
 
@@ -114,7 +198,8 @@ def _hemispherical(node: Node, name: str, plot) -> Hemispherical:
     return Hemispherical(name, x, y, h, rays, tuple(rings))
 
 
-SENSOR_KINDS = {"ground_map": _ground_map, "plane_map": _plane_map, "hemispherical": _hemispherical}
+SENSOR_KINDS = {"ground_map": _ground_map, "plane_map": _plane_map, "hemispherical": _hemispherical,
+                "quantum": _quantum, "line": _line}
 """Sensor kind -> ``parser(node, name, plot) -> sensor``."""
 
 
@@ -130,4 +215,4 @@ def parse_sensor(node: Node, index: int, plot, taken: set):
     return SENSOR_KINDS[kind](node, name, plot)
 
 
-__all__ = ["GroundMap", "PlaneMap", "Hemispherical", "LAI2200_RINGS", "SENSOR_KINDS", "parse_sensor"]
+__all__ = ["GroundMap", "PlaneMap", "Hemispherical", "Quantum", "Line", "LAI2200_RINGS", "SENSOR_KINDS", "parse_sensor"]

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import datetime
 import json
+import math
 
 import numpy as np
 import xarray as xr
@@ -81,6 +82,17 @@ def _add_ppfd(scene, plan, totals, lay, data, put):
             m, s = _weighted(totals, lambda v, k=k, blk=blk: lay.map_view(v, k, blk), q)
             put(sensor_variable(mp.name, qname), dims[key], m / frac, s / frac,
                 f"PPFD per cell ({'ground' if mp.kind == 'ground_map' else f'plane at {mp.height:g} m'})", unit)
+    for k, ps in enumerate(lay.points):
+        el = ps.elements()
+        area = np.array([math.pi * e[7] ** 2 if e[7] > 0 else 4 * e[5] * e[6] for e in el])
+        frac = area / (scene.plot.size[0] * scene.plot.size[1])
+        for direct, qname in ((False, "ppfd"), (True, "ppfd_direct")):
+            m, s = _weighted(totals, lambda v, k=k, d=direct: lay.point_view(v, k, d), q)
+            dims = () if ps.kind == "quantum" else (f"{ps.name}_position",)
+            m, s = m / frac, s / frac
+            if ps.kind == "quantum":
+                m, s = m[0], s[0]
+            put(sensor_variable(ps.name, qname), dims, m, s, f"PPFD on the {ps.kind} sensor '{ps.name}'", unit)
     data["incident_ppfd"] = ((), float(q.sum()), {"units": unit, "long_name": "incident PPFD (400-700 nm)"})
 
 
@@ -129,6 +141,23 @@ def trace_dataset(scene, geo, plan, totals, seed: int) -> xr.Dataset:
                 f"irradiance {word} each {m.cell:g} m {where} over the incident irradiance")
         coords[dx] = (dx, (np.arange(m.nx) + 0.5) * m.cell, {"units": "m", "long_name": "cell centre x (east)"})
         coords[dy] = (dy, (np.arange(m.ny) + 0.5) * m.cell, {"units": "m", "long_name": "cell centre y (north)"})
+    for k, ps in enumerate(lay.points):
+        el = ps.elements()
+        area = np.array([math.pi * e[7] ** 2 if e[7] > 0 else 4 * e[5] * e[6] for e in el])
+        frac = area / (scene.plot.size[0] * scene.plot.size[1])
+        for direct, q in ((False, "irradiance"), (True, "irradiance_direct")):
+            m = lay.point_view(mean, k, direct) / frac[:, None]
+            s = lay.point_view(se, k, direct) / frac[:, None]
+            what = "downward uncollided sunlight" if direct else "downward irradiance"
+            if ps.kind == "quantum":
+                put(sensor_variable(ps.name, q), ("wavelength",), m[0], s[0],
+                    f"{what} on the quantum sensor at ({ps.x:g}, {ps.y:g}, {ps.height:g}) m over the incident")
+            else:
+                dim = f"{ps.name}_position"
+                coords[dim] = (dim, (np.arange(ps.count) + 0.5) * ps.length / ps.count,
+                               {"units": "m", "long_name": "distance of each sensor along the line"})
+                put(sensor_variable(ps.name, q), ("wavelength", dim), m.T, s.T,
+                    f"{what} on each sensor of the line at {ps.height:g} m over the incident")
     if il_par(scene):
         _add_ppfd(scene, plan, totals, lay, data, put)
     if scene.spectral.widths is not None:

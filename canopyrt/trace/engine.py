@@ -115,7 +115,7 @@ def _trace_batch(ctx: _Context, first: int, count: int, ray_log=None):
                  ctx.prim_map, ctx.normals, ctx.tri_mat, ctx.tri_group, mats.model, mats.params,
                  mats.ground, lx, ly, plan.z_top, plan.halo, plan.eps, ctx.seed, plan.max_order, plan.rr_threshold, acc,
                  first, ATOM, lay.off, nb, plan.layer_dz, lay.nlayers,
-                 map_z, map_cell, map_nx, map_ny, map_off, wbefore, counters)
+                 map_z, map_cell, map_nx, map_ny, map_off, lay.elem, lay.elem_off, wbefore, counters)
         n = K.compact(n, alive, pos, dirn, w, photon, event, order, flags, walls)
     return acc, counters, t_embree
 

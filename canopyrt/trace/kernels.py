@@ -162,7 +162,7 @@ def _scattered(ok, w, i, nb, order, flags, event, ev, rr_threshold, seed, ph, co
 def bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thit, tfar, endkind,
            prim_map, normals, tri_mat, tri_group, model, params, ground_rho, lx, ly, ztop, halo, eps, seed,
            max_order, rr_threshold, acc, first_atom_photon, atom_size, off, nb, layer_dz, nlayers,
-           map_z, map_cell, map_nx, map_ny, map_off, wbefore, counters):
+           map_z, map_cell, map_nx, map_ny, map_off, elem, elem_off, wbefore, counters):
     """Resolve one segment per live photon (rows ``0..n-1``): a leaf hit scatters, the ground
     absorbs and reflects, the top plane lets the photon escape, a wall wraps it to the opposite
     side. Tallies go to ``acc[atom]``; dead photons get ``alive = 0``."""
@@ -197,6 +197,34 @@ def bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thi
                     if down and (flags[i] & UNCOLLIDED) != 0 and (flags[i] & SKY) == 0:
                         for b in range(nb):   # the direct (uncollided sunlight) part
                             row[o + 2 * size + b] += w[i, b]
+        # ---- quantum and line sensors: downward flux through their disks and rectangles -------
+        if elem.shape[0] > 0 and dirn[i, 2] < 0.0:
+            z0 = pos[i, 2]
+            dzi = dirn[i, 2]
+            tseg = thit[i] if p >= 0 else tfar[i]
+            z1 = z0 + tseg * dzi
+            direct = (flags[i] & UNCOLLIDED) != 0 and (flags[i] & SKY) == 0
+            for e in range(elem.shape[0]):
+                h = elem[e, 0]
+                if not (z0 > h and h >= z1):
+                    continue
+                tc = (h - z0) / dzi
+                dx = wrap(pos[i, 0] + tc * dirn[i, 0], lx) - elem[e, 1]
+                dy = wrap(pos[i, 1] + tc * dirn[i, 1], ly) - elem[e, 2]
+                dx -= lx * math.floor(dx / lx + 0.5)      # nearest periodic image
+                dy -= ly * math.floor(dy / ly + 0.5)
+                if elem[e, 7] > 0.0:
+                    inside = dx * dx + dy * dy <= elem[e, 7] * elem[e, 7]
+                else:
+                    along = dx * elem[e, 3] + dy * elem[e, 4]
+                    across = -dx * elem[e, 4] + dy * elem[e, 3]
+                    inside = abs(along) <= elem[e, 5] and abs(across) <= elem[e, 6]
+                if inside:
+                    o = elem_off[e]
+                    for b in range(nb):
+                        row[o + b] += w[i, b]
+                        if direct:
+                            row[o + nb + b] += w[i, b]
         if p >= 0:
             p = prim_map[p]
             # ---- leaf event -------------------------------------------------------------

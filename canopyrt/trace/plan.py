@@ -37,8 +37,11 @@ class Layout:
     nlayers: int
     ngroups: int
     maps: list = field(default_factory=list)
+    points: list = field(default_factory=list)     # quantum and line sensors
     off: np.ndarray = field(init=False)
     map_off: np.ndarray = field(init=False)
+    elem: np.ndarray = field(init=False)
+    elem_off: np.ndarray = field(init=False)
     length: int = field(init=False)
 
     def __post_init__(self):
@@ -50,7 +53,23 @@ class Layout:
             offs.append(pos)
             pos += m.nx * m.ny * self.nb * (3 if m.kind == "plane_map" else 1)
         self.map_off = np.asarray(offs, dtype=np.int64)
+        rows, eoff = [], []
+        for sensor in self.points:
+            for r in sensor.elements():
+                rows.append(r)
+                eoff.append(pos)
+                pos += 2 * self.nb           # downward, then its direct part
+        self.elem = np.asarray(rows, dtype=np.float64).reshape(-1, 8)
+        self.elem_off = np.asarray(eoff, dtype=np.int64)
         self.length = pos
+
+    def point_view(self, vec: np.ndarray, k: int, direct: bool = False) -> np.ndarray:
+        """Point sensor ``k``'s elements, shaped (..., elements, nb)."""
+        first = sum(len(s.elements()) for s in self.points[:k])
+        n = len(self.points[k].elements())
+        o = int(self.elem_off[first]) + (self.nb if direct else 0)
+        idx = o + np.arange(n)[:, None] * 2 * self.nb + np.arange(self.nb)[None, :]
+        return vec[..., idx]
 
     def map_arrays(self):
         """``(z, cell, nx, ny, off)`` per map for the kernel; ``z = -1`` marks a ground map."""
@@ -112,7 +131,10 @@ def make_plan(scene, geo) -> Plan:
     maps = [s for s in scene.sensors if s.kind in ("ground_map", "plane_map")]
     top = max([zmax] + [m.height for m in maps if m.kind == "plane_map"])
     z_top = top + max(1e-3, 1e-4 * scale)
-    layout = Layout(lam.size, PROFILE_LAYERS, max(len(geo.group_names), 1), maps)
+    points = [s for s in scene.sensors if s.kind in ("quantum", "line")]
+    top = max([top] + [p.height for p in points])
+    z_top = top + max(1e-3, 1e-4 * scale)
+    layout = Layout(lam.size, PROFILE_LAYERS, max(len(geo.group_names), 1), maps, points)
     il = scene.illumination
     sim = scene.simulation
     effects = []
@@ -144,6 +166,8 @@ def make_plan(scene, geo) -> Plan:
     for m in maps:
         where = "ground" if m.kind == "ground_map" else f"plane at {m.height:g} m, down and up"
         tallies.append(f"{m.kind} '{m.name}' ({where}, {m.nx} x {m.ny} cells)")
+    for p in points:
+        tallies.append(f"{p.kind} '{p.name}' at {p.height:g} m ({len(p.elements())} element(s))")
     effects.append("tallies: " + ", ".join(tallies))
     return Plan(lam, mats, layout, z_top, halo, eps, z_top / PROFILE_LAYERS,
                 0 if sim.max_order is None else int(sim.max_order), RR_THRESHOLD,
