@@ -72,3 +72,13 @@ def test_ppfd_of_point_sensors():
     ds = canopyrt.run(load_scene(d), progress=False)
     np.testing.assert_allclose(float(ds.q_ppfd), 500.0 * float(ds.q_irradiance.sum()), rtol=1e-12)
     np.testing.assert_allclose(ds.l_ppfd.values, 500.0 * ds.l_irradiance.sum("wavelength").values, rtol=1e-12)
+
+
+def test_par_statistics():
+    ds = canopyrt.run(load_scene(BASE), progress=False)
+    # transmitted PAR is the PPFD ratio; the statistics recomputed from the map by hand
+    np.testing.assert_allclose(float(ds.transmitted_par), float(ds.ground_ppfd) / 1500.0, rtol=1e-12)
+    frac = ds.p_ppfd.values / 1500.0
+    np.testing.assert_allclose(float(ds.p_par_cv), frac.std() / frac.mean(), rtol=1e-12)
+    np.testing.assert_allclose(ds.p_sunfleck_fraction.values, [(frac > t).mean() for t in (0.1, 0.25, 0.5)])
+    assert 0 < float(ds.p_par_cv_noise) < float(ds.p_par_cv) + 1.0

@@ -93,7 +93,43 @@ def _add_ppfd(scene, plan, totals, lay, data, put):
             if ps.kind == "quantum":
                 m, s = m[0], s[0]
             put(sensor_variable(ps.name, qname), dims, m, s, f"PPFD on the {ps.kind} sensor '{ps.name}'", unit)
+    _add_par_statistics(scene, data, put, q.sum())
     data["incident_ppfd"] = ((), float(q.sum()), {"units": unit, "long_name": "incident PPFD (400-700 nm)"})
+
+
+SUNFLECK_THRESHOLDS = (0.1, 0.25, 0.5)
+"""Shares of the incident PAR above which a cell or sensor is counted as in a sunfleck."""
+
+
+def _add_par_statistics(scene, data, put, incident):
+    """``transmitted_par`` (ground PPFD / incident), and per map or line sensor the spatial
+    coefficient of variation of PAR (``<name>_par_cv``, with ``<name>_par_cv_noise``, the part
+    the Monte Carlo noise of the cells alone would give) and ``<name>_sunfleck_fraction``: the
+    share of cells or sensors receiving more than each of :data:`SUNFLECK_THRESHOLDS` of the
+    incident PAR."""
+    m, s = data["ground_ppfd"][1], data["ground_ppfd_stderr"][1]
+    put("transmitted_par", (), m / incident, s / incident, "PAR reaching the ground over the incident PAR", "1")
+    for sensor in scene.sensors:
+        if sensor.kind not in ("ground_map", "plane_map", "line"):
+            continue
+        name = sensor_variable(sensor.name, "ppfd")
+        if name not in data:
+            continue
+        dims, vals, _ = data[name][0], np.asarray(data[name][1]), data[name][2]
+        se = np.asarray(data[f"{name}_stderr"][1])
+        frac = vals / incident
+        mean = float(frac.mean())
+        cv = float(frac.std() / mean) if mean > 0 else float("nan")
+        noise = float(np.sqrt(np.mean((se / incident) ** 2)) / mean) if mean > 0 else float("nan")
+        data[f"{sensor.name}_par_cv"] = ((), cv, {"units": "1", "long_name": "spatial coefficient of variation "
+                                                 "of PAR over the sensor's cells (Monte Carlo noise included)"})
+        data[f"{sensor.name}_par_cv_noise"] = ((), noise, {"units": "1", "long_name":
+                                                          "coefficient of variation the cells' Monte Carlo noise alone gives"})
+        dim = f"{sensor.name}_threshold"
+        data[f"{sensor.name}_sunfleck_fraction"] = (dim, np.array([(frac > t).mean() for t in SUNFLECK_THRESHOLDS]),
+                                                    {"units": "1", "long_name": "share of cells above each share of "
+                                                     "the incident PAR"})
+        data[dim] = (dim, np.array(SUNFLECK_THRESHOLDS), {"units": "1", "long_name": "share of incident PAR"})
 
 
 def trace_dataset(scene, geo, plan, totals, seed: int) -> xr.Dataset:
