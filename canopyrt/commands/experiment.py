@@ -31,7 +31,7 @@ def run(args) -> int:
         print(f"experiment {exp.name}: {len(exp.cases)} cases, reference {exp.reference!r}, "
               f"compare {', '.join(exp.compare)}")
         for c in exp.cases:
-            pt = ", ".join(f"{k} = {v}" for k, v in zip(exp.axes, c.point))
+            pt = ", ".join(f"{k} = {exp.coordinate(k)[exp.sweep[k].index(v)]}" for k, v in zip(exp.axes, c.point))
             print(f"  {c.variant}{'  ' + pt if pt else ''}: {c.photons:,} photons, seed {c.seed}")
         return 0
     command = "canopyrt " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ["experiment"] \

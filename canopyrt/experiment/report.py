@@ -62,7 +62,7 @@ def write_report(exp, ds, out_dir: str, command: str) -> str:
              f"- a difference is **significant** when it exceeds {SIGNIFICANCE:g} standard errors "
              "(errors of the two independent runs added in quadrature)", ""]
     if exp.sweep:
-        lines.append("Sweep: " + "; ".join(f"`{k}` = {v}" for k, v in exp.sweep.items()))
+        lines.append("Sweep: " + "; ".join(f"`{k}` = {exp.coordinate(k)}" for k in exp.sweep))
         lines.append("")
     points = list(itertools.product(*[ds[d].values for d in dims])) if dims else [()]
     for var in exp.compare:
@@ -76,7 +76,7 @@ def write_report(exp, ds, out_dir: str, command: str) -> str:
         lines.append(f"{ds[var].attrs.get('long_name', '')} [{units}]")
         lines.append("")
         extra = [d for d in val.dims if d not in ("variant", *dims)]
-        head = dims + extra + ["variant", "value", "difference to reference", "significant"]
+        head = dims + extra + ["variant", "value", "difference to reference", "relative", "significant"]
         lines.append("| " + " | ".join(head) + " |")
         lines.append("|" + "---|" * len(head))
         extra_vals = list(itertools.product(*[val[d].values for d in extra])) if extra else [()]
@@ -86,13 +86,17 @@ def write_report(exp, ds, out_dir: str, command: str) -> str:
                 for v in exp.variants:
                     s = {**sel, "variant": v}
                     m, e = float(val.sel(s)), float(se.sel(s))
-                    cells = [f"{x:g}" for x in pt] + [f"{x:g}" if isinstance(x, float) else str(x) for x in ev]
+                    cells = [f"{x:g}" if isinstance(x, (float, int, np.floating)) else str(x) for x in pt] \
+                        + [f"{x:g}" if isinstance(x, float) else str(x) for x in ev]
                     if v == exp.reference:
-                        cells += [f"`{v}`", f"{m:.5f} ± {e:.5f}", "(reference)", ""]
+                        cells += [f"`{v}`", f"{m:.5f} ± {e:.5f}", "(reference)", "", ""]
                     else:
                         d, de = float(dif.sel(s)), float(dse.sel(s))
+                        r = m - d                      # the reference's value
+                        rel = f"{100 * d / r:+.2f} ± {100 * de / abs(r):.2f} %" if r != 0 else ""
                         sig = abs(d) > SIGNIFICANCE * de and de > 0
-                        cells += [f"`{v}`", f"{m:.5f} ± {e:.5f}", f"{d:+.5f} ± {de:.5f}", "yes" if sig else "no"]
+                        cells += [f"`{v}`", f"{m:.5f} ± {e:.5f}", f"{d:+.5f} ± {de:.5f}", rel,
+                                  "yes" if sig else "no"]
                     lines.append("| " + " | ".join(cells) + " |")
         lines.append("")
         if dims:

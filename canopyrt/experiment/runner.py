@@ -87,7 +87,7 @@ def combine(exp, results: list) -> xr.Dataset:
             one = items[0][var]
             if axes:
                 arr = np.stack([r[var].values for r in items]).reshape(shape_pts + list(one.shape))
-                coords = {d: (d, np.asarray(exp.sweep[k]), {"key_path": k}) for d, k in zip(dims, axes)}
+                coords = {d: (d, np.asarray(exp.coordinate(k)), {"key_path": k}) for d, k in zip(dims, axes)}
                 coords.update({d: one[d].values for d in one.dims if d in one.coords})
                 da = xr.DataArray(arr, dims=dims + list(one.dims), coords=coords, attrs=one.attrs)
             else:

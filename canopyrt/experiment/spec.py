@@ -38,7 +38,11 @@ from ..config.reader import Node
 from .keypath import assign, flatten, parse_path
 
 RESULT_VARIABLES = ("canopy_absorption", "ground_absorption", "canopy_reflectance", "ground_irradiance",
-                    "ground_irradiance_direct", "truncated", "absorption_profile", "absorption_by_group")
+                    "ground_irradiance_direct", "truncated", "absorption_profile", "absorption_by_group",
+                    "ground_ppfd", "ground_ppfd_direct", "transmitted_par", "ground_par_diffuse_share",
+                    "absorption_profile_par")
+SENSOR_SUFFIXES = ("_irradiance", "_irradiance_up", "_irradiance_direct", "_irradiance_map", "_ppfd",
+                   "_ppfd_direct", "_par_cv", "_sunfleck_fraction", "_gap_fraction", "_lai_effective")
 
 
 @dataclass
@@ -72,6 +76,13 @@ class Experiment:
     photons: int | None
     seed: int
     cases: list
+    labels: dict = None   # named sweep axes: axis -> labels of its table values
+
+    def coordinate(self, axis):
+        """Coordinate values of a sweep axis (labels for a named axis of tables)."""
+        if self.labels and axis in self.labels:
+            return list(self.labels[axis])
+        return list(self.sweep[axis])
 
     @property
     def axes(self) -> list[str]:
@@ -152,12 +163,26 @@ def _parse(data, base, source):
     if not isinstance(compare, list) or not all(isinstance(c, str) for c in compare) or not compare:
         raise root.error("compare", "must be a list of result variable names")
     for c in compare:
-        if c not in RESULT_VARIABLES and not c.endswith("_irradiance") and not c.endswith("_irradiance_map"):
+        if c not in RESULT_VARIABLES and not c.endswith(SENSOR_SUFFIXES):
             raise root.error("compare", f"unknown result variable {c!r}{closest(c, RESULT_VARIABLES)} "
                                         f"(variables: {', '.join(RESULT_VARIABLES)}, or a sensor's <name>_irradiance)")
     sweep = {}
+    labels = {}
     st = root.table("sweep", {})
     for key, values in st.data.items():
+        if isinstance(values, dict):      # a named axis of table values: {key, values, labels}
+            ax = Node(values, st.key(key), base)
+            ax.allow("key", "values", "labels", context="a named sweep axis")
+            target = ax.str("key", hint="the key path the values go to, e.g. \"illumination\"")
+            vals = ax.raw("values")
+            if not isinstance(vals, list) or not vals or not all(isinstance(v, dict) for v in vals):
+                raise ax.error("values", "must be a non-empty list of tables, each the keys to set")
+            labs = ax.raw("labels", [f"{key}{i}" for i in range(len(vals))])
+            if not isinstance(labs, list) or len(labs) != len(vals) or not all(isinstance(x, str) for x in labs):
+                raise ax.error("labels", f"must be {len(vals)} strings, one per value")
+            sweep[key] = [{f"{target}.{k}": v for k, v in flatten(t).items()} for t in vals]
+            labels[key] = labs
+            continue
         try:
             parse_path(key)
         except ValueError as exc:
@@ -173,22 +198,27 @@ def _parse(data, base, source):
             for k, v in changes.items():
                 cfg = assign(cfg, k, v, f"variants.{vname}")
             for k, v in zip(sweep, point):
-                cfg = assign(cfg, k, v, f"sweep.{k}")
+                if k in labels:                       # a named axis: a table of key paths
+                    for kk, vv in v.items():
+                        cfg = assign(cfg, kk, vv, f"sweep.{k}")
+                else:
+                    cfg = assign(cfg, k, v, f"sweep.{k}")
             try:
                 scene = load_scene(cfg, base_dir=scene_dir)
             except SceneError as err:
-                where = f"variant {vname!r}" + (f" at {dict(zip(sweep, point))}" if sweep else "")
+                pt = {k: (labels[k][sweep[k].index(v)] if k in labels else v) for k, v in zip(sweep, point)}
+                where = f"variant {vname!r}" + (f" at {pt}" if sweep else "")
                 raise SceneError(err.path, f"{err.reason} (in {where})") from None
             n = photons or scene.simulation.photons
             cases.append(Case(vname, tuple(point), scene, _case_seed(seed, vi, pi), int(n)))
     for c in compare:
-        if c.endswith("_irradiance") and c not in RESULT_VARIABLES:
-            names = {f"{s.name}_irradiance" for s in cases[0].scene.sensors}
-            if c not in names:
-                raise root.error("compare", f"{c!r} is not a result of this scene: its sensors give "
-                                            f"{', '.join(sorted(names)) or 'none'}")
+        if c not in RESULT_VARIABLES:
+            sensors = [s.name for s in cases[0].scene.sensors]
+            if not any(c.startswith(f"{n}_") and c[len(n):] in SENSOR_SUFFIXES for n in sensors):
+                raise root.error("compare", f"{c!r} is not a result of this scene: its sensors are "
+                                            f"{', '.join(sensors) or 'none'}")
     return Experiment(name, os.path.abspath(source) if source else None, base, base_cfg, reference,
-                      list(compare), variants, sweep, photons, seed, cases)
+                      list(compare), variants, sweep, photons, seed, cases, labels)
 
 
 def describe(exp: Experiment) -> str:

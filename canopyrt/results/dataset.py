@@ -93,6 +93,9 @@ def _add_ppfd(scene, plan, totals, lay, data, put):
             if ps.kind == "quantum":
                 m, s = m[0], s[0]
             put(sensor_variable(ps.name, qname), dims, m, s, f"PPFD on the {ps.kind} sensor '{ps.name}'", unit)
+    m, s = _weighted(totals, lambda v: lay.view(v, K.T_PROFILE), q)
+    put("absorption_profile_par", ("height",), m / q.sum(), s / q.sum(),
+        "share of the incident PAR absorbed by leaves in each height layer", "1")
     _add_par_statistics(scene, data, put, q.sum())
     data["incident_ppfd"] = ((), float(q.sum()), {"units": unit, "long_name": "incident PPFD (400-700 nm)"})
 
@@ -109,6 +112,14 @@ def _add_par_statistics(scene, data, put, incident):
     incident PAR."""
     m, s = data["ground_ppfd"][1], data["ground_ppfd_stderr"][1]
     put("transmitted_par", (), m / incident, s / incident, "PAR reaching the ground over the incident PAR", "1")
+    d = data["ground_ppfd_direct"][1]
+    share = 1.0 - d / m if m > 0 else float("nan")
+    data["ground_par_diffuse_share"] = ((), share, {"units": "1", "long_name": "share of the PAR reaching the "
+                                                    "ground that is not uncollided sunlight"})
+    sd = data["ground_ppfd_direct_stderr"][1]
+    data["ground_par_diffuse_share_stderr"] = ((), float(np.hypot(sd / m, d * s / m ** 2)) if m > 0 else float("nan"),
+                                               {"units": "1", "long_name": "standard error (first order, "
+                                                "treating direct and total as independent: an upper bound)"})
     for sensor in scene.sensors:
         if sensor.kind not in ("ground_map", "plane_map", "line"):
             continue
@@ -123,12 +134,15 @@ def _add_par_statistics(scene, data, put, incident):
         noise = float(np.sqrt(np.mean((se / incident) ** 2)) / mean) if mean > 0 else float("nan")
         data[f"{sensor.name}_par_cv"] = ((), cv, {"units": "1", "long_name": "spatial coefficient of variation "
                                                  "of PAR over the sensor's cells (Monte Carlo noise included)"})
+        nan = {"units": "1", "long_name": "not estimated (a statistic of the whole map, not a tally)"}
+        data[f"{sensor.name}_par_cv_stderr"] = ((), float("nan"), nan)
         data[f"{sensor.name}_par_cv_noise"] = ((), noise, {"units": "1", "long_name":
                                                           "coefficient of variation the cells' Monte Carlo noise alone gives"})
         dim = f"{sensor.name}_threshold"
         data[f"{sensor.name}_sunfleck_fraction"] = (dim, np.array([(frac > t).mean() for t in SUNFLECK_THRESHOLDS]),
                                                     {"units": "1", "long_name": "share of cells above each share of "
                                                      "the incident PAR"})
+        data[f"{sensor.name}_sunfleck_fraction_stderr"] = (dim, np.full(len(SUNFLECK_THRESHOLDS), np.nan), nan)
         data[dim] = (dim, np.array(SUNFLECK_THRESHOLDS), {"units": "1", "long_name": "share of incident PAR"})
 
 

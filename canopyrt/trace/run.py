@@ -3,6 +3,25 @@
 from __future__ import annotations
 
 
+_GEOMETRY_CACHE: dict = {}
+
+
+def _geometry(scene, build):
+    """The scene's geometry, reused when the last scene had the same plot, canopy and materials
+    (an experiment's cases that differ only in light, sensors or photons build it once)."""
+    import hashlib
+    import json
+
+    cfg = scene.config
+    key = hashlib.sha256(json.dumps([cfg.get("plot"), cfg.get("canopy"), cfg.get("materials"),
+                                     cfg.get("spectral"), scene.base_dir, scene.sha256 if scene.files else ""],
+                                    sort_keys=True, default=str).encode()).hexdigest()
+    if key not in _GEOMETRY_CACHE:
+        _GEOMETRY_CACHE.clear()
+        _GEOMETRY_CACHE[key] = build(scene)
+    return _GEOMETRY_CACHE[key]
+
+
 def run(scene, photons: int | None = None, seed: int | None = None, threads: int | None = None,
         batch_size: int | None = None, progress: bool = True, variant: str | None = None):
     """Trace a scene and return an :class:`xarray.Dataset` of fluxes with standard errors.
@@ -25,7 +44,7 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     sim = scene.simulation
     photons = int(sim.photons if photons is None else photons)
     seed = int(sim.seed if seed is None else seed)
-    geo = build_geometry(scene)
+    geo = _geometry(scene, build_geometry)
     plan = make_plan(scene, geo)
     from .halo import halo_copies
 
