@@ -81,4 +81,12 @@ def test_par_statistics():
     frac = ds.p_ppfd.values / 1500.0
     np.testing.assert_allclose(float(ds.p_par_cv), frac.std() / frac.mean(), rtol=1e-12)
     np.testing.assert_allclose(ds.p_sunfleck_fraction.values, [(frac > t).mean() for t in (0.1, 0.25, 0.5)])
+    np.testing.assert_allclose(ds.p_par_distribution.values, np.quantile(frac, [0.1, 0.25, 0.5, 0.75, 0.9]))
+    # user thresholds
+    d = copy.deepcopy(BASE)
+    d["sensors"][1]["thresholds"] = [0.4, 0.05]
+    ds2 = canopyrt.run(load_scene(d), progress=False)
+    np.testing.assert_array_equal(ds2.p_threshold.values, [0.05, 0.4])
+    f2 = ds2.p_ppfd.values / 1500.0
+    np.testing.assert_allclose(ds2.p_sunfleck_fraction.values, [(f2 > 0.05).mean(), (f2 > 0.4).mean()])
     assert 0 < float(ds.p_par_cv_noise) < float(ds.p_par_cv) + 1.0

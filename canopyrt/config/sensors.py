@@ -21,6 +21,7 @@ class GroundMap:
     nx: int
     ny: int
     kind: str = "ground_map"
+    thresholds: tuple = (0.1, 0.25, 0.5)
 
 
 @dataclass(frozen=True)
@@ -35,6 +36,7 @@ class PlaneMap:
     ny: int
     height: float
     kind: str = "plane_map"
+    thresholds: tuple = (0.1, 0.25, 0.5)
 
 
 def _grid(node: Node, plot) -> tuple[float, int, int]:
@@ -53,18 +55,27 @@ def _grid(node: Node, plot) -> tuple[float, int, int]:
     return cell, n[0], n[1]
 
 
+def _thresholds(node: Node) -> tuple:
+    """Sunfleck thresholds: shares of the incident PAR (sorted, > 0)."""
+    t = node.floats("thresholds", [0.1, 0.25, 0.5], lo=0.0, lo_open=True,
+                    hint="shares of the incident PAR, e.g. [0.1, 0.25, 0.5]")
+    if not t:
+        raise node.error("thresholds", "give at least one share of the incident PAR")
+    return tuple(sorted(set(t)))
+
+
 def _ground_map(node: Node, name: str, plot) -> GroundMap:
-    node.allow("kind", "name", "cell", context="a ground_map sensor")
-    return GroundMap(name, *_grid(node, plot))
+    node.allow("kind", "name", "cell", "thresholds", context="a ground_map sensor")
+    return GroundMap(name, *_grid(node, plot), thresholds=_thresholds(node))
 
 
 def _plane_map(node: Node, name: str, plot) -> PlaneMap:
-    node.allow("kind", "name", "cell", "height", context="a plane_map sensor")
+    node.allow("kind", "name", "cell", "height", "thresholds", context="a plane_map sensor")
     h = node.float("height", unit="m", hint="height of the sensor plane above the ground")
     if h <= 0.0:
         raise node.error("height", f"{h:g} m is not above the ground: give a height > 0 m "
                                    "(for the ground itself use kind = \"ground_map\")")
-    return PlaneMap(name, *_grid(node, plot), height=h)
+    return PlaneMap(name, *_grid(node, plot), height=h, thresholds=_thresholds(node))
 
 
 @dataclass(frozen=True)
@@ -98,6 +109,7 @@ class Line:
     count: int
     width: float
     kind: str = "line"
+    thresholds: tuple = (0.1, 0.25, 0.5)
 
     @property
     def length(self) -> float:
@@ -138,7 +150,8 @@ def _quantum(node: Node, name: str, plot) -> Quantum:
 
 
 def _line(node: Node, name: str, plot) -> Line:
-    node.allow("kind", "name", "start", "end", "height", "count", "width", context="a line sensor")
+    node.allow("kind", "name", "start", "end", "height", "count", "width", "thresholds",
+               context="a line sensor")
     a = _point(node, "start", plot)
     b = _point(node, "end", plot)
     if a == b:
@@ -146,7 +159,7 @@ def _line(node: Node, name: str, plot) -> Line:
     h = _height_above(node)
     count = node.int("count", 80, lo=1, hi=100_000, hint="number of sensors along the line")
     width = node.float("width", 0.02, lo=0.0, lo_open=True, unit="m", hint="width of each sensor, metres")
-    return Line(name, a, b, h, count, width)
+    return Line(name, a, b, h, count, width, thresholds=_thresholds(node))
 
 
 LAI2200_RINGS = ((0.0, 13.0), (16.0, 28.0), (32.0, 43.0), (47.0, 58.0), (61.0, 74.0))

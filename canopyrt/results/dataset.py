@@ -100,16 +100,17 @@ def _add_ppfd(scene, plan, totals, lay, data, put):
     data["incident_ppfd"] = ((), float(q.sum()), {"units": unit, "long_name": "incident PPFD (400-700 nm)"})
 
 
-SUNFLECK_THRESHOLDS = (0.1, 0.25, 0.5)
-"""Shares of the incident PAR above which a cell or sensor is counted as in a sunfleck."""
+QUANTILES = (0.1, 0.25, 0.5, 0.75, 0.9)
+"""Quantiles of the PAR distribution over a map's cells or a line's sensors."""
 
 
 def _add_par_statistics(scene, data, put, incident):
     """``transmitted_par`` (ground PPFD / incident), and per map or line sensor the spatial
     coefficient of variation of PAR (``<name>_par_cv``, with ``<name>_par_cv_noise``, the part
-    the Monte Carlo noise of the cells alone would give) and ``<name>_sunfleck_fraction``: the
-    share of cells or sensors receiving more than each of :data:`SUNFLECK_THRESHOLDS` of the
-    incident PAR."""
+    the Monte Carlo noise of the cells alone would give), ``<name>_sunfleck_fraction``: the
+    share of cells or sensors receiving more than each of the sensor's ``thresholds`` (shares
+    of the incident PAR), and ``<name>_par_distribution``: the :data:`QUANTILES` of PAR over
+    the cells or sensors (shares of the incident PAR)."""
     m, s = data["ground_ppfd"][1], data["ground_ppfd_stderr"][1]
     put("transmitted_par", (), m / incident, s / incident, "PAR reaching the ground over the incident PAR", "1")
     d = data["ground_ppfd_direct"][1]
@@ -139,11 +140,18 @@ def _add_par_statistics(scene, data, put, incident):
         data[f"{sensor.name}_par_cv_noise"] = ((), noise, {"units": "1", "long_name":
                                                           "coefficient of variation the cells' Monte Carlo noise alone gives"})
         dim = f"{sensor.name}_threshold"
-        data[f"{sensor.name}_sunfleck_fraction"] = (dim, np.array([(frac > t).mean() for t in SUNFLECK_THRESHOLDS]),
+        th = np.array(sensor.thresholds)
+        data[f"{sensor.name}_sunfleck_fraction"] = (dim, np.array([(frac > t).mean() for t in th]),
                                                     {"units": "1", "long_name": "share of cells above each share of "
                                                      "the incident PAR"})
-        data[f"{sensor.name}_sunfleck_fraction_stderr"] = (dim, np.full(len(SUNFLECK_THRESHOLDS), np.nan), nan)
-        data[dim] = (dim, np.array(SUNFLECK_THRESHOLDS), {"units": "1", "long_name": "share of incident PAR"})
+        data[f"{sensor.name}_sunfleck_fraction_stderr"] = (dim, np.full(th.size, np.nan), nan)
+        data[dim] = (dim, th, {"units": "1", "long_name": "share of incident PAR"})
+        qdim = f"{sensor.name}_quantile"
+        data[f"{sensor.name}_par_distribution"] = (qdim, np.quantile(frac, QUANTILES), {
+            "units": "1", "long_name": "quantiles of PAR over the cells (shares of the incident PAR; "
+                                       "Monte Carlo noise widens them)"})
+        data[f"{sensor.name}_par_distribution_stderr"] = (qdim, np.full(len(QUANTILES), np.nan), nan)
+        data[qdim] = (qdim, np.array(QUANTILES), {"units": "1", "long_name": "quantile"})
 
 
 def trace_dataset(scene, geo, plan, totals, seed: int) -> xr.Dataset:
