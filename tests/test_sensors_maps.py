@@ -88,3 +88,16 @@ def test_plane_below_ground_is_refused(height, fragment):
     with pytest.raises(SceneError) as ei:
         load_scene(with_sensors({"kind": "plane_map", "name": "p", "height": height, "cell": 1.0}))
     assert ei.value.path == "sensors[0].height" and fragment in str(ei.value)
+
+
+def test_direct_and_diffuse_parts_add_up():
+    ds = run(with_sensors({"kind": "ground_map", "name": "g", "cell": 0.5},
+                          {"kind": "plane_map", "name": "p", "height": 0.15, "cell": 0.5},
+                          {"kind": "quantum", "name": "q", "position": [1.0, 1.0], "height": 0.15, "radius": 0.4}))
+    for name in ("g", "p", "q"):
+        total, d, f = (ds[f"{name}_irradiance{x}"] for x in ("", "_direct", "_diffuse"))
+        np.testing.assert_allclose((d + f).values, total.values, rtol=1e-12, atol=1e-15)
+        assert np.all(ds[f"{name}_irradiance_diffuse_stderr"].values >= 0)
+    # the ground map's direct part averages to the plot's direct ground irradiance
+    np.testing.assert_allclose(ds.g_irradiance_direct.mean(("x", "y")).values, ds.ground_irradiance_direct.values,
+                               rtol=1e-12)

@@ -8,7 +8,9 @@ reaching it uncollided), ``truncated`` (weight stopped by ``max_order``), ``abso
 ``group``) and per sensor ``<name>_irradiance`` (``wavelength``, ``y``, ``x``: irradiance per cell
 over the incident irradiance; ``<name>_irradiance_map`` when that name is taken, as for a sensor
 named ``ground``); a plane map gives ``<name>_irradiance`` (downward), ``<name>_irradiance_up``
-and ``<name>_irradiance_direct`` (downward sunlight that met nothing) across its plane; maps on another grid than the first get dims ``<name>_y``, ``<name>_x``. Each has ``<name>_stderr``, the Monte Carlo standard error from
+and ``<name>_irradiance_direct`` (downward sunlight that met nothing) across its plane; every
+map, quantum and line sensor also has ``<name>_irradiance_direct`` and ``<name>_irradiance_diffuse``
+(all but uncollided sunlight); maps on another grid than the first get dims ``<name>_y``, ``<name>_x``. Each has ``<name>_stderr``, the Monte Carlo standard error from
 independent photon blocks. With an incident PPFD or spectrum (``[illumination] ppfd``,
 ``spectrum``) there are also ``ground_ppfd``, ``ground_ppfd_direct``, ``<map>_ppfd`` (and a plane
 map's ``<name>_ppfd_direct``) in umol m-2 s-1, and ``incident_ppfd``.
@@ -47,6 +49,18 @@ def sensor_variable(sensor: str, quantity: str) -> str:
 
 def il_par(scene) -> bool:
     return bool(getattr(scene.illumination, "par_units", False))
+
+
+def _block_stats(totals, fn):
+    """Mean and standard error of a linear function ``fn`` of the tally row, from the blocks."""
+    blocks = fn(totals.blocks)
+    n = totals.photons
+    mean = blocks.sum(axis=0) / n
+    k = blocks.shape[0]
+    if k < 2:
+        return mean, np.full_like(mean, np.nan)
+    dev = blocks - totals.sizes.reshape((k,) + (1,) * (blocks.ndim - 1)) * mean[None]
+    return mean, np.sqrt(k / (k - 1) * (dev ** 2).sum(axis=0)) / n
 
 
 def _weighted(totals, view, q):
@@ -191,12 +205,19 @@ def trace_dataset(scene, geo, plan, totals, seed: int) -> xr.Dataset:
         parts = [(0, "irradiance", "downward" if m.kind == "plane_map" else "reaching")]
         if m.kind == "plane_map":
             parts += [(1, "irradiance_up", "upward"), (2, "irradiance_direct", "downward uncollided sunlight")]
+        else:
+            parts += [(1, "irradiance_direct", "of uncollided sunlight reaching")]
         for block, q, word in parts:
             mm = np.moveaxis(lay.map_view(mean, k, block), -1, 0) / cell_frac
             ss = np.moveaxis(lay.map_view(se, k, block), -1, 0) / cell_frac
             where = "ground cell" if m.kind == "ground_map" else f"cell of the plane at {m.height:g} m"
             put(sensor_variable(m.name, q), ("wavelength", dy, dx), mm, ss,
                 f"irradiance {word} each {m.cell:g} m {where} over the incident irradiance")
+        dblk = 2 if m.kind == "plane_map" else 1
+        md, sd = _block_stats(totals, lambda v, k=k, dblk=dblk: lay.map_view(v, k, 0) - lay.map_view(v, k, dblk))
+        put(sensor_variable(m.name, "irradiance_diffuse"), ("wavelength", dy, dx), np.moveaxis(md, -1, 0) / cell_frac,
+            np.moveaxis(sd, -1, 0) / cell_frac, "downward irradiance other than uncollided sunlight (sky and "
+            "scattered light) per cell over the incident irradiance")
         coords[dx] = (dx, (np.arange(m.nx) + 0.5) * m.cell, {"units": "m", "long_name": "cell centre x (east)"})
         coords[dy] = (dy, (np.arange(m.ny) + 0.5) * m.cell, {"units": "m", "long_name": "cell centre y (north)"})
     for k, ps in enumerate(lay.points):
@@ -207,6 +228,12 @@ def trace_dataset(scene, geo, plan, totals, seed: int) -> xr.Dataset:
             m = lay.point_view(mean, k, direct) / frac[:, None]
             s = lay.point_view(se, k, direct) / frac[:, None]
             what = "downward uncollided sunlight" if direct else "downward irradiance"
+            if not direct:   # the diffuse part: total minus direct, its error from the blocks
+                md, sd = _block_stats(totals, lambda v, k=k: lay.point_view(v, k, False) - lay.point_view(v, k, True))
+                dims_p = ("wavelength",) if ps.kind == "quantum" else ("wavelength", f"{ps.name}_position")
+                mdv, sdv = md / frac[:, None], sd / frac[:, None]
+                put(sensor_variable(ps.name, "irradiance_diffuse"), dims_p, mdv[0] if ps.kind == "quantum" else mdv.T,
+                    sdv[0] if ps.kind == "quantum" else sdv.T, "downward irradiance other than uncollided sunlight")
             if ps.kind == "quantum":
                 put(sensor_variable(ps.name, q), ("wavelength",), m[0], s[0],
                     f"{what} on the quantum sensor at ({ps.x:g}, {ps.y:g}, {ps.height:g}) m over the incident")

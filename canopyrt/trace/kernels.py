@@ -331,12 +331,16 @@ def bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thi
                 if direct:
                     row[off[T_GDIR] + b] += w[i, b]
             for k in range(nmaps):
-                if map_z[k] < 0.0:   # a ground map
+                if map_z[k] < 0.0:   # a ground map: all light, then its direct part
                     cx = min(int(gx / map_cell[k]), map_nx[k] - 1)
                     cy = min(int(gy / map_cell[k]), map_ny[k] - 1)
                     o = map_off[k] + (cy * map_nx[k] + cx) * nb
                     for b in range(nb):
                         row[o + b] += w[i, b]
+                    if direct:
+                        o += map_nx[k] * map_ny[k] * nb
+                        for b in range(nb):
+                            row[o + b] += w[i, b]
             if max_order > 0 and order[i] >= max_order:
                 _truncate(w, i, nb, row, off[T_TRUNC], alive, counters)
                 continue

@@ -31,7 +31,8 @@ STAT_BLOCKS = 32
 class Layout:
     """Where each tally lives in an atom's row (offsets in :mod:`canopyrt.trace.kernels`):
     the per-band scalars, the profile, the groups, then each map sensor's cells (a plane map
-    has a downward block, an upward one and a direct (uncollided sunlight) one)."""
+    has a downward block, an upward one and a direct (uncollided sunlight) one; a ground map a
+    total and a direct block)."""
 
     nb: int
     nlayers: int
@@ -51,7 +52,7 @@ class Layout:
         offs = []
         for m in self.maps:
             offs.append(pos)
-            pos += m.nx * m.ny * self.nb * (3 if m.kind == "plane_map" else 1)
+            pos += m.nx * m.ny * self.nb * (3 if m.kind == "plane_map" else 2)
         self.map_off = np.asarray(offs, dtype=np.int64)
         rows, eoff = [], []
         for sensor in self.points:
@@ -90,7 +91,8 @@ class Layout:
 
     def map_view(self, vec: np.ndarray, k: int, block: int = 0) -> np.ndarray:
         """Map ``k``'s cells, shaped (..., ny, nx, nb); a plane map's ``block`` 0 is downward,
-        1 upward, 2 the downward sunlight that met nothing on its way (direct)."""
+        1 upward, 2 the downward sunlight that met nothing on its way (direct); a ground map's
+        block 0 is all light reaching the ground, 1 its direct part."""
         m = self.maps[k]
         size = m.nx * m.ny * self.nb
         o = int(self.map_off[k]) + block * size
