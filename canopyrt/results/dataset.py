@@ -66,14 +66,7 @@ def _block_stats(totals, fn):
 def _weighted(totals, view, q):
     """Mean and standard error of ``sum_b tally_b q_b`` from the block sums (bands of one run
     are correlated, so the error comes from the weighted block sums, not the band errors)."""
-    blocks = view(totals.blocks) @ q                   # (K, ...)
-    n = totals.photons
-    mean = blocks.sum(axis=0) / n
-    k = blocks.shape[0]
-    if k < 2:
-        return mean, np.full_like(mean, np.nan)
-    dev = blocks - totals.sizes.reshape((k,) + (1,) * (blocks.ndim - 1)) * mean[None]
-    return mean, np.sqrt(k / (k - 1) * (dev ** 2).sum(axis=0)) / n
+    return _block_stats(totals, lambda v: view(v) @ q)
 
 
 def _add_ppfd(scene, plan, totals, lay, data, put):
