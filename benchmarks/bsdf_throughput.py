@@ -39,6 +39,7 @@ import numba  # noqa: E402
 
 from canopyrt.bsdf import DualMicrofacetBTDF, Lambertian, Leaf, MicrofacetBRDF  # noqa: E402
 from canopyrt.bsdf.kernels import dispatch  # noqa: E402
+from canopyrt.results.provenance import cpu_model  # noqa: E402
 
 TARGET_LEAF_PER_CORE = 2.0  # M samples/s, leaf sample + pdf on one thread
 
@@ -62,17 +63,6 @@ def sphere(rng, n):
     phi = rng.uniform(0.0, 2.0 * np.pi, n)
     s = np.sqrt(1.0 - z * z)
     return np.ascontiguousarray(np.stack([s * np.cos(phi), s * np.sin(phi), z], axis=1))
-
-
-def cpu_model():
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.lower().startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def main(argv=None):

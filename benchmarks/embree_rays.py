@@ -82,7 +82,8 @@ def main(argv=None):
     args = ap.parse_args(argv)
     n, rep = args.rays, args.repeats
 
-    print(f"machine: {platform.platform()}, {platform.processor() or platform.machine()}, "
+    from canopyrt.results.provenance import cpu_model
+    print(f"machine: {platform.platform()}, {cpu_model()}, "
           f"{os.cpu_count()} cpus (usable: {len(os.sched_getaffinity(0))})")
     print(f"python {platform.python_version()}, numpy {np.__version__}, numba {version('numba')}, "
           f"embreex {version('embreex')}")

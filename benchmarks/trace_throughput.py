@@ -101,15 +101,8 @@ def run_child(photons: int) -> dict:
 # -- helpers -------------------------------------------------------------------------------------
 
 def machine_lines() -> list[str]:
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
+    from canopyrt.results.provenance import cpu_model
+    cpu = cpu_model()
     usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     return [
         f"date:     {datetime.datetime.now().astimezone().isoformat(timespec='seconds')}",

@@ -6,27 +6,14 @@ from __future__ import annotations
 import datetime
 import itertools
 import os
-import platform
 
 import numpy as np
 
+from ..results.provenance import machine_description
 from .runner import SIGNIFICANCE, axis_names
 
 MAX_BANDS_LISTED = 6
 """With more bands than this the tables show the band mean (weighted by band width)."""
-
-
-def _machine() -> str:
-    cpu = platform.processor() or ""
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    return f"{platform.platform()}, {cpu or 'unknown CPU'}, {os.cpu_count()} cores"
 
 
 def _band_reduce(da, widths):
@@ -55,7 +42,7 @@ def write_report(exp, ds, out_dir: str, command: str) -> str:
     dims = axis_names(exp.axes)
     lines = [f"# Experiment {exp.name}", "",
              f"- command: `{command}`",
-             f"- canopyrt {__version__}; machine: {_machine()}",
+             f"- canopyrt {__version__}; machine: {machine_description()}",
              f"- date: {datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')}",
              f"- reference variant: `{exp.reference}`; variants: {', '.join(f'`{v}`' for v in exp.variants)}",
              f"- photons per case: {exp.cases[0].photons:,}; independent seeds per case (base seed {exp.seed})",

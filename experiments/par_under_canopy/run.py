@@ -27,7 +27,7 @@ TITLES = {"maple": "maple stand", "oak": "oak stand", "sweetgum": "sweetgum stan
 def main(argv=None) -> int:
     from canopyrt import __version__
     from canopyrt.experiment import run_experiment
-    from canopyrt.experiment.report import _machine
+    from canopyrt.results.provenance import machine_description
     from canopyrt.experiment.spec import load_experiment
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -72,7 +72,7 @@ def main(argv=None) -> int:
     lines = ["# Under-canopy PAR: fitted leaves against their bi-Lambertian twins", ""]
     lines += _conclusions(rows)
     lines += ["", f"- command: `python3 experiments/par_under_canopy/run.py {' '.join(sys.argv[1:])}`",
-              f"- canopyrt {__version__}; machine: {_machine()}",
+              f"- canopyrt {__version__}; machine: {machine_description()}",
               f"- date: {datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')}",
               f"- {photons:,} photons per case, independent seeds; PAR = 15 bands of 20 nm over 400-700 nm, "
               "flat incident photon spectrum; sun cases 20 % diffuse (isotropic), overcast = CIE standard overcast",
