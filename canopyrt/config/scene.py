@@ -173,6 +173,20 @@ def _hash(config: dict, files: list) -> str:
     return h.hexdigest()
 
 
+def read_toml(path: str, what: str = "scene") -> dict:
+    """A TOML file as a dict; a missing, unreadable or malformed file is a :class:`SceneError`
+    that names it (``what``: the kind of file, for the message)."""
+    if not os.path.isfile(path):
+        raise SceneError("", f"no such {what} file {path!r} ({os.path.abspath(path)})")
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError("", f"not valid TOML: {exc}", path) from None
+    except UnicodeDecodeError:
+        raise SceneError("", f"not a text file: a {what} is a TOML file", path) from None
+
+
 def load_scene(path_or_dict, base_dir: str | None = None, variant: str | None = None) -> Scene:
     """Read and validate a scene.
 
@@ -188,15 +202,7 @@ def load_scene(path_or_dict, base_dir: str | None = None, variant: str | None = 
         base = os.path.abspath(base_dir or os.getcwd())
     elif isinstance(path_or_dict, (str, os.PathLike)):
         source = os.fspath(path_or_dict)
-        if not os.path.isfile(source):
-            raise SceneError("", f"no such scene file {source!r} ({os.path.abspath(source)})")
-        try:
-            with open(source, "rb") as fh:
-                data = tomllib.load(fh)
-        except tomllib.TOMLDecodeError as exc:
-            raise SceneError("", f"not valid TOML: {exc}", source) from None
-        except UnicodeDecodeError:
-            raise SceneError("", "not a text file: a scene is a TOML file", source) from None
+        data = read_toml(source, "scene")
         base = os.path.abspath(base_dir or os.path.dirname(os.path.abspath(source)))
     else:
         raise TypeError(f"load_scene takes a TOML path or a dict, got {type(path_or_dict).__name__}")

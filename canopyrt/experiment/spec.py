@@ -29,10 +29,10 @@ import hashlib
 import itertools
 import json
 import os
-import tomllib
 from dataclasses import dataclass
 
 from ..config import SceneError, load_scene
+from ..config.scene import read_toml
 from ..config.errors import closest, one_of
 from ..config.reader import Node
 from .keypath import assign, flatten, parse_path
@@ -104,13 +104,7 @@ def load_experiment(path_or_dict, base_dir: str | None = None) -> Experiment:
         base = os.path.abspath(base_dir or os.getcwd())
     else:
         source = os.fspath(path_or_dict)
-        if not os.path.isfile(source):
-            raise SceneError("", f"no such experiment file {source!r}")
-        try:
-            with open(source, "rb") as fh:
-                data = tomllib.load(fh)
-        except tomllib.TOMLDecodeError as exc:
-            raise SceneError("", f"not valid TOML: {exc}", source) from None
+        data = read_toml(source, "experiment")
         base = os.path.dirname(os.path.abspath(source))
     try:
         return _parse(data, base, source)
@@ -134,11 +128,10 @@ def _parse(data, base, source):
     sc = root.raw("scene")
     if isinstance(sc, str):
         scene_path = root.path_value("scene", what="scene file")
-        with open(scene_path, "rb") as fh:
-            try:
-                base_cfg = tomllib.load(fh)
-            except tomllib.TOMLDecodeError as exc:
-                raise root.error("scene", f"{scene_path} is not valid TOML: {exc}") from None
+        try:
+            base_cfg = read_toml(scene_path, "scene")
+        except SceneError as err:
+            raise root.error("scene", f"{scene_path}: {err.reason}") from None
         scene_dir = os.path.dirname(scene_path)
     elif isinstance(sc, dict):
         base_cfg, scene_dir = sc, base
