@@ -62,6 +62,15 @@ class Node:
                 raise self.error(k, f"unknown key {k!r}{where}{closest(k, keys)} "
                                     f"(valid keys: {', '.join(sorted(keys))})")
 
+    def _lookup(self, key, default, hint: str = ""):
+        """``(True, value)`` of ``key``, or ``(False, default)`` when it is absent; an absent
+        key whose default is :data:`REQUIRED` raises the "missing" error."""
+        if key in self.data:
+            return True, self.data[key]
+        if default is REQUIRED:
+            self.require(key, hint)
+        return False, default
+
     def require(self, key, what: str = "") -> None:
         if key not in self.data:
             hint = f" ({what})" if what else ""
@@ -89,21 +98,17 @@ class Node:
         return [Node(v, f"{self.key(key)}[{i}]", self.base_dir) for i, v in enumerate(value)]
 
     def raw(self, key, default=REQUIRED):
-        if key not in self.data:
-            if default is REQUIRED:
-                self.require(key)
-            return default
-        return self.data[key]
+        """The value of ``key`` unchecked (``default`` when absent)."""
+        return self._lookup(key, default)[1]
 
     # -- scalars ------------------------------------------------------------------------------
     def float(self, key, default=REQUIRED, *, lo=None, hi=None, lo_open=False, hi_open=False,
               unit: str = "", hint: str = ""):
         """A finite number in the given bounds (``lo_open``: strictly greater than ``lo``)."""
-        if key not in self.data:
-            if default is REQUIRED:
-                self.require(key, hint)
-            return default
-        return self._check_number(self.key(key), self.data[key], lo, hi, lo_open, hi_open, unit, hint)
+        present, v = self._lookup(key, default, hint)
+        if not present:
+            return v
+        return self._check_number(self.key(key), v, lo, hi, lo_open, hi_open, unit, hint)
 
     def _check_number(self, path, v, lo, hi, lo_open, hi_open, unit, hint):
         if isinstance(v, bool) or not isinstance(v, (int, float)):
@@ -122,11 +127,9 @@ class Node:
 
     def int(self, key, default=REQUIRED, *, lo=None, hi=None, hint: str = ""):
         """An integer (a float with an integral value, such as ``1e6``, is accepted)."""
-        if key not in self.data:
-            if default is REQUIRED:
-                self.require(key, hint)
-            return default
-        v = self.data[key]
+        present, v = self._lookup(key, default, hint)
+        if not present:
+            return v
         path = self.key(key)
         if isinstance(v, float) and math.isfinite(v) and v == int(v):
             v = int(v)
@@ -141,11 +144,9 @@ class Node:
 
     def str(self, key, default=REQUIRED, *, choices=None, hint: str = ""):
         """A string; with ``choices``, one of them (closest suggested)."""
-        if key not in self.data:
-            if default is REQUIRED:
-                self.require(key, hint or (f"one of {one_of(choices)}" if choices else ""))
-            return default
-        v = self.data[key]
+        present, v = self._lookup(key, default, hint or (f"one of {one_of(choices)}" if choices else ""))
+        if not present:
+            return v
         if not isinstance(v, str):
             raise self.error(key, f"must be a string, got {_typename(v)} {v!r}")
         if choices is not None and v not in choices:
@@ -153,11 +154,9 @@ class Node:
         return v
 
     def bool(self, key, default=REQUIRED):
-        if key not in self.data:
-            if default is REQUIRED:
-                self.require(key)
-            return default
-        v = self.data[key]
+        present, v = self._lookup(key, default)
+        if not present:
+            return v
         if not isinstance(v, bool):
             raise self.error(key, f"must be true or false, got {_typename(v)} {v!r}")
         return v
@@ -165,11 +164,9 @@ class Node:
     def floats(self, key, default=REQUIRED, *, length=None, lo=None, hi=None, lo_open=False,
                unit: str = "", hint: str = ""):
         """A list of numbers (``length``: exactly that many)."""
-        if key not in self.data:
-            if default is REQUIRED:
-                self.require(key, hint)
-            return default
-        v = self.data[key]
+        present, v = self._lookup(key, default, hint)
+        if not present:
+            return v
         path = self.key(key)
         if not isinstance(v, (list, tuple)):
             want = f"a list of {length} numbers" if length else "a list of numbers"
@@ -182,11 +179,9 @@ class Node:
 
     def path_value(self, key, default=REQUIRED, *, what: str = "file") -> str | None:
         """A file path (relative to the scene file's directory) that must exist; absolute path."""
-        if key not in self.data:
-            if default is REQUIRED:
-                self.require(key, f"path of the {what}")
-            return default
-        v = self.data[key]
+        present, v = self._lookup(key, default, f"path of the {what}")
+        if not present:
+            return v
         if not isinstance(v, str) or not v:
             raise self.error(key, f"must be a file path (a string), got {_typename(v)} {v!r}")
         return self.resolve_file(self.key(key), v, what)
