@@ -51,6 +51,28 @@ def il_par(scene) -> bool:
     return bool(getattr(scene.illumination, "par_units", False))
 
 
+def _map_dims(maps) -> list[tuple[str, str]]:
+    """(y, x) dimension names per map: ``("y", "x")`` for the first map's grid and the maps on
+    it, ``("<name>_y", "<name>_x")`` for the first map of any other grid and those sharing it."""
+    grids, out = {}, []
+    for m in maps:
+        key = (m.cell, m.nx, m.ny)
+        grids.setdefault(key, ("y", "x") if not grids else (f"{m.name}_y", f"{m.name}_x"))
+        out.append(grids[key])
+    return out
+
+
+def _direct_block(m) -> int:
+    """Index of a map's direct (uncollided sunlight) block (see ``Layout.map_view``)."""
+    return 2 if m.kind == "plane_map" else 1
+
+
+def _element_fractions(sensor, plot) -> np.ndarray:
+    """Each quantum/line sensor element's area as a share of the plot."""
+    area = np.array([math.pi * e[7] ** 2 if e[7] > 0 else 4 * e[5] * e[6] for e in sensor.elements()])
+    return area / (plot[0] * plot[1])
+
+
 def _block_stats(totals, fn):
     """Mean and standard error of a linear function ``fn`` of the tally row, from the blocks."""
     blocks = fn(totals.blocks)
@@ -79,20 +101,14 @@ def _add_ppfd(scene, plan, totals, lay, data, put):
     m, s = _weighted(totals, lambda v: lay.view(v, K.T_GDIR), q)
     put("ground_ppfd_direct", (), m, s, "PPFD of sunlight reaching the ground uncollided", unit)
     area = scene.plot.size[0] * scene.plot.size[1]
-    dims = {}
-    for k, mp in enumerate(plan.maps):
-        key = (mp.cell, mp.nx, mp.ny)
-        dims.setdefault(key, ("y", "x") if not dims else (f"{mp.name}_y", f"{mp.name}_x"))
+    for k, (mp, yx) in enumerate(zip(plan.maps, _map_dims(plan.maps))):
         frac = mp.cell * mp.cell / area
-        blocks = [(0, "ppfd")] + ([(2, "ppfd_direct")] if mp.kind == "plane_map" else [])
-        for blk, qname in blocks:
+        for blk, qname in ((0, "ppfd"), (_direct_block(mp), "ppfd_direct")):
             m, s = _weighted(totals, lambda v, k=k, blk=blk: lay.map_view(v, k, blk), q)
-            put(sensor_variable(mp.name, qname), dims[key], m / frac, s / frac,
+            put(sensor_variable(mp.name, qname), yx, m / frac, s / frac,
                 f"PPFD per cell ({'ground' if mp.kind == 'ground_map' else f'plane at {mp.height:g} m'})", unit)
     for k, ps in enumerate(lay.points):
-        el = ps.elements()
-        area = np.array([math.pi * e[7] ** 2 if e[7] > 0 else 4 * e[5] * e[6] for e in el])
-        frac = area / (scene.plot.size[0] * scene.plot.size[1])
+        frac = _element_fractions(ps, scene.plot.size)
         for direct, qname in ((False, "ppfd"), (True, "ppfd_direct")):
             m, s = _weighted(totals, lambda v, k=k, d=direct: lay.point_view(v, k, d), q)
             dims = () if ps.kind == "quantum" else (f"{ps.name}_position",)
@@ -134,7 +150,7 @@ def _add_par_statistics(scene, data, put, incident):
         name = sensor_variable(sensor.name, "ppfd")
         if name not in data:
             continue
-        dims, vals, _ = data[name][0], np.asarray(data[name][1]), data[name][2]
+        vals = np.asarray(data[name][1])
         se = np.asarray(data[f"{name}_stderr"][1])
         frac = vals / incident
         mean = float(frac.mean())
@@ -186,14 +202,7 @@ def trace_dataset(scene, geo, plan, totals, seed: int) -> xr.Dataset:
               "height": ("height", (np.arange(lay.nlayers) + 0.5) * plan.layer_dz,
                          {"units": "m", "long_name": "layer centre height"}),
               "group": ("group", np.array(geo.group_names if ng else [], dtype=object))}
-    grids = {}
-    for k, m in enumerate(plan.maps):
-        # maps on the first map's grid use dims (y, x); others get their own (<name>_y, <name>_x)
-        key = (m.cell, m.nx, m.ny)
-        if not grids:
-            grids[key] = ("y", "x")
-        dy, dx = grids.get(key, (f"{m.name}_y", f"{m.name}_x"))
-        grids.setdefault(key, (dy, dx))
+    for k, (m, (dy, dx)) in enumerate(zip(plan.maps, _map_dims(plan.maps))):
         cell_frac = (m.cell * m.cell) / (scene.plot.size[0] * scene.plot.size[1])
         parts = [(0, "irradiance", "downward" if m.kind == "plane_map" else "reaching")]
         if m.kind == "plane_map":
@@ -206,7 +215,7 @@ def trace_dataset(scene, geo, plan, totals, seed: int) -> xr.Dataset:
             where = "ground cell" if m.kind == "ground_map" else f"cell of the plane at {m.height:g} m"
             put(sensor_variable(m.name, q), ("wavelength", dy, dx), mm, ss,
                 f"irradiance {word} each {m.cell:g} m {where} over the incident irradiance")
-        dblk = 2 if m.kind == "plane_map" else 1
+        dblk = _direct_block(m)
         md, sd = _block_stats(totals, lambda v, k=k, dblk=dblk: lay.map_view(v, k, 0) - lay.map_view(v, k, dblk))
         put(sensor_variable(m.name, "irradiance_diffuse"), ("wavelength", dy, dx), np.moveaxis(md, -1, 0) / cell_frac,
             np.moveaxis(sd, -1, 0) / cell_frac, "downward irradiance other than uncollided sunlight (sky and "
@@ -214,9 +223,7 @@ def trace_dataset(scene, geo, plan, totals, seed: int) -> xr.Dataset:
         coords[dx] = (dx, (np.arange(m.nx) + 0.5) * m.cell, {"units": "m", "long_name": "cell centre x (east)"})
         coords[dy] = (dy, (np.arange(m.ny) + 0.5) * m.cell, {"units": "m", "long_name": "cell centre y (north)"})
     for k, ps in enumerate(lay.points):
-        el = ps.elements()
-        area = np.array([math.pi * e[7] ** 2 if e[7] > 0 else 4 * e[5] * e[6] for e in el])
-        frac = area / (scene.plot.size[0] * scene.plot.size[1])
+        frac = _element_fractions(ps, scene.plot.size)
         for direct, q in ((False, "irradiance"), (True, "irradiance_direct")):
             m = lay.point_view(mean, k, direct) / frac[:, None]
             s = lay.point_view(se, k, direct) / frac[:, None]
