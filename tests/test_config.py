@@ -218,7 +218,7 @@ BAD = [
     ("sensors[0].cell", 3.0, "sensors[0].cell", ["does not divide the plot side 10 m"]),
     ("sensors[0].name", "my sensor", "sensors[0].name", ["cannot name result variables"]),
     ("sensors[0].kind", "groundmap", "sensors[0].kind", ["did you mean 'ground_map'?"]),
-    ("simulation.photons", 0, "simulation.photons", ["must be >= 1"]),
+    ("simulation.photons", 0, "simulation.photons", ["0 traces nothing", "give a photon count >= 1"]),
     ("simulation.photons", "many", "simulation.photons", ["must be an integer"]),
     ("simulation.max_order", 0, "simulation.max_order", ["must be >= 1"]),
     ("ground", DELETE, "ground", ["missing: add a [ground] table"]),

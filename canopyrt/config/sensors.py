@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .reader import Node
+from .remote_sensors import REMOTE_SENSOR_KINDS
 
 IDENT = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 
@@ -212,7 +213,7 @@ def _hemispherical(node: Node, name: str, plot) -> Hemispherical:
 
 
 SENSOR_KINDS = {"ground_map": _ground_map, "plane_map": _plane_map, "hemispherical": _hemispherical,
-                "quantum": _quantum, "line": _line}
+                "quantum": _quantum, "line": _line, **REMOTE_SENSOR_KINDS}
 """Sensor kind -> ``parser(node, name, plot) -> sensor``."""
 
 

@@ -247,18 +247,22 @@ def trace_dataset(scene, geo, plan, totals, seed: int) -> xr.Dataset:
         _add_ppfd(scene, plan, totals, lay, data, put)
     if scene.spectral.widths is not None:
         coords["band_width"] = ("wavelength", scene.spectral.widths, {"units": "nm"})
+    attrs = scene_attrs(scene, geo, plan, seed, totals)
+    return xr.Dataset(data, coords=coords, attrs=attrs)
+
+
+def scene_attrs(scene, geo, plan, seed: int, totals=None) -> dict:
+    """Provenance and run attributes of a result; ``totals``: the sun/sky pass (``None`` when
+    the scene traced no sunlight, ``simulation.photons = 0``)."""
     il = scene.illumination
     attrs = {
         "title": f"canopyrt result for scene {scene.name}",
         "scene": scene.name,
         "scene_source": scene.source or "",
         "scene_sha256": scene.sha256,
-        "photons": int(totals.photons),
+        "photons": int(totals.photons) if totals is not None else 0,
         "seed": int(seed),
         "canopyrt_version": __version__,
-        "elapsed_s": float(totals.elapsed),
-        "threads": int(totals.threads),
-        "embree_share": float(totals.embree_seconds / max(totals.elapsed * totals.threads, 1e-12)),
         "effects": "; ".join(plan.effects),
         "sun_zenith_deg": il.sun_zenith,
         "sun_azimuth_deg": il.sun_azimuth,
@@ -268,13 +272,19 @@ def trace_dataset(scene, geo, plan, totals, seed: int) -> xr.Dataset:
                      if il.time else "sun_zenith and sun_azimuth given"),
         "plot_size_m": list(scene.plot.size),
         "lai": geo.lai(),
-        "stat_blocks": int(totals.blocks.shape[0]),
         "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "scene_config": json.dumps(scene.config, sort_keys=True),
     }
-    for k, v in totals.counters.items():
-        attrs[f"rays_{k}"] = int(v)
-    return xr.Dataset(data, coords=coords, attrs=attrs)
+    if totals is not None:
+        attrs.update({
+            "elapsed_s": float(totals.elapsed),
+            "threads": int(totals.threads),
+            "embree_share": float(totals.embree_seconds / max(totals.elapsed * totals.threads, 1e-12)),
+            "stat_blocks": int(totals.blocks.shape[0]),
+        })
+        for k, v in totals.counters.items():
+            attrs[f"rays_{k}"] = int(v)
+    return attrs
 
 
 def add_hemispherical(ds: xr.Dataset, sensor, gap: np.ndarray, n: np.ndarray) -> None:

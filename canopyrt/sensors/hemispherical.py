@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from ..trace import kernels as K
+from ..trace.visibility import visible
 
 
 def ring_cells(rings) -> np.ndarray:
@@ -54,40 +54,7 @@ def gap_fractions(sensor, embree, plot, halo: float, z_top: float, eps: float, s
         s = np.sqrt(np.maximum(0.0, 1.0 - mu * mu))
         d = np.column_stack([s * np.cos(phi), s * np.sin(phi), mu])
         pos = np.tile([sensor.x, sensor.y, min(sensor.height + eps, z_top)], (per, 1))
-        open_sky = _trace_visibility(pos, d, embree, lx, ly, halo, z_top)
+        open_sky = visible(pos, d, embree, plot, halo, z_top)
         gaps.append(open_sky.mean())
         counts.append(per)
     return np.asarray(gaps), np.asarray(counts)
-
-
-def _trace_visibility(pos, d, embree, lx, ly, halo, z_top) -> np.ndarray:
-    """Whether each upward ray reaches the top plane without meeting a triangle."""
-    n = pos.shape[0]
-    result = np.zeros(n, dtype=bool)
-    idx = np.arange(n)
-    pos = pos.copy()
-    while idx.size:
-        m = idx.size
-        tfar = np.empty(m)
-        kind = np.empty(m, np.int64)
-        K.segment_limits(pos, d[idx], m, lx, ly, z_top, halo, tfar, kind)
-        prim = np.empty(m, np.int32)
-        t = np.empty(m)
-        embree.intersect(pos, np.ascontiguousarray(d[idx]), tfar, prim, t)
-        free = prim < 0
-        top = free & (kind == K.END_TOP)
-        result[idx[top]] = True
-        wall = free & (kind != K.END_TOP)
-        if not np.any(wall):
-            break
-        dd = d[idx[wall]]
-        p = pos[wall] + tfar[wall, None] * dd
-        kx = kind[wall] == K.END_WALL_X
-        p[kx, 0] = np.where(dd[kx, 0] > 0, halo, lx - halo)
-        p[kx, 1] = np.mod(p[kx, 1], ly)
-        ky = ~kx
-        p[ky, 1] = np.where(dd[ky, 1] > 0, halo, ly - halo)
-        p[ky, 0] = np.mod(p[ky, 0], lx)
-        pos = np.ascontiguousarray(p)
-        idx = idx[wall]
-    return result

@@ -20,6 +20,8 @@ import numpy as np
 
 from . import kernels as K
 from .plan import ATOM, STAT_BLOCKS
+from .laser import start_laser_kernel
+from .peel import peel_off
 from .sources import start_photons_kernel
 
 DEFAULT_BATCH = 1 << 15
@@ -66,6 +68,7 @@ class _Context:
         self.tri_mat = np.ascontiguousarray(geo.material, dtype=np.int64) if geo.ntriangles else np.zeros(1, np.int64)
         self.tri_group = np.ascontiguousarray(geo.group, dtype=np.int64) if geo.ntriangles else np.zeros(1, np.int64)
         self.plot = geo.plot
+        self.has_triangles = bool(geo.ntriangles)
         self.prim_map = embree.prim_map if getattr(embree, "prim_map", None) is not None \
             else np.arange(max(geo.ntriangles, 1), dtype=np.int64)
 
@@ -80,10 +83,20 @@ def _trace_batch(ctx: _Context, first: int, count: int, ray_log=None):
     lx, ly = ctx.plot
     pos = np.empty((count, 3))
     dirn = np.empty((count, 3))
-    kind = np.empty(count, np.int8)
-    s = plan.sun_direction
-    start_photons_kernel(ctx.seed, first, count, lx, ly, plan.z_top, float(s[0]), float(s[1]), float(s[2]),
-                         plan.diffuse_fraction, plan.cie_overcast, 0, pos, dirn, kind)
+    kind = np.zeros(count, np.int8)
+    dist = np.zeros(count)
+    shift = np.zeros((count, 2))
+    if plan.laser is None:
+        s = plan.sun_direction
+        start_photons_kernel(ctx.seed, first, count, lx, ly, plan.z_top, float(s[0]), float(s[1]),
+                             float(s[2]), plan.diffuse_fraction, plan.cie_overcast, 0, pos, dirn, kind)
+    else:
+        start_laser_kernel(ctx.seed, first, count, lx, ly, plan.z_top, plan.laser, plan.laser_sigma,
+                           pos, dirn, dist, shift)
+    peel = plan.peel is not None
+    rec_f = np.empty((count if peel else 0, K.REC_W + nb))
+    rec_i = np.empty((count if peel else 0, 4), np.int64)
+    rec_n = np.zeros(1, np.int64)
     w = np.ones((count, nb))
     photon = np.arange(first, first + count, dtype=np.int64)
     event = np.ones(count, np.int64)
@@ -115,13 +128,19 @@ def _trace_batch(ctx: _Context, first: int, count: int, ray_log=None):
                  ctx.prim_map, ctx.normals, ctx.tri_mat, ctx.tri_group, mats.model, mats.params,
                  mats.ground, lx, ly, plan.z_top, plan.halo, plan.eps, ctx.seed, plan.max_order, plan.rr_threshold, acc,
                  first, ATOM, lay.off, nb, plan.layer_dz, lay.nlayers,
-                 map_z, map_cell, map_nx, map_ny, map_off, lay.elem, lay.elem_off, wbefore, counters)
-        n = K.compact(n, alive, pos, dirn, w, photon, event, order, flags, walls)
+                 map_z, map_cell, map_nx, map_ny, map_off, lay.elem, lay.elem_off, wbefore, counters,
+                 dist, shift, peel, mats.wood, rec_f, rec_i, rec_n)
+        if peel and rec_n[0]:
+            t_embree += peel_off(ctx, int(rec_n[0]), rec_f, rec_i, acc)
+            counters[K.C_SHADOW] += int(rec_n[0])
+            rec_n[0] = 0
+        n = K.compact(n, alive, pos, dirn, w, photon, event, order, flags, walls, dist, shift)
     return acc, counters, t_embree
 
 
 COUNTER_NAMES = ("embree_queries", "leaf_events", "ground_events", "wall_crossings", "escapes",
-                 "microfacet_events", "roulette_kills", "order_truncations", "stuck_photons")
+                 "microfacet_events", "roulette_kills", "order_truncations", "stuck_photons",
+                 "peel_off_events")
 
 
 def trace(geo, plan, embree, photons: int, seed: int, threads: int | None = None,

@@ -16,6 +16,7 @@ import numpy as np
 from numba import njit
 
 from ..bsdf.kernels.dispatch import LAMBERTIAN, eval_pdf, sample
+from ..constants import LIGHT_SPEED
 from .rng import uniform
 
 # where a segment ends when nothing is hit before it
@@ -32,8 +33,21 @@ SKY = 2
 T_CANOPY, T_GROUND, T_REFLECT, T_GIRR, T_GDIR, T_TRUNC, T_PROFILE, T_GROUPS = range(8)
 
 # counters
-C_QUERIES, C_LEAF, C_GROUND, C_WALL, C_ESCAPE, C_MICROFACET, C_ROULETTE, C_TRUNCATED, C_STUCK = range(9)
-NCOUNTERS = 9
+C_QUERIES, C_LEAF, C_GROUND, C_WALL, C_ESCAPE, C_MICROFACET, C_ROULETTE, C_TRUNCATED, C_STUCK, C_SHADOW = range(10)
+NCOUNTERS = 10
+
+# what a scattering event hit (peel-off records)
+HIT_LEAF = 0
+HIT_WOOD = 1
+HIT_GROUND = 2
+
+# columns of a peel-off record ``rec_f``: point (0-2, in the plot), surface normal (3-5), unit
+# vector toward where the light came from (6-8), path length from the source (9, m), offset
+# into the unrolled canopy (10-11, m), then the weights before the event; ``rec_i``: atom,
+# material (-1: ground), scattering order of the event (1 = first), hit class
+REC_DIST = 9
+REC_SHIFT = 10
+REC_W = 12
 
 MAX_WALLS = 100_000
 """Wall crossings after which a photon that never meets anything (a horizontal ray in an empty
@@ -159,13 +173,41 @@ def _scattered(ok, w, i, nb, order, flags, event, ev, rr_threshold, seed, ph, co
 
 
 @njit(cache=True, nogil=True)
+def _record(rec_f, rec_i, rec_n, a, m, order, cls, px, py, pz, nx, ny, nz, dirn, i, dist, shift, w, nb):
+    """Append a peel-off record of photon row ``i`` (before its weights change)."""
+    r = rec_n[0]
+    rec_n[0] = r + 1
+    rec_f[r, 0] = px
+    rec_f[r, 1] = py
+    rec_f[r, 2] = pz
+    rec_f[r, 3] = nx
+    rec_f[r, 4] = ny
+    rec_f[r, 5] = nz
+    for c in range(3):
+        rec_f[r, 6 + c] = -dirn[i, c]
+    rec_f[r, REC_DIST] = dist[i]
+    rec_f[r, REC_SHIFT] = shift[i, 0]
+    rec_f[r, REC_SHIFT + 1] = shift[i, 1]
+    for b in range(nb):
+        rec_f[r, REC_W + b] = w[i, b]
+    rec_i[r, 0] = a
+    rec_i[r, 1] = m
+    rec_i[r, 2] = order
+    rec_i[r, 3] = cls
+
+
+@njit(cache=True, nogil=True)
 def bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thit, tfar, endkind,
            prim_map, normals, tri_mat, tri_group, model, params, ground_rho, lx, ly, ztop, halo, eps, seed,
            max_order, rr_threshold, acc, first_atom_photon, atom_size, off, nb, layer_dz, nlayers,
-           map_z, map_cell, map_nx, map_ny, map_off, elem, elem_off, wbefore, counters):
+           map_z, map_cell, map_nx, map_ny, map_off, elem, elem_off, wbefore, counters,
+           dist, shift, peel, wood, rec_f, rec_i, rec_n):
     """Resolve one segment per live photon (rows ``0..n-1``): a leaf hit scatters, the ground
     absorbs and reflects, the top plane lets the photon escape, a wall wraps it to the opposite
-    side. Tallies go to ``acc[atom]``; dead photons get ``alive = 0``."""
+    side. Tallies go to ``acc[atom]``; dead photons get ``alive = 0``. ``dist`` (m) and
+    ``shift`` follow each photon's path length and its offset into the unrolled canopy; with
+    ``peel`` every scattering event is recorded in ``rec_f``, ``rec_i`` (``rec_n[0]`` counts
+    them) for :mod:`canopyrt.trace.peel`."""
     nmaps = map_z.shape[0]
     for i in range(n):
         ph = photon[i]
@@ -230,9 +272,14 @@ def bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thi
             # ---- leaf event -------------------------------------------------------------
             counters[C_LEAF] += 1
             t = thit[i]
-            hx = wrap(pos[i, 0] + t * dirn[i, 0], lx)   # a hit on a halo copy is the original
-            hy = wrap(pos[i, 1] + t * dirn[i, 1], ly)
+            rx = pos[i, 0] + t * dirn[i, 0]
+            ry = pos[i, 1] + t * dirn[i, 1]
+            hx = wrap(rx, lx)   # a hit on a halo copy is the original
+            hy = wrap(ry, ly)
             hz = pos[i, 2] + t * dirn[i, 2]
+            dist[i] += t
+            shift[i, 0] += rx - hx
+            shift[i, 1] += ry - hy
             lay = min(max(int(hz / layer_dz), 0), nlayers - 1)
             g = tri_group[p]
             if max_order > 0 and order[i] >= max_order:
@@ -247,6 +294,9 @@ def bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thi
             m = tri_mat[p]
             P = params[m]
             ev = event[i]
+            if peel:
+                _record(rec_f, rec_i, rec_n, a, m, order[i] + 1, HIT_WOOD if wood[m] else HIT_LEAF,
+                        hx, hy, hz, nx, ny, nz, dirn, i, dist, shift, w, nb)
             u0 = uniform(seed, ph, ev, 0)
             u1 = uniform(seed, ph, ev, 1)
             u2 = uniform(seed, ph, ev, 2)
@@ -323,8 +373,13 @@ def bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thi
             # ---- ground: z = 0, analytic ------------------------------------------------
             counters[C_GROUND] += 1
             t = -pos[i, 2] / dirn[i, 2]
-            gx = wrap(pos[i, 0] + t * dirn[i, 0], lx)
-            gy = wrap(pos[i, 1] + t * dirn[i, 1], ly)
+            rx = pos[i, 0] + t * dirn[i, 0]
+            ry = pos[i, 1] + t * dirn[i, 1]
+            gx = wrap(rx, lx)
+            gy = wrap(ry, ly)
+            dist[i] += t
+            shift[i, 0] += rx - gx
+            shift[i, 1] += ry - gy
             direct = (flags[i] & UNCOLLIDED) != 0 and (flags[i] & SKY) == 0
             for b in range(nb):
                 row[off[T_GIRR] + b] += w[i, b]
@@ -345,6 +400,9 @@ def bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thi
                 _truncate(w, i, nb, row, off[T_TRUNC], alive, counters)
                 continue
             ev = event[i]
+            if peel:
+                _record(rec_f, rec_i, rec_n, a, -1, order[i] + 1, HIT_GROUND, gx, gy, 0.0,
+                        0.0, 0.0, 1.0, dirn, i, dist, shift, w, nb)
             for b in range(nb):
                 wbefore[b] = w[i, b]
                 w[i, b] = w[i, b] * ground_rho[b]
@@ -376,6 +434,8 @@ def bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thi
         x = pos[i, 0] + t * dirn[i, 0]
         y = pos[i, 1] + t * dirn[i, 1]
         z = pos[i, 2] + t * dirn[i, 2]
+        rx = x
+        ry = y
         # the exit point of the extended box, moved back into the plot by one plot size
         if k == END_WALL_X:
             x = halo if dirn[i, 0] > 0.0 else lx - halo
@@ -383,6 +443,9 @@ def bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thi
         else:
             y = halo if dirn[i, 1] > 0.0 else ly - halo
             x = wrap(x, lx)
+        dist[i] += t
+        shift[i, 0] += rx - x
+        shift[i, 1] += ry - y
         pos[i, 0] = x
         pos[i, 1] = y
         pos[i, 2] = min(max(z, 0.0), ztop)
@@ -396,7 +459,7 @@ def bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thi
 
 
 @njit(cache=True, nogil=True)
-def compact(n, alive, pos, dirn, w, photon, event, order, flags, walls):
+def compact(n, alive, pos, dirn, w, photon, event, order, flags, walls, dist, shift):
     """Move live photons to the front, keeping their order; returns their count."""
     j = 0
     for i in range(n):
@@ -405,6 +468,9 @@ def compact(n, alive, pos, dirn, w, photon, event, order, flags, walls):
                 for c in range(3):
                     pos[j, c] = pos[i, c]
                     dirn[j, c] = dirn[i, c]
+                dist[j] = dist[i]
+                shift[j, 0] = shift[i, 0]
+                shift[j, 1] = shift[i, 1]
                 for b in range(w.shape[1]):
                     w[j, b] = w[i, b]
                 photon[j] = photon[i]

@@ -14,6 +14,7 @@ import numpy as np
 
 from . import kernels as K
 from .halo import halo_width
+from ..config.remote_sensors import direction
 from .materials import MaterialTable, pack_materials
 
 PROFILE_LAYERS = 20
@@ -39,6 +40,8 @@ class Layout:
     ngroups: int
     maps: list = field(default_factory=list)
     points: list = field(default_factory=list)     # quantum and line sensors
+    brf_views: list = field(default_factory=list)  # views per brf sensor
+    lidar_bins: int = 0                            # time bins of a lidar pass's waveform
     off: np.ndarray = field(init=False)
     map_off: np.ndarray = field(init=False)
     elem: np.ndarray = field(init=False)
@@ -62,7 +65,37 @@ class Layout:
                 pos += 2 * self.nb           # downward, then its direct part
         self.elem = np.asarray(rows, dtype=np.float64).reshape(-1, 8)
         self.elem_off = np.asarray(eoff, dtype=np.int64)
+        self.brf_off = []
+        for nviews in self.brf_views:            # per view: the three parts of nb bands
+            self.brf_off.append(pos)
+            pos += nviews * 3 * self.nb
+        self.lidar_off = pos                     # order class x hit class x time x band
+        pos += 9 * self.lidar_bins * self.nb
+        self.lidar_out_off = pos                 # arrivals outside the time window
+        pos += self.nb if self.lidar_bins else 0
         self.length = pos
+
+    def brf_view(self, vec: np.ndarray, k: int, part: int) -> np.ndarray:
+        """BRF sensor ``k``'s ``part`` (0 single canopy, 1 single ground, 2 multiple), shaped
+        (..., views, nb)."""
+        nv = self.brf_views[k]
+        idx = self.brf_off[k] + np.arange(nv)[:, None] * 3 * self.nb + part * self.nb \
+            + np.arange(self.nb)[None, :]
+        return vec[..., idx]
+
+    def brf_view_offsets(self) -> np.ndarray:
+        """Row offset of every view of every BRF sensor, in order (int64)."""
+        return np.asarray([o + v * 3 * self.nb for o, nv in zip(self.brf_off, self.brf_views)
+                           for v in range(nv)], dtype=np.int64)
+
+    def lidar_view(self, vec: np.ndarray) -> np.ndarray:
+        """The waveform block shaped (..., order class 3, hit class 3, time, nb)."""
+        o, n = self.lidar_off, 9 * self.lidar_bins * self.nb
+        return vec[..., o:o + n].reshape(vec.shape[:-1] + (3, 3, self.lidar_bins, self.nb))
+
+    def lidar_outside(self, vec: np.ndarray) -> np.ndarray:
+        """Energy that arrived outside the time window, (..., nb)."""
+        return vec[..., self.lidar_out_off:self.lidar_out_off + self.nb]
 
     def point_view(self, vec: np.ndarray, k: int, direct: bool = False) -> np.ndarray:
         """Point sensor ``k``'s elements, shaped (..., elements, nb)."""
@@ -117,10 +150,32 @@ class Plan:
     cie_overcast: bool
     maps: list
     effects: list
+    peel: "PeelTargets | None" = None
+    laser: np.ndarray | None = None     # (x, y, z, dx, dy, dz): the source is this laser pulse
+    laser_sigma: float = 0.0            # rad, per axis across the beam
 
     @property
     def nbands(self) -> int:
         return int(self.wavelengths.size)
+
+
+@dataclass
+class PeelTargets:
+    """Where shadow rays go: BRF ``views`` (V, 3) unit vectors toward the viewer with their
+    row offsets ``view_off``; or a lidar ``receiver`` (x, y, z of its centre, m, then its unit
+    look direction) of ``area`` m^2 accepting rays within ``cos_half_fov`` of its axis, with
+    ``nt`` time bins of ``bin`` ns from ``t0`` ns."""
+
+    views: np.ndarray
+    view_off: np.ndarray
+    receiver: np.ndarray | None = None
+    area: float = 0.0
+    cos_half_fov: float = 1.0
+    t0: float = 0.0
+    bin: float = 1.0
+    nt: int = 0
+    wave_off: int = 0
+    out_off: int = 0
 
 
 def make_plan(scene, geo) -> Plan:
@@ -136,8 +191,11 @@ def make_plan(scene, geo) -> Plan:
     points = [s for s in scene.sensors if s.kind in ("quantum", "line")]
     top = max([top] + [p.height for p in points])
     z_top = top + max(1e-3, 1e-4 * scale)
-    layout = Layout(lam.size, PROFILE_LAYERS, max(len(geo.group_names), 1), maps, points)
+    brfs = [s for s in scene.sensors if s.kind == "brf"]
     il = scene.illumination
+    views = [[direction(z, a) for _, _, z, a in b.directions(il.sun_azimuth)] for b in brfs]
+    layout = Layout(lam.size, PROFILE_LAYERS, max(len(geo.group_names), 1), maps, points,
+                    [len(v) for v in views])
     sim = scene.simulation
     effects = []
     if il.diffuse_fraction < 1.0:
@@ -170,7 +228,22 @@ def make_plan(scene, geo) -> Plan:
         tallies.append(f"{m.kind} '{m.name}' ({where}, {m.nx} x {m.ny} cells)")
     for p in points:
         tallies.append(f"{p.kind} '{p.name}' at {p.height:g} m ({len(p.elements())} element(s))")
+    peel = None
+    if brfs:
+        nv = sum(len(v) for v in views)
+        peel = PeelTargets(np.asarray([d for v in views for d in v], dtype=np.float64).reshape(-1, 3),
+                           layout.brf_view_offsets())
+        effects.append(f"peel-off: at every scattering event a shadow ray toward each of {nv} "
+                       f"BRF view(s) ({', '.join(b.name for b in brfs)})")
+        if il.diffuse_fraction > 0.0:
+            effects.append("BRF under a diffuse sky share: the brf sensors give the HDRF")
+    for lid in (s for s in scene.sensors if s.kind == "lidar"):
+        effects.append(f"lidar '{lid.name}': its own pass per pulse ({len(lid.pulses)} pulse(s) x "
+                       f"{lid.photons} photons from the laser, {', '.join(f'{w:g}' for w in lid.wavelengths)} nm), "
+                       "peel-off toward the receiver binned in time of flight")
+    if sim.photons == 0:
+        effects.append("no sun or sky photons (simulation.photons = 0)")
     effects.append("tallies: " + ", ".join(tallies))
     return Plan(lam, mats, layout, z_top, halo, eps, z_top / PROFILE_LAYERS,
                 0 if sim.max_order is None else int(sim.max_order), RR_THRESHOLD,
-                il.sun_direction(), il.diffuse_fraction, il.sky == "cie_overcast", maps, effects)
+                il.sun_direction(), il.diffuse_fraction, il.sky == "cie_overcast", maps, effects, peel)

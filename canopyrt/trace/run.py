@@ -30,13 +30,22 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     one of its ``[variants]``). ``photons``, ``seed``, ``batch_size``: override the scene's
     ``[simulation]``; ``threads``: worker threads (default: all cores). Fluxes are fractions of
     the incident horizontal irradiance, per band; every tally ``x`` has ``x_stderr`` beside it.
-    The result depends on the scene, the seed and the photon count only.
+    ``brf`` sensors add reflectance factors per view (:func:`canopyrt.results.remote.add_brf`),
+    ``lidar`` sensors waveforms per pulse, traced in their own passes from the laser
+    (:func:`canopyrt.results.remote.add_lidar`); with ``simulation.photons = 0`` only those
+    passes run. The result depends on the scene, the seed and the photon counts only.
     """
+    import xarray as xr
+
     from ..config import Scene, load_scene
     from ..geometry import build_geometry
-    from ..results.dataset import trace_dataset
+    from ..results.dataset import add_hemispherical, scene_attrs, trace_dataset
+    from ..results.remote import add_brf, add_lidar
+    from ..sensors.hemispherical import gap_fractions
     from .embree import EmbreeScene
     from .engine import trace
+    from .halo import halo_copies
+    from .lidar import trace_lidar
     from .plan import make_plan
 
     if not isinstance(scene, Scene):
@@ -46,19 +55,28 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     seed = int(sim.seed if seed is None else seed)
     geo = _geometry(scene, build_geometry)
     plan = make_plan(scene, geo)
-    from .halo import halo_copies
-
     v2, t2, prim_map = halo_copies(geo.vertices, geo.triangles, scene.plot.size, plan.halo)
     emb = EmbreeScene(v2, t2)
     emb.prim_map = prim_map
-    totals = trace(geo, plan, emb, photons, seed, threads=threads,
-                   batch_size=batch_size or sim.batch_size, progress=progress)
-    ds = trace_dataset(scene, geo, plan, totals, seed)
-    hemi = [s for s in scene.sensors if s.kind == "hemispherical"]
-    if hemi:
-        from ..results.dataset import add_hemispherical
-        from ..sensors.hemispherical import gap_fractions
-        for s in hemi:
+    lidars = [s for s in scene.sensors if s.kind == "lidar"]
+    if photons > 0:
+        totals = trace(geo, plan, emb, photons, seed, threads=threads,
+                       batch_size=batch_size or sim.batch_size, progress=progress)
+        ds = trace_dataset(scene, geo, plan, totals, seed)
+        if plan.peel is not None:
+            add_brf(ds, scene, plan, totals)
+    elif lidars:
+        ds = xr.Dataset(coords={"wavelength": ("wavelength", plan.wavelengths, {"units": "nm",
+                                                                                "long_name": "band centre"})},
+                        attrs=scene_attrs(scene, geo, plan, seed))
+    else:
+        raise ValueError("photons = 0 traces nothing: give photons >= 1 (0 is for scenes with a lidar)")
+    for j, s in enumerate(lidars):
+        lp, runs = trace_lidar(geo, plan, emb, s, j, seed, threads=threads, progress=progress)
+        add_lidar(ds, s, j, lp, runs)
+        ds.attrs["effects"] += "; " + "; ".join(lp.effects[:1])
+    for s in scene.sensors:
+        if s.kind == "hemispherical":
             gap, n = gap_fractions(s, emb, scene.plot.size, plan.halo, plan.z_top, plan.eps, seed)
             add_hemispherical(ds, s, gap, n)
     return ds

@@ -1,0 +1,154 @@
+"""Result variables of the peel-off sensors: BRF views and lidar waveforms."""
+
+from __future__ import annotations
+
+import numpy as np
+import xarray as xr
+
+from .dataset import _block_stats
+
+BRF_PARTS = (("single_canopy", 0, "single scattering by the canopy (leaves, wood)"),
+             ("single_ground", 1, "single scattering by the ground"),
+             ("multiple", 2, "multiple scattering"))
+
+
+def add_brf(ds: xr.Dataset, scene, plan, totals) -> None:
+    """Add every brf sensor's ``<name>_brf`` (``wavelength``, ``<name>_view``) and its parts
+    ``<name>_brf_single_canopy``, ``<name>_brf_single_ground``, ``<name>_brf_multiple`` with
+    standard errors, and the view coordinates, to ``ds`` in place."""
+    lay = plan.layout
+    brfs = [s for s in scene.sensors if s.kind == "brf"]
+    il = scene.illumination
+    what = "HDRF" if il.diffuse_fraction > 0 else "BRF"
+    for k, b in enumerate(brfs):
+        views = b.directions(il.sun_azimuth)
+        dim = f"{b.name}_view"
+        ds.coords[dim] = (dim, np.arange(len(views)))
+        ds.coords[f"{b.name}_plane"] = (dim, np.array([v[0] for v in views], dtype=object),
+                                        {"long_name": "view plane: principal, orthogonal, or a listed view"})
+        ds.coords[f"{b.name}_signed_zenith"] = (dim, np.array([v[1] for v in views]), {
+            "units": "degree", "long_name": "view zenith in its plane, positive on the sun's side "
+                                            "(principal) or toward sun azimuth + 90 (orthogonal)"})
+        ds.coords[f"{b.name}_view_zenith"] = (dim, np.array([v[2] for v in views]), {"units": "degree"})
+        ds.coords[f"{b.name}_view_azimuth"] = (dim, np.array([v[3] for v in views]), {
+            "units": "degree", "long_name": "view azimuth, clockwise from north (+y)"})
+        attrs = {"units": "1", "quantity": what}
+
+        def put(name, m, s, desc):
+            ds[name] = (("wavelength", dim), m.T, {**attrs, "long_name": desc})
+            ds[f"{name}_stderr"] = (("wavelength", dim), s.T, {**attrs, "long_name": f"Monte Carlo standard "
+                                                                                      f"error of {name}"})
+
+        m, s = _block_stats(totals, lambda v, k=k: sum(lay.brf_view(v, k, p) for p in range(3)))
+        put(f"{b.name}_brf", m, s, f"{what}: pi L / E toward each view")
+        for part, p, desc in BRF_PARTS:
+            m, s = _block_stats(totals, lambda v, k=k, p=p: lay.brf_view(v, k, p))
+            put(f"{b.name}_brf_{part}", m, s, f"{what} part from {desc}")
+
+
+ORDER_LABELS = ("1", "2", "3+")
+HIT_LABELS = ("leaf", "wood", "ground")
+
+
+def lidar_dims(index: int, name: str) -> tuple[str, str]:
+    """``(pulse, time)`` dimension names of the ``index``-th lidar sensor of a scene: ``pulse``
+    and ``time`` for the first, ``<name>_pulse`` and ``<name>_time`` for the others."""
+    return ("pulse", "time") if index == 0 else (f"{name}_pulse", f"{name}_time")
+
+
+def _multiple_share(lay, t):
+    """Share of the received energy from orders >= 2, per band, and its standard error (a
+    ratio of block sums: delta method)."""
+    wave = lay.lidar_view(t.blocks)                  # (blocks, order, hit, time, band)
+    multi = wave[:, 1:].sum(axis=(1, 2, 3))
+    tot = wave.sum(axis=(1, 2, 3))
+    M, T = multi.sum(axis=0), tot.sum(axis=0)
+    ok = T > 0
+    r = np.where(ok, M / np.where(ok, T, 1.0), np.nan)
+    k = t.blocks.shape[0]
+    if k < 2:
+        return r, np.full_like(r, np.nan)
+    dev = multi - r * tot
+    return r, np.where(ok, np.sqrt(k / (k - 1) * (dev ** 2).sum(axis=0)) / np.where(ok, T, 1.0), np.nan)
+
+
+def add_lidar(ds: xr.Dataset, sensor, index: int, lp, runs) -> None:
+    """Add lidar sensor ``sensor`` (the ``index``-th of the scene) to ``ds`` in place.
+
+    ``lp``: the sensor's plan; ``runs``: one :class:`~canopyrt.trace.engine.TraceTotals` per
+    pulse. Waveforms are received energy per emitted energy per time bin, over (pulse,
+    ``wavelength``, time) (dims from :func:`lidar_dims`; bands the lidar does not use are NaN):
+    ``<name>_waveform`` (convolved with the Gaussian pulse), ``<name>_waveform_delta`` (as
+    traced: a delta pulse), ``<name>_waveform_by_order`` (``order``: 1, 2, 3+) and
+    ``<name>_waveform_by_hit`` (``hit``: what scattered last, leaf, wood or ground), each with
+    ``_stderr``; per pulse ``<name>_energy`` (all received energy), ``<name>_energy_by_hit`` and
+    ``<name>_energy_by_order`` (within the window), ``<name>_multiple_share``
+    (its share from orders >= 2) and ``<name>_outside_window`` (energy arriving outside the
+    time window, not in the waveforms).
+    """
+    from ..sensors.waveform import convolve_pulse
+
+    lay = lp.layout
+    name = sensor.name
+    pd, td = lidar_dims(index, name)
+    pt = lp.peel
+    pulses = sensor.pulse_array()
+    fwhm, step = sensor.pulse_fwhm, sensor.bin
+
+    def conv(x):   # time is the second-to-last axis of the layout's lidar view
+        return convolve_pulse(x, fwhm, step, axis=-2)
+
+    # name: (function of the tally rows -> (..., [split,] time, band), dims of one pulse, what)
+    parts = {
+        "waveform": (lambda v: conv(lay.lidar_view(v).sum(axis=(-4, -3))), (td, "wavelength"),
+                     "received energy per emitted energy per bin"),
+        "waveform_delta": (lambda v: lay.lidar_view(v).sum(axis=(-4, -3)), (td, "wavelength"),
+                           "received energy per emitted energy per bin, delta pulse"),
+        "waveform_by_order": (lambda v: conv(lay.lidar_view(v).sum(axis=-3)), ("order", td, "wavelength"),
+                              "waveform by scattering order"),
+        "waveform_by_hit": (lambda v: conv(lay.lidar_view(v).sum(axis=-4)), ("hit", td, "wavelength"),
+                            "waveform by what scattered last"),
+        "energy": (lambda v: lay.lidar_view(v).sum(axis=(-4, -3, -2)) + lay.lidar_outside(v), ("wavelength",),
+                   "received energy per emitted energy"),
+        "energy_by_hit": (lambda v: lay.lidar_view(v).sum(axis=(-4, -2)), ("hit", "wavelength"),
+                          "received energy per emitted energy within the window, by what scattered last"),
+        "energy_by_order": (lambda v: lay.lidar_view(v).sum(axis=(-3, -2)), ("order", "wavelength"),
+                            "received energy per emitted energy within the window, by scattering order"),
+        "outside_window": (lambda v: lay.lidar_outside(v), ("wavelength",),
+                           "received energy per emitted energy arriving outside the time window"),
+    }
+    lam_all = ds["wavelength"].values
+    sel = [int(np.argmin(np.abs(lam_all - w))) for w in lp.wavelengths]
+
+    def on_bands(a):   # (..., lidar bands) -> (..., scene bands), NaN where the lidar has none
+        out = np.full(a.shape[:-1] + (lam_all.size,), np.nan)
+        out[..., sel] = a
+        return out
+
+    ds.coords[td] = (td, pt.t0 + (np.arange(pt.nt) + 0.5) * step, {
+        "units": "ns", "long_name": f"time since emission of lidar '{name}' (bin centre)", "bin": step})
+    ds.coords[pd] = (pd, np.arange(pulses.shape[0]))
+    for j, (c, desc) in enumerate(zip("xyz", ("east", "north", "height"))):
+        ds.coords[f"{name}_{c}"] = (pd, pulses[:, j], {"units": "m", "long_name": f"laser position ({desc})"})
+        ds.coords[f"{name}_d{c}"] = (pd, pulses[:, 3 + j], {"units": "1", "long_name": f"beam direction, {c}"})
+    ds.coords["order"] = ("order", np.array(ORDER_LABELS, dtype=object), {"long_name": "scattering order"})
+    ds.coords["hit"] = ("hit", np.array(HIT_LABELS, dtype=object), {"long_name": "what scattered last"})
+    base = {"pulse_fwhm": fwhm, "bin": step, "divergence": sensor.divergence, "fov": sensor.fov,
+            "receiver_radius": sensor.receiver_radius, "photons_per_pulse": sensor.photons,
+            "note": "pulse_fwhm, bin in ns; divergence, fov in rad; receiver_radius in m"}
+    for key, (fn, dims, desc) in parts.items():
+        ms = [_block_stats(t, fn) for t in runs]
+        unit = "1 (received / emitted energy" + (", per bin)" if key.startswith("waveform") else ")")
+        dd = (pd,) + dims
+        m = on_bands(np.stack([x[0] for x in ms]))
+        s = on_bands(np.stack([x[1] for x in ms]))
+        var = xr.Variable(dd, m, {**base, "units": unit, "long_name": desc})
+        err = xr.Variable(dd, s, {"units": unit, "long_name": f"Monte Carlo standard error of {name}_{key}"})
+        front = (pd,) + tuple(d for d in dims if d in ("order", "hit"))
+        ds[f"{name}_{key}"] = var.transpose(*front, "wavelength", ...)
+        ds[f"{name}_{key}_stderr"] = err.transpose(*front, "wavelength", ...)
+    sh = [_multiple_share(lay, t) for t in runs]
+    ds[f"{name}_multiple_share"] = ((pd, "wavelength"), on_bands(np.stack([x[0] for x in sh])), {
+        "units": "1", "long_name": "share of the received energy from scattering orders >= 2"})
+    ds[f"{name}_multiple_share_stderr"] = ((pd, "wavelength"), on_bands(np.stack([x[1] for x in sh])), {
+        "units": "1", "long_name": "Monte Carlo standard error (delta method over the photon blocks)"})

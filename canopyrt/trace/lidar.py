@@ -1,0 +1,105 @@
+"""Lidar passes: each pulse of a lidar sensor is its own photon source (the laser), traced with
+the scene's materials at the lidar's wavelengths, with peel-off toward the co-located receiver
+binned in time (see :mod:`canopyrt.trace.peel`).
+
+Pulses are independent runs of the engine with their own seed (derived from the scene seed,
+the sensor and the pulse index), so a pulse's waveform does not depend on how many pulses the
+scan has. Every tally is a fraction of the pulse's emitted energy.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from ..constants import LIGHT_SPEED
+from .plan import PROFILE_LAYERS, Layout, PeelTargets, Plan
+
+
+def band_index(plan: Plan, sensor) -> list[int]:
+    """Indices of the lidar's wavelengths among the plan's bands."""
+    lam = plan.wavelengths
+    return [int(np.argmin(np.abs(lam - w))) for w in sensor.wavelengths]
+
+
+def time_window(sensor, z_top: float) -> tuple[float, int]:
+    """``(t0, nt)``: the first bin edge (ns, a multiple of the bin) and the bin count. Without a
+    ``window`` the span runs from the earliest arrival from the scene top (less four pulse widths)
+    to the latest ground return plus a second pass through the canopy height (multiple
+    scattering) and four pulse widths."""
+    step = sensor.bin
+    if sensor.window is not None:
+        a, b = sensor.window
+    else:
+        p = sensor.pulse_array()
+        down = -p[:, 5]
+        first = 2.0 * (p[:, 2] - z_top) / down / LIGHT_SPEED
+        last = (2.0 * p[:, 2] / down + 2.0 * z_top / down) / LIGHT_SPEED
+        pad = 4.0 * sensor.pulse_fwhm + 2.0 * step
+        a, b = max(0.0, float(first.min()) - pad), float(last.max()) + pad
+    t0 = math.floor(a / step) * step
+    return t0, max(1, int(math.ceil((b - t0) / step)))
+
+
+def lidar_plan(plan: Plan, geo, sensor) -> Plan:
+    """The plan of ``sensor``'s pulses (the laser of pulse 0 set; change ``laser`` per pulse)."""
+    pulses = sensor.pulse_array()
+    low = pulses[pulses[:, 2] <= plan.z_top]
+    if low.size:
+        raise ValueError(f"lidar '{sensor.name}': the laser at z = {low[0, 2]:g} m is not above the scene "
+                         f"top ({plan.z_top:.4g} m): place it higher (airborne or spaceborne lidar)")
+    idx = band_index(plan, sensor)
+    t0, nt = time_window(sensor, plan.z_top)
+    layout = Layout(len(idx), PROFILE_LAYERS, plan.layout.ngroups, lidar_bins=nt)
+    peel = PeelTargets(np.zeros((0, 3)), np.zeros(0, np.int64), receiver=pulses[0].copy(),
+                       area=sensor.receiver_area, cos_half_fov=math.cos(0.5 * sensor.fov), t0=t0,
+                       bin=sensor.bin, nt=nt, wave_off=layout.lidar_off, out_off=layout.lidar_out_off)
+    effects = [f"lidar '{sensor.name}': {pulses.shape[0]} pulse(s) of {sensor.photons} photons at "
+               f"{', '.join(f'{w:g}' for w in sensor.wavelengths)} nm, Gaussian beam of "
+               f"{sensor.divergence:g} rad divergence, receiver of radius {sensor.receiver_radius:g} m "
+               f"and field of view {sensor.fov:g} rad; peel-off toward the receiver at every "
+               f"scattering event, {nt} time bins of {sensor.bin:g} ns from {t0:g} ns"]
+    effects += [e for e in plan.effects if e.startswith(("scattering truncated", "Russian", "periodic",
+                                                         "bi-Lambertian", "fitted", "Lambertian ground"))]
+    return replace(plan, wavelengths=plan.wavelengths[idx], materials=plan.materials.bands(idx),
+                   layout=layout, diffuse_fraction=0.0, maps=[], effects=effects, peel=peel,
+                   laser=pulses[0].copy(), laser_sigma=0.25 * sensor.divergence)
+
+
+def pulse_seed(seed: int, sensor_index: int, pulse: int) -> int:
+    """The seed of one pulse: a hash of the scene seed, the sensor and the pulse index."""
+    ss = np.random.SeedSequence([int(seed), 0x1AD5, int(sensor_index), int(pulse)])
+    return int(ss.generate_state(1, np.uint64)[0] >> np.uint64(1))
+
+
+def trace_lidar(geo, plan: Plan, embree, sensor, sensor_index: int, seed: int, threads=None,
+                batch_size=None, progress: bool = True):
+    """Trace every pulse of ``sensor``; returns ``(lidar plan, [TraceTotals per pulse])``."""
+    import os
+
+    from .engine import trace
+
+    lp = lidar_plan(plan, geo, sensor)
+    pulses = sensor.pulse_array()
+    threads = int(threads or os.cpu_count() or 1)
+    n = sensor.photons
+    if batch_size is None:    # enough batches per pulse to keep every thread busy
+        batch_size = max(256, -(-n // (4 * threads)))
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=pulses.shape[0] * n, unit="photon", unit_scale=True, desc=f"lidar {sensor.name}")
+    out = []
+    try:
+        for k, row in enumerate(pulses):
+            pk = replace(lp, laser=row.copy(), peel=replace(lp.peel, receiver=row.copy()))
+            out.append(trace(geo, pk, embree, n, pulse_seed(seed, sensor_index, k), threads=threads,
+                             batch_size=batch_size, progress=False))
+            if bar is not None:
+                bar.update(n)
+    finally:
+        if bar is not None:
+            bar.close()
+    return lp, out

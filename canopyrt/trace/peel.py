@@ -1,0 +1,216 @@
+"""Peel-off (next-event estimation) toward sensors outside the canopy: BRF views and lidar
+receivers.
+
+At every scattering event the bounce kernel records where it happened (point, surface normal,
+the direction the light came from, the photon's weights before the event, its scattering order,
+what was hit, and for lidar the path length and the offset into the unrolled canopy). For each
+record and sensor target a shadow ray is cast; if it reaches the top of the scene unblocked it
+adds
+
+* to a BRF view ``ws`` (``mu_v = ws_z``): ``pi w f(wi -> ws) |n . ws| / mu_v``, per band; with
+  photon weights in fractions of the incident horizontal irradiance this sums to the
+  reflectance factor ``pi L / E`` (for a Lambertian ground, ``f = rho / pi`` and the
+  contribution is ``w rho``);
+* to a lidar receiver of area ``A`` at distance ``D`` whose axis makes ``cos_r`` with the ray:
+  ``w f(wi -> ws) |n . ws| A cos_r / D^2`` (the solid angle of the receiver), in the time bin
+  of ``(path + D) / c``, when the ray is within the receiver's field of view.
+
+The ground is the analytic plane ``z = 0`` (normal up). Contributions are added to the tally
+atoms in the order of the records, so results stay independent of batching.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from numba import njit
+
+from ..bsdf.kernels.dispatch import eval_pdf
+from . import kernels as K
+from .visibility import visible
+
+MAX_RAYS = 1 << 18
+"""Shadow rays per round: records are taken in chunks so that memory stays bounded."""
+
+PART_SINGLE_CANOPY, PART_SINGLE_GROUND, PART_MULTIPLE = range(3)
+
+
+@njit(cache=True, nogil=True)
+def _leaf_f(model, params, m, nb, n, wi, ws, w, out):
+    """``w_b f_b(wi -> ws) |n . ws|`` per band for material ``m`` (world vectors, ``wi`` toward
+    the light's origin); returns ``n . ws``."""
+    t1, t2 = K.onb(n[0], n[1], n[2])
+    wix = wi[0] * t1[0] + wi[1] * t1[1] + wi[2] * t1[2]
+    wiy = wi[0] * t2[0] + wi[1] * t2[1] + wi[2] * t2[2]
+    wiz = wi[0] * n[0] + wi[1] * n[1] + wi[2] * n[2]
+    wox = ws[0] * t1[0] + ws[1] * t1[1] + ws[2] * t1[2]
+    woy = ws[0] * t2[0] + ws[1] * t2[1] + ws[2] * t2[2]
+    woz = ws[0] * n[0] + ws[1] * n[1] + ws[2] * n[2]
+    P = params[m]
+    for b in range(nb):
+        if w[b] == 0.0 or woz == 0.0 or wiz == 0.0:
+            out[b] = 0.0
+        else:
+            f, _ = eval_pdf(model[m], P, b, wix, wiy, wiz, wox, woy, woz)
+            out[b] = w[b] * f * abs(woz)
+    return woz
+
+
+@njit(cache=True, nogil=True)
+def _shadow_origin(rec_f, r, cn, eps, cls, ray_o, j):
+    """The record's point moved off its surface to the side the shadow ray leaves by."""
+    if cls == K.HIT_GROUND:
+        ray_o[j, 0] = rec_f[r, 0]
+        ray_o[j, 1] = rec_f[r, 1]
+        ray_o[j, 2] = eps
+        return
+    s = eps if cn > 0.0 else -eps
+    for c in range(3):
+        ray_o[j, c] = rec_f[r, c] + s * rec_f[r, 3 + c]
+    ray_o[j, 2] = max(ray_o[j, 2], 0.0)
+
+
+@njit(cache=True, nogil=True)
+def brf_rays(r0, r1, rec_f, rec_i, views, view_off, model, params, ground_rho, nb, eps,
+             ray_o, ray_d, ray_slot, ray_atom, ray_c, buf):
+    """Shadow rays of records ``r0 .. r1-1`` toward every BRF view; returns their count."""
+    j = 0
+    nv = views.shape[0]
+    for r in range(r0, r1):
+        a, m, order, cls = rec_i[r, 0], rec_i[r, 1], rec_i[r, 2], rec_i[r, 3]
+        part = PART_MULTIPLE if order >= 2 else (PART_SINGLE_GROUND if cls == K.HIT_GROUND
+                                                  else PART_SINGLE_CANOPY)
+        w = rec_f[r, K.REC_W:]
+        for v in range(nv):
+            ws = views[v]
+            if cls == K.HIT_GROUND:
+                cn = ws[2]
+                for b in range(nb):
+                    buf[b] = w[b] * ground_rho[b]
+            else:
+                cn = _leaf_f(model, params, m, nb, rec_f[r, 3:6], rec_f[r, 6:9], ws, w, buf)
+                for b in range(nb):
+                    buf[b] = math.pi * buf[b] / ws[2]
+            nz = False
+            for b in range(nb):
+                if buf[b] != 0.0:
+                    nz = True
+            if not nz:
+                continue
+            _shadow_origin(rec_f, r, cn, eps, cls, ray_o, j)
+            for c in range(3):
+                ray_d[j, c] = ws[c]
+            for b in range(nb):
+                ray_c[j, b] = buf[b]
+            ray_slot[j] = view_off[v] + part * nb
+            ray_atom[j] = a
+            j += 1
+    return j
+
+
+@njit(cache=True, nogil=True)
+def lidar_rays(r0, r1, rec_f, rec_i, receiver, area, cos_half_fov, t0, tbin, nt, wave_off,
+               out_off, model, params, ground_rho, nb, eps, ray_o, ray_d, ray_slot, ray_atom, ray_c, buf):
+    """Shadow rays of records ``r0 .. r1-1`` toward a lidar receiver at ``receiver[:3]`` (m)
+    looking along ``receiver[3:6]``; returns their count. The waveform block holds, per order
+    class (1, 2, 3+) and hit class (leaf, wood, ground), ``nt`` time bins of ``nb`` bands."""
+    j = 0
+    ws = np.empty(3)
+    for r in range(r0, r1):
+        a, m, order, cls = rec_i[r, 0], rec_i[r, 1], rec_i[r, 2], rec_i[r, 3]
+        px = rec_f[r, 0] + rec_f[r, K.REC_SHIFT]
+        py = rec_f[r, 1] + rec_f[r, K.REC_SHIFT + 1]
+        pz = rec_f[r, 2]
+        dx = receiver[0] - px
+        dy = receiver[1] - py
+        dz = receiver[2] - pz
+        D = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if D <= 0.0 or dz <= 0.0:
+            continue
+        ws[0] = dx / D
+        ws[1] = dy / D
+        ws[2] = dz / D
+        cos_r = -(ws[0] * receiver[3] + ws[1] * receiver[4] + ws[2] * receiver[5])
+        if cos_r < cos_half_fov:
+            continue
+        w = rec_f[r, K.REC_W:]
+        if cls == K.HIT_GROUND:
+            cn = ws[2]
+            for b in range(nb):
+                buf[b] = w[b] * ground_rho[b] / math.pi * ws[2]
+        else:
+            cn = _leaf_f(model, params, m, nb, rec_f[r, 3:6], rec_f[r, 6:9], ws, w, buf)
+        g = area * cos_r / (D * D)
+        nz = False
+        for b in range(nb):
+            buf[b] *= g
+            if buf[b] != 0.0:
+                nz = True
+        if not nz:
+            continue
+        t = (rec_f[r, K.REC_DIST] + D) / K.LIGHT_SPEED
+        k = int(math.floor((t - t0) / tbin))
+        oc = min(order, 3) - 1
+        if 0 <= k < nt:
+            slot = wave_off + ((oc * 3 + cls) * nt + k) * nb
+        else:
+            slot = out_off
+        _shadow_origin(rec_f, r, cn, eps, cls, ray_o, j)
+        for c in range(3):
+            ray_d[j, c] = ws[c]
+        for b in range(nb):
+            ray_c[j, b] = buf[b]
+        ray_slot[j] = slot
+        ray_atom[j] = a
+        j += 1
+    return j
+
+
+@njit(cache=True, nogil=True)
+def add_visible(m, ray_slot, ray_atom, ray_c, vis, acc):
+    """Add the contributions of the visible shadow rays to their atoms' rows, in ray order."""
+    nb = ray_c.shape[1]
+    for j in range(m):
+        if vis[j]:
+            row = acc[ray_atom[j]]
+            o = ray_slot[j]
+            for b in range(nb):
+                row[o + b] += ray_c[j, b]
+
+
+def peel_off(ctx, nrec: int, rec_f, rec_i, acc) -> float:
+    """Cast the shadow rays of ``nrec`` records toward the plan's peel-off targets and add what
+    they carry to ``acc``; returns the seconds spent in Embree."""
+    plan = ctx.plan
+    pt = plan.peel
+    mats = plan.materials
+    nb = plan.nbands
+    per = max(1, pt.views.shape[0]) if pt.receiver is None else 1
+    chunk = max(1, MAX_RAYS // per)
+    cap = min(nrec, chunk) * per
+    ray_o = np.empty((cap, 3))
+    ray_d = np.empty((cap, 3))
+    ray_slot = np.empty(cap, np.int64)
+    ray_atom = np.empty(cap, np.int64)
+    ray_c = np.empty((cap, nb))
+    buf = np.empty(nb)
+    t_embree = 0.0
+    for r0 in range(0, nrec, chunk):
+        r1 = min(nrec, r0 + chunk)
+        if pt.receiver is None:
+            m = brf_rays(r0, r1, rec_f, rec_i, pt.views, pt.view_off, mats.model, mats.params,
+                         mats.ground, nb, plan.eps, ray_o, ray_d, ray_slot, ray_atom, ray_c, buf)
+        else:
+            m = lidar_rays(r0, r1, rec_f, rec_i, pt.receiver, pt.area, pt.cos_half_fov, pt.t0,
+                           pt.bin, pt.nt, pt.wave_off, pt.out_off, mats.model, mats.params,
+                           mats.ground, nb, plan.eps, ray_o, ray_d, ray_slot, ray_atom, ray_c, buf)
+        if m == 0:
+            continue
+        t = time.perf_counter()
+        vis = visible(ray_o[:m], ray_d[:m], ctx.embree if ctx.has_triangles else None, ctx.plot,
+                      plan.halo, plan.z_top)
+        t_embree += time.perf_counter() - t
+        add_visible(m, ray_slot, ray_atom, ray_c, vis, acc)
+    return t_embree

@@ -1,0 +1,79 @@
+"""Visibility through the periodic canopy: does a ray from a point reach the top of the scene?
+
+Used by the shadow rays of the peel-off sensors and by the hemispherical sensors. Each round
+runs one Embree occlusion query per live ray, limited to the extended plot box (the halo copies
+of the edge leaves are in the Embree scene); rays that reach a wall continue from the opposite
+side, those that reach the top plane are visible. Rays must point upward (``dz > 0``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from . import kernels as K
+
+MAX_ROUNDS = 100_000
+"""Wall crossings after which a (near-horizontal) ray counts as blocked."""
+
+
+@njit(cache=True, nogil=True)
+def _advance(pos, dirn, n, tfar, endkind, hit, lx, ly, halo, visible, idx):
+    """After a query: mark visible rays, move the wall crossers to the opposite side and keep
+    them at the front of the arrays (in order). Returns the number still live."""
+    j = 0
+    for i in range(n):
+        k = idx[i]
+        if hit[i]:
+            continue
+        if endkind[i] == K.END_TOP:
+            visible[k] = True
+            continue
+        if endkind[i] == K.END_GROUND:
+            continue
+        t = tfar[i]
+        x = pos[i, 0] + t * dirn[i, 0]
+        y = pos[i, 1] + t * dirn[i, 1]
+        z = pos[i, 2] + t * dirn[i, 2]
+        if endkind[i] == K.END_WALL_X:
+            x = halo if dirn[i, 0] > 0.0 else lx - halo
+            y = K.wrap(y, ly)
+        else:
+            y = halo if dirn[i, 1] > 0.0 else ly - halo
+            x = K.wrap(x, lx)
+        pos[j, 0] = x
+        pos[j, 1] = y
+        pos[j, 2] = z
+        for c in range(3):
+            dirn[j, c] = dirn[i, c]
+        idx[j] = k
+        j += 1
+    return j
+
+
+def visible(origins, directions, embree, plot, halo: float, z_top: float) -> np.ndarray:
+    """Whether each ray (origins (n, 3) inside the plot, m; unit upward directions (n, 3))
+    reaches the plane ``z = z_top`` without meeting a triangle; ``embree`` holds the scene with
+    its halo copies of width ``halo`` (m). Returns a bool array (n,)."""
+    n = origins.shape[0]
+    out = np.zeros(n, dtype=np.bool_)
+    if n == 0:
+        return out
+    lx, ly = float(plot[0]), float(plot[1])
+    pos = np.ascontiguousarray(origins, dtype=np.float64).copy()
+    dirn = np.ascontiguousarray(directions, dtype=np.float64).copy()
+    idx = np.arange(n, dtype=np.int64)
+    tfar = np.empty(n)
+    endkind = np.empty(n, np.int64)
+    hit = np.empty(n, np.bool_)
+    m = n
+    for _ in range(MAX_ROUNDS):
+        K.segment_limits(pos, dirn, m, lx, ly, z_top, halo, tfar, endkind)
+        if embree is not None:
+            embree.occluded(pos[:m], dirn[:m], tfar[:m], hit[:m])
+        else:
+            hit[:m] = False
+        m = _advance(pos, dirn, m, tfar, endkind, hit, lx, ly, halo, out, idx)
+        if m == 0:
+            break
+    return out

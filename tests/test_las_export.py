@@ -1,0 +1,130 @@
+"""Export of lidar returns to LAS: write, read back with laspy, compare with what was written.
+
+References: the input table itself (coordinates to the 1 mm storage resolution, counts and
+pulse membership exactly), and per-pulse return counts computed here independently with numpy.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+import xarray as xr
+
+from canopyrt.results import las as L
+
+
+@pytest.fixture
+def laspy():
+    return pytest.importorskip("laspy")
+
+
+def returns_frame(seed=3, n_pulses=40, max_returns=4):
+    """Random returns: 1..max_returns per pulse, two wavelengths, rows in shuffled order."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for p in range(n_pulses):
+        for wl in (660.0, 1064.0):
+            m = int(rng.integers(1, max_returns + 1))
+            times = np.sort(rng.uniform(50.0, 250.0, m))
+            for tt in times:
+                rows.append(dict(pulse=p, wavelength=wl, time_ns=tt,
+                                 x=rng.uniform(-3.0, 25.0), y=rng.uniform(100.0, 130.0),
+                                 z=rng.uniform(0.0, 35.0), energy=rng.uniform(1e-5, 0.2)))
+    df = pd.DataFrame(rows)
+    return df.sample(frac=1.0, random_state=seed).reset_index(drop=True)
+
+
+def test_write_and_read_back(laspy, tmp_path):
+    df = returns_frame()
+    path = L.write_las(df, tmp_path / "r.las", wavelength=1064.0)
+    sel = df[df["wavelength"] == 1064.0].sort_values(["pulse", "time_ns"])
+    las = laspy.read(str(path))
+    assert len(las.points) == len(sel)
+    np.testing.assert_allclose(np.asarray(las.x), sel["x"], rtol=0, atol=1e-3)
+    np.testing.assert_allclose(np.asarray(las.y), sel["y"], rtol=0, atol=1e-3)
+    np.testing.assert_allclose(np.asarray(las.z), sel["z"], rtol=0, atol=1e-3)
+    # return numbering: independent count of returns per pulse, first = earliest
+    pulses, counts = np.unique(sel["pulse"].to_numpy(), return_counts=True)
+    gps = np.asarray(las.gps_time)
+    np.testing.assert_array_equal(gps, sel["pulse"].to_numpy(float))
+    n_ret = np.asarray(las.number_of_returns)
+    r_num = np.asarray(las.return_number)
+    for p, c in zip(pulses, counts):
+        m = gps == p
+        assert np.all(n_ret[m] == c)
+        assert sorted(r_num[m]) == list(range(1, c + 1))
+    # energy: exact in the extra dimension, to half a count through the intensity scale
+    np.testing.assert_array_equal(np.asarray(las.energy), sel["energy"].to_numpy())
+    np.testing.assert_array_equal(np.asarray(las.wavelength), 1064.0)
+    scale = L.read_intensity_scale(path)
+    assert scale == pytest.approx(sel["energy"].max() / 65535, rel=1e-15)
+    assert int(np.max(las.intensity)) == 65535
+    err = np.abs(np.asarray(las.intensity) * scale - sel["energy"].to_numpy())
+    assert err.max() <= 0.5 * scale * (1 + 1e-9)
+    assert L.read_intensity_scale(las) == scale
+
+
+def test_point_formats_and_limits(laspy, tmp_path):
+    df = returns_frame(seed=5, n_pulses=6, max_returns=3)
+    one = df[df["wavelength"] == 660.0]
+    las0 = laspy.read(str(L.write_las(one, tmp_path / "f0.las", point_format=0)))
+    assert las0.header.point_format.id == 0 and len(las0.points) == len(one)
+    assert "gps_time" not in las0.point_format.dimension_names
+    las1 = laspy.read(str(L.write_las(one, tmp_path / "f1.las", point_format=1,
+                                      intensity_scale=1e-5)))
+    ordered = one.sort_values(["pulse", "time_ns"])["energy"].to_numpy()
+    np.testing.assert_array_equal(np.asarray(las1.intensity), np.rint(ordered / 1e-5))
+    np.testing.assert_array_equal(np.asarray(las1.gps_time),
+                                  np.sort(one["pulse"].to_numpy(float)))
+    many = pd.DataFrame(dict(pulse=0, time_ns=np.arange(9.0), x=0.0, y=0.0, z=np.arange(9.0),
+                             energy=0.1))                       # 9 returns in one pulse
+    with pytest.raises(ValueError, match="at most 7"):
+        L.write_las(many, tmp_path / "x.las", point_format=1)
+    assert laspy.read(str(L.write_las(many, tmp_path / "m.las"))).number_of_returns.max() == 9
+    with pytest.raises(ValueError, match="several wavelengths"):
+        L.write_las(df, tmp_path / "y.las")
+    with pytest.raises(ValueError, match="lacks column"):
+        L.write_las(df.drop(columns="energy"), tmp_path / "z.las", wavelength=660.0)
+
+
+def test_missing_laspy_message(monkeypatch, tmp_path):
+    monkeypatch.setitem(sys.modules, "laspy", None)            # makes `import laspy` fail
+    with pytest.raises(ImportError, match=r'pip install "canopyrt\[lidar\]"'):
+        L.write_las(returns_frame(n_pulses=2), tmp_path / "a.las", wavelength=660.0)
+
+
+def test_write_returns_las_from_dataset(laspy, tmp_path):
+    # a hand-made run result: two nadir pulses from z = 20 m, a return at 8 m and the ground at
+    # 0 m (Gaussian pulses, FWHM 2 ns); the LAS points must sit at those heights
+    c, dt, fwhm, z0 = 0.299792458, 0.25, 2.0, 20.0
+    s = fwhm / (2 * math.sqrt(2 * math.log(2)))
+    t = (np.arange(800) + 0.5) * dt
+    wave = np.zeros((2, 1, t.size))
+    for p in range(2):
+        for h, e in ((8.0, 0.1), (0.0, 0.05)):
+            tt = 2 * (z0 - h) / c
+            wave[p, 0] += e * np.exp(-0.5 * ((t - tt) / s) ** 2) * dt / (s * math.sqrt(2 * math.pi))
+    coords = {"als_pulse": [0, 1], "wavelength": [1064.0], "als_time": t,
+              "als_x": ("als_pulse", [1.0, 2.0]), "als_y": ("als_pulse", [3.0, 4.0]),
+              "als_z": ("als_pulse", [z0, z0]), "als_dx": ("als_pulse", [0.0, 0.0]),
+              "als_dy": ("als_pulse", [0.0, 0.0]), "als_dz": ("als_pulse", [-1.0, -1.0])}
+    ds = xr.Dataset({"als_waveform": (("als_pulse", "wavelength", "als_time"), wave,
+                                      {"pulse_fwhm": fwhm, "bin": dt})}, coords=coords)
+    las = laspy.read(str(L.write_returns_las(ds, "als", tmp_path / "ds.las")))
+    assert len(las.points) == 4
+    np.testing.assert_allclose(np.asarray(las.z), [8.0, 0.0, 8.0, 0.0], atol=2e-3)
+    np.testing.assert_allclose(np.asarray(las.x), [1.0, 1.0, 2.0, 2.0], atol=1e-3)
+    np.testing.assert_array_equal(np.asarray(las.return_number), [1, 2, 1, 2])
+    np.testing.assert_allclose(np.asarray(las.energy), [0.1, 0.05, 0.1, 0.05], rtol=0.01)
+    ds2 = xr.concat([ds, ds.assign_coords(wavelength=[660.0])], dim="wavelength")
+    with pytest.raises(ValueError, match="several wavelengths"):
+        L.write_returns_las(ds2, "als", tmp_path / "w.las")
+    assert len(laspy.read(str(L.write_returns_las(ds2, "als", tmp_path / "w.las",
+                                                  wavelength=660.0))).points) == 4
+    # a band the lidar does not use (NaN waveform) gives no returns and needs no choice
+    ds3 = xr.concat([ds, (ds * np.nan).assign_coords(wavelength=[550.0])], dim="wavelength")
+    assert len(laspy.read(str(L.write_returns_las(ds3, "als", tmp_path / "n.las"))).points) == 4
