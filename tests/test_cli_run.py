@@ -28,9 +28,29 @@ def test_run_writes_netcdf(tmp_path, capsys):
 
 def test_run_user_errors(tmp_path, capsys):
     assert main(["run", QUICK, "--photons", "0", "-o", str(tmp_path / "x.nc")]) == 2
-    assert "--photons must be >= 1" in capsys.readouterr().err
+    assert "photons = 0 traces nothing" in capsys.readouterr().err
     assert main(["run", str(tmp_path / "missing.toml")]) == 2
     err = capsys.readouterr().err
     assert "no such scene file" in err and err.count("\n") == 1
     assert main(["run", QUICK, "--variant", "nope", "-o", str(tmp_path / "x.nc")]) == 2
     assert "no variant 'nope'" in capsys.readouterr().err
+
+
+def test_run_lidar_only_scene(tmp_path, capsys):
+    # a bare Lambertian ground under a nadir lidar: the summary's ground return is the range
+    # equation rho A / (pi R^2) (independent reference: the lidar range equation)
+    f = tmp_path / "lidar.toml"
+    f.write_text('plot = { size = [4.0, 4.0] }\nspectral = { bands = [1064.0] }\n'
+                 'materials.soil = { kind = "lambertian", reflectance = 0.3 }\n'
+                 'ground = { material = "soil" }\nillumination = { sun_zenith = 0.0 }\n'
+                 'simulation = { photons = 0 }\n'
+                 '[[sensors]]\nkind = "lidar"\nname = "als"\nposition = [2.0, 2.0, 500.0]\n'
+                 'wavelengths = [1064.0]\nphotons = 2000\n')
+    out = tmp_path / "lidar.nc"
+    assert main(["run", str(f), "-o", str(out), "--quiet"]) == 0
+    text = capsys.readouterr().out
+    assert "lidar passes only" in text and "lidar als: 1 pulse(s) x 2,000 photons" in text
+    import xarray as xr
+    with xr.open_dataset(out, engine="h5netcdf") as ds:
+        e = float(ds["als_energy"].squeeze())
+    assert abs(e / (0.3 * 0.01 / 500 ** 2) - 1) < 0.01

@@ -138,3 +138,26 @@ def test_cli_check_and_run(tmp_path, capsys):
     f.write_text(f.read_text().replace('reference = "a"', 'reference = "c"'))
     assert main(["experiment", str(f), "--check"]) == 2
     assert "reference: 'c' is not a defined variant" in capsys.readouterr().err
+
+
+def test_base_changes_apply_whole_to_every_case():
+    # [base] assigns whole values: here it replaces [spectral] (no key-by-key merge) and a key path
+    exp = load_experiment(experiment(base={"spectral": {"bands": [600.0, 900.0]}, "simulation.max_order": 2}))
+    assert len(exp.cases) == 4
+    for c in exp.cases:
+        assert c.scene.wavelengths.tolist() == [600.0, 900.0]
+        assert c.scene.simulation.max_order == 2
+    with pytest.raises(SceneError, match="cannot read the key path"):
+        load_experiment(experiment(base={"canopy[x": 1}))
+
+
+@pytest.mark.parametrize("stand", ["maple", "oak", "sweetgum"])
+def test_shipped_lidar_experiments_validate(stand):
+    exp = load_experiment(os.path.join(ROOT, "experiments", "lidar_waveforms", f"{stand}.toml"))
+    assert len(exp.cases) == 4 and exp.reference == "lambertian"
+    for c in exp.cases:
+        (lidar,) = c.scene.sensors
+        assert lidar.kind == "lidar" and c.photons == 0 and len(lidar.pulses) == 16
+        assert c.scene.wavelengths.tolist() == [550.0, 1064.0, 1550.0]
+    divergence = sorted({c.scene.sensors[0].divergence for c in exp.cases})
+    assert divergence == [0.6e-3, 40e-3]       # about 0.3 m and 20 m at 500 m

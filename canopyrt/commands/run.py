@@ -28,8 +28,8 @@ def run(args) -> int:
     from ..trace.run import run as trace_run
     from . import CommandError
 
-    if args.photons is not None and args.photons < 1:
-        raise CommandError(f"--photons must be >= 1, got {args.photons}")
+    if args.photons is not None and args.photons < 0:
+        raise CommandError(f"--photons must be >= 0 (0: lidar passes only), got {args.photons}")
     if args.threads is not None and args.threads < 1:
         raise CommandError(f"--threads must be >= 1, got {args.threads}")
     scene = load_scene(args.scene, variant=args.variant)
@@ -37,15 +37,30 @@ def run(args) -> int:
     ds = trace_run(scene, photons=args.photons, seed=args.seed, threads=args.threads,
                    batch_size=args.batch_size, progress=not args.quiet)
     ds.to_netcdf(out, engine="h5netcdf")
-    paths = ds.attrs["photons"] / max(ds.attrs["elapsed_s"], 1e-9)
-    print(f"{ds.attrs['photons']:,} photons in {ds.attrs['elapsed_s']:.2f} s ({paths:,.0f} paths/s); "
-          f"wrote {os.path.abspath(out)}")
     lam = ds.wavelength.values
     show = list(range(lam.size)) if lam.size <= 4 else [0, lam.size // 2, lam.size - 1]
-    print(f"  {'band (nm)':26s} " + "".join(f"{lam[b]:>18g}" for b in show)
-          + ("   (first, middle, last band)" if lam.size > 4 else ""))
-    for v in ("canopy_absorption", "ground_absorption", "canopy_reflectance", "ground_irradiance",
-              "ground_irradiance_direct"):
-        m, s = ds[v].values, ds[f"{v}_stderr"].values
-        print(f"  {v:26s} " + "".join(f"{m[b]:>9.4f} +- {s[b]:.4f}" for b in show))
+    if ds.attrs["photons"] > 0:
+        paths = ds.attrs["photons"] / max(ds.attrs["elapsed_s"], 1e-9)
+        print(f"{ds.attrs['photons']:,} photons in {ds.attrs['elapsed_s']:.2f} s ({paths:,.0f} paths/s); "
+              f"wrote {os.path.abspath(out)}")
+        print(f"  {'band (nm)':26s} " + "".join(f"{lam[b]:>18g}" for b in show)
+              + ("   (first, middle, last band)" if lam.size > 4 else ""))
+        for v in ("canopy_absorption", "ground_absorption", "canopy_reflectance", "ground_irradiance",
+                  "ground_irradiance_direct"):
+            m, s = ds[v].values, ds[f"{v}_stderr"].values
+            print(f"  {v:26s} " + "".join(f"{m[b]:>9.4f} +- {s[b]:.4f}" for b in show))
+    else:
+        print(f"no sun or sky photons (lidar passes only); wrote {os.path.abspath(out)}")
+    for sensor in scene.sensors:
+        if sensor.kind != "lidar":
+            continue
+        e, es = ds[f"{sensor.name}_scan_energy_by_hit"], ds[f"{sensor.name}_scan_energy_by_hit_stderr"]
+        ms = ds[f"{sensor.name}_scan_multiple_share"]
+        print(f"  lidar {sensor.name}: {len(sensor.pulses)} pulse(s) x {sensor.photons:,} photons in "
+              f"{ds.attrs.get(f'lidar_{sensor.name}_elapsed_s', float('nan')):.2f} s; received / emitted "
+              "energy (mean over pulses):")
+        for w in sensor.wavelengths:
+            cells = [f"{h} {float(e.sel(hit=h, wavelength=w)):.4g} +- {float(es.sel(hit=h, wavelength=w)):.2g}"
+                     for h in ("leaf", "wood", "ground")]
+            print(f"    {w:g} nm: " + ", ".join(cells) + f"; multiple scattering {float(ms.sel(wavelength=w)):.3f}")
     return 0

@@ -45,7 +45,7 @@ def write_report(exp, ds, out_dir: str, command: str) -> str:
              f"- canopyrt {__version__}; machine: {machine_description()}",
              f"- date: {datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')}",
              f"- reference variant: `{exp.reference}`; variants: {', '.join(f'`{v}`' for v in exp.variants)}",
-             f"- photons per case: {exp.cases[0].photons:,}; independent seeds per case (base seed {exp.seed})",
+             f"- photons per case: {_photons(exp.cases[0])}; independent seeds per case (base seed {exp.seed})",
              f"- a difference is **significant** when it exceeds {SIGNIFICANCE:g} standard errors "
              "(errors of the two independent runs added in quadrature)", ""]
     if exp.sweep:
@@ -76,13 +76,13 @@ def write_report(exp, ds, out_dir: str, command: str) -> str:
                     cells = [f"{x:g}" if isinstance(x, (float, int, np.floating)) else str(x) for x in pt] \
                         + [f"{x:g}" if isinstance(x, float) else str(x) for x in ev]
                     if v == exp.reference:
-                        cells += [f"`{v}`", f"{m:.5f} ± {e:.5f}", "(reference)", "", ""]
+                        cells += [f"`{v}`", _pm(m, e), "(reference)", "", ""]
                     else:
                         d, de = float(dif.sel(s)), float(dse.sel(s))
                         r = m - d                      # the reference's value
                         rel = f"{100 * d / r:+.2f} ± {100 * de / abs(r):.2f} %" if r != 0 else ""
                         sig = abs(d) > SIGNIFICANCE * de and de > 0
-                        cells += [f"`{v}`", f"{m:.5f} ± {e:.5f}", f"{d:+.5f} ± {de:.5f}", rel,
+                        cells += [f"`{v}`", _pm(m, e), _pm(d, de, sign=True), rel,
                                   "yes" if sig else "no"]
                     lines.append("| " + " | ".join(cells) + " |")
         lines.append("")
@@ -110,13 +110,37 @@ def _figure(exp, val, se, dims, var, path):
         m = val.sel(variant=v, **fixed)
         e = se.sel(variant=v, **fixed)
         other = [d for d in m.dims if d != x]
-        if other:   # a line per band (first bands only)
-            for b in m[other[0]].values[:MAX_BANDS_LISTED]:
-                ax.errorbar(m[x].values, m.sel({other[0]: b}).values, yerr=e.sel({other[0]: b}).values,
-                            marker="o", capsize=3, label=f"{v}, {b:g}")
+        if other:   # a line per band, or per combination of the other dims (the first ones only)
+            combos = list(itertools.product(*[m[d].values for d in other]))[:MAX_BANDS_LISTED]
+            for combo in combos:
+                at = dict(zip(other, combo))
+                ax.errorbar(m[x].values, m.sel(at).values, yerr=e.sel(at).values,
+                            marker="o", capsize=3, label=f"{v}, {', '.join(_label(c) for c in combo)}")
         else:
             ax.errorbar(m[x].values, m.values, yerr=e.values, marker="o", capsize=3, label=v)
     ax.set(xlabel=f"{x} ({exp.axes[0]})", ylabel=var,
            title=var + (f" at {fixed}" if fixed else ""))
     ax.legend(fontsize="small")
     fig.savefig(path, dpi=110)
+
+
+def _label(x) -> str:
+    """A coordinate value for a legend: numbers compact, anything else as text."""
+    return f"{x:g}" if isinstance(x, (int, float, np.integer, np.floating)) else str(x)
+
+
+def _pm(m: float, e: float, sign: bool = False) -> str:
+    """``value ± error``: fixed point for values of order 1e-3 and above, scientific below."""
+    big = max(abs(m), abs(e))
+    if big == 0.0 or big >= 1e-3:
+        return f"{m:+.5f} ± {e:.5f}" if sign else f"{m:.5f} ± {e:.5f}"
+    return f"{m:+.4e} ± {e:.2e}" if sign else f"{m:.4e} ± {e:.2e}"
+
+
+def _photons(case) -> str:
+    """The photon budget of a case: sun/sky photons and, per lidar, pulses x photons."""
+    out = [f"{case.photons:,} sun/sky"]
+    for s in case.scene.sensors:
+        if s.kind == "lidar":
+            out.append(f"lidar {s.name}: {len(s.pulses)} pulses x {s.photons:,}")
+    return "; ".join(out)

@@ -17,6 +17,10 @@
     [sweep]
     "illumination.sun_zenith" = [0.0, 30.0, 60.0]
 
+    [base]                                     # optional: changes for every case
+    spectral = { bands = [550.0, 1064.0] }     # whole values: this replaces [spectral]
+    "simulation.max_order" = 5
+
 A variant's keys are key paths into the scene (``illumination.sun_zenith``,
 ``"canopy[0].lad"``, ``materials.maple``); a table with a ``kind`` (a material, a canopy entry,
 a sensor) replaces what it overrides whole, other tables change key by key. Every case (variant x
@@ -45,7 +49,8 @@ SENSOR_SUFFIXES = ("_irradiance", "_irradiance_up", "_irradiance_direct", "_irra
                    "_ppfd_direct", "_par_cv", "_sunfleck_fraction", "_gap_fraction", "_lai_effective",
                    "_brf", "_brf_single_canopy", "_brf_single_ground", "_brf_multiple",
                    "_energy", "_energy_by_hit", "_energy_by_order", "_multiple_share", "_outside_window",
-                   "_waveform", "_waveform_delta", "_waveform_by_order", "_waveform_by_hit")
+                   "_waveform", "_waveform_delta", "_waveform_by_order", "_waveform_by_hit",
+                   "_scan_waveform", "_scan_energy_by_hit", "_scan_multiple_share")
 
 
 @dataclass
@@ -119,7 +124,7 @@ def load_experiment(path_or_dict, base_dir: str | None = None) -> Experiment:
 
 def _parse(data, base, source):
     root = Node(data, "", base)
-    root.allow("name", "scene", "reference", "compare", "photons", "seed", "variants", "sweep",
+    root.allow("name", "scene", "reference", "compare", "photons", "seed", "base", "variants", "sweep",
                context="an experiment")
     default = "experiment"
     if source:
@@ -141,6 +146,13 @@ def _parse(data, base, source):
     else:
         raise root.error("scene", "must be a scene file path or a [scene] table")
     base_cfg = {k: v for k, v in base_cfg.items() if k != "variants"}
+    bt = root.table("base", {})
+    for key, value in bt.data.items():     # whole values at key paths, for every case
+        try:
+            parse_path(key)
+        except ValueError as exc:
+            raise bt.error(key, str(exc)) from None
+        base_cfg = assign(base_cfg, key, value, "base")
     photons = root.int("photons", None, lo=1)
     seed = root.int("seed", 1, lo=0)
     vt = root.table("variants")

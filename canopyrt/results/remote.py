@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import xarray as xr
 
@@ -84,7 +86,9 @@ def add_lidar(ds: xr.Dataset, sensor, index: int, lp, runs) -> None:
     ``_stderr``; per pulse ``<name>_energy`` (all received energy), ``<name>_energy_by_hit`` and
     ``<name>_energy_by_order`` (within the window), ``<name>_multiple_share``
     (its share from orders >= 2) and ``<name>_outside_window`` (energy arriving outside the
-    time window, not in the waveforms).
+    time window, not in the waveforms); and over the whole scan (all pulses' photons pooled:
+    the mean over pulses) ``<name>_scan_waveform``, ``<name>_scan_energy_by_hit`` and
+    ``<name>_scan_multiple_share``.
     """
     from ..sensors.waveform import convolve_pulse
 
@@ -147,6 +151,24 @@ def add_lidar(ds: xr.Dataset, sensor, index: int, lp, runs) -> None:
         front = (pd,) + tuple(d for d in dims if d in ("order", "hit"))
         ds[f"{name}_{key}"] = var.transpose(*front, "wavelength", ...)
         ds[f"{name}_{key}_stderr"] = err.transpose(*front, "wavelength", ...)
+    # the scan: all pulses' photons pooled (their blocks are independent), i.e. the mean over pulses
+    pool = replace(runs[0], blocks=sum(t.blocks for t in runs), sizes=sum(t.sizes for t in runs),
+                   photons=sum(t.photons for t in runs))
+    for key in ("waveform", "energy_by_hit", "multiple_share"):
+        if key == "multiple_share":
+            m, s = _multiple_share(lay, pool)
+            dims, desc, unit = ("wavelength",), "share of the received energy from orders >= 2", "1"
+        else:
+            fn, dims, desc = parts[key]
+            m, s = _block_stats(pool, fn)
+            unit = "1 (received / emitted energy" + (", per bin)" if key == "waveform" else ")")
+        front = tuple(d for d in dims if d in ("order", "hit"))
+        var = xr.Variable(dims, on_bands(m), {**base, "units": unit, "long_name": f"mean over the scan's "
+                                                                                 f"pulses: {desc}"})
+        err = xr.Variable(dims, on_bands(s), {"units": unit, "long_name": f"Monte Carlo standard error of "
+                                                                          f"{name}_scan_{key}"})
+        ds[f"{name}_scan_{key}"] = var.transpose(*front, "wavelength", ...)
+        ds[f"{name}_scan_{key}_stderr"] = err.transpose(*front, "wavelength", ...)
     sh = [_multiple_share(lay, t) for t in runs]
     ds[f"{name}_multiple_share"] = ((pd, "wavelength"), on_bands(np.stack([x[0] for x in sh])), {
         "units": "1", "long_name": "share of the received energy from scattering orders >= 2"})

@@ -74,6 +74,7 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     for j, s in enumerate(lidars):
         lp, runs = trace_lidar(geo, plan, emb, s, j, seed, threads=threads, progress=progress)
         add_lidar(ds, s, j, lp, runs)
+        ds.attrs[f"lidar_{s.name}_elapsed_s"] = float(sum(r.elapsed for r in runs))
         ds.attrs["effects"] += "; " + "; ".join(lp.effects[:1])
     for s in scene.sensors:
         if s.kind == "hemispherical":

@@ -94,7 +94,7 @@ _NAMED_DENSITIES = {
 _NAMED_DELTAS = {"horizontal": 0.0, "vertical": _HALF_PI}
 
 # Gauss-Legendre order per quadrature panel over the leaf inclination (see _panels).
-_ORDER = 24
+_ORDER = 32
 
 
 def _out(x):
@@ -169,6 +169,13 @@ def _inclination_quadrature(breaks):
     return nodes.reshape(shape), weights.reshape(shape)
 
 
+def _density_weights(density, t, w):
+    """``w g(t)``, zero on empty panels (whose nodes may sit on a singularity of ``g``)."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        gw = w * density(t)
+    return np.where(w > 0.0, gw, 0.0)
+
+
 def _mean_abs_cos(a, b):
     """Mean over ``phi`` in ``[0, 2 pi)`` of ``|a + b cos phi|`` for ``b >= 0``.
 
@@ -204,7 +211,7 @@ def G_function(mu, lad):
     ``psi = |mu| cos t`` if ``theta + t <= pi/2`` (``theta = arccos |mu|``), else
     ``psi = |mu| cos t (1 + (2/pi)(tan p - p))``, ``p = arccos(cot theta cot t)`` (Ross 1981).
     The azimuthal mean is therefore exact; the inclination integral is done by Gauss-Legendre
-    quadrature in two panels split at the kink ``t = pi/2 - theta`` (relative error ~1e-13 for
+    quadrature in two panels split at the kink ``t = pi/2 - theta`` (relative error below 1e-10 for
     smooth densities). ``G(-Omega) = G(Omega)``.
 
     Parameters
@@ -228,7 +235,7 @@ def G_function(mu, lad):
     theta = np.arccos(mu)
     t, w = _inclination_quadrature([_HALF_PI - theta])
     psi = _mean_abs_cos(mu[..., None] * np.cos(t), sin[..., None] * np.sin(t))
-    return _out(np.sum(w * spec(t) * psi, axis=-1))
+    return _out(np.sum(_density_weights(spec, t, w) * psi, axis=-1))
 
 
 def G2_function(mu, lad):
@@ -387,7 +394,7 @@ def area_scattering_phase(sun, view, rho, tau, lad):
     t, w = _inclination_quadrature(breaks)
     k = _azimuthal_phase_kernel(cs[..., None], ss[..., None], ps[..., None], cv[..., None], sv[..., None],
                                 pv[..., None], np.cos(t), np.sin(t), rho, tau)
-    return _out(np.sum(w * spec(t) * k, axis=-1))
+    return _out(np.sum(_density_weights(spec, t, w) * k, axis=-1))
 
 
 def area_scattering_phase_spherical(sun, view, rho, tau):
