@@ -262,13 +262,13 @@ def test_ground_time():
 
 # ----------------------------------------------------------------------------- xarray
 
-def lidar_dataset(ground="variable", bare_dims=False, nan_band=False):
+def lidar_dataset(ground="by_hit", bare_dims=False, nan_band=False):
     """A hand-made run result for a lidar sensor 'als': 3 pulses from z0 = 30 m (two nadir,
     one 20 deg off nadir) over flat ground at z = 0 with a canopy layer at 12 m (absent for
     pulse 1), pulse FWHM 2 ns, two wavelengths with different energies.
 
-    ``ground``: how the ground part is stored ("variable": ``als_waveform_ground``; "by_hit":
-    the ``hit="ground"`` slice of ``als_waveform_by_hit``; None: absent). ``bare_dims``: name
+    ``ground``: "by_hit": the ground part is the ``hit="ground"`` slice of
+    ``als_waveform_by_hit`` (as a run gives it); None: absent. ``bare_dims``: name
     the dims ``pulse``/``time`` (first lidar of a scene) instead of ``als_pulse``/``als_time``.
     ``nan_band``: add a third band (550 nm) that the lidar does not use (NaN)."""
     dt, fwhm, z0, hc = 0.25, 2.0, 30.0, 12.0
@@ -304,9 +304,7 @@ def lidar_dataset(ground="variable", bare_dims=False, nan_band=False):
         coords[f"als_d{c}"] = (pd_, dirs[:, i])
     ds = xr.Dataset({"als_waveform": (dims, wave, attrs)}, coords=coords,
                     attrs={"plot_size_m": [4.0, 4.0]})
-    if ground == "variable":
-        ds["als_waveform_ground"] = (dims, gnd, attrs)
-    elif ground == "by_hit":
+    if ground == "by_hit":
         leaf = wave - gnd
         ds.coords["hit"] = ("hit", np.array(["leaf", "wood", "ground"], dtype=object))
         ds["als_waveform_by_hit"] = ((pd_, "hit", "wavelength", td),
@@ -353,7 +351,7 @@ def test_returns_table_positions_and_energies():
     pd.testing.assert_frame_equal(df_bare, df)
 
 
-@pytest.mark.parametrize("ground, bare_dims", [("variable", False), (None, False),
+@pytest.mark.parametrize("ground, bare_dims", [("by_hit", False), (None, False),
                                                ("by_hit", True)])
 def test_waveform_metrics_match_analytic(ground, bare_dims):
     # reference: F(h) = [E_g Phi(h / s) + E_c Phi((h - 12) / s)] / (E_g + E_c) with
@@ -364,8 +362,7 @@ def test_waveform_metrics_match_analytic(ground, bare_dims):
     pdim = "pulse" if bare_dims else "als_pulse"
     assert set(out.data_vars) == {"als_rh50", "als_rh98", "als_ground_time"}
     assert out["als_rh50"].dims == (pdim, "wavelength")
-    source = {"variable": "als_waveform_ground", None: "last return",
-              "by_hit": "als_waveform_by_hit (hit = ground)"}[ground]
+    source = {None: "last return", "by_hit": "als_waveform_by_hit (hit = ground)"}[ground]
     assert out["als_rh98"].attrs["ground_from"] == source
     np.testing.assert_array_equal(out["als_x"].values, ref["pos"][:, 0])
     if bare_dims:                                               # the unused band: NaN

@@ -59,10 +59,17 @@ class Geometry:
         return 0.5 * np.linalg.norm(np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]), axis=1)
 
     def normals(self) -> np.ndarray:
-        """Unit front normal of each triangle (T, 3)."""
+        """Unit front normal of each triangle (T, 3); computed once (the triangles are not
+        changed after the geometry is built), then a read-only array."""
+        cached = self.__dict__.get("_normals")
+        if cached is not None and cached.shape[0] == self.ntriangles:
+            return cached
         c = self.corners()
         n = np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0])
-        return n / np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
+        n = np.ascontiguousarray(n / np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None])
+        n.flags.writeable = False
+        self.__dict__["_normals"] = n
+        return n
 
     def leaf_area(self, group: str | None = None) -> float:
         """One-sided area of non-opaque surfaces (m^2), of one group or all."""

@@ -12,13 +12,13 @@ Conventions
 - The pulse is Gaussian in time, given by its full width at half maximum ``fwhm`` (ns);
   ``fwhm = 0`` is a delta pulse.
 
-For a lidar sensor named ``als`` a run holds ``als_waveform`` (dims pulse, ``wavelength``,
-time, where pulse and time are ``als_pulse`` and ``als_time``, or ``pulse`` and ``time``;
+For a lidar sensor named ``als`` a run holds ``als_waveform`` (dims ``pulse``, ``wavelength``,
+``time`` for the first lidar of a scene, ``als_pulse`` and ``als_time`` for later ones;
 already convolved with the pulse, attrs ``pulse_fwhm`` and ``bin`` in ns),
-``als_waveform_delta`` (delta-pulse waveform), optionally the part whose last scattering was
-on the ground (``als_waveform_ground``, or ``als_waveform_by_hit`` with a ``hit`` coordinate
-holding ``"ground"``), and per-pulse coordinates ``als_x``, ``als_y``, ``als_z`` (laser
-position, m) and ``als_dx``, ``als_dy``, ``als_dz`` (unit beam direction).
+``als_waveform_delta`` (delta-pulse waveform), ``als_waveform_by_hit`` (a ``hit`` coordinate
+holding ``"leaf"``, ``"wood"``, ``"ground"``: what scattered last), and per-pulse coordinates
+``als_x``, ``als_y``, ``als_z`` (laser position, m) and ``als_dx``, ``als_dy``, ``als_dz``
+(unit beam direction).
 :func:`returns_table` and :func:`waveform_metrics` work on that layout.
 """
 
@@ -466,10 +466,8 @@ def _lidar_parts(ds, name: str):
 
 
 def _ground_part(ds, name: str):
-    """The part of the waveform whose last scattering was on the ground, or None:
-    ``<name>_waveform_ground``, or the ``hit="ground"`` slice of ``<name>_waveform_by_hit``."""
-    if f"{name}_waveform_ground" in ds:
-        return ds[f"{name}_waveform_ground"], f"{name}_waveform_ground"
+    """The part of the waveform whose last scattering was on the ground (the ``hit="ground"``
+    slice of ``<name>_waveform_by_hit``), or None."""
     by_hit = f"{name}_waveform_by_hit"
     if by_hit in ds and "hit" in ds[by_hit].dims:
         labels = [str(h) for h in ds["hit"].values]
@@ -566,8 +564,8 @@ def waveform_metrics(ds, name: str, percentiles=(50, 98), threshold: float | Non
     """Relative-height metrics per pulse and wavelength of lidar sensor ``name``.
 
     For each waveform in ``<name>_waveform``: the ground time (ns) is the strongest return of
-    the ground part when the dataset has one (``<name>_waveform_ground``, or the ``hit =
-    "ground"`` slice of ``<name>_waveform_by_hit``), else the last return of the waveform
+    the ground part when the dataset has one (the ``hit = "ground"`` slice of
+    ``<name>_waveform_by_hit``), else the last return of the waveform
     (:func:`ground_time`, with ``threshold`` and ``min_separation_ns``, default
     ``max(pulse_fwhm, 2 bin)``); then :func:`rh_metrics` with ``cos_zenith = -dz`` of the
     pulse (the beam is taken to look down onto flat ground).

@@ -2,24 +2,59 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 
 _GEOMETRY_CACHE: dict = {}
 
 
+def _file_hash(files) -> str:
+    import hashlib
+    h = hashlib.sha256()
+    for f in sorted(set(files)):
+        with open(f, "rb") as fh:
+            h.update(f.encode() + b"\0" + hashlib.sha256(fh.read()).digest())
+    return h.hexdigest()
+
+
 def _geometry(scene, build):
-    """The scene's geometry, reused when the last scene had the same plot, canopy and materials
-    (an experiment's cases that differ only in light, sensors or photons build it once)."""
+    """The scene's geometry, reused when the last scene had the same plot, canopy, materials,
+    bands and referenced files (an experiment's cases that differ only in light, sensors or
+    photons build it once)."""
     import hashlib
     import json
 
     cfg = scene.config
     key = hashlib.sha256(json.dumps([cfg.get("plot"), cfg.get("canopy"), cfg.get("materials"),
-                                     cfg.get("spectral"), scene.base_dir, scene.sha256 if scene.files else ""],
+                                     cfg.get("spectral"), scene.base_dir, _file_hash(scene.files)],
                                     sort_keys=True, default=str).encode()).hexdigest()
-    if key not in _GEOMETRY_CACHE:
+    if _GEOMETRY_CACHE.get("key") != key:
         _GEOMETRY_CACHE.clear()
-        _GEOMETRY_CACHE[key] = build(scene)
-    return _GEOMETRY_CACHE[key]
+        _GEOMETRY_CACHE.update(key=key, geometry=build(scene))
+    return _GEOMETRY_CACHE["geometry"]
+
+
+_EMBREE_CACHE: dict = {}
+
+
+def _embree(geo, plot, halo: float):
+    """The Embree scene of ``geo`` with its halo copies, reused while the triangles and the halo
+    stay the same (variants that change only materials share it)."""
+    import hashlib
+
+    from .embree import EmbreeScene
+    from .halo import halo_copies
+
+    h = hashlib.sha256(np.ascontiguousarray(geo.vertices).tobytes())
+    h.update(np.ascontiguousarray(geo.triangles).tobytes())
+    key = (h.hexdigest(), tuple(float(p) for p in plot), float(halo))
+    if _EMBREE_CACHE.get("key") != key:
+        _EMBREE_CACHE.clear()
+        v2, t2, prim_map = halo_copies(geo.vertices, geo.triangles, plot, halo)
+        emb = EmbreeScene(v2, t2)
+        emb.prim_map = prim_map
+        _EMBREE_CACHE.update(key=key, scene=emb)
+    return _EMBREE_CACHE["scene"]
 
 
 def run(scene, photons: int | None = None, seed: int | None = None, threads: int | None = None,
@@ -42,9 +77,7 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     from ..results.dataset import add_hemispherical, scene_attrs, trace_dataset
     from ..results.remote import add_brf, add_lidar
     from ..sensors.hemispherical import gap_fractions
-    from .embree import EmbreeScene
     from .engine import trace
-    from .halo import halo_copies
     from .lidar import trace_lidar
     from .plan import make_plan
 
@@ -55,9 +88,7 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     seed = int(sim.seed if seed is None else seed)
     geo = _geometry(scene, build_geometry)
     plan = make_plan(scene, geo)
-    v2, t2, prim_map = halo_copies(geo.vertices, geo.triangles, scene.plot.size, plan.halo)
-    emb = EmbreeScene(v2, t2)
-    emb.prim_map = prim_map
+    emb = _embree(geo, scene.plot.size, plan.halo)
     lidars = [s for s in scene.sensors if s.kind == "lidar"]
     if photons > 0:
         totals = trace(geo, plan, emb, photons, seed, threads=threads,
@@ -75,6 +106,8 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
         lp, runs = trace_lidar(geo, plan, emb, s, j, seed, threads=threads, progress=progress)
         add_lidar(ds, s, j, lp, runs)
         ds.attrs[f"lidar_{s.name}_elapsed_s"] = float(sum(r.elapsed for r in runs))
+        for key in runs[0].counters:
+            ds.attrs[f"lidar_{s.name}_rays_{key}"] = int(sum(r.counters[key] for r in runs))
         ds.attrs["effects"] += "; " + "; ".join(lp.effects[:1])
     for s in scene.sensors:
         if s.kind == "hemispherical":

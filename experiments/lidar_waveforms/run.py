@@ -30,6 +30,8 @@ STANDS = ("maple", "oak", "sweetgum")
 REPLICAS = 40
 NEGLIGIBLE_RETURN = 0.02      # relative difference of returns below which an effect is "negligible"
 NEGLIGIBLE_RH = 0.1           # m
+FIGURE_BANDS = (550.0, 1064.0)
+BANDS = (550.0, 1064.0, 1550.0)
 
 
 def _rh(ds, wave, rng):
@@ -90,8 +92,11 @@ def main(argv=None) -> int:
                 res[v] = dict(canopy=canopy, canopy_se=canopy_se, ground=e.sel(hit="ground").values,
                               ground_se=es.sel(hit="ground").values, rh=rh, rh_se=rh_se,
                               ms=ds["als_scan_multiple_share"].values, ms_se=ds["als_scan_multiple_share_stderr"].values)
-                curves[(stand, foot, v)] = (ds["time"].values, ds["als_scan_waveform"].sel(wavelength=1064.0).values,
-                                            float(ds["als_ground_time"].mean()) if "als_ground_time" in ds else None)
+                ground = ds["als_waveform_by_hit"].sel(hit="ground").mean("pulse")
+                curves[(stand, foot, v)] = (ds["time"].values,
+                                            {w: ds["als_scan_waveform"].sel(wavelength=w).values for w in FIGURE_BANDS},
+                                            {w: float(ground["time"][int(ground.sel(wavelength=w).argmax("time"))])
+                                             for w in FIGURE_BANDS})
             lam = ds["wavelength"].values
             L, F = res["lambertian"], res["fitted"]
             for j, w in enumerate(lam):
@@ -107,6 +112,25 @@ def main(argv=None) -> int:
     return 0
 
 
+def _backscatter(stands):
+    """``(stand, nm, [ratio at 0, 30, 60 deg])``: a fitted leaf's retro-direction BSDF over its
+    matched Lambertian twin's, from the shipped leaf sets."""
+    from canopyrt.leaves import load_leaf
+
+    out = []
+    for stand in stands:
+        leaf = load_leaf(stand, list(BANDS))
+        twin = leaf.matched_lambertian()
+        ratios = []
+        for th in (0.0, 30.0, 60.0):
+            t = math.radians(th)
+            wi = np.array([math.sin(t), 0.0, math.cos(t)])
+            ratios.append(np.asarray(leaf.eval(wi, wi)).ravel() / np.asarray(twin.eval(wi, wi)).ravel())
+        for k, lam in enumerate(BANDS):
+            out.append((stand, lam, [r[k] for r in ratios]))
+    return out
+
+
 def _figure(curves, stands, path):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -114,20 +138,20 @@ def _figure(curves, stands, path):
     from canopyrt.constants import LIGHT_SPEED
 
     feet = sorted({k[1] for k in curves}, key=lambda s: float(s.split()[0]))
-    fig = Figure(figsize=(4.2 * len(feet), 3.4 * len(stands)), layout="constrained")
+    fig = Figure(figsize=(4.4 * len(feet), 3.6 * len(stands)), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(len(stands), len(feet), squeeze=False)
+    colours = dict(zip(FIGURE_BANDS, ("tab:green", "tab:red")))
     for i, stand in enumerate(stands):
         for j, foot in enumerate(feet):
             ax = axes[i, j]
             for v, style in (("lambertian", "-"), ("fitted", "--")):
-                t, w, _ = curves[(stand, foot, v)]
-                tg = t[int(np.argmax(w))] if w.max() > 0 else t[-1]
-                last = t[np.nonzero(w > 1e-3 * w.max())[0][-1]]
-                h = LIGHT_SPEED * (last - 2.0 - t) / 2.0            # height above the latest return
-                ax.plot(w / w.sum(), h, style, label=v)
-            ax.set(title=f"{stand}, footprint {foot}, 1064 nm", xlabel="share of the received energy per bin",
-                   ylabel="height above the ground return (m)")
+                t, waves, tg = curves[(stand, foot, v)]
+                for w, wave in waves.items():
+                    h = LIGHT_SPEED * (tg[w] - t) / 2.0       # height above the ground return's peak
+                    ax.plot(wave / (t[1] - t[0]) * 1e9, h, style, color=colours[w], label=f"{v}, {w:g} nm")
+            ax.set(title=f"{stand}, footprint {foot}", xlabel="received / emitted energy per ns (1e-9)",
+                   ylabel="height above the ground return (m)", ylim=(-2.0, None))
             ax.legend(fontsize="small")
     fig.savefig(path, dpi=110)
 
@@ -148,16 +172,7 @@ def _report(rows, args, path, version, machine):
              "- canopy return: energy whose last scattering was on a leaf or wood; ground return: on the "
              "ground; differences are fitted minus Lambertian relative to Lambertian, ± one standard error "
              "(independent runs)", ""]
-    lines += ["| stand | footprint | nm | canopy return | ground return | RH50 (m) | ΔRH50 (m) | RH98 (m) | ΔRH98 (m) "
-              "| multiple share, Lambertian | multiple share, fitted |",
-              "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        lines.append(
-            f"| {r['stand']} | {r['foot']} | {r['lam']:g} | {r['rc'][0]:+.2f} ± {r['rc'][1]:.2f} % | "
-            f"{r['rg'][0]:+.2f} ± {r['rg'][1]:.2f} % | {r['rh50'][0]:.2f} | {r['rh50'][1]:+.3f} ± {r['rh50'][2]:.3f} | "
-            f"{r['rh98'][0]:.2f} | {r['rh98'][1]:+.3f} ± {r['rh98'][2]:.3f} | "
-            f"{r['ms'][0]:.3f} ± {r['ms'][1]:.3f} | {r['ms'][2]:.3f} ± {r['ms'][3]:.3f} |")
-    lines += ["", "![scan-mean waveforms at 1064 nm](waveforms.png)", "", "## What the numbers say", ""]
+    lines += ["## What the numbers say", ""]
     worst_c = max(rows, key=lambda r: abs(r["rc"][0]))
     worst_g = max(rows, key=lambda r: abs(r["rg"][0]))
     worst_h = max(rows, key=lambda r: max(abs(r["rh50"][1]), abs(r["rh98"][1])))
@@ -188,6 +203,30 @@ def _report(rows, args, path, version, machine):
                  f"{dh:.3f} m. The fitted leaves do change the share of multiply scattered light in the "
                  f"returns significantly (more than 3 standard errors) in {len(ms_sig)} of {len(rows)} cases, "
                  "an effect of the leaves' directional scattering that the RH metrics and total returns hardly show.")
+    by_band = {}
+    for r in rows:
+        by_band.setdefault(r["lam"], []).append(r["rc"][0])
+    if 1064.0 in by_band and all(np.mean(np.abs(by_band[1064.0])) < np.mean(np.abs(v)) for k, v in by_band.items() if k != 1064.0):
+        lines.append("- On average over the stands the canopy returns change least at 1064 nm. The table below shows why: a single fitted "
+                     "leaf's backscatter (toward the direction the light came from) over its Lambertian twin's is "
+                     "above 1 at normal incidence (the specular lobe points back) and below 1 on tilted leaves, "
+                     "and furthest from 1 at 550 and 1550 nm, where surface reflection is a larger share of what "
+                     "the leaf reflects; planophile maples, with many leaves facing the beam, partly compensate.")
+    lines += ["", "Backscatter of one leaf, fitted over Lambertian twin, `f(wi, wi) / f_twin(wi, wi)` (front side):", "",
+              "| stand | nm | incidence 0 deg | 30 deg | 60 deg |", "|---|---|---|---|---|"]
+    for stand, lam, ratios in _backscatter(sorted({r["stand"] for r in rows})):
+        lines.append(f"| {stand} | {lam:g} | " + " | ".join(f"{x:.3f}" for x in ratios) + " |")
+    lines += ["", "## Results", ""]
+    lines += ["| stand | footprint | nm | canopy return | ground return | RH50 (m) | ΔRH50 (m) | RH98 (m) | ΔRH98 (m) "
+              "| multiple share, Lambertian | multiple share, fitted |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(
+            f"| {r['stand']} | {r['foot']} | {r['lam']:g} | {r['rc'][0]:+.2f} ± {r['rc'][1]:.2f} % | "
+            f"{r['rg'][0]:+.2f} ± {r['rg'][1]:.2f} % | {r['rh50'][0]:.2f} | {r['rh50'][1]:+.3f} ± {r['rh50'][2]:.3f} | "
+            f"{r['rh98'][0]:.2f} | {r['rh98'][1]:+.3f} ± {r['rh98'][2]:.3f} | "
+            f"{r['ms'][0]:.4f} ± {r['ms'][1]:.4f} | {r['ms'][2]:.4f} ± {r['ms'][3]:.4f} |")
+    lines += ["", "![scan-mean waveforms at 550 and 1064 nm, fitted (dashed) and Lambertian (solid)](waveforms.png)"]
     lines.append("")
     with open(path, "w", encoding="utf-8") as fh:
         fh.write("\n".join(lines))
