@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..constants import LIGHT_SPEED
 from .reader import Node
 
 PLANES = ("principal", "orthogonal")
@@ -138,6 +139,24 @@ class Lidar:
     def pulse_array(self) -> np.ndarray:
         """(P, 6): laser position (m) and unit beam direction per pulse."""
         return np.asarray(self.pulses, dtype=np.float64).reshape(-1, 6)
+
+    def time_window(self, z_top: float) -> tuple[float, int]:
+        """``(t0, nt)``: the first bin edge (ns, a multiple of the bin) and the bin count, for a
+        scene whose top is at ``z_top`` m. Without a ``window`` the span runs from the earliest
+        arrival from the scene top (less four pulse widths) to the latest ground return plus a
+        second pass through the scene height (multiple scattering) and four pulse widths."""
+        step = self.bin
+        if self.window is not None:
+            a, b = self.window
+        else:
+            p = self.pulse_array()
+            down = -p[:, 5]
+            first = 2.0 * (p[:, 2] - z_top) / down / LIGHT_SPEED
+            last = (2.0 * p[:, 2] / down + 2.0 * z_top / down) / LIGHT_SPEED
+            pad = 4.0 * self.pulse_fwhm + 2.0 * step
+            a, b = max(0.0, float(first.min()) - pad), float(last.max()) + pad
+        t0 = math.floor(a / step) * step
+        return t0, max(1, int(math.ceil((b - t0) / step)))
 
 
 def _unit(node: Node, key: str, default) -> np.ndarray:

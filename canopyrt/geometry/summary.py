@@ -17,7 +17,13 @@ def memory_estimate(scene, geo) -> dict:
     nb = scene.spectral.nbands
     cells = sum(getattr(s, "nx", 0) * getattr(s, "ny", 0) * (3 if s.kind == "plane_map" else 1)
                 for s in scene.sensors)
-    tallies = 8 * 2 * nb * (8 + cells)
+    zmax = float(geo.vertices[:, 2].max()) if geo.ntriangles else 0.0
+    for sen in scene.sensors:
+        if sen.kind == "brf":
+            cells += 3 * len(sen.directions(scene.illumination.sun_azimuth))
+        elif sen.kind == "lidar":
+            cells += 9 * sen.time_window(zmax)[1] * len(sen.wavelengths) / max(nb, 1)
+    tallies = int(8 * 2 * nb * (8 + cells))
     return {"geometry arrays": geo.nbytes(),
             "embree scene": ntri * EMBREE_BYTES_PER_TRIANGLE + nv * EMBREE_BYTES_PER_VERTEX,
             "tallies": tallies}
@@ -92,6 +98,15 @@ def scene_summary(scene, geo, effects: list[str] | None = None) -> str:
             elif s.kind == "plane_map":
                 out.append(f"  {s.name} [plane_map]: plane at {s.height:g} m, {s.cell:g} m cells, "
                            f"{s.nx} x {s.ny}, downward and upward")
+            elif s.kind == "brf":
+                views = s.directions(il.sun_azimuth)
+                planes = ", ".join(s.planes) + " plane(s)" if s.planes else ""
+                listed = f"{len(s.views)} listed view(s)" if s.views else ""
+                out.append(f"  {s.name} [brf]: {len(views)} views ({'; '.join(x for x in (planes, listed) if x)})")
+            elif s.kind == "lidar":
+                out.append(f"  {s.name} [lidar]: {len(s.pulses)} pulse(s) x {s.photons:,} photons at "
+                           f"{', '.join(f'{w:g}' for w in s.wavelengths)} nm, divergence {s.divergence:g} rad, "
+                           f"fov {s.fov:g} rad, pulse {s.pulse_fwhm:g} ns, bins {s.bin:g} ns")
             else:
                 out.append(f"  {s.name} [{s.kind}]")
     sim = scene.simulation

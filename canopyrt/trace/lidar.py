@@ -14,7 +14,6 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..constants import LIGHT_SPEED
 from .plan import PROFILE_LAYERS, Layout, PeelTargets, Plan
 
 
@@ -22,25 +21,6 @@ def band_index(plan: Plan, sensor) -> list[int]:
     """Indices of the lidar's wavelengths among the plan's bands."""
     lam = plan.wavelengths
     return [int(np.argmin(np.abs(lam - w))) for w in sensor.wavelengths]
-
-
-def time_window(sensor, z_top: float) -> tuple[float, int]:
-    """``(t0, nt)``: the first bin edge (ns, a multiple of the bin) and the bin count. Without a
-    ``window`` the span runs from the earliest arrival from the scene top (less four pulse widths)
-    to the latest ground return plus a second pass through the canopy height (multiple
-    scattering) and four pulse widths."""
-    step = sensor.bin
-    if sensor.window is not None:
-        a, b = sensor.window
-    else:
-        p = sensor.pulse_array()
-        down = -p[:, 5]
-        first = 2.0 * (p[:, 2] - z_top) / down / LIGHT_SPEED
-        last = (2.0 * p[:, 2] / down + 2.0 * z_top / down) / LIGHT_SPEED
-        pad = 4.0 * sensor.pulse_fwhm + 2.0 * step
-        a, b = max(0.0, float(first.min()) - pad), float(last.max()) + pad
-    t0 = math.floor(a / step) * step
-    return t0, max(1, int(math.ceil((b - t0) / step)))
 
 
 def lidar_plan(plan: Plan, geo, sensor) -> Plan:
@@ -51,7 +31,7 @@ def lidar_plan(plan: Plan, geo, sensor) -> Plan:
         raise ValueError(f"lidar '{sensor.name}': the laser at z = {low[0, 2]:g} m is not above the scene "
                          f"top ({plan.z_top:.4g} m): place it higher (airborne or spaceborne lidar)")
     idx = band_index(plan, sensor)
-    t0, nt = time_window(sensor, plan.z_top)
+    t0, nt = sensor.time_window(plan.z_top)
     layout = Layout(len(idx), PROFILE_LAYERS, plan.layout.ngroups, lidar_bins=nt)
     peel = PeelTargets(np.zeros((0, 3)), np.zeros(0, np.int64), receiver=pulses[0].copy(),
                        area=sensor.receiver_area, cos_half_fov=math.cos(0.5 * sensor.fov), t0=t0,
