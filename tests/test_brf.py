@@ -15,17 +15,13 @@ References (``tests/references/brf_analytic.py``, plain numpy, no canopyrt code)
 from __future__ import annotations
 
 import math
-import os
-import sys
 
 import numpy as np
 import pytest
 
 import canopyrt
 from canopyrt.config import load_scene
-
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from references import brf_analytic as ref  # noqa: E402
+from references import brf_analytic as ref   # tests/references (see conftest.py)
 
 
 def _scene(canopy, rho_g=0.0, sun=(30.0, 0.0), views=None, photons=100_000, max_order=None,

@@ -18,18 +18,12 @@ by means that share no code with them:
 """
 
 import math
-import os
-import sys
 
 import numpy as np
 import pytest
 import scipy.linalg
 from scipy import integrate
 from scipy.special import expn
-
-_HERE = os.path.dirname(os.path.abspath(__file__))
-if _HERE not in sys.path:  # make ``from references import ...`` work in every pytest import mode
-    sys.path.insert(0, _HERE)
 
 from references.canopy_analytic import (  # noqa: E402
     RAMI_NIR,

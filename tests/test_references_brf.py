@@ -20,16 +20,10 @@ where the scene is a turbid medium); seeds are fixed.
 """
 
 import math
-import os
-import sys
 
 import numpy as np
 import pytest
 from scipy import integrate, optimize
-
-_HERE = os.path.dirname(os.path.abspath(__file__))
-if _HERE not in sys.path:  # make ``from references import ...`` work in every pytest import mode
-    sys.path.insert(0, _HERE)
 
 from references.brf_analytic import (  # noqa: E402
     G2_function,

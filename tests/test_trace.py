@@ -230,12 +230,7 @@ def test_result_contract_and_netcdf(tmp_path):
 
 
 def _references():
-    import os
-    import sys
-    here = os.path.dirname(os.path.abspath(__file__))
-    if here not in sys.path:
-        sys.path.insert(0, here)
-    from references import canopy_analytic
+    from references import canopy_analytic   # tests/references (see conftest.py)
     return canopy_analytic
 
 

@@ -12,11 +12,9 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba import njit
 
 from ..bsdf.kernels.dispatch import LAMBERTIAN, eval_pdf, sample
-from ..constants import LIGHT_SPEED
 from .rng import uniform
 
 # where a segment ends when nothing is hit before it

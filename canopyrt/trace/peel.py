@@ -28,6 +28,7 @@ import numpy as np
 from numba import njit
 
 from ..bsdf.kernels.dispatch import eval_pdf
+from ..constants import LIGHT_SPEED
 from . import kernels as K
 from .visibility import visible
 
@@ -150,7 +151,7 @@ def lidar_rays(r0, r1, rec_f, rec_i, receiver, area, cos_half_fov, t0, tbin, nt,
                 nz = True
         if not nz:
             continue
-        t = (rec_f[r, K.REC_DIST] + D) / K.LIGHT_SPEED
+        t = (rec_f[r, K.REC_DIST] + D) / LIGHT_SPEED
         k = int(math.floor((t - t0) / tbin))
         oc = min(order, 3) - 1
         if 0 <= k < nt:
