@@ -4,6 +4,7 @@ on one line with exit code 2."""
 import os
 
 import numpy as np
+import pytest
 import xarray as xr
 
 from canopyrt.cli import main
@@ -47,10 +48,20 @@ def test_run_lidar_only_scene(tmp_path, capsys):
                  '[[sensors]]\nkind = "lidar"\nname = "als"\nposition = [2.0, 2.0, 500.0]\n'
                  'wavelengths = [1064.0]\nphotons = 2000\n')
     out = tmp_path / "lidar.nc"
-    assert main(["run", str(f), "-o", str(out), "--quiet"]) == 0
+    assert main(["run", str(f), "-o", str(out), "--quiet", "--las"]) == 0
     text = capsys.readouterr().out
     assert "lidar passes only" in text and "lidar als: 1 pulse(s) x 2,000 photons" in text
     import xarray as xr
     with xr.open_dataset(out, engine="h5netcdf") as ds:
         e = float(ds["als_energy"].squeeze())
     assert abs(e / (0.3 * 0.01 / 500 ** 2) - 1) < 0.01
+    # one return, the ground: at z = 0 below the laser (range equation geometry: R = 500 m)
+    laspy = pytest.importorskip("laspy")
+    pts = laspy.read(tmp_path / "lidar_als_1064nm.las")
+    assert len(pts.x) == 1
+    assert abs(float(pts.z[0])) < 0.1 and abs(float(pts.x[0]) - 2.0) < 0.01
+
+
+def test_las_needs_a_lidar(tmp_path, capsys):
+    assert main(["run", QUICK, "--photons", "1000", "-o", str(tmp_path / "q.nc"), "--las", "--quiet"]) == 2
+    assert "the scene has no lidar sensor" in capsys.readouterr().err

@@ -10,7 +10,8 @@ def add_parser(subparsers) -> None:
         "run", help="trace a scene and save the fluxes (NetCDF)",
         description="Trace a scene file: canopy and ground absorption, reflectance, ground "
                     "irradiance (total and direct), absorption profile and by group, sensor maps, "
-                    "each with its Monte Carlo standard error. Saved as NetCDF (xarray).")
+                    "BRF views and lidar waveforms, each with its Monte Carlo standard error. "
+                    "Saved as NetCDF (xarray).")
     p.add_argument("scene", help="scene file (TOML)")
     p.add_argument("-o", "--output", help="NetCDF file to write (default: <scene name>.nc in the "
                                           "working directory)")
@@ -19,6 +20,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--threads", type=int, help="worker threads (default: all cores)")
     p.add_argument("--batch-size", type=int, help="photons per batch (results do not depend on it)")
     p.add_argument("--variant", help="apply the scene's [variants.NAME] table")
+    p.add_argument("--las", action="store_true",
+                   help="also write each lidar sensor's discrete returns (peak detection) as LAS 1.4, "
+                        "<output stem>_<sensor>_<nm>nm.las (needs pip install \"canopyrt[lidar]\")")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(_run=run, _prog="canopyrt run")
 
@@ -33,6 +37,14 @@ def run(args) -> int:
     if args.threads is not None and args.threads < 1:
         raise CommandError(f"--threads must be >= 1, got {args.threads}")
     scene = load_scene(args.scene, variant=args.variant)
+    lidars = [s for s in scene.sensors if s.kind == "lidar"]
+    if args.las:
+        if not lidars:
+            raise CommandError("--las writes lidar returns, but the scene has no lidar sensor")
+        try:
+            import laspy  # noqa: F401
+        except ImportError:
+            raise CommandError('--las needs laspy: pip install "canopyrt[lidar]"') from None
     out = args.output or f"{scene.name.replace('[', '_').replace(']', '')}.nc"
     ds = trace_run(scene, photons=args.photons, seed=args.seed, threads=args.threads,
                    batch_size=args.batch_size, progress=not args.quiet)
@@ -63,4 +75,9 @@ def run(args) -> int:
             cells = [f"{h} {float(e.sel(hit=h, wavelength=w)):.4g} +- {float(es.sel(hit=h, wavelength=w)):.2g}"
                      for h in ("leaf", "wood", "ground")]
             print(f"    {w:g} nm: " + ", ".join(cells) + f"; multiple scattering {float(ms.sel(wavelength=w)):.3f}")
+            if args.las:
+                from ..results.las import write_returns_las
+                las = f"{os.path.splitext(out)[0]}_{sensor.name}_{w:g}nm.las"
+                write_returns_las(ds, sensor.name, las, wavelength=w)
+                print(f"    wrote {os.path.abspath(las)}")
     return 0
