@@ -12,9 +12,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..config.remote_sensors import direction
 from . import kernels as K
 from .halo import halo_width
-from ..config.remote_sensors import direction
 from .materials import MaterialTable, pack_materials
 
 PROFILE_LAYERS = 20
