@@ -137,6 +137,27 @@ def test_brf_integrates_to_the_albedo_of_escaping_photons():
     np.testing.assert_allclose(parts.values, ds["brf_brf"].values, rtol=1e-10)
 
 
+def test_fitted_leaves_brf_integrates_to_the_albedo():
+    # the peel-off uses the fitted BSDF's eval, the escaping photons its sampler: the two must
+    # agree on the albedo (the same Gauss-Legendre quadrature as above)
+    x, wq = np.polynomial.legendre.leggauss(8)
+    mu_lo = math.cos(math.radians(89.0))
+    mu = 0.5 * (x + 1) * (1 - mu_lo) + mu_lo
+    wmu = 0.5 * (1 - mu_lo) * wq
+    az = (np.arange(12) + 0.5) * 30.0
+    views = [(math.degrees(math.acos(m)), a) for m in mu for a in az]
+    d = _scene([_layer("spherical", lai=1.0, size=0.05)], rho_g=0.2, views=views, photons=60_000)
+    d["spectral"] = {"bands": [550.0, 865.0]}
+    d["materials"]["leaf"] = {"kind": "fitted", "leaf": "maple"}
+    ds = canopyrt.run(d, progress=False)
+    for b in range(2):
+        brf = ds["brf_brf"].isel(wavelength=b).values.reshape(8, 12)
+        albedo = float(np.sum(brf.mean(axis=1) * mu * wmu) * 2.0)
+        escape = float(ds["canopy_reflectance"].isel(wavelength=b))
+        se = float(ds["canopy_reflectance_stderr"].isel(wavelength=b))
+        assert albedo == pytest.approx(escape, rel=0.02, abs=4 * se), (b, albedo, escape, se)
+
+
 def test_principal_plane_hotspot_is_on_the_sun_side():
     d = _scene([_layer("spherical", lai=2.0, size=0.08)], rho_g=0.1, photons=40_000)
     d["sensors"][0].update({"planes": ["principal"], "zenith_range": [-60.0, 60.0, 30.0]})
