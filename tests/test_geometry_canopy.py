@@ -250,3 +250,29 @@ def test_degenerate_mesh_errors(tmp_path):
     with pytest.raises(SceneError, match=r"canopy\[0\]: .*1 triangle.* zero area"):
         build_geometry(scene([{"kind": "mesh", "path": str(tmp_path / "bad.obj"), "material": "leaf",
                                "degenerate": "error"}]))
+
+
+def test_disk_sides_set_the_outline_and_keep_the_leaf_area():
+    # the leaf area is pi size^2 whatever the polygon (independent: the triangle areas summed)
+    base = {"plot": {"size": [2.0, 2.0]}, "spectral": {"bands": [550.0]},
+            "materials": {"leaf": {"kind": "lambertian", "reflectance": 0.1, "transmittance": 0.05},
+                          "soil": {"kind": "lambertian", "reflectance": 0.1}},
+            "ground": {"material": "soil"}, "illumination": {"sun_zenith": 0.0}}
+    from canopyrt.config import SceneError, load_scene
+    from canopyrt.geometry import build_geometry
+    from canopyrt.geometry.shapes import leaf_mesh
+    for sides in (4, 8, 32):
+        v, t = leaf_mesh("disk", 0.05, sides)
+        assert t.shape[0] in (sides, sides - 2)
+        d = dict(base, canopy=[{"kind": "random_leaves", "lai": 1.0, "height": [0.0, 1.0], "size": 0.05,
+                                "sides": sides, "material": "leaf"}])
+        geo = build_geometry(load_scene(d))
+        n_leaves = int(geo.leaf.max()) + 1
+        per_leaf = np.bincount(geo.leaf)
+        # every leaf has its polygon's triangles; leaves cut at the plot edges have more pieces
+        assert per_leaf.min() == t.shape[0] and n_leaves > 100
+        assert abs(geo.lai() - 1.0) < 1e-9
+    d = dict(base, canopy=[{"kind": "random_leaves", "lai": 1.0, "height": [0.0, 1.0], "size": 0.05,
+                            "shape": "square", "sides": 8, "material": "leaf"}])
+    with pytest.raises(SceneError, match="sets the vertices of a disk outline"):
+        load_scene(d)

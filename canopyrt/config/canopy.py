@@ -56,6 +56,7 @@ class LeafSpec:
     shape: str
     size: float
     material: MaterialRef
+    sides: int = 16        # vertices of a "disk" outline
 
 
 @dataclass(frozen=True)
@@ -237,10 +238,14 @@ def _parse_leaf(node: Node, materials: dict) -> LeafSpec:
     size = node.float("size", lo=0.0, lo_open=True, unit="m",
                       hint="leaf size in metres: the radius of the disk of the same area")
     material = parse_material_ref(node, "material", materials)
-    return LeafSpec(lad, shape, size, material)
+    sides = node.int("sides", 16, lo=3, hi=256, hint="vertices of the disk polygon")
+    if node.has("sides") and shape != "disk":
+        raise node.error("sides", f"sets the vertices of a disk outline; shape is {shape!r}: remove it "
+                                  "or use shape = \"disk\"")
+    return LeafSpec(lad, shape, size, material, sides)
 
 
-_LEAF_KEYS = ("lad", "shape", "size", "material", "seed")
+_LEAF_KEYS = ("lad", "shape", "size", "material", "seed", "sides")
 
 
 def parse_canopy(node: Node, index: int, materials: dict, plot: tuple[float, float]):

@@ -111,7 +111,8 @@ def _size_note(leaf, used) -> list:
 
 def _random_leaves(col, e: RandomLeaves, scene) -> EntrySummary:
     rng = np.random.default_rng(e.seed)
-    ls = random_leaves(e.lai, scene.plot.size, e.height, lad_of(e.leaf.lad), e.leaf.shape, e.leaf.size, rng)
+    ls = random_leaves(e.lai, scene.plot.size, e.height, lad_of(e.leaf.lad), e.leaf.shape, e.leaf.size, rng,
+                       e.leaf.sides)
     mid = col.material_id(e.leaf.material)
     counts = col.add(ls.vertices, ls.triangles, np.full(ls.triangles.shape[0], mid), col.group_id(e.name), ls.leaf)
     col.nleaf += ls.count
@@ -130,7 +131,7 @@ def _trees(col, e: Trees, scene) -> EntrySummary:
         area = e.lai * scene.plot.area
     else:
         area = np.array([e.leaf_area_density * c.volume for c in crowns])
-    ls = crown_leaves(crowns, area, lad_of(e.leaf.lad), e.leaf.shape, e.leaf.size, rng)
+    ls = crown_leaves(crowns, area, lad_of(e.leaf.lad), e.leaf.shape, e.leaf.size, rng, e.leaf.sides)
     mid = col.material_id(e.leaf.material)
     gid = col.group_id(e.name)
     c1 = col.add(ls.vertices, ls.triangles, np.full(ls.triangles.shape[0], mid), gid, ls.leaf)

@@ -81,7 +81,7 @@ def vertical_extent(outline_vertices: np.ndarray, u: np.ndarray, v: np.ndarray) 
 
 
 def random_leaves(lai: float, plot: tuple[float, float], height: tuple[float, float], lad, shape: str,
-                  size: float, rng: np.random.Generator) -> LeafSet:
+                  size: float, rng: np.random.Generator, sides: int = 16) -> LeafSet:
     """A layer of randomly placed leaves (a "leaf cloud" of turbid-medium studies).
 
     ``lai`` m^2/m^2 over the ``plot`` (Lx, Ly) m; leaf centres uniform over the plot and in
@@ -89,10 +89,11 @@ def random_leaves(lai: float, plot: tuple[float, float], height: tuple[float, fl
     with uniform azimuth, and a uniform spin about the normal. Every leaf lies inside the layer
     ``height = (bottom, top)`` when it fits (its centre is drawn from the heights that keep it
     inside); a leaf taller than the layer is centred in it, and no leaf reaches below the ground.
+    ``sides``: vertices of a ``"disk"`` outline.
     """
     lx, ly = plot
     count, used = leaf_count(lai * lx * ly, shape, size)
-    ov, ot = leaf_mesh(shape, used)
+    ov, ot = leaf_mesh(shape, used, sides)
     normals = lad.sample_normals(count, rng) if count else np.zeros((0, 3))
     spin = 2.0 * math.pi * rng.random(count)
     u, v = leaf_frames(normals, spin)

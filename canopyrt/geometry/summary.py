@@ -73,7 +73,8 @@ def scene_summary(scene, geo, effects: list[str] | None = None) -> str:
             lad = entry.leaf.lad
             lad_s = lad.name if lad.name != "beta" else f"beta(mu={lad.mu:g}, nu={lad.nu:g})"
             mat = entry.leaf.material.key
-            desc = f"    {entry.leaf.shape} leaves, size {entry.leaf.size:g} m, {lad_s} angles, material {mat}"
+            shape = f"{entry.leaf.sides}-gon disk" if entry.leaf.shape == "disk" else entry.leaf.shape
+            desc = f"    {shape} leaves, size {entry.leaf.size:g} m, {lad_s} angles, material {mat}"
             if e.kind == "random_leaves":
                 desc += f", heights {entry.height[0]:g}-{entry.height[1]:g} m"
             out.append(desc)

@@ -77,7 +77,7 @@ def outline_area(ov, ot) -> float:
 
 
 def crown_leaves(crowns: list[Crown], leaf_area: np.ndarray | float, lad, shape: str, size: float,
-                 rng: np.random.Generator) -> LeafSet:
+                 rng: np.random.Generator, sides: int = 16) -> LeafSet:
     """Leaves inside ``crowns``: ``leaf_area`` m^2 in total (split over the crowns by volume) or
     one value per crown. The leaf count is rounded and the leaf size rescaled so the area is exact."""
     vol = np.array([c.volume for c in crowns])
@@ -86,7 +86,7 @@ def crown_leaves(crowns: list[Crown], leaf_area: np.ndarray | float, lad, shape:
     total = float(np.sum(per))
     count, used = leaf_count(total, shape, size)
     counts = split_count(count, per) if count else np.zeros(len(crowns), dtype=np.int64)
-    ov, ot = leaf_mesh(shape, used)
+    ov, ot = leaf_mesh(shape, used, sides)
     parts_v, parts_t, parts_l, parts_n = [], [], [], []
     offset_v = offset_l = 0
     for crown, n in zip(crowns, counts):
