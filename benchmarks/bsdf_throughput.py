@@ -159,6 +159,11 @@ def main(argv=None):
     status = "met" if leaf >= TARGET_LEAF_PER_CORE else "NOT met"
     print(f"Leaf sample+pdf per core >= {TARGET_LEAF_PER_CORE:.1f} M/s: {status} ({leaf:.2f} M/s)"
           f"   [kernel path, 1 thread; through Leaf.sample(): {leaf_cls:.2f} M/s]")
+    from figures import figure
+    figure("BSDF: Leaf sample + pdf, 1 thread", leaf, "M/s", TARGET_LEAF_PER_CORE)
+    for name, _ in models():
+        if name != "Leaf":
+            figure(f"BSDF: {name} sample + pdf, 1 thread", results[(name, 1, "kernel")][0], "M/s")
     return 0
 
 

@@ -140,6 +140,7 @@ def main() -> int:
     import trace_throughput as tt
     from canopyrt.results.provenance import machine_description
     from canopyrt.trace.engine import _Context, _trace_batch
+    from figures import figure
     from canopyrt.trace.halo import halo_copies
 
     print(f"machine: {machine_description()}; numba {numba.__version__}")
@@ -179,6 +180,7 @@ def main() -> int:
         rate = best_of(lambda: [emb.intersect(o, d, tf, prim[:o.shape[0]], thit[:o.shape[0]], threads=threads)
                                 for o, d, tf in log])
         print(f"embreex (EmbreeScene.intersect), {threads} thread(s): {rate:.2f} Mrays/s")
+        figure(f"Embree: embreex, {threads} thread(s)", rate, "Mrays/s")
     for label, (scene, own) in scenes.items():
         for o, d, tf in log:                     # same nearest hits as embreex
             n = o.shape[0]
@@ -195,6 +197,7 @@ def main() -> int:
             rate = best_of(lambda: [kernel(scene, o, d, tf, off, buf[:o.shape[0]], prim[:o.shape[0]],
                                            thit[:o.shape[0]]) for o, d, tf in log])
             print(f"rtcIntersect1 from numba, {label}, {threads} thread(s): {rate:.2f} Mrays/s")
+            figure(f"Embree: rtcIntersect1 from numba, {label.split(' (')[0]}, {threads} thread(s)", rate, "Mrays/s")
     return 0
 
 

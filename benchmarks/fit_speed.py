@@ -83,6 +83,8 @@ def main(argv=None):
     print(f"{label:<14}:", _summary(par, dt))
     n = par.sizes["wavelength"]
     print(f"fit {n} wavelengths <= {TARGET_S:g} s: {'met' if dt <= TARGET_S else 'NOT met'} ({dt:.1f} s)")
+    from figures import figure
+    figure(f"fit: BTDF spectrum of {n} wavelengths, {label}", dt, "s", TARGET_S, "<=")
 
 
 if __name__ == "__main__":

@@ -41,6 +41,7 @@ def scene(sensors, photons):
 def main(argv=None) -> int:
     import canopyrt
     from canopyrt.results.provenance import machine_description
+    from figures import figure
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--photons", type=int, default=200_000)
@@ -76,6 +77,7 @@ def main(argv=None) -> int:
             share = float("nan")
         traced = photons or n
         print(f"{label:18s} {traced / best:12,.0f} {rays / best:14,.0f} {events / traced:14.2f} {share:13.2f}")
+        figure(f"peel-off: {label}, photons/s", traced / best, "photons/s")
     return 0
 
 

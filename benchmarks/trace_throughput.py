@@ -372,6 +372,14 @@ def main(argv=None):
     print(f"   {label:<48}{grow:>+14.1%}  {verdict(abs(grow) <= TARGET_MEMORY)}"
           + ("  (--quick: 1e7, not 1e8)" if args.quick else ""))
     print(f"\n{load()}")
+    from figures import figure
+    figure("trace: complete photon paths/s, 2 threads", paths2, "paths/s", TARGET_PATHS)
+    figure("trace: complete photon paths/s, 1 thread", best[1]["photons"] / best[1]["elapsed_s"], "paths/s")
+    figure("trace: share of thread time inside Embree, 2 threads", 100 * share2, "%", 100 * TARGET_SHARE)
+    figure("trace: raw embreex rays/s on the tracer's rays, 2 threads", raw["es2"] / 1e6, "Mrays/s")
+    figure("trace: Embree queries per path", qpp, "1")
+    figure(f"trace: peak memory growth 1e6 -> {exp10(mem['big'])} photons", 100 * abs(grow), "%",
+           100 * TARGET_MEMORY, "<=")
 
 
 if __name__ == "__main__":

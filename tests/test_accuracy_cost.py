@@ -1,0 +1,69 @@
+"""The accuracy-versus-cost study, reduced (the quick-start canopy, few photons), and what its
+numbers must obey:
+
+* the photon sweep's error against the reference is Monte Carlo noise, so it falls as 1/sqrt(N):
+  slope -0.5 +/- 0.1 on log-log axes (the reference has 10 times the largest sweep's photons);
+* truncating the scattering order at k removes the light scattered more than k times, which is a
+  larger share in the near infrared (leaf albedo 0.91 at 865 nm) than in the green (0.15 at
+  550 nm): the ground irradiance is underestimated more at 865 nm, by more than the noise;
+* threads change the wall time only: the same seed gives the same numbers at 1 and 2 threads.
+"""
+
+import importlib.util
+import math
+import os
+
+import numpy as np
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _module():
+    path = os.path.join(ROOT, "experiments", "accuracy_cost", "run.py")
+    spec = importlib.util.spec_from_file_location("accuracy_cost_run", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.slow
+def test_reduced_study_runs_and_its_photon_error_falls_as_one_over_sqrt_n(tmp_path):
+    mod = _module()
+    assert mod.main(["--reduced", "--out", str(tmp_path)]) == 0
+    report = (tmp_path / "report.md").read_text()
+    assert report.startswith("# What accuracy costs") and "## quickstart" in report
+    for sweep in ("photons", "order limit", "disk sides"):
+        assert f"| {sweep} |" in report
+    assert (tmp_path / "error_vs_time_quickstart.png").stat().st_size > 10_000
+    slope = float(report.split("error slope ")[1].split(" ")[0])
+    assert -0.6 <= slope <= -0.4, slope
+
+
+def test_order_truncation_biases_nir_more_than_green():
+    mod = _module()
+    spec = mod.scenes(reduced=True)["quickstart"]
+    _, ref = mod.measure(spec, 200_000, seed=11)
+
+    def limit(k):
+        def f(cfg):
+            cfg["simulation"]["max_order"] = k
+        return f
+
+    for k in (1, 2):
+        _, q = mod.measure(spec, 100_000, seed=20 + k, change=limit(k))
+        g, gs = q["ground"]
+        r, rs = ref["ground"]
+        under = 1.0 - g / r                                   # relative underestimation per band
+        se = np.sqrt((gs / r) ** 2 + (g * rs / r ** 2) ** 2)
+        assert under[1] - under[0] > 4 * math.hypot(se[0], se[1]), (k, under, se)
+        assert under[0] > -3 * se[0]                          # never an overestimate beyond noise
+
+
+def test_threads_change_time_not_numbers():
+    mod = _module()
+    spec = mod.scenes(reduced=True)["quickstart"]
+    _, a = mod.measure(spec, 20_000, seed=5, threads=1)
+    _, b = mod.measure(spec, 20_000, seed=5, threads=2)
+    for key in mod.QUANTITIES:
+        np.testing.assert_array_equal(a[key][0], b[key][0])
