@@ -76,9 +76,13 @@ def measure(spec: dict, photons: int, seed: int, threads: int = 2, change=None, 
     # one band at a time: every band its own run with the same photon count
     lam = load_scene(cfg, base_dir=spec["base_dir"]).wavelengths
     parts, wall = [], 0.0
-    for w in lam:
+    for k, w in enumerate(lam):
         c = copy.deepcopy(cfg)
         c["spectral"] = {"bands": [float(w)]}
+        for mat in c["materials"].values():       # per-band value lists: this band's value
+            for key, v in list(mat.items()):
+                if isinstance(v, list) and len(v) == lam.size and all(isinstance(x, (int, float)) for x in v):
+                    mat[key] = [v[k]]
         lid = c["sensors"][-1]
         if float(w) not in [float(x) for x in lid["wavelengths"]]:
             c["sensors"] = c["sensors"][:-1]        # this band's run has no lidar
