@@ -4,8 +4,9 @@ numbers must obey:
 * the photon sweep's error against the reference is Monte Carlo noise, so it falls as 1/sqrt(N):
   slope -0.5 +/- 0.1 on log-log axes (the reference has 10 times the largest sweep's photons);
 * truncating the scattering order at k removes the light scattered more than k times, which is a
-  larger share in the near infrared (leaf albedo 0.91 at 865 nm) than in the green (0.15 at
-  550 nm): the ground irradiance is underestimated more at 865 nm, by more than the noise;
+  larger share in the near infrared than in the red: with RAMI's RED and NIR leaf and soil optics
+  (leaf albedo 0.07 and 0.94) the ground irradiance is underestimated more in the NIR band, by
+  more than the noise;
 * threads change the wall time only: the same seed gives the same numbers at 1 and 2 threads.
 """
 
@@ -40,13 +41,22 @@ def test_reduced_study_runs_and_its_photon_error_falls_as_one_over_sqrt_n(tmp_pa
     assert -0.6 <= slope <= -0.4, slope
 
 
-def test_order_truncation_biases_nir_more_than_green():
+def _rami(cfg):
+    """RAMI's RED (650 nm) and NIR (865 nm) leaf and soil optics in the quick-start canopy."""
+    cfg["spectral"] = {"bands": [650.0, 865.0]}
+    cfg["materials"]["leaf"] = {"kind": "lambertian", "reflectance": [0.0546, 0.4957],
+                                "transmittance": [0.0149, 0.4409]}
+    cfg["materials"]["soil"] = {"kind": "lambertian", "reflectance": [0.127, 0.159]}
+
+
+def test_order_truncation_biases_nir_more_than_red():
     mod = _module()
     spec = mod.scenes(reduced=True)["quickstart"]
-    _, ref = mod.measure(spec, 200_000, seed=11)
+    _, ref = mod.measure(spec, 200_000, seed=11, change=_rami)
 
     def limit(k):
         def f(cfg):
+            _rami(cfg)
             cfg["simulation"]["max_order"] = k
         return f
 
