@@ -9,9 +9,11 @@ def load_scene(path_or_dict, base_dir=None, variant=None):
     return _load(path_or_dict, base_dir, variant)
 
 
-def run(scene, photons=None, seed=None, threads=None, batch_size=None, progress=True, variant=None):
+def run(scene, photons=None, seed=None, threads=None, batch_size=None, progress=True, variant=None,
+        **cluster_and_checkpoints):
     """Trace a scene (path, dict or Scene) and return the result Dataset: see
-    :func:`canopyrt.trace.run.run`."""
+    :func:`canopyrt.trace.run.run` (also for ``scheduler``, ``dask_workers``, ``checkpoint``,
+    ``checkpoint_every`` and ``resume``)."""
     from .trace.run import run as _run
     return _run(scene, photons=photons, seed=seed, threads=threads, batch_size=batch_size,
-                progress=progress, variant=variant)
+                progress=progress, variant=variant, **cluster_and_checkpoints)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import sys
 
 
 def add_parser(subparsers) -> None:
@@ -20,6 +21,16 @@ def add_parser(subparsers) -> None:
     p.add_argument("--threads", type=int, help="worker threads (default: all cores)")
     p.add_argument("--batch-size", type=int, help="photons per batch (results do not depend on it)")
     p.add_argument("--variant", help="apply the scene's [variants.NAME] table")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help="trace the sun and sky photons on this Dask cluster (same result as locally)")
+    p.add_argument("--dask-workers", type=int, metavar="N",
+                   help="trace on a local Dask cluster of N worker processes")
+    p.add_argument("--checkpoint-every", type=int, default=32, metavar="UNITS",
+                   help="write the partial result into the output file every UNITS units of 32,768 "
+                        "photons (default 32: about 1e6 photons); Ctrl-C writes it too")
+    p.add_argument("--resume", metavar="OUT.nc",
+                   help="continue the interrupted run whose partial result is OUT.nc (same scene, "
+                        "seed and photons); the result goes to OUT.nc")
     p.add_argument("--las", action="store_true",
                    help="also write each lidar sensor's discrete returns (peak detection) as LAS 1.4, "
                         "<output stem>_<sensor>_<nm>nm.las (needs pip install \"canopyrt[lidar]\")")
@@ -45,10 +56,24 @@ def run(args) -> int:
             import laspy  # noqa: F401
         except ImportError:
             raise CommandError('--las needs laspy: pip install "canopyrt[lidar]"') from None
-    out = args.output or f"{scene.name.replace('[', '_').replace(']', '')}.nc"
-    ds = trace_run(scene, photons=args.photons, seed=args.seed, threads=args.threads,
-                   batch_size=args.batch_size, progress=not args.quiet)
-    ds.to_netcdf(out, engine="h5netcdf")
+    if args.resume and args.output and os.path.abspath(args.output) != os.path.abspath(args.resume):
+        raise CommandError("--resume OUT.nc writes the result to OUT.nc: leave out -o or give the same file")
+    if args.dask_workers is not None and args.dask_workers < 1:
+        raise CommandError(f"--dask-workers must be >= 1, got {args.dask_workers}")
+    if args.scheduler and args.dask_workers:
+        raise CommandError("give --scheduler (an existing cluster) or --dask-workers (a local one), not both")
+    out = args.resume or args.output or f"{scene.name.replace('[', '_').replace(']', '')}.nc"
+    from ..trace.checkpoint import write_atomic
+    from ..trace.run import RunInterrupted
+    try:
+        ds = trace_run(scene, photons=args.photons, seed=args.seed, threads=args.threads,
+                       batch_size=args.batch_size, progress=not args.quiet, scheduler=args.scheduler,
+                       dask_workers=args.dask_workers, checkpoint=out, checkpoint_every=args.checkpoint_every,
+                       resume=bool(args.resume))
+    except RunInterrupted as exc:
+        print(f"canopyrt run: {exc}", file=sys.stderr)
+        return 130
+    write_atomic(ds, out)
     lam = ds.wavelength.values
     show = list(range(lam.size)) if lam.size <= 4 else [0, lam.size // 2, lam.size - 1]
     if ds.attrs["photons"] > 0:

@@ -3,9 +3,10 @@
 A batch is a run of whole tally atoms (:data:`canopyrt.trace.plan.ATOM` photons). Its photons
 start together; every iteration runs one Embree query for all live photons and one numba
 kernel that resolves the segments, then compacts the survivors. Batches run on a pool of
-threads (Embree and the numba kernels release the GIL) and their atom tallies are summed into
-:data:`~canopyrt.trace.plan.STAT_BLOCKS` blocks strictly in photon order, so a result depends on
-the seed and the photon count only, not on the batch size or the thread count.
+threads (Embree and the numba kernels release the GIL) and their atom tallies are reduced into
+:data:`~canopyrt.trace.plan.STAT_BLOCKS` blocks unit by unit in photon order
+(:mod:`canopyrt.trace.reduce`), so a result depends on the seed and the photon count only, not
+on the batch size, the thread count or the machines (:mod:`canopyrt.trace.distributed`).
 """
 
 from __future__ import annotations
@@ -19,7 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import kernels as K
-from .plan import ATOM, STAT_BLOCKS
+from .plan import ATOM
+from .reduce import UNIT_ATOMS, BlockSums
 from .laser import start_laser_kernel
 from .peel import peel_off
 from .sources import start_photons_kernel
@@ -144,28 +146,28 @@ COUNTER_NAMES = ("embree_queries", "leaf_events", "ground_events", "wall_crossin
 
 
 def trace(geo, plan, embree, photons: int, seed: int, threads: int | None = None,
-          batch_size: int | None = None, progress: bool = True) -> TraceTotals:
-    """Trace ``photons`` photons of ``plan`` through ``geo``; see the module docstring."""
+          batch_size: int | None = None, progress: bool = True, sums: "BlockSums | None" = None,
+          on_unit=None) -> TraceTotals:
+    """Trace ``photons`` photons of ``plan`` through ``geo``; see the module docstring.
+
+    ``sums``: a :class:`~canopyrt.trace.reduce.BlockSums` to continue (its merged units are
+    skipped: a resumed run); ``on_unit(sums)``: called after every merged unit (checkpoints)."""
     photons = int(photons)
     if photons < 1:
         raise ValueError(f"photons must be >= 1, got {photons}")
     threads = int(threads or os.cpu_count() or 1)
     batch = int(batch_size or DEFAULT_BATCH)
     batch = max(ATOM, (batch // ATOM) * ATOM)
-    natoms = -(-photons // ATOM)
-    nblocks = min(STAT_BLOCKS, natoms)
     L = plan.layout.length
-    blocks = np.zeros((nblocks, L))
-    sizes = np.zeros(nblocks)
-    counters = np.zeros(K.NCOUNTERS, np.int64)
+    sums = sums if sums is not None else BlockSums(photons, L)
     ctx = _Context(geo, plan, embree, seed)
-    starts = list(range(0, photons, batch))
+    start = sums.photons_done
+    starts = list(range(start, photons, batch))
     bar = None
     if progress:
         from tqdm.auto import tqdm
-        bar = tqdm(total=photons, unit="photon", unit_scale=True, desc="tracing", smoothing=0.1)
+        bar = tqdm(total=photons, initial=start, unit="photon", unit_scale=True, desc="tracing", smoothing=0.1)
     t0 = time.perf_counter()
-    t_embree = 0.0
 
     def job(first):
         return first, _trace_batch(ctx, first, min(batch, photons - first))
@@ -184,22 +186,31 @@ def trace(geo, plan, embree, photons: int, seed: int, threads: int | None = None
             if nxt is not None:
                 pending.append(pool.submit(job, nxt))
 
+    rows, counts, t_embree = [], np.zeros(K.NCOUNTERS, np.int64), 0.0   # the unit being filled
     try:
         with ThreadPoolExecutor(max_workers=threads) as pool:
             for first, (acc, cnt, te) in ordered_results(pool):   # in photon order
-                counters += cnt
+                counts += cnt
                 t_embree += te
-                a0 = first // ATOM
+                a = first // ATOM
                 for j in range(acc.shape[0]):
-                    atom = a0 + j
-                    blk = atom * nblocks // natoms
-                    blocks[blk] += acc[j]
-                    sizes[blk] += min(ATOM, photons - atom * ATOM)
+                    rows.append(acc[j])
+                    unit = (a + j) // UNIT_ATOMS
+                    if len(rows) == UNIT_ATOMS or a + j + 1 == sums.natoms:
+                        sums.merge(unit, sums.unit_partials(unit, np.asarray(rows)), counts, t_embree)
+                        rows, counts, t_embree = [], np.zeros(K.NCOUNTERS, np.int64), 0.0
+                        if on_unit is not None:
+                            on_unit(sums)
                 if bar is not None:
                     bar.update(min(batch, photons - first))
     finally:
         if bar is not None:
             bar.close()
     elapsed = time.perf_counter() - t0
-    return TraceTotals(blocks, sizes, dict(zip(COUNTER_NAMES, (int(c) for c in counters))), elapsed,
-                       photons, t_embree, threads)
+    return totals_of(sums, elapsed, threads)
+
+
+def totals_of(sums, elapsed: float, threads: int) -> TraceTotals:
+    """The :class:`TraceTotals` of merged block sums."""
+    return TraceTotals(sums.blocks, sums.sizes, dict(zip(COUNTER_NAMES, (int(c) for c in sums.counters))),
+                       elapsed, sums.photons_done, sums.embree_seconds, threads)

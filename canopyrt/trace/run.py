@@ -57,8 +57,20 @@ def _embree(geo, plot, halo: float):
     return _EMBREE_CACHE["scene"]
 
 
+class RunInterrupted(Exception):
+    """A run stopped by Ctrl-C after its partial result was written to ``path``."""
+
+    def __init__(self, path, photons_done: int, photons: int):
+        self.path, self.photons_done, self.photons = path, photons_done, photons
+        super().__init__(f"interrupted after {photons_done:,} of {photons:,} photons; the partial result is "
+                         f"in {path}: continue with --resume {path}" if path else
+                         f"interrupted after {photons_done:,} of {photons:,} photons (no checkpoint file)")
+
+
 def run(scene, photons: int | None = None, seed: int | None = None, threads: int | None = None,
-        batch_size: int | None = None, progress: bool = True, variant: str | None = None):
+        batch_size: int | None = None, progress: bool = True, variant: str | None = None,
+        scheduler: str | None = None, dask_workers: int | None = None, checkpoint: str | None = None,
+        checkpoint_every: int = 32, resume: bool = False):
     """Trace a scene and return an :class:`xarray.Dataset` of fluxes with standard errors.
 
     ``scene``: a :class:`canopyrt.config.Scene`, a TOML path or a scene dict (``variant`` picks
@@ -69,6 +81,13 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     ``lidar`` sensors waveforms per pulse, traced in their own passes from the laser
     (:func:`canopyrt.results.remote.add_lidar`); with ``simulation.photons = 0`` only those
     passes run. The result depends on the scene, the seed and the photon counts only.
+
+    Scale-out and long runs: ``scheduler`` (``tcp://host:port`` of a Dask cluster) or
+    ``dask_workers`` (a local cluster of that many processes) trace the sun and sky photons on
+    Dask, bitwise the same result as locally. ``checkpoint``: a NetCDF path that receives the
+    partial result and its state every ``checkpoint_every`` units of 32,768 photons (atomically),
+    and on Ctrl-C (then :class:`RunInterrupted` is raised); ``resume``: continue the run stored
+    there (same scene, seed and photon count, else :class:`~canopyrt.trace.checkpoint.CheckpointError`).
     """
     import xarray as xr
 
@@ -91,8 +110,8 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     emb = _embree(geo, scene.plot.size, plan.halo)
     lidars = [s for s in scene.sensors if s.kind == "lidar"]
     if photons > 0:
-        totals = trace(geo, plan, emb, photons, seed, threads=threads,
-                       batch_size=batch_size or sim.batch_size, progress=progress)
+        totals = _sun_pass(scene, geo, plan, emb, photons, seed, threads, batch_size or sim.batch_size,
+                           progress, scheduler, dask_workers, checkpoint, checkpoint_every, resume)
         ds = trace_dataset(scene, geo, plan, totals, seed)
         if plan.peel is not None:
             add_brf(ds, scene, plan, totals)
@@ -114,3 +133,45 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
             gap, n = gap_fractions(s, emb, scene.plot.size, plan.halo, plan.z_top, plan.eps, seed)
             add_hemispherical(ds, s, gap, n)
     return ds
+
+
+def _sun_pass(scene, geo, plan, emb, photons, seed, threads, batch_size, progress, scheduler,
+              dask_workers, checkpoint, checkpoint_every, resume):
+    """The sun and sky photons: locally or on Dask, with checkpoints and resume."""
+    import time
+
+    from ..results.dataset import trace_dataset
+    from .checkpoint import checkpoint_dataset, load_checkpoint, write_atomic
+    from .engine import totals_of, trace
+    from .reduce import BlockSums
+
+    if resume and not checkpoint:
+        raise ValueError("resume needs the checkpoint file to continue: give checkpoint=<path>")
+    sums = (load_checkpoint(checkpoint, photons, seed, scene.sha256, plan.layout.length) if resume
+            else BlockSums(photons, plan.layout.length))
+    t0 = time.perf_counter()
+    workers = 1
+
+    def save(s):
+        if checkpoint and 0 < s.units_done < s.nunits:
+            part = trace_dataset(scene, geo, plan, totals_of(s, time.perf_counter() - t0, workers), seed)
+            write_atomic(checkpoint_dataset(part, s, seed, scene.sha256), checkpoint)
+
+    def every(s):
+        if s.units_done % max(1, int(checkpoint_every)) == 0:
+            save(s)
+
+    try:
+        if scheduler or dask_workers:
+            from .distributed import cluster_client, trace_on_cluster
+            with cluster_client(scheduler, dask_workers) as client:
+                workers = max(1, len(client.scheduler_info().get("workers", {})))
+                return trace_on_cluster(client, scene, plan, photons, seed, sums=sums,
+                                        on_unit=every if checkpoint else None, progress=progress)
+        return trace(geo, plan, emb, photons, seed, threads=threads, batch_size=batch_size,
+                     progress=progress, sums=sums, on_unit=every if checkpoint else None)
+    except KeyboardInterrupt:
+        if checkpoint and sums.units_done > 0:
+            save(sums)
+            raise RunInterrupted(checkpoint, sums.photons_done, photons) from None
+        raise RunInterrupted(None, sums.photons_done, photons) from None

@@ -1,0 +1,80 @@
+"""Checkpoints of a long run: the merged block sums so far, written into the result file.
+
+A checkpoint is the result NetCDF of the photons traced so far (every variable normalised by
+``photons_done``; attribute ``complete = 0``) plus the raw state: ``checkpoint_blocks``
+(block, tally), ``checkpoint_sizes``, ``checkpoint_counters`` and the attributes
+``checkpoint_units_done``, ``checkpoint_photons``, ``checkpoint_seed`` and
+``checkpoint_scene_sha256``. It is written atomically (a temporary file, then a rename), so a
+crash leaves the previous checkpoint whole. :func:`load_checkpoint` refuses a file of another
+scene, seed or photon count, or a damaged one, with a message that says what to do.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot continue this run."""
+
+
+def write_atomic(ds, path: str) -> None:
+    """Write ``ds`` to ``path`` as NetCDF through a temporary file and a rename."""
+    tmp = f"{path}.part"
+    ds.to_netcdf(tmp, engine="h5netcdf")
+    os.replace(tmp, path)
+
+
+def checkpoint_dataset(ds, sums, seed: int, scene_sha256: str):
+    """``ds`` (the partial result) with the state of ``sums`` attached."""
+    out = ds.copy()
+    out["checkpoint_blocks"] = (("checkpoint_block", "checkpoint_tally"), sums.blocks)
+    out["checkpoint_sizes"] = (("checkpoint_block",), sums.sizes)
+    out["checkpoint_counters"] = (("checkpoint_counter",), sums.counters.astype(np.int64))
+    out.attrs.update({"complete": int(sums.units_done == sums.nunits),
+                      "photons_done": int(sums.photons_done),
+                      "checkpoint_units_done": int(sums.units_done), "checkpoint_photons": int(sums.photons),
+                      "checkpoint_seed": int(seed), "checkpoint_scene_sha256": scene_sha256,
+                      "checkpoint_embree_seconds": float(sums.embree_seconds)})
+    return out
+
+
+def load_checkpoint(path: str, photons: int, seed: int, scene_sha256: str, length: int):
+    """The :class:`~canopyrt.trace.reduce.BlockSums` stored in ``path`` for this run."""
+    import xarray as xr
+
+    from .reduce import BlockSums
+
+    if not os.path.exists(path):
+        raise CheckpointError(f"{path}: no such checkpoint; run without --resume to start the run")
+    try:
+        with xr.open_dataset(path, engine="h5netcdf") as f:
+            f = f.load()
+    except Exception as exc:   # noqa: BLE001 - any read failure means a damaged file
+        raise CheckpointError(f"{path}: cannot read the checkpoint ({type(exc).__name__}: {exc}); it is "
+                              "damaged: delete it and run without --resume") from None
+    a = f.attrs
+    if "checkpoint_blocks" not in f or "checkpoint_units_done" not in a:
+        raise CheckpointError(f"{path}: holds no checkpoint state (a finished result, or not a canopyrt "
+                              "checkpoint); run without --resume, or give the file an interrupted run wrote")
+    for what, got, want in (("scene", a.get("checkpoint_scene_sha256"), scene_sha256),
+                            ("seed", int(a.get("checkpoint_seed", -1)), int(seed)),
+                            ("photon count", int(a.get("checkpoint_photons", -1)), int(photons))):
+        if got != want:
+            raise CheckpointError(f"{path}: the checkpoint is of another {what} ({got!r}, this run {want!r}); "
+                                  "resume with the scene, seed and photon count it was started with, or "
+                                  "run without --resume")
+    sums = BlockSums(photons, length)
+    blocks = np.asarray(f["checkpoint_blocks"].values)
+    if blocks.shape != sums.blocks.shape:
+        raise CheckpointError(f"{path}: the checkpoint's tallies have shape {blocks.shape}, this run "
+                              f"{sums.blocks.shape}: it was written by another version or scene; run "
+                              "without --resume")
+    sums.blocks[:] = blocks
+    sums.sizes[:] = f["checkpoint_sizes"].values
+    sums.counters[:] = f["checkpoint_counters"].values
+    sums.units_done = int(a["checkpoint_units_done"])
+    sums.embree_seconds = float(a.get("checkpoint_embree_seconds", 0.0))
+    return sums

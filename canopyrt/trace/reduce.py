@@ -1,0 +1,88 @@
+"""How tally atoms become the statistical blocks, in an order fixed by the photon count alone.
+
+Photons are grouped in *units* of :data:`UNIT_ATOMS` tally atoms (:data:`~canopyrt.trace.plan.ATOM`
+photons each). A unit's atoms are summed per statistical block in atom order starting from
+zero (:func:`unit_partials`), and the units' partial sums are added to the blocks in unit order
+(:meth:`BlockSums.merge`). Whoever traces a unit (a local thread or a Dask worker) and however
+its photons were batched, the additions are the same, so the result is bitwise the same. The
+merged state (a prefix of units) is what a checkpoint stores.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import kernels as K
+from .plan import ATOM, STAT_BLOCKS
+
+UNIT_ATOMS = 128
+"""Atoms per unit (32,768 photons): the grain of scheduling, merging and checkpoints."""
+
+
+def unit_count(photons: int) -> int:
+    natoms = -(-int(photons) // ATOM)
+    return -(-natoms // UNIT_ATOMS)
+
+
+def unit_range(photons: int, unit: int) -> tuple[int, int]:
+    """First photon and photon count of ``unit``."""
+    first = unit * UNIT_ATOMS * ATOM
+    return first, min(UNIT_ATOMS * ATOM, int(photons) - first)
+
+
+class BlockSums:
+    """Block sums of every tally for a run of ``photons`` photons with rows of length ``L``;
+    ``units_done`` units merged so far (always a prefix)."""
+
+    def __init__(self, photons: int, L: int):
+        self.photons = int(photons)
+        self.natoms = -(-self.photons // ATOM)
+        self.nblocks = min(STAT_BLOCKS, self.natoms)
+        self.blocks = np.zeros((self.nblocks, L))
+        self.sizes = np.zeros(self.nblocks)
+        self.counters = np.zeros(K.NCOUNTERS, np.int64)
+        self.units_done = 0
+        self.embree_seconds = 0.0
+
+    @property
+    def nunits(self) -> int:
+        return -(-self.natoms // UNIT_ATOMS)
+
+    @property
+    def photons_done(self) -> int:
+        return min(self.photons, self.units_done * UNIT_ATOMS * ATOM)
+
+    def unit_partials(self, unit: int, acc: np.ndarray) -> list:
+        """``[(block, row sum, photons)]`` of the unit's atom rows ``acc`` (in atom order)."""
+        return unit_partials(unit, acc, self.photons, self.natoms, self.nblocks)
+
+    def merge(self, unit: int, partials: list, counters=None, embree_seconds: float = 0.0) -> None:
+        """Add unit ``unit``'s partial sums (units must arrive in order)."""
+        if unit != self.units_done:
+            raise RuntimeError(f"unit {unit} merged out of order (expected {self.units_done})")
+        for blk, row, n in partials:
+            self.blocks[blk] += row
+            self.sizes[blk] += n
+        if counters is not None:
+            self.counters += counters
+        self.embree_seconds += float(embree_seconds)
+        self.units_done += 1
+
+
+def unit_partials(unit: int, acc: np.ndarray, photons: int, natoms: int, nblocks: int) -> list:
+    """The in-order per-block sums of one unit's atom rows (see the module docstring)."""
+    a0 = unit * UNIT_ATOMS
+    out = []
+    cur, row, n = -1, None, 0
+    for j in range(acc.shape[0]):
+        atom = a0 + j
+        blk = atom * nblocks // natoms
+        if blk != cur:
+            if row is not None:
+                out.append((cur, row, n))
+            cur, row, n = blk, np.zeros(acc.shape[1]), 0
+        row += acc[j]
+        n += min(ATOM, photons - atom * ATOM)
+    if row is not None:
+        out.append((cur, row, n))
+    return out
