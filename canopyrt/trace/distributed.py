@@ -123,7 +123,7 @@ class cluster_client:
             self.client = Client(self.scheduler)
         else:
             self.cluster = LocalCluster(n_workers=int(self.workers), threads_per_worker=1, processes=True,
-                                        dashboard_address=None)
+                                        dashboard_address=":0")
             self.client = Client(self.cluster)
         return self.client
 
