@@ -135,3 +135,18 @@ def test_cli_dask_workers_and_resume_errors(tmp_path, capsys, local):
     assert "holds no checkpoint state" in capsys.readouterr().err
     assert main(["run", QUICK, "--scheduler", "tcp://x:1", "--dask-workers", "2", "--quiet"]) == 2
     assert "not both" in capsys.readouterr().err
+
+
+def test_lidar_pulses_and_brf_on_the_cluster_equal_the_local_run():
+    d = {"plot": {"size": [4.0, 4.0]}, "spectral": {"bands": [1064.0]},
+         "materials": {"leaf": {"kind": "lambertian", "reflectance": 0.45, "transmittance": 0.4},
+                       "soil": {"kind": "lambertian", "reflectance": 0.3}},
+         "canopy": [{"kind": "random_leaves", "lai": 1.0, "height": [1.0, 2.0], "size": 0.05, "material": "leaf"}],
+         "ground": {"material": "soil"}, "illumination": {"sun_zenith": 30.0},
+         "sensors": [{"kind": "brf", "name": "brf", "views": [[0.0, 0.0], [40.0, 90.0]]},
+                     {"kind": "lidar", "name": "als", "position": [1.0, 1.0, 500.0], "wavelengths": [1064.0],
+                      "photons": 40_000, "scan": {"kind": "grid", "spacing": [1.0, 1.0], "count": [3, 1]}}],
+         "simulation": {"photons": 40_000, "seed": 2}}
+    a = canopyrt.run(d, progress=False)
+    b = canopyrt.run(d, progress=False, dask_workers=2)
+    _same(a, b)

@@ -21,32 +21,41 @@ import numpy as np
 _CONTEXTS: dict = {}
 
 
-def _context(config_json: str, base_dir: str, seed: int):
-    """This worker process's tracing context of a scene (built once per scene and seed)."""
-    key = (config_json, base_dir, seed)
+def _context(config_json: str, base_dir: str, seed: int, lidar=None):
+    """This worker process's tracing context of a scene (built once per scene, seed and pass);
+    ``lidar``: ``(sensor index, pulse)`` for a lidar pulse's pass, None for the sun and sky."""
+    key = (config_json, base_dir, seed, lidar)
     if key not in _CONTEXTS:
         from ..config import load_scene
         from ..geometry import build_geometry
         from .engine import _Context
+        from .lidar import lidar_plan, pulse_plan, pulse_seed
         from .plan import make_plan
         from .run import _embree, _geometry
 
-        _CONTEXTS.clear()
+        if any(k[:3] != key[:3] for k in _CONTEXTS):
+            _CONTEXTS.clear()
         scene = load_scene(json.loads(config_json), base_dir=base_dir)
         geo = _geometry(scene, build_geometry)
         plan = make_plan(scene, geo)
         emb = _embree(geo, scene.plot.size, plan.halo)
-        _CONTEXTS[key] = (_Context(geo, plan, emb, seed), plan.layout.length)
+        pass_seed = seed
+        if lidar is not None:
+            si, k = lidar
+            sensor = [x for x in scene.sensors if x.kind == "lidar"][si]
+            plan = pulse_plan(lidar_plan(plan, geo, sensor), sensor.pulse_array()[k])
+            pass_seed = pulse_seed(seed, si, k)
+        _CONTEXTS[key] = _Context(geo, plan, emb, pass_seed)
     return _CONTEXTS[key]
 
 
-def trace_unit(config_json: str, base_dir: str, seed: int, photons: int, unit: int):
+def trace_unit(config_json: str, base_dir: str, seed: int, photons: int, unit: int, lidar=None):
     """Trace one unit on this worker: ``(unit, partial sums, counters, Embree seconds)``."""
     from .engine import _trace_batch
     from .plan import ATOM, STAT_BLOCKS
     from .reduce import unit_partials, unit_range
 
-    ctx, _ = _context(config_json, base_dir, seed)
+    ctx = _context(config_json, base_dir, seed, lidar)
     first, count = unit_range(photons, unit)
     acc, counters, t_embree = _trace_batch(ctx, first, count)
     natoms = -(-photons // ATOM)
@@ -54,55 +63,78 @@ def trace_unit(config_json: str, base_dir: str, seed: int, photons: int, unit: i
 
 
 def trace_on_cluster(client, scene, plan, photons: int, seed: int, sums=None, on_unit=None,
-                     progress: bool = True):
-    """Trace the scene's sun and sky photons on the cluster of ``client``; returns
+                     progress: bool = True, lidar=None):
+    """Trace the scene's sun and sky photons (or, with ``lidar = (sensor index, pulse)``, that
+    pulse's photons, ``plan`` being its plan) on the cluster of ``client``; returns
     :class:`~canopyrt.trace.engine.TraceTotals` (see :func:`canopyrt.trace.engine.trace` for
     ``sums`` and ``on_unit``)."""
-    from distributed import as_completed
-
-    from .engine import totals_of
     from .reduce import BlockSums
 
     sums = sums if sums is not None else BlockSums(photons, plan.layout.length)
+    return trace_passes(client, scene, [dict(seed=seed, photons=photons, lidar=lidar, sums=sums,
+                                             on_unit=on_unit)], progress)[0]
+
+
+def trace_passes(client, scene, passes: list, progress: bool = True, desc: str = "tracing") -> list:
+    """Trace several passes (dicts of ``seed``, ``photons``, ``lidar``, ``sums``, ``on_unit``) at
+    once on the cluster, every pass's units merged in its own unit order; one
+    :class:`~canopyrt.trace.engine.TraceTotals` per pass."""
+    from distributed import as_completed
+
+    from .engine import totals_of
+
     config_json = json.dumps(scene.config, sort_keys=True)
-    todo = list(range(sums.units_done, sums.nunits))
+    todo = [(p, u) for p, ps in enumerate(passes) for u in range(ps["sums"].units_done, ps["sums"].nunits)]
     nworkers = max(1, len(client.scheduler_info().get("workers", {})))
     window = 4 * nworkers
     bar = None
     if progress:
         from tqdm.auto import tqdm
-        bar = tqdm(total=sums.nunits, initial=sums.units_done, unit="unit", desc=f"tracing on {nworkers} workers")
+        bar = tqdm(total=sum(ps["sums"].nunits for ps in passes),
+                   initial=sum(ps["sums"].units_done for ps in passes), unit="unit",
+                   desc=f"{desc} on {nworkers} workers")
     t0 = time.perf_counter()
     it = iter(todo)
 
-    def submit(u):
-        return client.submit(trace_unit, config_json, scene.base_dir, int(seed), int(photons), int(u),
-                             key=f"canopyrt-{scene.sha256[:12]}-{seed}-{photons}-{u}", pure=False)
+    def submit(job):
+        p, u = job
+        ps = passes[p]
+        tag = "sun" if ps["lidar"] is None else f"lidar{ps['lidar'][0]}-{ps['lidar'][1]}"
+        fut = client.submit(trace_unit, config_json, scene.base_dir, int(ps["seed"]), int(ps["photons"]), int(u),
+                            ps["lidar"], key=f"canopyrt-{scene.sha256[:12]}-{ps['seed']}-{ps['photons']}-{tag}-{u}",
+                            pure=False)
+        fut.canopyrt_pass = p
+        return fut
 
-    pending = as_completed([submit(u) for u in itertools.islice(it, window)])
+    pending = as_completed([submit(job) for job in itertools.islice(it, window)])
     done = {}
     try:
         for fut in pending:
+            p = fut.canopyrt_pass
             unit, partials, counters, te = fut.result()
             fut.release()
-            done[unit] = (partials, counters, te)
-            while sums.units_done in done:           # merge in unit order
-                p, c, t = done.pop(sums.units_done)
-                sums.merge(sums.units_done, p, np.asarray(c), t)
+            done[(p, unit)] = (partials, counters, te)
+            sums = passes[p]["sums"]
+            while (p, sums.units_done) in done:           # merge in unit order
+                pa, c, t = done.pop((p, sums.units_done))
+                sums.merge(sums.units_done, pa, np.asarray(c), t)
                 if bar is not None:
                     bar.update(1)
-                if on_unit is not None:
-                    on_unit(sums)
+                if passes[p].get("on_unit") is not None:
+                    passes[p]["on_unit"](sums)
             nxt = next(it, None)
             if nxt is not None:
                 pending.add(submit(nxt))
     finally:
         if bar is not None:
             bar.close()
-    if sums.units_done != sums.nunits:
-        raise RuntimeError(f"the cluster returned {sums.units_done} of {sums.nunits} units: some were lost")
+    for ps in passes:
+        if ps["sums"].units_done != ps["sums"].nunits:
+            raise RuntimeError(f"the cluster returned {ps['sums'].units_done} of {ps['sums'].nunits} units: "
+                               "some were lost")
+    elapsed = time.perf_counter() - t0
     nthreads = sum(w.get("nthreads", 1) for w in client.scheduler_info().get("workers", {}).values()) or 1
-    return totals_of(sums, time.perf_counter() - t0, nthreads)
+    return [totals_of(ps["sums"], elapsed / len(passes), nthreads) for ps in passes]   # time shared out
 
 
 class cluster_client:

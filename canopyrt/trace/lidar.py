@@ -54,15 +54,27 @@ def pulse_seed(seed: int, sensor_index: int, pulse: int) -> int:
     return int(ss.generate_state(1, np.uint64)[0] >> np.uint64(1))
 
 
+def pulse_plan(lp: Plan, row) -> Plan:
+    """The lidar plan ``lp`` with the laser and receiver of one pulse ``(x, y, z, dx, dy, dz)``."""
+    return replace(lp, laser=np.array(row, dtype=np.float64), peel=replace(lp.peel, receiver=np.array(row, dtype=np.float64)))
+
+
 def trace_lidar(geo, plan: Plan, embree, sensor, sensor_index: int, seed: int, threads=None,
-                batch_size=None, progress: bool = True):
-    """Trace every pulse of ``sensor``; returns ``(lidar plan, [TraceTotals per pulse])``."""
+                batch_size=None, progress: bool = True, client=None, scene=None):
+    """Trace every pulse of ``sensor``; returns ``(lidar plan, [TraceTotals per pulse])``.
+    With a Dask ``client`` (and the ``scene``) all pulses' units run on the cluster at once."""
     import os
 
     from .engine import trace
 
     lp = lidar_plan(plan, geo, sensor)
     pulses = sensor.pulse_array()
+    if client is not None:
+        from .distributed import trace_passes
+        from .reduce import BlockSums
+        passes = [dict(seed=seed, photons=sensor.photons, lidar=(sensor_index, k), on_unit=None,
+                       sums=BlockSums(sensor.photons, lp.layout.length)) for k in range(pulses.shape[0])]
+        return lp, trace_passes(client, scene, passes, progress, desc=f"lidar {sensor.name}")
     threads = int(threads or os.cpu_count() or 1)
     n = sensor.photons
     if batch_size is None:    # enough batches per pulse to keep every thread busy
@@ -74,7 +86,7 @@ def trace_lidar(geo, plan: Plan, embree, sensor, sensor_index: int, seed: int, t
     out = []
     try:
         for k, row in enumerate(pulses):
-            pk = replace(lp, laser=row.copy(), peel=replace(lp.peel, receiver=row.copy()))
+            pk = pulse_plan(lp, row)
             out.append(trace(geo, pk, embree, n, pulse_seed(seed, sensor_index, k), threads=threads,
                              batch_size=batch_size, progress=False))
             if bar is not None:

@@ -83,21 +83,14 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     passes run. The result depends on the scene, the seed and the photon counts only.
 
     Scale-out and long runs: ``scheduler`` (``tcp://host:port`` of a Dask cluster) or
-    ``dask_workers`` (a local cluster of that many processes) trace the sun and sky photons on
-    Dask, bitwise the same result as locally. ``checkpoint``: a NetCDF path that receives the
+    ``dask_workers`` (a local cluster of that many processes) trace the sun and sky photons and
+    the lidar pulses on Dask, bitwise the same result as locally. ``checkpoint``: a NetCDF path that receives the
     partial result and its state every ``checkpoint_every`` units of 32,768 photons (atomically),
     and on Ctrl-C (then :class:`RunInterrupted` is raised); ``resume``: continue the run stored
     there (same scene, seed and photon count, else :class:`~canopyrt.trace.checkpoint.CheckpointError`).
     """
-    import xarray as xr
-
     from ..config import Scene, load_scene
     from ..geometry import build_geometry
-    from ..results.dataset import add_hemispherical, scene_attrs, trace_dataset
-    from ..results.remote import add_brf, add_lidar
-    from ..sensors.hemispherical import gap_fractions
-    from .engine import trace
-    from .lidar import trace_lidar
     from .plan import make_plan
 
     if not isinstance(scene, Scene):
@@ -109,9 +102,28 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     plan = make_plan(scene, geo)
     emb = _embree(geo, scene.plot.size, plan.halo)
     lidars = [s for s in scene.sensors if s.kind == "lidar"]
+    if scheduler or dask_workers:
+        from .distributed import cluster_client
+        with cluster_client(scheduler, dask_workers) as client:
+            return _passes(scene, geo, plan, emb, photons, seed, threads, batch_size or sim.batch_size,
+                           progress, client, checkpoint, checkpoint_every, resume, lidars)
+    return _passes(scene, geo, plan, emb, photons, seed, threads, batch_size or sim.batch_size,
+                   progress, None, checkpoint, checkpoint_every, resume, lidars)
+
+
+def _passes(scene, geo, plan, emb, photons, seed, threads, batch_size, progress, client, checkpoint,
+            checkpoint_every, resume, lidars):
+    """The sun and sky pass, the lidar passes and the hemispherical sensors, into one Dataset."""
+    import xarray as xr
+
+    from ..results.dataset import add_hemispherical, scene_attrs, trace_dataset
+    from ..results.remote import add_brf, add_lidar
+    from ..sensors.hemispherical import gap_fractions
+    from .lidar import trace_lidar
+
     if photons > 0:
-        totals = _sun_pass(scene, geo, plan, emb, photons, seed, threads, batch_size or sim.batch_size,
-                           progress, scheduler, dask_workers, checkpoint, checkpoint_every, resume)
+        totals = _sun_pass(scene, geo, plan, emb, photons, seed, threads, batch_size,
+                           progress, client, checkpoint, checkpoint_every, resume)
         ds = trace_dataset(scene, geo, plan, totals, seed)
         if plan.peel is not None:
             add_brf(ds, scene, plan, totals)
@@ -122,7 +134,8 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     else:
         raise ValueError("photons = 0 traces nothing: give photons >= 1 (0 is for scenes with a lidar)")
     for j, s in enumerate(lidars):
-        lp, runs = trace_lidar(geo, plan, emb, s, j, seed, threads=threads, progress=progress)
+        lp, runs = trace_lidar(geo, plan, emb, s, j, seed, threads=threads, progress=progress,
+                               client=client, scene=scene)
         add_lidar(ds, s, j, lp, runs)
         ds.attrs[f"lidar_{s.name}_elapsed_s"] = float(sum(r.elapsed for r in runs))
         for key in runs[0].counters:
@@ -135,8 +148,8 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     return ds
 
 
-def _sun_pass(scene, geo, plan, emb, photons, seed, threads, batch_size, progress, scheduler,
-              dask_workers, checkpoint, checkpoint_every, resume):
+def _sun_pass(scene, geo, plan, emb, photons, seed, threads, batch_size, progress, client,
+              checkpoint, checkpoint_every, resume):
     """The sun and sky photons: locally or on Dask, with checkpoints and resume."""
     import time
 
@@ -162,12 +175,11 @@ def _sun_pass(scene, geo, plan, emb, photons, seed, threads, batch_size, progres
             save(s)
 
     try:
-        if scheduler or dask_workers:
-            from .distributed import cluster_client, trace_on_cluster
-            with cluster_client(scheduler, dask_workers) as client:
-                workers = max(1, len(client.scheduler_info().get("workers", {})))
-                return trace_on_cluster(client, scene, plan, photons, seed, sums=sums,
-                                        on_unit=every if checkpoint else None, progress=progress)
+        if client is not None:
+            from .distributed import trace_on_cluster
+            workers = max(1, len(client.scheduler_info().get("workers", {})))
+            return trace_on_cluster(client, scene, plan, photons, seed, sums=sums,
+                                    on_unit=every if checkpoint else None, progress=progress)
         return trace(geo, plan, emb, photons, seed, threads=threads, batch_size=batch_size,
                      progress=progress, sums=sums, on_unit=every if checkpoint else None)
     except KeyboardInterrupt:
