@@ -115,23 +115,29 @@ def test_reciprocity_under_exchange_of_sun_and_view():
     assert abs(ma - mb) <= 4 * math.hypot(sa, sb), (ma, mb, sa, sb)
 
 
+# Gauss-Legendre in mu = cos(view zenith) over [cos 89 deg, 1] x 12 azimuths
+_X, _WQ = np.polynomial.legendre.leggauss(8)
+_MU_LO = math.cos(math.radians(89.0))
+_MU = 0.5 * (_X + 1) * (1 - _MU_LO) + _MU_LO
+_WMU = 0.5 * (1 - _MU_LO) * _WQ
+HEMISPHERE = [(math.degrees(math.acos(m)), a) for m in _MU for a in (np.arange(12) + 0.5) * 30.0]
+
+
+def _check_albedo(ds, band):
+    """(1/pi) int BRF mu dOmega by the quadrature against the escaping photons' albedo. The
+    grazing band beyond 89 degrees holds < 0.1 % of a smooth BRF's albedo; the hotspot peak
+    between quadrature nodes is the main quadrature error (about 1 %)."""
+    brf = ds["brf_brf"].isel(wavelength=band).values.reshape(8, 12)
+    albedo = float(np.sum(brf.mean(axis=1) * _MU * _WMU) * 2.0)   # (1/pi) * 2 pi * azimuth mean
+    escape = float(ds["canopy_reflectance"].isel(wavelength=band))
+    se = float(ds["canopy_reflectance_stderr"].isel(wavelength=band))
+    assert albedo == pytest.approx(escape, rel=0.02, abs=4 * se), (band, albedo, escape, se)
+
+
 def test_brf_integrates_to_the_albedo_of_escaping_photons():
-    # Gauss-Legendre in mu = cos(view zenith) over [cos 89 deg, 1] x 12 azimuths
-    x, wq = np.polynomial.legendre.leggauss(8)
-    mu_lo = math.cos(math.radians(89.0))
-    mu = 0.5 * (x + 1) * (1 - mu_lo) + mu_lo
-    wmu = 0.5 * (1 - mu_lo) * wq
-    az = (np.arange(12) + 0.5) * 30.0
-    views = [(math.degrees(math.acos(m)), a) for m in mu for a in az]
-    d = _scene([_layer("spherical", lai=1.0, size=0.05)], rho_g=0.2, views=views, photons=60_000)
+    d = _scene([_layer("spherical", lai=1.0, size=0.05)], rho_g=0.2, views=HEMISPHERE, photons=60_000)
     ds = canopyrt.run(d, progress=False)
-    brf = ds["brf_brf"].isel(wavelength=0).values.reshape(8, 12)
-    albedo = float(np.sum(brf.mean(axis=1) * mu * wmu) * 2.0)   # (1/pi) * 2 pi * mean over azimuth
-    escape = float(ds["canopy_reflectance"].isel(wavelength=0))
-    se = float(ds["canopy_reflectance_stderr"].isel(wavelength=0))
-    # the grazing band beyond 89 degrees holds < 0.1 % of a smooth BRF's albedo; the hotspot peak
-    # between quadrature nodes is the main quadrature error (about 1 %)
-    assert albedo == pytest.approx(escape, rel=0.02, abs=4 * se)
+    _check_albedo(ds, 0)
     # the parts add up to the total in every view
     parts = sum(ds[f"brf_brf_{p}"] for p in ("single_canopy", "single_ground", "multiple"))
     np.testing.assert_allclose(parts.values, ds["brf_brf"].values, rtol=1e-10)
@@ -139,23 +145,13 @@ def test_brf_integrates_to_the_albedo_of_escaping_photons():
 
 def test_fitted_leaves_brf_integrates_to_the_albedo():
     # the peel-off uses the fitted BSDF's eval, the escaping photons its sampler: the two must
-    # agree on the albedo (the same Gauss-Legendre quadrature as above)
-    x, wq = np.polynomial.legendre.leggauss(8)
-    mu_lo = math.cos(math.radians(89.0))
-    mu = 0.5 * (x + 1) * (1 - mu_lo) + mu_lo
-    wmu = 0.5 * (1 - mu_lo) * wq
-    az = (np.arange(12) + 0.5) * 30.0
-    views = [(math.degrees(math.acos(m)), a) for m in mu for a in az]
-    d = _scene([_layer("spherical", lai=1.0, size=0.05)], rho_g=0.2, views=views, photons=60_000)
+    # agree on the albedo
+    d = _scene([_layer("spherical", lai=1.0, size=0.05)], rho_g=0.2, views=HEMISPHERE, photons=60_000)
     d["spectral"] = {"bands": [550.0, 865.0]}
     d["materials"]["leaf"] = {"kind": "fitted", "leaf": "maple"}
     ds = canopyrt.run(d, progress=False)
     for b in range(2):
-        brf = ds["brf_brf"].isel(wavelength=b).values.reshape(8, 12)
-        albedo = float(np.sum(brf.mean(axis=1) * mu * wmu) * 2.0)
-        escape = float(ds["canopy_reflectance"].isel(wavelength=b))
-        se = float(ds["canopy_reflectance_stderr"].isel(wavelength=b))
-        assert albedo == pytest.approx(escape, rel=0.02, abs=4 * se), (b, albedo, escape, se)
+        _check_albedo(ds, b)
 
 
 def test_principal_plane_hotspot_is_on_the_sun_side():
