@@ -84,7 +84,8 @@ class Scene:
     ``materials``: declared materials by name; ``canopy``: the entries in file order;
     ``ground``: the ground's material; ``source``: the file it came from (or ``None``);
     ``config``: the input as a plain dict (with file paths resolved); ``sha256``: hash of that
-    dict plus the contents of every file it references.
+    dict plus the contents of every file it references; ``file_digests``: each referenced
+    file's content hash.
     """
 
     plot: Plot
@@ -103,6 +104,7 @@ class Scene:
     base_dir: str = "."
     config: dict = field(default_factory=dict)
     files: list = field(default_factory=list)
+    file_digests: dict = field(default_factory=dict)   # path -> SHA-256 of its contents at load
 
     @property
     def wavelengths(self) -> np.ndarray:
@@ -164,12 +166,20 @@ def _sun_from_time(il: Node):
     return zen, azi, {"time": t.isoformat(), "latitude": lat, "longitude": lon}
 
 
-def _hash(config: dict, files: list) -> str:
-    """SHA-256 of the scene dict and the contents of the files it references (at load time)."""
-    h = hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode())
+def _file_digests(files: list) -> dict:
+    """SHA-256 (hex) of the contents of each file, by path (read once, at load time)."""
+    out = {}
     for f in sorted(set(files)):
         with open(f, "rb") as fh:
-            h.update(hashlib.sha256(fh.read()).digest())
+            out[f] = hashlib.sha256(fh.read()).hexdigest()
+    return out
+
+
+def _hash(config: dict, digests: dict) -> str:
+    """SHA-256 of the scene dict and the contents of the files it references."""
+    h = hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode())
+    for f in sorted(digests):
+        h.update(bytes.fromhex(digests[f]))
     return h.hexdigest()
 
 
@@ -392,9 +402,11 @@ def _parse(data: dict, base: str, source: str | None) -> Scene:
         batch_size=s.int("batch_size", None, lo=1))
 
     config = json.loads(json.dumps(data, default=str))
+    digests = _file_digests(files)
     return Scene(plot, spectral, materials, canopy, ground, illumination, sensors, simulation,
                  name=name, description=description, source=os.path.abspath(source) if source else None,
-                 base_dir=base, config=config, files=files, sha256=_hash(config, files))
+                 base_dir=base, config=config, files=files, sha256=_hash(config, digests),
+                 file_digests=digests)
 
 
 __all__ = ["Scene", "Plot", "Illumination", "Simulation", "load_scene", "apply_variant", "SceneError"]

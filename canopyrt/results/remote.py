@@ -91,6 +91,7 @@ def add_lidar(ds: xr.Dataset, sensor, index: int, lp, runs) -> None:
     ``<name>_scan_multiple_share``.
     """
     from ..sensors.waveform import convolve_pulse
+    from ..trace.lidar import band_index
 
     lay = lp.layout
     name = sensor.name
@@ -122,7 +123,7 @@ def add_lidar(ds: xr.Dataset, sensor, index: int, lp, runs) -> None:
                            "received energy per emitted energy arriving outside the time window"),
     }
     lam_all = ds["wavelength"].values
-    sel = [int(np.argmin(np.abs(lam_all - w))) for w in lp.wavelengths]
+    sel = band_index(lam_all, lp.wavelengths)
 
     def on_bands(a):   # (..., lidar bands) -> (..., scene bands), NaN where the lidar has none
         out = np.full(a.shape[:-1] + (lam_all.size,), np.nan)

@@ -38,7 +38,7 @@ def _context(config_json: str, base_dir: str, seed: int, lidar=None):
         scene = load_scene(json.loads(config_json), base_dir=base_dir)
         geo = _geometry(scene, build_geometry)
         plan = make_plan(scene, geo)
-        emb = _embree(geo, scene.plot.size, plan.halo)
+        emb = _embree(scene, geo, plan.halo)
         pass_seed = seed
         if lidar is not None:
             si, k = lidar

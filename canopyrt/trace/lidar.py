@@ -17,10 +17,11 @@ import numpy as np
 from .plan import PROFILE_LAYERS, Layout, PeelTargets, Plan
 
 
-def band_index(plan: Plan, sensor) -> list[int]:
-    """Indices of the lidar's wavelengths among the plan's bands."""
-    lam = plan.wavelengths
-    return [int(np.argmin(np.abs(lam - w))) for w in sensor.wavelengths]
+def band_index(bands, wavelengths) -> list[int]:
+    """Indices of ``wavelengths`` (nm) among ``bands`` (nm; each is one of them, see the scene's
+    validation of lidar wavelengths)."""
+    bands = np.asarray(bands, dtype=np.float64)
+    return [int(np.argmin(np.abs(bands - w))) for w in wavelengths]
 
 
 def lidar_plan(plan: Plan, geo, sensor) -> Plan:
@@ -30,7 +31,7 @@ def lidar_plan(plan: Plan, geo, sensor) -> Plan:
     if low.size:
         raise ValueError(f"lidar '{sensor.name}': the laser at z = {low[0, 2]:g} m is not above the scene "
                          f"top ({plan.z_top:.4g} m): place it higher (airborne or spaceborne lidar)")
-    idx = band_index(plan, sensor)
+    idx = band_index(plan.wavelengths, sensor.wavelengths)
     t0, nt = sensor.time_window(plan.z_top)
     layout = Layout(len(idx), PROFILE_LAYERS, plan.layout.ngroups, lidar_bins=nt)
     peel = PeelTargets(np.zeros((0, 3)), np.zeros(0, np.int64), receiver=pulses[0].copy(),

@@ -186,11 +186,9 @@ def make_plan(scene, geo) -> Plan:
     scale = max(scene.plot.size[0], scene.plot.size[1], zmax, 1e-3)
     eps = 2e-6 * scale
     maps = [s for s in scene.sensors if s.kind in ("ground_map", "plane_map")]
-    top = max([zmax] + [m.height for m in maps if m.kind == "plane_map"])
-    z_top = top + max(1e-3, 1e-4 * scale)
     points = [s for s in scene.sensors if s.kind in ("quantum", "line")]
-    top = max([top] + [p.height for p in points])
-    z_top = top + max(1e-3, 1e-4 * scale)
+    top = max([zmax] + [m.height for m in maps if m.kind == "plane_map"] + [p.height for p in points])
+    z_top = top + max(1e-3, 1e-4 * scale)      # above every leaf and sensor plane
     brfs = [s for s in scene.sensors if s.kind == "brf"]
     il = scene.illumination
     views = [[direction(z, a) for _, _, z, a in b.directions(il.sun_azimuth)] for b in brfs]

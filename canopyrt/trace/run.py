@@ -2,55 +2,45 @@
 
 from __future__ import annotations
 
-import numpy as np
-
 
 _GEOMETRY_CACHE: dict = {}
+_EMBREE_CACHE: dict = {}
 
 
-def _file_hash(files) -> str:
+def _key(*parts) -> str:
     import hashlib
-    h = hashlib.sha256()
-    for f in sorted(set(files)):
-        with open(f, "rb") as fh:
-            h.update(f.encode() + b"\0" + hashlib.sha256(fh.read()).digest())
-    return h.hexdigest()
+    import json
+    return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _shape_key(scene) -> str:
+    """What the triangles depend on: plot, canopy entries, base directory and the referenced
+    files' contents (not materials or bands, which only set per-triangle ids and optics)."""
+    cfg = scene.config
+    return _key(cfg.get("plot"), cfg.get("canopy"), scene.base_dir, scene.file_digests)
 
 
 def _geometry(scene, build):
-    """The scene's geometry, reused when the last scene had the same plot, canopy, materials,
-    bands and referenced files (an experiment's cases that differ only in light, sensors or
-    photons build it once)."""
-    import hashlib
-    import json
-
+    """The scene's geometry, reused when the last scene had the same triangles, materials and
+    bands (an experiment's cases that differ only in light, sensors or photons build it once)."""
     cfg = scene.config
-    key = hashlib.sha256(json.dumps([cfg.get("plot"), cfg.get("canopy"), cfg.get("materials"),
-                                     cfg.get("spectral"), scene.base_dir, _file_hash(scene.files)],
-                                    sort_keys=True, default=str).encode()).hexdigest()
+    key = _key(_shape_key(scene), cfg.get("materials"), cfg.get("spectral"))
     if _GEOMETRY_CACHE.get("key") != key:
         _GEOMETRY_CACHE.clear()
         _GEOMETRY_CACHE.update(key=key, geometry=build(scene))
     return _GEOMETRY_CACHE["geometry"]
 
 
-_EMBREE_CACHE: dict = {}
-
-
-def _embree(geo, plot, halo: float):
+def _embree(scene, geo, halo: float):
     """The Embree scene of ``geo`` with its halo copies, reused while the triangles and the halo
-    stay the same (variants that change only materials share it)."""
-    import hashlib
-
+    stay the same (variants that change only materials or bands share it)."""
     from .embree import EmbreeScene
     from .halo import halo_copies
 
-    h = hashlib.sha256(np.ascontiguousarray(geo.vertices).tobytes())
-    h.update(np.ascontiguousarray(geo.triangles).tobytes())
-    key = (h.hexdigest(), tuple(float(p) for p in plot), float(halo))
+    key = (_shape_key(scene), float(halo))
     if _EMBREE_CACHE.get("key") != key:
         _EMBREE_CACHE.clear()
-        v2, t2, prim_map = halo_copies(geo.vertices, geo.triangles, plot, halo)
+        v2, t2, prim_map = halo_copies(geo.vertices, geo.triangles, scene.plot.size, halo)
         emb = EmbreeScene(v2, t2)
         emb.prim_map = prim_map
         _EMBREE_CACHE.update(key=key, scene=emb)
@@ -100,7 +90,7 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     seed = int(sim.seed if seed is None else seed)
     geo = _geometry(scene, build_geometry)
     plan = make_plan(scene, geo)
-    emb = _embree(geo, scene.plot.size, plan.halo)
+    emb = _embree(scene, geo, plan.halo)
     lidars = [s for s in scene.sensors if s.kind == "lidar"]
     if scheduler or dask_workers:
         from .distributed import cluster_client

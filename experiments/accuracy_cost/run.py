@@ -97,28 +97,34 @@ def _wall(ds) -> float:
     return t + sum(float(v) for k, v in ds.attrs.items() if k.startswith("lidar_") and k.endswith("_elapsed_s"))
 
 
-def _quantities(ds, map_name) -> dict:
+def _band_variables(map_name) -> dict:
+    """Quantity -> result variable of the per-band quantities (band is their first axis)."""
     from canopyrt.results.dataset import sensor_variable
+    return {"ground": "ground_irradiance", "map": sensor_variable(map_name, "irradiance"),
+            "profile": "absorption_profile"}
 
-    mv = sensor_variable(map_name, "irradiance")
-    out = {"ground": ("ground_irradiance",), "map": (mv,), "profile": ("absorption_profile",)}
-    q = {k: (ds[v[0]].values, ds[f"{v[0]}_stderr"].values) for k, v in out.items()}
-    w = ds["als_scan_waveform"]
+
+def _waveform(ds):
+    """The scan-mean waveform at the lidar's band, and its standard error."""
     lam = float(ds["als_scan_waveform"].dropna("wavelength", how="all")["wavelength"][0])
-    q["waveform"] = (w.sel(wavelength=lam).values, ds["als_scan_waveform_stderr"].sel(wavelength=lam).values)
+    return (ds["als_scan_waveform"].sel(wavelength=lam).values,
+            ds["als_scan_waveform_stderr"].sel(wavelength=lam).values)
+
+
+def _quantities(ds, map_name) -> dict:
+    q = {k: (ds[v].values, ds[f"{v}_stderr"].values) for k, v in _band_variables(map_name).items()}
+    q["waveform"] = _waveform(ds)
     return q
 
 
 def _concat_bands(parts, map_name) -> dict:
-    qs = [_quantities(p, map_name) if "als_scan_waveform" in p else None for p in parts]
-    out = {}
-    from canopyrt.results.dataset import sensor_variable
-    mv = sensor_variable(map_name, "irradiance")
-    for key, var in (("ground", "ground_irradiance"), ("map", mv), ("profile", "absorption_profile")):
-        out[key] = (np.concatenate([p[var].values for p in parts], axis=0),
-                    np.concatenate([p[f"{var}_stderr"].values for p in parts], axis=0))
-    out["waveform"] = next(q["waveform"] for q in qs if q is not None)
-    return out
+    """The quantities of one-band runs joined along the band axis (the waveform from the run
+    that has the lidar)."""
+    q = {k: (np.concatenate([p[v].values for p in parts], axis=0),
+             np.concatenate([p[f"{v}_stderr"].values for p in parts], axis=0))
+         for k, v in _band_variables(map_name).items()}
+    q["waveform"] = next(_waveform(p) for p in parts if "als_scan_waveform" in p)
+    return q
 
 
 def errors(q: dict, ref: dict) -> dict:
