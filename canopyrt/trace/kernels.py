@@ -116,6 +116,15 @@ def wrap(v, size):
 
 
 @njit(cache=True, nogil=True)
+def opposite_wall(x, y, dx, dy, k, lx, ly, halo):
+    """A ray's exit point ``(x, y)`` on wall ``k`` of the extended box, moved back into the plot
+    by one plot size (the same point of the periodic canopy, where the ray continues)."""
+    if k == END_WALL_X:
+        return (halo if dx > 0.0 else lx - halo), wrap(y, ly)
+    return wrap(x, lx), (halo if dy > 0.0 else ly - halo)
+
+
+@njit(cache=True, nogil=True)
 def cosine_dir(u1, u2, sign):
     r = math.sqrt(u1)
     phi = 2.0 * math.pi * u2
@@ -429,18 +438,10 @@ def bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thi
         # ---- plot wall: continue from the opposite side ------------------------------------
         counters[C_WALL] += 1
         t = tfar[i]
-        x = pos[i, 0] + t * dirn[i, 0]
-        y = pos[i, 1] + t * dirn[i, 1]
+        rx = pos[i, 0] + t * dirn[i, 0]
+        ry = pos[i, 1] + t * dirn[i, 1]
         z = pos[i, 2] + t * dirn[i, 2]
-        rx = x
-        ry = y
-        # the exit point of the extended box, moved back into the plot by one plot size
-        if k == END_WALL_X:
-            x = halo if dirn[i, 0] > 0.0 else lx - halo
-            y = wrap(y, ly)
-        else:
-            y = halo if dirn[i, 1] > 0.0 else ly - halo
-            x = wrap(x, lx)
+        x, y = opposite_wall(rx, ry, dirn[i, 0], dirn[i, 1], k, lx, ly, halo)
         dist[i] += t
         shift[i, 0] += rx - x
         shift[i, 1] += ry - y

@@ -35,12 +35,7 @@ def _advance(pos, dirn, n, tfar, endkind, hit, lx, ly, halo, visible, idx):
         x = pos[i, 0] + t * dirn[i, 0]
         y = pos[i, 1] + t * dirn[i, 1]
         z = pos[i, 2] + t * dirn[i, 2]
-        if endkind[i] == K.END_WALL_X:
-            x = halo if dirn[i, 0] > 0.0 else lx - halo
-            y = K.wrap(y, ly)
-        else:
-            y = halo if dirn[i, 1] > 0.0 else ly - halo
-            x = K.wrap(x, lx)
+        x, y = K.opposite_wall(x, y, dirn[i, 0], dirn[i, 1], endkind[i], lx, ly, halo)
         pos[j, 0] = x
         pos[j, 1] = y
         pos[j, 2] = z
