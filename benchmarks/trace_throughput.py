@@ -13,7 +13,9 @@ What it prints:
    log, then every recorded query is replayed (a) through
    ``canopyrt.trace.embree.EmbreeScene.intersect`` (float64 in and out, conversion included)
    and (b) through bare ``embreex`` ``run(o32, d32, dists=t32, output=1)`` on float32 copies
-   made beforehand (no conversion timed); with 1 thread, and with 2 (each query split in two
+   made beforehand (no conversion timed), in photon order and (c) in the coherent order
+   ``EmbreeScene.intersect`` uses (``canopyrt.trace.ray_order``; the sort not timed); with
+   1 thread, and with 2 (each query split in two
    halves, one per Python thread); each timed repeat replays the log several times (at least
    1e6 rays); best of 3, the cases taken in turn; ``cpu/wall`` (process
    CPU time over wall time) near the thread count shows the threads really ran at once, below
@@ -165,9 +167,13 @@ def warm_up_and_capture(photons: int = 2 * RECORD_PHOTONS):
     return seen["geo"], seen["plan"], seen["embree"], seconds
 
 
+BARE_COHERENT = "bare embreex run, coherent order"
+
+
 def raw_replay(geo, plan, emb, repeats: int = 3) -> dict:
     """Part 1: record one batch's Embree queries, replay them; returns rays/s by case."""
     from canopyrt.trace.engine import _Context, _trace_batch
+    from canopyrt.trace.ray_order import coherent_order
 
     ctx = _Context(geo, plan, emb, SEED)
     log: list = []
@@ -196,14 +202,22 @@ def raw_replay(geo, plan, emb, repeats: int = 3) -> dict:
     # float32 copies for bare embreex, made now; tfar is overwritten in place by embreex, so
     # one fresh copy per pass
     off = emb.offset
-    q32 = []     # per query: [(o32, d32, [t32 per pass]) for each half]
-    for o, d, tf in log:
-        n = o.shape[0]
-        q32.append([(np.ascontiguousarray(o[a:b] - off, np.float32), np.ascontiguousarray(d[a:b], np.float32),
-                     [np.ascontiguousarray(tf[a:b], np.float32) for _ in range(copies)])
-                    for a, b in halves(n)])
-    full32 = [(np.ascontiguousarray(o - off, np.float32), np.ascontiguousarray(d, np.float32),
-               [np.ascontiguousarray(tf, np.float32) for _ in range(copies)]) for o, d, tf in log]
+
+    def float32_copies(queries):
+        halves32 = []     # per query: [(o32, d32, [t32 per pass]) for each half]
+        for o, d, tf in queries:
+            halves32.append([(np.ascontiguousarray(o[a:b] - off, np.float32),
+                              np.ascontiguousarray(d[a:b], np.float32),
+                              [np.ascontiguousarray(tf[a:b], np.float32) for _ in range(copies)])
+                             for a, b in halves(o.shape[0])])
+        whole32 = [(np.ascontiguousarray(o - off, np.float32), np.ascontiguousarray(d, np.float32),
+                    [np.ascontiguousarray(tf, np.float32) for _ in range(copies)]) for o, d, tf in queries]
+        return halves32, whole32
+
+    q32, full32 = float32_copies(log)
+    # the same rays in the order EmbreeScene.intersect hands them to Embree (sorting not timed)
+    coherent = [(o[k], d[k], tf[k]) for o, d, tf in log for k in [coherent_order(o, d)]]
+    q32c, full32c = float32_copies(coherent)
     scene = emb._scene
 
     def es_serial(i):
@@ -224,15 +238,15 @@ def raw_replay(geo, plan, emb, repeats: int = 3) -> dict:
                     emb.intersect(o, d, tf, p, t)
         return go
 
-    def bare_serial(i):
+    def bare_serial(i, whole=full32):
         for k in range(passes):
-            for o32, d32, t32s in full32:
+            for o32, d32, t32s in whole:
                 scene.run(o32, d32, dists=t32s[i * passes + k], query="INTERSECT", output=1)
 
-    def bare_half(h, i):
+    def bare_half(h, i, parts=q32):
         def go():
             for k in range(passes):
-                for q in q32:
+                for q in parts:
                     o32, d32, t32s = q[h]
                     scene.run(o32, d32, dists=t32s[i * passes + k], query="INTERSECT", output=1)
         return go
@@ -243,6 +257,8 @@ def raw_replay(geo, plan, emb, repeats: int = 3) -> dict:
         ("EmbreeScene.intersect(threads=2)", 2, es_internal2),
         ("bare embreex run, float32", 1, bare_serial),
         ("bare embreex run, float32", 2, lambda i: on_threads([bare_half(0, i), bare_half(1, i)])),
+        (BARE_COHERENT, 1, lambda i: bare_serial(i, full32c)),
+        (BARE_COHERENT, 2, lambda i: on_threads([bare_half(0, i, q32c), bare_half(1, i, q32c)])),
     ]
     for o, d, tf, p, t in full64:          # hit fraction, a sanity figure
         emb.intersect(o, d, tf, p, t)
@@ -269,6 +285,7 @@ def raw_replay(geo, plan, emb, repeats: int = 3) -> dict:
     print(f"   {load()}")
     return {"es1": rates[("EmbreeScene.intersect", 1)], "es2": rates[("EmbreeScene.intersect", 2)],
             "bare1": rates[("bare embreex run, float32", 1)], "bare2": rates[("bare embreex run, float32", 2)],
+            "coherent2": rates[(BARE_COHERENT, 2)],
             "replay_queries_per_path": nrays / RECORD_PHOTONS}
 
 
@@ -356,7 +373,8 @@ def main(argv=None):
     paths2 = a2["photons"] / a2["elapsed_s"]
     print(f"\n3. the ceiling: raw 2-thread rays/s over {qpp:.3f} Embree queries per path")
     print(f"   {'raw rays on 2 threads':<36}{'Mrays/s':>10}{'paths/s ceiling':>17}{'achieved':>11}{'share':>8}")
-    for label, key in (("bare embreex run, float32", "bare2"), ("EmbreeScene.intersect", "es2")):
+    for label, key in (("bare embreex run, float32", "bare2"), (BARE_COHERENT, "coherent2"),
+                       ("EmbreeScene.intersect", "es2")):
         ceiling = raw[key] / qpp
         print(f"   {label:<36}{raw[key] / 1e6:>10.3f}{ceiling:>17,.0f}{paths2:>11,.0f}{paths2 / ceiling:>8.1%}")
 

@@ -42,6 +42,12 @@ this class is pinned by ``tests/test_trace_embree.py``):
   on. A hand-off to a pool thread adds about 20 us, hence at least :data:`MIN_CHUNK` rays per chunk.
 - The (3,) direction form maps onto embreex's one-direction-for-all-rays mode (no (n, 3)
   float32 copy).
+
+Every batch is handed to Embree in a memory-coherent order (:mod:`canopyrt.trace.ray_order`:
+direction octant, then Morton order of the origins) and the answers are written back in the
+caller's order. Embree answers each ray on its own, so the results are exactly those of the
+caller's order; only the traversal's cache misses change (``benchmarks/trace_throughput.py``
+replays the tracer's rays both ways).
 """
 
 from __future__ import annotations
@@ -52,6 +58,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from numba import njit
+
+from .ray_order import coherent_order
 
 __all__ = ["EmbreeScene", "MIN_CHUNK"]
 
@@ -72,35 +80,43 @@ def _pool(workers: int) -> ThreadPoolExecutor:
 
 
 @njit(cache=True, nogil=True)
-def _pack(origins, directions, tfar, offset, o32, d32, t32):
-    """float64 -> float32 for one chunk: origins shifted by ``offset``; ``tfar`` rounded toward
-    zero (so a float32 hit never lies beyond the float64 ``tfar``)."""
-    for i in range(origins.shape[0]):
+def _pack(origins, directions, tfar, offset, order, a, o32, d32, t32):
+    """float64 -> float32 for the rays ``order[a:a + len(o32)]``: origins shifted by
+    ``offset``; ``tfar`` rounded toward zero (so a float32 hit never lies beyond the float64
+    ``tfar``). One shared direction (``directions`` of one row) is copied once."""
+    shared = directions.shape[0] == 1
+    for r in range(o32.shape[0]):
+        i = order[a + r]
         for k in range(3):
-            o32[i, k] = origins[i, k] - offset[k]
+            o32[r, k] = origins[i, k] - offset[k]
         x = tfar[i]
         t = np.float32(x)
         if t > x:
             t = np.nextafter(t, np.float32(0.0))
-        t32[i] = t
-    for i in range(d32.shape[0]):
+        t32[r] = t
+        if not shared:
+            for k in range(3):
+                d32[r, k] = directions[i, k]
+    if shared:
         for k in range(3):
-            d32[i, k] = directions[i, k]
+            d32[0, k] = directions[0, k]
 
 
 @njit(cache=True, nogil=True)
-def _unpack(prim32, t32, tfar, prim_out, t_out):
-    """Embree's float32/int32 answers -> the caller's arrays; a miss gets ``t = tfar``."""
-    for i in range(prim32.shape[0]):
-        p = prim32[i]
+def _unpack(prim32, t32, tfar, order, a, prim_out, t_out):
+    """Embree's float32/int32 answers for the rays ``order[a:...]`` -> the caller's arrays, in
+    the caller's order; a miss gets ``t = tfar``."""
+    for r in range(prim32.shape[0]):
+        i = order[a + r]
+        p = prim32[r]
         prim_out[i] = p
-        t_out[i] = tfar[i] if p < 0 else np.float64(t32[i])
+        t_out[i] = tfar[i] if p < 0 else np.float64(t32[r])
 
 
 @njit(cache=True, nogil=True)
-def _unpack_occluded(ids, hit_out):
-    for i in range(ids.shape[0]):
-        hit_out[i] = ids[i] >= 0
+def _unpack_occluded(ids, order, a, hit_out):
+    for r in range(ids.shape[0]):
+        hit_out[order[a + r]] = ids[r] >= 0
 
 
 @njit(cache=True, nogil=True)
@@ -224,13 +240,13 @@ class EmbreeScene:
             for f in futures:
                 f.result()
 
-    def _rays32(self, origins, directions, tfar, a, b):
+    def _rays32(self, origins, directions, tfar, order, a, b):
+        """float32 copies of the rays ``order[a:b]`` (the chunk of one thread)."""
         m = b - a
         o32 = np.empty((m, 3), np.float32)
-        d_src = directions if directions.shape[0] == 1 else directions[a:b]
-        d32 = np.empty((d_src.shape[0], 3), np.float32)
+        d32 = np.empty((1 if directions.shape[0] == 1 else m, 3), np.float32)
         t32 = np.empty(m, np.float32)
-        _pack(origins[a:b], d_src, tfar[a:b], self.offset, o32, d32, t32)
+        _pack(origins, directions, tfar, self.offset, order, a, o32, d32, t32)
         return o32, d32, t32
 
     # -- queries --------------------------------------------------------------------------------
@@ -260,13 +276,14 @@ class EmbreeScene:
             t_out[:] = tfar
             return
         scene = self._scene
+        order = coherent_order(origins, directions)
 
         def one(a, b):
             if a == b:
                 return
-            o32, d32, t32 = self._rays32(origins, directions, tfar, a, b)
+            o32, d32, t32 = self._rays32(origins, directions, tfar, order, a, b)
             r = scene.run(o32, d32, dists=t32, query="INTERSECT", output=1)
-            _unpack(r["primID"], r["tfar"], tfar[a:b], prim_out[a:b], t_out[a:b])
+            _unpack(r["primID"], r["tfar"], tfar, order, a, prim_out, t_out)
 
         self._run(n, threads, one)
 
@@ -283,12 +300,13 @@ class EmbreeScene:
             hit_out.fill(False)
             return
         scene = self._scene
+        order = coherent_order(origins, directions)
 
         def one(a, b):
             if a == b:
                 return
-            o32, d32, t32 = self._rays32(origins, directions, tfar, a, b)
+            o32, d32, t32 = self._rays32(origins, directions, tfar, order, a, b)
             ids = scene.run(o32, d32, dists=t32, query="OCCLUDED", output=0)
-            _unpack_occluded(ids, hit_out[a:b])
+            _unpack_occluded(ids, order, a, hit_out)
 
         self._run(n, threads, one)

@@ -66,13 +66,14 @@ class _Context:
         self.plan = plan
         self.embree = embree
         self.seed = int(seed)
-        self.normals = np.ascontiguousarray(geo.normals()) if geo.ntriangles else np.zeros((1, 3))
-        self.tri_mat = np.ascontiguousarray(geo.material, dtype=np.int64) if geo.ntriangles else np.zeros(1, np.int64)
-        self.tri_group = np.ascontiguousarray(geo.group, dtype=np.int64) if geo.ntriangles else np.zeros(1, np.int64)
         self.plot = geo.plot
         self.has_triangles = bool(geo.ntriangles)
-        self.prim_map = embree.prim_map if getattr(embree, "prim_map", None) is not None \
-            else np.arange(max(geo.ntriangles, 1), dtype=np.int64)
+        if geo.ntriangles:
+            prim_map = embree.prim_map if getattr(embree, "prim_map", None) is not None \
+                else np.arange(geo.ntriangles, dtype=np.int64)
+            self.tri = K.triangle_records(geo.normals(), np.asarray(geo.material), np.asarray(geo.group), prim_map)
+        else:
+            self.tri = np.zeros(1, K.TRI_DTYPE)
 
 
 def _trace_batch(ctx: _Context, first: int, count: int, ray_log=None):
@@ -127,7 +128,7 @@ def _trace_batch(ctx: _Context, first: int, count: int, ray_log=None):
         t_embree += time.perf_counter() - t0
         counters[K.C_QUERIES] += n
         K.bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thit, tfar, endkind,
-                 ctx.prim_map, ctx.normals, ctx.tri_mat, ctx.tri_group, mats.model, mats.params,
+                 ctx.tri, mats.model, mats.params,
                  mats.ground, lx, ly, plan.z_top, plan.halo, plan.eps, ctx.seed, plan.max_order, plan.rr_threshold, acc,
                  first, ATOM, lay.off, nb, plan.layer_dz, lay.nlayers,
                  map_z, map_cell, map_nx, map_ny, map_off, lay.elem, lay.elem_off, wbefore, counters,

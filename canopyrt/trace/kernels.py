@@ -12,10 +12,11 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 from ..bsdf.kernels.dispatch import LAMBERTIAN, eval_pdf, sample
-from .rng import uniform
+from .rng import uniform, uniform3
 
 # where a segment ends when nothing is hit before it
 END_WALL_X = 0
@@ -46,6 +47,25 @@ HIT_GROUND = 2
 REC_DIST = 9
 REC_SHIFT = 10
 REC_W = 12
+
+TRI_DTYPE = np.dtype([("nx", np.float64), ("ny", np.float64), ("nz", np.float64),
+                      ("material", np.int32), ("group", np.int32)])
+"""What a leaf event reads of the primitive it hit, one 32-byte record per Embree primitive
+(halo copies carry their original's): unit normal, material index, canopy group. One record
+instead of four arrays (normal, material, group, halo map) is one cache miss per hit instead of
+four, on scenes whose triangles do not fit in the caches."""
+
+
+def triangle_records(normals, material, group, prim_map) -> np.ndarray:
+    """The :data:`TRI_DTYPE` records of the Embree primitives ``prim_map`` (original triangle
+    of each)."""
+    rec = np.empty(prim_map.shape[0], TRI_DTYPE)
+    for k, name in enumerate(("nx", "ny", "nz")):
+        rec[name] = normals[prim_map, k]
+    rec["material"] = material[prim_map]
+    rec["group"] = group[prim_map]
+    return rec
+
 
 MAX_WALLS = 100_000
 """Wall crossings after which a photon that never meets anything (a horizontal ray in an empty
@@ -205,7 +225,7 @@ def _record(rec_f, rec_i, rec_n, a, m, order, cls, px, py, pz, nx, ny, nz, dirn,
 
 @njit(cache=True, nogil=True)
 def bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thit, tfar, endkind,
-           prim_map, normals, tri_mat, tri_group, model, params, ground_rho, lx, ly, ztop, halo, eps, seed,
+           tri, model, params, ground_rho, lx, ly, ztop, halo, eps, seed,
            max_order, rr_threshold, acc, first_atom_photon, atom_size, off, nb, layer_dz, nlayers,
            map_z, map_cell, map_nx, map_ny, map_off, elem, elem_off, wbefore, counters,
            dist, shift, peel, wood, rec_f, rec_i, rec_n):
@@ -275,7 +295,7 @@ def bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thi
                         if direct:
                             row[o + nb + b] += w[i, b]
         if p >= 0:
-            p = prim_map[p]
+            tr = tri[p]   # one record (32 B) per Embree primitive, halo copies included
             # ---- leaf event -------------------------------------------------------------
             counters[C_LEAF] += 1
             t = thit[i]
@@ -288,25 +308,23 @@ def bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thi
             shift[i, 0] += rx - hx
             shift[i, 1] += ry - hy
             lay = min(max(int(hz / layer_dz), 0), nlayers - 1)
-            g = tri_group[p]
+            g = tr.group
             if max_order > 0 and order[i] >= max_order:
                 _truncate(w, i, nb, row, off[T_TRUNC], alive, counters)
                 continue
-            nx, ny, nz = normals[p, 0], normals[p, 1], normals[p, 2]
+            nx, ny, nz = tr.nx, tr.ny, tr.nz
             t1, t2 = onb(nx, ny, nz)
             # wi = -direction, in the leaf frame
             wix = -(dirn[i, 0] * t1[0] + dirn[i, 1] * t1[1] + dirn[i, 2] * t1[2])
             wiy = -(dirn[i, 0] * t2[0] + dirn[i, 1] * t2[1] + dirn[i, 2] * t2[2])
             wiz = -(dirn[i, 0] * nx + dirn[i, 1] * ny + dirn[i, 2] * nz)
-            m = tri_mat[p]
+            m = tr.material
             P = params[m]
             ev = event[i]
             if peel:
                 _record(rec_f, rec_i, rec_n, a, m, order[i] + 1, HIT_WOOD if wood[m] else HIT_LEAF,
                         hx, hy, hz, nx, ny, nz, dirn, i, dist, shift, w, nb)
-            u0 = uniform(seed, ph, ev, 0)
-            u1 = uniform(seed, ph, ev, 1)
-            u2 = uniform(seed, ph, ev, 2)
+            u0, u1, u2 = uniform3(seed, ph, ev)   # = uniform(seed, ph, ev, 0 / 1 / 2)
             for b in range(nb):
                 wbefore[b] = w[i, b]
             wox = 0.0
