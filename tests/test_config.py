@@ -221,6 +221,8 @@ BAD = [
     ("simulation.photons", 0, "simulation.photons", ["0 traces nothing", "give a photon count >= 1"]),
     ("simulation.photons", "many", "simulation.photons", ["must be an integer"]),
     ("simulation.max_order", 0, "simulation.max_order", ["must be >= 1"]),
+    ("simulation.roulette_weight", 0, "simulation.roulette_weight", ["must be > 0", "Russian roulette"]),
+    ("simulation.roulette_weight", 2.0, "simulation.roulette_weight", ["must be <= 1"]),
     ("ground", DELETE, "ground", ["missing: add a [ground] table"]),
     ("canopy[0].lai", DELETE, "canopy[0].lai", ["missing: give lai"]),
 ]

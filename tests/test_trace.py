@@ -256,3 +256,35 @@ def test_horizontal_leaves_two_stream(band, lai):
                          ("ground_irradiance", "ground_irradiance"), ("ground_absorption", "ground_absorption")):
         got, se = float(ds[ours][0]), float(ds[f"{ours}_stderr"][0])
         assert abs(got - exp[theirs]) < 0.01 * exp[theirs] + 3 * se, (ours, got, exp[theirs], se)
+
+
+@pytest.mark.parametrize("weight", [0.01, 0.75])
+def test_roulette_weight_keeps_two_stream_answer(weight):
+    """``simulation.roulette_weight`` changes the noise and the cost, never the expectation:
+    Russian roulette is a fair game. Reference: the exact two-stream solution for horizontal
+    leaves (as in test_horizontal_leaves_two_stream), NIR leaves at LAI 3, where photons
+    scatter most and roulette is played most; tolerance 1 % of the reference plus 3 standard
+    errors. Energy closes exactly per photon at any weight (roulette's gains and losses are
+    tallied where they happen)."""
+    ref = _references()
+    opt = ref.RAMI_NIR
+    d = scene([leaves(lai=3.0, lad="horizontal", size=0.0125, height=(0.0, 5.0), seed=4)],
+              rho=opt["rho"], tau=opt["tau"], soil=opt["rho_g"], plot=(2.0, 2.0), sun=30.0,
+              photons=200_000)
+    d["simulation"]["roulette_weight"] = weight
+    geo = build_geometry(load_scene(d))
+    k = ref.extinction_finite_leaves(geo.triangle_areas().sum() / geo.entries[0].leaves, 4.0)
+    exp = ref.two_stream_horizontal(opt["rho"], opt["tau"], opt["rho_g"], 3.0, k=k)
+    ds = run(d)
+    assert f"Russian roulette below weight {weight:g}" in ds.attrs["effects"]
+    np.testing.assert_allclose(closure(ds), 1.0, atol=1e-9)
+    for ours, theirs in (("canopy_reflectance", "albedo"), ("canopy_absorption", "canopy_absorption"),
+                         ("ground_irradiance", "ground_irradiance")):
+        got, se = float(ds[ours][0]), float(ds[f"{ours}_stderr"][0])
+        assert abs(got - exp[theirs]) < 0.01 * exp[theirs] + 3 * se, (ours, got, exp[theirs], se)
+    # a higher weight ends paths sooner: fewer Embree queries per photon, more roulette kills
+    d["simulation"]["roulette_weight"] = 0.05
+    base = run(d)
+    fewer = ds.attrs["rays_embree_queries"] < base.attrs["rays_embree_queries"]
+    assert fewer == (weight > 0.05)
+    assert (ds.attrs["rays_roulette_kills"] > base.attrs["rays_roulette_kills"]) == (weight > 0.05)

@@ -69,12 +69,15 @@ class Illumination:
 
 @dataclass(frozen=True)
 class Simulation:
-    """Photon count, seed, highest scattering order (``None``: no limit) and batch size."""
+    """Photon count, seed, highest scattering order (``None``: no limit), batch size and the
+    Russian roulette weight (a photon whose largest band weight falls below it survives with
+    probability weight / roulette_weight, its weights raised to roulette_weight)."""
 
     photons: int = 1_000_000
     seed: int = 1
     max_order: int | None = None
     batch_size: int | None = None
+    roulette_weight: float = 0.05
 
 
 @dataclass
@@ -394,12 +397,15 @@ def _parse(data: dict, base: str, source: str | None) -> Scene:
             _check_lidar_bands(n, sensor, lam)
 
     s = root.table("simulation", {})
-    s.allow("photons", "seed", "max_order", "batch_size")
+    s.allow("photons", "seed", "max_order", "batch_size", "roulette_weight")
     simulation = Simulation(
         photons=_photons(s, sensors),
         seed=s.int("seed", 1, lo=0, hi=2**63 - 1),
         max_order=s.int("max_order", None, lo=1, hint="highest scattering order to trace"),
-        batch_size=s.int("batch_size", None, lo=1))
+        batch_size=s.int("batch_size", None, lo=1),
+        roulette_weight=s.float("roulette_weight", 0.05, lo=0.0, lo_open=True, hi=1.0,
+                                hint="the photon weight below which Russian roulette is played, "
+                                     "0 < w <= 1 (lower: longer paths, less roulette noise)"))
 
     config = json.loads(json.dumps(data, default=str))
     digests = _file_digests(files)

@@ -19,8 +19,6 @@ from .materials import MaterialTable, pack_materials
 
 PROFILE_LAYERS = 20
 """Height layers of the absorption profile, equal from the ground to the canopy top."""
-RR_THRESHOLD = 0.05
-"""Russian roulette starts when a photon's largest band weight falls below this."""
 ATOM = 256
 """Photons per tally atom: results are summed atom by atom in photon order, so they do not
 depend on batch size or thread count."""
@@ -218,7 +216,7 @@ def make_plan(scene, geo) -> Plan:
         effects.append("periodic plot walls")
     if sim.max_order is not None:
         effects.append(f"scattering truncated after order {sim.max_order}")
-    effects.append(f"Russian roulette below weight {RR_THRESHOLD:g}")
+    effects.append(f"Russian roulette below weight {sim.roulette_weight:g}")
     tallies = ["canopy/ground absorption", "reflectance", "ground irradiance (total, direct)",
                f"absorption profile ({PROFILE_LAYERS} layers)", "absorption by group"]
     for m in maps:
@@ -243,5 +241,5 @@ def make_plan(scene, geo) -> Plan:
         effects.append("no sun or sky photons (simulation.photons = 0)")
     effects.append("tallies: " + ", ".join(tallies))
     return Plan(lam, mats, layout, z_top, halo, eps, z_top / PROFILE_LAYERS,
-                0 if sim.max_order is None else int(sim.max_order), RR_THRESHOLD,
+                0 if sim.max_order is None else int(sim.max_order), float(sim.roulette_weight),
                 il.sun_direction(), il.diffuse_fraction, il.sky == "cie_overcast", maps, effects, peel)
