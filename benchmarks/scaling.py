@@ -2,9 +2,10 @@
 photon against the triangle count (prints figures, asserts nothing).
 
 1. Photons: the benchmark canopy of ``trace_throughput.py`` (100,000 square leaves, LAI 1) traced
-   with 1e5, 1e6 and 1e7 photons on 2 threads, each in a fresh process (peak resident memory
-   by ``ru_maxrss``). Targets: time linear in the photon count (time per photon at 1e7 within
-   20 % of that at 1e6) and memory flat (peak at 1e7 within 10 % of that at 1e6).
+   with 1e5, 1e6 and 1e7 photons on 2 threads, each in a fresh process, the faster of two
+   (runs on a shared machine vary by 10-20 %; peak resident memory by ``ru_maxrss``).
+   Targets: time linear in the photon count (time per photon at 1e7 within 20 % of that at
+   1e6) and memory flat (peak at 1e7 within 10 % of that at 1e6).
 2. Triangles: the same canopy (LAI 1 on 10 x 10 m, z 1-3 m) made of 1e3, 1e4, 1e5 and 1e6
    square leaves (2e3 to 2e6 triangles; the leaves shrink so the LAI stays 1, so every photon
    meets the same number of leaves on average), 2e5 photons each on 2 threads after a warm-up.
@@ -40,11 +41,11 @@ def main(argv=None) -> int:
     print(tt.load())
 
     counts = (1_000_000, 3_000_000) if args.quick else (100_000, 1_000_000, 10_000_000)
-    print("\n1. photons (fresh process each, 2 threads)")
+    print("\n1. photons (fresh process each, 2 threads, best of 2 processes)")
     print(f"   {'photons':>12}{'trace s':>10}{'us/photon':>11}{'peak RSS MB':>13}")
     rows = []
     for n in counts:
-        r = tt.run_child(n)
+        r = min((tt.run_child(n) for _ in range(2)), key=lambda x: x["elapsed_s"])   # the machine's noise
         rows.append(r)
         print(f"   {n:>12,}{r['elapsed_s']:>10.2f}{1e6 * r['elapsed_s'] / n:>11.3f}{r['maxrss_mb']:>13.1f}")
     a, b = rows[-2], rows[-1]

@@ -6,7 +6,7 @@ part of it for every ray. Handed to Embree in this order instead, neighbouring r
 the same part of the canopy and travel into the same octant, so they walk mostly the same
 nodes, which are then in cache. Only the order of the queries changes: every ray's answer is
 its own, so results are bitwise those of photon order (:mod:`canopyrt.trace.embree` scatters
-them back). ``benchmarks/embree_rays.py`` measures the gain.
+them back). ``benchmarks/trace_throughput.py`` replays the tracer's rays in both orders.
 
 The key of a ray is ``octant << 30 | morton(qx, qy, qz)``: ``octant`` = the signs of the
 direction's three components (3 bits; one shared direction gives one octant), and the origin
