@@ -323,7 +323,7 @@ def tracer(repeats: int = 2) -> dict:
 def memory(quick: bool) -> dict:
     """Part 4: peak RSS of fresh processes at 1e6 and 1e8 (1e7 quick) photons."""
     big = 10_000_000 if quick else 100_000_000
-    print(f"\n4. peak resident memory of a fresh process (canopyrt.run on 2 threads, ru_maxrss)"
+    print("\n4. peak resident memory of a fresh process (canopyrt.run on 2 threads, ru_maxrss)"
           + (" -- QUICK: 1e7 photons instead of 1e8" if quick else ""))
     print(f"   {load()}")
     rows = []

@@ -125,7 +125,6 @@ def test_shipped_experiment_validates():
 
 def test_cli_check_and_run(tmp_path, capsys):
     from canopyrt.cli import main
-    import tomllib  # noqa: F401  (the file below is TOML)
     f = tmp_path / "exp.toml"
     f.write_text(f'scene = "{os.path.join(ROOT, "scenes", "quickstart.toml")}"\n'
                  'reference = "a"\ncompare = ["canopy_absorption"]\nphotons = 2000\n'

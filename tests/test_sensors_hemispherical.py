@@ -1,7 +1,6 @@
 """Hemispherical sensors against Beer-Lambert per ring, against the direct beam of the same
 scene, and Miller's effective LAI against the canopy's LAI; placement errors are SceneErrors."""
 
-import copy
 import math
 
 import numpy as np
@@ -51,7 +50,6 @@ def test_gap_fraction_per_ring_is_beer_lambert(lad):
     sensors = grid_sensors()
     ds = canopyrt.run(scene(lad, sensors), photons=2000, progress=False)
     gaps = np.array([ds[f"{s['name']}_gap_fraction"].values for s in sensors])   # (16, 5)
-    mean = gaps.mean(axis=0)
     # the spread over 16 positions (and 2 canopies below) carries the canopy's own randomness
     ds2 = canopyrt.run(scene(lad, sensors, seed=9), photons=2000, progress=False)
     gaps2 = np.array([ds2[f"{s['name']}_gap_fraction"].values for s in sensors])

@@ -4,9 +4,6 @@ A model is an integer id and a per-band parameter table ``P`` of shape ``(bands,
 loops run in parallel over directions (``prange``). The tracer dispatches materials the same way.
 """
 
-import math
-
-import numpy as np
 from numba import njit, prange
 
 from .brdf import brdf_eval_pdf, brdf_lobe_probs, brdf_sample
