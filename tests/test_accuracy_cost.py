@@ -10,22 +10,15 @@ numbers must obey:
 * threads change the wall time only: the same seed gives the same numbers at 1 and 2 threads.
 """
 
-import importlib.util
 import math
-import os
 
 import numpy as np
 import pytest
-
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+from experiment_scripts import load_run_script   # tests/ (see conftest.py)
 
 
 def _module():
-    path = os.path.join(ROOT, "experiments", "accuracy_cost", "run.py")
-    spec = importlib.util.spec_from_file_location("accuracy_cost_run", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_run_script("accuracy_cost")
 
 
 @pytest.mark.slow

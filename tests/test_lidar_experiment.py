@@ -5,24 +5,18 @@ depend on how leaves scatter (the ground return peaks at the two-way travel time
 the parts of the received energy add up to the whole."""
 
 import glob
-import importlib.util
-import os
 
 import numpy as np
 import pytest
 import xarray as xr
 
 from canopyrt.constants import LIGHT_SPEED
-
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+from experiment_scripts import load_run_script   # tests/ (see conftest.py)
 
 
 @pytest.mark.slow
 def test_reduced_lidar_experiment(tmp_path):
-    path = os.path.join(ROOT, "experiments", "lidar_waveforms", "run.py")
-    spec = importlib.util.spec_from_file_location("lidar_run", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_run_script("lidar_waveforms")
     assert mod.main(["--photons", "400", "--out", str(tmp_path), "--stands", "oak"]) == 0
     report = (tmp_path / "report.md").read_text()
     assert report.startswith("# Airborne lidar waveforms") and "## What the numbers say" in report

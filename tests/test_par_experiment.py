@@ -3,20 +3,13 @@ through its own script, writes its report with conclusions, table and figure, an
 obey what must hold whatever the leaf model (all light under an overcast sky is diffuse; the
 uncollided sunlight does not depend on the leaves' scattering)."""
 
-import importlib.util
-import os
-
 import numpy as np
 import xarray as xr
-
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+from experiment_scripts import load_run_script   # tests/ (see conftest.py)
 
 
 def test_reduced_par_experiment(tmp_path):
-    path = os.path.join(ROOT, "experiments", "par_under_canopy", "run.py")
-    spec = importlib.util.spec_from_file_location("par_run", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_run_script("par_under_canopy")
     assert mod.main(["--photons", "3000", "--out", str(tmp_path), "--canopies", "rami"]) == 0
     report = (tmp_path / "report.md").read_text()
     assert report.startswith("# Under-canopy PAR") and "**Conclusions**" in report
