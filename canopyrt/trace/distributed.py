@@ -18,27 +18,40 @@ import time
 
 import numpy as np
 
+_SCENES: dict = {}
 _CONTEXTS: dict = {}
 
 
-def _context(config_json: str, base_dir: str, seed: int, lidar=None):
-    """This worker process's tracing context of a scene (built once per scene, seed and pass);
-    ``lidar``: ``(sensor index, pulse)`` for a lidar pulse's pass, None for the sun and sky."""
-    key = (config_json, base_dir, seed, lidar)
-    if key not in _CONTEXTS:
+def _scene(config_json: str, base_dir: str):
+    """This worker process's scene, geometry, plan and Embree scene (built once per scene)."""
+    key = (config_json, base_dir)
+    if key not in _SCENES:
         from ..config import load_scene
         from ..geometry import build_geometry
-        from .engine import _Context
-        from .lidar import lidar_plan, pulse_plan, pulse_seed
         from .plan import make_plan
         from .run import _embree, _geometry
 
-        if any(k[:3] != key[:3] for k in _CONTEXTS):
-            _CONTEXTS.clear()
+        _SCENES.clear()
+        _CONTEXTS.clear()
         scene = load_scene(json.loads(config_json), base_dir=base_dir)
         geo = _geometry(scene, build_geometry)
         plan = make_plan(scene, geo)
-        emb = _embree(scene, geo, plan.halo)
+        _SCENES[key] = (scene, geo, plan, _embree(scene, geo, plan.halo))
+    return _SCENES[key]
+
+
+def _context(config_json: str, base_dir: str, seed: int, lidar=None):
+    """This worker process's tracing context of a pass (built once per scene, seed and pass;
+    the passes share the scene, see :func:`_scene`); ``lidar``: ``(sensor index, pulse)`` for a
+    lidar pulse's pass, None for the sun and sky."""
+    key = (config_json, base_dir, seed, lidar)
+    if key not in _CONTEXTS:
+        from .engine import _Context
+        from .lidar import lidar_plan, pulse_plan, pulse_seed
+
+        scene, geo, plan, emb = _scene(config_json, base_dir)
+        if any(k[2] != seed for k in _CONTEXTS):
+            _CONTEXTS.clear()
         pass_seed = seed
         if lidar is not None:
             si, k = lidar
@@ -52,14 +65,12 @@ def _context(config_json: str, base_dir: str, seed: int, lidar=None):
 def trace_unit(config_json: str, base_dir: str, seed: int, photons: int, unit: int, lidar=None):
     """Trace one unit on this worker: ``(unit, partial sums, counters, Embree seconds)``."""
     from .engine import _trace_batch
-    from .plan import ATOM, STAT_BLOCKS
     from .reduce import unit_partials, unit_range
 
     ctx = _context(config_json, base_dir, seed, lidar)
     first, count = unit_range(photons, unit)
     acc, counters, t_embree = _trace_batch(ctx, first, count)
-    natoms = -(-photons // ATOM)
-    return unit, unit_partials(unit, acc, photons, natoms, min(STAT_BLOCKS, natoms)), counters, t_embree
+    return unit, unit_partials(unit, acc, photons), counters, t_embree
 
 
 def trace_on_cluster(client, scene, plan, photons: int, seed: int, sums=None, on_unit=None,

@@ -68,12 +68,24 @@ class _Context:
         self.seed = int(seed)
         self.plot = geo.plot
         self.has_triangles = bool(geo.ntriangles)
-        if geo.ntriangles:
-            prim_map = embree.prim_map if getattr(embree, "prim_map", None) is not None \
-                else np.arange(geo.ntriangles, dtype=np.int64)
-            self.tri = K.triangle_records(geo.normals(), np.asarray(geo.material), np.asarray(geo.group), prim_map)
-        else:
-            self.tri = np.zeros(1, K.TRI_DTYPE)
+        self.tri = _triangle_table(geo, embree)
+
+
+def _triangle_table(geo, embree) -> np.ndarray:
+    """The :data:`~canopyrt.trace.kernels.TRI_DTYPE` records of ``embree``'s primitives for
+    ``geo``, built once and kept on the Embree scene (a run's passes and a lidar's pulses share
+    them; a material variant sharing the Embree scene brings another ``geo`` and gets its own)."""
+    cached = getattr(embree, "_tri_records", None)
+    if cached is not None and cached[0] is geo:
+        return cached[1]
+    if geo.ntriangles:
+        prim_map = embree.prim_map if getattr(embree, "prim_map", None) is not None \
+            else np.arange(geo.ntriangles, dtype=np.int64)
+        rec = K.triangle_records(geo.normals(), np.asarray(geo.material), np.asarray(geo.group), prim_map)
+    else:
+        rec = np.zeros(1, K.TRI_DTYPE)
+    embree._tri_records = (geo, rec)
+    return rec
 
 
 def _trace_batch(ctx: _Context, first: int, count: int, ray_log=None):

@@ -39,13 +39,21 @@ PART_SINGLE_CANOPY, PART_SINGLE_GROUND, PART_MULTIPLE = range(3)
 
 
 @njit(cache=True, nogil=True)
-def _leaf_f(model, params, m, nb, n, wi, ws, w, out):
-    """``w_b f_b(wi -> ws) |n . ws|`` per band for material ``m`` (world vectors, ``wi`` toward
-    the light's origin); returns ``n . ws``."""
+def _leaf_frame(n, wi):
+    """The leaf frame of unit normal ``n`` (tangents ``t1, t2``) and ``wi`` (world, toward the
+    light's origin) in it: ``(t1, t2, wix, wiy, wiz)``."""
     t1, t2 = K.onb(n[0], n[1], n[2])
     wix = wi[0] * t1[0] + wi[1] * t1[1] + wi[2] * t1[2]
     wiy = wi[0] * t2[0] + wi[1] * t2[1] + wi[2] * t2[2]
     wiz = wi[0] * n[0] + wi[1] * n[1] + wi[2] * n[2]
+    return t1, t2, wix, wiy, wiz
+
+
+@njit(cache=True, nogil=True)
+def _leaf_f(model, params, m, nb, n, frame, ws, w, out):
+    """``w_b f_b(wi -> ws) |n . ws|`` per band for material ``m`` (``frame``: the
+    :func:`_leaf_frame` of ``n`` and ``wi``; ``ws`` world); returns ``n . ws``."""
+    t1, t2, wix, wiy, wiz = frame
     wox = ws[0] * t1[0] + ws[1] * t1[1] + ws[2] * t1[2]
     woy = ws[0] * t2[0] + ws[1] * t2[1] + ws[2] * t2[2]
     woz = ws[0] * n[0] + ws[1] * n[1] + ws[2] * n[2]
@@ -84,6 +92,7 @@ def brf_rays(r0, r1, rec_f, rec_i, views, view_off, model, params, ground_rho, n
         part = PART_MULTIPLE if order >= 2 else (PART_SINGLE_GROUND if cls == K.HIT_GROUND
                                                   else PART_SINGLE_CANOPY)
         w = rec_f[r, K.REC_W:]
+        frame = _leaf_frame(rec_f[r, 3:6], rec_f[r, 6:9])   # once per record, not per view
         for v in range(nv):
             ws = views[v]
             if cls == K.HIT_GROUND:
@@ -91,7 +100,7 @@ def brf_rays(r0, r1, rec_f, rec_i, views, view_off, model, params, ground_rho, n
                 for b in range(nb):
                     buf[b] = w[b] * ground_rho[b]
             else:
-                cn = _leaf_f(model, params, m, nb, rec_f[r, 3:6], rec_f[r, 6:9], ws, w, buf)
+                cn = _leaf_f(model, params, m, nb, rec_f[r, 3:6], frame, ws, w, buf)
                 for b in range(nb):
                     buf[b] = math.pi * buf[b] / ws[2]
             nz = False
@@ -142,7 +151,8 @@ def lidar_rays(r0, r1, rec_f, rec_i, receiver, area, cos_half_fov, t0, tbin, nt,
             for b in range(nb):
                 buf[b] = w[b] * ground_rho[b] / math.pi * ws[2]
         else:
-            cn = _leaf_f(model, params, m, nb, rec_f[r, 3:6], rec_f[r, 6:9], ws, w, buf)
+            cn = _leaf_f(model, params, m, nb, rec_f[r, 3:6], _leaf_frame(rec_f[r, 3:6], rec_f[r, 6:9]),
+                         ws, w, buf)
         g = area * cos_r / (D * D)
         nz = False
         for b in range(nb):

@@ -19,9 +19,10 @@ UNIT_ATOMS = 128
 """Atoms per unit (32,768 photons): the grain of scheduling, merging and checkpoints."""
 
 
-def unit_count(photons: int) -> int:
+def atoms_and_blocks(photons: int) -> tuple[int, int]:
+    """Tally atoms of a run of ``photons`` photons, and the statistical blocks they fall into."""
     natoms = -(-int(photons) // ATOM)
-    return -(-natoms // UNIT_ATOMS)
+    return natoms, min(STAT_BLOCKS, natoms)
 
 
 def unit_range(photons: int, unit: int) -> tuple[int, int]:
@@ -36,8 +37,7 @@ class BlockSums:
 
     def __init__(self, photons: int, L: int):
         self.photons = int(photons)
-        self.natoms = -(-self.photons // ATOM)
-        self.nblocks = min(STAT_BLOCKS, self.natoms)
+        self.natoms, self.nblocks = atoms_and_blocks(self.photons)
         self.blocks = np.zeros((self.nblocks, L))
         self.sizes = np.zeros(self.nblocks)
         self.counters = np.zeros(K.NCOUNTERS, np.int64)
@@ -54,7 +54,7 @@ class BlockSums:
 
     def unit_partials(self, unit: int, acc: np.ndarray) -> list:
         """``[(block, row sum, photons)]`` of the unit's atom rows ``acc`` (in atom order)."""
-        return unit_partials(unit, acc, self.photons, self.natoms, self.nblocks)
+        return unit_partials(unit, acc, self.photons)
 
     def merge(self, unit: int, partials: list, counters=None, embree_seconds: float = 0.0) -> None:
         """Add unit ``unit``'s partial sums (units must arrive in order)."""
@@ -69,8 +69,10 @@ class BlockSums:
         self.units_done += 1
 
 
-def unit_partials(unit: int, acc: np.ndarray, photons: int, natoms: int, nblocks: int) -> list:
-    """The in-order per-block sums of one unit's atom rows (see the module docstring)."""
+def unit_partials(unit: int, acc: np.ndarray, photons: int) -> list:
+    """The in-order per-block sums of one unit's atom rows in a run of ``photons`` photons (see
+    the module docstring)."""
+    natoms, nblocks = atoms_and_blocks(photons)
     a0 = unit * UNIT_ATOMS
     out = []
     cur, row, n = -1, None, 0
