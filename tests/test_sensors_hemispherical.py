@@ -89,3 +89,25 @@ def test_sensor_placement_errors(sensor, path, fragment):
     with pytest.raises(SceneError) as ei:
         load_scene(d)
     assert ei.value.path == path and fragment in str(ei.value)
+
+
+def test_gap_fractions_repeat_across_processes():
+    """Same scene, same seed, same numbers in another process: the sensors' random streams
+    must not depend on Python's per-process string hashing (reference: the run itself, in two
+    interpreters started with different PYTHONHASHSEED values)."""
+    import json
+    import os
+    import subprocess
+    import sys
+    d = scene(sensors=grid_sensors(n=2, rays=500))
+    d["simulation"]["photons"] = 1000
+    code = ("import json, sys, canopyrt; ds = canopyrt.run(json.loads(sys.argv[1]), progress=False); "
+            "print(json.dumps([ds[f'h{i}{j}_gap_fraction'].values.tolist() for i in range(2) for j in range(2)]))")
+    out = []
+    for hashseed in ("1", "2"):
+        env = dict(os.environ, PYTHONHASHSEED=hashseed)
+        p = subprocess.run([sys.executable, "-c", code, json.dumps(d)], capture_output=True, text=True,
+                           env=env, check=True)
+        out.append(json.loads(p.stdout.strip().splitlines()[-1]))
+    assert out[0] == out[1]
+    assert len({json.dumps(g) for g in out[0]}) == 4      # the four sensors draw different rays

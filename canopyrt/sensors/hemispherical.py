@@ -13,6 +13,7 @@ deg), so that a canopy with spherical leaves and Beer-Lambert gaps gives ``L_e =
 from __future__ import annotations
 
 import math
+import zlib
 
 import numpy as np
 
@@ -46,7 +47,9 @@ def gap_fractions(sensor, embree, plot, halo: float, z_top: float, eps: float, s
     lx, ly = plot
     rings = np.asarray(sensor.rings, dtype=np.float64)
     per = max(sensor.rays // len(rings), 1)
-    rng = np.random.default_rng([int(seed), 0x4E4D, abs(hash(sensor.name)) % (2**31)])
+    # the sensor's stream follows from its name by a fixed hash (Python's hash() of a str
+    # changes from process to process), so results repeat across runs and machines
+    rng = np.random.default_rng([int(seed), 0x4E4D, zlib.crc32(sensor.name.encode("utf-8"))])
     gaps, counts = [], []
     for a, b in np.radians(rings):
         mu = rng.uniform(math.cos(b), math.cos(a), per)
