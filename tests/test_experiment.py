@@ -8,6 +8,7 @@ import os
 import numpy as np
 import pytest
 
+import canopyrt
 import canopyrt.trace.run as trace_run
 from canopyrt import load_scene
 from canopyrt.config import SceneError
@@ -160,3 +161,31 @@ def test_shipped_lidar_experiments_validate(stand):
         assert c.scene.wavelengths.tolist() == [550.0, 1064.0, 1550.0]
     divergence = sorted({c.scene.sensors[0].divergence for c in exp.cases})
     assert divergence == [0.6e-3, 40e-3]       # about 0.3 m and 20 m at 500 m
+
+
+def test_every_result_variable_can_be_compared():
+    """``compare`` accepts exactly what runs produce: every data variable of a scene with every
+    sensor kind, PAR units and a diffuse share validates as a compare entry (reference: the
+    Dataset itself; the accepted names are a list in spec.py that must follow the results)."""
+    d = copy.deepcopy(SCENE)
+    d["spectral"] = {"range": [400.0, 700.0, 20.0]}
+    d["materials"]["leaf"].update(reflectance=0.1, transmittance=0.05)
+    d["illumination"].update(ppfd=1500.0, spectrum="flat", diffuse_fraction=0.2)
+    d["sensors"] = [
+        {"kind": "ground_map", "name": "gm", "cell": 0.5},
+        {"kind": "plane_map", "name": "pm", "height": 0.5, "cell": 1.0},
+        {"kind": "hemispherical", "name": "hs", "position": [1.0, 1.0], "rays": 200},
+        {"kind": "quantum", "name": "q", "position": [1.0, 1.0], "height": 0.3},
+        {"kind": "line", "name": "ln", "start": [0.5, 0.5], "end": [1.5, 1.5], "height": 0.3, "count": 5},
+        {"kind": "brf", "name": "br", "views": [[0.0, 0.0]]},
+        {"kind": "lidar", "name": "li", "position": [1.0, 1.0, 30.0], "wavelengths": [510.0], "photons": 300,
+         "scan": {"kind": "line", "end": [2.0, 1.0, 30.0], "count": 2}},
+    ]
+    d["simulation"]["photons"] = 2000
+    produced = sorted(v for v in canopyrt.run(d, progress=False).data_vars if not v.endswith("_stderr"))
+    kinds = {s["kind"] for s in d["sensors"]}
+    assert len(produced) > 40 and kinds == {"ground_map", "plane_map", "hemispherical", "quantum", "line",
+                                            "brf", "lidar"}
+    exp = load_experiment({"scene": d, "reference": "base", "compare": produced,
+                           "variants": {"base": {}, "same": {}}})
+    assert exp.compare == produced

@@ -44,9 +44,10 @@ from .keypath import assign, flatten, parse_path
 RESULT_VARIABLES = ("canopy_absorption", "ground_absorption", "canopy_reflectance", "ground_irradiance",
                     "ground_irradiance_direct", "truncated", "absorption_profile", "absorption_by_group",
                     "ground_ppfd", "ground_ppfd_direct", "transmitted_par", "ground_par_diffuse_share",
-                    "absorption_profile_par")
-SENSOR_SUFFIXES = ("_irradiance", "_irradiance_up", "_irradiance_direct", "_irradiance_map", "_ppfd",
-                   "_ppfd_direct", "_par_cv", "_sunfleck_fraction", "_gap_fraction", "_lai_effective",
+                    "absorption_profile_par", "incident_ppfd")
+SENSOR_SUFFIXES = ("_irradiance", "_irradiance_up", "_irradiance_direct", "_irradiance_diffuse",
+                   "_irradiance_map", "_ppfd", "_ppfd_direct", "_par_cv", "_par_cv_noise", "_par_distribution",
+                   "_sunfleck_fraction", "_gap_fraction", "_lai_effective",
                    "_brf", "_brf_single_canopy", "_brf_single_ground", "_brf_multiple",
                    "_energy", "_energy_by_hit", "_energy_by_order", "_multiple_share", "_outside_window",
                    "_waveform", "_waveform_delta", "_waveform_by_order", "_waveform_by_hit",
