@@ -184,11 +184,7 @@ class Hemispherical:
 
 def _hemispherical(node: Node, name: str, plot) -> Hemispherical:
     node.allow("kind", "name", "position", "height", "rays", "rings", context="a hemispherical sensor")
-    x, y = node.floats("position", length=2, unit="m", hint="position = [x, y] inside the plot, metres")
-    for v, side, axis in ((x, plot[0], "x"), (y, plot[1], "y")):
-        if not 0.0 <= v <= side:
-            raise node.error("position", f"{axis} = {v:g} m is outside the plot [0, {side:g}] m: "
-                                         "give a position inside it")
+    x, y = _point(node, "position", plot)
     h = node.float("height", 0.0, unit="m", hint="height above the ground, metres")
     if h < 0.0:
         raise node.error("height", f"{h:g} m is below the ground: give a height >= 0 m")
