@@ -59,7 +59,11 @@ def main(argv=None) -> int:
     print(f"{'case':18s} {'photons/s':>12s} {'shadow rays/s':>14s} {'events/photon':>14s} {'embree share':>13s}")
     for label, sensors, photons in cases:
         d = scene(copy.deepcopy(sensors), photons)
-        canopyrt.run(d, photons=min(photons, 2000) if photons else 0, progress=False, threads=args.threads)
+        warm = copy.deepcopy(d)            # a small run: the lidar takes its count from the sensor
+        for s in warm["sensors"]:
+            if s["kind"] == "lidar":
+                s["photons"] = min(s["photons"], 2000)
+        canopyrt.run(warm, photons=min(photons, 2000) if photons else 0, progress=False, threads=args.threads)
         best = None
         for _ in range(2):
             t0 = time.perf_counter()

@@ -31,7 +31,10 @@ def main(argv=None) -> int:
     from figures import figure
 
     import canopyrt
+    from canopyrt.config import load_scene
+    from canopyrt.geometry import build_geometry
     from canopyrt.results.provenance import machine_description
+    from canopyrt.trace.run import _geometry
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
@@ -61,14 +64,10 @@ def main(argv=None) -> int:
     base = None
     worst = 0.0
     for nl in leaves:
-        d = tt.scene_dict()
-        d["canopy"][0]["size"] = float(math.sqrt(tt.PLOT * tt.PLOT / (nl * math.pi)))
+        d = tt.scene_dict(nl)
         canopyrt.run(d, photons=5_000, seed=1, threads=2, progress=False)          # build + warm-up
         best = min(canopyrt.run(d, photons=200_000, seed=1, threads=2, progress=False).attrs["elapsed_s"]
                    for _ in range(2))
-        from canopyrt.trace.run import _geometry
-        from canopyrt.config import load_scene
-        from canopyrt.geometry import build_geometry
         ntri = _geometry(load_scene(d), build_geometry).ntriangles
         cost = best / 200_000
         if base is None:

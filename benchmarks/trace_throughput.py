@@ -64,10 +64,11 @@ TARGET_SHARE = 0.70           # share of thread time inside Embree
 TARGET_MEMORY = 0.10          # peak RSS may grow by at most this much from 1e6 photons up
 
 
-def scene_dict() -> dict:
-    """The benchmark scene as a scene dict (see the module docstring)."""
-    # every leaf shape has area pi size^2: 1e5 leaves of that area on 100 m^2 give LAI 1
-    size = float(np.sqrt(PLOT * PLOT / (LEAVES * np.pi)))
+def scene_dict(leaves: int = LEAVES) -> dict:
+    """The benchmark scene as a scene dict (see the module docstring), made of ``leaves``
+    leaves (sized so that the LAI stays 1)."""
+    # every leaf shape has area pi size^2: ``leaves`` leaves of that area on 100 m^2 give LAI 1
+    size = float(np.sqrt(PLOT * PLOT / (leaves * np.pi)))
     return {
         "name": "trace-benchmark",
         "plot": {"size": [PLOT, PLOT]},

@@ -28,7 +28,6 @@ def main(argv=None) -> int:
     from canopyrt import __version__
     from canopyrt.experiment import run_experiment
     from canopyrt.results.provenance import machine_description
-    from canopyrt.experiment.spec import load_experiment
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--photons", type=int, help="photons per case (default: the files' 300,000)")
@@ -39,7 +38,6 @@ def main(argv=None) -> int:
     results = {}
     for name in args.canopies:
         exp_path = os.path.join(HERE, f"{name}.toml")
-        spec = load_experiment(exp_path)
         data = None
         if args.photons:
             import tomllib
@@ -49,9 +47,10 @@ def main(argv=None) -> int:
             if isinstance(data.get("scene"), str):
                 data["scene"] = os.path.join(HERE, data["scene"])
         out = os.path.join(args.out, "results", name)
-        print(f"== {name}: {len(spec.cases)} cases", flush=True)
+        print(f"== {name}", flush=True)
         ds = run_experiment(data if data else exp_path, out_dir=out, progress=False, base_dir=HERE,
                             command=f"python3 experiments/par_under_canopy/run.py {' '.join(sys.argv[1:])}")
+        print(f"   {ds.attrs['cases']} cases", flush=True)
         results[name] = ds
         for sky in ds["sky"].values:
             s = ds.sel(sky=sky)
