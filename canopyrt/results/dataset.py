@@ -75,14 +75,7 @@ def _element_fractions(sensor, plot) -> np.ndarray:
 
 def _block_stats(totals, fn):
     """Mean and standard error of a linear function ``fn`` of the tally row, from the blocks."""
-    blocks = fn(totals.blocks)
-    n = totals.photons
-    mean = blocks.sum(axis=0) / n
-    k = blocks.shape[0]
-    if k < 2:
-        return mean, np.full_like(mean, np.nan)
-    dev = blocks - totals.sizes.reshape((k,) + (1,) * (blocks.ndim - 1)) * mean[None]
-    return mean, np.sqrt(k / (k - 1) * (dev ** 2).sum(axis=0)) / n
+    return totals.stats(fn)
 
 
 def _weighted(totals, view, q):

@@ -21,7 +21,7 @@ import numpy as np
 
 from . import kernels as K
 from .plan import ATOM
-from .reduce import UNIT_ATOMS, BlockSums
+from .reduce import UNIT_ATOMS, BlockSums, block_stats
 from .laser import start_laser_kernel
 from .peel import peel_off
 from .sources import start_photons_kernel
@@ -53,12 +53,12 @@ class TraceTotals:
 
     def stderr(self) -> np.ndarray:
         """Standard error of :meth:`mean` from the spread of the independent blocks."""
-        k = self.blocks.shape[0]
-        if k < 2:
-            return np.full(self.blocks.shape[1], np.nan)
-        mu = self.mean()
-        dev = self.blocks - self.sizes[:, None] * mu[None, :]
-        return np.sqrt(k / (k - 1) * (dev ** 2).sum(axis=0)) / self.photons
+        return self.stats()[1]
+
+    def stats(self, fn=None):
+        """``(mean, standard error)`` per photon of ``fn(tally rows)`` (a linear function of
+        the rows, e.g. a sum over bands or cells; all tallies without ``fn``), from the blocks."""
+        return block_stats(self.blocks if fn is None else fn(self.blocks), self.sizes, self.photons)
 
 
 class _Context:
