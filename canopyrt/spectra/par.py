@@ -11,10 +11,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..constants import LIGHT_SPEED
+
 PAR_RANGE = (400.0, 700.0)
 """nm."""
 H = 6.62607015e-34        # J s (exact, SI 2019)
-C = 2.99792458e8          # m / s (exact)
+C = LIGHT_SPEED * 1e9     # m / s (exact: the same double as 2.99792458e8)
 NA = 6.02214076e23        # 1 / mol (exact)
 UMOL_PER_J_NM = 1e-9 / (H * C) / NA * 1e6
 """Photon flux (umol s-1) of 1 W at 1 nm wavelength: multiply by the wavelength in nm
