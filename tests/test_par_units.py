@@ -36,8 +36,14 @@ def test_photon_units_by_hand():
     assert covers_par([450.0, 550.0, 650.0], [100.0] * 3) and not covers_par([450.0, 650.0], [100.0] * 2)
 
 
-def test_ppfd_results_weight_the_band_fractions():
-    ds = canopyrt.run(load_scene(BASE), progress=False)
+@pytest.fixture(scope="module")
+def base_run():
+    """The run of BASE, shared by the tests that only read it (a run is deterministic)."""
+    return canopyrt.run(load_scene(BASE), progress=False)
+
+
+def test_ppfd_results_weight_the_band_fractions(base_run):
+    ds = base_run
     # hand calculation for the flat spectrum: 500 umol m-2 s-1 in each 100 nm band
     np.testing.assert_allclose(float(ds.ground_ppfd), 500.0 * float(ds.ground_irradiance.sum()), rtol=1e-12)
     np.testing.assert_allclose(float(ds.ground_ppfd_direct), 500.0 * float(ds.ground_irradiance_direct.sum()),
@@ -74,8 +80,8 @@ def test_ppfd_of_point_sensors():
     np.testing.assert_allclose(ds.l_ppfd.values, 500.0 * ds.l_irradiance.sum("wavelength").values, rtol=1e-12)
 
 
-def test_par_statistics():
-    ds = canopyrt.run(load_scene(BASE), progress=False)
+def test_par_statistics(base_run):
+    ds = base_run
     # transmitted PAR is the PPFD ratio; the statistics recomputed from the map by hand
     np.testing.assert_allclose(float(ds.transmitted_par), float(ds.ground_ppfd) / 1500.0, rtol=1e-12)
     frac = ds.p_ppfd.values / 1500.0

@@ -40,7 +40,8 @@ def test_keys_are_octant_then_morton_code():
 def test_order_is_numpys_stable_argsort_of_the_keys(n):
     rng = np.random.default_rng(n)
     o = rng.uniform(-5.0, 15.0, (n, 3))
-    o[: n // 3] = o[0] if n else o[: n // 3]         # ties: equal keys keep their order
+    if n:
+        o[: n // 3] = o[0]                           # ties: equal keys keep their order
     d = rng.normal(size=(n, 3))
     order = coherent_order(o, d)
     keys = np.empty(n, np.int64)
@@ -69,15 +70,19 @@ def test_sorted_batches_answer_each_ray_as_alone():
     d = rng.normal(size=(n, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     tfar = np.where(rng.random(n) < 0.3, rng.uniform(0.0, 2.0, n), np.inf)
+    # the references: Embree queried one ray at a time (every 7th ray)
+    alone = {}
+    for i in range(0, n, 7):
+        p1, t1, h1 = np.empty(1, np.int32), np.empty(1), np.empty(1, bool)
+        es.intersect(o[i:i + 1], d[i:i + 1], tfar[i:i + 1], p1, t1)
+        es.occluded(o[i:i + 1], d[i:i + 1], tfar[i:i + 1], h1)
+        alone[i] = (p1[0], t1[0], h1[0])
     for threads in (1, 2):
         prim, t = np.empty(n, np.int32), np.empty(n)
         es.intersect(o, d, tfar, prim, t, threads=threads)
         hit = np.empty(n, bool)
         es.occluded(o, d, tfar, hit, threads=threads)
-        for i in range(0, n, 7):
-            p1, t1, h1 = np.empty(1, np.int32), np.empty(1), np.empty(1, bool)
-            es.intersect(o[i:i + 1], d[i:i + 1], tfar[i:i + 1], p1, t1)
-            es.occluded(o[i:i + 1], d[i:i + 1], tfar[i:i + 1], h1)
-            assert (prim[i], t[i], hit[i]) == (p1[0], t1[0], h1[0])
+        for i, ref in alone.items():
+            assert (prim[i], t[i], hit[i]) == ref
         assert np.mean(prim >= 0) > 0.2                  # the rays do hit things
         assert np.array_equal(hit, prim >= 0)

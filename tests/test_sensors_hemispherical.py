@@ -8,8 +8,8 @@ import pytest
 
 import canopyrt
 from canopyrt.config import SceneError, load_scene
-from canopyrt.geometry.lad import make_lad
 from canopyrt.sensors.hemispherical import miller_lai, ring_cells
+from references import brf_analytic   # tests/references (see conftest.py)
 
 LAI = 2.0
 
@@ -39,9 +39,11 @@ def grid_sensors(n=4, rings=None, rays=8000):
 
 
 def beer_ring(lad, a, b):
-    """Beer-Lambert gap averaged over a ring's solid angle (cos theta uniform), by quadrature."""
+    """Beer-Lambert gap exp(-G LAI / mu) averaged over the ring from ``a`` to ``b`` deg over its
+    solid angle (cos theta uniform), by quadrature; G from the independent reference
+    tests/references/brf_analytic.py (Ross's G-function of de Wit's leaf angle distributions)."""
     mu = np.linspace(math.cos(math.radians(b)), math.cos(math.radians(a)), 2001)
-    g = make_lad(lad).G(np.arccos(mu))
+    g = brf_analytic.G_function(mu, lad)
     return float(np.trapezoid(np.exp(-g * LAI / mu), mu) / (mu[-1] - mu[0]))
 
 
@@ -71,12 +73,40 @@ def test_gap_at_the_sun_zenith_equals_the_direct_beam():
 
 
 def test_miller_lai():
-    # exact for Beer-Lambert gaps of spherical leaves (G = 1/2) on the quadrature's own nodes
     rings = ((0, 13), (16, 28), (32, 43), (47, 58), (61, 74))
-    mu = np.cos(np.radians(np.mean(rings, axis=1)))
-    assert abs(miller_lai(np.exp(-0.5 * 3.0 / mu), rings) - 3.0) < 1e-12
-    cells = ring_cells(rings)
-    assert cells[0, 0] == 0 and cells[-1, 1] == 90 and np.all(cells[1:, 0] == cells[:-1, 1])
+    # the quadrature cells split 0-90 deg at the midpoints between rings
+    r = np.asarray(rings, dtype=np.float64)
+    edges = np.concatenate([[0.0], 0.5 * (r[1:, 0] + r[:-1, 1]), [90.0]])
+    np.testing.assert_array_equal(ring_cells(rings), np.column_stack([edges[:-1], edges[1:]]))
+    # exact for Beer-Lambert gaps of spherical leaves (G = 1/2) on the ring centres: -ln P mu is
+    # then constant, so this checks that the weights sum to 1
+    mu_c = np.cos(np.radians(r.mean(axis=1)))
+    assert abs(miller_lai(np.exp(-0.5 * 3.0 / mu_c), rings) - 3.0) < 1e-12
+    # Ring-averaged Beer-Lambert gaps, as a sensor measures them, of a spherical and a
+    # non-spherical LAD (G from tests/references/brf_analytic.py). The exact Miller integral
+    # 2 int_0^1 -ln P(mu) mu dmu = 2 LAI int_0^1 G dmu is the true LAI (here by dense quadrature
+    # of the reference G). Miller's ring rule 2 sum_i -ln(P_i) mu_i w_i (P_i the ring's mean gap,
+    # mu_i its centre, w_i its cell's range of mu) differs from it by at most, triangle inequality,
+    #   2 sum_i |-ln(P_i) mu_i - G(mu_i) LAI| w_i      (the ring's mean gap, not its centre's)
+    #   + 2 LAI sum_i int_cell_i |G(mu) - G(mu_i)| dmu   (G taken constant over each cell),
+    # both by quadrature of the reference G. At LAI 2 the rule is off by +0.004 (spherical) and
+    # -0.018 (erectophile) within bounds of 0.007 and 0.048; slips such as weights
+    # sin(theta_i) dtheta (-0.032, -0.055), the rings themselves as cells (-0.83, -0.86) or nodes
+    # at the cells' lower or upper edges (+0.42 or more, -1.1 or more) break the bounds.
+    for lad in ("spherical", "erectophile"):
+        gaps = np.array([beer_ring(lad, a, b) for a, b in rings])
+        mu = np.linspace(0.0, 1.0, 100_001)
+        exact = 2.0 * LAI * np.trapezoid(brf_analytic.G_function(mu, lad), mu)
+        assert abs(exact - LAI) < 1e-6, exact
+        bound = 0.0
+        for i in range(len(rings)):
+            lo, hi = math.cos(math.radians(edges[i + 1])), math.cos(math.radians(edges[i]))
+            g_c = brf_analytic.G_function(mu_c[i], lad)
+            bound += 2.0 * abs(-math.log(gaps[i]) * mu_c[i] - g_c * LAI) * (hi - lo)
+            m = np.linspace(lo, hi, 20_001)
+            bound += 2.0 * LAI * np.trapezoid(np.abs(brf_analytic.G_function(m, lad) - g_c), m)
+        got = miller_lai(gaps, rings)
+        assert abs(got - exact) < bound + 1e-6, (lad, got, exact, bound)
 
 
 @pytest.mark.parametrize("sensor,path,fragment", [

@@ -9,6 +9,8 @@ import pytest
 
 import canopyrt
 from canopyrt.config import SceneError, load_scene
+from canopyrt.geometry import build_geometry
+from canopyrt.trace.plan import make_plan
 
 BASE = {
     "plot": {"size": [2.0, 2.0]}, "spectral": {"bands": [550.0, 865.0]},
@@ -33,12 +35,14 @@ def run(d):
 def test_net_flux_through_a_plane_is_absorbed_below():
     # conservation: down - up through z = h equals the ground's absorption plus the leaves'
     # absorption below h (h on a boundary of the absorption profile's layers)
-    first = run(with_sensors({"kind": "plane_map", "name": "p", "height": 0.5, "cell": 1.0}))
-    dz = float(first.height[1] - first.height[0])
+    # the layer depth the tracer bins with, read from its plan (no tracing needed)
+    first = load_scene(with_sensors({"kind": "plane_map", "name": "p", "height": 0.5, "cell": 1.0}))
+    dz = make_plan(first, build_geometry(first)).layer_dz
     k = 8
     h = k * dz
     ds = run(with_sensors({"kind": "plane_map", "name": "p", "height": h, "cell": 0.5}))
-    assert float(ds.height[1] - ds.height[0]) == dz
+    # the plane at h leaves the layers as they were (layer centres (i + 1/2) dz)
+    np.testing.assert_allclose(ds.height.values, (np.arange(ds.sizes["height"]) + 0.5) * dz, rtol=1e-12)
     net = ds.p_irradiance.mean(("x", "y")) - ds.p_irradiance_up.mean(("x", "y"))
     below = ds.ground_absorption + ds.absorption_profile.isel(height=slice(0, k)).sum("height")
     # only origin offsets of 2e-6 x the scene size can carry a photon across h unseen

@@ -3,6 +3,7 @@ cases, Beer-Lambert for the uncollided beam, bitwise determinism, periodicity, h
 one-band runs, the reported standard errors against the spread over seeds, and hard cases."""
 
 import copy
+import functools
 import math
 
 import numpy as np
@@ -234,6 +235,24 @@ def _references():
     return canopy_analytic
 
 
+@functools.lru_cache(maxsize=None)
+def two_stream_run(band, lai, weight):
+    """The run of test_horizontal_leaves_two_stream's scene with ``simulation.roulette_weight``
+    ``weight`` (0.05 is the default) and the exact two-stream answer for its leaves,
+    ``(ds, expected)``. Cached: the NIR, LAI 3 run at the default weight serves both tests below
+    (a run is deterministic, so sharing it changes no result)."""
+    ref = _references()
+    opt = getattr(ref, f"RAMI_{band}")
+    d = scene([leaves(lai=lai, lad="horizontal", size=0.0125, height=(0.0, 5.0), seed=4)],
+              rho=opt["rho"], tau=opt["tau"], soil=opt["rho_g"], plot=(2.0, 2.0), sun=30.0,
+              photons=200_000)
+    d["simulation"]["roulette_weight"] = weight
+    geo = build_geometry(load_scene(d))
+    a = geo.triangle_areas().sum() / geo.entries[0].leaves
+    k = ref.extinction_finite_leaves(a, 4.0)
+    return run(d), ref.two_stream_horizontal(opt["rho"], opt["tau"], opt["rho_g"], lai, k=k)
+
+
 @pytest.mark.parametrize("band", ["RED", "NIR"])
 @pytest.mark.parametrize("lai", [1.0, 3.0])
 def test_horizontal_leaves_two_stream(band, lai):
@@ -242,16 +261,7 @@ def test_horizontal_leaves_two_stream(band, lai):
     exponentials). Small disks (diameter 1/200 of the layer depth, where the hotspot
     correlation of finite leaves is below the tolerance) with RAMI's leaf and soil optics; the
     tolerance is 1 % of the reference plus 3 Monte Carlo standard errors."""
-    ref = _references()
-    opt = getattr(ref, f"RAMI_{band}")
-    d = scene([leaves(lai=lai, lad="horizontal", size=0.0125, height=(0.0, 5.0), seed=4)],
-              rho=opt["rho"], tau=opt["tau"], soil=opt["rho_g"], plot=(2.0, 2.0), sun=30.0,
-              photons=200_000)
-    geo = build_geometry(load_scene(d))
-    a = geo.triangle_areas().sum() / geo.entries[0].leaves
-    k = ref.extinction_finite_leaves(a, 4.0)
-    exp = ref.two_stream_horizontal(opt["rho"], opt["tau"], opt["rho_g"], lai, k=k)
-    ds = run(d)
+    ds, exp = two_stream_run(band, lai, 0.05)
     for ours, theirs in (("canopy_reflectance", "albedo"), ("canopy_absorption", "canopy_absorption"),
                          ("ground_irradiance", "ground_irradiance"), ("ground_absorption", "ground_absorption")):
         got, se = float(ds[ours][0]), float(ds[f"{ours}_stderr"][0])
@@ -266,16 +276,7 @@ def test_roulette_weight_keeps_two_stream_answer(weight):
     scatter most and roulette is played most; tolerance 1 % of the reference plus 3 standard
     errors. Energy closes exactly per photon at any weight (roulette's gains and losses are
     tallied where they happen)."""
-    ref = _references()
-    opt = ref.RAMI_NIR
-    d = scene([leaves(lai=3.0, lad="horizontal", size=0.0125, height=(0.0, 5.0), seed=4)],
-              rho=opt["rho"], tau=opt["tau"], soil=opt["rho_g"], plot=(2.0, 2.0), sun=30.0,
-              photons=200_000)
-    d["simulation"]["roulette_weight"] = weight
-    geo = build_geometry(load_scene(d))
-    k = ref.extinction_finite_leaves(geo.triangle_areas().sum() / geo.entries[0].leaves, 4.0)
-    exp = ref.two_stream_horizontal(opt["rho"], opt["tau"], opt["rho_g"], 3.0, k=k)
-    ds = run(d)
+    ds, exp = two_stream_run("NIR", 3.0, weight)
     assert f"Russian roulette below weight {weight:g}" in ds.attrs["effects"]
     np.testing.assert_allclose(closure(ds), 1.0, atol=1e-9)
     for ours, theirs in (("canopy_reflectance", "albedo"), ("canopy_absorption", "canopy_absorption"),
@@ -283,8 +284,7 @@ def test_roulette_weight_keeps_two_stream_answer(weight):
         got, se = float(ds[ours][0]), float(ds[f"{ours}_stderr"][0])
         assert abs(got - exp[theirs]) < 0.01 * exp[theirs] + 3 * se, (ours, got, exp[theirs], se)
     # a higher weight ends paths sooner: fewer Embree queries per photon, more roulette kills
-    d["simulation"]["roulette_weight"] = 0.05
-    base = run(d)
+    base, _ = two_stream_run("NIR", 3.0, 0.05)
     fewer = ds.attrs["rays_embree_queries"] < base.attrs["rays_embree_queries"]
     assert fewer == (weight > 0.05)
     assert (ds.attrs["rays_roulette_kills"] > base.attrs["rays_roulette_kills"]) == (weight > 0.05)
