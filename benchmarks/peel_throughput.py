@@ -40,11 +40,12 @@ def scene(sensors, photons):
 
 def main(argv=None) -> int:
     import canopyrt
+    from canopyrt.commands import count_type
     from canopyrt.results.provenance import machine_description
     from figures import figure
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--photons", type=int, default=200_000)
+    ap.add_argument("--photons", type=count_type(1), default=200_000)
     ap.add_argument("--threads", type=int, default=os.cpu_count())
     args = ap.parse_args(argv)
     n = args.photons

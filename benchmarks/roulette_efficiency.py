@@ -65,8 +65,10 @@ def relative_variance(ds, name) -> float | None:
 
 
 def main(argv=None) -> int:
+    from canopyrt.commands import count_type
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--photons", type=int, default=1_000_000)
+    ap.add_argument("--photons", type=count_type(1), default=1_000_000)
     args = ap.parse_args(argv)
     sys.path.insert(0, HERE)
     import canopyrt

@@ -2,7 +2,7 @@
 
 References: the image checks use only matplotlib's own PNG reader; the grid checks compare
 against ``model.eval`` at directions rebuilt here from the goniometer convention of
-``shared/design/leaf-bsdf.md`` (``wi = (sin ti, 0, cos ti)``, exit ``(sin to cos po,
+``canopyrt/bsdf/leaf-bsdf.md`` (``wi = (sin ti, 0, cos ti)``, exit ``(sin to cos po,
 sin to sin po, -/+ cos to)``), not through the plotting module. Nothing here is random.
 """
 

@@ -56,7 +56,7 @@ def test_run_lidar_only_scene(tmp_path, capsys):
         e = float(ds["als_energy"].squeeze())
     assert abs(e / (0.3 * 0.01 / 500 ** 2) - 1) < 0.01
     # one return, the ground: at z = 0 below the laser (range equation geometry: R = 500 m)
-    laspy = pytest.importorskip("laspy")
+    import laspy     # in the test extra: missing, this fails rather than skips
     pts = laspy.read(tmp_path / "lidar_als_1064nm.las")
     assert len(pts.x) == 1
     assert abs(float(pts.z[0])) < 0.1 and abs(float(pts.x[0]) - 2.0) < 0.01

@@ -6,6 +6,7 @@ resumed from its checkpoint. A checkpoint of another run is refused."""
 import os
 import signal
 
+import distributed  # in the test extra: missing, these tests fail rather than skip
 import numpy as np
 import pytest
 
@@ -13,8 +14,6 @@ import canopyrt
 from canopyrt.config import load_scene
 from canopyrt.trace import reduce as R
 from canopyrt.trace.checkpoint import CheckpointError
-
-distributed = pytest.importorskip("distributed")
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 QUICK = os.path.join(ROOT, "scenes", "quickstart.toml")

@@ -5,7 +5,7 @@ References: the reading tests use small tables written out by hand here, with th
 dataset worked out by hand (which rows survive, which are averaged). The synthetic tests rebuild
 the GRIT-T pattern from the issue text (source zeniths 0, 15, 30, 45 deg; view zeniths 15-60 deg
 x azimuths 0-330 deg at 30 deg, plus nadir) and the directions from the goniometer convention of
-``shared/design/leaf-bsdf.md`` (``wi = (sin ti, 0, cos ti)``, ``wo = (sin to cos po, sin to sin po,
+``canopyrt/bsdf/leaf-bsdf.md`` (``wi = (sin ti, 0, cos ti)``, ``wo = (sin to cos po, sin to sin po,
 -/+ cos to)``) with plain math, and compare with ``pi * model.eval`` there. Noise checks use the
 sampling distribution of a standard deviation (relative standard error ``1/sqrt(2 (N - 1))`` for
 Gaussian residuals) and of a mean; bounds are 4 standard errors. All random draws use fixed seeds.

@@ -5,8 +5,8 @@ References used here:
 * densities: the de Wit (1965) formulas written out in this file, and ``scipy.stats.beta`` for
   the Goel & Strebel (1984) beta distribution (``x = 2 theta / pi`` follows Beta(nu, mu));
   normalisation and CDFs by ``scipy.integrate.quad`` of those densities.
-* G-function: the published values collected in the design notes (field-notes.md, "Analytic
-  references"; 4 decimals), the closed forms ``G(0) = E[cos theta_L]`` and
+* G-function: the tabulated values for the de Wit distributions (Ross 1981, "The radiation
+  regime and architecture of plant stands"; 4 decimals), the closed forms ``G(0) = E[cos theta_L]`` and
   ``G(pi/2) = (2/pi) E[sin theta_L]`` worked out for the de Wit densities, spherical ``G = 1/2``,
   and a brute-force double integral of ``|n . v|`` over leaf normals (quadrature over azimuth
   with no use of Ross's closed-form kernel).
@@ -46,7 +46,7 @@ GOEL_STREBEL = {  # published (mu, nu) of the de Wit types, Goel & Strebel (1984
 # (mu, nu): a published fit, singular ends, and a narrow peak
 BETAS = [(2.770, 1.172), (0.433, 0.433), (0.3, 5.0), (4.0, 0.6), (50.0, 50.0)]
 
-PUBLISHED_G = {  # field-notes.md "Analytic references": G at 0, 30, 60, 90 deg (4 decimals)
+PUBLISHED_G = {  # tabulated G (Ross 1981) at 0, 30, 60, 90 deg (4 decimals)
     "planophile": (0.8488, 0.7381, 0.4729, 0.2702),
     "erectophile": (0.4244, 0.4514, 0.5088, 0.5404),
     "uniform": (0.6366, 0.5947, 0.4908, 0.4053),

@@ -1,6 +1,6 @@
 """Numerically unbreakable: the leaf scattering models never return NaN, Inf or negative values.
 
-The reference here is the contract of ``shared/design/leaf-bsdf.md`` ("Hard cases the model must
+The reference here is the contract of ``canopyrt/bsdf/leaf-bsdf.md`` ("Hard cases the model must
 survive" and "Conventions"): for every allowed parameter and every pair of unit directions,
 ``eval``, ``pdf`` and the sampler's weight and pdf are finite and >= 0; tangent directions
 (``z == 0``) give 0; a sample's weight is ``f |wo.z| / pdf`` with ``f`` and ``pdf`` from

@@ -19,7 +19,8 @@ from canopyrt.results import las as L
 
 @pytest.fixture
 def laspy():
-    return pytest.importorskip("laspy")
+    import laspy          # in the test extra: missing, these tests fail rather than skip
+    return laspy
 
 
 def returns_frame(seed=3, n_pulses=40, max_returns=4):

@@ -15,13 +15,12 @@ References used here:
 import os
 
 import numpy as np
+import prosail  # a declared dependency: missing, the suite must fail, not skip
 import pytest
 
-prosail = pytest.importorskip("prosail")
-
-from canopyrt.bsdf import DualMicrofacetBTDF, Leaf, MicrofacetBRDF  # noqa: E402
-from canopyrt.bsdf.leaf import ALBEDO_CHECK_ANGLES  # noqa: E402
-from canopyrt.leaves import DATA_DIR, available, leaf_parameters, load_leaf  # noqa: E402
+from canopyrt.bsdf import DualMicrofacetBTDF, Leaf, MicrofacetBRDF
+from canopyrt.bsdf.leaf import ALBEDO_CHECK_ANGLES
+from canopyrt.leaves import DATA_DIR, available, leaf_parameters, load_leaf
 
 NAMES = ("maple", "sweetgum", "oak")
 ENERGY_TOL = 1e-4

@@ -5,7 +5,7 @@ Every test compares against a reference that does not use the code under test:
 * closed-form identities of the GGX / Smith model (normalisation of ``D``, the projected-area
   identity of Heitz 2014, "Understanding the masking-shadowing function", JCGT 3(2), eq. 5),
   evaluated by quadrature written here (scipy ``quad`` or tensor Gauss-Legendre);
-* the textbook formulas of ``shared/design/leaf-bsdf.md`` (``D``, ``Lambda``), evaluated here in
+* the textbook formulas of ``canopyrt/bsdf/leaf-bsdf.md`` (``D``, ``Lambda``), evaluated here in
   numpy or in 50-digit ``mpmath`` arithmetic;
 * ``scipy.special.beta`` / ``betaln`` for the transmission masking-shadowing;
 * the polarised Fresnel amplitudes ``r_s``, ``r_p`` built from Snell's law (Born & Wolf,

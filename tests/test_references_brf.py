@@ -104,7 +104,8 @@ def leaf_normal_integral(fn, g, *kinks):
 # =============================================================================================
 
 def test_G_published_values():
-    """Ross (1981) / field notes: G at view zenith 0/30/60/90 deg, 4 decimals."""
+    """Tabulated G of the de Wit (1965) distributions (Ross 1981) at view zenith 0/30/60/90 deg,
+    4 decimals; the nadir values are the closed forms 8/(3 pi), 4/(3 pi) and 2/pi."""
     mu = np.cos(np.radians([0.0, 30.0, 60.0, 90.0]))
     published = {
         "planophile": [0.8488, 0.7381, 0.4729, 0.2702],

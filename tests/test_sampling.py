@@ -9,7 +9,7 @@ Independent references used here:
 * weights: ``eval()`` and ``pdf()`` evaluated afresh at the sampled directions;
 * albedos: a direct adaptive quadrature of ``f |cos theta_o|`` over directions (``chi2.py``),
   independent of the samplers and of the ``u``-space quadrature behind ``dht()``/``albedo()``;
-* reciprocity: Helmholtz reciprocity, which the model of ``shared/design/leaf-bsdf.md`` satisfies
+* reciprocity: Helmholtz reciprocity, which the model of ``canopyrt/bsdf/leaf-bsdf.md`` satisfies
   by construction (mirror + ``alpha2 <-> 1 - alpha2`` for light from the back).
 
 All random numbers come from fixed seeds (``numpy.random.default_rng``). Tolerances are Monte

@@ -3,7 +3,7 @@
 Independent reference: a photon simulation written here in plain numpy, sharing no code with
 ``canopyrt.bsdf`` (own GGX distribution, own Smith Lambda, own Fresnel from the s/p amplitude
 coefficients, own facet sampler, own refraction). It follows the physics of the two slabs in
-``shared/design/leaf-bsdf.md``:
+``canopyrt/bsdf/leaf-bsdf.md``:
 
 * slab A (rough entry, smooth exit): a facet normal ``h`` is drawn and weighted to the
   visible-normal density of ``wi``; the photon keeps ``1 - F(wi.h; n)``, refracts through the

@@ -143,14 +143,28 @@ def test_tfar_is_respected(case):
 
 
 def test_tfar_rounded_toward_zero():
-    # one horizontal triangle at z = 1 and rays going up from z = 0: the hit is at t = 1 exactly
+    """A hit is never reported beyond the float64 ``tfar``, and a miss reports ``tfar`` itself.
+
+    One horizontal triangle at z = 1, rays going up from z = 0: the exact hit is at t = 1.
+    Embree computes the distance in float32, and how it rounds depends on the instruction set it
+    selects at run time (seen: 1.0 with AVX-512, 0.99999994 with AVX2), so a ray whose ``tfar``
+    lies within float32 rounding of 1 may hit or miss. What holds on every processor: a hit
+    lies within a few float32 ulps of 1 and never beyond ``tfar`` (a float64 ``tfar`` just
+    below 1 must not become float32 1.0, hence the rounding toward zero); a ``tfar`` clearly
+    short of 1 misses and a ``tfar`` clearly beyond it hits."""
     scene = EmbreeScene(np.array([[0, 0, 1], [1, 0, 1], [0, 1, 1.0]]), np.array([[0, 1, 2]]))
-    tfar = np.array([1.0, np.nextafter(1.0, 0.0), 1.0 + 1e-12, 0.5, np.inf, 1e300])
+    at_one = [1.0, np.nextafter(1.0, 0.0), 1.0 + 1e-12, np.nextafter(np.float32(1), np.float32(0))]
+    clear = [0.5, 1.0 - 1e-5, 1.0 + 1e-5, 2.0, np.inf, 1e300]
+    tfar = np.array(at_one + clear, dtype=np.float64)
     o = np.tile([0.25, 0.25, 0.0], (len(tfar), 1))
     prim, t = run(scene, o, np.array([0.0, 0.0, 1.0]), tfar)
-    # t == tfar counts as a hit; a float64 tfar just below 1 must not become float32 1.0
-    np.testing.assert_array_equal(prim, [0, -1, 0, -1, 0, 0])
-    np.testing.assert_array_equal(t, [1.0, tfar[1], 1.0, 0.5, 1.0, 1.0])
+    assert set(prim.tolist()) <= {0, -1}
+    hit = prim == 0
+    np.testing.assert_array_equal(t[~hit], tfar[~hit])               # a miss reports tfar exactly
+    assert np.all(t[hit] <= tfar[hit])                                # never a hit beyond tfar
+    np.testing.assert_allclose(t[hit], 1.0, rtol=0, atol=4 * EPS32)   # within float32 rounding
+    k = len(at_one)
+    np.testing.assert_array_equal(prim[k:], [-1, -1, 0, 0, 0, 0])    # clear of 1: always decided
 
 
 def test_origin_near_a_triangle():

@@ -42,7 +42,7 @@ def _slab_map(P, wi, wo, fa_out, fb_out, t_out):
 
 
 class DualMicrofacetBTDF(BSDF):
-    """The dual-microfacet leaf BTDF (``shared/design/leaf-bsdf.md``), transmission only.
+    """The dual-microfacet leaf BTDF (``canopyrt/bsdf/leaf-bsdf.md``), transmission only.
 
     ``f_T = kL/pi + T f_A^alpha2 f_B^(1 - alpha2)``
 

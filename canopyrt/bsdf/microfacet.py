@@ -4,7 +4,7 @@ These are the real implementation used by every BSDF of :mod:`canopyrt.bsdf` and
 tracer's kernels: call them from your own ``@njit`` code. Vectors are passed as three floats
 in the local frame (``z`` = the interface normal); directions point away from the surface.
 
-Conventions follow ``shared/design/leaf-bsdf.md``:
+Conventions follow ``canopyrt/bsdf/leaf-bsdf.md``:
 
 * ``ggx_d(h, alpha)``: the GGX normal distribution, 1/sr, zero for ``h.z <= 0``.
 * ``smith_lambda(w, alpha)``: Smith's Lambda for GGX, with the angle of ``w`` taken to its own

@@ -12,5 +12,22 @@ Modules must import their heavy dependencies (numba kernels, matplotlib) inside 
 """
 
 
+import argparse
+
+
+def count_type(lo: int = 0):
+    """An ``argparse`` ``type`` for counts written as people write them (``1e9``,
+    ``1_000_000``, ``2.5e6``; see :mod:`canopyrt.config.counts`), at least ``lo``."""
+    from ..config.counts import parse_count
+
+    def parse(text: str) -> int:
+        try:
+            return parse_count(text, "the count", lo=lo)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+    parse.__name__ = "count"          # argparse names the type in some messages
+    return parse
+
+
 class CommandError(Exception):
     """A mistake the user can fix (bad option value, missing file): printed without traceback."""

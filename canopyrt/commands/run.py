@@ -5,6 +5,8 @@ from __future__ import annotations
 import os
 import sys
 
+from . import count_type
+
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
@@ -16,10 +18,12 @@ def add_parser(subparsers) -> None:
     p.add_argument("scene", help="scene file (TOML)")
     p.add_argument("-o", "--output", help="NetCDF file to write (default: <scene name>.nc in the "
                                           "working directory)")
-    p.add_argument("--photons", type=int, help="photons to trace (default: the scene's simulation.photons)")
+    p.add_argument("--photons", type=count_type(0), metavar="N",
+                   help="photons to trace, e.g. 1e6 or 1_000_000 (default: the scene's simulation.photons)")
     p.add_argument("--seed", type=int, help="random seed (default: the scene's simulation.seed)")
     p.add_argument("--threads", type=int, help="worker threads (default: all cores)")
-    p.add_argument("--batch-size", type=int, help="photons per batch (results do not depend on it)")
+    p.add_argument("--batch-size", type=count_type(1), metavar="N",
+                   help="photons per batch, e.g. 1e5 (results do not depend on it)")
     p.add_argument("--variant", help="apply the scene's [variants.NAME] table")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                    help="trace the sun and sky photons on this Dask cluster (same result as locally)")
@@ -43,8 +47,6 @@ def run(args) -> int:
     from ..trace.run import run as trace_run
     from . import CommandError
 
-    if args.photons is not None and args.photons < 0:
-        raise CommandError(f"--photons must be >= 0 (0: lidar passes only), got {args.photons}")
     if args.threads is not None and args.threads < 1:
         raise CommandError(f"--threads must be >= 1, got {args.threads}")
     scene = load_scene(args.scene, variant=args.variant)

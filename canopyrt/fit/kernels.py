@@ -2,7 +2,7 @@
 
 A fit evaluates one model at a fixed set of goniometer directions for thousands of parameter
 vectors, so the kernels take the geometry once, as an ``(m, 6)`` array ``dirs`` of unit vectors
-``(wi_x, wi_y, wi_z, wo_x, wo_y, wo_z)`` in the leaf frame of ``shared/design/leaf-bsdf.md``
+``(wi_x, wi_y, wi_z, wo_x, wo_y, wo_z)`` in the leaf frame of ``canopyrt/bsdf/leaf-bsdf.md``
 (``z`` = leaf normal, front side ``+z``, both directions pointing away from the leaf), and one
 parameter vector ``p``. All values are *factors*, i.e. ``pi`` times the BSDF:
 

@@ -1,6 +1,6 @@
 """Plots of a leaf BSDF over the exit hemisphere, in the style of Roth et al. (2021), Figs. 7 and 14.
 
-Geometry (``shared/design/leaf-bsdf.md``, goniometer convention): the light is at zenith ``theta_i``
+Geometry (``canopyrt/bsdf/leaf-bsdf.md``, goniometer convention): the light is at zenith ``theta_i``
 and azimuth 0 on the lit side, ``wi = (sin ti, 0, s cos ti)`` with ``s = +1`` for light on the
 front (``+z``) and ``-1`` on the back. The exit direction is
 ``wo = (sin to cos po, sin to sin po, z)`` with ``z = -s cos to`` for transmission (BTDF, the

@@ -65,7 +65,8 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
 
     ``scene``: a :class:`canopyrt.config.Scene`, a TOML path or a scene dict (``variant`` picks
     one of its ``[variants]``). ``photons``, ``seed``, ``batch_size``: override the scene's
-    ``[simulation]``; ``threads``: worker threads (default: all cores). Fluxes are fractions of
+    ``[simulation]`` (counts may be written ``1e6``; a count that is not a whole number is a
+    ``ValueError``); ``threads``: worker threads (default: all cores). Fluxes are fractions of
     the incident horizontal irradiance, per band; every tally ``x`` has ``x_stderr`` beside it.
     ``brf`` sensors add reflectance factors per view (:func:`canopyrt.results.remote.add_brf`),
     ``lidar`` sensors waveforms per pulse, traced in their own passes from the laser
@@ -80,13 +81,16 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     there (same scene, seed and photon count, else :class:`~canopyrt.trace.checkpoint.CheckpointError`).
     """
     from ..config import Scene, load_scene
+    from ..config.counts import parse_count
     from ..geometry import build_geometry
     from .plan import make_plan
 
     if not isinstance(scene, Scene):
         scene = load_scene(scene, variant=variant)
     sim = scene.simulation
-    photons = int(sim.photons if photons is None else photons)
+    photons = sim.photons if photons is None else parse_count(photons, "photons")
+    if batch_size is not None:
+        batch_size = parse_count(batch_size, "batch_size", lo=1)
     seed = int(sim.seed if seed is None else seed)
     geo = _geometry(scene, build_geometry)
     plan = make_plan(scene, geo)

@@ -52,13 +52,14 @@ def _rh(ds, wave, rng):
 
 def main(argv=None) -> int:
     from canopyrt import __version__
+    from canopyrt.commands import count_type
     from canopyrt.experiment import run_experiment
     from canopyrt.experiment.runner import cache_dir_for, run_cases
     from canopyrt.experiment.spec import load_experiment
     from canopyrt.results.provenance import machine_description
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--photons", type=int, help="photons per pulse (default: the files' 20,000)")
+    ap.add_argument("--photons", type=count_type(1), help="photons per pulse (default: the files' 20,000)")
     ap.add_argument("--out", default=HERE, help="where report.md and the figure go (default: here)")
     ap.add_argument("--stands", nargs="+", default=list(STANDS), choices=STANDS)
     args = ap.parse_args(argv)

@@ -26,11 +26,12 @@ TITLES = {"maple": "maple stand", "oak": "oak stand", "sweetgum": "sweetgum stan
 
 def main(argv=None) -> int:
     from canopyrt import __version__
+    from canopyrt.commands import count_type
     from canopyrt.experiment import run_experiment
     from canopyrt.results.provenance import machine_description
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--photons", type=int, help="photons per case (default: the files' 300,000)")
+    ap.add_argument("--photons", type=count_type(1), help="photons per case (default: the files' 300,000)")
     ap.add_argument("--out", default=HERE, help="where report.md and the figure go (default: here)")
     ap.add_argument("--canopies", nargs="+", default=list(CANOPIES), choices=CANOPIES)
     args = ap.parse_args(argv)
