@@ -7,14 +7,23 @@ docstring). Commands planned by the architecture: ``run``, ``plan``, ``fit``, ``
 
 User errors (a :class:`canopyrt.commands.CommandError` or a ``ValueError`` raised while checking
 parameters) are printed as one line ``canopyrt: error: ...`` on stderr with exit code 2, like
-``argparse``'s own usage errors; ``--traceback`` shows the full traceback instead.
+``argparse``'s own usage errors; an operating-system error (disk full, permission denied) is one
+line with exit code 1. ``SIGTERM`` (what batch systems send at the wall-time limit) is handled
+like Ctrl-C: a run writes its checkpoint and says how to resume; the exit code is 128 + the
+signal number (130 for Ctrl-C, 143 for SIGTERM), and a closed output pipe (``| head``) ends the
+command quietly (141). An unexpected error is one line that asks for a bug report; ``--traceback``
+shows the full traceback instead of any of these lines.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import os
+import signal
 import sys
+import threading
 
 from . import __version__
 from .commands import CommandError
@@ -25,6 +34,8 @@ COMMANDS = ("canopyrt.commands.run", "canopyrt.commands.plan", "canopyrt.command
 
 EXIT_USAGE = 2
 """Exit code for a user error (bad option or parameter), the same as argparse uses."""
+EXIT_SYSTEM = 1
+"""Exit code for an error of the system (disk full, permission denied) or of canopyrt itself."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -41,9 +52,38 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(KeyboardInterrupt):
+    """``SIGTERM`` received: raised in the main thread like Ctrl-C's ``KeyboardInterrupt``, so
+    that every place that saves work on Ctrl-C saves it on ``SIGTERM`` too."""
+
+    signum = signal.SIGTERM
+
+
+def signal_number(exc: BaseException) -> int:
+    """The signal behind an interruption: ``SIGTERM`` for :class:`Terminated`, else ``SIGINT``."""
+    return int(getattr(exc, "signum", signal.SIGINT))
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """Within the block, ``SIGTERM`` raises :class:`Terminated` in the main thread."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise Terminated()
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def main(argv=None) -> int:
     """Run the command line with ``argv`` (default ``sys.argv[1:]``); returns the exit code
-    (0 success, 2 user error). Usable from Python: ``main(["bsdf", "plot", "-o", "x.png"])``."""
+    (0 success, 1 system error, 2 user error, 128 + signal when interrupted). Usable from
+    Python: ``main(["bsdf", "plot", "-o", "x.png"])``."""
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -54,15 +94,44 @@ def main(argv=None) -> int:
     if run is None:  # a command module that did not set its run function (or action)
         print(f"canopyrt {args.command}: give an action; see `canopyrt {args.command} -h`", file=sys.stderr)
         return EXIT_USAGE
+    prog = getattr(args, "_prog", f"canopyrt {args.command}")
     try:
-        return int(run(args) or 0)
+        with _sigterm_as_interrupt():
+            code = int(run(args) or 0)
+            sys.stdout.flush()            # here, where a closed pipe is still caught below
+            return code
+    except BrokenPipeError:
+        # the reader of our output went away (``| head``): stop quietly, as Unix tools do
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 128 + signal.SIGPIPE
+    except KeyboardInterrupt as exc:
+        if args.traceback:
+            raise
+        name = signal.Signals(signal_number(exc)).name
+        print(f"{prog}: interrupted ({name}); nothing more was written", file=sys.stderr)
+        return 128 + signal_number(exc)
     except (CommandError, ValueError) as exc:
         if args.traceback:
             raise
-        msg = " ".join(str(exc).split())  # one line
-        prog = getattr(args, "_prog", f"canopyrt {args.command}")
-        print(f"{prog}: error: {msg}", file=sys.stderr)
+        print(f"{prog}: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
+    except OSError as exc:
+        if args.traceback:
+            raise
+        print(f"{prog}: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_SYSTEM
+    except Exception as exc:  # noqa: BLE001 - a bug: one line and how to report it
+        if args.traceback:
+            raise
+        print(f"{prog}: internal error: {type(exc).__name__}: {_one_line(exc)}; this is a bug in "
+              f"canopyrt {__version__}: please report it with the output of the same command "
+              "run with `canopyrt --traceback ...`", file=sys.stderr)
+        return EXIT_SYSTEM
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())
 
 
 if __name__ == "__main__":  # pragma: no cover

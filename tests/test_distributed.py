@@ -109,13 +109,13 @@ def test_checkpoints_are_written_while_running(tmp_path, monkeypatch):
     # every 3 units the partial result replaces the file whole (atomic rename, no .part left)
     out = str(tmp_path / "run.nc")
     seen = []
-    import canopyrt.trace.checkpoint as C
-    original = C.write_atomic
+    import canopyrt.results.output as O
+    original = O.write_netcdf_atomic
 
     def spy(ds, path):
         original(ds, path)
         seen.append(int(ds.attrs["checkpoint_units_done"]))
-    monkeypatch.setattr(C, "write_atomic", spy)
+    monkeypatch.setattr(O, "write_netcdf_atomic", spy)
     canopyrt.run(QUICK, photons=PHOTONS, seed=3, progress=False, checkpoint=out, checkpoint_every=3)
     assert seen == [3, 6, 9]
     assert not os.path.exists(out + ".part")
@@ -131,7 +131,7 @@ def test_cli_dask_workers_and_resume_errors(tmp_path, capsys, local):
         np.testing.assert_array_equal(ds["canopy_absorption"].values, local["canopy_absorption"].values)
         assert "checkpoint_blocks" not in ds          # a finished result carries no checkpoint state
     assert main(["run", QUICK, "--photons", str(PHOTONS), "--seed", "3", "--resume", str(out), "--quiet"]) == 2
-    assert "holds no checkpoint state" in capsys.readouterr().err
+    assert "is a finished result: nothing to resume" in capsys.readouterr().err
     assert main(["run", QUICK, "--scheduler", "tcp://x:1", "--dask-workers", "2", "--quiet"]) == 2
     assert "not both" in capsys.readouterr().err
 

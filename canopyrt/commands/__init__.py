@@ -15,14 +15,19 @@ Modules must import their heavy dependencies (numba kernels, matplotlib) inside 
 import argparse
 
 
-def count_type(lo: int = 0):
+MAX_THREADS = 4096
+"""Most threads or worker processes an option accepts (a typo guard, not a machine limit)."""
+
+
+def count_type(lo: int = 0, hi: int | None = None, what: str = "the count"):
     """An ``argparse`` ``type`` for counts written as people write them (``1e9``,
-    ``1_000_000``, ``2.5e6``; see :mod:`canopyrt.config.counts`), at least ``lo``."""
-    from ..config.counts import parse_count
+    ``1_000_000``, ``2.5e6``; see :mod:`canopyrt.config.counts`), in ``[lo, hi]`` (``hi``
+    default: the largest 64-bit count); ``what`` names the value in messages."""
+    from ..config.counts import MAX_COUNT, parse_count
 
     def parse(text: str) -> int:
         try:
-            return parse_count(text, "the count", lo=lo)
+            return parse_count(text, what, lo=lo, hi=MAX_COUNT if hi is None else hi)
         except ValueError as exc:
             raise argparse.ArgumentTypeError(str(exc)) from None
     parse.__name__ = "count"          # argparse names the type in some messages

@@ -11,7 +11,6 @@ angle, as in Roth et al. 2021, Figs. 7 and 14) or in the principal plane (``--pl
 from __future__ import annotations
 
 import argparse
-import os
 
 from . import CommandError
 
@@ -108,10 +107,8 @@ def run(args) -> int:
     """``canopyrt bsdf plot``: build the model, draw it, write ``args.output``."""
     if args.bsdf_action != "plot":  # pragma: no cover - argparse only allows known actions
         raise CommandError(f"unknown action {args.bsdf_action!r}")
-    out = os.path.abspath(args.output)
-    folder = os.path.dirname(out)
-    if not os.path.isdir(folder):
-        raise CommandError(f"cannot write {args.output}: folder {folder} does not exist")
+    from ..results.output import prepare_output
+    out = prepare_output(args.output, "-o", replaceable=lambda path: None)   # an image: replaceable
     if not args.dpi > 0:
         raise CommandError(f"--dpi must be > 0, got {args.dpi}")
     if args.resolution < 2:

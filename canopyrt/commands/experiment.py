@@ -6,6 +6,8 @@ from __future__ import annotations
 import shlex
 import sys
 
+from . import MAX_THREADS, count_type
+
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
@@ -16,9 +18,13 @@ def add_parser(subparsers) -> None:
                     "difference to the reference variant and that difference's standard error.")
     p.add_argument("file", help="experiment file (TOML)")
     p.add_argument("-o", "--out", help="output directory (default: <name>_results beside the file)")
-    p.add_argument("--threads", type=int, help="worker threads per run (default: all cores)")
+    p.add_argument("--threads", type=count_type(1, hi=MAX_THREADS), metavar="N",
+                   help="worker threads per run (default: all cores)")
     p.add_argument("--check", action="store_true", help="validate every case and list them; trace nothing")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--force", action="store_true",
+                   help="replace an experiment.nc or report.md in the output directory that a "
+                        "canopyrt experiment did not write")
     p.set_defaults(_run=run, _prog="canopyrt experiment")
 
 
@@ -37,7 +43,7 @@ def run(args) -> int:
     command = "canopyrt " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ["experiment"] \
         else f"canopyrt experiment {args.file}"
     ds = run_experiment(args.file, out_dir=args.out, threads=args.threads, progress=not args.quiet,
-                        command=command)
+                        command=command, force=args.force)
     out = ds.attrs["output_dir"]
     print(f"{ds.attrs['cases']} cases ({ds.attrs['cases_traced']} traced, {ds.attrs['cases_cached']} "
           f"from the cache); wrote {out}/experiment.nc and {out}/report.md")

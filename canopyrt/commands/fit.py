@@ -235,6 +235,8 @@ def add_parser(subparsers):
                    help="folder for the report (default: the output's folder)")
     r.add_argument("--no-report", dest="report", action="store_false", help="write no report")
     r.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+    r.add_argument("--force", action="store_true",
+                   help="replace an existing -o file that is not a canopyrt fit result")
     p.set_defaults(_run=run, _prog="canopyrt fit")
 
 
@@ -309,8 +311,15 @@ def _check_options(args):
         raise CommandError(f"measurement file {args.measurements} does not exist")
     if os.path.isdir(args.measurements):
         raise CommandError(f"{args.measurements} is a folder: give a .csv or .nc measurement file")
-    if os.path.abspath(args.measurements) == out:
+    if os.path.realpath(args.measurements) == os.path.realpath(out):
         raise CommandError("-o would overwrite the measurement file: give another output name")
+    from ..results.output import netcdf_attrs, prepare_output
+
+    def replaceable(path):
+        a = netcdf_attrs(path)
+        ours = a is not None and "canopyrt_version" in a and "parameters" in a and "model" in a
+        return None if ours else "is not a canopyrt fit result"
+    out = prepare_output(args.output, "-o", replaceable=replaceable, force=args.force)
     if not (math.isfinite(args.smooth_nm) and args.smooth_nm >= 0):
         raise CommandError(f"--smooth-nm must be >= 0 nm (0 = no smoothing), got {args.smooth_nm:g}")
     if not (math.isfinite(args.stability_threshold) and args.stability_threshold > 0):
@@ -426,6 +435,8 @@ def run(args) -> int:
     """``canopyrt fit``: read, fit, write the NetCDF result and the report, print a summary."""
     import numpy as np
 
+    from ..results.output import write_netcdf_atomic
+
     out = _check_options(args)
     spec = parse_wavelengths(args.wavelengths) if args.wavelengths is not None else None
 
@@ -466,7 +477,7 @@ def run(args) -> int:
     command = command_line(args)
     result = result.assign_attrs(command=command)
     try:
-        _netcdf_ready(result).to_netcdf(out, engine="h5netcdf")
+        write_netcdf_atomic(_netcdf_ready(result), out)
     except (OSError, ValueError, TypeError) as exc:
         raise CommandError(f"cannot write {args.output}: {exc}") from exc
 

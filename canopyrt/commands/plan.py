@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+
+from . import CommandError
+
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
@@ -25,8 +29,18 @@ def run(args) -> int:
     from ..geometry import build_geometry
     from ..geometry.summary import scene_summary
 
-    scene = load_scene(args.scene, variant=args.variant)
+    from ..results.output import prepare_output
     from ..trace.plan import make_plan
+
+    scene = load_scene(args.scene, variant=args.variant)
+    any_file = lambda path: None          # noqa: E731 - a file named on purpose may be replaced
+    inputs = {os.path.realpath(f) for f in [scene.source, *scene.files] if f}
+    for option in ("export", "plot"):
+        path = getattr(args, option)
+        if path and os.path.realpath(path) in inputs:
+            raise CommandError(f"--{option} {path} is a file the scene reads: choose another name")
+        if path:                          # checked before the (possibly long) geometry build
+            prepare_output(path, f"--{option}", replaceable=any_file)
 
     geo = build_geometry(scene, progress=len(scene.canopy) > 1)
     print(scene_summary(scene, geo, effects=make_plan(scene, geo).effects))

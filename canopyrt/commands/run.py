@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
+import shlex
+import signal
 import sys
 
-from . import count_type
+from . import MAX_THREADS, count_type
 
 
 def add_parser(subparsers) -> None:
@@ -14,27 +17,36 @@ def add_parser(subparsers) -> None:
         description="Trace a scene file: canopy and ground absorption, reflectance, ground "
                     "irradiance (total and direct), absorption profile and by group, sensor maps, "
                     "BRF views and lidar waveforms, each with its Monte Carlo standard error. "
-                    "Saved as NetCDF (xarray).")
+                    "Saved as NetCDF (xarray). The output is checked before tracing starts; an "
+                    "existing file is replaced only if it is a result of the same scene (else "
+                    "--force). Checkpoints go to <output stem>.checkpoint.nc beside it.")
     p.add_argument("scene", help="scene file (TOML)")
     p.add_argument("-o", "--output", help="NetCDF file to write (default: <scene name>.nc in the "
                                           "working directory)")
     p.add_argument("--photons", type=count_type(0), metavar="N",
                    help="photons to trace, e.g. 1e6 or 1_000_000 (default: the scene's simulation.photons)")
-    p.add_argument("--seed", type=int, help="random seed (default: the scene's simulation.seed)")
-    p.add_argument("--threads", type=int, help="worker threads (default: all cores)")
+    p.add_argument("--seed", type=count_type(0, what="the seed"), metavar="N",
+                   help="random seed, 0 to 2^63 - 1 (default: the scene's simulation.seed)")
+    p.add_argument("--threads", type=count_type(1, hi=MAX_THREADS), metavar="N",
+                   help="worker threads (default: all cores)")
     p.add_argument("--batch-size", type=count_type(1), metavar="N",
                    help="photons per batch, e.g. 1e5 (results do not depend on it)")
     p.add_argument("--variant", help="apply the scene's [variants.NAME] table")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                    help="trace the sun and sky photons on this Dask cluster (same result as locally)")
-    p.add_argument("--dask-workers", type=int, metavar="N",
+    p.add_argument("--dask-workers", type=count_type(1, hi=MAX_THREADS), metavar="N",
                    help="trace on a local Dask cluster of N worker processes")
-    p.add_argument("--checkpoint-every", type=int, default=32, metavar="UNITS",
-                   help="write the partial result into the output file every UNITS units of 32,768 "
-                        "photons (default 32: about 1e6 photons); Ctrl-C writes it too")
+    p.add_argument("--checkpoint-every", type=count_type(1), default=32, metavar="UNITS",
+                   help="write the partial result to <output stem>.checkpoint.nc every UNITS units "
+                        "of 32,768 photons (default 32: about 1e6 photons); Ctrl-C and SIGTERM "
+                        "write it too")
     p.add_argument("--resume", metavar="OUT.nc",
-                   help="continue the interrupted run whose partial result is OUT.nc (same scene, "
-                        "seed and photons); the result goes to OUT.nc")
+                   help="continue the interrupted run whose result goes to OUT.nc (from its "
+                        "checkpoint OUT.checkpoint.nc; same scene, seed and photons); the result "
+                        "goes to OUT.nc")
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing output that is not a result of this scene, or start "
+                        "over although an interrupted run left a checkpoint")
     p.add_argument("--las", action="store_true",
                    help="also write each lidar sensor's discrete returns (peak detection) as LAS 1.4, "
                         "<output stem>_<sensor>_<nm>nm.las (needs pip install \"canopyrt[lidar]\")")
@@ -44,11 +56,11 @@ def add_parser(subparsers) -> None:
 
 def run(args) -> int:
     from ..config import load_scene
+    from ..results.output import write_netcdf_atomic
+    from ..trace.run import RunInterrupted
     from ..trace.run import run as trace_run
     from . import CommandError
 
-    if args.threads is not None and args.threads < 1:
-        raise CommandError(f"--threads must be >= 1, got {args.threads}")
     scene = load_scene(args.scene, variant=args.variant)
     lidars = [s for s in scene.sensors if s.kind == "lidar"]
     if args.las:
@@ -58,30 +70,133 @@ def run(args) -> int:
             import laspy  # noqa: F401
         except ImportError:
             raise CommandError('--las needs laspy: pip install "canopyrt[lidar]"') from None
-    if args.resume and args.output and os.path.abspath(args.output) != os.path.abspath(args.resume):
-        raise CommandError("--resume OUT.nc writes the result to OUT.nc: leave out -o or give the same file")
-    if args.dask_workers is not None and args.dask_workers < 1:
-        raise CommandError(f"--dask-workers must be >= 1, got {args.dask_workers}")
     if args.scheduler and args.dask_workers:
         raise CommandError("give --scheduler (an existing cluster) or --dask-workers (a local one), not both")
-    out = args.resume or args.output or f"{scene.name.replace('[', '_').replace(']', '')}.nc"
-    from ..trace.checkpoint import write_atomic
-    from ..trace.run import RunInterrupted
+    out, checkpoint, resume = _output_paths(args, scene)
+    las_paths = _las_paths(args, out, lidars) if args.las else {}
     try:
         ds = trace_run(scene, photons=args.photons, seed=args.seed, threads=args.threads,
                        batch_size=args.batch_size, progress=not args.quiet, scheduler=args.scheduler,
-                       dask_workers=args.dask_workers, checkpoint=out, checkpoint_every=args.checkpoint_every,
-                       resume=bool(args.resume))
+                       dask_workers=args.dask_workers, checkpoint=checkpoint,
+                       checkpoint_every=args.checkpoint_every, resume=resume)
     except RunInterrupted as exc:
-        print(f"canopyrt run: {exc}", file=sys.stderr)
-        return 130
-    write_atomic(ds, out)
+        how = f"; continue with: {_resume_command(args, out)}" if exc.path else ""
+        print(f"canopyrt run: {exc}{how}", file=sys.stderr)
+        return 128 + exc.signum
+    with deferred_interrupts() as received:
+        write_netcdf_atomic(ds, out)
+        if checkpoint != out and os.path.exists(checkpoint):
+            os.remove(checkpoint)              # the run it belonged to is finished and saved
+        if las_paths:
+            from ..results.las import write_returns_las
+            for (name, w), path in las_paths.items():
+                write_returns_las(ds, name, path, wavelength=w)
+    if received:
+        print(f"canopyrt run: {received[0]} arrived while the result was written; {out} is "
+              "complete", file=sys.stderr)
+        return 128 + int(signal.Signals[received[0]])
+    _summary(ds, scene, out, las_paths)
+    return 0
+
+
+def _resume_command(args, out) -> str:
+    """The command line that continues this run from its checkpoint."""
+    words = ["canopyrt", "run", args.scene, "--resume", args.resume or args.output or os.path.relpath(out)]
+    for option, value in (("--variant", args.variant), ("--photons", args.photons), ("--seed", args.seed)):
+        if value is not None:
+            words += [option, str(value)]
+    return shlex.join(words)
+
+
+def _output_paths(args, scene):
+    """``(output, checkpoint, resume)``, checked before any tracing: the output may be written,
+    and neither it nor the checkpoint beside it holds anything canopyrt must not replace."""
+    from ..results.output import netcdf_attrs, prepare_output
+    from ..trace.checkpoint import checkpoint_path, describe, output_of_checkpoint
+    from . import CommandError
+
+    if args.resume and args.output and os.path.abspath(args.output) != os.path.abspath(args.resume):
+        raise CommandError("--resume OUT.nc writes the result to OUT.nc: leave out -o or give the same file")
+    out = args.resume or args.output or f"{scene.name.replace('[', '_').replace(']', '')}.nc"
+    if args.resume and output_of_checkpoint(out):    # given the checkpoint itself: its result
+        out = output_of_checkpoint(out)
+    inputs = {os.path.realpath(f) for f in [scene.source, *scene.files] if f}
+    if os.path.realpath(out) in inputs:
+        what = "the scene file" if os.path.realpath(out) == os.path.realpath(scene.source or "") \
+            else "a file the scene reads"
+        raise CommandError(f"-o {out} is {what}: canopyrt never writes over its inputs; choose "
+                           "another output file")
+
+    def replaceable(path):
+        kind = describe(netcdf_attrs(path), scene.sha256)
+        return None if kind in ("result", "checkpoint") else kind
+
+    checkpoint = checkpoint_path(out)
+    resume = bool(args.resume)
+    if resume and not os.path.exists(checkpoint):
+        kind = describe(netcdf_attrs(out), scene.sha256) if os.path.exists(out) else None
+        if kind != "checkpoint":               # a checkpoint written into the result by an
+            where = f"{out} {kind}" if kind else f"{out} does not exist"   # earlier version
+            if kind == "result":
+                where = f"{out} is a finished result"
+            raise CommandError(f"--resume {out}: there is no checkpoint {checkpoint} and {where}: "
+                               "nothing to resume; run without --resume")
+        checkpoint = out
+    out = prepare_output(out, "-o", replaceable=replaceable, force=args.force)
+    if checkpoint != out:
+        real = os.path.realpath(checkpoint)
+        if os.path.exists(real) and not resume and not args.force:
+            kind = describe(netcdf_attrs(real), scene.sha256)
+            said = "an interrupted run of this scene left it" if kind == "checkpoint" else kind
+            raise CommandError(f"the checkpoint file {checkpoint} exists ({said}): continue that run "
+                               f"with --resume {args.output or out}, or add --force to start over "
+                               "(the file is then replaced)")
+        checkpoint = prepare_output(checkpoint, "the checkpoint", replaceable=replaceable,
+                                    force=args.force)
+    return out, checkpoint, resume
+
+
+def _las_paths(args, out, lidars):
+    """``{(sensor, nm): path}`` of the LAS files ``--las`` writes, each checked like ``-o``."""
+    from ..results.las import written_by_canopyrt
+    from ..results.output import prepare_output
+
+    def replaceable(path):
+        return None if written_by_canopyrt(path) else "is not a LAS file canopyrt wrote"
+
+    stem = os.path.splitext(out)[0]
+    return {(s.name, w): prepare_output(f"{stem}_{s.name}_{w:g}nm.las", "--las", replaceable=replaceable,
+                                        force=args.force)
+            for s in lidars for w in s.wavelengths}
+
+
+@contextlib.contextmanager
+def deferred_interrupts():
+    """Ctrl-C and SIGTERM wait until the block is done (the names of those that came are in the
+    yielded list): a result that is being written is written whole."""
+    import threading
+    received = []
+    if threading.current_thread() is not threading.main_thread():
+        yield received
+        return
+
+    def note(signum, frame):
+        received.append(signal.Signals(signum).name)
+    previous = {s: signal.signal(s, note) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield received
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+def _summary(ds, scene, out, las_paths) -> None:
     lam = ds.wavelength.values
     show = list(range(lam.size)) if lam.size <= 4 else [0, lam.size // 2, lam.size - 1]
     if ds.attrs["photons"] > 0:
         paths = ds.attrs["photons"] / max(ds.attrs["elapsed_s"], 1e-9)
         print(f"{ds.attrs['photons']:,} photons in {ds.attrs['elapsed_s']:.2f} s ({paths:,.0f} paths/s); "
-              f"wrote {os.path.abspath(out)}")
+              f"wrote {out}")
         print(f"  {'band (nm)':26s} " + "".join(f"{lam[b]:>18g}" for b in show)
               + ("   (first, middle, last band)" if lam.size > 4 else ""))
         for v in ("canopy_absorption", "ground_absorption", "canopy_reflectance", "ground_irradiance",
@@ -89,7 +204,7 @@ def run(args) -> int:
             m, s = ds[v].values, ds[f"{v}_stderr"].values
             print(f"  {v:26s} " + "".join(f"{m[b]:>9.4f} +- {s[b]:.4f}" for b in show))
     else:
-        print(f"no sun or sky photons (lidar passes only); wrote {os.path.abspath(out)}")
+        print(f"no sun or sky photons (lidar passes only); wrote {out}")
     for sensor in scene.sensors:
         if sensor.kind != "lidar":
             continue
@@ -102,9 +217,5 @@ def run(args) -> int:
             cells = [f"{h} {float(e.sel(hit=h, wavelength=w)):.4g} +- {float(es.sel(hit=h, wavelength=w)):.2g}"
                      for h in ("leaf", "wood", "ground")]
             print(f"    {w:g} nm: " + ", ".join(cells) + f"; multiple scattering {float(ms.sel(wavelength=w)):.3f}")
-            if args.las:
-                from ..results.las import write_returns_las
-                las = f"{os.path.splitext(out)[0]}_{sensor.name}_{w:g}nm.las"
-                write_returns_las(ds, sensor.name, las, wavelength=w)
-                print(f"    wrote {os.path.abspath(las)}")
-    return 0
+            if (sensor.name, w) in las_paths:
+                print(f"    wrote {las_paths[(sensor.name, w)]}")

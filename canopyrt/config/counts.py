@@ -49,7 +49,7 @@ def parse_count(value, what: str = "photons", lo: int = 0, hi: int = MAX_COUNT) 
         raise ValueError(f"{what} must be a whole number, got {_show(value)} (a count has no "
                          "fraction)")
     if exact < lo:              # compared as decimals: int() of 1e999999999 would not finish
-        reason = "a count cannot be negative" if exact < 0 else f"give at least {lo:,}"
+        reason = "it cannot be negative" if exact < 0 else f"give at least {lo:,}"
         raise ValueError(f"{what} must be >= {lo:,}, got {_show(value)}: {reason}")
     if exact > hi:
         raise ValueError(f"{what} must be <= {hi:,} ({hi:.3g}), got {_show(value)}")

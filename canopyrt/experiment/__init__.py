@@ -19,23 +19,54 @@ import os
 
 
 def run_experiment(path_or_dict, out_dir: str | None = None, threads: int | None = None,
-                   progress: bool = True, command: str | None = None, base_dir: str | None = None):
+                   progress: bool = True, command: str | None = None, base_dir: str | None = None,
+                   force: bool = False):
     """Validate every case, run (or reuse) them, write ``<out_dir>/experiment.nc`` and
-    ``report.md``, and return the combined Dataset."""
+    ``report.md``, and return the combined Dataset.
+
+    The output directory is checked before anything runs: it must be (or become) a directory,
+    and an ``experiment.nc`` or ``report.md`` already in it is replaced only when the
+    ``experiment.nc`` there is a canopyrt experiment result (or ``force``); else ``ValueError``."""
+    from ..results.output import write_netcdf_atomic
     from .report import write_report
     from .runner import cache_dir_for, combine, run_cases
     from .spec import load_experiment
 
     exp = load_experiment(path_or_dict, base_dir=base_dir)
     out = os.path.abspath(out_dir or os.path.join(exp.base_dir, f"{exp.name}_results"))
-    os.makedirs(out, exist_ok=True)
+    _prepare_directory(out, force)
     results = run_cases(exp, cache_dir_for(exp, out), threads=threads, progress=progress)
     ds = combine(exp, results)
     ds.attrs.update(output_dir=out, cases=len(results), cases_traced=run_cases.last_traced,
                     cases_cached=len(results) - run_cases.last_traced)
-    ds.to_netcdf(os.path.join(out, "experiment.nc"), engine="h5netcdf")
+    write_netcdf_atomic(ds, os.path.join(out, "experiment.nc"))
     write_report(exp, ds, out, command or f"canopyrt experiment {exp.source or '<dict>'}")
     return ds
+
+
+def _prepare_directory(out: str, force: bool) -> None:
+    """``out`` exists as a directory that takes new files, and holds nothing of the user's
+    that the experiment would replace (see :func:`run_experiment`)."""
+    from ..results.output import OutputError, netcdf_attrs, prepare_output
+
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise OutputError(f"-o {out} is a file, not a directory: an experiment writes a directory "
+                          "(experiment.nc, report.md, figures); give a directory name")
+    try:
+        os.makedirs(out, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"-o {out}: cannot create the directory ({exc.strerror}); choose "
+                          "another path") from None
+    result = os.path.join(out, "experiment.nc")
+    attrs = netcdf_attrs(result) if os.path.exists(result) else None
+    ours = attrs is not None and str(attrs.get("title", "")).startswith("canopyrt experiment")
+    for name in ("experiment.nc", "report.md"):
+        path = os.path.join(out, name)
+        if os.path.lexists(path) and not ours and not force:
+            raise OutputError(f"{path} exists and is not from a canopyrt experiment (no canopyrt "
+                              "experiment.nc beside it); it is left as it is: choose another "
+                              "directory with -o, or add --force to replace it")
+    prepare_output(result, "-o", replaceable=lambda path: None)     # writable, not a device
 
 
 __all__ = ["run_experiment"]

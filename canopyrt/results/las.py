@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .output import write_atomic
+
 VLR_USER_ID = "canopyrt"
 """User id of the VLR that stores the intensity scale."""
 
@@ -111,8 +113,19 @@ def write_las(returns, path, wavelength=None, point_format: int = 6, scale_m: fl
     wl = df["wavelength"].to_numpy(np.float64) if "wavelength" in df else np.full(len(df), np.nan)
     las.wavelength = wl
     path = Path(path)
-    las.write(str(path))
+    compress = path.suffix.lower() == ".laz"       # the temporary name has no telling suffix
+    write_atomic(path, lambda tmp: las.write(tmp, do_compress=compress))
     return path
+
+
+def written_by_canopyrt(path) -> bool:
+    """Whether ``path`` is a LAS file that :func:`write_las` wrote (it carries canopyrt's VLR)."""
+    import laspy
+    try:
+        with laspy.open(str(path)) as f:
+            return any(v.user_id == VLR_USER_ID for v in f.header.vlrs)
+    except Exception:  # noqa: BLE001 - unreadable: not ours
+        return False
 
 
 def _select(returns, wavelength):

@@ -20,11 +20,36 @@ class CheckpointError(ValueError):
     """A checkpoint that cannot continue this run."""
 
 
-def write_atomic(ds, path: str) -> None:
-    """Write ``ds`` to ``path`` as NetCDF through a temporary file and a rename."""
-    tmp = f"{path}.part"
-    ds.to_netcdf(tmp, engine="h5netcdf")
-    os.replace(tmp, path)
+CHECKPOINT_SUFFIX = ".checkpoint.nc"
+"""The checkpoint of ``run.nc`` is ``run.checkpoint.nc``, beside it."""
+
+
+def checkpoint_path(output: str) -> str:
+    """Where ``canopyrt run -o output`` keeps its checkpoint: next to the result, never in it,
+    so that a finished result is never replaced by a partial one."""
+    root, ext = os.path.splitext(os.fspath(output))
+    return root + CHECKPOINT_SUFFIX if ext == ".nc" else os.fspath(output) + CHECKPOINT_SUFFIX
+
+
+def output_of_checkpoint(path: str) -> str | None:
+    """The result path whose checkpoint ``path`` is (``run.checkpoint.nc`` -> ``run.nc``), or
+    ``None`` when ``path`` is not named like a checkpoint."""
+    path = os.fspath(path)
+    return path[:-len(CHECKPOINT_SUFFIX)] + ".nc" if path.endswith(CHECKPOINT_SUFFIX) else None
+
+
+def describe(attrs: dict | None, scene_sha256: str) -> str:
+    """What a NetCDF file with global attributes ``attrs`` is to a run of the scene with hash
+    ``scene_sha256``: ``"result"`` (a finished result of this scene), ``"checkpoint"`` (an
+    interrupted run of it), or a phrase saying what else it is (``"is not a canopyrt result"``)."""
+    if attrs is None:
+        return "is not a canopyrt result (not a NetCDF-4 file)"
+    if "canopyrt_version" not in attrs or "scene_sha256" not in attrs:
+        return "is not a canopyrt result of a run"
+    sha = attrs.get("checkpoint_scene_sha256", attrs["scene_sha256"])
+    if sha != scene_sha256:
+        return "is the result of another scene (or of another version of this scene)"
+    return "checkpoint" if "checkpoint_units_done" in attrs else "result"
 
 
 def checkpoint_dataset(ds, sums, seed: int, scene_sha256: str):

@@ -48,12 +48,13 @@ def _embree(scene, geo, halo: float):
 
 
 class RunInterrupted(Exception):
-    """A run stopped by Ctrl-C after its partial result was written to ``path``."""
+    """A run stopped by Ctrl-C or ``SIGTERM`` (``signum``) after its partial result was written
+    to the checkpoint ``path`` (``None``: nothing was saved)."""
 
-    def __init__(self, path, photons_done: int, photons: int):
-        self.path, self.photons_done, self.photons = path, photons_done, photons
+    def __init__(self, path, photons_done: int, photons: int, signum: int = 2):
+        self.path, self.photons_done, self.photons, self.signum = path, photons_done, photons, signum
         super().__init__(f"interrupted after {photons_done:,} of {photons:,} photons; the partial result is "
-                         f"in {path}: continue with --resume {path}" if path else
+                         f"in {path}" if path else
                          f"interrupted after {photons_done:,} of {photons:,} photons (no checkpoint file)")
 
 
@@ -148,7 +149,8 @@ def _sun_pass(scene, geo, plan, emb, photons, seed, threads, batch_size, progres
     import time
 
     from ..results.dataset import trace_dataset
-    from .checkpoint import checkpoint_dataset, load_checkpoint, write_atomic
+    from ..results.output import write_netcdf_atomic as write_atomic
+    from .checkpoint import checkpoint_dataset, load_checkpoint
     from .engine import totals_of, trace
     from .reduce import BlockSums
 
@@ -159,8 +161,10 @@ def _sun_pass(scene, geo, plan, emb, photons, seed, threads, batch_size, progres
     t0 = time.perf_counter()
     workers = 1
 
-    def save(s):
-        if checkpoint and 0 < s.units_done < s.nunits:
+    def save(s, final=False):
+        """The partial result and its state into ``checkpoint`` (``final``: on interruption,
+        also when the last unit had just finished, so the message's promise holds)."""
+        if checkpoint and 0 < s.units_done and (final or s.units_done < s.nunits):
             part = trace_dataset(scene, geo, plan, totals_of(s, time.perf_counter() - t0, workers), seed)
             write_atomic(checkpoint_dataset(part, s, seed, scene.sha256), checkpoint)
 
@@ -176,8 +180,9 @@ def _sun_pass(scene, geo, plan, emb, photons, seed, threads, batch_size, progres
                                     on_unit=every if checkpoint else None, progress=progress)
         return trace(geo, plan, emb, photons, seed, threads=threads, batch_size=batch_size,
                      progress=progress, sums=sums, on_unit=every if checkpoint else None)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:          # Ctrl-C, or SIGTERM raised as its subclass
+        signum = int(getattr(exc, "signum", 2))
         if checkpoint and sums.units_done > 0:
-            save(sums)
-            raise RunInterrupted(checkpoint, sums.photons_done, photons) from None
-        raise RunInterrupted(None, sums.photons_done, photons) from None
+            save(sums, final=True)
+            raise RunInterrupted(checkpoint, sums.photons_done, photons, signum) from None
+        raise RunInterrupted(None, sums.photons_done, photons, signum) from None
