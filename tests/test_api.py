@@ -147,10 +147,14 @@ def test_matched_lambertian_per_band():
 
 
 def test_leaf_refuses_albedo_above_one():
-    """A leaf scattering more than it receives is refused, naming the band."""
-    bt = DualMicrofacetBTDF(kL=[0.3, 0.6], n=1.5, alpha=1.0, alpha2=0.4, beta=[1.0, 0.001])
-    with pytest.raises(ValueError, match="band 1"):
-        Leaf(Lambertian([0.1, 0.45]), None, bt)
+    """A leaf scattering more than it receives is refused, naming the band, even when each of
+    its parts alone conserves energy; a BTDF transmitting more than all the light is refused
+    by itself."""
+    with pytest.raises(ValueError, match="BTDF albedo .* band 1"):
+        DualMicrofacetBTDF(kL=[0.3, 0.6], n=1.5, alpha=1.0, alpha2=0.4, beta=[1.0, 0.001])
+    bt = DualMicrofacetBTDF(kL=[0.3, 0.5], n=1.5, alpha=1.0, alpha2=0.4, beta=1.0)
+    with pytest.raises(ValueError, match="leaf albedo .* band 1"):
+        Leaf(Lambertian([0.1, 0.6]), None, bt)
     # the same leaf without the offending band is accepted
     Leaf(Lambertian(0.1), None, DualMicrofacetBTDF(kL=0.3, n=1.5, alpha=1.0, alpha2=0.4, beta=1.0))
 

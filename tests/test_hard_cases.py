@@ -10,7 +10,11 @@ uniforms, and leaves whose albedo exceeds 1 are refused with a ValueError naming
 
 Exercised on a deterministic grid of extreme parameters and directions (cosines down to 1e-7,
 exactly opposite, mirror and tangent directions, uniforms 0 and nextafter(1, 0)) and by
-derandomized hypothesis property tests over wide parameter ranges.
+derandomized hypothesis property tests over wide parameter ranges. The grid and property models
+are built with ``check=False``: they include parameter sets that scatter more than all the light
+(``kL = 1`` beside a clear lobe) on purpose, since the kernels must survive any parameter in
+range; that such sets are refused at construction is tested at the end, against Monte Carlo
+albedos from the models' own samplers (the mean sampling weight is the albedo, unbiased).
 """
 
 from __future__ import annotations
@@ -107,11 +111,11 @@ def fmt(p):
 
 
 def make_btdf(p):
-    return DualMicrofacetBTDF(kL=p[0], n=p[1], alpha=p[2], alpha2=p[3], beta=p[4])
+    return DualMicrofacetBTDF(kL=p[0], n=p[1], alpha=p[2], alpha2=p[3], beta=p[4], check=False)
 
 
 def make_brdf(p):
-    return MicrofacetBRDF(kd=p[0], ks=p[1], n=p[2], alpha=p[3])
+    return MicrofacetBRDF(kd=p[0], ks=p[1], n=p[2], alpha=p[3], check=False)
 
 
 def make_leaf(front, back, t):
@@ -120,18 +124,18 @@ def make_leaf(front, back, t):
 
 def all_btdf_bands():
     return DualMicrofacetBTDF(kL=BTDF_P[:, 0], n=BTDF_P[:, 1], alpha=BTDF_P[:, 2],
-                              alpha2=BTDF_P[:, 3], beta=BTDF_P[:, 4])
+                              alpha2=BTDF_P[:, 3], beta=BTDF_P[:, 4], check=False)
 
 
 def all_brdf_bands():
-    return MicrofacetBRDF(kd=BRDF_P[:, 0], ks=BRDF_P[:, 1], n=BRDF_P[:, 2], alpha=BRDF_P[:, 3])
+    return MicrofacetBRDF(kd=BRDF_P[:, 0], ks=BRDF_P[:, 1], n=BRDF_P[:, 2], alpha=BRDF_P[:, 3], check=False)
 
 
 def all_leaf_bands():
     f = np.array([r[0] for r in LEAF_ROWS])
     b = np.array([r[1] for r in LEAF_ROWS])
-    return Leaf(MicrofacetBRDF(f[:, 0], f[:, 1], f[:, 2], f[:, 3]),
-                MicrofacetBRDF(b[:, 0], b[:, 1], b[:, 2], b[:, 3]), all_btdf_bands(), check=False)
+    return Leaf(MicrofacetBRDF(f[:, 0], f[:, 1], f[:, 2], f[:, 3], check=False),
+                MicrofacetBRDF(b[:, 0], b[:, 1], b[:, 2], b[:, 3], check=False), all_btdf_bands(), check=False)
 
 
 def grid_u(rng, k):
@@ -330,11 +334,11 @@ def test_weight_bounded_at_grazing_incidence(case):
     light, so the rarely chosen lobe carried weights up to ~1e6 (growing like 1/wi.z); they now
     use an upper estimate (projected facet area), and the weights must stay small."""
     if case.startswith("btdf"):
-        m = DualMicrofacetBTDF(kL=1.0, n=1.0001, alpha=1e-3, alpha2=0.0, beta=0.0)
+        m = DualMicrofacetBTDF(kL=1.0, n=1.0001, alpha=1e-3, alpha2=0.0, beta=0.0, check=False)
         wi = np.array([math.sqrt(1 - 1e-14), 0.0, 1e-7])
     else:
         # an ordinary leaf (passes the albedo check); weights used to grow like 1/wi.z
-        m = Leaf(MicrofacetBRDF(0.1, 0.3, 1.5, 0.3), None, DualMicrofacetBTDF(0.0, 1.5, 0.3, 0.0, 1.0))
+        m = Leaf(MicrofacetBRDF(0.1, 0.3, 1.5, 0.3, check=False), None, DualMicrofacetBTDF(0.0, 1.5, 0.3, 0.0, 1.0, check=False))
         wi = np.array([math.sqrt(1 - 1e-10), 0.0, 1e-5])
     rng = np.random.default_rng(8)
     u = rng.random((20000, 3))
@@ -376,7 +380,7 @@ def test_grid_dht_specular_fraction(side):
     # the grid is symmetric under alpha2 <-> 1 - alpha2, which is what the back side does, so
     # the back side runs on every third band only (to keep the file fast)
     P = BTDF_P if side == "front" else BTDF_P[::3]
-    b = DualMicrofacetBTDF(*P.T)
+    b = DualMicrofacetBTDF(*P.T, check=False)
     theta = [0.0, 60.0, 89.9]
     dht = b.dht(theta, side)
     sf = b.specular_fraction(theta, side)
@@ -403,7 +407,7 @@ def test_grid_leaf_albedo_finite():
     f = np.array([r[0] for r in rows])
     b = np.array([r[1] for r in rows])
     t = np.array([r[2] for r in rows])
-    lf = Leaf(MicrofacetBRDF(*f.T), MicrofacetBRDF(*b.T), DualMicrofacetBTDF(*t.T), check=False)
+    lf = Leaf(MicrofacetBRDF(*f.T, check=False), MicrofacetBRDF(*b.T, check=False), DualMicrofacetBTDF(*t.T, check=False), check=False)
     for side in ("front", "back"):
         r = lf.reflectance([0.0, 89.9], side)
         t = lf.transmittance([0.0, 89.9], side)
@@ -476,13 +480,13 @@ def check_model_at(model, wi, wo, seed, kind):
 @PROP
 @given(kL=unit01, n=index, alpha=log_alpha, alpha2=unit01, beta=depth, wio=pairs(), seed=seeds)
 def test_property_btdf(kL, n, alpha, alpha2, beta, wio, seed):
-    check_model_at(DualMicrofacetBTDF(kL, n, alpha, alpha2, beta), *wio, seed, "T")
+    check_model_at(DualMicrofacetBTDF(kL, n, alpha, alpha2, beta, check=False), *wio, seed, "T")
 
 
 @PROP
 @given(kd=unit01, ks=unit01, n=index, alpha=log_alpha, wio=pairs(), seed=seeds)
 def test_property_brdf(kd, ks, n, alpha, wio, seed):
-    check_model_at(MicrofacetBRDF(kd, ks, n, alpha), *wio, seed, "R")
+    check_model_at(MicrofacetBRDF(kd, ks, n, alpha, check=False), *wio, seed, "R")
 
 
 @PROP
@@ -496,8 +500,8 @@ def test_property_lambertian(rho, frac, wio, seed):
        alpha_b=log_alpha, kL=unit01, nt=index, at=log_alpha, alpha2=unit01, beta=depth,
        wio=pairs(), seed=seeds)
 def test_property_leaf(kd, ks, n, alpha, kd2, ks2, n2, alpha_b, kL, nt, at, alpha2, beta, wio, seed):
-    lf = Leaf(MicrofacetBRDF(kd, ks, n, alpha), MicrofacetBRDF(kd2, ks2, n2, alpha_b),
-              DualMicrofacetBTDF(kL, nt, at, alpha2, beta), check=False)
+    lf = Leaf(MicrofacetBRDF(kd, ks, n, alpha, check=False), MicrofacetBRDF(kd2, ks2, n2, alpha_b, check=False),
+              DualMicrofacetBTDF(kL, nt, at, alpha2, beta, check=False), check=False)
     check_model_at(lf, *wio, seed, "RT")
 
 
@@ -518,7 +522,7 @@ def test_property_walter(n, alpha, wio):
 def test_property_leaf_albedo_check(kd, ks, n, alpha, kL, nt, at, alpha2, beta):
     """Leaf(check=True) either refuses the parameters with a ValueError naming the band, or its
     directional albedo stays <= 1 + ALBEDO_TOLERANCE at the checked angles on both sides."""
-    parts = (MicrofacetBRDF(kd, ks, n, alpha), None, DualMicrofacetBTDF(kL, nt, at, alpha2, beta))
+    parts = (MicrofacetBRDF(kd, ks, n, alpha, check=False), None, DualMicrofacetBTDF(kL, nt, at, alpha2, beta, check=False))
     try:
         lf = Leaf(*parts)
     except ValueError as e:
@@ -686,9 +690,9 @@ def test_leaf_albedo_above_one_refused_names_band():
         Leaf(Lambertian(0.6), None, Lambertian(0.0, 0.6))
     with pytest.raises(ValueError, match=r"> 1 in band 1, light on the back side"):
         Leaf(Lambertian([0.3, 0.2]), Lambertian([0.3, 0.6]), Lambertian(0.0, [0.3, 0.6]))
-    with pytest.raises(ValueError, match=r"> 1 in band 2"):
-        Leaf(MicrofacetBRDF([0.1, 0.1, 0.5], 1.0, 4.0, 0.3), None,
-             DualMicrofacetBTDF([0.1, 0.2, 0.5], 1.0001, 0.2, 0.5, 0.0))
+    with pytest.raises(ValueError, match=r"> 1 in band 2"):      # parts unchecked: the leaf tells
+        Leaf(MicrofacetBRDF([0.1, 0.1, 0.5], 1.0, 4.0, 0.3, check=False), None,
+             DualMicrofacetBTDF([0.1, 0.2, 0.5], 1.0001, 0.2, 0.5, 0.0, check=False))
     # an energy-conserving leaf passes, and check=False lets the caller take responsibility
     Leaf(Lambertian(0.5), None, Lambertian(0.0, 0.5))
     Leaf(Lambertian(0.6), None, Lambertian(0.0, 0.6), check=False)
@@ -705,3 +709,81 @@ def test_leaf_bad_parts():
         Leaf(Lambertian(0.3), None, MicrofacetBRDF(0.1, 0.1))
     with pytest.raises(TypeError, match=r"^front must be"):
         Leaf(DualMicrofacetBTDF(**GOOD_BTDF), None, Lambertian(0.0, 0.3))
+
+
+# ---------------------------------------------------------------------------------------------
+# every model refuses, at construction, parameters that scatter more light than they receive
+# ---------------------------------------------------------------------------------------------
+
+def mc_albedo(model, side, n=20000, seed=0):
+    """(mean, standard error) of the sampling weight ``f |cos| / pdf`` at each checked angle:
+    an unbiased Monte Carlo estimate of the directional albedo, independent of the quadrature
+    the constructor's check uses."""
+    rng = np.random.default_rng(seed)
+    sign = 1.0 if side == "front" else -1.0
+    means, ses = [], []
+    for t in np.radians(ALBEDO_CHECK_ANGLES):
+        wi = np.array([np.sin(t), 0.0, sign * np.cos(t)])
+        w = np.asarray(model.sample(wi, rng.random((n, 3)))[1], dtype=np.float64)
+        means.append(w.mean())
+        ses.append(w.std() / np.sqrt(n))
+    return np.array(means), np.array(ses)
+
+
+def test_the_btdf_alone_refuses_transmitting_more_than_all_the_light():
+    """The case that slipped through: kL = 1 beside a specular lobe of nearly full transmission
+    (its DHT was 1.99999). The message names the model, band, side, angle and parameters."""
+    kw = dict(kL=1.0, n=1.0001, alpha=1e-9, alpha2=0.0, beta=1e-12)
+    with pytest.raises(ValueError, match=r"^BTDF albedo (1\.9\d*|2\.0+) > 1 in band 0, light on the front side "
+                                         r"at 0\.0 deg .*kL=1 n=1\.0001 .* Lower kL"):
+        DualMicrofacetBTDF(**kw)
+    m, se = mc_albedo(DualMicrofacetBTDF(**kw, check=False), "front")
+    assert m[0] - 5 * se[0] > 1.9                     # the sampler agrees: it is not a quadrature slip
+    with pytest.raises(ValueError, match=r"in band 1, light on the front side"):
+        DualMicrofacetBTDF(kL=[0.1, 0.5], n=1.5, alpha=0.05, alpha2=[0.5, 1.0], beta=0.0)
+    with pytest.raises(ValueError, match=r"^BRDF albedo .* in band 0, light on the front side .*kd=1 ks=1"):
+        MicrofacetBRDF(kd=1.0, ks=1.0, n=4.0, alpha=0.3)
+    DualMicrofacetBTDF(**kw, check=False)             # the caller may take responsibility
+
+
+CHECK_ACCURACY = 0.03
+"""How far the construction check's quadrature may be from the true albedo: measured against
+40,000-sample Monte Carlo albedos over 240 random parameter sets, the worst were 0.024 (a BTDF
+with alpha = 2.3 at 55 deg) and 0.026 before grazing incidence went to the sampling-space rule
+(a BRDF lobe of width 0.06 at 89.5 deg; the old coarse grid missed up to 0.5 there)."""
+
+
+@pytest.mark.parametrize("model", ["btdf", "brdf"])
+def test_refusal_matches_monte_carlo_albedo(model):
+    """Over random parameter sets across the allowed ranges (fixed seed; about a fifth of the
+    BTDF sets transmit more than all the light): a set is accepted only if its Monte Carlo
+    albedo stays <= 1 + tolerance at every checked angle and side, and refused only if it
+    exceeds 1 + tolerance somewhere (each within 5 standard errors and CHECK_ACCURACY)."""
+    rng = np.random.default_rng(2026)
+    refused = 0
+    count = 120
+    for _ in range(count):
+        if model == "btdf":
+            p = dict(kL=rng.uniform(0, 1), n=1 + 10 ** rng.uniform(-4, 0.5), alpha=10 ** rng.uniform(-3, 0.5),
+                     alpha2=rng.uniform(0, 1), beta=10 ** rng.uniform(-4, 1))
+            make, sides = DualMicrofacetBTDF, ("front", "back")
+        else:
+            p = dict(kd=rng.uniform(0, 1), ks=rng.uniform(0, 1), n=1 + 10 ** rng.uniform(-3, 0.5),
+                     alpha=10 ** rng.uniform(-3, 0.5))
+            make, sides = MicrofacetBRDF, ("front",)
+        try:
+            make(**p)
+            accepted = True
+        except ValueError as exc:
+            assert "band 0" in str(exc) and "deg" in str(exc)
+            accepted = False
+        unchecked = make(**p, check=False)
+        est = [mc_albedo(unchecked, s) for s in sides]
+        lo = max((m - 5 * se).max() for m, se in est)
+        hi = max((m + 5 * se).max() for m, se in est)
+        if accepted:
+            assert lo <= 1 + ALBEDO_TOLERANCE + CHECK_ACCURACY, (p, lo)
+        else:
+            refused += 1
+            assert hi >= 1 + ALBEDO_TOLERANCE - CHECK_ACCURACY, (p, hi)
+    assert 0 < refused < count                        # both outcomes were exercised

@@ -143,11 +143,14 @@ LAMBERTIAN_CASES = [
 
 
 def _cases():
+    # BTDF and BRDF cases span the fit bounds' corners, some of which scatter more than all the
+    # light (e.g. kL = 0.6 beside a clear lobe): the sampler must still match its pdf, so they
+    # are built without the construction's albedo check (tested in test_hard_cases.py)
     out = []
     for cid, p, mu, phi, res in BTDF_CASES:
-        out.append((f"btdf-{cid}", functools.partial(DualMicrofacetBTDF, *p), mu, phi, res))
+        out.append((f"btdf-{cid}", functools.partial(DualMicrofacetBTDF, *p, check=False), mu, phi, res))
     for cid, p, mu, phi, res in BRDF_CASES:
-        out.append((f"brdf-{cid}", functools.partial(MicrofacetBRDF, *p), mu, phi, res))
+        out.append((f"brdf-{cid}", functools.partial(MicrofacetBRDF, *p, check=False), mu, phi, res))
     for cid, leaf, mu, phi, res in LEAF_CASES:
         out.append((f"leaf-{cid}", LEAVES[leaf], mu, phi, res))
     for cid, p, mu, phi, res in LAMBERTIAN_CASES:

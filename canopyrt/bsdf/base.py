@@ -19,6 +19,16 @@ _QUAD_NODES = 24  # Gauss-Legendre nodes per radial panel of the albedo rule
 _SAMPLING_NODES = 64  # per dimension, for lobes too sharp for a direction grid
 _QUAD_AZIMUTHS = 192  # azimuth nodes of the direction-space albedo rule
 
+ALBEDO_CHECK_ANGLES = (0.0, 20.0, 40.0, 55.0, 70.0, 80.0, 87.0, 89.5)
+"""Incidence zeniths (degrees) at which a new model's albedo is checked, on each lit side."""
+ALBEDO_TOLERANCE = 2e-3
+"""Quadrature allowance when refusing a model whose albedo exceeds 1."""
+_CHECK_RULE = dict(nodes=8, azimuths=48, sampling_nodes=32, horizon_widths=60.0, grazing_cos=0.1)
+"""The albedo rule of the construction check: a coarse direction grid (fast enough for 2,000
+bands) that hands grazing incidence (beyond 84 deg) and narrow lobes near the horizon to the
+sampling-space rule, which the coarse grid needs there (checked against Monte Carlo albedos in
+``tests/test_hard_cases.py``)."""
+
 
 def as_band_param(name, value, lo=None, hi=None, lo_open=False):
     """A parameter as a 1-D float64 array over bands, checked against its allowed range."""
@@ -167,13 +177,32 @@ class BSDF:
         dispatch.sample_map(self._model, self._P, int(hero), a, np.ascontiguousarray(uu), wo, w, pdf)
         return wo, self._shape(w), pdf
 
-    def _albedo_parts(self, theta_i_deg, side=1.0, nodes=_QUAD_NODES, azimuths=_QUAD_AZIMUTHS):
+    def _refuse_albedo_above_one(self, sides, what: str, describe, hint: str) -> None:
+        """Raise ``ValueError`` if the directional albedo (reflectance + transmittance) exceeds 1
+        (beyond :data:`ALBEDO_TOLERANCE`) at any of :data:`ALBEDO_CHECK_ANGLES` with light on
+        any of ``sides``, in any band: a surface cannot scatter more light than it receives.
+        The message names ``what``, the band, the side, the angle and ``describe(band)``."""
+        for side in sides:
+            r, t = self._albedo_parts(ALBEDO_CHECK_ANGLES, side_sign(side), **_CHECK_RULE)
+            a = r + t
+            if np.any(a > 1.0 + ALBEDO_TOLERANCE):
+                j, b = np.unravel_index(np.argmax(a), a.shape)
+                raise ValueError(
+                    f"{what} albedo {a[j, b]:.4f} > 1 in band {b}, light on the {side} side at "
+                    f"{ALBEDO_CHECK_ANGLES[j]} deg (reflectance {r[j, b]:.4f}, transmittance "
+                    f"{t[j, b]:.4f}): it would scatter more light than it receives; parameters: "
+                    f"{describe(b)}. {hint}")
+
+    def _albedo_parts(self, theta_i_deg, side=1.0, nodes=_QUAD_NODES, azimuths=_QUAD_AZIMUTHS,
+                      sampling_nodes=_SAMPLING_NODES, horizon_widths=albedo.HORIZON_WIDTHS,
+                      grazing_cos=0.0):
         wi = incidence(theta_i_deg, side=side)
         x, wq = albedo.gauss_legendre_01(nodes)
-        xs, ws = albedo.gauss_legendre_01(_SAMPLING_NODES)
+        xs, ws = albedo.gauss_legendre_01(sampling_nodes)
         r = np.empty((wi.shape[0], self.bands))
         t = np.empty((wi.shape[0], self.bands))
-        albedo.albedo_map(self._model, self._P, wi, x, wq, int(azimuths), xs, ws, r, t)
+        albedo.albedo_map(self._model, self._P, wi, x, wq, int(azimuths), xs, ws, float(horizon_widths),
+                          float(grazing_cos), r, t)
         return r, t
 
     def _out(self, a, theta_i_deg):

@@ -17,11 +17,17 @@ class MicrofacetBRDF(BSDF):
 
     _model = dispatch.BRDF
 
-    def __init__(self, kd, ks, n=1.5, alpha=0.3):
+    def __init__(self, kd, ks, n=1.5, alpha=0.3, *, check=True):
         self._P, self._scalar = band_table(
             ("kd", kd, 0.0, 1.0, False), ("ks", ks, 0.0, 1.0, False),
             ("n", n, 1.0, 10.0, False), ("alpha", alpha, 0.0, 100.0, True))
         self._P[:, 3] = self._P[:, 3].clip(min=ALPHA_MIN)
+        if check:   # the back is the mirror image: one side tells
+            p = self._P
+            self._refuse_albedo_above_one(
+                ("front",), "BRDF",
+                lambda b: f"kd={p[b, 0]:.6g} ks={p[b, 1]:.6g} n={p[b, 2]:.6g} alpha={p[b, 3]:.6g}",
+                "Lower kd or ks so that the surface absorbs something.")
 
     def _get(self, k):
         return float(self._P[0, k]) if self._scalar else self._P[:, k].copy()

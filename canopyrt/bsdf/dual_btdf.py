@@ -55,15 +55,28 @@ class DualMicrofacetBTDF(BSDF):
 
     Parameters are scalars or arrays over bands (e.g. a fitted spectrum). Light from the back is
     the mirror image with ``alpha2 <-> 1 - alpha2``, which makes the model reciprocal.
+
+    Parameters that transmit more light than arrives (directional transmittance above 1 at some
+    incidence, on either side, in some band: e.g. ``kL`` near 1 with a clear specular lobe) are
+    refused with a ``ValueError`` naming the band, the angle and the parameters.
+    ``check=False`` skips that test (for parts of a :class:`~canopyrt.bsdf.Leaf`, which checks
+    the whole leaf, and so each part, itself).
     """
 
     _model = dispatch.BTDF
 
-    def __init__(self, kL, n, alpha, alpha2, beta):
+    def __init__(self, kL, n, alpha, alpha2, beta, *, check=True):
         self._P, self._scalar = band_table(
             ("kL", kL, 0.0, 1.0, False), ("n", n, 1.0, 10.0, False),
             ("alpha", alpha, 0.0, 100.0, True), ("alpha2", alpha2, 0.0, 1.0, False),
             ("beta", beta, 0.0, 1e6, False))
+        if check:
+            p = self._P
+            self._refuse_albedo_above_one(
+                ("front", "back"), "BTDF",
+                lambda b: (f"kL={p[b, 0]:.6g} n={p[b, 1]:.6g} alpha={p[b, 2]:.6g} "
+                           f"alpha2={p[b, 3]:.6g} beta={p[b, 4]:.6g}"),
+                "Lower kL (or raise beta) so that the leaf absorbs something.")
 
     def _get(self, k):
         return float(self._P[0, k]) if self._scalar else self._P[:, k].copy()

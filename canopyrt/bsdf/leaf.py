@@ -4,17 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import BSDF
+from .base import ALBEDO_CHECK_ANGLES, ALBEDO_TOLERANCE, BSDF  # noqa: F401 (re-exported)
 from .brdf import MicrofacetBRDF
 from .dual_btdf import DualMicrofacetBTDF
 from .kernels import dispatch
 from .kernels.leaf import LEAF_NPARAM
 from .lambertian import Lambertian
 
-ALBEDO_CHECK_ANGLES = (0.0, 20.0, 40.0, 55.0, 70.0, 80.0, 87.0, 89.5)
-"""Incidence zeniths (degrees) at which a new leaf's albedo is checked, on both sides."""
-ALBEDO_TOLERANCE = 2e-3
-"""Quadrature allowance when refusing a leaf whose albedo exceeds 1."""
 
 
 def _reflection_columns(side, name):
@@ -83,20 +79,13 @@ class Leaf(BSDF):
             self._check_albedo()
 
     def _check_albedo(self):
-        for side in ("front", "back"):
-            r, t = self._albedo_parts(ALBEDO_CHECK_ANGLES, 1.0 if side == "front" else -1.0,
-                                      nodes=8, azimuths=48)
-            a = r + t
-            if np.any(a > 1.0 + ALBEDO_TOLERANCE):
-                j, b = np.unravel_index(np.argmax(a), a.shape)
-                p = self._P[b]
-                raise ValueError(
-                    f"leaf albedo {a[j, b]:.4f} > 1 in band {b}, light on the {side} side at "
-                    f"{ALBEDO_CHECK_ANGLES[j]} deg (reflectance {r[j, b]:.4f}, transmittance "
-                    f"{t[j, b]:.4f}); parameters: front kd={p[0]:.4g} ks={p[1]:.4g} n={p[2]:.4g} "
-                    f"alpha={p[3]:.4g}, back kd={p[4]:.4g} ks={p[5]:.4g} n={p[6]:.4g} alpha={p[7]:.4g}, "
-                    f"btdf kL={p[8]:.4g} n={p[9]:.4g} alpha={p[10]:.4g} alpha2={p[11]:.4g} "
-                    f"beta={p[12]:.4g}. Lower kd/ks/kL so that the leaf absorbs something.")
+        def describe(b):
+            p = self._P[b]
+            return (f"front kd={p[0]:.4g} ks={p[1]:.4g} n={p[2]:.4g} alpha={p[3]:.4g}, back "
+                    f"kd={p[4]:.4g} ks={p[5]:.4g} n={p[6]:.4g} alpha={p[7]:.4g}, btdf kL={p[8]:.4g} "
+                    f"n={p[9]:.4g} alpha={p[10]:.4g} alpha2={p[11]:.4g} beta={p[12]:.4g}")
+        self._refuse_albedo_above_one(("front", "back"), "leaf", describe,
+                                      "Lower kd/ks/kL so that the leaf absorbs something.")
 
     def matched_lambertian(self):
         """The bi-Lambertian twin: per band, the same bihemispherical reflectance on each side

@@ -80,9 +80,10 @@ class FittedMaterial:
         from ..bsdf import DualMicrofacetBTDF, Leaf, MicrofacetBRDF
 
         p = {k: self.parameters[k].values for k in self.parameters.data_vars}
-        front = MicrofacetBRDF(p["front_kd"], p["front_ks"], p["front_n"], p["front_alpha"])
-        back = MicrofacetBRDF(p["back_kd"], p["back_ks"], p["back_n"], p["back_alpha"])
-        btdf = DualMicrofacetBTDF(p["kL"], p["n"], p["alpha"], p["alpha2"], p["beta"])
+        # parts unchecked: the leaf's check covers each of them (see canopyrt.leaves.load_leaf)
+        front = MicrofacetBRDF(p["front_kd"], p["front_ks"], p["front_n"], p["front_alpha"], check=False)
+        back = MicrofacetBRDF(p["back_kd"], p["back_ks"], p["back_n"], p["back_alpha"], check=False)
+        btdf = DualMicrofacetBTDF(p["kL"], p["n"], p["alpha"], p["alpha2"], p["beta"], check=False)
         return Leaf(front, back, btdf, check=check)
 
     def describe(self) -> str:

@@ -124,7 +124,9 @@ def load_leaf(name: str, wavelengths, check: bool = True):
         v = ds[k].values
         return float(v) if v.ndim == 0 else v
 
-    front = MicrofacetBRDF(get("front_kd"), get("front_ks"), get("front_n"), get("front_alpha"))
-    back = MicrofacetBRDF(get("back_kd"), get("back_ks"), get("back_n"), get("back_alpha"))
-    btdf = DualMicrofacetBTDF(get("kL"), get("n"), get("alpha"), get("alpha2"), get("beta"))
+    # the parts unchecked: the leaf's own check covers each of them (every part's albedo is at
+    # most the leaf's, light on the same side)
+    front = MicrofacetBRDF(get("front_kd"), get("front_ks"), get("front_n"), get("front_alpha"), check=False)
+    back = MicrofacetBRDF(get("back_kd"), get("back_ks"), get("back_n"), get("back_alpha"), check=False)
+    btdf = DualMicrofacetBTDF(get("kL"), get("n"), get("alpha"), get("alpha2"), get("beta"), check=False)
     return Leaf(front, back, btdf, check=check)

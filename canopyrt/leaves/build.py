@@ -279,13 +279,13 @@ def solve_beta(name, wavelengths, log=print):
     # directional reflectance of each side with kd = R_P - S_R: (angles, bands)
     refl = []
     for lobe in (front, back):
-        lb = MicrofacetBRDF(0.0, lobe["ks"][0], lobe["n"][0], lobe["alpha"][0])
+        lb = MicrofacetBRDF(0.0, lobe["ks"][0], lobe["n"][0], lobe["alpha"][0], check=False)
         refl.append(r_p[None, :] - lb.bihemispherical()[0] + lb.reflectance(angles)[:, None])
     refl = np.concatenate(refl)  # (2 * angles, bands): front then back
     log_s, log_d = [], []
     for b in BETA_NODES:
         t0 = time.time()
-        m = DualMicrofacetBTDF(0.0, d["n"], d["alpha"], d["alpha2"], b)
+        m = DualMicrofacetBTDF(0.0, d["n"], d["alpha"], d["alpha2"], b, check=False)
         log_s.append(np.log(np.maximum(m.bihemispherical(nodes=8)[1], 1e-300)))
         dd = np.concatenate([m.dht(angles, "front"), m.dht(angles, "back")])
         log_d.append(np.log(np.maximum(dd, 1e-300)))
@@ -339,9 +339,9 @@ def build_species(name, solve_step=5.0, check=True, log=print, wavelengths=WAVEL
 
     # energy match: directional parts alone (kd = kL = 0), same quadrature as Leaf.bihemispherical
     t0 = time.time()
-    btdf0 = DualMicrofacetBTDF(0.0, d["n"], d["alpha"], d["alpha2"], beta)
-    f0 = MicrofacetBRDF(0.0, front["ks"], front["n"], front["alpha"])
-    b0 = MicrofacetBRDF(0.0, back["ks"], back["n"], back["alpha"])
+    btdf0 = DualMicrofacetBTDF(0.0, d["n"], d["alpha"], d["alpha2"], beta, check=False)
+    f0 = MicrofacetBRDF(0.0, front["ks"], front["n"], front["alpha"], check=False)
+    b0 = MicrofacetBRDF(0.0, back["ks"], back["n"], back["alpha"], check=False)
     s_rf, s_t = Leaf(f0, b0, btdf0, check=False).bihemispherical("front")
     # the back lobe alone: same result as the leaf's back-side reflection to ~1e-10, far cheaper
     s_rb = b0.bihemispherical()[0]
@@ -362,9 +362,9 @@ def build_species(name, solve_step=5.0, check=True, log=print, wavelengths=WAVEL
     matched &= (r_p - s_rf >= 0.0) & (r_p - s_rb >= 0.0)
     excess = kl + s_t - t_p
 
-    btdf = DualMicrofacetBTDF(kl, d["n"], d["alpha"], d["alpha2"], beta)
-    fr = MicrofacetBRDF(front["kd"], front["ks"], front["n"], front["alpha"])
-    bk = MicrofacetBRDF(back["kd"], back["ks"], back["n"], back["alpha"])
+    btdf = DualMicrofacetBTDF(kl, d["n"], d["alpha"], d["alpha2"], beta, check=False)
+    fr = MicrofacetBRDF(front["kd"], front["ks"], front["n"], front["alpha"], check=False)
+    bk = MicrofacetBRDF(back["kd"], back["ks"], back["n"], back["alpha"], check=False)
     t0 = time.time()
     leaf = Leaf(fr, bk, btdf, check=False)
     angles = np.array(ALBEDO_CHECK_ANGLES)
@@ -385,9 +385,9 @@ def build_species(name, solve_step=5.0, check=True, log=print, wavelengths=WAVEL
 def _bare_integrals(d, front, back, beta, idx):
     """Bihemispherical front reflectance and transmittance of the directional parts alone
     (``kd = kL = 0``) at the bands ``idx``, for the given ``beta`` there."""
-    btdf0 = DualMicrofacetBTDF(0.0, d["n"][idx], d["alpha"][idx], d["alpha2"][idx], beta)
-    f0 = MicrofacetBRDF(0.0, front["ks"][idx], front["n"][idx], front["alpha"][idx])
-    b0 = MicrofacetBRDF(0.0, back["ks"][idx], back["n"][idx], back["alpha"][idx])
+    btdf0 = DualMicrofacetBTDF(0.0, d["n"][idx], d["alpha"][idx], d["alpha2"][idx], beta, check=False)
+    f0 = MicrofacetBRDF(0.0, front["ks"][idx], front["n"][idx], front["alpha"][idx], check=False)
+    b0 = MicrofacetBRDF(0.0, back["ks"][idx], back["n"][idx], back["alpha"][idx], check=False)
     return Leaf(f0, b0, btdf0, check=False).bihemispherical("front")
 
 

@@ -12,7 +12,10 @@ Two rules, chosen per band by the sharpness of the model's lobes:
   cut the integrand; the one jump left (where a slab's facet turns vertical) lies on circles of
   constant ``wo.z``, and the radial panels break exactly there.
 * **Over the sampler's random numbers**, for lobes too sharp for any direction grid
-  (width < :data:`SHARP_WIDTH` rad): ``int f |cos| dwo = E_u[f |cos| / pdf]``, lobe by lobe
+  (width < :data:`SHARP_WIDTH` rad), and for lobes whose centre lies within
+  :data:`HORIZON_WIDTHS` widths of the horizon (grazing light on a smooth surface: the horizon
+  cuts the lobe along a curve no polar grid follows; the direction rule was seen to miss half of
+  a reflection lobe at 89.5 deg): ``int f |cos| dwo = E_u[f |cos| / pdf]``, lobe by lobe
   (``u0`` only picks the lobe), with a Gauss-Legendre product rule over ``(u1, u2)``. Near a
   delta the weight is almost constant and this is exact; for broad lobes it converges slowly
   because total internal reflection puts kinks in the weight, hence not the default.
@@ -33,6 +36,11 @@ from .dual_btdf import ALPHA_MIN, ETA_MIN
 
 SHARP_WIDTH = 2e-3
 """Lobe width (rad) below which the sampling-space rule is used."""
+NARROW_WIDTH = 0.05
+"""Lobes narrower than this (rad) near the horizon switch to the sampling-space rule."""
+HORIZON_WIDTHS = 20.0
+"""The sampling-space rule is used where ``|wi.z| < HORIZON_WIDTHS * width``: the lobe centre
+(the mirror of ``wi``, or ``-wi``) is then within that many lobe widths of the horizon."""
 GRADING = 3.0
 """Ratio of successive radial panel edges."""
 
@@ -191,11 +199,17 @@ def _sampling_space(model, P, b, wix, wiy, wiz, xs, ws):
 
 
 @njit(cache=True, parallel=True)
-def albedo_map(model, P, wi, xs, ws, nchi, xs_s, ws_s, refl_out, trans_out):
+def albedo_map(model, P, wi, xs, ws, nchi, xs_s, ws_s, horizon_widths, grazing_cos, refl_out,
+               trans_out):
     """Fill ``refl_out, trans_out`` (M, bands) for the incidence directions ``wi`` (M, 3).
 
     ``xs, ws``: Gauss-Legendre nodes and weights on [0, 1] of the radial panels; ``nchi``:
-    azimuth nodes of the direction-space rule; ``xs_s, ws_s``: the sampling-space rule's nodes.
+    azimuth nodes of the direction-space rule; ``xs_s, ws_s``: the sampling-space rule's nodes;
+    ``horizon_widths``: the sampling-space rule is used for lobes narrower than
+    :data:`NARROW_WIDTH` where ``|wi.z| < horizon_widths * width`` (:data:`HORIZON_WIDTHS` for
+    the default grid); ``grazing_cos``: and for every lobe where ``|wi.z| < grazing_cos`` (0:
+    never; a coarse direction grid needs it, as it misses up to 3 % of a lobe of width 0.06 rad
+    at 89.5 deg).
     """
     m = wi.shape[0]
     nb = P.shape[0]
@@ -210,7 +224,8 @@ def albedo_map(model, P, wi, xs, ws, nchi, xs_s, ws_s, refl_out, trans_out):
             trans_out[j, b] = 0.0
             continue
         w = lobe_width(model, P, b)
-        if w < SHARP_WIDTH:
+        if (w < SHARP_WIDTH or (w < NARROW_WIDTH and abs(wiz) < horizon_widths * w)
+                or abs(wiz) < grazing_cos):
             r, t = _sampling_space(model, P, b, wix, wiy, wiz, xs_s, ws_s)
         else:
             s = 1.0 if wiz > 0.0 else -1.0
