@@ -483,3 +483,53 @@ def test_end_to_end_two_samples_brdf_netcdf(tmp_path, capsys):
     for s in truths:
         _check_png(tmp_path / f"refl_params_{s}_nrmse.png")
         _check_png(tmp_path / f"refl_params_{s}_parameters.png")
+
+
+# -- data no wavelength of which can be fitted: refused with the reason, before fitting ---------
+
+def _rows_csv(path, views, value=lambda k: 0.1 + 0.01 * k, wl=(550, 650)):
+    """``views``: (theta_i, theta_o, phi_o) tuples of one sample; one row per view and wavelength."""
+    lines = ["sample,theta_i,theta_o,phi_o,wavelength,bctf"]
+    for k, (ti, to, po) in enumerate(views):
+        for w in wl:
+            lines.append(f"leaf,{ti},{to},{po},{w},{value(k)}")
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+EIGHT = [(ti, to, po) for ti in (0, 30) for to, po in ((0, 0), (30, 0), (30, 180), (60, 90))]
+
+
+@pytest.mark.parametrize("views, value, words", [
+    ([(0, 0, 0)], lambda k: 0.2, "at most 1 view(s) per wavelength"),                    # one row
+    ([(0, 0, 0), (0, 30, 0), (0, 30, 180), (0, 60, 90), (0, 45, 45)], lambda k: 0.2,
+     "at most 5 view(s)"),                                                                 # 5 views
+    ([(0, 0, 0), (15, 0, 0), (30, 0, 0), (45, 0, 0)], lambda k: 0.2, "at most 4 view(s)"),  # 1 per source
+    (EIGHT, lambda k: 0.0, "no bctf value is above 0"),                                   # all zero
+    (EIGHT, lambda k: 1e5 * (1 + k), "not a reflectance factor"),                          # scaled x1e6
+])
+def test_fit_refuses_data_that_cannot_be_fitted(tmp_path, capsys, fake_fit, views, value, words):
+    """Reference: a fit needs more views than parameters (5 for the BTDF); reflectance factors
+    of leaves are mostly 0.01-1. Nothing is fitted, nothing written, exit code 2."""
+    csv = _rows_csv(tmp_path / "m.csv", views, value)
+    out = tmp_path / "p.nc"
+    assert main(["fit", str(csv), "-o", str(out), "--no-report", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert words in err and err.count("\n") == 1
+    assert not fake_fit.calls and not out.exists()
+
+
+def test_fit_exits_non_zero_when_no_wavelength_was_fitted(tmp_path, capsys, monkeypatch):
+    """A fit that returns no finite parameters at any wavelength is an error, not a result."""
+    def all_failed(measurements, **kw):
+        wl = kw.get("wavelengths")
+        ds = fake_result(wl=measurements["wavelength"].values if wl is None else wl, fail=range(2))
+        for p in BTDF:
+            ds[p][:] = np.nan
+        return ds
+    monkeypatch.setattr(fitcmd, "_fit_function", lambda model: all_failed)
+    csv = _rows_csv(tmp_path / "m.csv", EIGHT)
+    out = tmp_path / "p.nc"
+    assert main(["fit", str(csv), "-o", str(out), "--no-report", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "no wavelength could be fitted" in err and not out.exists()

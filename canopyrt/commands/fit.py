@@ -330,6 +330,52 @@ def _check_options(args):
     return out
 
 
+SCALED_MEDIAN = 20.0
+"""A median measured value above this is not a reflectance factor (leaf BCRF and BCTF are
+mostly 0.01-1; specular peaks reach a few tens, but not the median of a whole data set)."""
+
+
+def _check_fittable(meas, quantity, model, wl, source) -> None:
+    """Refuse, before fitting, data no wavelength of which can be fitted: too few views per
+    sample for the model's parameters, no positive value, or values that are not reflectance
+    factors (e.g. scaled by 1e6)."""
+    import numpy as np
+
+    k = len(PARAMETERS[model])
+    samples = np.asarray(meas["sample"].values).astype(str)
+    v = np.asarray(meas[quantity].sel(wavelength=wl).values, dtype=np.float64) if len(wl) else np.empty((0, 0))
+    finite = np.isfinite(v)
+    per_sample = {s: int(finite[samples == s].sum(axis=0).max(initial=0)) for s in np.unique(samples)}
+    best = max(per_sample.values(), default=0)
+    if best <= k:
+        raise CommandError(f"{source}: at most {best} view(s) per wavelength in any sample, but the {model} "
+                           f"model has {k} parameters: a fit needs more views than parameters (measure "
+                           "more view and source angles, or combine samples under one name)")
+    positive = v[finite & (v > 0)]
+    if positive.size == 0:
+        raise CommandError(f"{source}: no {quantity} value is above 0 at the fitted wavelengths: nothing "
+                           "to fit (check the value column and the wavelength selection)")
+    median = float(np.median(v[finite]))
+    if median > SCALED_MEDIAN:
+        raise CommandError(f"{source}: the median {quantity} is {median:.4g}, which is not a reflectance "
+                           "factor (leaf values are mostly 0.01-1): give pi x BSDF, e.g. undo a scaling "
+                           "(x 1e6, or percent x 100)")
+
+
+def _check_fitted(result, model, source) -> None:
+    """Refuse a result in which no wavelength was fitted (all parameters NaN)."""
+    import numpy as np
+
+    nw = result.sizes["wavelength"]
+    values = np.stack([np.asarray(result[p].transpose("wavelength", ...).values, dtype=np.float64).reshape(nw, -1)
+                       for p in PARAMETERS[model]], axis=-1)
+    ok = np.isfinite(values).all(axis=-1).any(axis=-1)
+    if not ok.any():
+        raise CommandError(f"{source}: no wavelength could be fitted (every fit ended without finite "
+                           "parameters); nothing was written. Check that the views cover several source "
+                           "and view angles and that the values are reflectance factors")
+
+
 def _select_sample(meas, name):
     import numpy as np
 
@@ -470,9 +516,11 @@ def run(args) -> int:
         measured = np.asarray(meas["wavelength"].values, dtype=np.float64)
         wl = spec.select(measured) if spec is not None else measured
 
+        _check_fittable(meas, quantity, model, wl, args.measurements)
         fn = _fit_function(model)
         kwargs = _fit_kwargs(wl, args, init, bounds)
         result = fn(meas, **kwargs)
+        _check_fitted(result, model, args.measurements)
 
     command = command_line(args)
     result = result.assign_attrs(command=command)

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .canopy import MaterialRef, parse_canopy, parse_material_ref
+from .counts import MAX_COUNT
 from .errors import SceneError, closest, one_of
 from .materials import combine_sides, parse_material, resolve_twins
 from .reader import Node
@@ -189,6 +190,8 @@ def _hash(config: dict, digests: dict) -> str:
 def read_toml(path: str, what: str = "scene") -> dict:
     """A TOML file as a dict; a missing, unreadable or malformed file is a :class:`SceneError`
     that names it (``what``: the kind of file, for the message)."""
+    if os.path.isdir(path):
+        raise SceneError("", f"{path!r} is a directory, not a {what} file: give the TOML file in it")
     if not os.path.isfile(path):
         raise SceneError("", f"no such {what} file {path!r} ({os.path.abspath(path)})")
     try:
@@ -212,7 +215,7 @@ def _check_lidar_bands(node, sensor, lam) -> None:
 def _photons(node, sensors) -> int:
     """Sun and sky photons; 0 (no passive pass) only in scenes with a lidar."""
     has_lidar = any(s.kind == "lidar" for s in sensors)
-    n = node.int("photons", 1_000_000, lo=0, hint="number of sun and sky photons to trace")
+    n = node.int("photons", 1_000_000, lo=0, hi=MAX_COUNT, hint="number of sun and sky photons to trace")
     if n == 0 and not has_lidar:
         raise node.error("photons", "0 traces nothing: give a photon count >= 1 (0 is for scenes "
                                     "whose only source is a lidar)")
