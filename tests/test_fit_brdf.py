@@ -35,7 +35,7 @@ def test_bcrf_kernels_match_class_eval():
     p = np.array([0.05, 0.3, 1.5, 0.3])
     out = np.empty(len(d))
     K.bcrf_model(d, p, out)
-    assert np.allclose(out, np.pi * MicrofacetBRDF(*p).eval(d[:, :3], d[:, 3:]), rtol=1e-12, atol=1e-15)
+    assert np.allclose(out, np.pi * MicrofacetBRDF(*p, check=False).eval(d[:, :3], d[:, 3:]), rtol=1e-12, atol=1e-15)
     jac = np.empty((len(d), 4))
     K.bcrf_jacobian(d, p, jac)
     for j in range(4):

@@ -63,7 +63,8 @@ def clean_values(params, nwl, model="btdf"):
     wi, wo = directions(ti, to, po, model == "btdf")
     p = {k: np.broadcast_to(np.asarray(v, float), (nwl,)).copy() for k, v in params.items()}
     cls = DualMicrofacetBTDF if model == "btdf" else MicrofacetBRDF
-    return (np.pi * cls(**p).eval(wi, wo)).reshape(ti.size, nwl)
+    # unchecked: some test sets lie beyond Table II on purpose (kL = 0.7 transmits > 1)
+    return (np.pi * cls(**p, check=False).eval(wi, wo)).reshape(ti.size, nwl)
 
 
 def goniometer(params, wavelengths, snr=None, seed=0, sample="leaf", model="btdf", values=None):
@@ -98,13 +99,13 @@ def test_kernels_match_class_eval_and_differences():
     p = np.array([0.2, 1.4, 0.5, 0.6, 0.8])
     out = np.empty(len(d))
     K.bctf_model(d, p, out)
-    ref = np.pi * DualMicrofacetBTDF(*p).eval(d[:, :3], d[:, 3:])
+    ref = np.pi * DualMicrofacetBTDF(*p, check=False).eval(d[:, :3], d[:, 3:])
     assert np.allclose(out, ref, rtol=1e-12, atol=1e-14)
     # light from the back (mirror z): the class swaps alpha2, so must the kernel and its Jacobian
     db = d.copy()
     db[:, [2, 5]] *= -1
     K.bctf_model(db, p, out)
-    assert np.allclose(out, np.pi * DualMicrofacetBTDF(*p).eval(db[:, :3], db[:, 3:]), rtol=1e-12)
+    assert np.allclose(out, np.pi * DualMicrofacetBTDF(*p, check=False).eval(db[:, :3], db[:, 3:]), rtol=1e-12)
     for dirs in (d, db):
         jac = np.empty((len(d), 5))
         K.bctf_jacobian(dirs, p, jac)

@@ -297,11 +297,11 @@ def test_synthetic_noise_free_equals_model(model):
     wl = np.array([450.0, 680.0, 1450.0, 2100.0])
     if model == "btdf":
         params = _spectra(wl)
-        ref, zsign, q = DualMicrofacetBTDF(**params), -1.0, "bctf"
+        ref, zsign, q = DualMicrofacetBTDF(**params, check=False), -1.0, "bctf"
     else:
         params = dict(kd=np.array([0.05, 0.1, 0.2, 0.3]), ks=np.array([0.5, 0.4, 0.3, 0.2]),
                       n=1.5, alpha=np.array([0.1, 0.2, 0.3, 0.4]))
-        ref, zsign, q = MicrofacetBRDF(**params), 1.0, "bcrf"
+        ref, zsign, q = MicrofacetBRDF(**params, check=False), 1.0, "bcrf"
     ds = synthetic_goniometer(params, model=model, wavelengths=wl, noise=None)
     assert ds.attrs["quantity"] == q and q in ds
     wi, wo = _dirs(ds["theta_i"].values, ds["theta_o"].values, ds["phi_o"].values, zsign)
@@ -399,7 +399,7 @@ def test_leaf_variation():
     for k, s in enumerate((0.0, 15.0, 30.0, 45.0)):
         sel = ti == s
         model = DualMicrofacetBTDF(**dict(sp, kL=np.minimum(sp["kL"] * fk[k], 1.0),
-                                          beta=sp["beta"] * fb[k]))
+                                          beta=sp["beta"] * fb[k]), check=False)
         wi, wo = _dirs(ti[sel], var["theta_o"].values[sel], var["phi_o"].values[sel], -1.0)
         np.testing.assert_allclose(var["bctf"].values[sel], np.pi * model.eval(wi, wo),
                                    rtol=1e-12)

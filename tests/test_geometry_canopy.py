@@ -252,6 +252,25 @@ def test_degenerate_mesh_errors(tmp_path):
                                "degenerate": "error"}]))
 
 
+def test_mesh_below_the_ground(tmp_path):
+    """No photon goes below z = 0 (the ground plane is opaque), so triangles wholly below it are
+    dropped with a note and do not count as leaf area; a mesh wholly below is an error that
+    says how far to raise it. Reference: the triangle areas written into the file (0.5 m^2 each)."""
+    from canopyrt.config import SceneError
+    obj = ("o up\nv 1 1 1\nv 2 1 1\nv 1 2 1\nf 1 2 3\n"          # above: kept
+           "o down\nv 1 1 -1\nv 2 1 -1\nv 1 2 -1\nf 4 5 6\n"     # wholly below: dropped
+           "o cross\nv 1 1 -0.5\nv 2 1 -0.5\nv 1 1 0.5\nf 7 8 9\n")  # crosses z = 0: kept
+    (tmp_path / "t.obj").write_text(obj)
+    geo = build_geometry(scene([{"kind": "mesh", "path": str(tmp_path / "t.obj"), "material": "leaf"}]))
+    assert geo.ntriangles == 2
+    np.testing.assert_allclose(geo.entries[0].leaf_area, 1.0)
+    assert any("dropped 1 triangles wholly below the ground" in n for n in geo.entries[0].notes)
+    (tmp_path / "buried.obj").write_text("v 1 1 -3\nv 2 1 -3\nv 1 2 -2\nf 1 2 3\n")
+    with pytest.raises(SceneError, match=r"canopy\[0\]: the mesh .*buried.obj lies wholly below the "
+                                         r"ground \(highest z = -2 m.*translate = \[0, 0, 3\]"):
+        build_geometry(scene([{"kind": "mesh", "path": str(tmp_path / "buried.obj"), "material": "leaf"}]))
+
+
 def test_disk_sides_set_the_outline_and_keep_the_leaf_area():
     # the leaf area is pi size^2 whatever the polygon (independent: the triangle areas summed)
     base = {"plot": {"size": [2.0, 2.0]}, "spectral": {"bands": [550.0]},

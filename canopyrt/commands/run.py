@@ -10,6 +10,9 @@ import sys
 
 from . import MAX_THREADS, count_type
 
+EXIT_LOST = 3
+"""Exit code of ``--strict`` when a limit stopped more than 1e-4 of the light."""
+
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
@@ -47,6 +50,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--force", action="store_true",
                    help="replace an existing output that is not a result of this scene, or start "
                         "over although an interrupted run left a checkpoint")
+    p.add_argument("--strict", action="store_true",
+                   help="exit with code 3 when more than 1e-4 of the light was stopped by a limit "
+                        "(max_order, or photons stuck crossing the plot walls); the result is written")
     p.add_argument("--las", action="store_true",
                    help="also write each lidar sensor's discrete returns (peak detection) as LAS 1.4, "
                         "<output stem>_<sensor>_<nm>nm.las (needs pip install \"canopyrt[lidar]\")")
@@ -74,11 +80,20 @@ def run(args) -> int:
         raise CommandError("give --scheduler (an existing cluster) or --dask-workers (a local one), not both")
     out, checkpoint, resume = _output_paths(args, scene)
     las_paths = _las_paths(args, out, lidars) if args.las else {}
+    import warnings
+
+    from ..trace.losses import LostLightWarning
     try:
-        ds = trace_run(scene, photons=args.photons, seed=args.seed, threads=args.threads,
-                       batch_size=args.batch_size, progress=not args.quiet, scheduler=args.scheduler,
-                       dask_workers=args.dask_workers, checkpoint=checkpoint,
-                       checkpoint_every=args.checkpoint_every, resume=resume)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", LostLightWarning)
+            ds = trace_run(scene, photons=args.photons, seed=args.seed, threads=args.threads,
+                           batch_size=args.batch_size, progress=not args.quiet, scheduler=args.scheduler,
+                           dask_workers=args.dask_workers, checkpoint=checkpoint,
+                           checkpoint_every=args.checkpoint_every, resume=resume)
+        lost = [str(w.message) for w in caught if issubclass(w.category, LostLightWarning)]
+        for w in caught:
+            if not issubclass(w.category, LostLightWarning):
+                warnings.showwarning(w.message, w.category, w.filename, w.lineno)
     except RunInterrupted as exc:
         how = f"; continue with: {_resume_command(args, out)}" if exc.path else ""
         print(f"canopyrt run: {exc}{how}", file=sys.stderr)
@@ -96,7 +111,10 @@ def run(args) -> int:
               "complete", file=sys.stderr)
         return 128 + int(signal.Signals[received[0]])
     _summary(ds, scene, out, las_paths)
-    return 0
+    sys.stdout.flush()
+    for message in lost:
+        print(f"canopyrt run: warning: {message}", file=sys.stderr)
+    return EXIT_LOST if (lost and args.strict) else 0
 
 
 def _resume_command(args, out) -> str:
@@ -199,10 +217,16 @@ def _summary(ds, scene, out, las_paths) -> None:
               f"wrote {out}")
         print(f"  {'band (nm)':26s} " + "".join(f"{lam[b]:>18g}" for b in show)
               + ("   (first, middle, last band)" if lam.size > 4 else ""))
-        for v in ("canopy_absorption", "ground_absorption", "canopy_reflectance", "ground_irradiance",
-                  "ground_irradiance_direct"):
+        shown = ["canopy_absorption", "ground_absorption", "canopy_reflectance", "ground_irradiance",
+                 "ground_irradiance_direct"]
+        if float(ds["truncated"].max()) > 0:      # light a limit stopped: shown, never hidden
+            shown.append("truncated")
+        for v in shown:
             m, s = ds[v].values, ds[f"{v}_stderr"].values
             print(f"  {v:26s} " + "".join(f"{m[b]:>9.4f} +- {s[b]:.4f}" for b in show))
+        stuck = int(ds.attrs.get("rays_stuck_photons", 0))
+        if stuck:
+            print(f"  {stuck:,} photons stopped at the wall-crossing limit (in truncated)")
     else:
         print(f"no sun or sky photons (lidar passes only); wrote {out}")
     for sensor in scene.sensors:

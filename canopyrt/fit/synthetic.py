@@ -206,6 +206,8 @@ def synthetic_goniometer(params, model="btdf", wavelengths=None, noise="paper",
     interpolated linearly to ``wavelengths`` if those are given. ``model``: ``"btdf"``
     (:class:`~canopyrt.bsdf.DualMicrofacetBTDF`: kL, n, alpha, alpha2, beta; values are BCTF =
     pi * eval) or ``"brdf"`` (:class:`~canopyrt.bsdf.MicrofacetBRDF`: kd, ks, n, alpha; BCRF).
+    Parameters are checked against their ranges but not for energy conservation (the models'
+    ``check=False``): the fit bounds admit sets whose albedo exceeds 1, and so may the data.
     ``wavelengths``: nm, ascending; default the dataset's, or 350-2500 nm at 1 nm for scalars.
     ``noise``: ``None`` (noise-free), ``"paper"`` (:func:`paper_snr`), or an SNR (number, or one
     per wavelength); see the module docstring. ``leaf_variation``: relative standard deviation of
@@ -232,7 +234,9 @@ def synthetic_goniometer(params, model="btdf", wavelengths=None, noise="paper",
     cls = DualMicrofacetBTDF if model == "btdf" else MicrofacetBRDF
     quantity = "bctf" if model == "btdf" else "bcrf"
     try:
-        cls(**spectra)
+        # ranges only: Table II's bounds admit sets that transmit more than all the light
+        # (kL = 0.5 beside a clear lobe), and the fitting tests need data at those corners
+        cls(**spectra, check=False)
     except ValueError as err:
         msg = re.sub(r"in band (\d+)", lambda m: f"at {wl[int(m.group(1))]:g} nm", str(err))
         raise ValueError(f"{msg}: correct the {model} parameters there") from None
@@ -252,7 +256,7 @@ def synthetic_goniometer(params, model="btdf", wavelengths=None, noise="paper",
                 par[p] = spectra[p] * scales[p][k]
                 if p in _BOUNDED:
                     par[p] = np.minimum(par[p], 1.0)
-        values[sel] = np.pi * cls(**par).eval(wi[sel], wo[sel])
+        values[sel] = np.pi * cls(**par, check=False).eval(wi[sel], wo[sel])
     if noise_kind != "none":
         values = values * (1.0 + rng.standard_normal(values.shape) / snr[None, :])
 

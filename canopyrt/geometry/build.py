@@ -96,6 +96,28 @@ def build_geometry(scene, progress: bool = False) -> Geometry:
     return col.geometry(entries)
 
 
+def _above_ground(md, mat, path, e):
+    """The mesh without its triangles that lie wholly below the ground plane ``z = 0`` (no
+    photon ever goes there, and left in they would count as leaf area); a mesh with nothing
+    above the ground is a :class:`SceneError` that says how far to raise it."""
+    if md.triangles.shape[0] == 0:
+        return md, mat, 0
+    top = md.vertices[md.triangles, 2].max(axis=1)
+    keep = top >= 0.0          # a triangle lying on the ground plane stays, as before
+    if not keep.any():
+        lift = float(-md.vertices[:, 2].min())
+        raise SceneError(path, f"the mesh {e.path} lies wholly below the ground (highest z = "
+                               f"{float(top.max()):.4g} m after scale, rotate and translate): raise it, "
+                               f"e.g. translate = [0, 0, {lift:.4g}], or check up = \"y\" for a Y-up file")
+    below = int((~keep).sum())
+    if below:
+        import dataclasses
+        md = dataclasses.replace(md, triangles=md.triangles[keep], group=md.group[keep],
+                                 material=md.material[keep])
+        mat = mat[keep]
+    return md, mat, below
+
+
 def _summary(name, kind, leaves, counts, plot_area, requested=None, notes=()):
     ntri, leaf_area, woody = counts
     return EntrySummary(name, kind, leaves, ntri, leaf_area, woody, leaf_area / plot_area, requested,
@@ -182,6 +204,9 @@ def _mesh(col, e: MeshCanopy, path: str) -> EntrySummary:
     if md.dropped_nonfinite or md.dropped_degenerate:
         notes.append(f"dropped {md.dropped_nonfinite} triangles with non-finite vertices and "
                      f"{md.dropped_degenerate} with zero area")
+    md, mat, below = _above_ground(md, mat, path, e)
+    if below:
+        notes.append(f"dropped {below} triangles wholly below the ground (z < 0): no light reaches them")
     counts = [0, 0.0, 0.0]
     gnames = md.group_names
     for gi, gname in enumerate(gnames):

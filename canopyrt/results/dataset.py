@@ -33,7 +33,8 @@ SCALARS = (("canopy_absorption", K.T_CANOPY, "absorbed by the canopy"),
            ("canopy_reflectance", K.T_REFLECT, "leaving the scene upward (scene albedo)"),
            ("ground_irradiance", K.T_GIRR, "reaching the ground, all orders"),
            ("ground_irradiance_direct", K.T_GDIR, "sunlight reaching the ground uncollided"),
-           ("truncated", K.T_TRUNC, "stopped by the scattering-order limit (max_order)"))
+           ("truncated", K.T_TRUNC, "stopped by a limit: the scattering order (max_order) or the "
+                                    "wall-crossing limit of stuck photons (attribute rays_stuck_photons)"))
 
 
 RESERVED = {n for n, _, _ in SCALARS} | {"absorption_profile", "absorption_by_group"}

@@ -72,7 +72,9 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     ``brf`` sensors add reflectance factors per view (:func:`canopyrt.results.remote.add_brf`),
     ``lidar`` sensors waveforms per pulse, traced in their own passes from the laser
     (:func:`canopyrt.results.remote.add_lidar`); with ``simulation.photons = 0`` only those
-    passes run. The result depends on the scene, the seed and the photon counts only.
+    passes run. The result depends on the scene, the seed and the photon counts only. Light that
+    a limit stopped (``simulation.max_order``, or photons stuck crossing the plot walls) beyond a
+    share of 1e-4 is reported as a :class:`~canopyrt.trace.losses.LostLightWarning`.
 
     Scale-out and long runs: ``scheduler`` (``tcp://host:port`` of a Dask cluster) or
     ``dask_workers`` (a local cluster of that many processes) trace the sun and sky photons and
@@ -100,10 +102,17 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     if scheduler or dask_workers:
         from .distributed import cluster_client
         with cluster_client(scheduler, dask_workers) as client:
-            return _passes(scene, geo, plan, emb, photons, seed, threads, batch_size or sim.batch_size,
-                           progress, client, checkpoint, checkpoint_every, resume, lidars)
-    return _passes(scene, geo, plan, emb, photons, seed, threads, batch_size or sim.batch_size,
-                   progress, None, checkpoint, checkpoint_every, resume, lidars)
+            ds = _passes(scene, geo, plan, emb, photons, seed, threads, batch_size or sim.batch_size,
+                         progress, client, checkpoint, checkpoint_every, resume, lidars)
+    else:
+        ds = _passes(scene, geo, plan, emb, photons, seed, threads, batch_size or sim.batch_size,
+                     progress, None, checkpoint, checkpoint_every, resume, lidars)
+    import warnings
+
+    from .losses import LostLightWarning, losses
+    for message in losses(ds):
+        warnings.warn(message, LostLightWarning, stacklevel=2)
+    return ds
 
 
 def _passes(scene, geo, plan, emb, photons, seed, threads, batch_size, progress, client, checkpoint,
