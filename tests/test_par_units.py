@@ -96,3 +96,15 @@ def test_par_statistics(base_run):
     f2 = ds2.p_ppfd.values / 1500.0
     np.testing.assert_allclose(ds2.p_sunfleck_fraction.values, [(f2 > 0.05).mean(), (f2 > 0.4).mean()])
     assert 0 < float(ds.p_par_cv_noise) < float(ds.p_par_cv) + 1.0
+
+
+def test_a_ground_map_named_ground_keeps_the_plot_ppfd():
+    """A ground map called ``ground`` used to overwrite the plot's ``ground_ppfd`` with its map
+    and fail at the end of the run. Now its map is ``ground_ppfd_map``; reference: the cells tile
+    the plot, so their mean is the plot-mean ``ground_ppfd`` (to rounding)."""
+    d = copy.deepcopy(BASE)
+    d["sensors"] = [{"kind": "ground_map", "name": "ground", "cell": 1.0}]
+    ds = canopyrt.run(load_scene(d), photons=5000, progress=False)
+    assert ds.ground_ppfd.ndim == 0 and ds.ground_ppfd_map.ndim == 2
+    np.testing.assert_allclose(float(ds.ground_ppfd_map.mean()), float(ds.ground_ppfd), rtol=1e-12)
+    assert np.isfinite(float(ds.ground_par_cv)) and np.isfinite(float(ds.transmitted_par))

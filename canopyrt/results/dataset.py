@@ -37,7 +37,9 @@ SCALARS = (("canopy_absorption", K.T_CANOPY, "absorbed by the canopy"),
                                     "wall-crossing limit of stuck photons (attribute rays_stuck_photons)"))
 
 
-RESERVED = {n for n, _, _ in SCALARS} | {"absorption_profile", "absorption_by_group"}
+RESERVED = {n for n, _, _ in SCALARS} | {"absorption_profile", "absorption_by_group", "ground_ppfd",
+                                         "ground_ppfd_direct", "incident_ppfd", "transmitted_par",
+                                         "ground_par_diffuse_share"}
 
 
 def sensor_variable(sensor: str, quantity: str) -> str:
