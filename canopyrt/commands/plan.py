@@ -21,6 +21,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--plot", metavar="PNG",
                    help="draw the scene (top and side views, leaf area density profile, leaf "
                         "angles against the requested distribution) to this image")
+    p.add_argument("--allow-big", action="store_true",
+                   help="build a scene whose memory estimate exceeds 80 %% of this machine's memory")
     p.set_defaults(_run=run, _prog="canopyrt plan")
 
 
@@ -42,8 +44,11 @@ def run(args) -> int:
         if path:                          # checked before the (possibly long) geometry build
             prepare_output(path, f"--{option}", replaceable=any_file)
 
+    from ..trace.budget import check
+    budget = check(scene, allow_big=args.allow_big)      # before the (possibly huge) build
     geo = build_geometry(scene, progress=len(scene.canopy) > 1)
-    print(scene_summary(scene, geo, effects=make_plan(scene, geo).effects))
+    memory = {"geometry": budget.geometry, "tallies": budget.tallies, "lidar": budget.lidar}
+    print(scene_summary(scene, geo, effects=make_plan(scene, geo).effects, memory=memory))
     if args.export:
         from ..geometry.mesh import write_mesh
         write_mesh(args.export, geo.vertices, geo.triangles, geo.group, geo.group_names)

@@ -50,6 +50,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--force", action="store_true",
                    help="replace an existing output that is not a result of this scene, or start "
                         "over although an interrupted run left a checkpoint")
+    p.add_argument("--allow-big", action="store_true",
+                   help="trace a scene whose memory estimate exceeds 80 %% of this machine's memory "
+                        "(refused otherwise, before anything is built)")
     p.add_argument("--strict", action="store_true",
                    help="exit with code 3 when more than 1e-4 of the light was stopped by a limit "
                         "(max_order, or photons stuck crossing the plot walls); the result is written")
@@ -89,7 +92,8 @@ def run(args) -> int:
             ds = trace_run(scene, photons=args.photons, seed=args.seed, threads=args.threads,
                            batch_size=args.batch_size, progress=not args.quiet, scheduler=args.scheduler,
                            dask_workers=args.dask_workers, checkpoint=checkpoint,
-                           checkpoint_every=args.checkpoint_every, resume=resume)
+                           checkpoint_every=args.checkpoint_every, resume=resume,
+                           allow_big=args.allow_big)
         lost = [str(w.message) for w in caught if issubclass(w.category, LostLightWarning)]
         for w in caught:
             if not issubclass(w.category, LostLightWarning):

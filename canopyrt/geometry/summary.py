@@ -4,33 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
-EMBREE_BYTES_PER_TRIANGLE = 64 + 12
-"""Estimate of Embree's memory per triangle: BVH nodes and leaf data (~64 B, typical of Embree's
-BVH4 with compressed triangle leaves) plus 32-bit indices (12 B)."""
-EMBREE_BYTES_PER_VERTEX = 16
-"""Embree's float32 vertex buffer (x, y, z padded to 16 B)."""
 
-
-def memory_estimate(scene, geo) -> dict:
-    """Bytes needed to trace the scene, by part (an estimate; the benchmark measures it)."""
-    ntri, nv = geo.ntriangles, geo.vertices.shape[0]
-    nb = scene.spectral.nbands
-    cells = sum(getattr(s, "nx", 0) * getattr(s, "ny", 0) * (3 if s.kind == "plane_map" else 1)
-                for s in scene.sensors)
-    zmax = float(geo.vertices[:, 2].max()) if geo.ntriangles else 0.0
-    for sen in scene.sensors:
-        if sen.kind == "brf":
-            cells += 3 * len(sen.directions(scene.illumination.sun_azimuth))
-        elif sen.kind == "lidar":
-            cells += 9 * sen.time_window(zmax)[1] * len(sen.wavelengths) / max(nb, 1)
-    tallies = int(8 * 2 * nb * (8 + cells))
-    return {"geometry arrays": geo.nbytes(),
-            "embree scene": ntri * EMBREE_BYTES_PER_TRIANGLE + nv * EMBREE_BYTES_PER_VERTEX,
-            "tallies": tallies}
-
-
-def _mb(n: float) -> str:
-    return f"{n / 2**20:,.1f} MiB" if n >= 2**20 else f"{n / 2**10:,.1f} KiB"
+def bytes_text(n: float) -> str:
+    """Bytes as KiB, MiB, GiB or TiB."""
+    for unit, size in (("TiB", 2 ** 40), ("GiB", 2 ** 30), ("MiB", 2 ** 20)):
+        if n >= size:
+            return f"{n / size:,.1f} {unit}"
+    return f"{n / 2**10:,.1f} KiB"
 
 
 def _bands(lam: np.ndarray) -> str:
@@ -39,9 +19,10 @@ def _bands(lam: np.ndarray) -> str:
     return f"{lam[0]:g}-{lam[-1]:g} nm"
 
 
-def scene_summary(scene, geo, effects: list[str] | None = None) -> str:
+def scene_summary(scene, geo, effects: list[str] | None = None, memory: dict | None = None) -> str:
     """Multi-line text: plot, bands, materials, canopy entries (LAI asked and achieved, leaf and
-    triangle counts), ground, illumination, sensors, simulation and a memory estimate."""
+    triangle counts), ground, illumination, sensors, simulation, the memory estimate
+    ``memory`` (bytes by part, from :func:`canopyrt.trace.budget.estimate`) and the effects."""
     out = []
     src = f" ({scene.source})" if scene.source else ""
     out.append(f"scene {scene.name}{src}")
@@ -113,9 +94,9 @@ def scene_summary(scene, geo, effects: list[str] | None = None) -> str:
     sim = scene.simulation
     order = "no limit" if sim.max_order is None else f"up to order {sim.max_order}"
     out.append(f"simulation: {sim.photons:,} photons, seed {sim.seed}, scattering {order}")
-    mem = memory_estimate(scene, geo)
-    out.append("memory (estimate): " + ", ".join(f"{k} {_mb(v)}" for k, v in mem.items())
-               + f"; total {_mb(sum(mem.values()))}")
+    if memory:
+        out.append("memory (estimate): " + ", ".join(f"{k} {bytes_text(v)}" for k, v in memory.items())
+                   + f"; total {bytes_text(sum(memory.values()))}")
     if effects:
         out.append("effects:")
         out.extend(f"  {x}" for x in effects)

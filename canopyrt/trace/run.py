@@ -61,7 +61,7 @@ class RunInterrupted(Exception):
 def run(scene, photons: int | None = None, seed: int | None = None, threads: int | None = None,
         batch_size: int | None = None, progress: bool = True, variant: str | None = None,
         scheduler: str | None = None, dask_workers: int | None = None, checkpoint: str | None = None,
-        checkpoint_every: int = 32, resume: bool = False):
+        checkpoint_every: int = 32, resume: bool = False, allow_big: bool = False):
     """Trace a scene and return an :class:`xarray.Dataset` of fluxes with standard errors.
 
     ``scene``: a :class:`canopyrt.config.Scene`, a TOML path or a scene dict (``variant`` picks
@@ -72,7 +72,10 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     ``brf`` sensors add reflectance factors per view (:func:`canopyrt.results.remote.add_brf`),
     ``lidar`` sensors waveforms per pulse, traced in their own passes from the laser
     (:func:`canopyrt.results.remote.add_lidar`); with ``simulation.photons = 0`` only those
-    passes run. The result depends on the scene, the seed and the photon counts only. Light that
+    passes run. The result depends on the scene, the seed and the photon counts only. A scene
+    whose memory estimate (:mod:`canopyrt.trace.budget`) exceeds the machine's is refused with a
+    :class:`~canopyrt.trace.budget.ResourceError` before anything is built, unless
+    ``allow_big``. Light that
     a limit stopped (``simulation.max_order``, or photons stuck crossing the plot walls) beyond a
     share of 1e-4 is reported as a :class:`~canopyrt.trace.losses.LostLightWarning`.
 
@@ -90,6 +93,8 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
 
     if not isinstance(scene, Scene):
         scene = load_scene(scene, variant=variant)
+    from .budget import check as check_budget
+    check_budget(scene, allow_big=allow_big, threads=threads)    # before anything is built
     sim = scene.simulation
     photons = sim.photons if photons is None else parse_count(photons, "photons")
     if batch_size is not None:

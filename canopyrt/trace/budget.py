@@ -1,0 +1,199 @@
+"""What a scene will cost, known before anything is built: memory and photons.
+
+Invariant: :func:`estimate` reads the scene only (no geometry is built, no Embree scene made), so
+a scene that would need more memory than the machine has is refused in a second, with the
+estimate and what to change, instead of failing after minutes (or taking the machine down).
+The figures are estimates from the sizes the tracer allocates, rounded up:
+
+* geometry: the procedural canopies' leaf counts (exact, as the builder rounds them) times the
+  triangles and vertices of one leaf outline, at :data:`BYTES_PER_TRIANGLE` and
+  :data:`BYTES_PER_VERTEX` (numpy arrays, Embree's BVH and buffers, the per-primitive records,
+  and the wall copies of leaves near the plot edges); mesh entries at their file size times
+  :data:`MESH_BYTES_PER_FILE_BYTE`;
+* tallies: the tally row of :class:`~canopyrt.trace.plan.Layout` (sensors, bands, layers,
+  groups) held by the 32 statistics blocks and by every batch in flight (two per thread);
+* lidar: each pulse's waveforms (time bins x bands x the order and hit classes, with standard
+  errors) kept for the result.
+
+:func:`check` refuses (:class:`ResourceError`) a scene whose estimate exceeds
+:data:`MEMORY_SHARE` of the machine's memory unless ``allow_big``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+
+BYTES_PER_TRIANGLE = 400
+"""Per triangle: vertex indices, material, group and leaf ids (48 B), its normal and record
+(56 B), Embree's BVH share and index buffer (76 B), doubled for wall copies and headroom."""
+BYTES_PER_VERTEX = 80
+"""Per vertex: float64 coordinates (24 B) and Embree's float32 buffer (16 B), doubled likewise."""
+MESH_BYTES_PER_FILE_BYTE = 20
+"""Memory per byte of a mesh file (a text OBJ holds ~40 B per triangle, a binary PLY ~13 B)."""
+MEMORY_SHARE = 0.8
+"""Share of the machine's memory a run may plan to use."""
+PATHS_PER_CORE_SECOND = 250_000
+"""Photon paths per second and core used for time estimates: the tracer's benchmark scene gives
+540,000-590,000 paths/s on 2 cores, and a lidar pass about 500,000 photons/s (README, "What it
+costs"); fitted leaves, many bands and peel-off views are slower (an estimate, not a promise)."""
+MAX_SECONDS = 7 * 86400
+"""A run estimated to take longer than a week is refused as a likely slip of a zero (e.g. a
+lidar grid of a million pulses of 20,000 photons each is 11 hours; one of 2 million photons each,
+six weeks)."""
+
+
+class ResourceError(ValueError):
+    """A scene that needs more memory than the machine has; the message gives the estimate,
+    the part that needs it and what to change."""
+
+
+@dataclass
+class Budget:
+    """Estimated bytes by part, with the counts behind them."""
+
+    geometry: int
+    tallies: int
+    lidar: int
+    triangles: int
+    tally_length: int
+    pulses: int
+    photons: int           # sun and sky photons plus every lidar pulse's
+    seconds: float         # at PATHS_PER_CORE_SECOND on every core
+    parts: list            # (bytes, what) per canopy entry and sensor, largest first
+
+    @property
+    def total(self) -> int:
+        return self.geometry + self.tallies + self.lidar
+
+
+def machine_memory() -> int | None:
+    """Physical memory of this machine in bytes (None where the system does not say)."""
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def _leaf_triangles(leaf) -> tuple[int, int]:
+    """Triangles and vertices of one leaf of ``leaf`` (a LeafSpec), before cutting at the walls."""
+    from ..geometry.shapes import leaf_mesh
+    v, t = leaf_mesh(leaf.shape, 1.0, leaf.sides)
+    return int(t.shape[0]), int(v.shape[0])
+
+
+def _canopy_parts(scene) -> list[tuple[int, int, str]]:
+    """``(bytes, triangles, what)`` per canopy entry."""
+    from ..config.canopy import MeshCanopy, RandomLeaves, Trees
+    from ..geometry.crowns import Crown
+
+    out = []
+    area = scene.plot.area
+    for i, e in enumerate(scene.canopy):
+        key, where = f"canopy[{i}]", f"canopy[{i}] ({e.name})"
+        if isinstance(e, MeshCanopy):
+            size = os.path.getsize(e.path) if os.path.exists(e.path) else 0
+            out.append((size * MESH_BYTES_PER_FILE_BYTE, 0, f"{where}: the mesh file {e.path}"))
+            continue
+        if isinstance(e, RandomLeaves):
+            leaf_area, hint = e.lai * area, f"lower {key}.lai or raise {key}.size"
+        elif isinstance(e, Trees):
+            if e.lai is not None:
+                leaf_area = e.lai * area
+            else:
+                rows = e.crowns() if e.table else [(0, 0, e.crown_radius, e.crown_height, e.crown_base, None)] * (
+                    e.count or 1)
+                leaf_area = sum(e.leaf_area_density * Crown(e.crown, 0.0, 0.0, r[4], r[3], r[2]).volume
+                                for r in rows)
+            hint = f"lower {key}'s leaf area or raise {key}.size"
+        else:  # pragma: no cover - config makes only these kinds
+            continue
+        leaves = leaf_area / (math.pi * e.leaf.size ** 2)
+        tri, ver = _leaf_triangles(e.leaf)
+        n = int(min(leaves, 1e30) * tri)
+        out.append((int(min(leaves, 1e30) * (tri * BYTES_PER_TRIANGLE + ver * BYTES_PER_VERTEX)), n,
+                    f"{where}: {leaves:.3g} leaves, {n:.3g} triangles; {hint}"))
+    return out
+
+
+def _z_top(scene) -> float:
+    """The highest point the procedural canopies reach (meshes: unknown before loading, 0)."""
+    from ..config.canopy import RandomLeaves, Trees
+    z = 0.0
+    for e in scene.canopy:
+        if isinstance(e, RandomLeaves):
+            z = max(z, e.height[1])
+        elif isinstance(e, Trees):
+            tops = [r[4] + r[3] for r in e.crowns()] if e.table else [e.crown_base + e.crown_height]
+            z = max(z, *tops)
+    return z
+
+
+def estimate(scene, threads: int | None = None) -> Budget:
+    """The :class:`Budget` of tracing ``scene`` with ``threads`` threads (default: all cores)."""
+    from .engine import DEFAULT_BATCH
+    from .plan import ATOM, PROFILE_LAYERS, STAT_BLOCKS, Layout
+
+    threads = max(1, int(threads or os.cpu_count() or 1))
+    canopy = _canopy_parts(scene)
+    parts = [(b, what) for b, _, what in canopy]
+    triangles = sum(n for _, n, _ in canopy)
+    geometry = sum(b for b, _ in parts)
+    nb = scene.spectral.nbands
+    maps = [s for s in scene.sensors if s.kind in ("ground_map", "plane_map")]
+    points = [s for s in scene.sensors if s.kind in ("quantum", "line")]
+    views = [len(s.directions(scene.illumination.sun_azimuth)) for s in scene.sensors if s.kind == "brf"]
+    groups = 2 * len(scene.canopy) + 1
+    layout = Layout(nb, PROFILE_LAYERS, groups, maps, points, views)
+    rows = STAT_BLOCKS + 2 * threads * max(1, int(scene.simulation.batch_size or DEFAULT_BATCH) // ATOM)
+    tallies = 8 * layout.length * rows
+    for s in maps:
+        cells = s.nx * s.ny * nb * (3 if s.kind == "plane_map" else 2)
+        parts.append((8 * cells * rows, f"sensor {s.name}: {s.nx:,} x {s.ny:,} cells; raise its cell size"))
+    lidar, pulses, lidar_photons = 0, 0, 0
+    z_top = _z_top(scene)
+    for s in scene.sensors:
+        if s.kind != "lidar":
+            continue
+        _, nt = s.time_window(z_top)
+        n = len(s.pulses)
+        per_pulse = 8 * 2 * 8 * nt * len(s.wavelengths)       # waveforms by order and hit, +- stderr
+        pass_rows = 8 * 10 * nt * len(s.wavelengths) * rows   # the tally rows of one pass
+        lidar += n * per_pulse + pass_rows
+        pulses += n
+        lidar_photons += n * s.photons
+        parts.append((n * per_pulse + pass_rows, f"sensor {s.name}: {n:,} pulses x {nt:,} time bins; raise "
+                                                 "its bin or lower its pulse count"))
+    parts.sort(key=lambda p: -p[0])
+    photons = int(scene.simulation.photons) + lidar_photons
+    seconds = photons / (PATHS_PER_CORE_SECOND * threads)
+    return Budget(int(geometry), int(tallies), int(lidar), int(triangles), int(layout.length), pulses,
+                  photons, seconds, parts)
+
+
+def check(scene, allow_big: bool = False, threads: int | None = None) -> Budget:
+    """The scene's :class:`Budget`; raises :class:`ResourceError` when it exceeds
+    :data:`MEMORY_SHARE` of the machine's memory, unless ``allow_big``."""
+    from ..geometry.summary import bytes_text as human
+
+    b = estimate(scene, threads)
+    mem = machine_memory()
+    if mem is not None and not allow_big and b.total > MEMORY_SHARE * mem:
+        size, what = b.parts[0]
+        raise ResourceError(f"the scene needs about {human(b.total)} of memory (geometry {human(b.geometry)}, "
+                            f"tallies {human(b.tallies)}, lidar {human(b.lidar)}), more than this machine's "
+                            f"{human(mem)} allows; the largest part, {human(size)}, is {what} (or run it on "
+                            "purpose with --allow-big / allow_big=True)")
+    if not allow_big and b.seconds > MAX_SECONDS:
+        lidars = [s for s in scene.sensors if s.kind == "lidar"]
+        biggest = max(lidars, key=lambda s: len(s.pulses) * s.photons, default=None)
+        what = (f"sensor {biggest.name}: {len(biggest.pulses):,} pulses x {biggest.photons:,} photons; lower "
+                "its scan count or photons" if biggest is not None and
+                len(biggest.pulses) * biggest.photons > scene.simulation.photons
+                else "simulation.photons; lower it")
+        raise ResourceError(f"the scene traces {b.photons:.3g} photons, about {b.seconds / 86400:,.0f} days on "
+                            f"{threads or os.cpu_count()} cores at {PATHS_PER_CORE_SECOND:,} paths/s per core; "
+                            f"the largest part is {what} (or run it on purpose with --allow-big / "
+                            "allow_big=True)")
+    return b
