@@ -439,3 +439,46 @@ def test_sun_from_time_and_place():
     bad["illumination"]["latitude"] = 40.0
     with pytest.raises(SceneError, match=r"illumination\.latitude: is used with time"):
         load_scene(bad)
+
+
+def _params_file(tmp_path, name="p.nc", wavelengths=(550.0, 650.0), **changes):
+    """A fitted-leaf parameter file from the shipped maple set, with some values changed."""
+    from canopyrt.leaves import leaf_parameters
+    ds = leaf_parameters("maple", list(wavelengths)).copy(deep=True)
+    for k, v in changes.items():
+        ds[k][:] = v
+    path = tmp_path / name
+    ds.to_netcdf(path, engine="h5netcdf")
+    return str(path)
+
+
+def _fitted_scene(path):
+    return {"plot": {"size": [2.0, 2.0]}, "spectral": {"bands": [550.0, 650.0]},
+            "materials": {"leaf": {"kind": "fitted", "path": path},
+                          "soil": {"kind": "lambertian", "reflectance": 0.1}},
+            "ground": {"material": "soil"}, "illumination": {"sun_zenith": 30.0}}
+
+
+@pytest.mark.parametrize("changes, says", [
+    ({"n": 0.5}, r"the BTDF \(kL, n, alpha, alpha2, beta\): n = 0\.5 at 550 nm is outside"),
+    ({"front_n": 0.5}, r"the front BRDF \(front_kd, front_ks, front_n, front_alpha\): n = 0\.5 at 550 nm"),
+    ({"kL": 0.9}, r"leaf albedo .* > 1 at 550 nm"),
+])
+def test_a_fitted_parameter_file_is_checked_naming_file_part_and_wavelength(tmp_path, changes, says):
+    """Reference: the allowed ranges of the models and energy conservation (kL = 0.9 beside the
+    maple's reflectance scatters more than all the light)."""
+    path = _params_file(tmp_path, **changes)
+    with pytest.raises(SceneError, match=r"^materials\.leaf\.path: .*p\.nc: " + says):
+        load_scene(_fitted_scene(path))
+
+
+def test_a_fitted_parameter_file_with_a_repeated_wavelength(tmp_path):
+    import xarray as xr
+    from canopyrt.leaves import leaf_parameters
+    ds = leaf_parameters("maple", [550.0, 650.0])
+    twice = xr.concat([ds, ds.isel(wavelength=[0])], dim="wavelength")
+    path = tmp_path / "twice.nc"
+    twice.to_netcdf(path, engine="h5netcdf")
+    with pytest.raises(SceneError, match=r"gives wavelength 550 nm more than once"):
+        load_scene(_fitted_scene(str(path)))
+    load_scene(_fitted_scene(_params_file(tmp_path)))          # the file as shipped loads

@@ -169,6 +169,10 @@ def _read_parameter_file(node: Node, full: str, wavelengths: np.ndarray):
     if "wavelength" not in ds.coords:
         raise node.error("path", f"{full} has no 'wavelength' coordinate (nm)")
     grid = np.asarray(ds["wavelength"].values, dtype=np.float64)
+    if np.unique(grid).size != grid.size:
+        values, counts = np.unique(grid, return_counts=True)
+        raise node.error("path", f"{full} gives wavelength {values[counts > 1][0]:g} nm more than once "
+                                 f"({int((counts > 1).sum())} repeated): give each wavelength once")
     lo, hi = float(grid.min()), float(grid.max())
     outside = (wavelengths < lo) | (wavelengths > hi)
     if np.any(outside):
@@ -182,7 +186,36 @@ def _read_parameter_file(node: Node, full: str, wavelengths: np.ndarray):
     for k in PARAMETERS:
         if not np.all(np.isfinite(out[k].values)):
             raise node.error("path", f"parameter {k} in {full} is not finite at the scene's bands")
+    _check_leaf(node, full, out, wavelengths)
     return out
+
+
+def _check_leaf(node: Node, full: str, ds, wavelengths: np.ndarray) -> None:
+    """The leaf a parameter file describes, at the scene's bands: each part's parameters in
+    range and the whole leaf conserving energy, else an error naming the file, the part, the
+    parameter and the wavelength."""
+    import re
+
+    from ..bsdf import DualMicrofacetBTDF, Leaf, MicrofacetBRDF
+
+    p = {k: ds[k].values for k in ds.data_vars}
+
+    def at_nm(text):
+        return re.sub(r"in band (\d+)", lambda m: f"at {wavelengths[int(m.group(1))]:g} nm", text)
+
+    def part(label, make):
+        try:
+            return make()
+        except ValueError as exc:
+            raise node.error("path", f"{full}: {label}{at_nm(str(exc))}") from None
+
+    front = part("the front BRDF (front_kd, front_ks, front_n, front_alpha): ", lambda: MicrofacetBRDF(
+        p["front_kd"], p["front_ks"], p["front_n"], p["front_alpha"], check=False))
+    back = part("the back BRDF (back_kd, back_ks, back_n, back_alpha): ", lambda: MicrofacetBRDF(
+        p["back_kd"], p["back_ks"], p["back_n"], p["back_alpha"], check=False))
+    btdf = part("the BTDF (kL, n, alpha, alpha2, beta): ", lambda: DualMicrofacetBTDF(
+        p["kL"], p["n"], p["alpha"], p["alpha2"], p["beta"], check=False))
+    part("", lambda: Leaf(front, back, btdf))
 
 
 @dataclass(frozen=True)
