@@ -149,3 +149,15 @@ def test_lidar_pulses_and_brf_on_the_cluster_equal_the_local_run():
     a = canopyrt.run(d, progress=False)
     b = canopyrt.run(d, progress=False, dask_workers=2)
     _same(a, b)
+
+
+def test_an_unreachable_scheduler_is_one_line(tmp_path, capsys):
+    """Nothing listens on port 1 of the loopback address: the run ends after the connect
+    timeout with one line naming the address, exit code 1, and no output file."""
+    from canopyrt.cli import main
+    out = tmp_path / "never.nc"
+    assert main(["run", QUICK, "--photons", "2000", "--scheduler", "tcp://127.0.0.1:1", "-o", str(out),
+                 "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert "cannot reach the Dask scheduler at tcp://127.0.0.1:1" in err and err.count("\n") == 1
+    assert "Traceback" not in err and not out.exists()

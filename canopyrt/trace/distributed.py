@@ -148,6 +148,10 @@ def trace_passes(client, scene, passes: list, progress: bool = True, desc: str =
     return [totals_of(ps["sums"], elapsed / len(passes), nthreads) for ps in passes]   # time shared out
 
 
+CONNECT_TIMEOUT = 10.0
+"""Seconds to wait for an existing Dask scheduler to answer."""
+
+
 class cluster_client:
     """``with cluster_client(scheduler, workers) as client``: a Dask client of an existing
     cluster (``scheduler``: ``tcp://host:port``) or of a local cluster of ``workers`` processes
@@ -163,7 +167,12 @@ class cluster_client:
         except ImportError:
             raise ImportError('running on a Dask cluster needs dask.distributed: pip install "canopyrt[dask]"') from None
         if self.scheduler:
-            self.client = Client(self.scheduler)
+            try:
+                self.client = Client(self.scheduler, timeout=CONNECT_TIMEOUT)
+            except (OSError, TimeoutError) as exc:
+                raise OSError(f"cannot reach the Dask scheduler at {self.scheduler} within "
+                              f"{CONNECT_TIMEOUT:g} s ({type(exc).__name__}); check its address and that "
+                              "it runs, or trace locally without --scheduler") from None
         else:
             self.cluster = LocalCluster(n_workers=int(self.workers), threads_per_worker=1, processes=True,
                                         dashboard_address=":0")
