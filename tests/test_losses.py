@@ -70,3 +70,15 @@ def test_cli_prints_the_loss_and_strict_fails(tmp_path, capsys):
     assert captured.err.count("warning:") == 1 and "max_order" in captured.err
     assert main(["run", str(scene), "-o", str(out), "--photons", "3000", "--quiet", "--strict"]) == 3
     assert out.exists()                                          # the result is still written
+
+
+def test_too_few_photons_for_a_standard_error_says_so(capsys):
+    """Standard errors come from independent blocks of 256 photons (at least two): fewer
+    photons give NaN errors, and the run says why instead of printing NaN in silence."""
+    with pytest.warns(UserWarning, match="fewer than two blocks of 256"):
+        ds = canopyrt.run(QUICK, photons=256, seed=2, progress=False)
+    assert np.isnan(ds.canopy_absorption_stderr.values).all()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ds = canopyrt.run(QUICK, photons=257, seed=2, progress=False)
+    assert np.isfinite(ds.canopy_absorption_stderr.values).all()

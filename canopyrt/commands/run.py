@@ -95,9 +95,7 @@ def run(args) -> int:
                            checkpoint_every=args.checkpoint_every, resume=resume,
                            allow_big=args.allow_big)
         lost = [str(w.message) for w in caught if issubclass(w.category, LostLightWarning)]
-        for w in caught:
-            if not issubclass(w.category, LostLightWarning):
-                warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+        other = [" ".join(str(w.message).split()) for w in caught if not issubclass(w.category, LostLightWarning)]
     except RunInterrupted as exc:
         how = f"; continue with: {_resume_command(args, out)}" if exc.path else ""
         print(f"canopyrt run: {exc}{how}", file=sys.stderr)
@@ -116,7 +114,7 @@ def run(args) -> int:
         return 128 + int(signal.Signals[received[0]])
     _summary(ds, scene, out, las_paths)
     sys.stdout.flush()
-    for message in lost:
+    for message in dict.fromkeys(other + lost):       # each once, one line each
         print(f"canopyrt run: warning: {message}", file=sys.stderr)
     return EXIT_LOST if (lost and args.strict) else 0
 

@@ -89,7 +89,7 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     from ..config import Scene, load_scene
     from ..config.counts import parse_count
     from ..geometry import build_geometry
-    from .plan import make_plan
+    from .plan import ATOM, make_plan
 
     if not isinstance(scene, Scene):
         scene = load_scene(scene, variant=variant)
@@ -97,6 +97,10 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     check_budget(scene, allow_big=allow_big, threads=threads)    # before anything is built
     sim = scene.simulation
     photons = sim.photons if photons is None else parse_count(photons, "photons")
+    if 0 < photons <= ATOM:
+        import warnings
+        warnings.warn(f"{photons} photons fill fewer than two blocks of {ATOM}: the standard errors "
+                      f"need more than {ATOM} photons and are NaN", stacklevel=2)
     if batch_size is not None:
         batch_size = parse_count(batch_size, "batch_size", lo=1)
     seed = int(sim.seed if seed is None else seed)
