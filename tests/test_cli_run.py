@@ -4,7 +4,6 @@ on one line with exit code 2."""
 import os
 
 import numpy as np
-import pytest
 import xarray as xr
 
 from canopyrt.cli import main
