@@ -482,3 +482,46 @@ def test_a_fitted_parameter_file_with_a_repeated_wavelength(tmp_path):
     with pytest.raises(SceneError, match=r"gives wavelength 550 nm more than once"):
         load_scene(_fitted_scene(str(path)))
     load_scene(_fitted_scene(_params_file(tmp_path)))          # the file as shipped loads
+
+
+def test_grid_shape_equals_a_brute_force_divisor_search():
+    """Reference: every divisor pair of the count tried in turn (the rule before it took
+    sqrt(count) steps), for counts 1-399 on square, oblong and odd plots."""
+    import math
+    from canopyrt.config.canopy import grid_shape
+
+    def brute(count, plot):
+        lx, ly = plot
+        best = None
+        for nx in range(1, count + 1):
+            if count % nx == 0:
+                ny = count // nx
+                b = abs(math.log((lx / nx) / (ly / ny)))
+                if best is None or b < best[0]:
+                    best = (b, nx, ny)
+        _, nx, ny = best
+        return None if count > 3 and min(nx, ny) == 1 and max(lx, ly) / min(lx, ly) < 3 else (nx, ny)
+
+    for plot in ((10.0, 10.0), (10.0, 20.0), (5.0, 50.0), (7.3, 3.1)):
+        for count in range(1, 400):
+            assert grid_shape(count, plot) == brute(count, plot), (count, plot)
+
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def test_huge_counts_are_refused_at_once():
+    """Found by the fuzz test: a grid of 1e9 trees took minutes to load; views = 1 raised a
+    TypeError. Both are now SceneErrors naming the key."""
+    import copy
+    import time
+    d = load_scene(os.path.join(ROOT, "scenes", "quickstart.toml")).config
+    trees = {"kind": "trees", "crown": "ellipsoid", "crown_radius": 1.0, "crown_height": 1.0,
+             "positions": "grid", "count": 10 ** 9, "lai": 1.0, "size": 0.05, "material": "leaf"}
+    t0 = time.perf_counter()
+    with pytest.raises(SceneError, match=r"canopy\[1\]\.count: must be <= 1000000"):
+        load_scene(dict(copy.deepcopy(d), canopy=d["canopy"] + [trees]), base_dir=os.path.join(ROOT, "scenes"))
+    assert time.perf_counter() - t0 < 10
+    brf = {"kind": "brf", "name": "b", "views": 1}
+    with pytest.raises(SceneError, match=r"sensors\[1\]\.views: must be a list of \[zenith, azimuth\]"):
+        load_scene(dict(copy.deepcopy(d), sensors=d["sensors"] + [brf]), base_dir=os.path.join(ROOT, "scenes"))

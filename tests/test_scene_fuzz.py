@@ -9,10 +9,12 @@ empty and nested lists, tables, booleans, strings, dates). 2,000 examples, deran
 the run is the same every time.
 """
 
+import contextlib
 import copy
 import datetime
 import math
 import os
+import signal
 
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -89,6 +91,27 @@ def key_paths(node, prefix=()):
 
 PATHS = key_paths(BASE)
 
+LOAD_SECONDS = 20
+"""Loading any scene dict takes well under a second; a value that makes it take longer (a grid of
+1e9 trees once did, for minutes) fails the example instead of hanging the suite."""
+
+
+@contextlib.contextmanager
+def time_limit(seconds):
+    if not hasattr(signal, "SIGALRM"):          # not on Windows: no limit
+        yield
+        return
+
+    def expired(signum, frame):
+        raise AssertionError(f"load_scene took more than {seconds} s")
+    previous = signal.signal(signal.SIGALRM, expired)
+    signal.alarm(seconds)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+
 
 def apply(d, path, action, value):
     parent = d
@@ -117,12 +140,13 @@ def test_load_scene_returns_a_scene_or_raises_scene_error(edits):
             apply(d, path, action, value)
         except (KeyError, IndexError, TypeError):
             pass                      # an earlier edit removed or replaced the parent: skip
-    try:
-        load_scene(d, base_dir=SCENES)
-    except SceneError as err:           # anything else fails the test, with hypothesis's example
-        text = str(err)
-        assert err.path is not None and text.strip(), text
-        assert "np.float64(" not in text and "np.int64(" not in text, text    # no numpy reprs
+    with time_limit(LOAD_SECONDS):
+        try:
+            load_scene(d, base_dir=SCENES)
+        except SceneError as err:       # anything else fails the test, with hypothesis's example
+            text = str(err)
+            assert err.path is not None and text.strip(), text
+            assert "np.float64(" not in text and "np.int64(" not in text, text    # no numpy reprs
 
 
 def test_the_base_scene_is_valid():

@@ -114,19 +114,24 @@ class MeshCanopy:
     kind: str = "mesh"
 
 
+MAX_TREES = 1_000_000
+"""Most trees a ``trees`` entry may place (a million trees, each with its own crown of leaves)."""
+
+
 def grid_shape(count: int, plot: tuple[float, float]) -> tuple[int, int] | None:
     """``(nx, ny)`` with ``nx * ny == count`` whose cells are closest to square on the plot
     ``(Lx, Ly)``; ``None`` when only a single row or column fits a count of more than 3 trees
     on a plot whose sides differ by less than 3 times (a prime count, say)."""
     lx, ly = plot
     best = None
-    for nx in range(1, count + 1):
-        if count % nx:
+    for k in range(1, math.isqrt(count) + 1):        # divisor pairs: sqrt(count) steps
+        if count % k:
             continue
-        ny = count // nx
-        badness = abs(math.log((lx / nx) / (ly / ny)))
-        if best is None or badness < best[0]:
-            best = (badness, nx, ny)
+        for nx in (k, count // k):
+            ny = count // nx
+            badness = abs(math.log((lx / nx) / (ly / ny)))
+            if best is None or (badness, nx) < best[:2]:
+                best = (badness, nx, ny)
     _, nx, ny = best
     if count > 3 and min(nx, ny) == 1 and max(lx, ly) / min(lx, ly) < 3:
         return None
@@ -279,7 +284,7 @@ def parse_canopy(node: Node, index: int, materials: dict, plot: tuple[float, flo
             raise node.error("positions", f"must be \"random\", \"grid\" or a CSV file path, got {pos!r}")
         count = None
         if pos in ("random", "grid"):
-            count = node.int("count", lo=1, hint="number of trees in the plot")
+            count = node.int("count", lo=1, hi=MAX_TREES, hint="number of trees in the plot")
             if pos == "grid":
                 if grid_shape(count, plot) is None:
                     raise node.error("count", f"{count} trees do not fill a grid over the "

@@ -95,6 +95,8 @@ def _brf(node: Node, name: str, plot) -> Brf:
         planes = [planes]
     if not isinstance(planes, list) or any(p not in PLANES for p in planes):
         raise node.error("planes", f"must be a list of {PLANES[0]!r} and/or {PLANES[1]!r}, got {planes!r}")
+    if views is not None and not isinstance(views, list):
+        raise node.error("views", f"must be a list of [zenith, azimuth] pairs in degrees, got {views!r}")
     zen = _zenith_list(node) if planes else ()
     pairs = []
     for i, v in enumerate(views or []):
