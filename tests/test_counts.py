@@ -64,3 +64,22 @@ def test_python_api_refuses_a_fraction_before_tracing():
         canopyrt.run(QUICK, photons=1.5, progress=False)
     with pytest.raises(ValueError, match="batch_size must be >= 1"):
         canopyrt.run(QUICK, photons=100, batch_size=0, progress=False)
+
+
+def test_scene_photon_counts_obey_the_same_rule(tmp_path):
+    """The scene file's simulation.photons: 1e6 is a count, 1e30 is refused by the same 64-bit
+    bound as on the command line (it overflowed later before), 1.5 is not a count."""
+    from canopyrt.config import SceneError, load_scene
+    d = load_scene(QUICK).config
+    base = os.path.join(ROOT, "scenes")
+    assert load_scene(dict(d, simulation={"photons": 1e6}), base_dir=base).simulation.photons == 10 ** 6
+    with pytest.raises(SceneError, match=r"simulation\.photons: must be <= 9223372036854775807"):
+        load_scene(dict(d, simulation={"photons": 1e30}), base_dir=base)
+    with pytest.raises(SceneError, match=r"simulation\.photons: must be an integer, got a number 1\.5"):
+        load_scene(dict(d, simulation={"photons": 1.5}), base_dir=base)
+
+
+def test_a_directory_given_as_the_scene(tmp_path, capsys):
+    assert main(["run", str(tmp_path), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "is a directory, not a scene file" in err and err.count("\n") == 1
