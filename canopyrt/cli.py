@@ -18,15 +18,14 @@ shows the full traceback instead of any of these lines.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import importlib
 import os
 import signal
 import sys
-import threading
 
 from . import __version__
 from .commands import CommandError
+from .interrupts import Terminated, signal_number, sigterm_as_interrupt  # noqa: F401 (Terminated re-exported)
 
 COMMANDS = ("canopyrt.commands.run", "canopyrt.commands.plan", "canopyrt.commands.experiment",
             "canopyrt.commands.bsdf", "canopyrt.commands.fit")
@@ -52,34 +51,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-class Terminated(KeyboardInterrupt):
-    """``SIGTERM`` received: raised in the main thread like Ctrl-C's ``KeyboardInterrupt``, so
-    that every place that saves work on Ctrl-C saves it on ``SIGTERM`` too."""
-
-    signum = signal.SIGTERM
-
-
-def signal_number(exc: BaseException) -> int:
-    """The signal behind an interruption: ``SIGTERM`` for :class:`Terminated`, else ``SIGINT``."""
-    return int(getattr(exc, "signum", signal.SIGINT))
-
-
-@contextlib.contextmanager
-def _sigterm_as_interrupt():
-    """Within the block, ``SIGTERM`` raises :class:`Terminated` in the main thread."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def handler(signum, frame):
-        raise Terminated()
-    previous = signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-
-
 def main(argv=None) -> int:
     """Run the command line with ``argv`` (default ``sys.argv[1:]``); returns the exit code
     (0 success, 1 system error, 2 user error, 128 + signal when interrupted). Usable from
@@ -96,7 +67,7 @@ def main(argv=None) -> int:
         return EXIT_USAGE
     prog = getattr(args, "_prog", f"canopyrt {args.command}")
     try:
-        with _sigterm_as_interrupt():
+        with sigterm_as_interrupt():
             code = int(run(args) or 0)
             sys.stdout.flush()            # here, where a closed pipe is still caught below
             return code

@@ -243,8 +243,9 @@ def test_fit_never_replaces_a_file_that_is_not_a_fit(tmp_path, capsys):
     assert main(["fit", str(meas), "-o", str(notes), "--quiet"]) == 2
     assert "not a canopyrt fit result" in one_line(capsys.readouterr().err)
     assert notes.read_text() == "keep me"
-    assert main(["fit", str(meas), "-o", str(meas), "--quiet"]) == 2
-    assert "overwrite the measurement file" in one_line(capsys.readouterr().err)
+    for extra in ([], ["--force"]):
+        assert main(["fit", str(meas), "-o", str(meas), "--quiet", *extra]) == 2
+        assert "is the measurement file" in one_line(capsys.readouterr().err)
 
 
 # -- real processes: signals and pipes as a shell or a batch system delivers them -------------

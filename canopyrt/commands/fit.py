@@ -301,25 +301,19 @@ def _warning_printer(prog):
 
 
 def _check_options(args):
-    out = os.path.abspath(args.output)
-    folder = os.path.dirname(out)
-    if not os.path.isdir(folder):
-        raise CommandError(f"cannot write {args.output}: folder {folder} does not exist")
-    if os.path.isdir(out):
-        raise CommandError(f"-o {args.output} is a folder: give a file name such as params.nc")
+    from ..results.output import netcdf_attrs, prepare_output
+
     if not os.path.exists(args.measurements):
         raise CommandError(f"measurement file {args.measurements} does not exist")
     if os.path.isdir(args.measurements):
         raise CommandError(f"{args.measurements} is a folder: give a .csv or .nc measurement file")
-    if os.path.realpath(args.measurements) == os.path.realpath(out):
-        raise CommandError("-o would overwrite the measurement file: give another output name")
-    from ..results.output import netcdf_attrs, prepare_output
 
     def replaceable(path):
         a = netcdf_attrs(path)
         ours = a is not None and "canopyrt_version" in a and "parameters" in a and "model" in a
         return None if ours else "is not a canopyrt fit result"
-    out = prepare_output(args.output, "-o", replaceable=replaceable, force=args.force)
+    out = prepare_output(args.output, "-o", replaceable=replaceable, force=args.force,
+                         inputs={os.path.realpath(args.measurements): "the measurement file"})
     if not (math.isfinite(args.smooth_nm) and args.smooth_nm >= 0):
         raise CommandError(f"--smooth-nm must be >= 0 nm (0 = no smoothing), got {args.smooth_nm:g}")
     if not (math.isfinite(args.stability_threshold) and args.stability_threshold > 0):

@@ -2,10 +2,6 @@
 
 from __future__ import annotations
 
-import os
-
-from . import CommandError
-
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
@@ -35,14 +31,10 @@ def run(args) -> int:
     from ..trace.plan import make_plan
 
     scene = load_scene(args.scene, variant=args.variant)
-    any_file = lambda path: None          # noqa: E731 - a file named on purpose may be replaced
-    inputs = {os.path.realpath(f) for f in [scene.source, *scene.files] if f}
-    for option in ("export", "plot"):
-        path = getattr(args, option)
-        if path and os.path.realpath(path) in inputs:
-            raise CommandError(f"--{option} {path} is a file the scene reads: choose another name")
-        if path:                          # checked before the (possibly long) geometry build
-            prepare_output(path, f"--{option}", replaceable=any_file)
+    for option in ("export", "plot"):     # checked before the (possibly long) geometry build
+        if getattr(args, option):         # a file named on purpose may be replaced, not an input
+            prepare_output(getattr(args, option), f"--{option}", replaceable=lambda path: None,
+                           inputs=scene.inputs())
 
     from ..trace.budget import check
     budget = check(scene, allow_big=args.allow_big)      # before the (possibly huge) build

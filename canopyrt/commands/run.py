@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import os
 import shlex
 import signal
@@ -82,7 +81,7 @@ def run(args) -> int:
     if args.scheduler and args.dask_workers:
         raise CommandError("give --scheduler (an existing cluster) or --dask-workers (a local one), not both")
     out, checkpoint, resume = _output_paths(args, scene)
-    las_paths = _las_paths(args, out, lidars) if args.las else {}
+    las_paths = _las_paths(args, out, lidars, scene.inputs()) if args.las else {}
     import warnings
 
     from ..trace.losses import LostLightWarning
@@ -100,6 +99,8 @@ def run(args) -> int:
         how = f"; continue with: {_resume_command(args, out)}" if exc.path else ""
         print(f"canopyrt run: {exc}{how}", file=sys.stderr)
         return 128 + exc.signum
+    from ..interrupts import deferred_interrupts
+
     with deferred_interrupts() as received:
         write_netcdf_atomic(ds, out)
         if checkpoint != out and os.path.exists(checkpoint):
@@ -140,12 +141,6 @@ def _output_paths(args, scene):
     out = args.resume or args.output or f"{scene.name.replace('[', '_').replace(']', '')}.nc"
     if args.resume and output_of_checkpoint(out):    # given the checkpoint itself: its result
         out = output_of_checkpoint(out)
-    inputs = {os.path.realpath(f) for f in [scene.source, *scene.files] if f}
-    if os.path.realpath(out) in inputs:
-        what = "the scene file" if os.path.realpath(out) == os.path.realpath(scene.source or "") \
-            else "a file the scene reads"
-        raise CommandError(f"-o {out} is {what}: canopyrt never writes over its inputs; choose "
-                           "another output file")
 
     def replaceable(path):
         kind = describe(netcdf_attrs(path), scene.sha256)
@@ -162,7 +157,7 @@ def _output_paths(args, scene):
             raise CommandError(f"--resume {out}: there is no checkpoint {checkpoint} and {where}: "
                                "nothing to resume; run without --resume")
         checkpoint = out
-    out = prepare_output(out, "-o", replaceable=replaceable, force=args.force)
+    out = prepare_output(out, "-o", replaceable=replaceable, force=args.force, inputs=scene.inputs())
     if checkpoint != out:
         real = os.path.realpath(checkpoint)
         if os.path.exists(real) and not resume and not args.force:
@@ -172,11 +167,11 @@ def _output_paths(args, scene):
                                f"with --resume {args.output or out}, or add --force to start over "
                                "(the file is then replaced)")
         checkpoint = prepare_output(checkpoint, "the checkpoint", replaceable=replaceable,
-                                    force=args.force)
+                                    force=args.force, inputs=scene.inputs())
     return out, checkpoint, resume
 
 
-def _las_paths(args, out, lidars):
+def _las_paths(args, out, lidars, inputs):
     """``{(sensor, nm): path}`` of the LAS files ``--las`` writes, each checked like ``-o``."""
     from ..results.las import written_by_canopyrt
     from ..results.output import prepare_output
@@ -186,28 +181,8 @@ def _las_paths(args, out, lidars):
 
     stem = os.path.splitext(out)[0]
     return {(s.name, w): prepare_output(f"{stem}_{s.name}_{w:g}nm.las", "--las", replaceable=replaceable,
-                                        force=args.force)
+                                        force=args.force, inputs=inputs)
             for s in lidars for w in s.wavelengths}
-
-
-@contextlib.contextmanager
-def deferred_interrupts():
-    """Ctrl-C and SIGTERM wait until the block is done (the names of those that came are in the
-    yielded list): a result that is being written is written whole."""
-    import threading
-    received = []
-    if threading.current_thread() is not threading.main_thread():
-        yield received
-        return
-
-    def note(signum, frame):
-        received.append(signal.Signals(signum).name)
-    previous = {s: signal.signal(s, note) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield received
-    finally:
-        for s, h in previous.items():
-            signal.signal(s, h)
 
 
 def _summary(ds, scene, out, las_paths) -> None:

@@ -118,6 +118,14 @@ class Scene:
         """The two-sided material a canopy entry's reference stands for."""
         return combine_sides(self.materials[ref.front], self.materials[ref.back], ref.key)
 
+    def inputs(self) -> dict:
+        """``{real path: what it is}`` of the files this scene was read from: outputs never
+        replace them (see :func:`canopyrt.results.output.prepare_output`)."""
+        out = {os.path.realpath(f): "a file the scene reads" for f in self.files if f}
+        if self.source:
+            out[os.path.realpath(self.source)] = "the scene file"
+        return out
+
     sha256: str = ""
 
 

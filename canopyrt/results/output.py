@@ -5,7 +5,8 @@ Invariant: a file is written only by renaming a complete temporary file (``<path
 same directory) onto its path, so a reader, a crash or a kill sees the old file or the new one,
 never a mix; and only where :func:`prepare_output` agreed beforehand: nothing exists there yet,
 or a file that ``replaceable`` recognises as one of canopyrt's own of the same kind, or any
-regular file when the user said ``force``. A symbolic link is followed (its target is written,
+regular file when the user said ``force``; never one of the run's inputs (its scene file and the
+files the scene reads), ``force`` or not. A symbolic link is followed (its target is written,
 the link stays); directories, devices, pipes and sockets are never replaced, ``force`` or not.
 The directory must exist and accept a new file, which is tried before any work starts, so a bad
 path costs a second, not a run. A stale ``<path>.part`` left by a killed process is removed by
@@ -26,20 +27,24 @@ class OutputError(ValueError):
 
 
 def prepare_output(path, what: str = "-o", replaceable=None, force: bool = False,
-                   force_option: str = "--force") -> str:
+                   force_option: str = "--force", inputs: dict | None = None) -> str:
     """Check that ``path`` may be written; return the real path the write must go to.
 
     ``what`` names the option in messages (``"-o"``, ``"--export"``). ``replaceable(real_path)``
     returns ``None`` for an existing file canopyrt may replace (one of its own results of the
     same kind), else a short description of what the file is (``"is the scene file"``); without
-    it every existing file is refused. ``force`` replaces any existing regular file.
-    Raises :class:`OutputError` before anything is written.
+    it every existing file is refused. ``force`` replaces any existing regular file, except
+    ``inputs`` (``{real path: what it is}``, e.g. :meth:`canopyrt.config.Scene.inputs`), which
+    are never replaced. Raises :class:`OutputError` before anything is written.
     """
     shown = os.fspath(path)
     if not shown:
         raise OutputError(f"{what}: give a file name")
     real = os.path.realpath(shown)                 # a link's target: the link itself stays
     via = f" (a link to {real})" if real != os.path.abspath(shown) else ""
+    if inputs and real in inputs:
+        raise OutputError(f"{what} {shown}{via} is {inputs[real]}: canopyrt never writes over its "
+                          "inputs; choose another file name")
     if os.path.isdir(real):
         raise OutputError(f"{what} {shown}{via} is a directory: give a file name inside it, e.g. "
                           f"{os.path.join(shown, 'result.nc')}")

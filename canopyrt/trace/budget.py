@@ -159,7 +159,8 @@ def estimate(scene, threads: int | None = None) -> Budget:
         _, nt = s.time_window(z_top)
         n = len(s.pulses)
         per_pulse = 8 * 2 * 8 * nt * len(s.wavelengths)       # waveforms by order and hit, +- stderr
-        pass_rows = 8 * 10 * nt * len(s.wavelengths) * rows   # the tally rows of one pass
+        # a pass's tally row is the layout lidar_plan gives it (canopyrt.trace.lidar)
+        pass_rows = 8 * Layout(len(s.wavelengths), PROFILE_LAYERS, groups, lidar_bins=nt).length * rows
         lidar += n * per_pulse + pass_rows
         pulses += n
         lidar_photons += n * s.photons

@@ -199,7 +199,8 @@ def _sun_pass(scene, geo, plan, emb, photons, seed, threads, batch_size, progres
         return trace(geo, plan, emb, photons, seed, threads=threads, batch_size=batch_size,
                      progress=progress, sums=sums, on_unit=every if checkpoint else None)
     except KeyboardInterrupt as exc:          # Ctrl-C, or SIGTERM raised as its subclass
-        signum = int(getattr(exc, "signum", 2))
+        from ..interrupts import signal_number
+        signum = signal_number(exc)
         if checkpoint and sums.units_done > 0:
             save(sums, final=True)
             raise RunInterrupted(checkpoint, sums.photons_done, photons, signum) from None
