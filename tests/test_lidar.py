@@ -54,14 +54,14 @@ def test_range_equation_flat_ground(tilt_deg):
     energy = float(ds["als_energy"].values.squeeze())
     assert energy == pytest.approx(expected, rel=0.01)
     # the delta-pulse waveform has its energy in the bin holding 2R/c; the pulse peaks within a bin
-    delta = ds["als_waveform_delta"].isel(pulse=0, wavelength=0)
+    delta = ds["als_waveform_delta"].isel(pulse=0, laser_wavelength=0)
     time = ds["time"].values
     k = int(np.argmax(delta.values))
     assert time[k] - 0.25 <= 2 * R / LIGHT_SPEED <= time[k] + 0.25
-    wave = ds["als_waveform"].isel(pulse=0, wavelength=0).values
+    wave = ds["als_waveform"].isel(pulse=0, laser_wavelength=0).values
     assert abs(time[int(np.argmax(wave))] - 2 * R / LIGHT_SPEED) <= 0.5
     # all of it is first-order ground return
-    by_hit = ds["als_waveform_by_hit"].isel(pulse=0, wavelength=0).sum("time")
+    by_hit = ds["als_waveform_by_hit"].isel(pulse=0, laser_wavelength=0).sum("time")
     assert float(by_hit.sel(hit="ground")) == pytest.approx(energy, rel=1e-12)
     assert float(ds["als_multiple_share"].squeeze()) == 0.0
 
@@ -69,7 +69,7 @@ def test_range_equation_flat_ground(tilt_deg):
 def _apparent(ds, part):
     """Apparent reflectance of one part of the delta-pulse waveform: each bin's energy times
     pi R^2 / A with its own range R = c t / 2."""
-    w = ds["als_waveform_by_hit"].isel(pulse=0, wavelength=0).sel(hit=part).values
+    w = ds["als_waveform_by_hit"].isel(pulse=0, laser_wavelength=0).sel(hit=part).values
     r = LIGHT_SPEED * ds["time"].values / 2
     return float(np.sum(w * math.pi * r * r) / (math.pi * 0.1 ** 2))
 
@@ -112,8 +112,8 @@ def test_pulse_convolution_preserves_energy_and_parts_add_up():
         m = (w * t).sum()
         return (w * (t - m) ** 2).sum()
 
-    d = ds["als_waveform_delta"].isel(pulse=0, wavelength=0).values
-    c = ds["als_waveform"].isel(pulse=0, wavelength=0).values
+    d = ds["als_waveform_delta"].isel(pulse=0, laser_wavelength=0).values
+    c = ds["als_waveform"].isel(pulse=0, laser_wavelength=0).values
     sigma = 5.0 / (2 * math.sqrt(2 * math.log(2)))
     assert var(c) - var(d) == pytest.approx(sigma ** 2, rel=0.05)
 
@@ -158,3 +158,34 @@ def test_photons_zero_needs_a_lidar():
     d["sensors"] = []
     with pytest.raises(SceneError, match="0 traces nothing"):
         load_scene(d)
+
+
+def test_lidar_band_dimension_holds_only_its_wavelengths():
+    """A lidar at one band of a two-band scene has its own band dimension with that band only
+    (no NaN cells for the band it does not emit), and its numbers are those of the same lidar in
+    a scene of that band alone (the lidar traces the materials at its own wavelengths, and its
+    random stream does not depend on the scene's other bands)."""
+    one = canopyrt.run(_scene([LAYER], photons=4_000), progress=False)
+    d = _scene([LAYER], photons=4_000)
+    d["spectral"] = {"bands": [550.0, 1064.0]}
+    both = canopyrt.run(d, progress=False)
+    assert both["laser_wavelength"].values.tolist() == [1064.0]
+    assert both["laser_wavelength"].attrs["units"] == "nm"
+    for v in ("als_waveform", "als_energy_by_hit", "als_multiple_share", "als_scan_waveform"):
+        assert "wavelength" not in both[v].dims and "laser_wavelength" in both[v].dims
+        assert not np.isnan(both[v].values).any()
+        np.testing.assert_array_equal(both[v].values, one[v].values)
+
+
+def test_no_return_inside_the_window_is_said():
+    """A window that closes before light can come back (the two-way time to the ground, 500 m
+    down, is 3336 ns): every received joule is outside it (energy conservation between the two
+    variables), the multiple-scattering share is undefined (NaN), and a NoReturnWarning says so."""
+    from canopyrt.results.remote import NoReturnWarning
+
+    with pytest.warns(NoReturnWarning, match=r"1 of 1 pulses received no energy .* at 1064 nm"):
+        ds = canopyrt.run(_scene(photons=2_000, window=[0.0, 100.0]), progress=False)
+    assert float(ds["als_energy_by_hit"].sum()) == 0.0
+    assert float(ds["als_outside_window"].squeeze()) == float(ds["als_energy"].squeeze()) > 0
+    assert np.isnan(ds["als_multiple_share"].values).all()
+    assert "undefined" in ds["als_multiple_share"].attrs["comment"]

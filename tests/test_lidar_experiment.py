@@ -31,10 +31,10 @@ def test_reduced_lidar_experiment(tmp_path):
         with xr.open_dataset(f, engine="h5netcdf") as ds:
             e = ds["als_energy_by_hit"].sum("hit")
             np.testing.assert_allclose((e + ds["als_outside_window"]).values, ds["als_energy"].values, rtol=1e-10)
-            share = ds["als_multiple_share"].sel(wavelength=1064.0).values
+            share = ds["als_multiple_share"].sel(laser_wavelength=1064.0).values
             assert np.all((share >= 0) & (share <= 1))
             # the ground return peaks at 2 z / c (the laser is 500 m up, nadir), within a bin and
             # a half (the pulse is sampled in 0.5 ns bins)
-            ground = ds["als_waveform_by_hit"].sel(hit="ground", wavelength=1064.0).mean("pulse")
+            ground = ds["als_waveform_by_hit"].sel(hit="ground", laser_wavelength=1064.0).mean("pulse")
             t_peak = float(ds["time"][int(ground.argmax("time"))])
             assert abs(t_peak - 2 * 500.0 / LIGHT_SPEED) <= 0.75

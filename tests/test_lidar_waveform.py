@@ -269,8 +269,10 @@ def lidar_dataset(ground="by_hit", bare_dims=False, nan_band=False):
 
     ``ground``: "by_hit": the ground part is the ``hit="ground"`` slice of
     ``als_waveform_by_hit`` (as a run gives it); None: absent. ``bare_dims``: name
-    the dims ``pulse``/``time`` (first lidar of a scene) instead of ``als_pulse``/``als_time``.
-    ``nan_band``: add a third band (550 nm) that the lidar does not use (NaN)."""
+    the dims ``pulse``/``time``/``laser_wavelength`` (first lidar of a scene) instead of
+    ``als_pulse``/``als_time``/``als_laser_wavelength``. ``nan_band``: the layout of results
+    written before the lidar had its own band dimension: the scene's ``wavelength``, with a third
+    band (550 nm) that the lidar does not use (NaN)."""
     dt, fwhm, z0, hc = 0.25, 2.0, 30.0, 12.0
     st = fwhm * F2S
     t = (np.arange(1000) + 0.5) * dt
@@ -295,10 +297,12 @@ def lidar_dataset(ground="by_hit", bare_dims=False, nan_band=False):
         wl = np.append(wl, 550.0)
         wave = np.concatenate([wave, np.full((3, 1, t.size), np.nan)], axis=1)
         gnd = np.concatenate([gnd, np.full((3, 1, t.size), np.nan)], axis=1)
-    pd_, td = ("pulse", "time") if bare_dims else ("als_pulse", "als_time")
-    dims = (pd_, "wavelength", td)
+    pd_, td, bd = ("pulse", "time", "laser_wavelength") if bare_dims else ("als_pulse", "als_time",
+                                                                           "als_laser_wavelength")
+    bd = "wavelength" if nan_band else bd
+    dims = (pd_, bd, td)
     attrs = {"pulse_fwhm": fwhm, "bin": dt, "units": "1 (per bin)"}
-    coords = {pd_: np.arange(3), "wavelength": wl, td: t}
+    coords = {pd_: np.arange(3), bd: wl, td: t}
     for i, c in enumerate("xyz"):
         coords[f"als_{c}"] = (pd_, pos[:, i])
         coords[f"als_d{c}"] = (pd_, dirs[:, i])
@@ -307,7 +311,7 @@ def lidar_dataset(ground="by_hit", bare_dims=False, nan_band=False):
     if ground == "by_hit":
         leaf = wave - gnd
         ds.coords["hit"] = ("hit", np.array(["leaf", "wood", "ground"], dtype=object))
-        ds["als_waveform_by_hit"] = ((pd_, "hit", "wavelength", td),
+        ds["als_waveform_by_hit"] = ((pd_, "hit", bd, td),
                                      np.stack([leaf, np.zeros_like(leaf), gnd], axis=1), attrs)
     return ds, dict(pos=pos, dirs=dirs, e_can=e_can, e_gnd=e_gnd, truth=truth, hc=hc, st=st,
                     dt=dt)
@@ -344,11 +348,13 @@ def test_returns_table_positions_and_energies():
         W.returns_table(ds, "als", wavelength=500.0)
     with pytest.raises(ValueError, match="lidar sensors in it"):
         W.returns_table(ds, "tls")
-    # the first lidar of a scene has bare 'pulse'/'time' dims; unused bands are NaN
-    bare, _ = lidar_dataset(bare_dims=True, nan_band=True)
-    df_bare = W.returns_table(bare, "als")
-    assert set(df_bare["wavelength"]) == {660.0, 1064.0}
-    pd.testing.assert_frame_equal(df_bare, df)
+    # the first lidar of a scene has bare 'pulse'/'time'/'laser_wavelength' dims; results of
+    # older versions have the scene's 'wavelength' with NaN in unused bands: both read the same
+    for old in (False, True):
+        bare, _ = lidar_dataset(bare_dims=True, nan_band=old)
+        df_bare = W.returns_table(bare, "als")
+        assert set(df_bare["wavelength"]) == {660.0, 1064.0}
+        pd.testing.assert_frame_equal(df_bare, df)
 
 
 @pytest.mark.parametrize("ground, bare_dims", [("by_hit", False), (None, False),
@@ -360,8 +366,9 @@ def test_waveform_metrics_match_analytic(ground, bare_dims):
     ds, ref = lidar_dataset(ground, bare_dims, nan_band=bare_dims)
     out = W.waveform_metrics(ds, "als")
     pdim = "pulse" if bare_dims else "als_pulse"
+    bdim = "wavelength" if bare_dims else "als_laser_wavelength"     # bare_dims: the old layout
     assert set(out.data_vars) == {"als_rh50", "als_rh98", "als_ground_time"}
-    assert out["als_rh50"].dims == (pdim, "wavelength")
+    assert out["als_rh50"].dims == (pdim, bdim)
     source = {None: "last return", "by_hit": "als_waveform_by_hit (hit = ground)"}[ground]
     assert out["als_rh98"].attrs["ground_from"] == source
     np.testing.assert_array_equal(out["als_x"].values, ref["pos"][:, 0])

@@ -206,17 +206,18 @@ def _summary(ds, scene, out, las_paths) -> None:
             print(f"  {stuck:,} photons stopped at the wall-crossing limit (in truncated)")
     else:
         print(f"no sun or sky photons (lidar passes only); wrote {out}")
-    for sensor in scene.sensors:
-        if sensor.kind != "lidar":
-            continue
+    from ..results.remote import lidar_dims
+
+    for index, sensor in enumerate(s for s in scene.sensors if s.kind == "lidar"):
+        band = lidar_dims(index, sensor.name)[2]
         e, es = ds[f"{sensor.name}_scan_energy_by_hit"], ds[f"{sensor.name}_scan_energy_by_hit_stderr"]
         ms = ds[f"{sensor.name}_scan_multiple_share"]
         print(f"  lidar {sensor.name}: {len(sensor.pulses)} pulse(s) x {sensor.photons:,} photons in "
               f"{ds.attrs.get(f'lidar_{sensor.name}_elapsed_s', float('nan')):.2f} s; received / emitted "
               "energy (mean over pulses):")
         for w in sensor.wavelengths:
-            cells = [f"{h} {float(e.sel(hit=h, wavelength=w)):.4g} +- {float(es.sel(hit=h, wavelength=w)):.2g}"
-                     for h in ("leaf", "wood", "ground")]
-            print(f"    {w:g} nm: " + ", ".join(cells) + f"; multiple scattering {float(ms.sel(wavelength=w)):.3f}")
+            ew, esw = e.sel({band: w}), es.sel({band: w})
+            cells = [f"{h} {float(ew.sel(hit=h)):.4g} +- {float(esw.sel(hit=h)):.2g}" for h in ("leaf", "wood", "ground")]
+            print(f"    {w:g} nm: " + ", ".join(cells) + f"; multiple scattering {float(ms.sel({band: w})):.3f}")
             if (sensor.name, w) in las_paths:
                 print(f"    wrote {las_paths[(sensor.name, w)]}")

@@ -52,10 +52,20 @@ ORDER_LABELS = ("1", "2", "3+")
 HIT_LABELS = ("leaf", "wood", "ground")
 
 
-def lidar_dims(index: int, name: str) -> tuple[str, str]:
-    """``(pulse, time)`` dimension names of the ``index``-th lidar sensor of a scene: ``pulse``
-    and ``time`` for the first, ``<name>_pulse`` and ``<name>_time`` for the others."""
-    return ("pulse", "time") if index == 0 else (f"{name}_pulse", f"{name}_time")
+def lidar_dims(index: int, name: str) -> tuple[str, str, str]:
+    """``(pulse, time, band)`` dimension names of the ``index``-th lidar sensor of a scene:
+    ``pulse``, ``time`` and ``laser_wavelength`` for the first, ``<name>_pulse``,
+    ``<name>_time`` and ``<name>_laser_wavelength`` for the others. A lidar has its own band
+    dimension, holding only the wavelengths it emits: its variables have no cells for the scene's
+    other bands (which would be NaN, and as many times the memory as the scene has bands)."""
+    if index == 0:
+        return "pulse", "time", "laser_wavelength"
+    return f"{name}_pulse", f"{name}_time", f"{name}_laser_wavelength"
+
+
+class NoReturnWarning(UserWarning):
+    """A lidar pulse received no energy inside its time window at some wavelength: its
+    ``multiple_share`` (a ratio to that energy) is undefined and NaN."""
 
 
 def _multiple_share(lay, t):
@@ -65,7 +75,7 @@ def _multiple_share(lay, t):
     multi = wave[:, 1:].sum(axis=(1, 2, 3))
     tot = wave.sum(axis=(1, 2, 3))
     M, T = multi.sum(axis=0), tot.sum(axis=0)
-    ok = T > 0
+    ok = T > 0                                       # else no energy: the share is undefined
     r = np.where(ok, M / np.where(ok, T, 1.0), np.nan)
     k = t.blocks.shape[0]
     if k < 2:
@@ -78,8 +88,9 @@ def add_lidar(ds: xr.Dataset, sensor, index: int, lp, runs) -> None:
     """Add lidar sensor ``sensor`` (the ``index``-th of the scene) to ``ds`` in place.
 
     ``lp``: the sensor's plan; ``runs``: one :class:`~canopyrt.trace.engine.TraceTotals` per
-    pulse. Waveforms are received energy per emitted energy per time bin, over (pulse,
-    ``wavelength``, time) (dims from :func:`lidar_dims`; bands the lidar does not use are NaN):
+    pulse. Waveforms are received energy per emitted energy per time bin, over (pulse, laser
+    wavelength, time) (dims from :func:`lidar_dims`; the band dimension holds the lidar's own
+    wavelengths only):
     ``<name>_waveform`` (convolved with the Gaussian pulse), ``<name>_waveform_delta`` (as
     traced: a delta pulse), ``<name>_waveform_by_order`` (``order``: 1, 2, 3+) and
     ``<name>_waveform_by_hit`` (``hit``: what scattered last, leaf, wood or ground), each with
@@ -88,14 +99,15 @@ def add_lidar(ds: xr.Dataset, sensor, index: int, lp, runs) -> None:
     (its share from orders >= 2) and ``<name>_outside_window`` (energy arriving outside the
     time window, not in the waveforms); and over the whole scan (all pulses' photons pooled:
     the mean over pulses) ``<name>_scan_waveform``, ``<name>_scan_energy_by_hit`` and
-    ``<name>_scan_multiple_share``.
+    ``<name>_scan_multiple_share``. A share whose pulse received nothing inside the window is
+    NaN (undefined), and said with a :class:`NoReturnWarning`.
     """
     from ..sensors.waveform import convolve_pulse
-    from ..trace.lidar import band_index
+    import warnings
 
     lay = lp.layout
     name = sensor.name
-    pd, td = lidar_dims(index, name)
+    pd, td, bd = lidar_dims(index, name)
     pt = lp.peel
     pulses = sensor.pulse_array()
     fwhm, step = sensor.pulse_fwhm, sensor.bin
@@ -105,34 +117,28 @@ def add_lidar(ds: xr.Dataset, sensor, index: int, lp, runs) -> None:
 
     # name: (function of the tally rows -> (..., [split,] time, band), dims of one pulse, what)
     parts = {
-        "waveform": (lambda v: conv(lay.lidar_view(v).sum(axis=(-4, -3))), (td, "wavelength"),
+        "waveform": (lambda v: conv(lay.lidar_view(v).sum(axis=(-4, -3))), (td, bd),
                      "received energy per emitted energy per bin"),
-        "waveform_delta": (lambda v: lay.lidar_view(v).sum(axis=(-4, -3)), (td, "wavelength"),
+        "waveform_delta": (lambda v: lay.lidar_view(v).sum(axis=(-4, -3)), (td, bd),
                            "received energy per emitted energy per bin, delta pulse"),
-        "waveform_by_order": (lambda v: conv(lay.lidar_view(v).sum(axis=-3)), ("order", td, "wavelength"),
+        "waveform_by_order": (lambda v: conv(lay.lidar_view(v).sum(axis=-3)), ("order", td, bd),
                               "waveform by scattering order"),
-        "waveform_by_hit": (lambda v: conv(lay.lidar_view(v).sum(axis=-4)), ("hit", td, "wavelength"),
+        "waveform_by_hit": (lambda v: conv(lay.lidar_view(v).sum(axis=-4)), ("hit", td, bd),
                             "waveform by what scattered last"),
-        "energy": (lambda v: lay.lidar_view(v).sum(axis=(-4, -3, -2)) + lay.lidar_outside(v), ("wavelength",),
+        "energy": (lambda v: lay.lidar_view(v).sum(axis=(-4, -3, -2)) + lay.lidar_outside(v), (bd,),
                    "received energy per emitted energy"),
-        "energy_by_hit": (lambda v: lay.lidar_view(v).sum(axis=(-4, -2)), ("hit", "wavelength"),
+        "energy_by_hit": (lambda v: lay.lidar_view(v).sum(axis=(-4, -2)), ("hit", bd),
                           "received energy per emitted energy within the window, by what scattered last"),
-        "energy_by_order": (lambda v: lay.lidar_view(v).sum(axis=(-3, -2)), ("order", "wavelength"),
+        "energy_by_order": (lambda v: lay.lidar_view(v).sum(axis=(-3, -2)), ("order", bd),
                             "received energy per emitted energy within the window, by scattering order"),
-        "outside_window": (lambda v: lay.lidar_outside(v), ("wavelength",),
+        "outside_window": (lambda v: lay.lidar_outside(v), (bd,),
                            "received energy per emitted energy arriving outside the time window"),
     }
-    lam_all = ds["wavelength"].values
-    sel = band_index(lam_all, lp.wavelengths)
-
-    def on_bands(a):   # (..., lidar bands) -> (..., scene bands), NaN where the lidar has none
-        out = np.full(a.shape[:-1] + (lam_all.size,), np.nan)
-        out[..., sel] = a
-        return out
-
     ds.coords[td] = (td, pt.t0 + (np.arange(pt.nt) + 0.5) * step, {
         "units": "ns", "long_name": f"time since emission of lidar '{name}' (bin centre)", "bin": step})
-    ds.coords[pd] = (pd, np.arange(pulses.shape[0]))
+    ds.coords[pd] = (pd, np.arange(pulses.shape[0]), {"long_name": f"pulse index of lidar '{name}'"})
+    ds.coords[bd] = (bd, np.asarray(lp.wavelengths, dtype=np.float64), {
+        "units": "nm", "long_name": f"wavelength of lidar '{name}'"})
     for j, (c, desc) in enumerate(zip("xyz", ("east", "north", "height"))):
         ds.coords[f"{name}_{c}"] = (pd, pulses[:, j], {"units": "m", "long_name": f"laser position ({desc})"})
         ds.coords[f"{name}_d{c}"] = (pd, pulses[:, 3 + j], {"units": "1", "long_name": f"beam direction, {c}"})
@@ -145,33 +151,44 @@ def add_lidar(ds: xr.Dataset, sensor, index: int, lp, runs) -> None:
         ms = [_block_stats(t, fn) for t in runs]
         unit = "1 (received / emitted energy" + (", per bin)" if key.startswith("waveform") else ")")
         dd = (pd,) + dims
-        m = on_bands(np.stack([x[0] for x in ms]))
-        s = on_bands(np.stack([x[1] for x in ms]))
+        m = np.stack([x[0] for x in ms])
+        s = np.stack([x[1] for x in ms])
         var = xr.Variable(dd, m, {**base, "units": unit, "long_name": desc})
         err = xr.Variable(dd, s, {"units": unit, "long_name": f"Monte Carlo standard error of {name}_{key}"})
         front = (pd,) + tuple(d for d in dims if d in ("order", "hit"))
-        ds[f"{name}_{key}"] = var.transpose(*front, "wavelength", ...)
-        ds[f"{name}_{key}_stderr"] = err.transpose(*front, "wavelength", ...)
+        ds[f"{name}_{key}"] = var.transpose(*front, bd, ...)
+        ds[f"{name}_{key}_stderr"] = err.transpose(*front, bd, ...)
     # the scan: all pulses' photons pooled (their blocks are independent), i.e. the mean over pulses
     pool = replace(runs[0], blocks=sum(t.blocks for t in runs), sizes=sum(t.sizes for t in runs),
                    photons=sum(t.photons for t in runs))
     for key in ("waveform", "energy_by_hit", "multiple_share"):
         if key == "multiple_share":
             m, s = _multiple_share(lay, pool)
-            dims, desc, unit = ("wavelength",), "share of the received energy from orders >= 2", "1"
+            dims, desc, unit = (bd,), "share of the received energy from orders >= 2", "1"
         else:
             fn, dims, desc = parts[key]
             m, s = _block_stats(pool, fn)
             unit = "1 (received / emitted energy" + (", per bin)" if key == "waveform" else ")")
         front = tuple(d for d in dims if d in ("order", "hit"))
-        var = xr.Variable(dims, on_bands(m), {**base, "units": unit, "long_name": f"mean over the scan's "
+        var = xr.Variable(dims, m, {**base, "units": unit, "long_name": f"mean over the scan's "
                                                                                  f"pulses: {desc}"})
-        err = xr.Variable(dims, on_bands(s), {"units": unit, "long_name": f"Monte Carlo standard error of "
+        err = xr.Variable(dims, s, {"units": unit, "long_name": f"Monte Carlo standard error of "
                                                                           f"{name}_scan_{key}"})
-        ds[f"{name}_scan_{key}"] = var.transpose(*front, "wavelength", ...)
-        ds[f"{name}_scan_{key}_stderr"] = err.transpose(*front, "wavelength", ...)
+        ds[f"{name}_scan_{key}"] = var.transpose(*front, bd, ...)
+        ds[f"{name}_scan_{key}_stderr"] = err.transpose(*front, bd, ...)
     sh = [_multiple_share(lay, t) for t in runs]
-    ds[f"{name}_multiple_share"] = ((pd, "wavelength"), on_bands(np.stack([x[0] for x in sh])), {
-        "units": "1", "long_name": "share of the received energy from scattering orders >= 2"})
-    ds[f"{name}_multiple_share_stderr"] = ((pd, "wavelength"), on_bands(np.stack([x[1] for x in sh])), {
+    share = np.stack([x[0] for x in sh])
+    empty = np.isnan(share)
+    note = "NaN where the pulse received no energy inside the time window (the share is undefined)"
+    ds[f"{name}_multiple_share"] = ((pd, bd), share, {
+        "units": "1", "long_name": "share of the received energy from scattering orders >= 2", "comment": note})
+    ds[f"{name}_multiple_share_stderr"] = ((pd, bd), np.stack([x[1] for x in sh]), {
         "units": "1", "long_name": "Monte Carlo standard error (delta method over the photon blocks)"})
+    ds[f"{name}_scan_multiple_share"].attrs["comment"] = note
+    if empty.any():
+        n = int(empty.any(axis=1).sum())
+        warnings.warn(f"lidar '{name}': {n:,} of {share.shape[0]:,} pulses received no energy inside the "
+                      f"time window at {', '.join(f'{w:g}' for w in np.asarray(lp.wavelengths)[empty.any(axis=0)])} "
+                      "nm, so their multiple_share is NaN (undefined); if light should return, check the "
+                      "sensor's window, its fov and where the beam points",
+                      NoReturnWarning, stacklevel=2)

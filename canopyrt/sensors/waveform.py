@@ -12,8 +12,10 @@ Conventions
 - The pulse is Gaussian in time, given by its full width at half maximum ``fwhm`` (ns);
   ``fwhm = 0`` is a delta pulse.
 
-For a lidar sensor named ``als`` a run holds ``als_waveform`` (dims ``pulse``, ``wavelength``,
-``time`` for the first lidar of a scene, ``als_pulse`` and ``als_time`` for later ones;
+For a lidar sensor named ``als`` a run holds ``als_waveform`` (dims ``pulse``,
+``laser_wavelength`` (the lidar's own wavelengths, nm), ``time`` for the first lidar of a scene,
+``als_pulse``, ``als_laser_wavelength`` and ``als_time`` for later ones; results written before
+the lidar had its own band dimension use ``wavelength``, and are read the same way;
 already convolved with the pulse, attrs ``pulse_fwhm`` and ``bin`` in ns),
 ``als_waveform_delta`` (delta-pulse waveform), ``als_waveform_by_hit`` (a ``hit`` coordinate
 holding ``"leaf"``, ``"wood"``, ``"ground"``: what scattered last), and per-pulse coordinates
@@ -437,12 +439,20 @@ def rh_metrics(waveform, time, ground_time: float, percentiles=(50, 98),
 
 # ----------------------------------------------------------------------------- xarray
 
+def _band_dim(da) -> str | None:
+    """The wavelength dimension of a lidar variable: ``laser_wavelength``,
+    ``<name>_laser_wavelength``, or ``wavelength`` (results of older versions)."""
+    return next((str(d) for d in da.dims if str(d) == "wavelength" or str(d).endswith("laser_wavelength")),
+                None)
+
+
 def _lidar_parts(ds, name: str):
-    """``(waveform, time dim, pulse dim, time, bin, pulse_fwhm)`` of lidar sensor ``name``.
+    """``(waveform, time dim, pulse dim, band dim, time, bin, pulse_fwhm)`` of lidar sensor
+    ``name``.
 
     The pulse and time dimensions are ``<name>_pulse`` and ``<name>_time``, or ``pulse`` and
     ``time`` (the first lidar of a scene); the pulse dimension is the one the per-pulse
-    coordinate ``<name>_x`` lies on."""
+    coordinate ``<name>_x`` lies on; the band dimension is :func:`_band_dim`'s."""
     var = f"{name}_waveform"
     if var not in ds:
         lidar = sorted(str(v)[:-len("_waveform")] for v in ds.data_vars
@@ -450,9 +460,10 @@ def _lidar_parts(ds, name: str):
         raise ValueError(f"no variable {var!r} in the dataset; lidar sensors in it: "
                          f"{lidar or 'none'}")
     da = ds[var]
-    others = [d for d in da.dims if d != "wavelength"]
-    if "wavelength" not in da.dims or len(others) != 2:
-        raise ValueError(f"{var} must have dims (pulse, wavelength, time), got {da.dims}")
+    bdim = _band_dim(da)
+    others = [d for d in da.dims if d != bdim]
+    if bdim is None or len(others) != 2:
+        raise ValueError(f"{var} must have dims (pulse, laser_wavelength, time), got {da.dims}")
     xvar = f"{name}_x"
     if xvar in ds.variables and len(ds[xvar].dims) == 1 and ds[xvar].dims[0] in others:
         pdim = ds[xvar].dims[0]
@@ -462,7 +473,7 @@ def _lidar_parts(ds, name: str):
     time = np.asarray(ds[tdim].values, dtype=np.float64)
     dt = float(da.attrs.get("bin", _uniform_bin(time)))
     fwhm = float(da.attrs.get("pulse_fwhm", 0.0))
-    return da, tdim, pdim, time, dt, fwhm
+    return da, tdim, pdim, bdim, time, dt, fwhm
 
 
 def _ground_part(ds, name: str):
@@ -476,23 +487,22 @@ def _ground_part(ds, name: str):
     return None, "last return"
 
 
-def _select_wavelengths(da, wavelength):
+def _select_wavelengths(da, bdim: str, wavelength):
     if wavelength is None:
         return da
     wl = np.atleast_1d(np.asarray(wavelength, dtype=np.float64))
     try:
-        return da.sel(wavelength=wl)
+        return da.sel({bdim: wl})
     except KeyError:
         raise ValueError(f"wavelength {wavelength} nm not in the result; available: "
-                         f"{da['wavelength'].values.tolist()} nm") from None
+                         f"{da[bdim].values.tolist()} nm") from None
 
 
 def returns_table(ds, name: str, wavelength=None, threshold: float | None = None,
                   min_separation_ns: float | None = None, wrap: bool = False):
     """Discrete returns of every pulse and wavelength of lidar sensor ``name`` as a DataFrame.
 
-    Uses ``<name>_waveform`` (the pulse-convolved waveform; NaN waveforms, at wavelengths the
-    lidar does not use, give no returns) and :func:`find_returns` with
+    Uses ``<name>_waveform`` (the pulse-convolved waveform; NaN waveforms give no returns) and :func:`find_returns` with
     ``threshold`` (per bin; default 1e-3 of each waveform's maximum) and ``min_separation_ns``
     (default ``max(pulse_fwhm, 2 bin)``). ``wavelength``: nm, one value or several (default
     all). ``wrap``: wrap x, y into the periodic plot ``[0, Lx) x [0, Ly)`` given by the
@@ -505,13 +515,13 @@ def returns_table(ds, name: str, wavelength=None, threshold: float | None = None
     """
     import pandas as pd
 
-    da, tdim, pdim, time, dt, fwhm = _lidar_parts(ds, name)
-    da = _select_wavelengths(da, wavelength).transpose(pdim, "wavelength", tdim)
+    da, tdim, pdim, bdim, time, dt, fwhm = _lidar_parts(ds, name)
+    da = _select_wavelengths(da, bdim, wavelength).transpose(pdim, bdim, tdim)
     sep = max(fwhm, 2.0 * dt) if min_separation_ns is None else float(min_separation_ns)
     pulses = np.asarray(ds[pdim].values)
     pos = np.column_stack([_pulse_coord(ds, f"{name}_{c}", pdim) for c in ("x", "y", "z")])
     dirs = np.column_stack([_pulse_coord(ds, f"{name}_{c}", pdim) for c in ("dx", "dy", "dz")])
-    wls = np.asarray(da["wavelength"].values, dtype=np.float64)
+    wls = np.asarray(da[bdim].values, dtype=np.float64)
     data = np.asarray(da.values, dtype=np.float64)
     rows = {k: [] for k in ("pulse", "wavelength", "return_number", "number_of_returns",
                             "time_ns", "amplitude", "energy", "_ip")}
@@ -570,18 +580,17 @@ def waveform_metrics(ds, name: str, percentiles=(50, 98), threshold: float | Non
     ``max(pulse_fwhm, 2 bin)``); then :func:`rh_metrics` with ``cos_zenith = -dz`` of the
     pulse (the beam is taken to look down onto flat ground).
 
-    Returns a Dataset with dims (pulse, ``wavelength``), the pulse dimension named as in the
-    input: ``<name>_rh<p>`` (m above ground, one per percentile, e.g. ``als_rh50``,
+    Returns a Dataset with dims (pulse, laser wavelength), both named as in the input: ``<name>_rh<p>`` (m above ground, one per percentile, e.g. ``als_rh50``,
     ``als_rh98``; ``als_rh97_5`` for 97.5) and ``<name>_ground_time`` (ns), keeping the
     per-pulse coordinates of the input; the attribute ``ground_from`` says where the ground
-    time came from. Wavelengths the lidar does not use (NaN waveforms) give NaN.
+    time came from. NaN waveforms give NaN.
     """
     import xarray as xr
 
-    da, tdim, pdim, time, dt, fwhm = _lidar_parts(ds, name)
-    da = da.transpose(pdim, "wavelength", tdim)
+    da, tdim, pdim, bdim, time, dt, fwhm = _lidar_parts(ds, name)
+    da = da.transpose(pdim, bdim, tdim)
     gda, source = _ground_part(ds, name)
-    ground = None if gda is None else np.asarray(gda.transpose(pdim, "wavelength", tdim).values,
+    ground = None if gda is None else np.asarray(gda.transpose(pdim, bdim, tdim).values,
                                                  dtype=np.float64)
     sep = max(fwhm, 2.0 * dt) if min_separation_ns is None else float(min_separation_ns)
     cosz = -_pulse_coord(ds, f"{name}_dz", pdim)
@@ -603,12 +612,12 @@ def waveform_metrics(ds, name: str, percentiles=(50, 98), threshold: float | Non
     out = xr.Dataset(coords=coords)
     for p, vals in zip(pct, rh):
         out[_rh_name(name, p)] = xr.DataArray(
-            vals, dims=(pdim, "wavelength"),
+            vals, dims=(pdim, bdim),
             attrs={"units": "m", "long_name": f"relative height RH{p:g} above the ground return",
                    "description": f"height above ground below which {p:g} % of the waveform "
                                   "energy lies (cumulative from the bottom)",
                    "ground_from": source})
     out[f"{name}_ground_time"] = xr.DataArray(
-        tg, dims=(pdim, "wavelength"),
+        tg, dims=(pdim, bdim),
         attrs={"units": "ns", "long_name": "time of the ground return", "ground_from": source})
     return out

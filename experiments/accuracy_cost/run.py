@@ -106,9 +106,8 @@ def _band_variables(map_name) -> dict:
 
 def _waveform(ds):
     """The scan-mean waveform at the lidar's band, and its standard error."""
-    lam = float(ds["als_scan_waveform"].dropna("wavelength", how="all")["wavelength"][0])
-    return (ds["als_scan_waveform"].sel(wavelength=lam).values,
-            ds["als_scan_waveform_stderr"].sel(wavelength=lam).values)
+    return (ds["als_scan_waveform"].isel(laser_wavelength=0).values,       # the lidar has one band
+            ds["als_scan_waveform_stderr"].isel(laser_wavelength=0).values)
 
 
 def _quantities(ds, map_name) -> dict:

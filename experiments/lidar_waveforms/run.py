@@ -95,10 +95,10 @@ def main(argv=None) -> int:
                               ms=ds["als_scan_multiple_share"].values, ms_se=ds["als_scan_multiple_share_stderr"].values)
                 ground = ds["als_waveform_by_hit"].sel(hit="ground").mean("pulse")
                 curves[(stand, foot, v)] = (ds["time"].values,
-                                            {w: ds["als_scan_waveform"].sel(wavelength=w).values for w in FIGURE_BANDS},
-                                            {w: float(ground["time"][int(ground.sel(wavelength=w).argmax("time"))])
+                                            {w: ds["als_scan_waveform"].sel(laser_wavelength=w).values for w in FIGURE_BANDS},
+                                            {w: float(ground["time"][int(ground.sel(laser_wavelength=w).argmax("time"))])
                                              for w in FIGURE_BANDS})
-            lam = ds["wavelength"].values
+            lam = ds["laser_wavelength"].values
             L, F = res["lambertian"], res["fitted"]
             for j, w in enumerate(lam):
                 rel = lambda a, b, sa, sb: (100 * (b - a) / a, 100 * math.hypot(sb / a, b * sa / a ** 2))  # noqa: E731
