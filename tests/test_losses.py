@@ -82,3 +82,81 @@ def test_too_few_photons_for_a_standard_error_says_so(capsys):
         warnings.simplefilter("error")
         ds = canopyrt.run(QUICK, photons=257, seed=2, progress=False)
     assert np.isfinite(ds.canopy_absorption_stderr.values).all()
+
+
+# ----------------------------------------------------------------------------- before the run
+# Reference for stuck_share: a direct simulation of its definition (canopyrt.trace.losses): a
+# photon leaves the bottom of the layer upward in a uniformly random direction, its free path is
+# exponential with rate u G(mu), and it is stuck when it has crossed more than MAX_WALLS grid
+# lines of the periodic plot (counted exactly, with floor, from a random start) before a leaf
+# stops it or it leaves the layer. The quadrature must agree within 4 binomial standard errors.
+
+@pytest.mark.parametrize("lad_name, thickness, lai, plot", [
+    ("spherical", 1e6, 1.0, (10.0, 4.0)),
+    ("horizontal", 2e5, 0.5, (3.0, 3.0)),
+    ("erectophile", 5e5, 3.0, (20.0, 10.0)),
+])
+def test_stuck_share_matches_a_direct_simulation(lad_name, thickness, lai, plot):
+    from canopyrt.geometry.lad import make_lad
+    from canopyrt.trace.kernels import MAX_WALLS
+    from canopyrt.trace.losses import stuck_share
+
+    lad = make_lad(lad_name)
+    u = lai / thickness
+    rng = np.random.default_rng(17)
+    n = 400_000
+    mu, phi = rng.uniform(0, 1, n), rng.uniform(0, 2 * np.pi, n)
+    x0, y0 = rng.uniform(0, plot[0], n), rng.uniform(0, plot[1], n)
+    sin = np.sqrt(1 - mu * mu)
+    free = rng.exponential(1.0, n) / (u * lad.G(np.arccos(mu)))
+    ends = np.minimum(free, thickness / mu)                # a leaf, or the layer's top
+    x1, y1 = x0 + ends * sin * np.cos(phi), y0 + ends * sin * np.sin(phi)
+    walls = (np.abs(np.floor(x1 / plot[0]) - np.floor(x0 / plot[0]))
+             + np.abs(np.floor(y1 / plot[1]) - np.floor(y0 / plot[1])))
+    p = float(np.mean(walls > MAX_WALLS))
+    se = np.sqrt(p * (1 - p) / n)
+    assert 0.01 < p < 0.99                                 # an informative case
+    assert abs(stuck_share(thickness, u, lad, plot) - p) < 4 * se + 1e-6
+
+
+def _layer_toml(height, lai=1.0) -> str:
+    """The quick-start scene with its leaf layer's height range and LAI replaced."""
+    text = open(QUICK).read()
+    assert "lai = 2.0\nheight = [0.5, 1.5]" in text
+    return text.replace("lai = 2.0\nheight = [0.5, 1.5]", f"lai = {lai!r}\nheight = [{height[0]!r}, {height[1]!r}]")
+
+
+def _layer_scene(height, lai=1.0):
+    import tomllib
+    return load_scene(tomllib.loads(_layer_toml(height, lai)), base_dir=os.path.join(ROOT, "scenes"))
+
+
+@pytest.mark.parametrize("height", [[0.5, 1e9], [0.5, 1e6]])
+def test_a_layer_spread_too_thin_is_refused_before_the_run(height, tmp_path, capsys):
+    """The issue's cases: [0.5, 1e9] lost every photon after 125 s, [0.5, 1e6] 1,766 of 2,000;
+    both are refused before anything is built, naming the key, by the API and the CLI."""
+    from canopyrt.config import SceneError
+
+    with pytest.raises(SceneError, match=r"canopy\[0\]\.height: .* wall-crossing limit"):
+        canopyrt.run(_layer_scene(height), photons=1000, progress=False)
+    f = tmp_path / "thin.toml"
+    f.write_text(_layer_toml(height))
+    for cmd in (["run", str(f), "-o", str(tmp_path / "t.nc"), "--quiet"], ["plan", str(f)]):
+        assert main(cmd) == 2
+        err = capsys.readouterr().err
+        assert "canopy[0].height" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "t.nc").exists()
+
+
+def test_shipped_scenes_and_a_tall_sparse_layer_are_not_refused():
+    """Real canopies lose nothing that way: every shipped scene passes, and so does a sparse
+    layer 30 m tall (a grass-free savanna), whose predicted share is below the reporting limit."""
+    import glob
+
+    from canopyrt.geometry.lad import make_lad
+    from canopyrt.trace.losses import check_reach, stuck_share
+
+    for path in glob.glob(os.path.join(ROOT, "scenes", "*.toml")):
+        check_reach(load_scene(path))
+    assert stuck_share(30.0, 0.1 / 30.0, make_lad("spherical"), (10.0, 10.0)) < LOSS_LIMIT
+    check_reach(_layer_scene([0.0, 30.0], lai=0.1))

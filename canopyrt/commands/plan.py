@@ -37,7 +37,9 @@ def run(args) -> int:
                            inputs=scene.inputs())
 
     from ..trace.budget import check
+    from ..trace.losses import check_reach
     budget = check(scene, allow_big=args.allow_big)      # before the (possibly huge) build
+    check_reach(scene)
     geo = build_geometry(scene, progress=len(scene.canopy) > 1)
     memory = {"geometry": budget.geometry, "tallies": budget.tallies, "lidar": budget.lidar}
     print(scene_summary(scene, geo, effects=make_plan(scene, geo).effects, memory=memory))

@@ -9,12 +9,29 @@ horizontally through an empty layer and is stopped ("stuck"). :func:`losses` tur
 ``truncated`` and its counters into one sentence per cause whose share of the incident light
 exceeds :data:`LOSS_LIMIT`, naming the cause and what to change; ``canopyrt.run`` issues them as
 :class:`LostLightWarning` and ``canopyrt run --strict`` fails on them.
+
+Before a run, :func:`check_reach` predicts the stuck share from the scene alone and refuses a
+procedural canopy that would lose more than :data:`REFUSE_SHARE` of its photons that way (a leaf
+layer spread over a height range far larger than the plot, e.g. ``height = [0.5, 1e9]``): such a
+run takes long and answers nothing. The prediction (:func:`stuck_share`): a photon moving at
+``mu = cos(zenith)`` through a layer of plot-averaged leaf area density ``u`` (m2 m-3) and
+projection function ``G(mu)``, at azimuth ``phi``, meets ``c(phi) = |cos phi| / Lx + |sin phi| / Ly``
+walls per horizontal metre; it is stuck when its free path exceeds ``D / sin(zenith)`` with
+``D(phi) = MAX_WALLS / c(phi)`` without leaving the layer. For a photon leaving the bottom of a
+layer of thickness ``H`` upward in a uniformly random direction (the worst start: it has the
+whole layer ahead; other canopy entries and meshes only lower the share)
+
+    share = (1 / 2 pi) integral over phi of
+            integral over mu in [0, mu_max] of exp(-u G(mu) D / sin(zenith)) dmu,
+    mu_max(phi) = H / sqrt(H^2 + D^2).
 """
 
 from __future__ import annotations
 
 LOSS_LIMIT = 1e-4
 """Share of the incident light (or of the photons) above which a loss is reported."""
+REFUSE_SHARE = 1e-2
+"""Predicted stuck share of a layer's photon events above which a scene is refused before the run."""
 
 
 class LostLightWarning(UserWarning):
@@ -47,3 +64,65 @@ def losses(ds) -> list[str]:
     elif share > LOSS_LIMIT and not stuck:
         out.append(f"{100 * share:.3g} % of the incident light is in `truncated` without a known cause")
     return out
+
+
+def stuck_share(thickness: float, density: float, lad, plot: tuple[float, float]) -> float:
+    """Predicted share of photon events, in uniformly random directions inside a layer of
+    ``thickness`` (m) and plot-averaged leaf area ``density`` (m2 m-3) of leaves with angle
+    distribution ``lad`` (a :class:`~canopyrt.geometry.lad.LeafAngleDistribution`), that end
+    stuck at the wall-crossing limit on a plot of ``plot`` = (Lx, Ly) m (module docstring)."""
+    import numpy as np
+
+    from .kernels import MAX_WALLS
+
+    if not thickness > 0:
+        return 0.0
+    lx, ly = plot
+    xg, wg = np.polynomial.legendre.leggauss(64)
+    phi = 0.25 * np.pi * (xg + 1.0)                 # [0, pi/2]: c(phi) has that period in |cos|, |sin|
+    reach = MAX_WALLS / (np.cos(phi) / lx + np.sin(phi) / ly)        # D(phi), m
+    mu_max = thickness / np.hypot(thickness, reach)
+    mu = 0.5 * mu_max[:, None] * (xg[None, :] + 1.0)                  # (phi, mu) nodes
+    sin = np.sqrt(1.0 - mu * mu)
+    g = np.asarray(lad.G(np.arccos(mu)), dtype=np.float64)
+    inner = 0.5 * mu_max * np.sum(wg * np.exp(-density * g * reach[:, None] / sin), axis=1)
+    return float(0.5 * np.sum(wg * inner))        # mean over phi in [0, pi/2]: (1/2) sum w_k f_k
+
+def _layers(scene):
+    """``(index, key, (z0, z1), plot-averaged leaf area density, lad)`` per procedural canopy
+    entry; trees spread their leaf area over their crowns' whole height range."""
+    from ..config.canopy import RandomLeaves, Trees
+    from ..geometry.crowns import Crown
+    from ..geometry.lad import make_lad
+
+    area = scene.plot.area
+    for i, e in enumerate(scene.canopy):
+        lad = e.leaf.lad if isinstance(e, (RandomLeaves, Trees)) else None
+        if isinstance(e, RandomLeaves):
+            z, leaf_area, key = e.height, e.lai * area, "height"
+        elif isinstance(e, Trees):
+            rows = e.crowns() or [(0.0, 0.0, e.crown_radius, e.crown_height, e.crown_base, None)] * (e.count or 1)
+            z = (min(r[4] for r in rows), max(r[4] + r[3] for r in rows))
+            leaf_area = (e.lai * area if e.lai is not None else
+                         sum(e.leaf_area_density * Crown(e.crown, 0.0, 0.0, r[4], r[3], r[2]).volume for r in rows))
+            key = "crown_height"
+        else:
+            continue
+        if z[1] > z[0]:
+            yield i, key, z, leaf_area / (area * (z[1] - z[0])), make_lad(lad.name, lad.mu, lad.nu)
+
+
+def check_reach(scene) -> None:
+    """Refuse (:class:`~canopyrt.config.SceneError` at the entry's height key) a procedural
+    canopy whose predicted stuck share (:func:`stuck_share`) exceeds :data:`REFUSE_SHARE`."""
+    from ..config import SceneError
+
+    for i, key, (z0, z1), density, lad in _layers(scene):
+        share = stuck_share(z1 - z0, density, lad, scene.plot.size)
+        if share > REFUSE_SHARE:
+            err = SceneError(f"canopy[{i}].{key}", f"its leaves spread over {z0:g}-{z1:g} m (leaf area density "
+                             f"{density:.3g} m2 m-3 on average over the plot): about {100 * share:.3g} % of the "
+                             "photons scattered in it would cross the plot walls without meeting a leaf until the "
+                             "wall-crossing limit stops them, and every flux would miss their light; give the "
+                             "height range the leaves really fill")
+            raise err.located(scene.source) if scene.source else err

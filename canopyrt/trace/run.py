@@ -75,7 +75,9 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     passes run. The result depends on the scene, the seed and the photon counts only. A scene
     whose memory estimate (:mod:`canopyrt.trace.budget`) exceeds the machine's is refused with a
     :class:`~canopyrt.trace.budget.ResourceError` before anything is built, unless
-    ``allow_big``. Light that
+    ``allow_big``; a procedural canopy spread so thin that its photons would mostly be stopped at
+    the wall-crossing limit is a :class:`~canopyrt.config.SceneError`
+    (:func:`~canopyrt.trace.losses.check_reach`). Light that
     a limit stopped (``simulation.max_order``, or photons stuck crossing the plot walls) beyond a
     share of 1e-4 is reported as a :class:`~canopyrt.trace.losses.LostLightWarning`.
 
@@ -94,7 +96,9 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     if not isinstance(scene, Scene):
         scene = load_scene(scene, variant=variant)
     from .budget import check as check_budget
+    from .losses import check_reach
     check_budget(scene, allow_big=allow_big, threads=threads)    # before anything is built
+    check_reach(scene)                                           # photons that could not finish
     sim = scene.simulation
     photons = sim.photons if photons is None else parse_count(photons, "photons")
     if 0 < photons <= ATOM:
