@@ -461,7 +461,9 @@ def _fitted_scene(path):
 
 @pytest.mark.parametrize("changes, says", [
     ({"n": 0.5}, r"the BTDF \(kL, n, alpha, alpha2, beta\): n = 0\.5 at 550 nm is outside"),
-    ({"front_n": 0.5}, r"the front BRDF \(front_kd, front_ks, front_n, front_alpha\): n = 0\.5 at 550 nm"),
+    ({"front_n": 0.5}, r"the front BRDF: front_n = 0\.5 at 550 nm"),
+    ({"back_alpha": 0.0}, r"the back BRDF: back_alpha = 0\.0 at 550 nm"),      # not the BTDF's alpha
+    ({"alpha": 0.0}, r"the BTDF \(kL, n, alpha, alpha2, beta\): alpha = 0\.0 at 550 nm"),
     ({"kL": 0.9}, r"leaf albedo .* > 1 at 550 nm"),
 ])
 def test_a_fitted_parameter_file_is_checked_naming_file_part_and_wavelength(tmp_path, changes, says):

@@ -71,14 +71,18 @@ def add_parser(subparsers):
     plot.set_defaults(_run=run, _prog="canopyrt bsdf plot")
 
 
-def _build(cls, opts, **kw):
-    """Construct a model, naming the command-line option in a parameter error."""
+def _build(cls, opts, albedo_options, **kw):
+    """Construct a model, naming the command-line option in a parameter error (for an albedo
+    above 1: ``albedo_options``, the options that lower it)."""
     try:
         return cls(**kw)
     except ValueError as exc:
         msg = str(exc)
         name = msg.split(" ", 1)[0]
-        hint = f" (option {opts[name]})" if name in opts and msg.startswith(f"{name} =") else ""
+        if name in opts and msg.startswith(f"{name} ="):
+            hint = f" (option {opts[name]})"
+        else:
+            hint = f" (options {albedo_options})" if "albedo" in msg else ""
         raise CommandError(f"{msg}{hint}") from exc
 
 
@@ -88,10 +92,10 @@ def make_model(args):
 
     btdf = brdf = None
     if args.model in ("btdf", "leaf"):
-        btdf = _build(DualMicrofacetBTDF, _BTDF_OPTS, kL=args.kL, n=args.n, alpha=args.alpha,
+        btdf = _build(DualMicrofacetBTDF, _BTDF_OPTS, "--kL, --beta", kL=args.kL, n=args.n, alpha=args.alpha,
                       alpha2=args.alpha2, beta=args.beta)
     if args.model in ("brdf", "leaf"):
-        brdf = _build(MicrofacetBRDF, _BRDF_OPTS, kd=args.kd, ks=args.ks, n=args.n_r, alpha=args.alpha_r)
+        brdf = _build(MicrofacetBRDF, _BRDF_OPTS, "--kd, --ks", kd=args.kd, ks=args.ks, n=args.n_r, alpha=args.alpha_r)
     if args.model == "btdf":
         return btdf, ("btdf",)
     if args.model == "brdf":

@@ -203,19 +203,24 @@ def _check_leaf(node: Node, full: str, ds, wavelengths: np.ndarray) -> None:
     def at_nm(text):
         return re.sub(r"in band (\d+)", lambda m: f"at {wavelengths[int(m.group(1))]:g} nm", text)
 
-    def part(label, make):
+    def part(label, prefix, make):
+        """``prefix``: how the file names the part's parameters (``front_`` for ``front_alpha``),
+        so that a message about ``alpha`` names the variable the file holds."""
         try:
             return make()
         except ValueError as exc:
-            raise node.error("path", f"{full}: {label}{at_nm(str(exc))}") from None
+            text = at_nm(str(exc))
+            if prefix and re.match(r"[a-zA-Z]\w* = ", text):
+                text = prefix + text
+            raise node.error("path", f"{full}: {label}{text}") from None
 
-    front = part("the front BRDF (front_kd, front_ks, front_n, front_alpha): ", lambda: MicrofacetBRDF(
+    front = part("the front BRDF: ", "front_", lambda: MicrofacetBRDF(
         p["front_kd"], p["front_ks"], p["front_n"], p["front_alpha"], check=False))
-    back = part("the back BRDF (back_kd, back_ks, back_n, back_alpha): ", lambda: MicrofacetBRDF(
+    back = part("the back BRDF: ", "back_", lambda: MicrofacetBRDF(
         p["back_kd"], p["back_ks"], p["back_n"], p["back_alpha"], check=False))
-    btdf = part("the BTDF (kL, n, alpha, alpha2, beta): ", lambda: DualMicrofacetBTDF(
+    btdf = part("the BTDF (kL, n, alpha, alpha2, beta): ", "", lambda: DualMicrofacetBTDF(
         p["kL"], p["n"], p["alpha"], p["alpha2"], p["beta"], check=False))
-    part("", lambda: Leaf(front, back, btdf))
+    part("", "", lambda: Leaf(front, back, btdf))
 
 
 @dataclass(frozen=True)
