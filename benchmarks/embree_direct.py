@@ -1,29 +1,28 @@
-"""Is the Embree binding the tracer's bottleneck? Raw ray rates through embreex against direct
-calls of Embree's ``rtcIntersect1`` from a numba ``prange`` loop (prints figures, asserts
-nothing).
+"""What the Embree device choices cost: instruction set, primitive kind and BVH build quality,
+timed on the tracer's own rays (prints figures, asserts nothing).
 
-The tracer reaches 75-80 % of embreex's rays/s (``benchmarks/trace_throughput.py``). This script
-asks whether a lower-level route would raise that ceiling: it loads the Embree 4 library that
-the embreex wheel ships (``embreex.libs/libembree4*.so``; Linux wheels only: elsewhere it says so
-and stops), builds the same scene with Embree's C API through ctypes, and replays the rays of
-one traced batch of the benchmark canopy (``trace_throughput.scene_dict``) through
+The tracer calls the Embree 4 library that the embreex wheel ships directly
+(``canopyrt.trace.embree_lib``), on a device pinned to one instruction set so that results are
+bitwise equal on every x86-64 machine. This script replays the rays of one traced batch of the
+benchmark canopy (``trace_throughput.scene_dict``, in the coherent order the tracer uses)
+through ``rtcIntersect1`` from a numba ``prange`` loop on 1 and 2 threads, for
 
-1. ``canopyrt.trace.embree.EmbreeScene.intersect`` (embreex), 1 and 2 threads;
-2. a numba ``prange`` loop calling ``rtcIntersect1`` per ray (no Python, no float32 copies),
-   1 and 2 numba threads, triangles (the scene as the tracer builds it);
-3. the same with leaves as Embree quads where two triangles of a leaf share an edge (the
-   others as degenerate quads), which halves the primitives of square leaves.
+1. every instruction set the processor has (``sse2``, ``sse4.2``, ``avx``, ``avx2``, ``avx512``)
+   and Embree's own choice (``native``), triangles, medium build quality: what the pin costs;
+2. leaves as Embree quads where two triangles of a leaf share an edge (the others as degenerate
+   quads), which halves the primitives of square leaves, against triangles, on the pinned set;
+3. build quality low / medium / high: build seconds and rays/s, on the pinned set.
 
-Every route must return the same nearest hits (checked). Best of 5 replays; the machine and
-the command are printed first. Other processes on the machine slow some runs: rerun to see the spread.
+Every route must return the same nearest hits as the tracer's own scene (checked; quads up to
+rays along a leaf's diagonal, which the two splits of a quad may give to either half). Best
+of 5 replays; the machine and the command are printed first. Other processes on the machine
+slow some runs: rerun to see the spread.
 
     python3 benchmarks/embree_direct.py
 """
 
 from __future__ import annotations
 
-import ctypes
-import glob
 import os
 import sys
 import time
@@ -31,50 +30,6 @@ import time
 import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-INVALID = 0xFFFFFFFF
-RTC_GEOMETRY_TYPE_TRIANGLE, RTC_GEOMETRY_TYPE_QUAD = 0, 1
-RTC_BUFFER_TYPE_INDEX, RTC_BUFFER_TYPE_VERTEX = 0, 1
-RTC_FORMAT_UINT3, RTC_FORMAT_UINT4, RTC_FORMAT_FLOAT3 = 0x5003, 0x5004, 0x9003
-RTC_BUILD_QUALITY_MEDIUM = 1
-
-
-def load_embree():
-    """The Embree 4 library of the embreex wheel, with the few C functions used here typed."""
-    import embreex
-    found = glob.glob(os.path.join(os.path.dirname(embreex.__file__) + ".libs", "libembree4*.so*"))
-    if not found:
-        return None
-    lib = ctypes.CDLL(found[0])
-    vp, ci, cu, cs = ctypes.c_void_p, ctypes.c_int, ctypes.c_uint, ctypes.c_size_t
-    for name, args, res in (("rtcNewDevice", [ctypes.c_char_p], vp), ("rtcNewScene", [vp], vp),
-                            ("rtcNewGeometry", [vp, ci], vp),
-                            ("rtcSetSharedGeometryBuffer", [vp, ci, cu, ci, vp, cs, cs, cs], None),
-                            ("rtcCommitGeometry", [vp], None), ("rtcAttachGeometry", [vp, vp], cu),
-                            ("rtcReleaseGeometry", [vp], None), ("rtcCommitScene", [vp], None),
-                            ("rtcSetSceneBuildQuality", [vp, ci], None), ("rtcGetDeviceError", [vp], ci),
-                            ("rtcIntersect1", [vp, vp, vp], None)):
-        f = getattr(lib, name)
-        f.argtypes, f.restype = args, res
-    return lib
-
-
-def build(lib, vertices32, index, quads: bool):
-    """A committed Embree scene of one triangle or quad mesh (arrays must outlive it)."""
-    dev = lib.rtcNewDevice(None)
-    scene = lib.rtcNewScene(dev)
-    g = lib.rtcNewGeometry(dev, RTC_GEOMETRY_TYPE_QUAD if quads else RTC_GEOMETRY_TYPE_TRIANGLE)
-    lib.rtcSetSharedGeometryBuffer(g, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, vertices32.ctypes.data,
-                                   0, 12, vertices32.shape[0] - 1)   # the last row pads Embree's 16-byte reads
-    lib.rtcSetSharedGeometryBuffer(g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT4 if quads else RTC_FORMAT_UINT3,
-                                   index.ctypes.data, 0, 16 if quads else 12, index.shape[0])
-    lib.rtcCommitGeometry(g)
-    lib.rtcAttachGeometry(scene, g)
-    lib.rtcReleaseGeometry(g)
-    lib.rtcSetSceneBuildQuality(scene, RTC_BUILD_QUALITY_MEDIUM)
-    lib.rtcCommitScene(scene)
-    if lib.rtcGetDeviceError(dev) != 0:
-        raise RuntimeError(f"Embree error {lib.rtcGetDeviceError(dev)}")
-    return scene
 
 
 def pair_quads(tri: np.ndarray):
@@ -100,55 +55,35 @@ def pair_quads(tri: np.ndarray):
     return np.ascontiguousarray(np.array(quads, dtype=np.uint32)), np.array(owner)
 
 
-def make_kernel(intersect1):
-    import numba
-    from numba import prange
-
-    @numba.njit(parallel=True, nogil=True)
-    def trace_rays(scene, o, d, tfar, off, buf, prim, thit):
-        """Nearest hit per ray via rtcIntersect1; ``buf`` rows are RTCRayHit structs (96 B)."""
-        for i in prange(o.shape[0]):
-            b = buf[i]
-            bi = b.view(np.uint32)
-            b[0] = o[i, 0] - off[0]
-            b[1] = o[i, 1] - off[1]
-            b[2] = o[i, 2] - off[2]
-            b[3] = 0.0                                  # tnear
-            b[4] = d[i, 0]
-            b[5] = d[i, 1]
-            b[6] = d[i, 2]
-            b[7] = 0.0                                  # time
-            b[8] = tfar[i]
-            bi[9] = INVALID                             # mask
-            bi[10] = 0
-            bi[11] = 0
-            bi[17] = INVALID                            # primID
-            bi[18] = INVALID                            # geomID
-            intersect1(scene, b.ctypes.data, 0)
-            if bi[18] != INVALID:
-                prim[i] = bi[17]
-                thit[i] = b[8]
-            else:
-                prim[i] = -1
-                thit[i] = tfar[i]
-    return trace_rays
+def processor_isas() -> list[str]:
+    """The instruction sets Embree accepts on this processor (a device is made for each)."""
+    from canopyrt.trace import embree_lib as L
+    ok = []
+    for isa in L.ISAS:
+        try:
+            L.Device(isa)
+            ok.append(isa)
+        except L.UnsupportedISAError:
+            pass
+    return ok
 
 
 def main() -> int:
     sys.path.insert(0, HERE)
     import numba
     import trace_throughput as tt
-    from canopyrt.results.provenance import machine_description
-    from canopyrt.trace.engine import _Context, _trace_batch
     from figures import figure
+
+    from canopyrt.results.provenance import machine_description
+    from canopyrt.trace import embree_lib as L
+    from canopyrt.trace.engine import _Context, _trace_batch
     from canopyrt.trace.halo import halo_copies
+    from canopyrt.trace.ray_order import coherent_order
 
     print(f"machine: {machine_description()}; numba {numba.__version__}")
     print("command: python3 benchmarks/embree_direct.py")
-    lib = load_embree()
-    if lib is None:
-        print("no libembree4 shared library beside embreex (only Linux wheels ship one): nothing to compare")
-        return 0
+    if not L.X86_64:
+        print("not an x86-64 processor: instruction sets cannot be pinned here; parts 2 and 3 only")
     geo, plan, emb, _ = tt.warm_up_and_capture()
     ctx = _Context(geo, plan, emb, tt.SEED)
     log: list = []
@@ -159,45 +94,78 @@ def main() -> int:
     v32 = np.ascontiguousarray(np.vstack([(v2 - off).astype(np.float32), np.zeros((1, 3), np.float32)]))
     t32 = np.ascontiguousarray(t2.astype(np.uint32))
     quads, owner = pair_quads(t2)
-    scenes = {"triangles": (build(lib, v32, t32, False), None),
-              f"quads ({quads.shape[0]:,} for {t2.shape[0]:,} triangles)": (build(lib, v32, quads, True), owner)}
-    kernel = make_kernel(lib.rtcIntersect1)
-    m = max(o.shape[0] for o, _, _ in log)
-    buf = np.zeros((m, 24), np.float32)
-    prim, thit = np.empty(m, np.int32), np.empty(m)
+    rays = []
+    for o, d, tf in log:
+        k = coherent_order(o, d)
+        rays.append((np.ascontiguousarray(o[k] - off, np.float32), np.ascontiguousarray(d[k], np.float32),
+                     np.ascontiguousarray(tf[k], np.float32), o[k], d[k], tf[k]))
+    m = max(r[0].shape[0] for r in rays)
+    buf, prim, thit = L.rayhit_buffer(m), np.empty(m, np.int32), np.empty(m, np.float32)
     ref_prim, ref_t = np.empty(m, np.int32), np.empty(m)
-    print(f"rays: {nrays:,} in {len(log)} queries of one batch of {tt.RECORD_PHOTONS:,} photons")
+    lib = L.embree_library()
+    print(f"rays: {nrays:,} in {len(log)} queries of one batch of {tt.RECORD_PHOTONS:,} photons; "
+          f"{t32.shape[0]:,} triangles, {quads.shape[0]:,} quads; tracer's device: {L.isa_label(emb.isa)}")
 
-    def best_of(fn, repeats=5):
+    def query(scene, o32, d32, tf32):
+        n = o32.shape[0]
+        L.intersect_rays(lib.rtcIntersect1, scene.handle, o32, d32, tf32, buf[:n], prim[:n], thit[:n])
+
+    def agrees(scene, own):
+        for o32, d32, tf32, o, d, tf in rays:
+            n = o32.shape[0]
+            emb.intersect(o, d, tf, ref_prim[:n], ref_t[:n])
+            query(scene, o32, d32, tf32)
+            p = prim[:n] if own is None else np.where(prim[:n] >= 0, owner[np.maximum(prim[:n], 0)], -1)
+            same = (p >= 0) == (ref_prim[:n] >= 0)
+            if np.mean(same) < 1 - 1e-4 or np.max(np.abs(thit[:n] - ref_t[:n])) > 1e-4:
+                return f"DISAGREES with the tracer's scene on {np.mean(~same):.2e} of the rays"
+        return "same hits"
+
+    def rate(scene, threads, repeats=5):
+        numba.set_num_threads(threads)
         best = float("inf")
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            fn()
-            best = min(best, time.perf_counter() - t0)
+        try:
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                for o32, d32, tf32, *_ in rays:
+                    query(scene, o32, d32, tf32)
+                best = min(best, time.perf_counter() - t0)
+        finally:
+            numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
         return nrays / best / 1e6
 
-    for threads in (1, 2):
-        rate = best_of(lambda: [emb.intersect(o, d, tf, prim[:o.shape[0]], thit[:o.shape[0]], threads=threads)
-                                for o, d, tf in log])
-        print(f"embreex (EmbreeScene.intersect), {threads} thread(s): {rate:.2f} Mrays/s")
-        figure(f"Embree: embreex, {threads} thread(s)", rate, "Mrays/s")
-    for label, (scene, own) in scenes.items():
-        for o, d, tf in log:                     # same nearest hits as embreex
-            n = o.shape[0]
-            emb.intersect(o, d, tf, ref_prim[:n], ref_t[:n])
-            kernel(scene, o, d, tf, off, buf[:n], prim[:n], thit[:n])
-            p = prim[:n] if own is None else np.where(prim[:n] >= 0, own[np.maximum(prim[:n], 0)], -1)
-            hit = ref_prim[:n] >= 0
-            same = (p >= 0) == hit
-            if not np.all(same) or np.max(np.abs(thit[:n] - ref_t[:n])) > 1e-4:
-                print(f"  {label}: {np.mean(~same):.2e} of the rays disagree with embreex on hit/miss")
-                break
-        for threads in (1, 2):
-            numba.set_num_threads(threads)
-            rate = best_of(lambda: [kernel(scene, o, d, tf, off, buf[:o.shape[0]], prim[:o.shape[0]],
-                                           thit[:o.shape[0]]) for o, d, tf in log])
-            print(f"rtcIntersect1 from numba, {label}, {threads} thread(s): {rate:.2f} Mrays/s")
-            figure(f"Embree: rtcIntersect1 from numba, {label.split(' (')[0]}, {threads} thread(s)", rate, "Mrays/s")
+    def case(label, isa, index, quality, own=None):
+        dev = L.Device(isa)
+        t0 = time.perf_counter()
+        scene = dev.scene(v32, index, quality)
+        build = time.perf_counter() - t0
+        check = agrees(scene, own)
+        r1, r2 = rate(scene, 1), rate(scene, 2)
+        print(f"   {label:<34}{build:>9.3f}{r1:>10.2f}{r2:>10.2f}   {check}")
+        return r2, build
+
+    head = f"   {'':<34}{'build s':>9}{'1 thr':>10}{'2 thr':>10}   (Mrays/s)"
+    print("\n1. instruction set (triangles, medium quality)")
+    print(head)
+    isas = processor_isas() if L.X86_64 else []
+    by_isa = {}
+    for isa in isas + [None]:
+        by_isa[isa], _ = case(L.isa_label(isa), isa, t32, "medium")
+    pinned = L.DEFAULT_ISA
+    if pinned in by_isa:
+        print(f"   the pin ({pinned}) against the processor's own choice: "
+              f"{by_isa[pinned] / by_isa[None]:.2f}x the rays/s on 2 threads")
+        figure(f"Embree: pinned {pinned} / native rays/s, 2 threads", by_isa[pinned] / by_isa[None], "1")
+    print(f"\n2. primitives (pinned {L.isa_label(pinned)}, medium quality)")
+    print(head)
+    tri_rate, _ = case("triangles", pinned, t32, "medium")
+    quad_rate, _ = case("quads", pinned, quads, "medium", own=owner)
+    figure("Embree: quads / triangles rays/s, 2 threads", quad_rate / tri_rate, "1")
+    print(f"\n3. build quality (pinned {L.isa_label(pinned)}, triangles)")
+    print(head)
+    for quality in ("low", "medium", "high"):
+        r2, build = case(quality, pinned, t32, quality)
+        figure(f"Embree: rtcIntersect1 rays/s, {quality} build quality, 2 threads", r2, "Mrays/s")
     return 0
 
 

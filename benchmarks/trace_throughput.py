@@ -12,11 +12,12 @@ What it prints:
    taken from a warm-up ``canopyrt.run``): one batch of 65,536 photons is traced with a ray
    log, then every recorded query is replayed (a) through
    ``canopyrt.trace.embree.EmbreeScene.intersect`` (float64 in and out, conversion included)
-   and (b) through bare ``embreex`` ``run(o32, d32, dists=t32, output=1)`` on float32 copies
-   made beforehand (no conversion timed), in photon order and (c) in the coherent order
-   ``EmbreeScene.intersect`` uses (``canopyrt.trace.ray_order``; the sort not timed); with
-   1 thread, and with 2 (each query split in two
-   halves, one per Python thread); each timed repeat replays the log several times (at least
+   and (b) straight through ``rtcIntersect1`` of the same Embree device from a numba ``prange``
+   loop on float32 copies made beforehand (``canopyrt.trace.embree_lib.intersect_rays``; no
+   conversion timed), in photon order and (c) in the coherent order ``EmbreeScene.intersect``
+   uses (``canopyrt.trace.ray_order``; the sort not timed); with 1 thread, and with 2
+   (``intersect``: each query split in two halves, one per Python thread; direct: numba
+   threads); each timed repeat replays the log several times (at least
    1e6 rays); best of 3, the cases taken in turn; ``cpu/wall`` (process
    CPU time over wall time) near the thread count shows the threads really ran at once, below
    it that another process held a core;
@@ -168,11 +169,15 @@ def warm_up_and_capture(photons: int = 2 * RECORD_PHOTONS):
     return seen["geo"], seen["plan"], seen["embree"], seconds
 
 
-BARE_COHERENT = "bare embreex run, coherent order"
+DIRECT = "direct rtcIntersect1, float32"
+DIRECT_COHERENT = "direct rtcIntersect1, coherent"
 
 
 def raw_replay(geo, plan, emb, repeats: int = 3) -> dict:
     """Part 1: record one batch's Embree queries, replay them; returns rays/s by case."""
+    import numba
+
+    from canopyrt.trace import embree_lib as L
     from canopyrt.trace.engine import _Context, _trace_batch
     from canopyrt.trace.ray_order import coherent_order
 
@@ -182,11 +187,10 @@ def raw_replay(geo, plan, emb, repeats: int = 3) -> dict:
     nrays = sum(o.shape[0] for o, _, _ in log)
     sizes = [o.shape[0] for o, _, _ in log]
     passes = -(-REPLAY_RAYS // nrays)      # replays per timed repeat: about a second of work
-    copies = repeats * passes
     print(f"\n1. raw Embree on the tracer's own rays: one batch of {RECORD_PHOTONS:,} photons, "
           f"{len(log)} queries, {nrays:,} rays ({nrays / RECORD_PHOTONS:.3f} per path); "
           f"query sizes {sizes[0]:,} ... {sizes[-1]:,}; each repeat replays them {passes} times; "
-          f"best of {repeats}")
+          f"best of {repeats}; Embree device isa {L.isa_label(emb.isa)}")
     print(f"   {load()}")
 
     # float64 halves for EmbreeScene.intersect (views: rows are contiguous), outputs
@@ -200,26 +204,19 @@ def raw_replay(geo, plan, emb, repeats: int = 3) -> dict:
                     for a, b in halves(n)])
     full64 = [(o, d, tf, np.empty(o.shape[0], np.int32), np.empty(o.shape[0])) for o, d, tf in log]
 
-    # float32 copies for bare embreex, made now; tfar is overwritten in place by embreex, so
-    # one fresh copy per pass
+    # float32 copies for the direct route (rtcIntersect1 from a numba prange loop), made now
     off = emb.offset
 
     def float32_copies(queries):
-        halves32 = []     # per query: [(o32, d32, [t32 per pass]) for each half]
-        for o, d, tf in queries:
-            halves32.append([(np.ascontiguousarray(o[a:b] - off, np.float32),
-                              np.ascontiguousarray(d[a:b], np.float32),
-                              [np.ascontiguousarray(tf[a:b], np.float32) for _ in range(copies)])
-                             for a, b in halves(o.shape[0])])
-        whole32 = [(np.ascontiguousarray(o - off, np.float32), np.ascontiguousarray(d, np.float32),
-                    [np.ascontiguousarray(tf, np.float32) for _ in range(copies)]) for o, d, tf in queries]
-        return halves32, whole32
+        return [(np.ascontiguousarray(o - off, np.float32), np.ascontiguousarray(d, np.float32),
+                 np.ascontiguousarray(tf, np.float32)) for o, d, tf in queries]
 
-    q32, full32 = float32_copies(log)
+    full32 = float32_copies(log)
     # the same rays in the order EmbreeScene.intersect hands them to Embree (sorting not timed)
-    coherent = [(o[k], d[k], tf[k]) for o, d, tf in log for k in [coherent_order(o, d)]]
-    q32c, full32c = float32_copies(coherent)
-    scene = emb._scene
+    full32c = float32_copies([(o[k], d[k], tf[k]) for o, d, tf in log for k in [coherent_order(o, d)]])
+    lib, handle = emb._device.lib, emb._scene.handle
+    m = max(sizes)
+    buf, prim32, t32 = L.rayhit_buffer(m), np.empty(m, np.int32), np.empty(m, np.float32)
 
     def es_serial(i):
         for _ in range(passes):
@@ -239,28 +236,28 @@ def raw_replay(geo, plan, emb, repeats: int = 3) -> dict:
                     emb.intersect(o, d, tf, p, t)
         return go
 
-    def bare_serial(i, whole=full32):
-        for k in range(passes):
-            for o32, d32, t32s in whole:
-                scene.run(o32, d32, dists=t32s[i * passes + k], query="INTERSECT", output=1)
-
-    def bare_half(h, i, parts=q32):
-        def go():
-            for k in range(passes):
-                for q in parts:
-                    o32, d32, t32s = q[h]
-                    scene.run(o32, d32, dists=t32s[i * passes + k], query="INTERSECT", output=1)
+    def direct(threads, whole):
+        def go(i):
+            numba.set_num_threads(threads)
+            try:
+                for _ in range(passes):
+                    for o32, d32, tf32 in whole:
+                        n = o32.shape[0]
+                        L.intersect_rays(lib.rtcIntersect1, handle, o32, d32, tf32, buf[:n], prim32[:n], t32[:n])
+            finally:
+                numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
         return go
 
     cases = [
         ("EmbreeScene.intersect", 1, es_serial),
         ("EmbreeScene.intersect", 2, lambda i: on_threads([es_half(0), es_half(1)])),
         ("EmbreeScene.intersect(threads=2)", 2, es_internal2),
-        ("bare embreex run, float32", 1, bare_serial),
-        ("bare embreex run, float32", 2, lambda i: on_threads([bare_half(0, i), bare_half(1, i)])),
-        (BARE_COHERENT, 1, lambda i: bare_serial(i, full32c)),
-        (BARE_COHERENT, 2, lambda i: on_threads([bare_half(0, i, q32c), bare_half(1, i, q32c)])),
+        (DIRECT, 1, direct(1, full32)),
+        (DIRECT, 2, direct(2, full32)),
+        (DIRECT_COHERENT, 1, direct(1, full32c)),
+        (DIRECT_COHERENT, 2, direct(2, full32c)),
     ]
+    direct(1, full32)(0)                   # compile or load the replay kernel
     for o, d, tf, p, t in full64:          # hit fraction, a sanity figure
         emb.intersect(o, d, tf, p, t)
     hits = sum(int((p >= 0).sum()) for _, _, _, p, _ in full64)
@@ -281,12 +278,12 @@ def raw_replay(geo, plan, emb, repeats: int = 3) -> dict:
         rates[(label, threads)] = passes * nrays / wall
         print(f"   {label:<36}{threads:>8}{passes * nrays / wall / 1e6:>10.3f}{cpu / wall:>10.2f}")
     print(f"   hit fraction of the replayed rays {hits / nrays:.4f}; 2 vs 1 thread: intersect "
-          f"{rates[('EmbreeScene.intersect', 2)] / rates[('EmbreeScene.intersect', 1)]:.2f}x, bare "
-          f"{rates[('bare embreex run, float32', 2)] / rates[('bare embreex run, float32', 1)]:.2f}x")
+          f"{rates[('EmbreeScene.intersect', 2)] / rates[('EmbreeScene.intersect', 1)]:.2f}x, direct "
+          f"{rates[(DIRECT, 2)] / rates[(DIRECT, 1)]:.2f}x")
     print(f"   {load()}")
     return {"es1": rates[("EmbreeScene.intersect", 1)], "es2": rates[("EmbreeScene.intersect", 2)],
-            "bare1": rates[("bare embreex run, float32", 1)], "bare2": rates[("bare embreex run, float32", 2)],
-            "coherent2": rates[(BARE_COHERENT, 2)],
+            "direct1": rates[(DIRECT, 1)], "direct2": rates[(DIRECT, 2)],
+            "coherent2": rates[(DIRECT_COHERENT, 2)],
             "replay_queries_per_path": nrays / RECORD_PHOTONS}
 
 
@@ -374,7 +371,7 @@ def main(argv=None):
     paths2 = a2["photons"] / a2["elapsed_s"]
     print(f"\n3. the ceiling: raw 2-thread rays/s over {qpp:.3f} Embree queries per path")
     print(f"   {'raw rays on 2 threads':<36}{'Mrays/s':>10}{'paths/s ceiling':>17}{'achieved':>11}{'share':>8}")
-    for label, key in (("bare embreex run, float32", "bare2"), (BARE_COHERENT, "coherent2"),
+    for label, key in ((DIRECT, "direct2"), (DIRECT_COHERENT, "coherent2"),
                        ("EmbreeScene.intersect", "es2")):
         ceiling = raw[key] / qpp
         print(f"   {label:<36}{raw[key] / 1e6:>10.3f}{ceiling:>17,.0f}{paths2:>11,.0f}{paths2 / ceiling:>8.1%}")
@@ -395,7 +392,10 @@ def main(argv=None):
     figure("trace: complete photon paths/s, 2 threads", paths2, "paths/s", TARGET_PATHS)
     figure("trace: complete photon paths/s, 1 thread", best[1]["photons"] / best[1]["elapsed_s"], "paths/s")
     figure("trace: share of thread time inside Embree, 2 threads", 100 * share2, "%", 100 * TARGET_SHARE)
-    figure("trace: raw embreex rays/s on the tracer's rays, 2 threads", raw["es2"] / 1e6, "Mrays/s")
+    figure("trace: raw Embree rays/s on the tracer's rays (EmbreeScene.intersect), 2 threads", raw["es2"] / 1e6,
+           "Mrays/s")
+    figure("trace: raw direct Embree rays/s on the tracer's rays (coherent), 2 threads", raw["coherent2"] / 1e6,
+           "Mrays/s")
     figure("trace: Embree queries per path", qpp, "1")
     figure(f"trace: peak memory growth 1e6 -> {exp10(mem['big'])} photons", 100 * abs(grow), "%",
            100 * TARGET_MEMORY, "<=")

@@ -72,13 +72,22 @@ class Illumination:
 class Simulation:
     """Photon count, seed, highest scattering order (``None``: no limit), batch size and the
     Russian roulette weight (a photon whose largest band weight falls below it survives with
-    probability weight / roulette_weight, its weights raised to roulette_weight)."""
+    probability weight / roulette_weight, its weights raised to roulette_weight) and the
+    instruction set of the Embree queries (:data:`EMBREE_ISAS`)."""
 
     photons: int = 1_000_000
     seed: int = 1
     max_order: int | None = None
     batch_size: int | None = None
     roulette_weight: float = 0.05
+    embree_isa: str = "pinned"
+
+
+EMBREE_ISAS = ("pinned", "native", "sse2", "sse4.2", "avx", "avx2", "avx512")
+"""``simulation.embree_isa``: the instruction set Embree's ray queries run on. ``pinned`` (the
+default): one every x86-64 processor has, so results are bitwise equal on any machine;
+``native``: the processor's widest (faster, but hit distances may differ in the last bit
+between machines); or a set by name."""
 
 
 @dataclass
@@ -408,7 +417,7 @@ def _parse(data: dict, base: str, source: str | None) -> Scene:
             _check_lidar_bands(n, sensor, lam)
 
     s = root.table("simulation", {})
-    s.allow("photons", "seed", "max_order", "batch_size", "roulette_weight")
+    s.allow("photons", "seed", "max_order", "batch_size", "roulette_weight", "embree_isa")
     simulation = Simulation(
         photons=_photons(s, sensors),
         seed=s.int("seed", 1, lo=0, hi=2**63 - 1),
@@ -416,7 +425,8 @@ def _parse(data: dict, base: str, source: str | None) -> Scene:
         batch_size=s.int("batch_size", None, lo=1),
         roulette_weight=s.float("roulette_weight", 0.05, lo=0.0, lo_open=True, hi=1.0,
                                 hint="the photon weight below which Russian roulette is played, "
-                                     "0 < w <= 1 (lower: longer paths, less roulette noise)"))
+                                     "0 < w <= 1 (lower: longer paths, less roulette noise)"),
+        embree_isa=s.str("embree_isa", "pinned", choices=EMBREE_ISAS))
 
     config = json.loads(json.dumps(data, default=str))
     digests = _file_digests(files)

@@ -250,6 +250,8 @@ def trace_dataset(scene, geo, plan, totals, seed: int) -> xr.Dataset:
 def scene_attrs(scene, geo, plan, seed: int, totals=None) -> dict:
     """Provenance and run attributes of a result; ``totals``: the sun/sky pass (``None`` when
     the scene traced no sunlight, ``simulation.photons = 0``)."""
+    from ..trace.embree_lib import isa_label, resolve_isa
+
     il = scene.illumination
     attrs = {
         "title": f"canopyrt result for scene {scene.name}",
@@ -270,6 +272,7 @@ def scene_attrs(scene, geo, plan, seed: int, totals=None) -> dict:
         "lai": geo.lai(),
         "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "scene_config": json.dumps(scene.config, sort_keys=True),
+        "embree_isa": isa_label(resolve_isa(scene.simulation.embree_isa)),
     }
     if totals is not None:
         attrs.update({

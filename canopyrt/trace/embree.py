@@ -7,41 +7,28 @@
     prim = np.empty(n, np.int32); t = np.empty(n)
     es.intersect(origins, directions, tfar, prim, t, threads=2)   # prim = -1: no hit within tfar
 
-Everything outside this module is float64; float32 exists only here, in the arrays handed to
-Embree (through ``embreex``). Coordinates are shifted by ``offset`` before the conversion, so a
-plot far from the origin (e.g. UTM coordinates near 1e5 m) keeps float32 resolution
-(``offset`` near the plot's corner).
+Everything outside this module is float64; float32 exists only here, in the rays written into
+Embree's ray structs. Coordinates are shifted by ``offset`` before the conversion, so a plot far
+from the origin (e.g. UTM coordinates near 1e5 m) keeps float32 resolution (``offset`` near the
+plot's corner).
 
-What ``embreex`` 4.4 does, found by experiment and by reading its source (what shows through
-this class is pinned by ``tests/test_trace_embree.py``):
+Embree is called directly: the Embree 4 library that the ``embreex`` wheel installs
+(:mod:`canopyrt.trace.embree_lib`), on a device pinned to one instruction set (``isa``, default
+:data:`~canopyrt.trace.embree_lib.DEFAULT_ISA`) so that every x86-64 machine gives the same hit
+distances bit for bit. A numba loop writes each ray into one ``RTCRayHit``, calls
+``rtcIntersect1`` (or ``rtcOccluded1``) and writes the answer back: no float32 copy of the batch,
+no Python per ray. What shows through this class (pinned by ``tests/test_trace_embree.py``):
 
-- ``EmbreeScene.run(origins, directions, dists=tfar, query="INTERSECT", output=1)`` takes
-  float32 arrays only (float64 raises "Buffer dtype mismatch"; strided views are accepted and
-  read in place). ``dists`` is the per-ray ``tfar``; it is *overwritten in place* with the hit
-  distance and returned as ``"tfar"`` (a miss leaves it unchanged). A miss gives ``primID`` =
-  ``geomID`` = -1. ``output=1`` also allocates ``u``, ``v``, ``Ng`` and ``geomID``.
-- The lengths of ``dists`` and ``directions`` are not checked against ``origins`` (a short
-  array is read past its end), nor is the second dimension (must be 3); a ``directions`` of
-  shape (1, 3) is used for every ray. This class checks all of it before calling.
 - ``tnear`` is always 0: a ray whose origin lies exactly on a triangle may report it at
-  ``t = 0`` (robust mode always does; the non-robust mode used here does not promise either);
-  ``tfar = inf`` is fine; a hit at exactly ``t = tfar`` counts. The caller offsets new origins
-  off the surface they leave.
-- ``query="OCCLUDED"`` returns 0 (blocked within tfar) or -1 per ray; ``"DISTANCE"`` returns
-  only ``tfar`` and ``output=0`` only ``primID``. There is no call returning just ``primID``
-  and ``tfar``; ``output=1`` costs no measurable extra time on 200,000 triangles (the traversal
-  dominates: 0.7 to 1 us per ray on one core), so it is what :meth:`intersect` uses.
-- The ray loop runs without the GIL, so Python threads run at once: with two threads on a
-  two-core machine the process uses 1.9 to 2 CPU-seconds per second and gives about twice the
-  rays per second of one thread (``benchmarks/embree_rays.py``). The scene is built (BVH
-  commit) in the constructor here, not lazily on the first query as embreex would; most of
-  the constructor's time is embreex copying vertices and indices element by element in Python
-  (about 0.18 s for 200,000 triangles; the BVH build itself takes about 0.05 s).
-- Overhead per call: about 2.5 us for ``run`` itself; about 9 us for :meth:`intersect` with one
-  ray (checks, three small numba kernels, slicing), i.e. negligible from a few thousand rays
-  on. A hand-off to a pool thread adds about 20 us, hence at least :data:`MIN_CHUNK` rays per chunk.
-- The (3,) direction form maps onto embreex's one-direction-for-all-rays mode (no (n, 3)
-  float32 copy).
+  ``t = 0``; ``tfar = inf`` is fine; a hit at exactly ``t = tfar`` counts. The caller offsets
+  new origins off the surface they leave. The scene is built without Embree's robust flag
+  (faster); its triangle test is watertight along shared edges all the same.
+- ``tfar`` is rounded toward zero in float32, so a hit is never reported beyond the float64
+  ``tfar``.
+- The loops run without the GIL, so Python threads run at once: with two threads on a
+  two-core machine a query gives about twice the rays per second of one thread. The BVH is
+  built (committed) in the constructor.
+- The (3,) direction form uses one direction for every ray.
 
 Every batch is handed to Embree in a memory-coherent order (:mod:`canopyrt.trace.ray_order`:
 direction octant, then Morton order of the origins) and the answers are written back in the
@@ -59,6 +46,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 from numba import njit
 
+from .embree_lib import DEFAULT_ISA, INVALID_ID, Device, rayhit_buffer, set_ray
 from .ray_order import coherent_order
 
 __all__ = ["EmbreeScene", "MIN_CHUNK"]
@@ -79,44 +67,46 @@ def _pool(workers: int) -> ThreadPoolExecutor:
         return pool
 
 
-@njit(cache=True, nogil=True)
-def _pack(origins, directions, tfar, offset, order, a, o32, d32, t32):
-    """float64 -> float32 for the rays ``order[a:a + len(o32)]``: origins shifted by
-    ``offset``; ``tfar`` rounded toward zero (so a float32 hit never lies beyond the float64
-    ``tfar``). One shared direction (``directions`` of one row) is copied once."""
-    shared = directions.shape[0] == 1
-    for r in range(o32.shape[0]):
-        i = order[a + r]
-        for k in range(3):
-            o32[r, k] = origins[i, k] - offset[k]
-        x = tfar[i]
-        t = np.float32(x)
-        if t > x:
-            t = np.nextafter(t, np.float32(0.0))
-        t32[r] = t
-        if not shared:
-            for k in range(3):
-                d32[r, k] = directions[i, k]
-    if shared:
-        for k in range(3):
-            d32[0, k] = directions[0, k]
+@njit(cache=True, nogil=True, inline="always")
+def _write_ray(row, origins, directions, tfar, offset, i):
+    """Ray ``i`` into the ``RTCRayHit`` ``row``: its origin shifted by ``offset``, float32, and
+    ``tfar`` rounded toward zero (a float32 hit never lies beyond the float64 ``tfar``)."""
+    j = 0 if directions.shape[0] == 1 else i
+    x = tfar[i]
+    t = np.float32(x)
+    if t > x:
+        t = np.nextafter(t, np.float32(0.0))
+    set_ray(row, np.float32(origins[i, 0] - offset[0]), np.float32(origins[i, 1] - offset[1]),
+            np.float32(origins[i, 2] - offset[2]), np.float32(directions[j, 0]),
+            np.float32(directions[j, 1]), np.float32(directions[j, 2]), t)
 
 
 @njit(cache=True, nogil=True)
-def _unpack(prim32, t32, tfar, order, a, prim_out, t_out):
-    """Embree's float32/int32 answers for the rays ``order[a:...]`` -> the caller's arrays, in
-    the caller's order; a miss gets ``t = tfar``."""
-    for r in range(prim32.shape[0]):
-        i = order[a + r]
-        p = prim32[r]
-        prim_out[i] = p
-        t_out[i] = tfar[i] if p < 0 else np.float64(t32[r])
+def _intersect_chunk(intersect1, scene, origins, directions, tfar, offset, order, a, b, row, prim_out, t_out):
+    """Nearest hits of the rays ``order[a:b]`` (``intersect1``: ``rtcIntersect1``), written to
+    the caller's positions; a miss gets ``prim = -1``, ``t = tfar``."""
+    ids = row.view(np.uint32)
+    for r in range(a, b):
+        i = order[r]
+        _write_ray(row, origins, directions, tfar, offset, i)
+        intersect1(scene, row.ctypes.data, 0)
+        if ids[18] != INVALID_ID:
+            prim_out[i] = np.int32(ids[17])
+            t_out[i] = np.float64(row[8])
+        else:
+            prim_out[i] = -1
+            t_out[i] = tfar[i]
 
 
 @njit(cache=True, nogil=True)
-def _unpack_occluded(ids, order, a, hit_out):
-    for r in range(ids.shape[0]):
-        hit_out[order[a + r]] = ids[r] >= 0
+def _occluded_chunk(occluded1, scene, origins, directions, tfar, offset, order, a, b, row, hit_out):
+    """Whether the rays ``order[a:b]`` are blocked (``occluded1``: ``rtcOccluded1``, which sets
+    ``tfar`` to -inf on a hit)."""
+    for r in range(a, b):
+        i = order[r]
+        _write_ray(row, origins, directions, tfar, offset, i)
+        occluded1(scene, row.ctypes.data, 0)
+        hit_out[i] = row[8] == -np.inf
 
 
 @njit(cache=True, nogil=True)
@@ -154,14 +144,16 @@ class EmbreeScene:
 
     ``vertices``: (V, 3) float coordinates, m; ``triangles``: (T, 3) integer vertex indices
     (``0 <= index < V``); ``offset``: (3,) m, subtracted from vertices and ray origins before
-    they are rounded to float32 (choose it near the geometry when coordinates are large). A
-    scene with no triangles is valid: every ray misses and Embree is never called.
+    they are rounded to float32 (choose it near the geometry when coordinates are large);
+    ``isa``: the instruction set the Embree device is pinned to (see
+    :mod:`canopyrt.trace.embree_lib`; ``None``: the processor's widest). A scene with no
+    triangles is valid: every ray misses and Embree is never called.
 
-    Attributes: ``ntriangles``; ``offset`` ((3,) float64); ``build_seconds`` (dict: ``"mesh"``,
-    the float32 conversion and copy into Embree's buffers, ``"bvh"``, the BVH build).
+    Attributes: ``ntriangles``; ``offset`` ((3,) float64); ``isa``; ``build_seconds`` (dict:
+    ``"mesh"``, the float32 conversion of the vertices, ``"bvh"``, the BVH build).
     """
 
-    def __init__(self, vertices, triangles, *, offset=(0.0, 0.0, 0.0)):
+    def __init__(self, vertices, triangles, *, offset=(0.0, 0.0, 0.0), isa: str | None = DEFAULT_ISA):
         v = np.asarray(vertices)
         tri = np.asarray(triangles)
         if v.ndim != 2 or v.shape[1] != 3 or not np.issubdtype(v.dtype, np.floating):
@@ -180,27 +172,24 @@ class EmbreeScene:
         if not np.all(np.isfinite(v)):
             raise ValueError("vertices must be finite (found NaN or inf)")
         self.offset = off
+        self.isa = isa
         self.ntriangles = int(tri.shape[0])
         self.build_seconds = {"mesh": 0.0, "bvh": 0.0}
         self._scene = None
         if self.ntriangles == 0:
             return
-        from embreex import rtcore_scene
-        from embreex.mesh_construction import TriangleMesh
-
         t0 = time.perf_counter()
-        v32 = np.ascontiguousarray(v - off, dtype=np.float32)
-        scene = rtcore_scene.EmbreeScene(robust=False)
-        self._mesh = TriangleMesh(scene, v32, np.ascontiguousarray(tri, dtype=np.int32))
+        v32 = np.empty((v.shape[0] + 1, 3), np.float32)     # a spare row: Embree reads 16 B per vertex
+        v32[:-1] = v - off
+        v32[-1] = 0.0
+        t32 = np.ascontiguousarray(tri, dtype=np.uint32)
         t1 = time.perf_counter()
-        # embreex commits (builds the BVH) on the first query: do it now, with no rays
-        scene.run(np.empty((0, 3), np.float32), np.empty((0, 3), np.float32),
-                  dists=np.empty(0, np.float32), query="INTERSECT", output=0)
+        self._device = Device(isa)
+        self._scene = self._device.scene(v32, t32)
         self.build_seconds = {"mesh": t1 - t0, "bvh": time.perf_counter() - t1}
-        self._scene = scene
 
     def __repr__(self):
-        return f"EmbreeScene({self.ntriangles} triangles, offset={self.offset.tolist()})"
+        return f"EmbreeScene({self.ntriangles} triangles, offset={self.offset.tolist()}, isa={self.isa!r})"
 
     # -- argument checks and splitting --------------------------------------------------------
 
@@ -240,15 +229,6 @@ class EmbreeScene:
             for f in futures:
                 f.result()
 
-    def _rays32(self, origins, directions, tfar, order, a, b):
-        """float32 copies of the rays ``order[a:b]`` (the chunk of one thread)."""
-        m = b - a
-        o32 = np.empty((m, 3), np.float32)
-        d32 = np.empty((1 if directions.shape[0] == 1 else m, 3), np.float32)
-        t32 = np.empty(m, np.float32)
-        _pack(origins, directions, tfar, self.offset, order, a, o32, d32, t32)
-        return o32, d32, t32
-
     # -- queries --------------------------------------------------------------------------------
 
     def intersect(self, origins, directions, tfar, prim_out, t_out, threads=1) -> None:
@@ -275,15 +255,13 @@ class EmbreeScene:
             prim_out.fill(-1)
             t_out[:] = tfar
             return
-        scene = self._scene
+        lib, handle = self._device.lib, self._scene.handle
         order = coherent_order(origins, directions)
 
         def one(a, b):
-            if a == b:
-                return
-            o32, d32, t32 = self._rays32(origins, directions, tfar, order, a, b)
-            r = scene.run(o32, d32, dists=t32, query="INTERSECT", output=1)
-            _unpack(r["primID"], r["tfar"], tfar, order, a, prim_out, t_out)
+            if a < b:
+                _intersect_chunk(lib.rtcIntersect1, handle, origins, directions, tfar, self.offset, order, a, b,
+                                 rayhit_buffer(1)[0], prim_out, t_out)
 
         self._run(n, threads, one)
 
@@ -299,14 +277,12 @@ class EmbreeScene:
         if self._scene is None:
             hit_out.fill(False)
             return
-        scene = self._scene
+        lib, handle = self._device.lib, self._scene.handle
         order = coherent_order(origins, directions)
 
         def one(a, b):
-            if a == b:
-                return
-            o32, d32, t32 = self._rays32(origins, directions, tfar, order, a, b)
-            ids = scene.run(o32, d32, dists=t32, query="OCCLUDED", output=0)
-            _unpack_occluded(ids, order, a, hit_out)
+            if a < b:
+                _occluded_chunk(lib.rtcOccluded1, handle, origins, directions, tfar, self.offset, order, a, b,
+                                rayhit_buffer(1)[0], hit_out)
 
         self._run(n, threads, one)

@@ -35,13 +35,15 @@ def _embree(scene, geo, halo: float):
     """The Embree scene of ``geo`` with its halo copies, reused while the triangles and the halo
     stay the same (variants that change only materials or bands share it)."""
     from .embree import EmbreeScene
+    from .embree_lib import resolve_isa
     from .halo import halo_copies
 
-    key = (_shape_key(scene), float(halo))
+    isa = resolve_isa(scene.simulation.embree_isa)
+    key = (_shape_key(scene), float(halo), isa)
     if _EMBREE_CACHE.get("key") != key:
         _EMBREE_CACHE.clear()
         v2, t2, prim_map = halo_copies(geo.vertices, geo.triangles, scene.plot.size, halo)
-        emb = EmbreeScene(v2, t2)
+        emb = EmbreeScene(v2, t2, isa=isa)
         emb.prim_map = prim_map
         _EMBREE_CACHE.update(key=key, scene=emb)
     return _EMBREE_CACHE["scene"]
