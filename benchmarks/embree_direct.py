@@ -76,7 +76,7 @@ def main() -> int:
 
     from canopyrt.results.provenance import machine_description
     from canopyrt.trace import embree_lib as L
-    from canopyrt.trace.engine import _Context, _trace_batch
+    from canopyrt.trace.engine import BatchContext, logged_queries, ray_log, trace_range
     from canopyrt.trace.halo import halo_copies
     from canopyrt.trace.ray_order import coherent_order
 
@@ -85,13 +85,14 @@ def main() -> int:
     if not L.X86_64:
         print("not an x86-64 processor: instruction sets cannot be pinned here; parts 2 and 3 only")
     geo, plan, emb, _ = tt.warm_up_and_capture()
-    ctx = _Context(geo, plan, emb, tt.SEED)
-    log: list = []
-    _trace_batch(ctx, 0, tt.RECORD_PHOTONS, ray_log=log)
+    ctx = BatchContext(geo, plan, emb, tt.SEED)
+    buffers = ray_log(40 * tt.RECORD_PHOTONS)
+    trace_range(ctx, 0, tt.RECORD_PHOTONS, ray_log=buffers)
+    log = logged_queries(buffers)
     nrays = sum(o.shape[0] for o, _, _ in log)
     v2, t2, _ = halo_copies(geo.vertices, geo.triangles, geo.plot, plan.halo)
     off = np.asarray(emb.offset, dtype=np.float64)
-    v32 = np.ascontiguousarray(np.vstack([(v2 - off).astype(np.float32), np.zeros((1, 3), np.float32)]))
+    v32 = np.ascontiguousarray((v2 - off).astype(np.float32))
     t32 = np.ascontiguousarray(t2.astype(np.uint32))
     quads, owner = pair_quads(t2)
     rays = []

@@ -12,7 +12,7 @@ twice after a warm-up run (which compiles or loads the numba kernels), best time
 
 For each: photons/s and, with peel-off, scattering events per photon and shadow rays per
 second (events x views; for the lidar, the events, of which the field-of-view test keeps only
-those the receiver sees) and the share of thread time spent in Embree queries (sun passes).
+those the receiver sees).
 
     python3 benchmarks/peel_throughput.py [--photons 200000] [--threads 2]
 """
@@ -57,7 +57,7 @@ def main(argv=None) -> int:
              ("lidar, 1 pulse", [lidar], 0)]
     print(f"machine: {machine_description()}; {args.threads} thread(s); {n:,} photons per case")
     print(f"command: python3 benchmarks/peel_throughput.py {' '.join(sys.argv[1:])}".rstrip())
-    print(f"{'case':18s} {'photons/s':>12s} {'shadow rays/s':>14s} {'events/photon':>14s} {'embree share':>13s}")
+    print(f"{'case':18s} {'photons/s':>12s} {'shadow rays/s':>14s} {'events/photon':>14s}")
     for label, sensors, photons in cases:
         d = scene(copy.deepcopy(sensors), photons)
         warm = copy.deepcopy(d)            # a small run: the lidar takes its count from the sensor
@@ -75,13 +75,11 @@ def main(argv=None) -> int:
             events = ds.attrs.get("rays_peel_off_events", 0)
             views = ds.sizes.get("brf_view", 0)
             rays = events * views
-            share = ds.attrs["embree_share"]
         else:
             events = ds.attrs["lidar_als_rays_peel_off_events"]
             rays = events
-            share = float("nan")
         traced = photons or n
-        print(f"{label:18s} {traced / best:12,.0f} {rays / best:14,.0f} {events / traced:14.2f} {share:13.2f}")
+        print(f"{label:18s} {traced / best:12,.0f} {rays / best:14,.0f} {events / traced:14.2f}")
         figure(f"peel-off: {label}, photons/s", traced / best, "photons/s")
     return 0
 

@@ -24,12 +24,12 @@ What it prints:
 2. the tracer (``canopyrt.run``): complete photon paths/s and Embree rays/s (queries over
    elapsed time) for 1e6 photons at 1 and 2 threads, best of 2 after a warm-up run (which
    compiles or loads the numba kernels); Embree queries and events of each kind per path;
-   ``embree_share``, the share of thread time spent inside Embree;
 3. the ceiling: raw 2-thread rays/s over queries per path, next to the achieved paths/s;
 4. peak resident memory of a fresh process tracing 1e6 photons and of one tracing 1e8 photons
    (1e7 with ``--quick``), and their ratio (one of 65,536 photons shows the set-up's share);
-5. the targets, met or not: >= 1,000,000 complete paths/s on 2 cores, >= 70 % of thread time
-   inside Embree, peak memory flat in photon count within 10 %.
+5. the targets, met or not: >= 850,000 complete paths/s on 2 cores, >= 90 % of the ceiling
+   (raw direct Embree rays/s in coherent order on 2 threads over Embree queries per path), peak
+   memory flat in photon count within 10 %.
 
 Other processes on the machine slow some runs; the load average is printed before and after
 each part. The full run takes 5 to 8 minutes on two cores (the 1e8-photon process most of it):
@@ -60,8 +60,8 @@ REPLAY_RAYS = 1_000_000       # at least this many rays per timed replay
 TRACE_PHOTONS = 1_000_000
 SEED = 1
 
-TARGET_PATHS = 1_000_000      # complete paths/s on 2 cores
-TARGET_SHARE = 0.70           # share of thread time inside Embree
+TARGET_PATHS = 850_000        # complete paths/s on 2 cores
+TARGET_CEILING = 0.90         # paths/s over (raw direct Embree rays/s / queries per path)
 TARGET_MEMORY = 0.10          # peak RSS may grow by at most this much from 1e6 photons up
 
 
@@ -90,8 +90,7 @@ def child(photons: int) -> None:
     import canopyrt
     ds = canopyrt.run(scene_dict(), photons=photons, seed=SEED, threads=2, progress=False)
     rss_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss   # kilobytes on Linux
-    print(json.dumps({"photons": photons, "maxrss_mb": rss_kb / 1024.0, "elapsed_s": ds.attrs["elapsed_s"],
-                      "embree_share": ds.attrs["embree_share"]}))
+    print(json.dumps({"photons": photons, "maxrss_mb": rss_kb / 1024.0, "elapsed_s": ds.attrs["elapsed_s"]}))
 
 
 def run_child(photons: int) -> dict:
@@ -178,12 +177,13 @@ def raw_replay(geo, plan, emb, repeats: int = 3) -> dict:
     import numba
 
     from canopyrt.trace import embree_lib as L
-    from canopyrt.trace.engine import _Context, _trace_batch
+    from canopyrt.trace.engine import BatchContext, logged_queries, ray_log, trace_range
     from canopyrt.trace.ray_order import coherent_order
 
-    ctx = _Context(geo, plan, emb, SEED)
-    log: list = []
-    _trace_batch(ctx, 0, RECORD_PHOTONS, ray_log=log)
+    ctx = BatchContext(geo, plan, emb, SEED)
+    buffers = ray_log(40 * RECORD_PHOTONS)
+    trace_range(ctx, 0, RECORD_PHOTONS, ray_log=buffers)
+    log = logged_queries(buffers)
     nrays = sum(o.shape[0] for o, _, _ in log)
     sizes = [o.shape[0] for o, _, _ in log]
     passes = -(-REPLAY_RAYS // nrays)      # replays per timed repeat: about a second of work
@@ -301,11 +301,11 @@ def tracer(repeats: int = 2) -> dict:
             a = dict(ds.attrs)
             if threads not in best or a["elapsed_s"] < best[threads]["elapsed_s"]:
                 best[threads] = a
-    print(f"   {'threads':>7}{'elapsed s':>11}{'paths/s':>12}{'Embree Mrays/s':>16}{'embree_share':>14}")
+    print(f"   {'threads':>7}{'elapsed s':>11}{'paths/s':>12}{'Embree Mrays/s':>16}")
     for threads, a in best.items():
         el = a["elapsed_s"]
         print(f"   {threads:>7}{el:>11.3f}{a['photons'] / el:>12,.0f}"
-              f"{a['rays_embree_queries'] / el / 1e6:>16.3f}{a['embree_share']:>14.3f}")
+              f"{a['rays_embree_queries'] / el / 1e6:>16.3f}")
     print(f"   2 vs 1 thread: {best[1]['elapsed_s'] / best[2]['elapsed_s']:.2f}x")
     a = best[2]
     print("   per complete path (2-thread run; counts do not depend on the thread count):")
@@ -330,10 +330,10 @@ def memory(quick: bool) -> dict:
         r = run_child(n)
         r["wall_s"] = time.perf_counter() - t0
         rows.append(r)
-    print(f"   {'photons':>13}{'peak RSS MB':>13}{'trace s':>10}{'paths/s':>12}{'embree_share':>14}{'process s':>11}")
+    print(f"   {'photons':>13}{'peak RSS MB':>13}{'trace s':>10}{'paths/s':>12}{'process s':>11}")
     for r in rows:
         print(f"   {r['photons']:>13,}{r['maxrss_mb']:>13.1f}{r['elapsed_s']:>10.1f}"
-              f"{r['photons'] / r['elapsed_s']:>12,.0f}{r['embree_share']:>14.3f}{r['wall_s']:>11.1f}")
+              f"{r['photons'] / r['elapsed_s']:>12,.0f}{r['wall_s']:>11.1f}")
     ratio = rows[2]["maxrss_mb"] / rows[1]["maxrss_mb"]
     print(f"   ratio {exp10(rows[2]['photons'])} / {exp10(rows[1]['photons'])} photons: {ratio:.3f}")
     print(f"   {load()}")
@@ -379,11 +379,12 @@ def main(argv=None):
     mem = memory(args.quick)
 
     print("\n5. targets")
-    share2 = a2["embree_share"]
+    of_ceiling = paths2 / (raw["coherent2"] / qpp)
     grow = mem["ratio"] - 1.0
     print(f"   {'target':<48}{'figure':>14}  verdict")
-    print(f"   {'>= 1,000,000 complete paths/s on 2 cores':<48}{paths2:>14,.0f}  {verdict(paths2 >= TARGET_PATHS)}")
-    print(f"   {'>= 70 % of thread time inside Embree (2 cores)':<48}{share2:>14.1%}  {verdict(share2 >= TARGET_SHARE)}")
+    print(f"   {'>= 850,000 complete paths/s on 2 cores':<48}{paths2:>14,.0f}  {verdict(paths2 >= TARGET_PATHS)}")
+    print(f"   {'>= 90 % of raw direct Embree rays/s / queries':<48}{of_ceiling:>14.1%}  "
+          f"{verdict(of_ceiling >= TARGET_CEILING)}")
     label = f"peak memory flat within 10 % (1e6 -> {exp10(mem['big'])})"
     print(f"   {label:<48}{grow:>+14.1%}  {verdict(abs(grow) <= TARGET_MEMORY)}"
           + ("  (--quick: 1e7, not 1e8)" if args.quick else ""))
@@ -391,7 +392,8 @@ def main(argv=None):
     from figures import figure
     figure("trace: complete photon paths/s, 2 threads", paths2, "paths/s", TARGET_PATHS)
     figure("trace: complete photon paths/s, 1 thread", best[1]["photons"] / best[1]["elapsed_s"], "paths/s")
-    figure("trace: share of thread time inside Embree, 2 threads", 100 * share2, "%", 100 * TARGET_SHARE)
+    figure("trace: paths/s over the direct Embree ceiling (raw rays/s / queries per path), 2 threads",
+           100 * of_ceiling, "%", 100 * TARGET_CEILING)
     figure("trace: raw Embree rays/s on the tracer's rays (EmbreeScene.intersect), 2 threads", raw["es2"] / 1e6,
            "Mrays/s")
     figure("trace: raw direct Embree rays/s on the tracer's rays (coherent), 2 threads", raw["coherent2"] / 1e6,

@@ -53,7 +53,7 @@ def _scene_and_rays(seed=3, ntri=3000, nrays=20_000):
     rng = np.random.default_rng(seed)
     v, tri = random_triangles(rng, ntri, box=2.0, size=0.15)
     o, d = random_rays(rng, nrays, lo=-0.5, hi=2.5)
-    v32 = np.vstack([v.astype(np.float32), np.zeros((1, 3), np.float32)])
+    v32 = np.ascontiguousarray(v, dtype=np.float32)
     return v, tri, v32, tri.astype(np.uint32), o, d
 
 

@@ -278,7 +278,6 @@ def scene_attrs(scene, geo, plan, seed: int, totals=None) -> dict:
         attrs.update({
             "elapsed_s": float(totals.elapsed),
             "threads": int(totals.threads),
-            "embree_share": float(totals.embree_seconds / max(totals.elapsed * totals.threads, 1e-12)),
             "stat_blocks": int(totals.blocks.shape[0]),
         })
         for k, v in totals.counters.items():

@@ -61,8 +61,7 @@ def checkpoint_dataset(ds, sums, seed: int, scene_sha256: str):
     out.attrs.update({"complete": int(sums.units_done == sums.nunits),
                       "photons_done": int(sums.photons_done),
                       "checkpoint_units_done": int(sums.units_done), "checkpoint_photons": int(sums.photons),
-                      "checkpoint_seed": int(seed), "checkpoint_scene_sha256": scene_sha256,
-                      "checkpoint_embree_seconds": float(sums.embree_seconds)})
+                      "checkpoint_seed": int(seed), "checkpoint_scene_sha256": scene_sha256})
     return out
 
 
@@ -101,5 +100,4 @@ def load_checkpoint(path: str, photons: int, seed: int, scene_sha256: str, lengt
     sums.sizes[:] = f["checkpoint_sizes"].values
     sums.counters[:] = f["checkpoint_counters"].values
     sums.units_done = int(a["checkpoint_units_done"])
-    sums.embree_seconds = float(a.get("checkpoint_embree_seconds", 0.0))
     return sums

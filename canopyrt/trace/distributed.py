@@ -46,7 +46,7 @@ def _context(config_json: str, base_dir: str, seed: int, lidar=None):
     lidar pulse's pass, None for the sun and sky."""
     key = (config_json, base_dir, seed, lidar)
     if key not in _CONTEXTS:
-        from .engine import _Context
+        from .engine import BatchContext
         from .lidar import lidar_plan, pulse_plan, pulse_seed
 
         scene, geo, plan, emb = _scene(config_json, base_dir)
@@ -58,19 +58,19 @@ def _context(config_json: str, base_dir: str, seed: int, lidar=None):
             sensor = [x for x in scene.sensors if x.kind == "lidar"][si]
             plan = pulse_plan(lidar_plan(plan, geo, sensor), sensor.pulse_array()[k])
             pass_seed = pulse_seed(seed, si, k)
-        _CONTEXTS[key] = _Context(geo, plan, emb, pass_seed)
+        _CONTEXTS[key] = BatchContext(geo, plan, emb, pass_seed)
     return _CONTEXTS[key]
 
 
 def trace_unit(config_json: str, base_dir: str, seed: int, photons: int, unit: int, lidar=None):
-    """Trace one unit on this worker: ``(unit, partial sums, counters, Embree seconds)``."""
-    from .engine import _trace_batch
+    """Trace one unit on this worker: ``(unit, partial sums, counters)``."""
+    from .engine import trace_range
     from .reduce import unit_partials, unit_range
 
     ctx = _context(config_json, base_dir, seed, lidar)
     first, count = unit_range(photons, unit)
-    acc, counters, t_embree = _trace_batch(ctx, first, count)
-    return unit, unit_partials(unit, acc, photons), counters, t_embree
+    acc, counters = trace_range(ctx, first, count)
+    return unit, unit_partials(unit, acc, photons), counters
 
 
 def trace_on_cluster(client, scene, plan, photons: int, seed: int, sums=None, on_unit=None,
@@ -122,13 +122,13 @@ def trace_passes(client, scene, passes: list, progress: bool = True, desc: str =
     try:
         for fut in pending:
             p = fut.canopyrt_pass
-            unit, partials, counters, te = fut.result()
+            unit, partials, counters = fut.result()
             fut.release()
-            done[(p, unit)] = (partials, counters, te)
+            done[(p, unit)] = (partials, counters)
             sums = passes[p]["sums"]
             while (p, sums.units_done) in done:           # merge in unit order
-                pa, c, t = done.pop((p, sums.units_done))
-                sums.merge(sums.units_done, pa, np.asarray(c), t)
+                pa, c = done.pop((p, sums.units_done))
+                sums.merge(sums.units_done, pa, np.asarray(c))
                 if bar is not None:
                     bar.update(1)
                 if passes[p].get("on_unit") is not None:

@@ -46,8 +46,8 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 from numba import njit
 
-from .embree_lib import DEFAULT_ISA, INVALID_ID, Device, rayhit_buffer, set_ray
-from .ray_order import coherent_order
+from .embree_lib import DEFAULT_ISA, INVALID_ID, Device, rayhit_buffer, rayhit_row, set_ray
+from .ray_order import coherent_order, coherent_order_into
 
 __all__ = ["EmbreeScene", "MIN_CHUNK"]
 
@@ -67,18 +67,30 @@ def _pool(workers: int) -> ThreadPoolExecutor:
         return pool
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _write_ray(row, origins, directions, tfar, offset, i):
-    """Ray ``i`` into the ``RTCRayHit`` ``row``: its origin shifted by ``offset``, float32, and
-    ``tfar`` rounded toward zero (a float32 hit never lies beyond the float64 ``tfar``)."""
-    j = 0 if directions.shape[0] == 1 else i
-    x = tfar[i]
-    t = np.float32(x)
-    if t > x:
-        t = np.nextafter(t, np.float32(0.0))
-    set_ray(row, np.float32(origins[i, 0] - offset[0]), np.float32(origins[i, 1] - offset[1]),
-            np.float32(origins[i, 2] - offset[2]), np.float32(directions[j, 0]),
-            np.float32(directions[j, 1]), np.float32(directions[j, 2]), t)
+BLOCK = 2048
+"""Rays gathered at a time: a block is first copied, in the coherent order, into a small float32
+pack (independent loads the processor overlaps), then handed to Embree ray by ray from there,
+then its answers are scattered back; gathering ray by ray between Embree calls would expose
+every cache miss of the gather (measured: about 10 % of the query time)."""
+
+
+@njit(cache=True, nogil=True)
+def _gather(origins, directions, tfar, offset, order, a, b, pack):
+    """Rays ``order[a:b]`` into ``pack`` rows (float32 origin shifted by ``offset``, direction,
+    ``tfar`` rounded toward zero: a float32 hit never lies beyond the float64 ``tfar``)."""
+    shared = directions.shape[0] == 1
+    for r in range(a, b):
+        i = order[r]
+        j = 0 if shared else i
+        k = r - a
+        for c in range(3):
+            pack[k, c] = np.float32(origins[i, c] - offset[c])
+            pack[k, 3 + c] = np.float32(directions[j, c])
+        x = tfar[i]
+        t = np.float32(x)
+        if t > x:
+            t = np.nextafter(t, np.float32(0.0))
+        pack[k, 6] = t
 
 
 @njit(cache=True, nogil=True)
@@ -86,27 +98,70 @@ def _intersect_chunk(intersect1, scene, origins, directions, tfar, offset, order
     """Nearest hits of the rays ``order[a:b]`` (``intersect1``: ``rtcIntersect1``), written to
     the caller's positions; a miss gets ``prim = -1``, ``t = tfar``."""
     ids = row.view(np.uint32)
-    for r in range(a, b):
-        i = order[r]
-        _write_ray(row, origins, directions, tfar, offset, i)
-        intersect1(scene, row.ctypes.data, 0)
-        if ids[18] != INVALID_ID:
-            prim_out[i] = np.int32(ids[17])
-            t_out[i] = np.float64(row[8])
-        else:
-            prim_out[i] = -1
-            t_out[i] = tfar[i]
+    pack = np.empty((BLOCK, 7), np.float32)
+    hit_p = np.empty(BLOCK, np.int32)
+    hit_t = np.empty(BLOCK, np.float32)
+    for a0 in range(a, b, BLOCK):
+        b0 = min(b, a0 + BLOCK)
+        _gather(origins, directions, tfar, offset, order, a0, b0, pack)
+        for k in range(b0 - a0):
+            set_ray(row, pack[k, 0], pack[k, 1], pack[k, 2], pack[k, 3], pack[k, 4], pack[k, 5], pack[k, 6])
+            intersect1(scene, row.ctypes.data, 0)
+            if ids[18] != INVALID_ID:
+                hit_p[k] = np.int32(ids[17])
+                hit_t[k] = row[8]
+            else:
+                hit_p[k] = -1
+        for k in range(b0 - a0):
+            i = order[a0 + k]
+            p = hit_p[k]
+            prim_out[i] = p
+            t_out[i] = tfar[i] if p < 0 else np.float64(hit_t[k])
 
 
 @njit(cache=True, nogil=True)
 def _occluded_chunk(occluded1, scene, origins, directions, tfar, offset, order, a, b, row, hit_out):
     """Whether the rays ``order[a:b]`` are blocked (``occluded1``: ``rtcOccluded1``, which sets
     ``tfar`` to -inf on a hit)."""
-    for r in range(a, b):
-        i = order[r]
-        _write_ray(row, origins, directions, tfar, offset, i)
-        occluded1(scene, row.ctypes.data, 0)
-        hit_out[i] = row[8] == -np.inf
+    pack = np.empty((BLOCK, 7), np.float32)
+    blocked = np.empty(BLOCK, np.bool_)
+    for a0 in range(a, b, BLOCK):
+        b0 = min(b, a0 + BLOCK)
+        _gather(origins, directions, tfar, offset, order, a0, b0, pack)
+        for k in range(b0 - a0):
+            set_ray(row, pack[k, 0], pack[k, 1], pack[k, 2], pack[k, 3], pack[k, 4], pack[k, 5], pack[k, 6])
+            occluded1(scene, row.ctypes.data, 0)
+            blocked[k] = row[8] == -np.inf
+        for k in range(b0 - a0):
+            hit_out[order[a0 + k]] = blocked[k]
+
+
+@njit(cache=True, nogil=True)
+def intersect_batch(intersect1, handle, offset, origins, directions, tfar, n, prim_out, t_out,
+                    keys, order, scratch, row):
+    """:meth:`EmbreeScene.intersect` from inside a numba kernel, for the first ``n`` rays
+    (``handle`` 0: a scene without triangles, every ray misses): sorted into the coherent
+    order with the work arrays ``keys``, ``order``, ``scratch`` (int64, >= n), answered in the
+    callers' positions through the ``RTCRayHit`` ``row``."""
+    if handle == 0:
+        for i in range(n):
+            prim_out[i] = -1
+            t_out[i] = tfar[i]
+        return
+    coherent_order_into(origins, directions, n, keys, order, scratch)
+    _intersect_chunk(intersect1, handle, origins, directions, tfar, offset, order, 0, n, row, prim_out, t_out)
+
+
+@njit(cache=True, nogil=True)
+def occluded_batch(occluded1, handle, offset, origins, directions, tfar, n, hit_out, keys, order, scratch, row):
+    """:meth:`EmbreeScene.occluded` from inside a numba kernel, arguments as
+    :func:`intersect_batch`."""
+    if handle == 0:
+        for i in range(n):
+            hit_out[i] = False
+        return
+    coherent_order_into(origins, directions, n, keys, order, scratch)
+    _occluded_chunk(occluded1, handle, origins, directions, tfar, offset, order, 0, n, row, hit_out)
 
 
 @njit(cache=True, nogil=True)
@@ -179,14 +234,20 @@ class EmbreeScene:
         if self.ntriangles == 0:
             return
         t0 = time.perf_counter()
-        v32 = np.empty((v.shape[0] + 1, 3), np.float32)     # a spare row: Embree reads 16 B per vertex
-        v32[:-1] = v - off
-        v32[-1] = 0.0
+        v32 = np.ascontiguousarray(v - off, dtype=np.float32)
         t32 = np.ascontiguousarray(tri, dtype=np.uint32)
         t1 = time.perf_counter()
         self._device = Device(isa)
         self._scene = self._device.scene(v32, t32)
         self.build_seconds = {"mesh": t1 - t0, "bvh": time.perf_counter() - t1}
+
+    def kernel_args(self):
+        """``(rtcIntersect1, rtcOccluded1, scene handle, offset)``: what numba kernels take to
+        query this scene (:func:`intersect_batch`, :func:`occluded_batch`); the handle is 0 for
+        a scene without triangles."""
+        from .embree_lib import embree_library
+        lib = self._device.lib if self._scene is not None else embree_library()
+        return lib.rtcIntersect1, lib.rtcOccluded1, (self._scene.handle if self._scene is not None else 0), self.offset
 
     def __repr__(self):
         return f"EmbreeScene({self.ntriangles} triangles, offset={self.offset.tolist()}, isa={self.isa!r})"

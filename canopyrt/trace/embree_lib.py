@@ -11,7 +11,7 @@ hit distances can differ from another ISA's in the last bit.
 
     lib = embree_library()                         # found beside embreex, or a clear error
     dev = Device(isa="sse4.2")
-    scene = dev.scene(vertices32, triangles)        # committed; arrays must outlive it
+    scene = dev.scene(vertices32, triangles)        # committed
     intersect_rays(lib.rtcIntersect1, scene.handle, o, d, tfar, prim, t)   # numba, prange
 
 Where the library lies (the wheels' own layout, by platform): Linux
@@ -176,10 +176,10 @@ class Device:
             raise EmbreeLibraryError(f"Embree failed to {what}: {ERRORS.get(code, f'error {code}')}")
 
     def scene(self, vertices, indices, quality: str = "medium") -> "Scene":
-        """A committed scene of one mesh: ``vertices`` (V, 3) float32 with one spare row after
-        the last vertex (Embree reads 16 bytes per vertex), ``indices`` (P, 3) uint32 triangles
-        or (P, 4) uint32 quads. The arrays are shared, not copied: keep them alive and unchanged
-        while the scene lives (the returned :class:`Scene` holds references)."""
+        """A committed scene of one mesh: ``vertices`` (V, 3) float32, ``indices`` (P, 3)
+        uint32 triangles or (P, 4) uint32 quads; ``quality``: BVH build quality (low, medium,
+        high). The vertices are copied into 16-byte rows (Embree's own layout); the indices are
+        shared, and the returned :class:`Scene` keeps both alive."""
         return Scene(self, vertices, indices, quality)
 
     def __del__(self):
@@ -198,10 +198,8 @@ class Scene:
             raise ValueError("vertices must be a C-contiguous (V, 3) float32 array")
         if ix.dtype != np.uint32 or ix.ndim != 2 or ix.shape[1] not in (3, 4) or not ix.flags.c_contiguous:
             raise ValueError("indices must be a C-contiguous (P, 3) or (P, 4) uint32 array")
-        if v.shape[0] < 2:
-            raise ValueError("vertices need at least one vertex and the spare row after the last")
-        if ix.size and int(ix.max()) >= v.shape[0] - 1:
-            raise ValueError("an index points past the last vertex (the spare row is not a vertex)")
+        if ix.size and int(ix.max()) >= v.shape[0]:
+            raise ValueError("an index points past the last vertex")
         if quality not in BUILD_QUALITY:
             raise ValueError(f"quality must be one of {', '.join(BUILD_QUALITY)}, not {quality!r}")
         lib = device.lib
@@ -210,7 +208,10 @@ class Scene:
         self.handle = lib.rtcNewScene(device.handle)
         if ix.shape[0]:
             g = lib.rtcNewGeometry(device.handle, GEOMETRY_QUAD if quads else GEOMETRY_TRIANGLE)
-            lib.rtcSetSharedGeometryBuffer(g, BUFFER_VERTEX, 0, FORMAT_FLOAT3, v.ctypes.data, 0, 12, v.shape[0] - 1)
+            v16 = np.zeros((v.shape[0], 4), np.float32)   # 16-byte vertices, as Embree lays out its own
+            v16[:, :3] = v
+            self._keep = (v16, ix)
+            lib.rtcSetSharedGeometryBuffer(g, BUFFER_VERTEX, 0, FORMAT_FLOAT3, v16.ctypes.data, 0, 16, v.shape[0])
             lib.rtcSetSharedGeometryBuffer(g, BUFFER_INDEX, 0, FORMAT_UINT4 if quads else FORMAT_UINT3,
                                            ix.ctypes.data, 0, 4 * ix.shape[1], ix.shape[0])
             lib.rtcCommitGeometry(g)
@@ -231,6 +232,14 @@ def rayhit_buffer(n: int) -> np.ndarray:
     raw = np.zeros(n * RAYHIT_SLOTS + 4, dtype=np.float32)
     skip = (-raw.ctypes.data % 16) // 4
     return raw[skip:skip + n * RAYHIT_SLOTS].reshape(n, RAYHIT_SLOTS)
+
+
+@njit(cache=True, nogil=True)
+def rayhit_row():
+    """One 16-byte aligned ``RTCRayHit`` (float32 slots), made inside numba."""
+    raw = np.zeros(RAYHIT_SLOTS + 4, dtype=np.float32)
+    skip = ((16 - raw.ctypes.data % 16) % 16) // 4
+    return raw[skip:skip + RAYHIT_SLOTS]
 
 
 @njit(cache=True, nogil=True, inline="always")

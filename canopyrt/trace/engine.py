@@ -22,8 +22,9 @@ import numpy as np
 from . import kernels as K
 from .plan import ATOM
 from .reduce import UNIT_ATOMS, BlockSums, block_stats
+from .batch import trace_batch
 from .laser import start_laser_kernel
-from .peel import peel_off
+from .peel import peel_buffers, peel_targets
 from .sources import start_photons_kernel
 
 DEFAULT_BATCH = 1 << 15
@@ -40,7 +41,6 @@ class TraceTotals:
     counters: dict
     elapsed: float
     photons: int
-    embree_seconds: float = 0.0   # summed over threads
     threads: int = 1
 
     @property
@@ -61,7 +61,11 @@ class TraceTotals:
         return block_stats(self.blocks if fn is None else fn(self.blocks), self.sizes, self.photons)
 
 
-class _Context:
+class BatchContext:
+    """What every batch of one pass shares: the plan, the Embree scene and its kernel
+    arguments, the primitive records, the seed, and the empty peel-off and ray-log arguments of
+    batches without them."""
+
     def __init__(self, geo, plan, embree, seed):
         self.plan = plan
         self.embree = embree
@@ -69,6 +73,13 @@ class _Context:
         self.plot = geo.plot
         self.has_triangles = bool(geo.ntriangles)
         self.tri = _triangle_table(geo, embree)
+        self.embree_args = embree.kernel_args()
+        nb = plan.nbands
+        # the peel-off and ray-log arguments of a batch without them (empty, typed alike)
+        self.no_peel = ((False, np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(6), 0.0, 1.0, 0.0, 1.0, 0, 0, 0),
+                        (np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0, np.int64),
+                         np.zeros((0, nb)), np.zeros(nb), np.zeros(0, np.bool_)))
+        self.no_log = ray_log(0, 0)
 
 
 def _triangle_table(geo, embree) -> np.ndarray:
@@ -88,10 +99,11 @@ def _triangle_table(geo, embree) -> np.ndarray:
     return rec
 
 
-def _trace_batch(ctx: _Context, first: int, count: int, ray_log=None):
-    """Trace photons ``first .. first+count-1`` to the end; returns (atom rows, counters,
-    seconds spent inside Embree). ``ray_log``: a list that receives a copy of every Embree
-    query's (origins, directions, tfar), for benchmarks that replay them."""
+def trace_range(ctx: BatchContext, first: int, count: int, ray_log=None):
+    """Trace photons ``first .. first+count-1`` to the end in one numba call
+    (:func:`canopyrt.trace.batch.trace_batch`); returns (atom rows, counters). ``ray_log``: a
+    :func:`ray_log` whose buffers receive every Embree query's rays (origins, directions, tfar),
+    for benchmarks that replay them."""
     plan = ctx.plan
     lay = plan.layout
     nb = plan.nbands
@@ -119,38 +131,45 @@ def _trace_batch(ctx: _Context, first: int, count: int, ray_log=None):
     flags = (K.UNCOLLIDED | np.where(kind == 1, K.SKY, 0)).astype(np.int64)
     walls = np.zeros(count, np.int64)
     alive = np.ones(count, np.int8)
-    prim = np.empty(count, np.int32)
-    thit = np.empty(count)
-    tfar = np.empty(count)
-    endkind = np.empty(count, np.int64)
     natoms = -(-count // ATOM)
     acc = np.zeros((natoms, lay.length))
     counters = np.zeros(K.NCOUNTERS, np.int64)
-    wbefore = np.empty(nb)
     mats = plan.materials
     map_z, map_cell, map_nx, map_ny, map_off = lay.map_arrays()
-    n = count
-    t_embree = 0.0
-    while n > 0:
-        K.segment_limits(pos, dirn, n, lx, ly, plan.z_top, plan.halo, tfar, endkind)
-        if ray_log is not None:
-            ray_log.append((pos[:n].copy(), dirn[:n].copy(), tfar[:n].copy()))
-        t0 = time.perf_counter()
-        ctx.embree.intersect(pos[:n], dirn[:n], tfar[:n], prim[:n], thit[:n])
-        t_embree += time.perf_counter() - t0
-        counters[K.C_QUERIES] += n
-        K.bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thit, tfar, endkind,
-                 ctx.tri, mats.model, mats.params,
-                 mats.ground, lx, ly, plan.z_top, plan.halo, plan.eps, ctx.seed, plan.max_order, plan.rr_threshold, acc,
-                 first, ATOM, lay.off, nb, plan.layer_dz, lay.nlayers,
-                 map_z, map_cell, map_nx, map_ny, map_off, lay.elem, lay.elem_off, wbefore, counters,
-                 dist, shift, peel, mats.wood, rec_f, rec_i, rec_n)
-        if peel and rec_n[0]:
-            t_embree += peel_off(ctx, int(rec_n[0]), rec_f, rec_i, acc)
-            counters[K.C_SHADOW] += int(rec_n[0])
-            rec_n[0] = 0
-        n = K.compact(n, alive, pos, dirn, w, photon, event, order, flags, walls, dist, shift)
-    return acc, counters, t_embree
+    state = (pos, dirn, w, photon, event, order, flags, walls, alive, dist, shift)
+    work = (np.empty(count, np.int32), np.empty(count), np.empty(count), np.empty(count, np.int64),
+            np.empty(count, np.int64), np.empty(count, np.int64), np.empty(count, np.int64), np.empty(nb))
+    scene = (ctx.tri, mats.model, mats.params, mats.ground, mats.wood, float(lx), float(ly), float(plan.z_top),
+             float(plan.halo), float(plan.eps), int(ctx.seed), int(plan.max_order), float(plan.rr_threshold))
+    tally = (acc, int(first), int(ATOM), lay.off, int(nb), float(plan.layer_dz), int(lay.nlayers), map_z, map_cell,
+             map_nx, map_ny, map_off, lay.elem, lay.elem_off, counters)
+    if peel:
+        targets, buffers = peel_targets(plan), peel_buffers(plan, count)
+    else:
+        targets, buffers = ctx.no_peel
+    log = ray_log if ray_log is not None else ctx.no_log
+    trace_batch(count, ctx.embree_args, state, work, scene, tally, (peel, rec_f, rec_i, rec_n), targets, buffers,
+                log)
+    return acc, counters
+
+
+def ray_log(rays: int, queries: int = 4096):
+    """Buffers for :func:`trace_range`'s ``ray_log``: room for ``rays`` rays in up to
+    ``queries`` queries (logging stops at the first query that does not fit);
+    :func:`logged_queries` reads them back."""
+    return (np.empty((rays, 3)), np.empty((rays, 3)), np.empty(rays), np.zeros(queries, np.int64),
+            np.zeros(3, np.int64))
+
+
+def logged_queries(log) -> list:
+    """The queries a :func:`ray_log` holds: ``[(origins, directions, tfar), ...]`` (copies)."""
+    lo, ld, lt, sizes, counts = log
+    out, r = [], 0
+    for q in range(int(counts[0])):
+        n = int(sizes[q])
+        out.append((lo[r:r + n].copy(), ld[r:r + n].copy(), lt[r:r + n].copy()))
+        r += n
+    return out
 
 
 COUNTER_NAMES = ("embree_queries", "leaf_events", "ground_events", "wall_crossings", "escapes",
@@ -173,7 +192,7 @@ def trace(geo, plan, embree, photons: int, seed: int, threads: int | None = None
     batch = max(ATOM, (batch // ATOM) * ATOM)
     L = plan.layout.length
     sums = sums if sums is not None else BlockSums(photons, L)
-    ctx = _Context(geo, plan, embree, seed)
+    ctx = BatchContext(geo, plan, embree, seed)
     start = sums.photons_done
     starts = list(range(start, photons, batch))
     bar = None
@@ -183,7 +202,7 @@ def trace(geo, plan, embree, photons: int, seed: int, threads: int | None = None
     t0 = time.perf_counter()
 
     def job(first):
-        return first, _trace_batch(ctx, first, min(batch, photons - first))
+        return first, trace_range(ctx, first, min(batch, photons - first))
 
     def ordered_results(pool):
         # a sliding window of 2 x threads batches in flight: memory stays flat in photon count
@@ -199,19 +218,18 @@ def trace(geo, plan, embree, photons: int, seed: int, threads: int | None = None
             if nxt is not None:
                 pending.append(pool.submit(job, nxt))
 
-    rows, counts, t_embree = [], np.zeros(K.NCOUNTERS, np.int64), 0.0   # the unit being filled
+    rows, counts = [], np.zeros(K.NCOUNTERS, np.int64)   # the unit being filled
     try:
         with ThreadPoolExecutor(max_workers=threads) as pool:
-            for first, (acc, cnt, te) in ordered_results(pool):   # in photon order
+            for first, (acc, cnt) in ordered_results(pool):   # in photon order
                 counts += cnt
-                t_embree += te
                 a = first // ATOM
                 for j in range(acc.shape[0]):
                     rows.append(acc[j])
                     unit = (a + j) // UNIT_ATOMS
                     if len(rows) == UNIT_ATOMS or a + j + 1 == sums.natoms:
-                        sums.merge(unit, sums.unit_partials(unit, np.asarray(rows)), counts, t_embree)
-                        rows, counts, t_embree = [], np.zeros(K.NCOUNTERS, np.int64), 0.0
+                        sums.merge(unit, sums.unit_partials(unit, np.asarray(rows)), counts)
+                        rows, counts = [], np.zeros(K.NCOUNTERS, np.int64)
                         if on_unit is not None:
                             on_unit(sums)
                 if bar is not None:
@@ -226,4 +244,4 @@ def trace(geo, plan, embree, photons: int, seed: int, threads: int | None = None
 def totals_of(sums, elapsed: float, threads: int) -> TraceTotals:
     """The :class:`TraceTotals` of merged block sums."""
     return TraceTotals(sums.blocks, sums.sizes, dict(zip(COUNTER_NAMES, (int(c) for c in sums.counters))),
-                       elapsed, sums.photons_done, sums.embree_seconds, threads)
+                       elapsed, sums.photons_done, threads)

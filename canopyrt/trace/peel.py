@@ -22,7 +22,6 @@ atoms in the order of the records, so results stay independent of batching.
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 from numba import njit
@@ -30,7 +29,7 @@ from numba import njit
 from ..bsdf.kernels.dispatch import eval_pdf
 from ..constants import LIGHT_SPEED
 from . import kernels as K
-from .visibility import visible
+from .visibility import visible_kernel
 
 MAX_RAYS = 1 << 18
 """Shadow rays per round: records are taken in chunks so that memory stays bounded."""
@@ -191,37 +190,48 @@ def add_visible(m, ray_slot, ray_atom, ray_c, vis, acc):
                 row[o + b] += ray_c[j, b]
 
 
-def peel_off(ctx, nrec: int, rec_f, rec_i, acc) -> float:
-    """Cast the shadow rays of ``nrec`` records toward the plan's peel-off targets and add what
-    they carry to ``acc``; returns the seconds spent in Embree."""
-    plan = ctx.plan
-    pt = plan.peel
-    mats = plan.materials
-    nb = plan.nbands
-    per = max(1, pt.views.shape[0]) if pt.receiver is None else 1
-    chunk = max(1, MAX_RAYS // per)
-    cap = min(nrec, chunk) * per
-    ray_o = np.empty((cap, 3))
-    ray_d = np.empty((cap, 3))
-    ray_slot = np.empty(cap, np.int64)
-    ray_atom = np.empty(cap, np.int64)
-    ray_c = np.empty((cap, nb))
-    buf = np.empty(nb)
-    t_embree = 0.0
+@njit(cache=True, nogil=True)
+def peel_kernel(occluded1, handle, offset, nrec, rec_f, rec_i, acc, lidar, views, view_off, receiver, area,
+                cos_half_fov, t0, tbin, nt, wave_off, out_off, model, params, ground_rho, nb, eps, lx, ly, halo,
+                z_top, ray_o, ray_d, ray_slot, ray_atom, ray_c, buf, vis):
+    """Cast the shadow rays of ``nrec`` records toward the peel-off targets (BRF ``views``, or
+    with ``lidar`` the ``receiver``; see :class:`~canopyrt.trace.plan.PeelTargets`) and add
+    what the visible ones carry to ``acc``, in record order; the records are taken in chunks
+    that fill the ray buffers (``ray_o`` ... ``vis``), so memory stays bounded."""
+    per = 1 if lidar else max(1, views.shape[0])
+    chunk = max(1, ray_o.shape[0] // per)
     for r0 in range(0, nrec, chunk):
         r1 = min(nrec, r0 + chunk)
-        if pt.receiver is None:
-            m = brf_rays(r0, r1, rec_f, rec_i, pt.views, pt.view_off, mats.model, mats.params,
-                         mats.ground, nb, plan.eps, ray_o, ray_d, ray_slot, ray_atom, ray_c, buf)
+        if lidar:
+            m = lidar_rays(r0, r1, rec_f, rec_i, receiver, area, cos_half_fov, t0, tbin, nt, wave_off, out_off,
+                           model, params, ground_rho, nb, eps, ray_o, ray_d, ray_slot, ray_atom, ray_c, buf)
         else:
-            m = lidar_rays(r0, r1, rec_f, rec_i, pt.receiver, pt.area, pt.cos_half_fov, pt.t0,
-                           pt.bin, pt.nt, pt.wave_off, pt.out_off, mats.model, mats.params,
-                           mats.ground, nb, plan.eps, ray_o, ray_d, ray_slot, ray_atom, ray_c, buf)
+            m = brf_rays(r0, r1, rec_f, rec_i, views, view_off, model, params, ground_rho, nb, eps,
+                         ray_o, ray_d, ray_slot, ray_atom, ray_c, buf)
         if m == 0:
             continue
-        t = time.perf_counter()
-        vis = visible(ray_o[:m], ray_d[:m], ctx.embree if ctx.has_triangles else None, ctx.plot,
-                      plan.halo, plan.z_top)
-        t_embree += time.perf_counter() - t
+        visible_kernel(occluded1, handle, offset, ray_o, ray_d, m, lx, ly, halo, z_top, vis)
         add_visible(m, ray_slot, ray_atom, ray_c, vis, acc)
-    return t_embree
+
+
+def peel_buffers(plan, records: int):
+    """The shadow-ray buffers of :func:`peel_kernel` for up to ``records`` records per call:
+    ``(ray_o, ray_d, ray_slot, ray_atom, ray_c, buf, vis)``, at most :data:`MAX_RAYS` rays."""
+    pt = plan.peel
+    per = max(1, pt.views.shape[0]) if pt.receiver is None else 1
+    cap = max(per, min(max(records, 1), max(1, MAX_RAYS // per)) * per)
+    nb = plan.nbands
+    return (np.empty((cap, 3)), np.empty((cap, 3)), np.empty(cap, np.int64), np.empty(cap, np.int64),
+            np.empty((cap, nb)), np.empty(nb), np.empty(cap, np.bool_))
+
+
+def peel_targets(plan):
+    """The target arguments of :func:`peel_kernel` from the plan's
+    :class:`~canopyrt.trace.plan.PeelTargets`: ``(lidar, views, view_off, receiver, area,
+    cos_half_fov, t0, bin, nt, wave_off, out_off)``."""
+    pt = plan.peel
+    lidar = pt.receiver is not None
+    return (lidar, np.ascontiguousarray(pt.views, dtype=np.float64).reshape(-1, 3),
+            np.asarray(pt.view_off, dtype=np.int64),
+            np.asarray(pt.receiver if lidar else np.zeros(6), dtype=np.float64), float(pt.area),
+            float(pt.cos_half_fov), float(pt.t0), float(pt.bin), int(pt.nt), int(pt.wave_off), int(pt.out_off))

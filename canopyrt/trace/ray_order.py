@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["coherent_order", "ray_keys", "KEY_BITS"]
+__all__ = ["coherent_order", "coherent_order_into", "ray_keys", "KEY_BITS"]
 
 KEY_BITS = 33
 """Bits of a key: 3 for the direction octant, 30 for the Morton code of the origin."""
@@ -91,13 +91,20 @@ def _radix_argsort(keys, n, order, scratch):
         order[i] = scratch[i]
 
 
+@njit(cache=True, nogil=True)
+def coherent_order_into(origins, directions, n, keys, order, scratch):
+    """``order[:n]``: the coherent order of the first ``n`` rays (``directions`` (n, 3) or
+    (1, 3)), with ``keys`` and ``scratch`` (int64, at least ``n`` each) as work space; callable
+    from numba kernels."""
+    ray_keys(origins, directions, n, keys)
+    _radix_argsort(keys, n, order, scratch)
+
+
 def coherent_order(origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
     """The order (int64 indices, a permutation of ``range(n)``) in which to hand the rays
     ``origins`` (n, 3) with ``directions`` (n, 3) or (3,) to Embree (module docstring)."""
     n = origins.shape[0]
     d = directions.reshape(1, 3) if directions.shape == (3,) else directions
-    keys = np.empty(n, np.int64)
     order = np.empty(n, np.int64)
-    ray_keys(origins, d, n, keys)
-    _radix_argsort(keys, n, order, np.empty(n, np.int64))
+    coherent_order_into(origins, d, n, np.empty(n, np.int64), order, np.empty(n, np.int64))
     return order

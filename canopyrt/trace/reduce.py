@@ -53,7 +53,6 @@ class BlockSums:
         self.sizes = np.zeros(self.nblocks)
         self.counters = np.zeros(K.NCOUNTERS, np.int64)
         self.units_done = 0
-        self.embree_seconds = 0.0
 
     @property
     def nunits(self) -> int:
@@ -67,7 +66,7 @@ class BlockSums:
         """``[(block, row sum, photons)]`` of the unit's atom rows ``acc`` (in atom order)."""
         return unit_partials(unit, acc, self.photons)
 
-    def merge(self, unit: int, partials: list, counters=None, embree_seconds: float = 0.0) -> None:
+    def merge(self, unit: int, partials: list, counters=None) -> None:
         """Add unit ``unit``'s partial sums (units must arrive in order)."""
         if unit != self.units_done:
             raise RuntimeError(f"unit {unit} merged out of order (expected {self.units_done})")
@@ -76,7 +75,6 @@ class BlockSums:
             self.sizes[blk] += n
         if counters is not None:
             self.counters += counters
-        self.embree_seconds += float(embree_seconds)
         self.units_done += 1
 
 

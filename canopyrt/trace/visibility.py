@@ -1,7 +1,7 @@
 """Visibility through the periodic canopy: does a ray from a point reach the top of the scene?
 
-Used by the shadow rays of the peel-off sensors and by the hemispherical sensors. Each round
-runs one Embree occlusion query per live ray, limited to the extended plot box (the halo copies
+Used by the shadow rays of the peel-off sensors (from inside the batch kernel) and by the
+hemispherical sensors. Each round runs one Embree occlusion query per live ray, limited to the extended plot box (the halo copies
 of the edge leaves are in the Embree scene); rays that reach a wall continue from the opposite
 side, those that reach the top plane are visible. Rays must point upward (``dz > 0``).
 """
@@ -12,6 +12,8 @@ import numpy as np
 from numba import njit
 
 from . import kernels as K
+from .embree import occluded_batch
+from .embree_lib import rayhit_row
 
 MAX_ROUNDS = 100_000
 """Wall crossings after which a (near-horizontal) ray counts as blocked."""
@@ -46,29 +48,50 @@ def _advance(pos, dirn, n, tfar, endkind, hit, lx, ly, halo, visible, idx):
     return j
 
 
+@njit(cache=True, nogil=True)
+def visible_kernel(occluded1, handle, offset, origins, directions, m, lx, ly, halo, z_top, out):
+    """``out[:m]``: whether each of the first ``m`` rays reaches the top (see :func:`visible`);
+    from inside numba, querying the scene ``handle`` through ``occluded1`` (``rtcOccluded1``;
+    ``handle`` 0: no triangles)."""
+    for i in range(m):
+        out[i] = False
+    if m == 0:
+        return
+    pos = origins[:m].copy()
+    dirn = directions[:m].copy()
+    idx = np.arange(m)
+    tfar = np.empty(m)
+    endkind = np.empty(m, np.int64)
+    hit = np.empty(m, np.bool_)
+    keys = np.empty(m, np.int64)
+    order = np.empty(m, np.int64)
+    scratch = np.empty(m, np.int64)
+    row = rayhit_row()
+    live = m
+    for _ in range(MAX_ROUNDS):
+        K.segment_limits(pos, dirn, live, lx, ly, z_top, halo, tfar, endkind)
+        occluded_batch(occluded1, handle, offset, pos, dirn, tfar, live, hit, keys, order, scratch, row)
+        live = _advance(pos, dirn, live, tfar, endkind, hit, lx, ly, halo, out, idx)
+        if live == 0:
+            break
+
+
 def visible(origins, directions, embree, plot, halo: float, z_top: float) -> np.ndarray:
     """Whether each ray (origins (n, 3) inside the plot, m; unit upward directions (n, 3))
-    reaches the plane ``z = z_top`` without meeting a triangle; ``embree`` holds the scene with
-    its halo copies of width ``halo`` (m). Returns a bool array (n,)."""
+    reaches the plane ``z = z_top`` without meeting a triangle; ``embree`` (an
+    :class:`~canopyrt.trace.embree.EmbreeScene`, or ``None`` for no triangles) holds the scene
+    with its halo copies of width ``halo`` (m). Returns a bool array (n,)."""
     n = origins.shape[0]
     out = np.zeros(n, dtype=np.bool_)
     if n == 0:
         return out
-    lx, ly = float(plot[0]), float(plot[1])
-    pos = np.ascontiguousarray(origins, dtype=np.float64).copy()
-    dirn = np.ascontiguousarray(directions, dtype=np.float64).copy()
-    idx = np.arange(n, dtype=np.int64)
-    tfar = np.empty(n)
-    endkind = np.empty(n, np.int64)
-    hit = np.empty(n, np.bool_)
-    m = n
-    for _ in range(MAX_ROUNDS):
-        K.segment_limits(pos, dirn, m, lx, ly, z_top, halo, tfar, endkind)
-        if embree is not None:
-            embree.occluded(pos[:m], dirn[:m], tfar[:m], hit[:m])
-        else:
-            hit[:m] = False
-        m = _advance(pos, dirn, m, tfar, endkind, hit, lx, ly, halo, out, idx)
-        if m == 0:
-            break
+    if embree is None:
+        from .embree_lib import embree_library
+        lib = embree_library()
+        occluded1, handle, offset = lib.rtcOccluded1, 0, np.zeros(3)
+    else:
+        _, occluded1, handle, offset = embree.kernel_args()
+    visible_kernel(occluded1, handle, offset, np.ascontiguousarray(origins, dtype=np.float64),
+                   np.ascontiguousarray(directions, dtype=np.float64), n, float(plot[0]), float(plot[1]),
+                   float(halo), float(z_top), out)
     return out

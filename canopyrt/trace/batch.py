@@ -1,0 +1,88 @@
+"""One batch of photons traced to its end inside numba: no return to Python between bounces.
+
+Invariant: the loop is the wavefront loop the tracer always ran, in the same order: per
+iteration the segment limits of every live photon, one Embree nearest-hit query for all of them
+(in the coherent ray order, answered in photon order), the events (:func:`~canopyrt.trace.kernels.bounce`),
+the peel-off shadow rays of the events it recorded (:func:`~canopyrt.trace.peel.peel_kernel`),
+and the stable compaction of the survivors, until no photon is left. Only where the loop runs
+changed (inside one numba call instead of a Python ``while``), so results are bitwise those of
+the Python loop on the same Embree device.
+
+The arguments come in groups (numba tuples), each built once per batch by
+:func:`canopyrt.trace.engine.trace_range`:
+
+* ``embree``: ``(rtcIntersect1, rtcOccluded1, scene handle, offset)``
+  (:meth:`~canopyrt.trace.embree.EmbreeScene.kernel_args`);
+* ``state``: the photons' arrays ``(pos, dirn, w, photon, event, order, flags, walls, alive,
+  dist, shift)``;
+* ``work``: per-iteration arrays ``(prim, thit, tfar, endkind, keys, sort_order, scratch,
+  wbefore)``;
+* ``scene``: ``(tri, model, params, ground_rho, wood, lx, ly, z_top, halo, eps, seed,
+  max_order, rr_threshold)``;
+* ``tally``: ``(acc, first, atom, off, nb, layer_dz, nlayers, map_z, map_cell, map_nx, map_ny,
+  map_off, elem, elem_off, counters)``;
+* ``peel``: ``(on, rec_f, rec_i, rec_n)``, its targets (:func:`~canopyrt.trace.peel.peel_targets`)
+  and buffers (:func:`~canopyrt.trace.peel.peel_buffers`);
+* ``log``: ``(origins, directions, tfar, sizes, counts)``: with a non-empty ``origins`` every
+  query's rays are copied there until one does not fit (for benchmarks that replay them);
+  ``counts`` holds the queries and rays logged and whether the log filled up.
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+from . import kernels as K
+from .embree import intersect_batch
+from .embree_lib import rayhit_row
+from .peel import peel_kernel
+
+
+@njit(cache=True, nogil=True)
+def _log_query(log, pos, dirn, tfar, n):
+    lo, ld, lt, sizes, counts = log
+    q, r = counts[0], counts[1]
+    if counts[2] or q >= sizes.shape[0] or r + n > lo.shape[0]:
+        counts[2] = 1                  # full: the log stays a prefix of the queries
+        return
+    for i in range(n):
+        for c in range(3):
+            lo[r + i, c] = pos[i, c]
+            ld[r + i, c] = dirn[i, c]
+        lt[r + i] = tfar[i]
+    sizes[q] = n
+    counts[0] = q + 1
+    counts[1] = r + n
+
+
+@njit(cache=True, nogil=True)
+def trace_batch(n, embree, state, work, scene, tally, peel, targets, buffers, log):
+    """Trace the ``n`` photons of ``state`` to their end (module docstring)."""
+    intersect1, occluded1, handle, offset = embree
+    pos, dirn, w, photon, event, order, flags, walls, alive, dist, shift = state
+    prim, thit, tfar, endkind, keys, sort_order, scratch, wbefore = work
+    tri, model, params, ground_rho, wood, lx, ly, z_top, halo, eps, seed, max_order, rr_threshold = scene
+    (acc, first, atom, off, nb, layer_dz, nlayers, map_z, map_cell, map_nx, map_ny, map_off, elem, elem_off,
+     counters) = tally
+    peel_on, rec_f, rec_i, rec_n = peel
+    lidar, views, view_off, receiver, area, cos_half_fov, t0, tbin, nt, wave_off, out_off = targets
+    ray_o, ray_d, ray_slot, ray_atom, ray_c, buf, vis = buffers
+    row = rayhit_row()
+    logging = log[0].shape[0] > 0
+    while n > 0:
+        K.segment_limits(pos, dirn, n, lx, ly, z_top, halo, tfar, endkind)
+        if logging:
+            _log_query(log, pos, dirn, tfar, n)
+        intersect_batch(intersect1, handle, offset, pos, dirn, tfar, n, prim, thit, keys, sort_order, scratch, row)
+        counters[K.C_QUERIES] += n
+        K.bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thit, tfar, endkind,
+                 tri, model, params, ground_rho, lx, ly, z_top, halo, eps, seed, max_order, rr_threshold, acc,
+                 first, atom, off, nb, layer_dz, nlayers, map_z, map_cell, map_nx, map_ny, map_off, elem,
+                 elem_off, wbefore, counters, dist, shift, peel_on, wood, rec_f, rec_i, rec_n)
+        if peel_on and rec_n[0] > 0:
+            peel_kernel(occluded1, handle, offset, rec_n[0], rec_f, rec_i, acc, lidar, views, view_off, receiver,
+                        area, cos_half_fov, t0, tbin, nt, wave_off, out_off, model, params, ground_rho, nb, eps,
+                        lx, ly, halo, z_top, ray_o, ray_d, ray_slot, ray_atom, ray_c, buf, vis)
+            counters[K.C_SHADOW] += rec_n[0]
+            rec_n[0] = 0
+        n = K.compact(n, alive, pos, dirn, w, photon, event, order, flags, walls, dist, shift)
