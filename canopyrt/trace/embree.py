@@ -93,6 +93,12 @@ def _gather(origins, directions, tfar, offset, order, a, b, pack):
         pack[k, 6] = t
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _load(row, pack, k):
+    """Pack row ``k`` into the ``RTCRayHit`` ``row``, with no hit yet."""
+    set_ray(row, pack[k, 0], pack[k, 1], pack[k, 2], pack[k, 3], pack[k, 4], pack[k, 5], pack[k, 6])
+
+
 @njit(cache=True, nogil=True)
 def _intersect_chunk(intersect1, scene, origins, directions, tfar, offset, order, a, b, row, prim_out, t_out):
     """Nearest hits of the rays ``order[a:b]`` (``intersect1``: ``rtcIntersect1``), written to
@@ -105,7 +111,7 @@ def _intersect_chunk(intersect1, scene, origins, directions, tfar, offset, order
         b0 = min(b, a0 + BLOCK)
         _gather(origins, directions, tfar, offset, order, a0, b0, pack)
         for k in range(b0 - a0):
-            set_ray(row, pack[k, 0], pack[k, 1], pack[k, 2], pack[k, 3], pack[k, 4], pack[k, 5], pack[k, 6])
+            _load(row, pack, k)
             intersect1(scene, row.ctypes.data, 0)
             if ids[18] != INVALID_ID:
                 hit_p[k] = np.int32(ids[17])
@@ -129,7 +135,7 @@ def _occluded_chunk(occluded1, scene, origins, directions, tfar, offset, order, 
         b0 = min(b, a0 + BLOCK)
         _gather(origins, directions, tfar, offset, order, a0, b0, pack)
         for k in range(b0 - a0):
-            set_ray(row, pack[k, 0], pack[k, 1], pack[k, 2], pack[k, 3], pack[k, 4], pack[k, 5], pack[k, 6])
+            _load(row, pack, k)
             occluded1(scene, row.ctypes.data, 0)
             blocked[k] = row[8] == -np.inf
         for k in range(b0 - a0):
