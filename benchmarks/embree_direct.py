@@ -9,9 +9,14 @@ through ``rtcIntersect1`` from a numba ``prange`` loop on 1 and 2 threads, for
 
 1. every instruction set the processor has (``sse2``, ``sse4.2``, ``avx``, ``avx2``, ``avx512``)
    and Embree's own choice (``native``), triangles, medium build quality: what the pin costs;
+   and embreex's own batch call (its Cython loop over ``rtcIntersect1``, native set) on the same
+   rays, one thread: whether calling Embree from numba costs anything;
 2. leaves as Embree quads where two triangles of a leaf share an edge (the others as degenerate
    quads), which halves the primitives of square leaves, against triangles, on the pinned set;
-3. build quality low / medium / high: build seconds and rays/s, on the pinned set.
+3. build quality low / medium / high: build seconds and rays/s, on the pinned set;
+4. the whole tracer (``canopyrt.run`` of the benchmark scene, 1e6 photons, 2 threads) with
+   ``simulation.embree_isa = "pinned"`` and ``"native"``, in alternating pairs (the machine's
+   speed drifts; the ratio is taken pair by pair): what the pin costs a run.
 
 Every route must return the same nearest hits as the tracer's own scene (checked; quads up to
 rays along a leaf's diagonal, which the two splits of a quad may give to either half). Best
@@ -152,6 +157,19 @@ def main() -> int:
     by_isa = {}
     for isa in isas + [None]:
         by_isa[isa], _ = case(L.isa_label(isa), isa, t32, "medium")
+    from embreex import rtcore_scene
+    from embreex.mesh_construction import TriangleMesh
+    ex = rtcore_scene.EmbreeScene(robust=False)
+    ex_mesh = TriangleMesh(ex, v32, t2.astype(np.int32))          # noqa: F841 - must outlive the scene
+    ex.run(rays[0][0][:1], rays[0][1][:1], dists=rays[0][2][:1].copy(), query="INTERSECT", output=1)
+    best = float("inf")
+    for _ in range(5):
+        fresh = [r[2].copy() for r in rays]                          # embreex overwrites tfar
+        t0 = time.perf_counter()
+        for (o32, d32, _, *_), tf32 in zip(rays, fresh):
+            ex.run(o32, d32, dists=tf32, query="INTERSECT", output=1)
+        best = min(best, time.perf_counter() - t0)
+    print(f"   {'embreex run (native), for comparison':<34}{'':>9}{nrays / best / 1e6:>10.2f}{'':>10}")
     pinned = L.DEFAULT_ISA
     if pinned in by_isa:
         print(f"   the pin ({pinned}) against the processor's own choice: "
@@ -167,7 +185,31 @@ def main() -> int:
     for quality in ("low", "medium", "high"):
         r2, build = case(quality, pinned, t32, quality)
         figure(f"Embree: rtcIntersect1 rays/s, {quality} build quality, 2 threads", r2, "Mrays/s")
+    if L.X86_64:
+        tracer_pairs(tt)
     return 0
+
+
+def tracer_pairs(tt, pairs: int = 5, photons: int = 1_000_000) -> None:
+    """Part 4: paths/s of the pinned and the native device, in alternating pairs."""
+    import canopyrt
+    from figures import figure
+
+    def run(isa):
+        d = tt.scene_dict()
+        d["simulation"] = {"embree_isa": isa}
+        ds = canopyrt.run(d, photons=photons, seed=tt.SEED, threads=2, progress=False)
+        return ds.attrs["photons"] / ds.attrs["elapsed_s"]
+
+    run("pinned"), run("native")                        # build both Embree scenes once
+    rows = [(run("pinned"), run("native")) for _ in range(pairs)]
+    ratios = sorted(p / n for p, n in rows)
+    print(f"\n4. the tracer, {photons:,} photons on 2 threads, pinned against native, {pairs} pairs")
+    print(f"   {'pair':>6}{'pinned paths/s':>16}{'native paths/s':>16}{'ratio':>8}")
+    for k, (p, n) in enumerate(rows):
+        print(f"   {k + 1:>6}{p:>16,.0f}{n:>16,.0f}{p / n:>8.3f}")
+    print(f"   median ratio {np.median(ratios):.3f} (range {ratios[0]:.3f}-{ratios[-1]:.3f})")
+    figure("trace: pinned / native paths/s (median of pairs), 2 threads", float(np.median(ratios)), "1")
 
 
 if __name__ == "__main__":

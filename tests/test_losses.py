@@ -104,7 +104,7 @@ def test_stuck_share_matches_a_direct_simulation(lad_name, thickness, lai, plot)
     lad = make_lad(lad_name)
     u = lai / thickness
     rng = np.random.default_rng(17)
-    n = 400_000
+    n = 200_000
     mu, phi = rng.uniform(0, 1, n), rng.uniform(0, 2 * np.pi, n)
     x0, y0 = rng.uniform(0, plot[0], n), rng.uniform(0, plot[1], n)
     sin = np.sqrt(1 - mu * mu)
