@@ -15,9 +15,11 @@ plot's corner).
 Embree is called directly: the Embree 4 library that the ``embreex`` wheel installs
 (:mod:`canopyrt.trace.embree_lib`), on a device pinned to one instruction set (``isa``, default
 :data:`~canopyrt.trace.embree_lib.DEFAULT_ISA`) so that every x86-64 machine gives the same hit
-distances bit for bit. A numba loop writes each ray into one ``RTCRayHit``, calls
-``rtcIntersect1`` (or ``rtcOccluded1``) and writes the answer back: no float32 copy of the batch,
-no Python per ray. What shows through this class (pinned by ``tests/test_trace_embree.py``):
+distances bit for bit. A numba loop gathers the rays block by block (:data:`BLOCK`) into a
+small float32 pack, writes each into one ``RTCRayHit``, calls ``rtcIntersect1`` (or
+``rtcOccluded1``) and scatters the answers back: no Python per ray. The same loop runs inside
+the batch kernel (:func:`intersect_batch`, :func:`occluded_batch`). What shows through this
+class (pinned by ``tests/test_trace_embree.py``):
 
 - ``tnear`` is always 0: a ray whose origin lies exactly on a triangle may report it at
   ``t = 0``; ``tfar = inf`` is fine; a hit at exactly ``t = tfar`` counts. The caller offsets
