@@ -15,7 +15,7 @@ from canopyrt.trace import engine as E
 from canopyrt.trace import kernels as K
 from canopyrt.trace.peel import peel_buffers, peel_kernel, peel_targets
 from canopyrt.trace.plan import ATOM, make_plan
-from canopyrt.trace.run import _embree, _geometry
+from canopyrt.trace.run import scene_embree, scene_geometry
 from canopyrt.trace.sources import start_photons_kernel
 from canopyrt.geometry import build_geometry
 
@@ -83,9 +83,9 @@ def _python_loop(ctx, first, count):
 ])
 def test_the_numba_loop_equals_the_python_loop_bitwise(sensors):
     scene = _scene(sensors)
-    geo = _geometry(scene, build_geometry)
+    geo = scene_geometry(scene, build_geometry)
     plan = make_plan(scene, geo)
-    ctx = E.BatchContext(geo, plan, _embree(scene, geo, plan.halo), scene.simulation.seed)
+    ctx = E.BatchContext(geo, plan, scene_embree(scene, geo, plan.halo), scene.simulation.seed)
     first, count = 3 * ATOM, 2000              # a batch that does not start at photon 0
     acc, counters = E.trace_range(ctx, first, count)
     ref_acc, ref_counters = _python_loop(ctx, first, count)
@@ -98,9 +98,9 @@ def test_the_numba_loop_equals_the_python_loop_bitwise(sensors):
 
 def test_the_ray_log_holds_every_queried_ray():
     scene = _scene([])
-    geo = _geometry(scene, build_geometry)
+    geo = scene_geometry(scene, build_geometry)
     plan = make_plan(scene, geo)
-    ctx = E.BatchContext(geo, plan, _embree(scene, geo, plan.halo), scene.simulation.seed)
+    ctx = E.BatchContext(geo, plan, scene_embree(scene, geo, plan.halo), scene.simulation.seed)
     log = E.ray_log(100_000)
     acc, counters = E.trace_range(ctx, 0, 1000, ray_log=log)
     queries = E.logged_queries(log)

@@ -49,10 +49,10 @@ def test_killed_worker_gives_the_same_result(local, client):
     from canopyrt.results.dataset import trace_dataset
     from canopyrt.trace.distributed import trace_on_cluster
     from canopyrt.trace.plan import make_plan
-    from canopyrt.trace.run import _geometry
+    from canopyrt.trace.run import scene_geometry
 
     scene = load_scene(QUICK)
-    geo = _geometry(scene, build_geometry)
+    geo = scene_geometry(scene, build_geometry)
     plan = make_plan(scene, geo)
     pids = client.run(os.getpid)
     killed = []

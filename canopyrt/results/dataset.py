@@ -76,7 +76,7 @@ def _element_fractions(sensor, plot) -> np.ndarray:
     return area / (plot[0] * plot[1])
 
 
-def _block_stats(totals, fn):
+def block_statistics(totals, fn):
     """Mean and standard error of a linear function ``fn`` of the tally row, from the blocks."""
     return totals.stats(fn)
 
@@ -84,7 +84,7 @@ def _block_stats(totals, fn):
 def _weighted(totals, view, q):
     """Mean and standard error of ``sum_b tally_b q_b`` from the block sums (bands of one run
     are correlated, so the error comes from the weighted block sums, not the band errors)."""
-    return _block_stats(totals, lambda v: view(v) @ q)
+    return block_statistics(totals, lambda v: view(v) @ q)
 
 
 def _add_ppfd(scene, plan, totals, lay, data, put):
@@ -212,7 +212,7 @@ def trace_dataset(scene, geo, plan, totals, seed: int) -> xr.Dataset:
             put(sensor_variable(m.name, q), ("wavelength", dy, dx), mm, ss,
                 f"irradiance {word} each {m.cell:g} m {where} over the incident irradiance")
         dblk = _direct_block(m)
-        md, sd = _block_stats(totals, lambda v, k=k, dblk=dblk: lay.map_view(v, k, 0) - lay.map_view(v, k, dblk))
+        md, sd = block_statistics(totals, lambda v, k=k, dblk=dblk: lay.map_view(v, k, 0) - lay.map_view(v, k, dblk))
         put(sensor_variable(m.name, "irradiance_diffuse"), ("wavelength", dy, dx), np.moveaxis(md, -1, 0) / cell_frac,
             np.moveaxis(sd, -1, 0) / cell_frac, "downward irradiance other than uncollided sunlight (sky and "
             "scattered light) per cell over the incident irradiance")
@@ -225,7 +225,7 @@ def trace_dataset(scene, geo, plan, totals, seed: int) -> xr.Dataset:
             s = lay.point_view(se, k, direct) / frac[:, None]
             what = "downward uncollided sunlight" if direct else "downward irradiance"
             if not direct:   # the diffuse part: total minus direct, its error from the blocks
-                md, sd = _block_stats(totals, lambda v, k=k: lay.point_view(v, k, False) - lay.point_view(v, k, True))
+                md, sd = block_statistics(totals, lambda v, k=k: lay.point_view(v, k, False) - lay.point_view(v, k, True))
                 dims_p = ("wavelength",) if ps.kind == "quantum" else ("wavelength", f"{ps.name}_position")
                 mdv, sdv = md / frac[:, None], sd / frac[:, None]
                 put(sensor_variable(ps.name, "irradiance_diffuse"), dims_p, mdv[0] if ps.kind == "quantum" else mdv.T,

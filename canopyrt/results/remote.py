@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import xarray as xr
 
-from .dataset import _block_stats
+from .dataset import block_statistics
 
 BRF_PARTS = (("single_canopy", 0, "single scattering by the canopy (leaves, wood)"),
              ("single_ground", 1, "single scattering by the ground"),
@@ -41,10 +41,10 @@ def add_brf(ds: xr.Dataset, scene, plan, totals) -> None:
             ds[f"{name}_stderr"] = (("wavelength", dim), s.T, {**attrs, "long_name": f"Monte Carlo standard "
                                                                                       f"error of {name}"})
 
-        m, s = _block_stats(totals, lambda v, k=k: sum(lay.brf_view(v, k, p) for p in range(3)))
+        m, s = block_statistics(totals, lambda v, k=k: sum(lay.brf_view(v, k, p) for p in range(3)))
         put(f"{b.name}_brf", m, s, f"{what}: pi L / E toward each view")
         for part, p, desc in BRF_PARTS:
-            m, s = _block_stats(totals, lambda v, k=k, p=p: lay.brf_view(v, k, p))
+            m, s = block_statistics(totals, lambda v, k=k, p=p: lay.brf_view(v, k, p))
             put(f"{b.name}_brf_{part}", m, s, f"{what} part from {desc}")
 
 
@@ -148,7 +148,7 @@ def add_lidar(ds: xr.Dataset, sensor, index: int, lp, runs) -> None:
             "receiver_radius": sensor.receiver_radius, "photons_per_pulse": sensor.photons,
             "note": "pulse_fwhm, bin in ns; divergence, fov in rad; receiver_radius in m"}
     for key, (fn, dims, desc) in parts.items():
-        ms = [_block_stats(t, fn) for t in runs]
+        ms = [block_statistics(t, fn) for t in runs]
         unit = "1 (received / emitted energy" + (", per bin)" if key.startswith("waveform") else ")")
         dd = (pd,) + dims
         m = np.stack([x[0] for x in ms])
@@ -167,7 +167,7 @@ def add_lidar(ds: xr.Dataset, sensor, index: int, lp, runs) -> None:
             dims, desc, unit = (bd,), "share of the received energy from orders >= 2", "1"
         else:
             fn, dims, desc = parts[key]
-            m, s = _block_stats(pool, fn)
+            m, s = block_statistics(pool, fn)
             unit = "1 (received / emitted energy" + (", per bin)" if key == "waveform" else ")")
         front = tuple(d for d in dims if d in ("order", "hit"))
         var = xr.Variable(dims, m, {**base, "units": unit, "long_name": f"mean over the scan's "

@@ -29,14 +29,14 @@ def _scene(config_json: str, base_dir: str):
         from ..config import load_scene
         from ..geometry import build_geometry
         from .plan import make_plan
-        from .run import _embree, _geometry
+        from .run import scene_embree, scene_geometry
 
         _SCENES.clear()
         _CONTEXTS.clear()
         scene = load_scene(json.loads(config_json), base_dir=base_dir)
-        geo = _geometry(scene, build_geometry)
+        geo = scene_geometry(scene, build_geometry)
         plan = make_plan(scene, geo)
-        _SCENES[key] = (scene, geo, plan, _embree(scene, geo, plan.halo))
+        _SCENES[key] = (scene, geo, plan, scene_embree(scene, geo, plan.halo))
     return _SCENES[key]
 
 

@@ -20,7 +20,7 @@ def _shape_key(scene) -> str:
     return _key(cfg.get("plot"), cfg.get("canopy"), scene.base_dir, scene.file_digests)
 
 
-def _geometry(scene, build):
+def scene_geometry(scene, build):
     """The scene's geometry, reused when the last scene had the same triangles, materials and
     bands (an experiment's cases that differ only in light, sensors or photons build it once)."""
     cfg = scene.config
@@ -31,7 +31,7 @@ def _geometry(scene, build):
     return _GEOMETRY_CACHE["geometry"]
 
 
-def _embree(scene, geo, halo: float):
+def scene_embree(scene, geo, halo: float):
     """The Embree scene of ``geo`` with its halo copies, reused while the triangles and the halo
     stay the same (variants that change only materials or bands share it)."""
     from .embree import EmbreeScene
@@ -110,9 +110,9 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     if batch_size is not None:
         batch_size = parse_count(batch_size, "batch_size", lo=1)
     seed = int(sim.seed if seed is None else seed)
-    geo = _geometry(scene, build_geometry)
+    geo = scene_geometry(scene, build_geometry)
     plan = make_plan(scene, geo)
-    emb = _embree(scene, geo, plan.halo)
+    emb = scene_embree(scene, geo, plan.halo)
     lidars = [s for s in scene.sensors if s.kind == "lidar"]
     if scheduler or dask_workers:
         from .distributed import cluster_client
