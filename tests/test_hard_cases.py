@@ -419,7 +419,7 @@ def test_grid_leaf_albedo_finite():
 # property-based tests
 # ---------------------------------------------------------------------------------------------
 
-PROP = settings(derandomize=True, max_examples=100, deadline=None,
+PROP = settings(derandomize=True, database=None, max_examples=100, deadline=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 
 
@@ -515,7 +515,7 @@ def test_property_walter(n, alpha, wio):
         assert f[0] == 0.0
 
 
-@settings(derandomize=True, max_examples=25, deadline=None,
+@settings(derandomize=True, database=None, max_examples=25, deadline=None,
           suppress_health_check=[HealthCheck.too_slow])
 @given(kd=unit01, ks=unit01, n=index, alpha=log_alpha, kL=unit01, nt=index, at=log_alpha,
        alpha2=unit01, beta=st.floats(0.0, 5.0))

@@ -114,9 +114,13 @@ def time_limit(seconds):
 
 
 def apply(d, path, action, value):
+    """Apply one edit; raises KeyError when an earlier edit removed or replaced a container on
+    the way (the caller then skips the edit)."""
     parent = d
     for k in path[:-1]:
         parent = parent[k]
+    if not isinstance(parent, (dict, list)):
+        raise KeyError(path)
     last = path[-1]
     if action == "replace":
         parent[last] = value
@@ -129,7 +133,7 @@ def apply(d, path, action, value):
         parent[f"{last}_extra" if isinstance(last, str) else "extra"] = value
 
 
-@settings(max_examples=2000, derandomize=True, deadline=None,
+@settings(max_examples=2000, derandomize=True, deadline=None, database=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(edits=st.lists(st.tuples(st.sampled_from(PATHS), st.sampled_from(["replace", "replace", "delete", "add"]),
                                 VALUES), min_size=1, max_size=3))

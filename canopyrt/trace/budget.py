@@ -83,10 +83,30 @@ def _leaf_triangles(leaf) -> tuple[int, int]:
     return int(t.shape[0]), int(v.shape[0])
 
 
+def crown_rows(trees) -> list[tuple]:
+    """``(x, y, crown_radius, crown_height, crown_base, trunk_radius)`` of the crowns of a
+    ``trees`` entry that differ: one per tree from a positions file, else one for all (random
+    and grid placements repeat the same crown)."""
+    return trees.crowns() or [(0.0, 0.0, trees.crown_radius, trees.crown_height, trees.crown_base, None)]
+
+
+def leaf_area(entry, plot_area: float) -> float:
+    """One-sided leaf area (m2) a ``random_leaves`` or ``trees`` entry will hold, from the scene
+    alone: its LAI times the plot area, or its leaf area density times its crowns' volume."""
+    from ..config.canopy import Trees
+    from ..geometry.crowns import Crown
+
+    if not isinstance(entry, Trees) or entry.lai is not None:
+        return entry.lai * plot_area
+    rows = crown_rows(entry)
+    repeat = 1 if entry.table else (entry.count or 1)
+    return repeat * sum(entry.leaf_area_density * Crown(entry.crown, 0.0, 0.0, r[4], r[3], r[2]).volume
+                        for r in rows)
+
+
 def _canopy_parts(scene) -> list[tuple[int, int, str]]:
     """``(bytes, triangles, what)`` per canopy entry."""
     from ..config.canopy import MeshCanopy, RandomLeaves, Trees
-    from ..geometry.crowns import Crown
 
     out = []
     area = scene.plot.area
@@ -97,19 +117,12 @@ def _canopy_parts(scene) -> list[tuple[int, int, str]]:
             out.append((size * MESH_BYTES_PER_FILE_BYTE, 0, f"{where}: the mesh file {e.path}"))
             continue
         if isinstance(e, RandomLeaves):
-            leaf_area, hint = e.lai * area, f"lower {key}.lai or raise {key}.size"
+            hint = f"lower {key}.lai or raise {key}.size"
         elif isinstance(e, Trees):
-            if e.lai is not None:
-                leaf_area = e.lai * area
-            else:
-                rows = e.crowns() if e.table else [(0, 0, e.crown_radius, e.crown_height, e.crown_base, None)] * (
-                    e.count or 1)
-                leaf_area = sum(e.leaf_area_density * Crown(e.crown, 0.0, 0.0, r[4], r[3], r[2]).volume
-                                for r in rows)
             hint = f"lower {key}'s leaf area or raise {key}.size"
         else:  # pragma: no cover - config makes only these kinds
             continue
-        leaves = leaf_area / (math.pi * e.leaf.size ** 2)
+        leaves = leaf_area(e, area) / (math.pi * e.leaf.size ** 2)
         tri, ver = _leaf_triangles(e.leaf)
         n = int(min(leaves, 1e30) * tri)
         out.append((int(min(leaves, 1e30) * (tri * BYTES_PER_TRIANGLE + ver * BYTES_PER_VERTEX)), n,
@@ -125,8 +138,7 @@ def _z_top(scene) -> float:
         if isinstance(e, RandomLeaves):
             z = max(z, e.height[1])
         elif isinstance(e, Trees):
-            tops = [r[4] + r[3] for r in e.crowns()] if e.table else [e.crown_base + e.crown_height]
-            z = max(z, *tops)
+            z = max(z, *(r[4] + r[3] for r in crown_rows(e)))
     return z
 
 

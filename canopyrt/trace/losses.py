@@ -92,24 +92,21 @@ def _layers(scene):
     """``(index, key, (z0, z1), plot-averaged leaf area density, lad)`` per procedural canopy
     entry; trees spread their leaf area over their crowns' whole height range."""
     from ..config.canopy import RandomLeaves, Trees
-    from ..geometry.crowns import Crown
     from ..geometry.lad import make_lad
+    from .budget import crown_rows, leaf_area
 
     area = scene.plot.area
     for i, e in enumerate(scene.canopy):
-        lad = e.leaf.lad if isinstance(e, (RandomLeaves, Trees)) else None
         if isinstance(e, RandomLeaves):
-            z, leaf_area, key = e.height, e.lai * area, "height"
+            z, key = e.height, "height"
         elif isinstance(e, Trees):
-            rows = e.crowns() or [(0.0, 0.0, e.crown_radius, e.crown_height, e.crown_base, None)] * (e.count or 1)
-            z = (min(r[4] for r in rows), max(r[4] + r[3] for r in rows))
-            leaf_area = (e.lai * area if e.lai is not None else
-                         sum(e.leaf_area_density * Crown(e.crown, 0.0, 0.0, r[4], r[3], r[2]).volume for r in rows))
-            key = "crown_height"
+            rows = crown_rows(e)
+            z, key = (min(r[4] for r in rows), max(r[4] + r[3] for r in rows)), "crown_height"
         else:
             continue
         if z[1] > z[0]:
-            yield i, key, z, leaf_area / (area * (z[1] - z[0])), make_lad(lad.name, lad.mu, lad.nu)
+            lad = e.leaf.lad
+            yield i, key, z, leaf_area(e, area) / (area * (z[1] - z[0])), make_lad(lad.name, lad.mu, lad.nu)
 
 
 def check_reach(scene) -> None:
