@@ -24,7 +24,7 @@ from .plan import ATOM
 from .reduce import UNIT_ATOMS, BlockSums, block_stats
 from .batch import trace_batch
 from .laser import start_laser_kernel
-from .peel import peel_buffers, peel_targets
+from .peel import no_peel, peel_buffers, peel_targets
 from .sources import start_photons_kernel
 
 DEFAULT_BATCH = 1 << 15
@@ -74,11 +74,7 @@ class BatchContext:
         self.has_triangles = bool(geo.ntriangles)
         self.tri = _triangle_table(geo, embree)
         self.embree_args = embree.kernel_args()
-        nb = plan.nbands
-        # the peel-off and ray-log arguments of a batch without them (empty, typed alike)
-        self.no_peel = ((False, np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(6), 0.0, 1.0, 0.0, 1.0, 0, 0, 0),
-                        (np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0, np.int64),
-                         np.zeros((0, nb)), np.zeros(nb), np.zeros(0, np.bool_)))
+        self.no_peel = no_peel(plan.nbands)       # the arguments of a batch without peel-off
         self.no_log = ray_log(0, 0)
 
 

@@ -219,10 +219,18 @@ def peel_buffers(plan, records: int):
     ``(ray_o, ray_d, ray_slot, ray_atom, ray_c, buf, vis)``, at most :data:`MAX_RAYS` rays."""
     pt = plan.peel
     per = max(1, pt.views.shape[0]) if pt.receiver is None else 1
-    cap = max(per, min(max(records, 1), max(1, MAX_RAYS // per)) * per)
-    nb = plan.nbands
+    return _buffers(max(per, min(max(records, 1), max(1, MAX_RAYS // per)) * per), plan.nbands)
+
+
+def _buffers(cap: int, nb: int):
     return (np.empty((cap, 3)), np.empty((cap, 3)), np.empty(cap, np.int64), np.empty(cap, np.int64),
             np.empty((cap, nb)), np.empty(nb), np.empty(cap, np.bool_))
+
+
+def no_peel(nb: int):
+    """``(targets, buffers)`` of a batch without peel-off sensors: empty, and typed exactly
+    like :func:`peel_targets` and :func:`peel_buffers` (one compiled batch kernel serves both)."""
+    return (False, np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(6), 0.0, 1.0, 0.0, 1.0, 0, 0, 0), _buffers(0, nb)
 
 
 def peel_targets(plan):
