@@ -55,7 +55,6 @@ def _python_loop(ctx, first, count):
     acc = np.zeros((-(-count // ATOM), lay.length))
     counters = np.zeros(K.NCOUNTERS, np.int64)
     mats = plan.materials
-    map_z, map_cell, map_nx, map_ny, map_off = lay.map_arrays()
     _, occluded1, handle, offset = ctx.embree_args
     n = count
     while n > 0:
@@ -64,9 +63,8 @@ def _python_loop(ctx, first, count):
         counters[K.C_QUERIES] += n
         K.bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thit, tfar, endkind,
                  ctx.tri, mats.model, mats.params, mats.ground, lx, ly, plan.z_top, plan.halo, plan.eps, ctx.seed,
-                 plan.max_order, plan.rr_threshold, acc, first, ATOM, lay.off, nb, plan.layer_dz, lay.nlayers,
-                 map_z, map_cell, map_nx, map_ny, map_off, lay.elem, lay.elem_off, np.empty(nb), counters,
-                 dist, shift, peel, mats.wood, rec_f, rec_i, rec_n)
+                 plan.max_order, plan.rr_threshold, acc, first, ATOM, ctx.engine_off, nb, plan.layer_dz, lay.nlayers,
+                 plan.crossings, np.empty(nb), counters, dist, shift, peel, mats.wood, rec_f, rec_i, rec_n)
         if peel and rec_n[0]:
             peel_kernel(occluded1, handle, offset, int(rec_n[0]), rec_f, rec_i, acc, *peel_targets(plan),
                         mats.model, mats.params, mats.ground, nb, plan.eps, float(lx), float(ly), plan.halo,

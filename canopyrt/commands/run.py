@@ -70,7 +70,7 @@ def run(args) -> int:
     from . import CommandError
 
     scene = load_scene(args.scene, variant=args.variant)
-    lidars = [s for s in scene.sensors if s.kind == "lidar"]
+    lidars = [s for s in scene.sensors if s.own_passes]
     if args.las:
         if not lidars:
             raise CommandError("--las writes lidar returns, but the scene has no lidar sensor")
@@ -208,7 +208,7 @@ def _summary(ds, scene, out, las_paths) -> None:
         print(f"no sun or sky photons (lidar passes only); wrote {out}")
     from ..results.remote import lidar_dims
 
-    for index, sensor in enumerate(s for s in scene.sensors if s.kind == "lidar"):
+    for index, sensor in enumerate(s for s in scene.sensors if s.own_passes):
         band = lidar_dims(index, sensor.name)[2]
         e, es = ds[f"{sensor.name}_scan_energy_by_hit"], ds[f"{sensor.name}_scan_energy_by_hit_stderr"]
         ms = ds[f"{sensor.name}_scan_multiple_share"]

@@ -14,7 +14,8 @@ from .canopy import CROWNS, LAD_NAMES, SHAPES, LadSpec, LeafSpec, MaterialRef, M
 from .errors import SceneError
 from .materials import FittedMaterial, LambertianMaterial
 from .scene import Illumination, Plot, Scene, Simulation, load_scene
-from .sensors import GroundMap, PlaneMap
+from ..sensors.ground_map import GroundMap
+from ..sensors.plane_map import PlaneMap
 from .spectral import Spectral
 
 __all__ = ["load_scene", "Scene", "SceneError", "Plot", "Spectral", "Illumination", "Simulation",

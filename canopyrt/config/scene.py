@@ -220,24 +220,15 @@ def read_toml(path: str, what: str = "scene") -> dict:
         raise SceneError("", f"not a text file: a {what} is a TOML file", path) from None
 
 
-def _check_lidar_bands(node, sensor, lam) -> None:
-    """A lidar's wavelengths must be bands of the scene (its materials are resolved there)."""
-    for i, w in enumerate(sensor.wavelengths):
-        if not np.any(np.isclose(lam, w, rtol=0.0, atol=1e-6)):
-            near = lam[np.argmin(np.abs(lam - w))]
-            raise node.error("wavelengths", f"{w:g} nm is not a band of the scene (nearest {near:g} nm): "
-                                            f"add {w:g} to [spectral] bands")
-
-
 def _photons(node, sensors) -> int:
-    """Sun and sky photons; 0 (no passive pass) only in scenes with a lidar."""
-    has_lidar = any(s.kind == "lidar" for s in sensors)
+    """Sun and sky photons; 0 (no passive pass) only in scenes with a sensor of its own passes (a lidar)."""
+    has_lidar = any(s.own_passes for s in sensors)
     n = node.int("photons", 1_000_000, lo=0, hi=MAX_COUNT, hint="number of sun and sky photons to trace")
     if n == 0 and not has_lidar:
         raise node.error("photons", "0 traces nothing: give a photon count >= 1 (0 is for scenes "
                                     "whose only source is a lidar)")
-    if n == 0 and any(s.kind not in ("lidar", "hemispherical") for s in sensors):
-        kinds = sorted({s.kind for s in sensors if s.kind not in ("lidar", "hemispherical")})
+    if n == 0 and any(s.sun_photons for s in sensors):
+        kinds = sorted({s.kind for s in sensors if s.sun_photons})
         raise node.error("photons", f"0 traces no sunlight, but the {', '.join(kinds)} sensor(s) "
                                     "need it: give a photon count >= 1")
     return n
@@ -413,8 +404,7 @@ def _parse(data: dict, base: str, source: str | None) -> Scene:
     nodes = root.tables("sensors")
     sensors = [parse_sensor(n, i, plot.size, taken) for i, n in enumerate(nodes)]
     for n, sensor in zip(nodes, sensors):
-        if sensor.kind == "lidar":
-            _check_lidar_bands(n, sensor, lam)
+        sensor.check_bands(n, lam)
 
     s = root.table("simulation", {})
     s.allow("photons", "seed", "max_order", "batch_size", "roulette_weight", "embree_isa")

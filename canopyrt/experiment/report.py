@@ -141,6 +141,6 @@ def _photons(case) -> str:
     """The photon budget of a case: sun/sky photons and, per lidar, pulses x photons."""
     out = [f"{case.photons:,} sun/sky"]
     for s in case.scene.sensors:
-        if s.kind == "lidar":
+        if s.own_passes:
             out.append(f"lidar {s.name}: {len(s.pulses)} pulses x {s.photons:,}")
     return "; ".join(out)

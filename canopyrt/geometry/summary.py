@@ -74,23 +74,7 @@ def scene_summary(scene, geo, effects: list[str] | None = None, memory: dict | N
     out.append(f"illumination: sun zenith {il.sun_zenith:.4g} deg, azimuth {il.sun_azimuth:.4g} deg{when}{sky}")
     if scene.sensors:
         out.append("sensors:")
-        for s in scene.sensors:
-            if s.kind == "ground_map":
-                out.append(f"  {s.name} [ground_map]: {s.cell:g} m cells, {s.nx} x {s.ny}")
-            elif s.kind == "plane_map":
-                out.append(f"  {s.name} [plane_map]: plane at {s.height:g} m, {s.cell:g} m cells, "
-                           f"{s.nx} x {s.ny}, downward and upward")
-            elif s.kind == "brf":
-                views = s.directions(il.sun_azimuth)
-                planes = ", ".join(s.planes) + " plane(s)" if s.planes else ""
-                listed = f"{len(s.views)} listed view(s)" if s.views else ""
-                out.append(f"  {s.name} [brf]: {len(views)} views ({'; '.join(x for x in (planes, listed) if x)})")
-            elif s.kind == "lidar":
-                out.append(f"  {s.name} [lidar]: {len(s.pulses)} pulse(s) x {s.photons:,} photons at "
-                           f"{', '.join(f'{w:g}' for w in s.wavelengths)} nm, divergence {s.divergence:g} rad, "
-                           f"fov {s.fov:g} rad, pulse {s.pulse_fwhm:g} ns, bins {s.bin:g} ns")
-            else:
-                out.append(f"  {s.name} [{s.kind}]")
+        out.extend(f"  {s.summary()}" for s in scene.sensors)
     sim = scene.simulation
     order = "no limit" if sim.max_order is None else f"up to order {sim.max_order}"
     out.append(f"simulation: {sim.photons:,} photons, seed {sim.seed}, scattering {order}")

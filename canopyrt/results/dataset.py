@@ -20,24 +20,21 @@ from __future__ import annotations
 
 import datetime
 import json
-import math
 
 import numpy as np
 import xarray as xr
 
 from .. import __version__
-from ..trace import kernels as K
-
-SCALARS = (("canopy_absorption", K.T_CANOPY, "absorbed by the canopy"),
-           ("ground_absorption", K.T_GROUND, "absorbed by the ground"),
-           ("canopy_reflectance", K.T_REFLECT, "leaving the scene upward (scene albedo)"),
-           ("ground_irradiance", K.T_GIRR, "reaching the ground, all orders"),
-           ("ground_irradiance_direct", K.T_GDIR, "sunlight reaching the ground uncollided"),
-           ("truncated", K.T_TRUNC, "stopped by a limit: the scattering order (max_order) or the "
+SCALARS = (("canopy_absorption", "absorbed by the canopy"),
+           ("ground_absorption", "absorbed by the ground"),
+           ("canopy_reflectance", "leaving the scene upward (scene albedo)"),
+           ("ground_irradiance", "reaching the ground, all orders"),
+           ("ground_irradiance_direct", "sunlight reaching the ground uncollided"),
+           ("truncated", "stopped by a limit: the scattering order (max_order) or the "
                                     "wall-crossing limit of stuck photons (attribute rays_stuck_photons)"))
 
 
-RESERVED = {n for n, _, _ in SCALARS} | {"absorption_profile", "absorption_by_group", "ground_ppfd",
+RESERVED = {n for n, _ in SCALARS} | {"absorption_profile", "absorption_by_group", "ground_ppfd",
                                          "ground_ppfd_direct", "incident_ppfd", "transmitted_par",
                                          "ground_par_diffuse_share"}
 
@@ -54,76 +51,94 @@ def il_par(scene) -> bool:
     return bool(getattr(scene.illumination, "par_units", False))
 
 
-def _map_dims(maps) -> list[tuple[str, str]]:
-    """(y, x) dimension names per map: ``("y", "x")`` for the first map's grid and the maps on
-    it, ``("<name>_y", "<name>_x")`` for the first map of any other grid and those sharing it."""
-    grids, out = {}, []
-    for m in maps:
-        key = (m.cell, m.nx, m.ny)
-        grids.setdefault(key, ("y", "x") if not grids else (f"{m.name}_y", f"{m.name}_x"))
-        out.append(grids[key])
-    return out
-
-
-def _direct_block(m) -> int:
-    """Index of a map's direct (uncollided sunlight) block (see ``Layout.map_view``)."""
-    return 2 if m.kind == "plane_map" else 1
-
-
-def _element_fractions(sensor, plot) -> np.ndarray:
-    """Each quantum/line sensor element's area as a share of the plot."""
-    area = np.array([math.pi * e[7] ** 2 if e[7] > 0 else 4 * e[5] * e[6] for e in sensor.elements()])
-    return area / (plot[0] * plot[1])
-
-
 def block_statistics(totals, fn):
     """Mean and standard error of a linear function ``fn`` of the tally row, from the blocks."""
     return totals.stats(fn)
 
 
-def _weighted(totals, view, q):
-    """Mean and standard error of ``sum_b tally_b q_b`` from the block sums (bands of one run
-    are correlated, so the error comes from the weighted block sums, not the band errors)."""
-    return block_statistics(totals, lambda v: view(v) @ q)
+PPFD_UNIT = "umol m-2 s-1"
+FRACTION_UNIT = "1 (fraction of incident horizontal irradiance)"
 
 
-def _add_ppfd(scene, plan, totals, lay, data, put):
-    """PPFD (umol m-2 s-1) of the ground and of the downward maps, from the incident photon flux
-    per band."""
+class Assembly:
+    """What a sensor's ``variables(res)`` and ``ppfd_variables(res, q)`` see of a result being
+    assembled: the ``scene``, the tally ``layout`` with the per-photon ``mean`` and standard
+    error ``se`` of every entry, block statistics of linear functions of the row (``stats``,
+    ``weighted``), and the ``data`` and ``coords`` the Dataset is made of (``put`` adds a
+    variable with its standard error)."""
+
+    PPFD_UNIT = PPFD_UNIT
+
+    def __init__(self, scene, plan, totals):
+        self.scene = scene
+        self.plan = plan
+        self.layout = plan.layout
+        self.totals = totals
+        self.mean = totals.mean()
+        self.se = totals.stderr()
+        self.plot_area = scene.plot.size[0] * scene.plot.size[1]
+        self.data: dict = {}
+        self.coords: dict = {}
+        self._grids = self._grid_dims(scene.sensors)
+
+    def put(self, name, dims, m, s, desc, unit=FRACTION_UNIT):
+        self.data[name] = (dims, m, {"units": unit, "long_name": desc})
+        self.data[f"{name}_stderr"] = (dims, s, {"units": unit, "long_name": f"Monte Carlo standard error of {name}"})
+
+    def stats(self, fn):
+        """Mean and standard error of a linear function ``fn`` of the tally row, from the blocks."""
+        return block_statistics(self.totals, fn)
+
+    def weighted(self, view, q):
+        """Mean and standard error of ``sum_b view_b q_b`` from the block sums (bands of one run
+        are correlated, so the error comes from the weighted block sums, not the band errors)."""
+        return self.stats(lambda v: view(v) @ q)
+
+    @staticmethod
+    def var(sensor: str, quantity: str) -> str:
+        return sensor_variable(sensor, quantity)
+
+    def grid_dims(self, sensor) -> tuple[str, str]:
+        """(y, x) dimension names of a grid sensor: ``("y", "x")`` for the first grid of the scene
+        and the sensors on the same grid, ``("<name>_y", "<name>_x")`` for the first sensor of
+        any other grid and those sharing it."""
+        return self._grids[sensor.name]
+
+    @staticmethod
+    def _grid_dims(sensors) -> dict:
+        grids, out = {}, {}
+        for m in sensors:
+            key = m.grid
+            if key is None:
+                continue
+            grids.setdefault(key, ("y", "x") if not grids else (f"{m.name}_y", f"{m.name}_x"))
+            out[m.name] = grids[key]
+        return out
+
+
+def _add_ppfd(res):
+    """PPFD (umol m-2 s-1) of the ground and of every sensor's cells, from the incident photon
+    flux per band."""
+    scene, lay = res.scene, res.layout
     q = scene.illumination.band_ppfd(scene.wavelengths, scene.spectral.widths)
-    unit = "umol m-2 s-1"
-    m, s = _weighted(totals, lambda v: lay.view(v, K.T_GIRR), q)
-    put("ground_ppfd", (), m, s, "PPFD reaching the ground (400-700 nm)", unit)
-    m, s = _weighted(totals, lambda v: lay.view(v, K.T_GDIR), q)
-    put("ground_ppfd_direct", (), m, s, "PPFD of sunlight reaching the ground uncollided", unit)
-    area = scene.plot.size[0] * scene.plot.size[1]
-    for k, (mp, yx) in enumerate(zip(plan.maps, _map_dims(plan.maps))):
-        frac = mp.cell * mp.cell / area
-        for blk, qname in ((0, "ppfd"), (_direct_block(mp), "ppfd_direct")):
-            m, s = _weighted(totals, lambda v, k=k, blk=blk: lay.map_view(v, k, blk), q)
-            put(sensor_variable(mp.name, qname), yx, m / frac, s / frac,
-                f"PPFD per cell ({'ground' if mp.kind == 'ground_map' else f'plane at {mp.height:g} m'})", unit)
-    for k, ps in enumerate(lay.points):
-        frac = _element_fractions(ps, scene.plot.size)
-        for direct, qname in ((False, "ppfd"), (True, "ppfd_direct")):
-            m, s = _weighted(totals, lambda v, k=k, d=direct: lay.point_view(v, k, d), q)
-            dims = () if ps.kind == "quantum" else (f"{ps.name}_position",)
-            m, s = m / frac, s / frac
-            if ps.kind == "quantum":
-                m, s = m[0], s[0]
-            put(sensor_variable(ps.name, qname), dims, m, s, f"PPFD on the {ps.kind} sensor '{ps.name}'", unit)
-    m, s = _weighted(totals, lambda v: lay.view(v, K.T_PROFILE), q)
-    put("absorption_profile_par", ("height",), m / q.sum(), s / q.sum(),
-        "share of the incident PAR absorbed by leaves in each height layer", "1")
-    _add_par_statistics(scene, data, put, q.sum())
-    data["incident_ppfd"] = ((), float(q.sum()), {"units": unit, "long_name": "incident PPFD (400-700 nm)"})
+    m, s = res.weighted(lambda v: lay.view(v, "ground_irradiance"), q)
+    res.put("ground_ppfd", (), m, s, "PPFD reaching the ground (400-700 nm)", PPFD_UNIT)
+    m, s = res.weighted(lambda v: lay.view(v, "ground_irradiance_direct"), q)
+    res.put("ground_ppfd_direct", (), m, s, "PPFD of sunlight reaching the ground uncollided", PPFD_UNIT)
+    for sensor in scene.sensors:
+        sensor.ppfd_variables(res, q)
+    m, s = res.weighted(lambda v: lay.view(v, "absorption_profile"), q)
+    res.put("absorption_profile_par", ("height",), m / q.sum(), s / q.sum(),
+            "share of the incident PAR absorbed by leaves in each height layer", "1")
+    _add_par_statistics(scene, res.data, q.sum())
+    res.data["incident_ppfd"] = ((), float(q.sum()), {"units": PPFD_UNIT, "long_name": "incident PPFD (400-700 nm)"})
 
 
 QUANTILES = (0.1, 0.25, 0.5, 0.75, 0.9)
 """Quantiles of the PAR distribution over a map's cells or a line's sensors."""
 
 
-def _add_par_statistics(scene, data, put, incident):
+def _add_par_statistics(scene, data, incident):
     """``transmitted_par`` (ground PPFD / incident), and per map or line sensor the spatial
     coefficient of variation of PAR (``<name>_par_cv``, with ``<name>_par_cv_noise``, the part
     the Monte Carlo noise of the cells alone would give), ``<name>_sunfleck_fraction``: the
@@ -131,7 +146,8 @@ def _add_par_statistics(scene, data, put, incident):
     of the incident PAR), and ``<name>_par_distribution``: the :data:`QUANTILES` of PAR over
     the cells or sensors (shares of the incident PAR)."""
     m, s = data["ground_ppfd"][1], data["ground_ppfd_stderr"][1]
-    put("transmitted_par", (), m / incident, s / incident, "PAR reaching the ground over the incident PAR", "1")
+    data["transmitted_par"] = ((), m / incident, {"units": "1", "long_name": "PAR reaching the ground over the incident PAR"})
+    data["transmitted_par_stderr"] = ((), s / incident, {"units": "1", "long_name": "Monte Carlo standard error of transmitted_par"})
     d = data["ground_ppfd_direct"][1]
     share = 1.0 - d / m if m > 0 else float("nan")
     data["ground_par_diffuse_share"] = ((), share, {"units": "1", "long_name": "share of the PAR reaching the "
@@ -141,7 +157,7 @@ def _add_par_statistics(scene, data, put, incident):
                                                {"units": "1", "long_name": "standard error (first order, "
                                                 "treating direct and total as independent: an upper bound)"})
     for sensor in scene.sensors:
-        if sensor.kind not in ("ground_map", "plane_map", "line"):
+        if not sensor.par_statistics:
             continue
         name = sensor_variable(sensor.name, "ppfd")
         if name not in data:
@@ -174,77 +190,29 @@ def _add_par_statistics(scene, data, put, incident):
 
 
 def trace_dataset(scene, geo, plan, totals, seed: int) -> xr.Dataset:
-    """Assemble the Dataset from the engine's block sums."""
-    lay = plan.layout
-    mean = totals.mean()
-    se = totals.stderr()
-    lam = plan.wavelengths
-    unit = "1 (fraction of incident horizontal irradiance)"
-    data = {}
-
-    def put(name, dims, m, s, desc, coords_unit=unit):  # noqa: E306
-        data[name] = (dims, m, {"units": coords_unit, "long_name": desc})
-        data[f"{name}_stderr"] = (dims, s, {"units": coords_unit,
-                                            "long_name": f"Monte Carlo standard error of {name}"})
-
-    for name, which, desc in SCALARS:
-        put(name, ("wavelength",), lay.view(mean, which), lay.view(se, which), f"fraction {desc}")
-    put("absorption_profile", ("wavelength", "height"), lay.view(mean, K.T_PROFILE).T,
-        lay.view(se, K.T_PROFILE).T, "fraction absorbed by leaves in each height layer")
+    """Assemble the Dataset from the engine's block sums: the engine's tallies, then every
+    sensor's variables (and PPFD with an incident PPFD or spectrum)."""
+    res = Assembly(scene, plan, totals)
+    lay, mean, se = res.layout, res.mean, res.se
+    for name, desc in SCALARS:
+        res.put(name, ("wavelength",), lay.view(mean, name), lay.view(se, name), f"fraction {desc}")
+    res.put("absorption_profile", ("wavelength", "height"), lay.view(mean, "absorption_profile").T,
+            lay.view(se, "absorption_profile").T, "fraction absorbed by leaves in each height layer")
     ng = len(geo.group_names)
-    put("absorption_by_group", ("wavelength", "group"), lay.view(mean, K.T_GROUPS)[:ng].T,
-        lay.view(se, K.T_GROUPS)[:ng].T, "fraction absorbed by each canopy group")
-    coords = {"wavelength": ("wavelength", lam, {"units": "nm", "long_name": "band centre"}),
-              "height": ("height", (np.arange(lay.nlayers) + 0.5) * plan.layer_dz,
-                         {"units": "m", "long_name": "layer centre height"}),
-              "group": ("group", np.array(geo.group_names if ng else [], dtype=object))}
-    for k, (m, (dy, dx)) in enumerate(zip(plan.maps, _map_dims(plan.maps))):
-        cell_frac = (m.cell * m.cell) / (scene.plot.size[0] * scene.plot.size[1])
-        parts = [(0, "irradiance", "downward" if m.kind == "plane_map" else "reaching")]
-        if m.kind == "plane_map":
-            parts += [(1, "irradiance_up", "upward"), (2, "irradiance_direct", "downward uncollided sunlight")]
-        else:
-            parts += [(1, "irradiance_direct", "of uncollided sunlight reaching")]
-        for block, q, word in parts:
-            mm = np.moveaxis(lay.map_view(mean, k, block), -1, 0) / cell_frac
-            ss = np.moveaxis(lay.map_view(se, k, block), -1, 0) / cell_frac
-            where = "ground cell" if m.kind == "ground_map" else f"cell of the plane at {m.height:g} m"
-            put(sensor_variable(m.name, q), ("wavelength", dy, dx), mm, ss,
-                f"irradiance {word} each {m.cell:g} m {where} over the incident irradiance")
-        dblk = _direct_block(m)
-        md, sd = block_statistics(totals, lambda v, k=k, dblk=dblk: lay.map_view(v, k, 0) - lay.map_view(v, k, dblk))
-        put(sensor_variable(m.name, "irradiance_diffuse"), ("wavelength", dy, dx), np.moveaxis(md, -1, 0) / cell_frac,
-            np.moveaxis(sd, -1, 0) / cell_frac, "downward irradiance other than uncollided sunlight (sky and "
-            "scattered light) per cell over the incident irradiance")
-        coords[dx] = (dx, (np.arange(m.nx) + 0.5) * m.cell, {"units": "m", "long_name": "cell centre x (east)"})
-        coords[dy] = (dy, (np.arange(m.ny) + 0.5) * m.cell, {"units": "m", "long_name": "cell centre y (north)"})
-    for k, ps in enumerate(lay.points):
-        frac = _element_fractions(ps, scene.plot.size)
-        for direct, q in ((False, "irradiance"), (True, "irradiance_direct")):
-            m = lay.point_view(mean, k, direct) / frac[:, None]
-            s = lay.point_view(se, k, direct) / frac[:, None]
-            what = "downward uncollided sunlight" if direct else "downward irradiance"
-            if not direct:   # the diffuse part: total minus direct, its error from the blocks
-                md, sd = block_statistics(totals, lambda v, k=k: lay.point_view(v, k, False) - lay.point_view(v, k, True))
-                dims_p = ("wavelength",) if ps.kind == "quantum" else ("wavelength", f"{ps.name}_position")
-                mdv, sdv = md / frac[:, None], sd / frac[:, None]
-                put(sensor_variable(ps.name, "irradiance_diffuse"), dims_p, mdv[0] if ps.kind == "quantum" else mdv.T,
-                    sdv[0] if ps.kind == "quantum" else sdv.T, "downward irradiance other than uncollided sunlight")
-            if ps.kind == "quantum":
-                put(sensor_variable(ps.name, q), ("wavelength",), m[0], s[0],
-                    f"{what} on the quantum sensor at ({ps.x:g}, {ps.y:g}, {ps.height:g}) m over the incident")
-            else:
-                dim = f"{ps.name}_position"
-                coords[dim] = (dim, (np.arange(ps.count) + 0.5) * ps.length / ps.count,
-                               {"units": "m", "long_name": "distance of each sensor along the line"})
-                put(sensor_variable(ps.name, q), ("wavelength", dim), m.T, s.T,
-                    f"{what} on each sensor of the line at {ps.height:g} m over the incident")
+    res.put("absorption_by_group", ("wavelength", "group"), lay.view(mean, "absorption_by_group")[:ng].T,
+            lay.view(se, "absorption_by_group")[:ng].T, "fraction absorbed by each canopy group")
+    res.coords.update({
+        "wavelength": ("wavelength", plan.wavelengths, {"units": "nm", "long_name": "band centre"}),
+        "height": ("height", (np.arange(lay.nlayers) + 0.5) * plan.layer_dz,
+                   {"units": "m", "long_name": "layer centre height"}),
+        "group": ("group", np.array(geo.group_names if ng else [], dtype=object))})
+    for sensor in scene.sensors:
+        sensor.variables(res)
     if il_par(scene):
-        _add_ppfd(scene, plan, totals, lay, data, put)
+        _add_ppfd(res)
     if scene.spectral.widths is not None:
-        coords["band_width"] = ("wavelength", scene.spectral.widths, {"units": "nm"})
-    attrs = scene_attrs(scene, geo, plan, seed, totals)
-    return xr.Dataset(data, coords=coords, attrs=attrs)
+        res.coords["band_width"] = ("wavelength", scene.spectral.widths, {"units": "nm"})
+    return xr.Dataset(res.data, coords=res.coords, attrs=scene_attrs(scene, geo, plan, seed, totals))
 
 
 def scene_attrs(scene, geo, plan, seed: int, totals=None) -> dict:
@@ -283,24 +251,3 @@ def scene_attrs(scene, geo, plan, seed: int, totals=None) -> dict:
         for k, v in totals.counters.items():
             attrs[f"rays_{k}"] = int(v)
     return attrs
-
-
-def add_hemispherical(ds: xr.Dataset, sensor, gap: np.ndarray, n: np.ndarray) -> None:
-    """Add a hemispherical sensor's ``<name>_gap_fraction`` (over ``<name>_ring``, binomial
-    standard error) and ``<name>_lai_effective`` (Miller's integral) to ``ds`` in place."""
-    from ..sensors.hemispherical import miller_lai
-
-    rings = np.asarray(sensor.rings, dtype=np.float64)
-    dim = f"{sensor.name}_ring"
-    se = np.sqrt(gap * (1.0 - gap) / n)
-    ds.coords[dim] = (dim, rings.mean(axis=1), {"units": "degree", "long_name": "ring centre view zenith"})
-    ds.coords[f"{dim}_from"] = (dim, rings[:, 0], {"units": "degree"})
-    ds.coords[f"{dim}_to"] = (dim, rings[:, 1], {"units": "degree"})
-    ds[f"{sensor.name}_gap_fraction"] = (dim, gap, {
-        "units": "1", "long_name": f"gap fraction per view-zenith ring seen from ({sensor.x:g}, {sensor.y:g}, "
-                                    f"{sensor.height:g}) m", "rays_per_ring": int(n[0])})
-    ds[f"{sensor.name}_gap_fraction_stderr"] = (dim, se, {"units": "1", "long_name": "binomial standard error"})
-    lai, lai_se = miller_lai(gap, rings, se)
-    ds[f"{sensor.name}_lai_effective"] = ((), lai, {"units": "m2 m-2", "long_name":
-                                                      "effective LAI by Miller's integral over the rings"})
-    ds[f"{sensor.name}_lai_effective_stderr"] = ((), lai_se, {"units": "m2 m-2"})

@@ -1,4 +1,5 @@
-"""Result variables of the peel-off sensors: BRF views and lidar waveforms."""
+"""Result variables of the lidar passes: waveforms per pulse (the BRF's are the brf sensor's,
+:mod:`canopyrt.sensors.brf`)."""
 
 from __future__ import annotations
 
@@ -8,45 +9,6 @@ import numpy as np
 import xarray as xr
 
 from .dataset import block_statistics
-
-BRF_PARTS = (("single_canopy", 0, "single scattering by the canopy (leaves, wood)"),
-             ("single_ground", 1, "single scattering by the ground"),
-             ("multiple", 2, "multiple scattering"))
-
-
-def add_brf(ds: xr.Dataset, scene, plan, totals) -> None:
-    """Add every brf sensor's ``<name>_brf`` (``wavelength``, ``<name>_view``) and its parts
-    ``<name>_brf_single_canopy``, ``<name>_brf_single_ground``, ``<name>_brf_multiple`` with
-    standard errors, and the view coordinates, to ``ds`` in place."""
-    lay = plan.layout
-    brfs = [s for s in scene.sensors if s.kind == "brf"]
-    il = scene.illumination
-    what = "HDRF" if il.diffuse_fraction > 0 else "BRF"
-    for k, b in enumerate(brfs):
-        views = b.directions(il.sun_azimuth)
-        dim = f"{b.name}_view"
-        ds.coords[dim] = (dim, np.arange(len(views)))
-        ds.coords[f"{b.name}_plane"] = (dim, np.array([v[0] for v in views], dtype=object),
-                                        {"long_name": "view plane: principal, orthogonal, or a listed view"})
-        ds.coords[f"{b.name}_signed_zenith"] = (dim, np.array([v[1] for v in views]), {
-            "units": "degree", "long_name": "view zenith in its plane, positive on the sun's side "
-                                            "(principal) or toward sun azimuth + 90 (orthogonal)"})
-        ds.coords[f"{b.name}_view_zenith"] = (dim, np.array([v[2] for v in views]), {"units": "degree"})
-        ds.coords[f"{b.name}_view_azimuth"] = (dim, np.array([v[3] for v in views]), {
-            "units": "degree", "long_name": "view azimuth, clockwise from north (+y)"})
-        attrs = {"units": "1", "quantity": what}
-
-        def put(name, m, s, desc):
-            ds[name] = (("wavelength", dim), m.T, {**attrs, "long_name": desc})
-            ds[f"{name}_stderr"] = (("wavelength", dim), s.T, {**attrs, "long_name": f"Monte Carlo standard "
-                                                                                      f"error of {name}"})
-
-        m, s = block_statistics(totals, lambda v, k=k: sum(lay.brf_view(v, k, p) for p in range(3)))
-        put(f"{b.name}_brf", m, s, f"{what}: pi L / E toward each view")
-        for part, p, desc in BRF_PARTS:
-            m, s = block_statistics(totals, lambda v, k=k, p=p: lay.brf_view(v, k, p))
-            put(f"{b.name}_brf_{part}", m, s, f"{what} part from {desc}")
-
 
 ORDER_LABELS = ("1", "2", "3+")
 HIT_LABELS = ("leaf", "wood", "ground")
@@ -71,7 +33,7 @@ class NoReturnWarning(UserWarning):
 def _multiple_share(lay, t):
     """Share of the received energy from orders >= 2, per band, and its standard error (a
     ratio of block sums: delta method)."""
-    wave = lay.lidar_view(t.blocks)                  # (blocks, order, hit, time, band)
+    wave = lay.view(t.blocks, "lidar/waveform")               # (blocks, order, hit, time, band)
     multi = wave[:, 1:].sum(axis=(1, 2, 3))
     tot = wave.sum(axis=(1, 2, 3))
     M, T = multi.sum(axis=0), tot.sum(axis=0)
@@ -117,21 +79,21 @@ def add_lidar(ds: xr.Dataset, sensor, index: int, lp, runs) -> None:
 
     # name: (function of the tally rows -> (..., [split,] time, band), dims of one pulse, what)
     parts = {
-        "waveform": (lambda v: conv(lay.lidar_view(v).sum(axis=(-4, -3))), (td, bd),
+        "waveform": (lambda v: conv(lay.view(v, "lidar/waveform").sum(axis=(-4, -3))), (td, bd),
                      "received energy per emitted energy per bin"),
-        "waveform_delta": (lambda v: lay.lidar_view(v).sum(axis=(-4, -3)), (td, bd),
+        "waveform_delta": (lambda v: lay.view(v, "lidar/waveform").sum(axis=(-4, -3)), (td, bd),
                            "received energy per emitted energy per bin, delta pulse"),
-        "waveform_by_order": (lambda v: conv(lay.lidar_view(v).sum(axis=-3)), ("order", td, bd),
+        "waveform_by_order": (lambda v: conv(lay.view(v, "lidar/waveform").sum(axis=-3)), ("order", td, bd),
                               "waveform by scattering order"),
-        "waveform_by_hit": (lambda v: conv(lay.lidar_view(v).sum(axis=-4)), ("hit", td, bd),
+        "waveform_by_hit": (lambda v: conv(lay.view(v, "lidar/waveform").sum(axis=-4)), ("hit", td, bd),
                             "waveform by what scattered last"),
-        "energy": (lambda v: lay.lidar_view(v).sum(axis=(-4, -3, -2)) + lay.lidar_outside(v), (bd,),
+        "energy": (lambda v: lay.view(v, "lidar/waveform").sum(axis=(-4, -3, -2)) + lay.view(v, "lidar/outside"), (bd,),
                    "received energy per emitted energy"),
-        "energy_by_hit": (lambda v: lay.lidar_view(v).sum(axis=(-4, -2)), ("hit", bd),
+        "energy_by_hit": (lambda v: lay.view(v, "lidar/waveform").sum(axis=(-4, -2)), ("hit", bd),
                           "received energy per emitted energy within the window, by what scattered last"),
-        "energy_by_order": (lambda v: lay.lidar_view(v).sum(axis=(-3, -2)), ("order", bd),
+        "energy_by_order": (lambda v: lay.view(v, "lidar/waveform").sum(axis=(-3, -2)), ("order", bd),
                             "received energy per emitted energy within the window, by scattering order"),
-        "outside_window": (lambda v: lay.lidar_outside(v), (bd,),
+        "outside_window": (lambda v: lay.view(v, "lidar/outside"), (bd,),
                            "received energy per emitted energy arriving outside the time window"),
     }
     ds.coords[td] = (td, pt.t0 + (np.arange(pt.nt) + 0.5) * step, {

@@ -1,4 +1,4 @@
-"""Hemispherical (LAI-2000/2200-style) sensors: gap fraction per zenith ring from visibility
+"""``hemispherical``: an LAI-2000/2200-style sensor: gap fraction per zenith ring from visibility
 rays, and the effective LAI by Miller's integral.
 
 A sensor at ``(x, y, height)`` looks up. For each ring ``[a, b]`` (degrees of view zenith) it
@@ -8,16 +8,22 @@ gap fraction is the share that meet no triangle. Effective LAI (Miller 1967):
 ``L_e = 2 int_0^{pi/2} -ln P(theta) cos(theta) sin(theta) d theta``, here a quadrature over the
 rings whose cells split the hemisphere at the midpoints between rings (first from 0, last to 90
 deg), so that a canopy with spherical leaves and Beer-Lambert gaps gives ``L_e = LAI``.
+
+No tallies: the sensor casts its own rays after the photon passes (:meth:`Hemispherical.measure`),
+so a scene with only hemispherical sensors needs no photons.
 """
 
 from __future__ import annotations
 
 import math
 import zlib
+from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
-from ..trace.visibility import visible
+from ..config.reader import Node
+from .base import Sensor, register
 
 
 def ring_cells(rings) -> np.ndarray:
@@ -42,8 +48,10 @@ def miller_lai(gap: np.ndarray, rings, gap_se: np.ndarray | None = None):
 
 
 def gap_fractions(sensor, embree, plot, halo: float, z_top: float, eps: float, seed: int):
-    """``(gap, n_rays)`` per ring of ``sensor`` (a :class:`canopyrt.config.sensors.Hemispherical`)
-    through the scene in ``embree`` (with its halo copies of width ``halo``)."""
+    """``(gap, n_rays)`` per ring of ``sensor`` (a :class:`Hemispherical`) through the scene in
+    ``embree`` (with its halo copies of width ``halo``)."""
+    from ..trace.visibility import visible
+
     lx, ly = plot
     rings = np.asarray(sensor.rings, dtype=np.float64)
     per = max(sensor.rays // len(rings), 1)
@@ -61,3 +69,72 @@ def gap_fractions(sensor, embree, plot, halo: float, z_top: float, eps: float, s
         gaps.append(open_sky.mean())
         counts.append(per)
     return np.asarray(gaps), np.asarray(counts)
+
+
+LAI2200_RINGS = ((0.0, 13.0), (16.0, 28.0), (32.0, 43.0), (47.0, 58.0), (61.0, 74.0))
+"""View-zenith rings (degrees) of the LI-COR LAI-2000/2200 optical sensor."""
+
+
+@register
+@dataclass(frozen=True)
+class Hemispherical(Sensor):
+    """An upward view from ``(x, y, height)`` (m): the gap fraction (share of lines of sight that
+    reach the sky) per view-zenith ring, from ``rays`` visibility rays spread evenly over the
+    rings' solid angle; no scattering."""
+
+    name: str
+    x: float
+    y: float
+    height: float
+    rays: int
+    rings: tuple
+    kind: ClassVar[str] = "hemispherical"
+    sun_photons: ClassVar[bool] = False
+
+    @classmethod
+    def parse(cls, node: Node, name: str, plot) -> "Hemispherical":
+        from .points import parse_point
+
+        node.allow("kind", "name", "position", "height", "rays", "rings", context="a hemispherical sensor")
+        x, y = parse_point(node, "position", plot)
+        h = node.float("height", 0.0, unit="m", hint="height above the ground, metres")
+        if h < 0.0:
+            raise node.error("height", f"{h:g} m is below the ground: give a height >= 0 m")
+        rays = node.int("rays", 20_000, lo=100, hi=100_000_000)
+        rings = LAI2200_RINGS
+        if node.has("rings"):
+            raw = node.raw("rings")
+            if not isinstance(raw, list) or not raw:
+                raise node.error("rings", "must be a list of [from, to] zenith pairs in degrees")
+            rings = []
+            for i, r in enumerate(raw):
+                sub = Node({"r": r}, f"{node.key('rings')}[{i}]", node.base_dir)
+                a, b = sub.floats("r", length=2, lo=0.0, unit="degrees")
+                if not a < b <= 90.0:
+                    raise sub.error(None, f"[{a:g}, {b:g}] is not a zenith ring: give from < to <= 90 degrees")
+                rings.append((a, b))
+            rings = tuple(sorted(rings))
+            for (a0, b0), (a1, b1) in zip(rings, rings[1:]):
+                if a1 < b0:
+                    raise node.error("rings", f"rings [{a0:g}, {b0:g}] and [{a1:g}, {b1:g}] overlap")
+        return cls(name, x, y, h, rays, tuple(rings))
+
+    def measure(self, ds, rays) -> None:
+        """Cast the rays through ``rays`` (a :class:`~canopyrt.sensors.base.SceneRays`) and add
+        ``<name>_gap_fraction`` (over ``<name>_ring``, binomial standard error) and
+        ``<name>_lai_effective`` (Miller's integral) to ``ds`` in place."""
+        gap, n = gap_fractions(self, rays.embree, rays.plot, rays.halo, rays.z_top, rays.eps, rays.seed)
+        rings = np.asarray(self.rings, dtype=np.float64)
+        dim = f"{self.name}_ring"
+        se = np.sqrt(gap * (1.0 - gap) / n)
+        ds.coords[dim] = (dim, rings.mean(axis=1), {"units": "degree", "long_name": "ring centre view zenith"})
+        ds.coords[f"{dim}_from"] = (dim, rings[:, 0], {"units": "degree"})
+        ds.coords[f"{dim}_to"] = (dim, rings[:, 1], {"units": "degree"})
+        ds[f"{self.name}_gap_fraction"] = (dim, gap, {
+            "units": "1", "long_name": f"gap fraction per view-zenith ring seen from ({self.x:g}, {self.y:g}, "
+                                        f"{self.height:g}) m", "rays_per_ring": int(n[0])})
+        ds[f"{self.name}_gap_fraction_stderr"] = (dim, se, {"units": "1", "long_name": "binomial standard error"})
+        lai, lai_se = miller_lai(gap, rings, se)
+        ds[f"{self.name}_lai_effective"] = ((), lai, {"units": "m2 m-2", "long_name":
+                                                        "effective LAI by Miller's integral over the rings"})
+        ds[f"{self.name}_lai_effective_stderr"] = ((), lai_se, {"units": "m2 m-2"})

@@ -19,8 +19,9 @@ The arguments come in groups (numba tuples), each built once per batch by
   wbefore)``;
 * ``scene``: ``(tri, model, params, ground_rho, wood, lx, ly, z_top, halo, eps, seed,
   max_order, rr_threshold)``;
-* ``tally``: ``(acc, first, atom, off, nb, layer_dz, nlayers, map_z, map_cell, map_nx, map_ny,
-  map_off, elem, elem_off, counters)``;
+* ``tally``: ``(acc, first, atom, off, nb, layer_dz, nlayers, cross, counters)``: ``off`` the
+  offsets of the engine's blocks (:data:`~canopyrt.trace.plan.ENGINE_BLOCKS`), ``cross`` the
+  sensors' :mod:`~canopyrt.tally.crossings` table;
 * ``peel``: ``(on, rec_f, rec_i, rec_n)``, its targets (:func:`~canopyrt.trace.peel.peel_targets`)
   and buffers (:func:`~canopyrt.trace.peel.peel_buffers`);
 * ``log``: ``(origins, directions, tfar, sizes, counts)``: with a non-empty ``origins`` every
@@ -62,8 +63,7 @@ def trace_batch(n, embree, state, work, scene, tally, peel, targets, buffers, lo
     pos, dirn, w, photon, event, order, flags, walls, alive, dist, shift = state
     prim, thit, tfar, endkind, keys, sort_order, scratch, wbefore = work
     tri, model, params, ground_rho, wood, lx, ly, z_top, halo, eps, seed, max_order, rr_threshold = scene
-    (acc, first, atom, off, nb, layer_dz, nlayers, map_z, map_cell, map_nx, map_ny, map_off, elem, elem_off,
-     counters) = tally
+    acc, first, atom, off, nb, layer_dz, nlayers, cross, counters = tally
     peel_on, rec_f, rec_i, rec_n = peel
     lidar, views, view_off, receiver, area, cos_half_fov, t0, tbin, nt, wave_off, out_off = targets
     ray_o, ray_d, ray_slot, ray_atom, ray_c, buf, vis = buffers
@@ -77,8 +77,8 @@ def trace_batch(n, embree, state, work, scene, tally, peel, targets, buffers, lo
         counters[K.C_QUERIES] += n
         K.bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thit, tfar, endkind,
                  tri, model, params, ground_rho, lx, ly, z_top, halo, eps, seed, max_order, rr_threshold, acc,
-                 first, atom, off, nb, layer_dz, nlayers, map_z, map_cell, map_nx, map_ny, map_off, elem,
-                 elem_off, wbefore, counters, dist, shift, peel_on, wood, rec_f, rec_i, rec_n)
+                 first, atom, off, nb, layer_dz, nlayers, cross, wbefore, counters, dist, shift, peel_on, wood,
+                 rec_f, rec_i, rec_n)
         if peel_on and rec_n[0] > 0:
             peel_kernel(occluded1, handle, offset, rec_n[0], rec_f, rec_i, acc, lidar, views, view_off, receiver,
                         area, cos_half_fov, t0, tbin, nt, wave_off, out_off, model, params, ground_rho, nb, eps,

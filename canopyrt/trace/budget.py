@@ -10,7 +10,7 @@ The figures are estimates from the sizes the tracer allocates, rounded up:
   :data:`BYTES_PER_VERTEX` (numpy arrays, Embree's BVH and buffers, the per-primitive records,
   and the wall copies of leaves near the plot edges); mesh entries at their file size times
   :data:`MESH_BYTES_PER_FILE_BYTE`;
-* tallies: the tally row of :class:`~canopyrt.trace.plan.Layout` (sensors, bands, layers,
+* tallies: the tally row of :func:`~canopyrt.trace.plan.scene_layout` (sensors, bands, layers,
   groups) held by the 32 statistics blocks and by every batch in flight (two per thread);
 * lidar: each pulse's waveforms (time bins x bands x the order and hit classes, with standard
   errors) kept for the result.
@@ -145,34 +145,33 @@ def _z_top(scene) -> float:
 def estimate(scene, threads: int | None = None) -> Budget:
     """The :class:`Budget` of tracing ``scene`` with ``threads`` threads (default: all cores)."""
     from .engine import DEFAULT_BATCH
-    from .plan import ATOM, PROFILE_LAYERS, STAT_BLOCKS, Layout
+    from .lidar import lidar_layout
+    from .plan import ATOM, STAT_BLOCKS, scene_layout
 
     threads = max(1, int(threads or os.cpu_count() or 1))
     canopy = _canopy_parts(scene)
     parts = [(b, what) for b, _, what in canopy]
     triangles = sum(n for _, n, _ in canopy)
     geometry = sum(b for b, _ in parts)
-    nb = scene.spectral.nbands
-    maps = [s for s in scene.sensors if s.kind in ("ground_map", "plane_map")]
-    points = [s for s in scene.sensors if s.kind in ("quantum", "line")]
-    views = [len(s.directions(scene.illumination.sun_azimuth)) for s in scene.sensors if s.kind == "brf"]
     groups = 2 * len(scene.canopy) + 1
-    layout = Layout(nb, PROFILE_LAYERS, groups, maps, points, views)
+    layout = scene_layout(scene, groups)
     rows = STAT_BLOCKS + 2 * threads * max(1, int(scene.simulation.batch_size or DEFAULT_BATCH) // ATOM)
     tallies = 8 * layout.length * rows
-    for s in maps:
-        cells = s.nx * s.ny * nb * (3 if s.kind == "plane_map" else 2)
-        parts.append((8 * cells * rows, f"sensor {s.name}: {s.nx:,} x {s.ny:,} cells; raise its cell size"))
+    for s in scene.sensors:
+        grid = s.grid
+        if grid is not None:
+            mine = sum(b.size for b in layout.blocks() if b.name.startswith(f"{s.name}/"))
+            parts.append((8 * mine * rows, f"sensor {s.name}: {grid[1]:,} x {grid[2]:,} cells; raise its cell size"))
     lidar, pulses, lidar_photons = 0, 0, 0
     z_top = _z_top(scene)
     for s in scene.sensors:
-        if s.kind != "lidar":
+        if not s.own_passes:
             continue
         _, nt = s.time_window(z_top)
         n = len(s.pulses)
         per_pulse = 8 * 2 * 8 * nt * len(s.wavelengths)       # waveforms by order and hit, +- stderr
         # a pass's tally row is the layout lidar_plan gives it (canopyrt.trace.lidar)
-        pass_rows = 8 * Layout(len(s.wavelengths), PROFILE_LAYERS, groups, lidar_bins=nt).length * rows
+        pass_rows = 8 * lidar_layout(len(s.wavelengths), groups, nt).length * rows
         lidar += n * per_pulse + pass_rows
         pulses += n
         lidar_photons += n * s.photons
@@ -199,7 +198,7 @@ def check(scene, allow_big: bool = False, threads: int | None = None) -> Budget:
                             f"{human(mem)} allows; the largest part, {human(size)}, is {what} (or run it on "
                             "purpose with --allow-big / allow_big=True)")
     if not allow_big and b.seconds > MAX_SECONDS:
-        lidars = [s for s in scene.sensors if s.kind == "lidar"]
+        lidars = [s for s in scene.sensors if s.own_passes]
         biggest = max(lidars, key=lambda s: len(s.pulses) * s.photons, default=None)
         what = (f"sensor {biggest.name}: {len(biggest.pulses):,} pulses x {biggest.photons:,} photons; lower "
                 "its scan count or photons" if biggest is not None and

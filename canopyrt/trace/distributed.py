@@ -55,7 +55,7 @@ def _context(config_json: str, base_dir: str, seed: int, lidar=None):
         pass_seed = seed
         if lidar is not None:
             si, k = lidar
-            sensor = [x for x in scene.sensors if x.kind == "lidar"][si]
+            sensor = [x for x in scene.sensors if x.own_passes][si]
             plan = pulse_plan(lidar_plan(plan, geo, sensor), sensor.pulse_array()[k])
             pass_seed = pulse_seed(seed, si, k)
         _CONTEXTS[key] = BatchContext(geo, plan, emb, pass_seed)

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import kernels as K
-from .plan import ATOM
+from .plan import ATOM, ENGINE_BLOCKS
 from .reduce import UNIT_ATOMS, BlockSums, block_stats
 from .batch import trace_batch
 from .laser import start_laser_kernel
@@ -76,6 +76,7 @@ class BatchContext:
         self.embree_args = embree.kernel_args()
         self.no_peel = no_peel(plan.nbands)       # the arguments of a batch without peel-off
         self.no_log = ray_log(0, 0)
+        self.engine_off = plan.layout.offsets(ENGINE_BLOCKS)   # in the order of kernels.T_*
 
 
 def _triangle_table(geo, embree) -> np.ndarray:
@@ -131,14 +132,13 @@ def trace_range(ctx: BatchContext, first: int, count: int, ray_log=None):
     acc = np.zeros((natoms, lay.length))
     counters = np.zeros(K.NCOUNTERS, np.int64)
     mats = plan.materials
-    map_z, map_cell, map_nx, map_ny, map_off = lay.map_arrays()
     state = (pos, dirn, w, photon, event, order, flags, walls, alive, dist, shift)
     work = (np.empty(count, np.int32), np.empty(count), np.empty(count), np.empty(count, np.int64),
             np.empty(count, np.int64), np.empty(count, np.int64), np.empty(count, np.int64), np.empty(nb))
     scene = (ctx.tri, mats.model, mats.params, mats.ground, mats.wood, float(lx), float(ly), float(plan.z_top),
              float(plan.halo), float(plan.eps), int(ctx.seed), int(plan.max_order), float(plan.rr_threshold))
-    tally = (acc, int(first), int(ATOM), lay.off, int(nb), float(plan.layer_dz), int(lay.nlayers), map_z, map_cell,
-             map_nx, map_ny, map_off, lay.elem, lay.elem_off, counters)
+    tally = (acc, int(first), int(ATOM), ctx.engine_off, int(nb), float(plan.layer_dz), int(lay.nlayers),
+             plan.crossings, counters)
     if peel:
         targets, buffers = peel_targets(plan), peel_buffers(plan, count)
     else:

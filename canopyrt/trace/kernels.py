@@ -4,7 +4,9 @@ with scattering, tallies and Russian roulette, and stable compaction of the live
 Tally vectors: each photon belongs to an *atom* (a fixed run of consecutive photon indices); its
 events add to that atom's row of ``acc`` in the order the kernel meets them (iteration by
 iteration, photon by photon), which depends on the atom alone. Offsets into a row are in
-``off`` (see :class:`canopyrt.trace.plan.Layout`). Every event adds ``w_before - w_after``
+``off`` (the engine's blocks, :data:`canopyrt.trace.plan.ENGINE_BLOCKS`, indexed by ``T_*``);
+the sensors' flux blocks are reached through the crossing table (:mod:`canopyrt.tally.crossings`),
+whose shapes the kernel counts without knowing which sensor they belong to. Every event adds ``w_before - w_after``
 where it happens, so a row's tallies sum to the atom's emitted energy to rounding.
 """
 
@@ -16,6 +18,8 @@ import numpy as np
 from numba import njit
 
 from ..bsdf.kernels.dispatch import LAMBERTIAN, eval_pdf, sample
+from ..bsdf.kernels.lambertian import cosine_hemisphere, lambertian_side_rho
+from ..tally.crossings import DISK, GRID
 from .rng import uniform, uniform3
 
 # where a segment ends when nothing is hit before it
@@ -28,7 +32,8 @@ END_TOP = 3
 UNCOLLIDED = 1
 SKY = 2
 
-# tally offsets (indices into ``off``)
+# the engine's blocks (indices into ``off``; ground irradiance and its direct part are counted
+# through the crossing table's ground cell)
 T_CANOPY, T_GROUND, T_REFLECT, T_GIRR, T_GDIR, T_TRUNC, T_PROFILE, T_GROUPS = range(8)
 
 # counters
@@ -145,13 +150,6 @@ def opposite_wall(x, y, dx, dy, k, lx, ly, halo):
 
 
 @njit(cache=True, nogil=True)
-def cosine_dir(u1, u2, sign):
-    r = math.sqrt(u1)
-    phi = 2.0 * math.pi * u2
-    return r * math.cos(phi), r * math.sin(phi), sign * math.sqrt(max(0.0, 1.0 - u1))
-
-
-@njit(cache=True, nogil=True)
 def _roulette(w, i, nb, threshold, seed, ph, ev, counters):
     """Russian roulette on the largest band weight; returns False if the photon is killed."""
     if threshold <= 0.0:
@@ -224,255 +222,306 @@ def _record(rec_f, rec_i, rec_n, a, m, order, cls, px, py, pz, nx, ny, nz, dirn,
 
 
 @njit(cache=True, nogil=True)
+def _add(row, o, w, i, nb):
+    for b in range(nb):
+        row[o + b] += w[i, b]
+
+
+@njit(cache=True, nogil=True)
+def _cell(c, x, y, lx, ly, nb):
+    """Where in its blocks crossing shape ``c`` counts a crossing at ``(x, y)`` (in the plot):
+    the cell's offset for a grid, 0 inside a disk or rectangle (nearest periodic image), -1
+    outside."""
+    if c.form == GRID:
+        ix = min(int(x / c.cell), c.nx - 1)
+        iy = min(int(y / c.cell), c.ny - 1)
+        return (iy * c.nx + ix) * nb
+    dx = x - c.cx
+    dy = y - c.cy
+    dx -= lx * math.floor(dx / lx + 0.5)      # nearest periodic image
+    dy -= ly * math.floor(dy / ly + 0.5)
+    if c.form == DISK:
+        inside = dx * dx + dy * dy <= c.radius * c.radius
+    else:
+        along = dx * c.ux + dy * c.uy
+        across = -dx * c.uy + dy * c.ux
+        inside = abs(along) <= c.half_length and abs(across) <= c.half_width
+    return 0 if inside else -1
+
+
+@njit(cache=True, nogil=True)
+def count_crossings(cross, row, w, i, nb, pos, dirn, tseg, direct, lx, ly):
+    """The crossings of photon ``i``'s segment (length ``tseg``) with the sensor planes above
+    the ground: down when ``z0 > h >= z1``, up when ``z0 < h <= z1``
+    (:mod:`canopyrt.tally.crossings`)."""
+    z0 = pos[i, 2]
+    dzi = dirn[i, 2]
+    z1 = z0 + tseg * dzi
+    for k in range(cross.shape[0]):
+        c = cross[k]
+        if c.ground:
+            continue
+        h = c.height
+        down = dzi < 0.0 and z0 > h and h >= z1
+        up = dzi > 0.0 and z0 < h and h <= z1
+        o = c.down if down else (c.up if up else -1)
+        if o < 0:
+            continue
+        tc = (h - z0) / dzi
+        cell = _cell(c, wrap(pos[i, 0] + tc * dirn[i, 0], lx), wrap(pos[i, 1] + tc * dirn[i, 1], ly), lx, ly, nb)
+        if cell < 0:
+            continue
+        _add(row, o + cell, w, i, nb)
+        if down and direct and c.direct >= 0:
+            _add(row, c.direct + cell, w, i, nb)
+
+
+@njit(cache=True, nogil=True)
+def count_arrival(cross, row, w, i, nb, gx, gy, direct, lx, ly):
+    """Photon ``i`` reaching the ground at ``(gx, gy)``: every ground shape it falls in."""
+    for k in range(cross.shape[0]):
+        c = cross[k]
+        if not c.ground:
+            continue
+        cell = _cell(c, gx, gy, lx, ly, nb)
+        if cell < 0:
+            continue
+        _add(row, c.down + cell, w, i, nb)
+        if direct and c.direct >= 0:
+            _add(row, c.direct + cell, w, i, nb)
+
+
+@njit(cache=True, nogil=True)
+def _leave(pos, dirn, walls, i, x, y, z, dx, dy, dz):
+    """Photon ``i`` continues from ``(x, y, z)`` along ``(dx, dy, dz)`` (a unit vector)."""
+    pos[i, 0] = x
+    pos[i, 1] = y
+    pos[i, 2] = z
+    dirn[i, 0] = dx
+    dirn[i, 1] = dy
+    dirn[i, 2] = dz
+    walls[i] = 0
+
+
+@njit(cache=True, nogil=True)
+def scatter_lambertian(w, i, nb, P, wiz, u0, u1, u2):
+    """All bands on one path off a bi-Lambertian leaf: reflect (on the lit side) or transmit
+    with probability proportional to the band-summed weighted albedos, each band's weight times
+    its albedo over that probability (:mod:`canopyrt.bsdf.kernels.lambertian`); returns the
+    exit direction in the leaf frame and whether the leaf scatters at all."""
+    sr = 0.0
+    st = 0.0
+    for b in range(nb):
+        sr += w[i, b] * lambertian_side_rho(wiz, P[b, 0], P[b, 2])
+        st += w[i, b] * P[b, 1]
+    if sr + st <= 0.0:
+        return 0.0, 0.0, 0.0, False
+    pr = sr / (sr + st)
+    side = 1.0 if wiz > 0.0 else -1.0
+    if u0 < pr:
+        for b in range(nb):
+            w[i, b] = w[i, b] * lambertian_side_rho(wiz, P[b, 0], P[b, 2]) / pr
+    else:
+        side = -side
+        for b in range(nb):
+            w[i, b] = w[i, b] * P[b, 1] / (1.0 - pr)
+    wox, woy, woz = cosine_hemisphere(u1, u2, side)
+    return wox, woy, woz, True
+
+
+@njit(cache=True, nogil=True)
+def scatter_hero(w, i, nb, model, P, h, wix, wiy, wiz, u0, u1, u2):
+    """Hero-band sampling off a fitted leaf: the exit direction sampled from band ``h``'s BSDF,
+    every band weighted by its own BSDF over the band-averaged pdf (one-sample MIS over the
+    bands, :mod:`canopyrt.bsdf.kernels.dispatch`); returns the exit direction and whether it
+    is usable."""
+    wox, woy, woz, f, pdf = sample(model, P, h, wix, wiy, wiz, u0, u1, u2)
+    if pdf <= 0.0 or not (pdf < math.inf):
+        return wox, woy, woz, False
+    if nb == 1:
+        w[i, 0] = w[i, 0] * f * abs(woz) / pdf
+        return wox, woy, woz, True
+    tot = 0.0
+    for b in range(nb):
+        fb, pb = eval_pdf(model, P, b, wix, wiy, wiz, wox, woy, woz)
+        w[i, b] = w[i, b] * fb * abs(woz)
+        tot += pb
+    pavg = tot / nb
+    for b in range(nb):
+        w[i, b] = w[i, b] / pavg
+    return wox, woy, woz, True
+
+
+@njit(cache=True, nogil=True)
+def leaf_event(i, a, row, tr, pos, dirn, w, photon, event, order, flags, walls, alive, dist, shift,
+               t, model, params, wood, lx, ly, eps, seed, max_order, rr_threshold, off, nb, layer_dz,
+               nlayers, wbefore, counters, peel, rec_f, rec_i, rec_n):
+    """Photon ``i`` hits leaf primitive ``tr`` (a :data:`TRI_DTYPE` record) after ``t`` m: it is
+    truncated at the order limit, or scatters off the leaf's BSDF (the absorbed weight tallied
+    per band, layer and group), plays Russian roulette and leaves from the side it exits by."""
+    counters[C_LEAF] += 1
+    ph = photon[i]
+    rx = pos[i, 0] + t * dirn[i, 0]
+    ry = pos[i, 1] + t * dirn[i, 1]
+    hx = wrap(rx, lx)   # a hit on a halo copy is the original
+    hy = wrap(ry, ly)
+    hz = pos[i, 2] + t * dirn[i, 2]
+    dist[i] += t
+    shift[i, 0] += rx - hx
+    shift[i, 1] += ry - hy
+    lay = min(max(int(hz / layer_dz), 0), nlayers - 1)
+    g = tr.group
+    if max_order > 0 and order[i] >= max_order:
+        _truncate(w, i, nb, row, off[T_TRUNC], alive, counters)
+        return
+    nx, ny, nz = tr.nx, tr.ny, tr.nz
+    t1, t2 = onb(nx, ny, nz)
+    # wi = -direction, in the leaf frame
+    wix = -(dirn[i, 0] * t1[0] + dirn[i, 1] * t1[1] + dirn[i, 2] * t1[2])
+    wiy = -(dirn[i, 0] * t2[0] + dirn[i, 1] * t2[1] + dirn[i, 2] * t2[2])
+    wiz = -(dirn[i, 0] * nx + dirn[i, 1] * ny + dirn[i, 2] * nz)
+    m = tr.material
+    P = params[m]
+    ev = event[i]
+    if peel:
+        _record(rec_f, rec_i, rec_n, a, m, order[i] + 1, HIT_WOOD if wood[m] else HIT_LEAF,
+                hx, hy, hz, nx, ny, nz, dirn, i, dist, shift, w, nb)
+    u0, u1, u2 = uniform3(seed, ph, ev)   # = uniform(seed, ph, ev, 0 / 1 / 2)
+    for b in range(nb):
+        wbefore[b] = w[i, b]
+    wox = 0.0
+    woy = 0.0
+    woz = 0.0
+    ok = wiz != 0.0
+    if ok and model[m] == LAMBERTIAN:
+        wox, woy, woz, ok = scatter_lambertian(w, i, nb, P, wiz, u0, u1, u2)
+    elif ok:
+        counters[C_MICROFACET] += 1
+        h = 0
+        if nb > 1:
+            h = min(int(uniform(seed, ph, ev, 3) * nb), nb - 1)
+        wox, woy, woz, ok = scatter_hero(w, i, nb, model[m], P, h, wix, wiy, wiz, u0, u1, u2)
+    ok = _scattered(ok, w, i, nb, order, flags, event, ev, rr_threshold, seed, ph, counters)
+    for b in range(nb):
+        d = wbefore[b] - w[i, b]
+        row[off[T_CANOPY] + b] += d
+        row[off[T_PROFILE] + lay * nb + b] += d
+        row[off[T_GROUPS] + g * nb + b] += d
+    if not ok:
+        alive[i] = 0
+        return
+    # new direction in world space, origin offset to the side it leaves by
+    dx = wox * t1[0] + woy * t2[0] + woz * nx
+    dy = wox * t1[1] + woy * t2[1] + woz * ny
+    dz = wox * t1[2] + woy * t2[2] + woz * nz
+    s = eps if woz > 0.0 else -eps
+    norm = math.sqrt(dx * dx + dy * dy + dz * dz)
+    _leave(pos, dirn, walls, i, hx + s * nx, hy + s * ny, max(hz + s * nz, 0.0), dx / norm, dy / norm, dz / norm)
+
+
+@njit(cache=True, nogil=True)
+def ground_event(i, a, row, pos, dirn, w, photon, event, order, flags, walls, alive, dist, shift,
+                 cross, ground_rho, lx, ly, seed, max_order, rr_threshold, off, nb, direct, wbefore,
+                 counters, peel, rec_f, rec_i, rec_n):
+    """Photon ``i`` reaches the ground plane ``z = 0``: its arrival is counted by the ground
+    shapes, then it is truncated at the order limit, or reflected diffusely with the ground's
+    reflectance (the rest absorbed) after Russian roulette."""
+    counters[C_GROUND] += 1
+    ph = photon[i]
+    t = -pos[i, 2] / dirn[i, 2]
+    rx = pos[i, 0] + t * dirn[i, 0]
+    ry = pos[i, 1] + t * dirn[i, 1]
+    gx = wrap(rx, lx)
+    gy = wrap(ry, ly)
+    dist[i] += t
+    shift[i, 0] += rx - gx
+    shift[i, 1] += ry - gy
+    count_arrival(cross, row, w, i, nb, gx, gy, direct, lx, ly)
+    if max_order > 0 and order[i] >= max_order:
+        _truncate(w, i, nb, row, off[T_TRUNC], alive, counters)
+        return
+    ev = event[i]
+    if peel:
+        _record(rec_f, rec_i, rec_n, a, -1, order[i] + 1, HIT_GROUND, gx, gy, 0.0,
+                0.0, 0.0, 1.0, dirn, i, dist, shift, w, nb)
+    for b in range(nb):
+        wbefore[b] = w[i, b]
+        w[i, b] = w[i, b] * ground_rho[b]
+    ok = _scattered(True, w, i, nb, order, flags, event, ev, rr_threshold, seed, ph, counters)
+    for b in range(nb):
+        row[off[T_GROUND] + b] += wbefore[b] - w[i, b]
+    if not ok:
+        alive[i] = 0
+        return
+    dx, dy, dz = cosine_hemisphere(uniform(seed, ph, ev, 1), uniform(seed, ph, ev, 2), 1.0)
+    _leave(pos, dirn, walls, i, gx, gy, 0.0, dx, dy, dz)
+
+
+@njit(cache=True, nogil=True)
+def escape(i, row, w, alive, off, nb, counters):
+    """Photon ``i`` leaves through the top plane: its weight is reflectance."""
+    counters[C_ESCAPE] += 1
+    for b in range(nb):
+        row[off[T_REFLECT] + b] += w[i, b]
+        w[i, b] = 0.0
+    alive[i] = 0
+
+
+@njit(cache=True, nogil=True)
+def wall_event(i, k, row, pos, dirn, w, walls, alive, dist, shift, tfar, lx, ly, ztop, halo, off, nb, counters):
+    """Photon ``i`` reaches wall ``k`` of the extended box and continues from the opposite
+    side of the plot; after :data:`MAX_WALLS` crossings without an event it is stopped."""
+    counters[C_WALL] += 1
+    t = tfar[i]
+    rx = pos[i, 0] + t * dirn[i, 0]
+    ry = pos[i, 1] + t * dirn[i, 1]
+    z = pos[i, 2] + t * dirn[i, 2]
+    x, y = opposite_wall(rx, ry, dirn[i, 0], dirn[i, 1], k, lx, ly, halo)
+    dist[i] += t
+    shift[i, 0] += rx - x
+    shift[i, 1] += ry - y
+    pos[i, 0] = x
+    pos[i, 1] = y
+    pos[i, 2] = min(max(z, 0.0), ztop)
+    walls[i] += 1
+    if walls[i] > MAX_WALLS:
+        for b in range(nb):
+            row[off[T_TRUNC] + b] += w[i, b]
+            w[i, b] = 0.0
+        alive[i] = 0
+        counters[C_STUCK] += 1
+
+
+@njit(cache=True, nogil=True)
 def bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thit, tfar, endkind,
            tri, model, params, ground_rho, lx, ly, ztop, halo, eps, seed,
            max_order, rr_threshold, acc, first_atom_photon, atom_size, off, nb, layer_dz, nlayers,
-           map_z, map_cell, map_nx, map_ny, map_off, elem, elem_off, wbefore, counters,
-           dist, shift, peel, wood, rec_f, rec_i, rec_n):
-    """Resolve one segment per live photon (rows ``0..n-1``): a leaf hit scatters, the ground
-    absorbs and reflects, the top plane lets the photon escape, a wall wraps it to the opposite
-    side. Tallies go to ``acc[atom]``; dead photons get ``alive = 0``. ``dist`` (m) and
-    ``shift`` follow each photon's path length and its offset into the unrolled canopy; with
-    ``peel`` every scattering event is recorded in ``rec_f``, ``rec_i`` (``rec_n[0]`` counts
-    them) for :mod:`canopyrt.trace.peel`."""
-    nmaps = map_z.shape[0]
+           cross, wbefore, counters, dist, shift, peel, wood, rec_f, rec_i, rec_n):
+    """Resolve one segment per live photon (rows ``0..n-1``): its sensor crossings, then the
+    event that ends it: a leaf (scatter), the ground (absorb and reflect), the top plane
+    (escape) or a wall (wrap to the opposite side). Tallies go to ``acc[atom]``; dead photons
+    get ``alive = 0``. ``dist`` (m) and ``shift`` follow each photon's path length and its
+    offset into the unrolled canopy; with ``peel`` every scattering event is recorded in
+    ``rec_f``, ``rec_i`` (``rec_n[0]`` counts them) for :mod:`canopyrt.trace.peel`."""
     for i in range(n):
-        ph = photon[i]
-        a = (ph - first_atom_photon) // atom_size
+        a = (photon[i] - first_atom_photon) // atom_size
         row = acc[a]
         p = prim[i]
-        # ---- plane maps: flux crossing z = map_z on this segment (down: z0 > h >= z1) -------
-        if nmaps > 0:
-            z0 = pos[i, 2]
-            dzi = dirn[i, 2]
-            tseg = thit[i] if p >= 0 else tfar[i]
-            z1 = z0 + tseg * dzi
-            for k in range(nmaps):
-                h = map_z[k]
-                if h < 0.0:
-                    continue
-                down = dzi < 0.0 and z0 > h and h >= z1
-                up = dzi > 0.0 and z0 < h and h <= z1
-                if down or up:
-                    tc = (h - z0) / dzi
-                    cx = min(int(wrap(pos[i, 0] + tc * dirn[i, 0], lx) / map_cell[k]), map_nx[k] - 1)
-                    cy = min(int(wrap(pos[i, 1] + tc * dirn[i, 1], ly) / map_cell[k]), map_ny[k] - 1)
-                    size = map_nx[k] * map_ny[k] * nb
-                    o = map_off[k] + (cy * map_nx[k] + cx) * nb
-                    if up:
-                        o += size
-                    for b in range(nb):
-                        row[o + b] += w[i, b]
-                    if down and (flags[i] & UNCOLLIDED) != 0 and (flags[i] & SKY) == 0:
-                        for b in range(nb):   # the direct (uncollided sunlight) part
-                            row[o + 2 * size + b] += w[i, b]
-        # ---- quantum and line sensors: downward flux through their disks and rectangles -------
-        if elem.shape[0] > 0 and dirn[i, 2] < 0.0:
-            z0 = pos[i, 2]
-            dzi = dirn[i, 2]
-            tseg = thit[i] if p >= 0 else tfar[i]
-            z1 = z0 + tseg * dzi
-            direct = (flags[i] & UNCOLLIDED) != 0 and (flags[i] & SKY) == 0
-            for e in range(elem.shape[0]):
-                h = elem[e, 0]
-                if not (z0 > h and h >= z1):
-                    continue
-                tc = (h - z0) / dzi
-                dx = wrap(pos[i, 0] + tc * dirn[i, 0], lx) - elem[e, 1]
-                dy = wrap(pos[i, 1] + tc * dirn[i, 1], ly) - elem[e, 2]
-                dx -= lx * math.floor(dx / lx + 0.5)      # nearest periodic image
-                dy -= ly * math.floor(dy / ly + 0.5)
-                if elem[e, 7] > 0.0:
-                    inside = dx * dx + dy * dy <= elem[e, 7] * elem[e, 7]
-                else:
-                    along = dx * elem[e, 3] + dy * elem[e, 4]
-                    across = -dx * elem[e, 4] + dy * elem[e, 3]
-                    inside = abs(along) <= elem[e, 5] and abs(across) <= elem[e, 6]
-                if inside:
-                    o = elem_off[e]
-                    for b in range(nb):
-                        row[o + b] += w[i, b]
-                        if direct:
-                            row[o + nb + b] += w[i, b]
+        direct = (flags[i] & UNCOLLIDED) != 0 and (flags[i] & SKY) == 0
+        count_crossings(cross, row, w, i, nb, pos, dirn, thit[i] if p >= 0 else tfar[i], direct, lx, ly)
         if p >= 0:
-            tr = tri[p]   # one record (32 B) per Embree primitive, halo copies included
-            # ---- leaf event -------------------------------------------------------------
-            counters[C_LEAF] += 1
-            t = thit[i]
-            rx = pos[i, 0] + t * dirn[i, 0]
-            ry = pos[i, 1] + t * dirn[i, 1]
-            hx = wrap(rx, lx)   # a hit on a halo copy is the original
-            hy = wrap(ry, ly)
-            hz = pos[i, 2] + t * dirn[i, 2]
-            dist[i] += t
-            shift[i, 0] += rx - hx
-            shift[i, 1] += ry - hy
-            lay = min(max(int(hz / layer_dz), 0), nlayers - 1)
-            g = tr.group
-            if max_order > 0 and order[i] >= max_order:
-                _truncate(w, i, nb, row, off[T_TRUNC], alive, counters)
-                continue
-            nx, ny, nz = tr.nx, tr.ny, tr.nz
-            t1, t2 = onb(nx, ny, nz)
-            # wi = -direction, in the leaf frame
-            wix = -(dirn[i, 0] * t1[0] + dirn[i, 1] * t1[1] + dirn[i, 2] * t1[2])
-            wiy = -(dirn[i, 0] * t2[0] + dirn[i, 1] * t2[1] + dirn[i, 2] * t2[2])
-            wiz = -(dirn[i, 0] * nx + dirn[i, 1] * ny + dirn[i, 2] * nz)
-            m = tr.material
-            P = params[m]
-            ev = event[i]
-            if peel:
-                _record(rec_f, rec_i, rec_n, a, m, order[i] + 1, HIT_WOOD if wood[m] else HIT_LEAF,
-                        hx, hy, hz, nx, ny, nz, dirn, i, dist, shift, w, nb)
-            u0, u1, u2 = uniform3(seed, ph, ev)   # = uniform(seed, ph, ev, 0 / 1 / 2)
-            for b in range(nb):
-                wbefore[b] = w[i, b]
-            wox = 0.0
-            woy = 0.0
-            woz = 0.0
-            ok = wiz != 0.0
-            if ok and model[m] == LAMBERTIAN:
-                front = wiz > 0.0
-                sr = 0.0
-                st = 0.0
-                for b in range(nb):
-                    sr += w[i, b] * (P[b, 0] if front else P[b, 2])
-                    st += w[i, b] * P[b, 1]
-                if sr + st <= 0.0:
-                    ok = False
-                else:
-                    pr = sr / (sr + st)
-                    side = 1.0 if front else -1.0
-                    if u0 < pr:
-                        for b in range(nb):
-                            w[i, b] = w[i, b] * (P[b, 0] if front else P[b, 2]) / pr
-                    else:
-                        side = -side
-                        for b in range(nb):
-                            w[i, b] = w[i, b] * P[b, 1] / (1.0 - pr)
-                    wox, woy, woz = cosine_dir(u1, u2, side)
-            elif ok:
-                counters[C_MICROFACET] += 1
-                h = 0
-                if nb > 1:
-                    h = min(int(uniform(seed, ph, ev, 3) * nb), nb - 1)
-                wox, woy, woz, f, pdf = sample(model[m], P, h, wix, wiy, wiz, u0, u1, u2)
-                if pdf <= 0.0 or not (pdf < math.inf):
-                    ok = False
-                elif nb == 1:
-                    w[i, 0] = w[i, 0] * f * abs(woz) / pdf
-                else:
-                    tot = 0.0
-                    for b in range(nb):
-                        fb, pb = eval_pdf(model[m], P, b, wix, wiy, wiz, wox, woy, woz)
-                        w[i, b] = w[i, b] * fb * abs(woz)
-                        tot += pb
-                    pavg = tot / nb
-                    for b in range(nb):
-                        w[i, b] = w[i, b] / pavg
-            ok = _scattered(ok, w, i, nb, order, flags, event, ev, rr_threshold, seed, ph, counters)
-            for b in range(nb):
-                d = wbefore[b] - w[i, b]
-                row[off[T_CANOPY] + b] += d
-                row[off[T_PROFILE] + lay * nb + b] += d
-                row[off[T_GROUPS] + g * nb + b] += d
-            if not ok:
-                alive[i] = 0
-                continue
-            # new direction in world space, origin offset to the side it leaves by
-            dx = wox * t1[0] + woy * t2[0] + woz * nx
-            dy = wox * t1[1] + woy * t2[1] + woz * ny
-            dz = wox * t1[2] + woy * t2[2] + woz * nz
-            s = eps if woz > 0.0 else -eps
-            pos[i, 0] = hx + s * nx
-            pos[i, 1] = hy + s * ny
-            pos[i, 2] = max(hz + s * nz, 0.0)
-            norm = math.sqrt(dx * dx + dy * dy + dz * dz)
-            dirn[i, 0] = dx / norm
-            dirn[i, 1] = dy / norm
-            dirn[i, 2] = dz / norm
-            walls[i] = 0
-            continue
-        k = endkind[i]
-        if k == END_GROUND:
-            # ---- ground: z = 0, analytic ------------------------------------------------
-            counters[C_GROUND] += 1
-            t = -pos[i, 2] / dirn[i, 2]
-            rx = pos[i, 0] + t * dirn[i, 0]
-            ry = pos[i, 1] + t * dirn[i, 1]
-            gx = wrap(rx, lx)
-            gy = wrap(ry, ly)
-            dist[i] += t
-            shift[i, 0] += rx - gx
-            shift[i, 1] += ry - gy
-            direct = (flags[i] & UNCOLLIDED) != 0 and (flags[i] & SKY) == 0
-            for b in range(nb):
-                row[off[T_GIRR] + b] += w[i, b]
-                if direct:
-                    row[off[T_GDIR] + b] += w[i, b]
-            for k in range(nmaps):
-                if map_z[k] < 0.0:   # a ground map: all light, then its direct part
-                    cx = min(int(gx / map_cell[k]), map_nx[k] - 1)
-                    cy = min(int(gy / map_cell[k]), map_ny[k] - 1)
-                    o = map_off[k] + (cy * map_nx[k] + cx) * nb
-                    for b in range(nb):
-                        row[o + b] += w[i, b]
-                    if direct:
-                        o += map_nx[k] * map_ny[k] * nb
-                        for b in range(nb):
-                            row[o + b] += w[i, b]
-            if max_order > 0 and order[i] >= max_order:
-                _truncate(w, i, nb, row, off[T_TRUNC], alive, counters)
-                continue
-            ev = event[i]
-            if peel:
-                _record(rec_f, rec_i, rec_n, a, -1, order[i] + 1, HIT_GROUND, gx, gy, 0.0,
-                        0.0, 0.0, 1.0, dirn, i, dist, shift, w, nb)
-            for b in range(nb):
-                wbefore[b] = w[i, b]
-                w[i, b] = w[i, b] * ground_rho[b]
-            ok = _scattered(True, w, i, nb, order, flags, event, ev, rr_threshold, seed, ph, counters)
-            for b in range(nb):
-                row[off[T_GROUND] + b] += wbefore[b] - w[i, b]
-            if not ok:
-                alive[i] = 0
-                continue
-            dx, dy, dz = cosine_dir(uniform(seed, ph, ev, 1), uniform(seed, ph, ev, 2), 1.0)
-            pos[i, 0] = gx
-            pos[i, 1] = gy
-            pos[i, 2] = 0.0
-            dirn[i, 0] = dx
-            dirn[i, 1] = dy
-            dirn[i, 2] = dz
-            walls[i] = 0
-            continue
-        if k == END_TOP:
-            counters[C_ESCAPE] += 1
-            for b in range(nb):
-                row[off[T_REFLECT] + b] += w[i, b]
-                w[i, b] = 0.0
-            alive[i] = 0
-            continue
-        # ---- plot wall: continue from the opposite side ------------------------------------
-        counters[C_WALL] += 1
-        t = tfar[i]
-        rx = pos[i, 0] + t * dirn[i, 0]
-        ry = pos[i, 1] + t * dirn[i, 1]
-        z = pos[i, 2] + t * dirn[i, 2]
-        x, y = opposite_wall(rx, ry, dirn[i, 0], dirn[i, 1], k, lx, ly, halo)
-        dist[i] += t
-        shift[i, 0] += rx - x
-        shift[i, 1] += ry - y
-        pos[i, 0] = x
-        pos[i, 1] = y
-        pos[i, 2] = min(max(z, 0.0), ztop)
-        walls[i] += 1
-        if walls[i] > MAX_WALLS:
-            for b in range(nb):
-                row[off[T_TRUNC] + b] += w[i, b]
-                w[i, b] = 0.0
-            alive[i] = 0
-            counters[C_STUCK] += 1
+            leaf_event(i, a, row, tri[p], pos, dirn, w, photon, event, order, flags, walls, alive, dist, shift,
+                       thit[i], model, params, wood, lx, ly, eps, seed, max_order, rr_threshold, off, nb,
+                       layer_dz, nlayers, wbefore, counters, peel, rec_f, rec_i, rec_n)
+        elif endkind[i] == END_GROUND:
+            ground_event(i, a, row, pos, dirn, w, photon, event, order, flags, walls, alive, dist, shift,
+                         cross, ground_rho, lx, ly, seed, max_order, rr_threshold, off, nb, direct, wbefore,
+                         counters, peel, rec_f, rec_i, rec_n)
+        elif endkind[i] == END_TOP:
+            escape(i, row, w, alive, off, nb, counters)
+        else:
+            wall_event(i, endkind[i], row, pos, dirn, w, walls, alive, dist, shift, tfar, lx, ly, ztop, halo,
+                       off, nb, counters)
 
 
 @njit(cache=True, nogil=True)

@@ -14,7 +14,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from .plan import PROFILE_LAYERS, Layout, PeelTargets, Plan
+from .plan import PROFILE_LAYERS, PeelTargets, Plan, crossing_table, engine_layout
 
 
 def band_index(bands, wavelengths) -> list[int]:
@@ -22,6 +22,16 @@ def band_index(bands, wavelengths) -> list[int]:
     validation of lidar wavelengths)."""
     bands = np.asarray(bands, dtype=np.float64)
     return [int(np.argmin(np.abs(bands - w))) for w in wavelengths]
+
+
+def lidar_layout(nb: int, ngroups: int, nt: int):
+    """A lidar pass's tally row: the engine's blocks at the lidar's ``nb`` bands, then
+    ``lidar/waveform`` (order class 1, 2, 3+ x hit class leaf, wood, ground x ``nt`` time bins x
+    bands) and ``lidar/outside`` (what arrived outside the time window, per band)."""
+    lay = engine_layout(nb, PROFILE_LAYERS, ngroups)
+    lay.add("lidar/waveform", 3, 3, nt)
+    lay.add("lidar/outside")
+    return lay
 
 
 def lidar_plan(plan: Plan, geo, sensor) -> Plan:
@@ -33,10 +43,11 @@ def lidar_plan(plan: Plan, geo, sensor) -> Plan:
                          f"top ({plan.z_top:.4g} m): place it higher (airborne or spaceborne lidar)")
     idx = band_index(plan.wavelengths, sensor.wavelengths)
     t0, nt = sensor.time_window(plan.z_top)
-    layout = Layout(len(idx), PROFILE_LAYERS, plan.layout.ngroups, lidar_bins=nt)
+    layout = lidar_layout(len(idx), plan.layout.ngroups, nt)
     peel = PeelTargets(np.zeros((0, 3)), np.zeros(0, np.int64), receiver=pulses[0].copy(),
                        area=sensor.receiver_area, cos_half_fov=math.cos(0.5 * sensor.fov), t0=t0,
-                       bin=sensor.bin, nt=nt, wave_off=layout.lidar_off, out_off=layout.lidar_out_off)
+                       bin=sensor.bin, nt=nt, wave_off=layout["lidar/waveform"].offset,
+                       out_off=layout["lidar/outside"].offset)
     effects = [f"lidar '{sensor.name}': {pulses.shape[0]} pulse(s) of {sensor.photons} photons at "
                f"{', '.join(f'{w:g}' for w in sensor.wavelengths)} nm, Gaussian beam of "
                f"{sensor.divergence:g} rad divergence, receiver of radius {sensor.receiver_radius:g} m "
@@ -45,7 +56,7 @@ def lidar_plan(plan: Plan, geo, sensor) -> Plan:
     effects += [e for e in plan.effects if e.startswith(("scattering truncated", "Russian", "periodic",
                                                          "bi-Lambertian", "fitted", "Lambertian ground"))]
     return replace(plan, wavelengths=plan.wavelengths[idx], materials=plan.materials.bands(idx),
-                   layout=layout, diffuse_fraction=0.0, maps=[], effects=effects, peel=peel,
+                   layout=layout, diffuse_fraction=0.0, crossings=crossing_table([], layout), effects=effects, peel=peel,
                    laser=pulses[0].copy(), laser_sigma=0.25 * sensor.divergence)
 
 

@@ -8,12 +8,12 @@ tallies only for the map sensors the scene has, a scattering-order limit only wh
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from ..config.remote_sensors import direction
-from . import kernels as K
+from ..tally import crossings
+from ..tally.layout import TallyLayout
 from .halo import halo_width
 from .materials import MaterialTable, pack_materials
 
@@ -26,108 +26,38 @@ STAT_BLOCKS = 32
 """Independent photon blocks the standard errors come from."""
 
 
-@dataclass
-class Layout:
-    """Where each tally lives in an atom's row (offsets in :mod:`canopyrt.trace.kernels`):
-    the per-band scalars, the profile, the groups, then each map sensor's cells (a plane map
-    has a downward block, an upward one and a direct (uncollided sunlight) one; a ground map a
-    total and a direct block)."""
+ENGINE_BLOCKS = ("canopy_absorption", "ground_absorption", "canopy_reflectance", "ground_irradiance",
+                 "ground_irradiance_direct", "truncated", "absorption_profile", "absorption_by_group")
+"""The engine's own tally blocks, in the order of the kernel's ``off`` (``kernels.T_*``): the
+per-band scalars, then the profile (layers x bands) and the groups (groups x bands)."""
 
-    nb: int
-    nlayers: int
-    ngroups: int
-    maps: list = field(default_factory=list)
-    points: list = field(default_factory=list)     # quantum and line sensors
-    brf_views: list = field(default_factory=list)  # views per brf sensor
-    lidar_bins: int = 0                            # time bins of a lidar pass's waveform
-    off: np.ndarray = field(init=False)
-    map_off: np.ndarray = field(init=False)
-    elem: np.ndarray = field(init=False)
-    elem_off: np.ndarray = field(init=False)
-    length: int = field(init=False)
 
-    def __post_init__(self):
-        sizes = [self.nb] * 6 + [self.nlayers * self.nb, self.ngroups * self.nb]
-        self.off = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
-        pos = int(sum(sizes))
-        offs = []
-        for m in self.maps:
-            offs.append(pos)
-            pos += m.nx * m.ny * self.nb * (3 if m.kind == "plane_map" else 2)
-        self.map_off = np.asarray(offs, dtype=np.int64)
-        rows, eoff = [], []
-        for sensor in self.points:
-            for r in sensor.elements():
-                rows.append(r)
-                eoff.append(pos)
-                pos += 2 * self.nb           # downward, then its direct part
-        self.elem = np.asarray(rows, dtype=np.float64).reshape(-1, 8)
-        self.elem_off = np.asarray(eoff, dtype=np.int64)
-        self.brf_off = []
-        for nviews in self.brf_views:            # per view: the three parts of nb bands
-            self.brf_off.append(pos)
-            pos += nviews * 3 * self.nb
-        self.lidar_off = pos                     # order class x hit class x time x band
-        pos += 9 * self.lidar_bins * self.nb
-        self.lidar_out_off = pos                 # arrivals outside the time window
-        pos += self.nb if self.lidar_bins else 0
-        self.length = pos
+def engine_layout(nb: int, nlayers: int, ngroups: int) -> TallyLayout:
+    """A tally row holding the engine's blocks (:data:`ENGINE_BLOCKS`); sensors add theirs."""
+    lay = TallyLayout(nb)
+    for name in ENGINE_BLOCKS[:6]:
+        lay.add(name)
+    lay.add("absorption_profile", nlayers)
+    lay.add("absorption_by_group", ngroups)
+    lay.nlayers, lay.ngroups = int(nlayers), int(ngroups)
+    return lay
 
-    def brf_view(self, vec: np.ndarray, k: int, part: int) -> np.ndarray:
-        """BRF sensor ``k``'s ``part`` (0 single canopy, 1 single ground, 2 multiple), shaped
-        (..., views, nb)."""
-        nv = self.brf_views[k]
-        idx = self.brf_off[k] + np.arange(nv)[:, None] * 3 * self.nb + part * self.nb \
-            + np.arange(self.nb)[None, :]
-        return vec[..., idx]
 
-    def brf_view_offsets(self) -> np.ndarray:
-        """Row offset of every view of every BRF sensor, in order (int64)."""
-        return np.asarray([o + v * 3 * self.nb for o, nv in zip(self.brf_off, self.brf_views)
-                           for v in range(nv)], dtype=np.int64)
+def scene_layout(scene, ngroups: int) -> TallyLayout:
+    """The sun/sky pass's row: the engine's blocks, then every sensor's, in the scene's order."""
+    lay = engine_layout(scene.spectral.nbands, PROFILE_LAYERS, ngroups)
+    for s in scene.sensors:
+        s.tally(lay)
+    return lay
 
-    def lidar_view(self, vec: np.ndarray) -> np.ndarray:
-        """The waveform block shaped (..., order class 3, hit class 3, time, nb)."""
-        o, n = self.lidar_off, 9 * self.lidar_bins * self.nb
-        return vec[..., o:o + n].reshape(vec.shape[:-1] + (3, 3, self.lidar_bins, self.nb))
 
-    def lidar_outside(self, vec: np.ndarray) -> np.ndarray:
-        """Energy that arrived outside the time window, (..., nb)."""
-        return vec[..., self.lidar_out_off:self.lidar_out_off + self.nb]
-
-    def point_view(self, vec: np.ndarray, k: int, direct: bool = False) -> np.ndarray:
-        """Point sensor ``k``'s elements, shaped (..., elements, nb)."""
-        first = sum(len(s.elements()) for s in self.points[:k])
-        n = len(self.points[k].elements())
-        o = int(self.elem_off[first]) + (self.nb if direct else 0)
-        idx = o + np.arange(n)[:, None] * 2 * self.nb + np.arange(self.nb)[None, :]
-        return vec[..., idx]
-
-    def map_arrays(self):
-        """``(z, cell, nx, ny, off)`` per map for the kernel; ``z = -1`` marks a ground map."""
-        m = self.maps
-        return (np.array([x.height if x.kind == "plane_map" else -1.0 for x in m], dtype=np.float64),
-                np.array([x.cell for x in m], dtype=np.float64),
-                np.array([x.nx for x in m], dtype=np.int64), np.array([x.ny for x in m], dtype=np.int64),
-                self.map_off.copy())
-
-    def view(self, vec: np.ndarray, which: int) -> np.ndarray:
-        """The slice of ``vec`` (last axis = row) holding tally ``which``, shaped per band."""
-        o = int(self.off[which])
-        if which < K.T_PROFILE:
-            return vec[..., o:o + self.nb]
-        if which == K.T_PROFILE:
-            return vec[..., o:o + self.nlayers * self.nb].reshape(vec.shape[:-1] + (self.nlayers, self.nb))
-        return vec[..., o:o + self.ngroups * self.nb].reshape(vec.shape[:-1] + (self.ngroups, self.nb))
-
-    def map_view(self, vec: np.ndarray, k: int, block: int = 0) -> np.ndarray:
-        """Map ``k``'s cells, shaped (..., ny, nx, nb); a plane map's ``block`` 0 is downward,
-        1 upward, 2 the downward sunlight that met nothing on its way (direct); a ground map's
-        block 0 is all light reaching the ground, 1 its direct part."""
-        m = self.maps[k]
-        size = m.nx * m.ny * self.nb
-        o = int(self.map_off[k]) + block * size
-        return vec[..., o:o + size].reshape(vec.shape[:-1] + (m.ny, m.nx, self.nb))
+def crossing_table(sensors, lay: TallyLayout) -> np.ndarray:
+    """The kernel's :mod:`~canopyrt.tally.crossings` table: the ground as a one-cell ground grid
+    counting every arrival (``ground_irradiance``) and its uncollided sunlight, then every
+    sensor's shapes."""
+    ground = crossings.grid(0.0, 1.0, 1, 1, lay["ground_irradiance"].offset,
+                            direct=lay["ground_irradiance_direct"].offset, ground=True)
+    return crossings.table([ground] + [r for s in sensors for r in s.crossings(lay)])
 
 
 @dataclass
@@ -136,7 +66,7 @@ class Plan:
 
     wavelengths: np.ndarray
     materials: MaterialTable
-    layout: Layout
+    layout: TallyLayout
     z_top: float
     halo: float
     eps: float
@@ -146,7 +76,7 @@ class Plan:
     sun_direction: np.ndarray
     diffuse_fraction: float
     cie_overcast: bool
-    maps: list
+    crossings: np.ndarray
     effects: list
     peel: "PeelTargets | None" = None
     laser: np.ndarray | None = None     # (x, y, z, dx, dy, dz): the source is this laser pulse
@@ -183,15 +113,10 @@ def make_plan(scene, geo) -> Plan:
     zmax = float(geo.vertices[:, 2].max()) if geo.ntriangles else 0.0
     scale = max(scene.plot.size[0], scene.plot.size[1], zmax, 1e-3)
     eps = 2e-6 * scale
-    maps = [s for s in scene.sensors if s.kind in ("ground_map", "plane_map")]
-    points = [s for s in scene.sensors if s.kind in ("quantum", "line")]
-    top = max([zmax] + [m.height for m in maps if m.kind == "plane_map"] + [p.height for p in points])
+    top = max([zmax] + [s.top for s in scene.sensors if s.top is not None])
     z_top = top + max(1e-3, 1e-4 * scale)      # above every leaf and sensor plane
-    brfs = [s for s in scene.sensors if s.kind == "brf"]
     il = scene.illumination
-    views = [[direction(z, a) for _, _, z, a in b.directions(il.sun_azimuth)] for b in brfs]
-    layout = Layout(lam.size, PROFILE_LAYERS, max(len(geo.group_names), 1), maps, points,
-                    [len(v) for v in views])
+    layout = scene_layout(scene, max(len(geo.group_names), 1))
     sim = scene.simulation
     effects = []
     if il.diffuse_fraction < 1.0:
@@ -219,27 +144,23 @@ def make_plan(scene, geo) -> Plan:
     effects.append(f"Russian roulette below weight {sim.roulette_weight:g}")
     tallies = ["canopy/ground absorption", "reflectance", "ground irradiance (total, direct)",
                f"absorption profile ({PROFILE_LAYERS} layers)", "absorption by group"]
-    for m in maps:
-        where = "ground" if m.kind == "ground_map" else f"plane at {m.height:g} m, down and up"
-        tallies.append(f"{m.kind} '{m.name}' ({where}, {m.nx} x {m.ny} cells)")
-    for p in points:
-        tallies.append(f"{p.kind} '{p.name}' at {p.height:g} m ({len(p.elements())} element(s))")
+    tallies += [d for d in (s.describe() for s in scene.sensors) if d]
     peel = None
-    if brfs:
-        nv = sum(len(v) for v in views)
-        peel = PeelTargets(np.asarray([d for v in views for d in v], dtype=np.float64).reshape(-1, 3),
-                           layout.brf_view_offsets())
-        effects.append(f"peel-off: at every scattering event a shadow ray toward each of {nv} "
-                       f"BRF view(s) ({', '.join(b.name for b in brfs)})")
+    views = [(s, s.peel_views(layout, il.sun_azimuth)) for s in scene.sensors]
+    viewers = [s for s, v in views if v is not None]
+    views = [v for _, v in views if v is not None]
+    if viewers:
+        peel = PeelTargets(np.concatenate([v[0] for v in views]).reshape(-1, 3),
+                           np.concatenate([v[1] for v in views]).astype(np.int64))
+        effects.append(f"peel-off: at every scattering event a shadow ray toward each of {peel.views.shape[0]} "
+                       f"BRF view(s) ({', '.join(b.name for b in viewers)})")
         if il.diffuse_fraction > 0.0:
             effects.append("BRF under a diffuse sky share: the brf sensors give the HDRF")
-    for lid in (s for s in scene.sensors if s.kind == "lidar"):
-        effects.append(f"lidar '{lid.name}': its own pass per pulse ({len(lid.pulses)} pulse(s) x "
-                       f"{lid.photons} photons from the laser, {', '.join(f'{w:g}' for w in lid.wavelengths)} nm), "
-                       "peel-off toward the receiver binned in time of flight")
+    effects += [e for e in (s.effect() for s in scene.sensors) if e]
     if sim.photons == 0:
         effects.append("no sun or sky photons (simulation.photons = 0)")
     effects.append("tallies: " + ", ".join(tallies))
     return Plan(lam, mats, layout, z_top, halo, eps, z_top / PROFILE_LAYERS,
                 0 if sim.max_order is None else int(sim.max_order), float(sim.roulette_weight),
-                il.sun_direction(), il.diffuse_fraction, il.sky == "cie_overcast", maps, effects, peel)
+                il.sun_direction(), il.diffuse_fraction, il.sky == "cie_overcast",
+                crossing_table(scene.sensors, layout), effects, peel)

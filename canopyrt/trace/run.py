@@ -71,7 +71,7 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     ``[simulation]`` (counts may be written ``1e6``; a count that is not a whole number is a
     ``ValueError``); ``threads``: worker threads (default: all cores). Fluxes are fractions of
     the incident horizontal irradiance, per band; every tally ``x`` has ``x_stderr`` beside it.
-    ``brf`` sensors add reflectance factors per view (:func:`canopyrt.results.remote.add_brf`),
+    ``brf`` sensors add reflectance factors per view (:class:`canopyrt.sensors.brf.Brf`),
     ``lidar`` sensors waveforms per pulse, traced in their own passes from the laser
     (:func:`canopyrt.results.remote.add_lidar`); with ``simulation.photons = 0`` only those
     passes run. The result depends on the scene, the seed and the photon counts only. A scene
@@ -113,7 +113,7 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     geo = scene_geometry(scene, build_geometry)
     plan = make_plan(scene, geo)
     emb = scene_embree(scene, geo, plan.halo)
-    lidars = [s for s in scene.sensors if s.kind == "lidar"]
+    lidars = [s for s in scene.sensors if s.own_passes]
     if scheduler or dask_workers:
         from .distributed import cluster_client
         with cluster_client(scheduler, dask_workers) as client:
@@ -132,20 +132,19 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
 
 def _passes(scene, geo, plan, emb, photons, seed, threads, batch_size, progress, client, checkpoint,
             checkpoint_every, resume, lidars):
-    """The sun and sky pass, the lidar passes and the hemispherical sensors, into one Dataset."""
+    """The sun and sky pass, the lidar passes and the sensors that cast their own rays, into one
+    Dataset."""
     import xarray as xr
 
-    from ..results.dataset import add_hemispherical, scene_attrs, trace_dataset
-    from ..results.remote import add_brf, add_lidar
-    from ..sensors.hemispherical import gap_fractions
+    from ..results.dataset import scene_attrs, trace_dataset
+    from ..results.remote import add_lidar
+    from ..sensors import SceneRays
     from .lidar import trace_lidar
 
     if photons > 0:
         totals = _sun_pass(scene, geo, plan, emb, photons, seed, threads, batch_size,
                            progress, client, checkpoint, checkpoint_every, resume)
         ds = trace_dataset(scene, geo, plan, totals, seed)
-        if plan.peel is not None:
-            add_brf(ds, scene, plan, totals)
     elif lidars:
         ds = xr.Dataset(coords={"wavelength": ("wavelength", plan.wavelengths, {"units": "nm",
                                                                                 "long_name": "band centre"})},
@@ -160,10 +159,9 @@ def _passes(scene, geo, plan, emb, photons, seed, threads, batch_size, progress,
         for key in runs[0].counters:
             ds.attrs[f"lidar_{s.name}_rays_{key}"] = int(sum(r.counters[key] for r in runs))
         ds.attrs["effects"] += "; " + "; ".join(lp.effects[:1])
+    rays = SceneRays(emb, scene.plot.size, plan.halo, plan.z_top, plan.eps, seed)
     for s in scene.sensors:
-        if s.kind == "hemispherical":
-            gap, n = gap_fractions(s, emb, scene.plot.size, plan.halo, plan.z_top, plan.eps, seed)
-            add_hemispherical(ds, s, gap, n)
+        s.measure(ds, rays)
     return ds
 
 
