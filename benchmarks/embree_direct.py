@@ -5,12 +5,11 @@ The tracer calls the Embree 4 library that the embreex wheel ships directly
 (``canopyrt.trace.embree_lib``), on a device pinned to one instruction set so that results are
 bitwise equal on every x86-64 machine. This script replays the rays of one traced batch of the
 benchmark canopy (``trace_throughput.scene_dict``, in the coherent order the tracer uses)
-through ``rtcIntersect1`` from a numba ``prange`` loop on 1 and 2 threads, for
+through ``rtcIntersect1`` from a numba ``prange`` loop on 1 and 2 threads, each scene built as
+the tracer builds it (the plot's primitives once, its eight periodic neighbours as instances), for
 
 1. every instruction set the processor has (``sse2``, ``sse4.2``, ``avx``, ``avx2``, ``avx512``)
    and Embree's own choice (``native``), triangles, medium build quality: what the pin costs;
-   and embreex's own batch call (its Cython loop over ``rtcIntersect1``, native set) on the same
-   rays, one thread: whether calling Embree from numba costs anything;
 2. leaves as Embree quads where two triangles of a leaf share an edge (the others as degenerate
    quads), which halves the primitives of square leaves, against triangles, on the pinned set;
 3. build quality low / medium / high: build seconds and rays/s, on the pinned set;
@@ -82,7 +81,6 @@ def main() -> int:
     from canopyrt.results.provenance import machine_description
     from canopyrt.trace import embree_lib as L
     from canopyrt.trace.engine import BatchContext, logged_queries, ray_log, trace_range
-    from canopyrt.trace.halo import halo_copies
     from canopyrt.trace.ray_order import coherent_order
 
     print(f"machine: {machine_description()}; numba {numba.__version__}")
@@ -95,11 +93,13 @@ def main() -> int:
     trace_range(ctx, 0, tt.RECORD_PHOTONS, ray_log=buffers)
     log = logged_queries(buffers)
     nrays = sum(o.shape[0] for o, _, _ in log)
-    v2, t2, _ = halo_copies(geo.vertices, geo.triangles, geo.plot, plan.halo)
+    t2 = np.asarray(geo.triangles)
     off = np.asarray(emb.offset, dtype=np.float64)
-    v32 = np.ascontiguousarray((v2 - off).astype(np.float32))
+    v32 = np.ascontiguousarray((geo.vertices - off).astype(np.float32))
     t32 = np.ascontiguousarray(t2.astype(np.uint32))
     quads, owner = pair_quads(t2)
+    lx, ly = geo.plot
+    shifts = [(i * lx, j * ly, 0.0) for j in (-1, 0, 1) for i in (-1, 0, 1)]   # the periodic neighbours
     rays = []
     for o, d, tf in log:
         k = coherent_order(o, d)
@@ -143,7 +143,7 @@ def main() -> int:
     def case(label, isa, index, quality, own=None):
         dev = L.Device(isa)
         t0 = time.perf_counter()
-        scene = dev.scene(v32, index, quality)
+        scene = dev.instances(dev.scene(v32, index, quality), shifts, quality)
         build = time.perf_counter() - t0
         check = agrees(scene, own)
         r1, r2 = rate(scene, 1), rate(scene, 2)
@@ -157,19 +157,6 @@ def main() -> int:
     by_isa = {}
     for isa in isas + [None]:
         by_isa[isa], _ = case(L.isa_label(isa), isa, t32, "medium")
-    from embreex import rtcore_scene
-    from embreex.mesh_construction import TriangleMesh
-    ex = rtcore_scene.EmbreeScene(robust=False)
-    ex_mesh = TriangleMesh(ex, v32, t2.astype(np.int32))          # noqa: F841 - must outlive the scene
-    ex.run(rays[0][0][:1], rays[0][1][:1], dists=rays[0][2][:1].copy(), query="INTERSECT", output=1)
-    best = float("inf")
-    for _ in range(5):
-        fresh = [r[2].copy() for r in rays]                          # embreex overwrites tfar
-        t0 = time.perf_counter()
-        for (o32, d32, _, *_), tf32 in zip(rays, fresh):
-            ex.run(o32, d32, dists=tf32, query="INTERSECT", output=1)
-        best = min(best, time.perf_counter() - t0)
-    print(f"   {'embreex run (native), for comparison':<34}{'':>9}{nrays / best / 1e6:>10.2f}{'':>10}")
     pinned = L.DEFAULT_ISA
     if pinned in by_isa:
         print(f"   the pin ({pinned}) against the processor's own choice: "

@@ -83,7 +83,7 @@ def test_the_numba_loop_equals_the_python_loop_bitwise(sensors):
     scene = _scene(sensors)
     geo = scene_geometry(scene, build_geometry)
     plan = make_plan(scene, geo)
-    ctx = E.BatchContext(geo, plan, scene_embree(scene, geo, plan.halo), scene.simulation.seed)
+    ctx = E.BatchContext(geo, plan, scene_embree(scene, geo), scene.simulation.seed)
     first, count = 3 * ATOM, 2000              # a batch that does not start at photon 0
     acc, counters = E.trace_range(ctx, first, count)
     ref_acc, ref_counters = _python_loop(ctx, first, count)
@@ -98,7 +98,7 @@ def test_the_ray_log_holds_every_queried_ray():
     scene = _scene([])
     geo = scene_geometry(scene, build_geometry)
     plan = make_plan(scene, geo)
-    ctx = E.BatchContext(geo, plan, scene_embree(scene, geo, plan.halo), scene.simulation.seed)
+    ctx = E.BatchContext(geo, plan, scene_embree(scene, geo), scene.simulation.seed)
     log = E.ray_log(100_000)
     acc, counters = E.trace_range(ctx, 0, 1000, ray_log=log)
     queries = E.logged_queries(log)

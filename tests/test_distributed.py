@@ -99,6 +99,15 @@ def test_interrupted_run_resumes_to_the_same_result(local, tmp_path, monkeypatch
     with pytest.raises(CheckpointError, match="another scene"):
         canopyrt.run(load_scene(d, base_dir=os.path.join(ROOT, "scenes")), photons=PHOTONS, seed=3,
                      progress=False, checkpoint=out, resume=True)
+    # a checkpoint whose rows hold the tallies elsewhere (another version) is refused, not misread
+    import xarray as xr
+    with xr.open_dataset(out, engine="h5netcdf") as part:
+        moved = part.load()
+    moved.attrs["checkpoint_tally_layout"] = "0123456789abcdef"
+    moved.to_netcdf(tmp_path / "moved.nc", engine="h5netcdf")
+    with pytest.raises(CheckpointError, match="laid out differently"):
+        canopyrt.run(QUICK, photons=PHOTONS, seed=3, progress=False, checkpoint=str(tmp_path / "moved.nc"),
+                     resume=True)
     bad = tmp_path / "bad.nc"
     bad.write_bytes(b"not a netcdf file")
     with pytest.raises(CheckpointError, match="damaged"):

@@ -1,6 +1,7 @@
-"""The halo of copied edge triangles: a ray starting in the plot sees, up to the edge of the
-extended box, exactly the triangles of the periodic canopy. Reference: brute force over the full
-3 x 3 tiling of the plot (every triangle shifted by every neighbour offset)."""
+"""The periodic plot through instances: a ray starting in the plot sees, up to the edge of the
+extended box, exactly the triangles of the periodic canopy, each hit reported as the original
+triangle. Reference: brute force over the full 3 x 3 tiling of the plot (every triangle shifted
+by every neighbour offset, explicit copies)."""
 
 import os
 import sys
@@ -11,10 +12,10 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from test_trace_embree import brute_force  # noqa: E402
 
 from canopyrt.trace.embree import EmbreeScene  # noqa: E402
-from canopyrt.trace.halo import halo_copies, halo_width  # noqa: E402
+from canopyrt.trace.halo import halo_width  # noqa: E402
 
 
-def test_halo_sees_the_periodic_canopy():
+def test_instances_see_the_periodic_canopy():
     rng = np.random.default_rng(5)
     lx, ly = 2.0, 1.5
     # 600 small triangles inside the plot (as the geometry's wrapping leaves them)
@@ -23,9 +24,8 @@ def test_halo_sees_the_periodic_canopy():
     c[:, :, 1] = np.clip(c[:, :, 1], 0, ly)
     verts = c.reshape(-1, 3)
     tris = np.arange(verts.shape[0]).reshape(-1, 3)
-    h = halo_width((lx, ly), 1.0)
-    assert h == 0.2 * 1.5
-    v2, t2, pmap = halo_copies(verts, tris, (lx, ly), h)
+    h = halo_width((lx, ly))
+    assert h == 1.5
     # the full tiling, for the brute force
     tiles_v = np.concatenate([verts + np.array([i * lx, j * ly, 0.0]) for i in (-1, 0, 1) for j in (-1, 0, 1)])
     tiles_t = np.arange(tiles_v.shape[0]).reshape(-1, 3)
@@ -39,18 +39,22 @@ def test_halo_sees_the_periodic_canopy():
         tx = np.where(d[:, 0] > 0, (lx + h - o[:, 0]) / d[:, 0], (-h - o[:, 0]) / d[:, 0])
         ty = np.where(d[:, 1] > 0, (ly + h - o[:, 1]) / d[:, 1], (-h - o[:, 1]) / d[:, 1])
     tfar = np.minimum(tx, ty)
-    es = EmbreeScene(v2, t2)
+    es = EmbreeScene(verts, tris, periodic=(lx, ly))
     prim = np.empty(n, np.int32)
     t = np.empty(n)
     es.intersect(o, d, tfar, prim, t)
     bp, bt, amb = brute_force(tiles_v, tiles_t, o, d)
     bp = np.where(bt <= tfar, bp, -1)
     ok = ~amb & (np.abs(bt - tfar) > 1e-5)
-    got = np.where(prim >= 0, pmap[np.maximum(prim, 0)], -1)
     want = np.where(bp >= 0, tiles_src[np.maximum(bp, 0)], -1)
     assert ok.sum() > 2500
-    np.testing.assert_array_equal(got[ok], want[ok])
+    np.testing.assert_array_equal(prim[ok], want[ok])
     assert (want[ok] >= 0).mean() > 0.2   # plenty of hits
-    assert (ok & (prim >= 600)).sum() > 100   # many of them on the halo copies
-    hit = ok & (got >= 0)
+    far = (bp >= 600) & ok                 # hits on the neighbours, beyond the plot walls
+    assert far.sum() > 300
+    hit = ok & (prim >= 0)
     np.testing.assert_allclose(t[hit], bt[hit], rtol=1e-5, atol=1e-5)
+    # and the occlusion query agrees with the nearest hits
+    blocked = np.empty(n, bool)
+    es.occluded(o, d, tfar, blocked)
+    np.testing.assert_array_equal(blocked[ok], want[ok] >= 0)

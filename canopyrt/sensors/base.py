@@ -109,7 +109,7 @@ class Sensor:
 @dataclass(frozen=True)
 class SceneRays:
     """What a sensor that casts its own rays (``measure(ds, rays)``, after the photon passes)
-    sees of the scene: the Embree scene with its halo copies of width ``halo`` (m), the plot
+    sees of the scene: the Embree scene (periodic instances; rays travel ``halo`` m past the walls), the plot
     size, the top plane ``z_top`` (m), the ray offset ``eps`` (m) and the run's seed."""
 
     embree: object

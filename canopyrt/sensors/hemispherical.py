@@ -49,7 +49,7 @@ def miller_lai(gap: np.ndarray, rings, gap_se: np.ndarray | None = None):
 
 def gap_fractions(sensor, embree, plot, halo: float, z_top: float, eps: float, seed: int):
     """``(gap, n_rays)`` per ring of ``sensor`` (a :class:`Hemispherical`) through the scene in
-    ``embree`` (with its halo copies of width ``halo``)."""
+    ``embree`` (rays travelling up to ``halo`` m past the plot walls)."""
     from ..trace.visibility import visible
 
     lx, ly = plot

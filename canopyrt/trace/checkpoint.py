@@ -3,10 +3,11 @@
 A checkpoint is the result NetCDF of the photons traced so far (every variable normalised by
 ``photons_done``; attribute ``complete = 0``) plus the raw state: ``checkpoint_blocks``
 (block, tally), ``checkpoint_sizes``, ``checkpoint_counters`` and the attributes
-``checkpoint_units_done``, ``checkpoint_photons``, ``checkpoint_seed`` and
-``checkpoint_scene_sha256``. It is written atomically (a temporary file, then a rename), so a
-crash leaves the previous checkpoint whole. :func:`load_checkpoint` refuses a file of another
-scene, seed or photon count, or a damaged one, with a message that says what to do.
+``checkpoint_units_done``, ``checkpoint_photons``, ``checkpoint_seed``,
+``checkpoint_scene_sha256`` and ``checkpoint_tally_layout`` (which tally lives where in a row).
+It is written atomically (a temporary file, then a rename), so a crash leaves the previous
+checkpoint whole. :func:`load_checkpoint` refuses a file of another scene, seed, photon count or
+tally layout, or a damaged one, with a message that says what to do.
 """
 
 from __future__ import annotations
@@ -52,8 +53,9 @@ def describe(attrs: dict | None, scene_sha256: str) -> str:
     return "checkpoint" if "checkpoint_units_done" in attrs else "result"
 
 
-def checkpoint_dataset(ds, sums, seed: int, scene_sha256: str):
-    """``ds`` (the partial result) with the state of ``sums`` attached."""
+def checkpoint_dataset(ds, sums, seed: int, scene_sha256: str, layout: str):
+    """``ds`` (the partial result) with the state of ``sums`` attached; ``layout``: the
+    :meth:`~canopyrt.tally.layout.TallyLayout.signature` of the rows the blocks hold."""
     out = ds.copy()
     out["checkpoint_blocks"] = (("checkpoint_block", "checkpoint_tally"), sums.blocks)
     out["checkpoint_sizes"] = (("checkpoint_block",), sums.sizes)
@@ -61,12 +63,16 @@ def checkpoint_dataset(ds, sums, seed: int, scene_sha256: str):
     out.attrs.update({"complete": int(sums.units_done == sums.nunits),
                       "photons_done": int(sums.photons_done),
                       "checkpoint_units_done": int(sums.units_done), "checkpoint_photons": int(sums.photons),
-                      "checkpoint_seed": int(seed), "checkpoint_scene_sha256": scene_sha256})
+                      "checkpoint_seed": int(seed), "checkpoint_scene_sha256": scene_sha256,
+                      "checkpoint_tally_layout": layout})
     return out
 
 
-def load_checkpoint(path: str, photons: int, seed: int, scene_sha256: str, length: int):
-    """The :class:`~canopyrt.trace.reduce.BlockSums` stored in ``path`` for this run."""
+def load_checkpoint(path: str, photons: int, seed: int, scene_sha256: str, length: int, layout: str):
+    """The :class:`~canopyrt.trace.reduce.BlockSums` stored in ``path`` for this run, whose tally
+    rows have ``length`` entries laid out as ``layout`` says (a
+    :meth:`~canopyrt.tally.layout.TallyLayout.signature`): a checkpoint whose rows hold the
+    tallies elsewhere (another canopyrt version) is refused, never misread."""
     import xarray as xr
 
     from .reduce import BlockSums
@@ -90,6 +96,9 @@ def load_checkpoint(path: str, photons: int, seed: int, scene_sha256: str, lengt
             raise CheckpointError(f"{path}: the checkpoint is of another {what} ({got!r}, this run {want!r}); "
                                   "resume with the scene, seed and photon count it was started with, or "
                                   "run without --resume")
+    if a.get("checkpoint_tally_layout") != layout:
+        raise CheckpointError(f"{path}: the checkpoint's tallies are laid out differently from this run's "
+                              "(written by another canopyrt version); run without --resume to start again")
     sums = BlockSums(photons, length)
     blocks = np.asarray(f["checkpoint_blocks"].values)
     if blocks.shape != sums.blocks.shape:

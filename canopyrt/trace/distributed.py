@@ -36,7 +36,7 @@ def _scene(config_json: str, base_dir: str):
         scene = load_scene(json.loads(config_json), base_dir=base_dir)
         geo = scene_geometry(scene, build_geometry)
         plan = make_plan(scene, geo)
-        _SCENES[key] = (scene, geo, plan, scene_embree(scene, geo, plan.halo))
+        _SCENES[key] = (scene, geo, plan, scene_embree(scene, geo))
     return _SCENES[key]
 
 

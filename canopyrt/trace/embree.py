@@ -209,14 +209,18 @@ class EmbreeScene:
     (``0 <= index < V``); ``offset``: (3,) m, subtracted from vertices and ray origins before
     they are rounded to float32 (choose it near the geometry when coordinates are large);
     ``isa``: the instruction set the Embree device is pinned to (see
-    :mod:`canopyrt.trace.embree_lib`; ``None``: the processor's widest). A scene with no
-    triangles is valid: every ray misses and Embree is never called.
+    :mod:`canopyrt.trace.embree_lib`; ``None``: the processor's widest); ``periodic``: the plot
+    size ``(Lx, Ly)`` (m) when the triangles are one plot of a periodic canopy: the scene then
+    holds them once and sees them nine times, the plot and its eight neighbours, as Embree
+    instances (a hit's primitive index is the original triangle's on every copy). A scene with
+    no triangles is valid: every ray misses and Embree is never called.
 
     Attributes: ``ntriangles``; ``offset`` ((3,) float64); ``isa``; ``build_seconds`` (dict:
     ``"mesh"``, the float32 conversion of the vertices, ``"bvh"``, the BVH build).
     """
 
-    def __init__(self, vertices, triangles, *, offset=(0.0, 0.0, 0.0), isa: str | None = DEFAULT_ISA):
+    def __init__(self, vertices, triangles, *, offset=(0.0, 0.0, 0.0), isa: str | None = DEFAULT_ISA,
+                 periodic: tuple | None = None):
         v = np.asarray(vertices)
         tri = np.asarray(triangles)
         if v.ndim != 2 or v.shape[1] != 3 or not np.issubdtype(v.dtype, np.floating):
@@ -247,6 +251,11 @@ class EmbreeScene:
         t1 = time.perf_counter()
         self._device = Device(isa)
         self._scene = self._device.scene(v32, t32)
+        if periodic is not None:      # the plot and its eight neighbours, the geometry held once
+            lx, ly = periodic
+            shifts = [(i * lx, j * ly, 0.0) for j in (-1, 0, 1) for i in (-1, 0, 1)]
+            self._plot = self._scene
+            self._scene = self._device.instances(self._plot, shifts)
         self.build_seconds = {"mesh": t1 - t0, "bvh": time.perf_counter() - t1}
 
     def kernel_args(self):

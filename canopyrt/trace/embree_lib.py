@@ -67,9 +67,10 @@ def isa_label(isa: str | None) -> str:
     """How a result names the ISA its hits came from."""
     return isa if isa else f"native ({platform.machine() or 'unknown processor'})"
 
-GEOMETRY_TRIANGLE, GEOMETRY_QUAD = 0, 1
+GEOMETRY_TRIANGLE, GEOMETRY_QUAD, GEOMETRY_INSTANCE = 0, 1, 121
 BUFFER_INDEX, BUFFER_VERTEX = 0, 1
 FORMAT_UINT3, FORMAT_UINT4, FORMAT_FLOAT3 = 0x5003, 0x5004, 0x9003
+FORMAT_FLOAT3X4_COLUMN_MAJOR = 0x9234
 BUILD_QUALITY = {"low": 0, "medium": 1, "high": 2}
 ERRORS = {1: "unknown error", 2: "invalid argument", 3: "invalid operation", 4: "out of memory",
           5: "the processor does not support that instruction set", 6: "cancelled"}
@@ -114,6 +115,8 @@ _SIGNATURES = {
     "rtcCommitGeometry": ([ctypes.c_void_p], None),
     "rtcAttachGeometry": ([ctypes.c_void_p, ctypes.c_void_p], ctypes.c_uint),
     "rtcReleaseGeometry": ([ctypes.c_void_p], None),
+    "rtcSetGeometryInstancedScene": ([ctypes.c_void_p, ctypes.c_void_p], None),
+    "rtcSetGeometryTransform": ([ctypes.c_void_p, ctypes.c_uint, ctypes.c_int, ctypes.c_void_p], None),
     # the queries: (scene, RTCRayHit* or RTCRay*, arguments* = NULL), called from numba
     "rtcIntersect1": ([ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p], None),
     "rtcOccluded1": ([ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p], None),
@@ -182,6 +185,13 @@ class Device:
         shared, and the returned :class:`Scene` keeps both alive."""
         return Scene(self, vertices, indices, quality)
 
+    def instances(self, scene: "Scene", translations, quality: str = "medium") -> "Scene":
+        """A committed scene of copies of ``scene`` moved by each of ``translations`` ((k, 3)
+        float, m) as Embree instances (a two-level BVH): the geometry is held once. A hit's
+        ``primID`` is the primitive of ``scene`` whatever copy it lies on (``instID`` says
+        which); distances are those of the ray moved into the copy's frame (in float32)."""
+        return InstanceScene(self, scene, translations, quality)
+
     def __del__(self):
         if getattr(self, "handle", None):
             self.lib.rtcReleaseDevice(self.handle)
@@ -225,6 +235,34 @@ class Scene:
         if getattr(self, "handle", None):
             self.device.lib.rtcReleaseScene(self.handle)
             self.handle = None
+
+
+class InstanceScene(Scene):
+    """Instances of one :class:`Scene` (see :meth:`Device.instances`); keeps it alive."""
+
+    def __init__(self, device: Device, scene: Scene, translations, quality: str = "medium"):
+        t = np.asarray(translations, dtype=np.float64)
+        if t.ndim != 2 or t.shape[1] != 3 or not np.all(np.isfinite(t)):
+            raise ValueError("translations must be a (k, 3) array of finite offsets (m)")
+        if quality not in BUILD_QUALITY:
+            raise ValueError(f"quality must be one of {', '.join(BUILD_QUALITY)}, not {quality!r}")
+        if scene.device is not device:
+            raise ValueError("an instance and the scene it copies must be on the same device")
+        lib = device.lib
+        self.device, self.child, self._keep = device, scene, []
+        self.handle = lib.rtcNewScene(device.handle)
+        for tx, ty, tz in t:
+            g = lib.rtcNewGeometry(device.handle, GEOMETRY_INSTANCE)
+            lib.rtcSetGeometryInstancedScene(g, scene.handle)
+            xfm = np.array([1, 0, 0, 0, 1, 0, 0, 0, 1, tx, ty, tz], dtype=np.float32)   # columns, then the shift
+            lib.rtcSetGeometryTransform(g, 0, FORMAT_FLOAT3X4_COLUMN_MAJOR, xfm.ctypes.data)
+            self._keep.append(xfm)
+            lib.rtcCommitGeometry(g)
+            lib.rtcAttachGeometry(self.handle, g)
+            lib.rtcReleaseGeometry(g)
+        lib.rtcSetSceneBuildQuality(self.handle, BUILD_QUALITY[quality])
+        lib.rtcCommitScene(self.handle)
+        device.check("build the instance scene")
 
 
 def rayhit_buffer(n: int) -> np.ndarray:

@@ -80,16 +80,15 @@ class BatchContext:
 
 
 def _triangle_table(geo, embree) -> np.ndarray:
-    """The :data:`~canopyrt.trace.kernels.TRI_DTYPE` records of ``embree``'s primitives for
-    ``geo``, built once and kept on the Embree scene (a run's passes and a lidar's pulses share
-    them; a material variant sharing the Embree scene brings another ``geo`` and gets its own)."""
+    """The :data:`~canopyrt.trace.kernels.TRI_DTYPE` records of ``geo``'s triangles (Embree's
+    primitive index on every periodic instance), built once and kept on the Embree scene (a run's
+    passes and a lidar's pulses share them; a material variant sharing the Embree scene brings
+    another ``geo`` and gets its own)."""
     cached = getattr(embree, "_tri_records", None)
     if cached is not None and cached[0] is geo:
         return cached[1]
     if geo.ntriangles:
-        prim_map = embree.prim_map if getattr(embree, "prim_map", None) is not None \
-            else np.arange(geo.ntriangles, dtype=np.int64)
-        rec = K.triangle_records(geo.normals(), np.asarray(geo.material), np.asarray(geo.group), prim_map)
+        rec = K.triangle_records(geo.normals(), np.asarray(geo.material), np.asarray(geo.group))
     else:
         rec = np.zeros(1, K.TRI_DTYPE)
     embree._tri_records = (geo, rec)

@@ -55,20 +55,20 @@ REC_W = 12
 
 TRI_DTYPE = np.dtype([("nx", np.float64), ("ny", np.float64), ("nz", np.float64),
                       ("material", np.int32), ("group", np.int32)])
-"""What a leaf event reads of the primitive it hit, one 32-byte record per Embree primitive
-(halo copies carry their original's): unit normal, material index, canopy group. One record
-instead of four arrays (normal, material, group, halo map) is one cache miss per hit instead of
-four, on scenes whose triangles do not fit in the caches."""
+"""What a leaf event reads of the triangle it hit, one 32-byte record per triangle (the same on
+every periodic instance): unit normal, material index, canopy group. One record instead of three
+arrays is one cache miss per hit instead of three, on scenes whose triangles do not fit in the
+caches."""
 
 
-def triangle_records(normals, material, group, prim_map) -> np.ndarray:
-    """The :data:`TRI_DTYPE` records of the Embree primitives ``prim_map`` (original triangle
-    of each)."""
-    rec = np.empty(prim_map.shape[0], TRI_DTYPE)
+def triangle_records(normals, material, group) -> np.ndarray:
+    """The :data:`TRI_DTYPE` records of the triangles with ``normals`` (T, 3), ``material`` and
+    ``group`` (T,)."""
+    rec = np.empty(normals.shape[0], TRI_DTYPE)
     for k, name in enumerate(("nx", "ny", "nz")):
-        rec[name] = normals[prim_map, k]
-    rec["material"] = material[prim_map]
-    rec["group"] = group[prim_map]
+        rec[name] = normals[:, k]
+    rec["material"] = material
+    rec["group"] = group
     return rec
 
 
@@ -363,7 +363,7 @@ def leaf_event(i, a, row, tr, pos, dirn, w, photon, event, order, flags, walls, 
     ph = photon[i]
     rx = pos[i, 0] + t * dirn[i, 0]
     ry = pos[i, 1] + t * dirn[i, 1]
-    hx = wrap(rx, lx)   # a hit on a halo copy is the original
+    hx = wrap(rx, lx)   # a hit on a neighbour instance is the original
     hy = wrap(ry, ly)
     hz = pos[i, 2] + t * dirn[i, 2]
     dist[i] += t

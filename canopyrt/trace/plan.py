@@ -133,10 +133,10 @@ def make_plan(scene, geo) -> Plan:
     else:
         effects.append("no canopy: bare ground")
     effects.append("Lambertian ground (analytic plane z = 0)")
-    halo = halo_width(scene.plot.size, z_top) if geo.ntriangles else 0.0
+    halo = halo_width(scene.plot.size) if geo.ntriangles else 0.0
     if halo > 0:
-        effects.append(f"periodic plot walls; copies of the leaves within {halo:.3g} m of the walls "
-                       "let rays cross them without stopping")
+        effects.append(f"periodic plot walls; the plot's eight neighbours are Embree instances of its "
+                       f"geometry, so rays cross the walls within {halo:.3g} m without stopping")
     else:
         effects.append("periodic plot walls")
     if sim.max_order is not None:

@@ -31,21 +31,19 @@ def scene_geometry(scene, build):
     return _GEOMETRY_CACHE["geometry"]
 
 
-def scene_embree(scene, geo, halo: float):
-    """The Embree scene of ``geo`` with its halo copies, reused while the triangles and the halo
-    stay the same (variants that change only materials or bands share it)."""
+def scene_embree(scene, geo):
+    """The Embree scene of ``geo``: the plot's triangles once, with its eight periodic neighbours
+    as instances (:mod:`canopyrt.trace.halo`), reused while the triangles stay the same (variants
+    that change only materials or bands share it)."""
     from .embree import EmbreeScene
     from .embree_lib import resolve_isa
-    from .halo import halo_copies
 
     isa = resolve_isa(scene.simulation.embree_isa)
-    key = (_shape_key(scene), float(halo), isa)
+    key = (_shape_key(scene), isa)
     if _EMBREE_CACHE.get("key") != key:
         _EMBREE_CACHE.clear()
-        v2, t2, prim_map = halo_copies(geo.vertices, geo.triangles, scene.plot.size, halo)
-        emb = EmbreeScene(v2, t2, isa=isa)
-        emb.prim_map = prim_map
-        _EMBREE_CACHE.update(key=key, scene=emb)
+        _EMBREE_CACHE.update(key=key, scene=EmbreeScene(geo.vertices, geo.triangles, isa=isa,
+                                                        periodic=scene.plot.size))
     return _EMBREE_CACHE["scene"]
 
 
@@ -112,7 +110,7 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     seed = int(sim.seed if seed is None else seed)
     geo = scene_geometry(scene, build_geometry)
     plan = make_plan(scene, geo)
-    emb = scene_embree(scene, geo, plan.halo)
+    emb = scene_embree(scene, geo)
     lidars = [s for s in scene.sensors if s.own_passes]
     if scheduler or dask_workers:
         from .distributed import cluster_client
@@ -178,7 +176,8 @@ def _sun_pass(scene, geo, plan, emb, photons, seed, threads, batch_size, progres
 
     if resume and not checkpoint:
         raise ValueError("resume needs the checkpoint file to continue: give checkpoint=<path>")
-    sums = (load_checkpoint(checkpoint, photons, seed, scene.sha256, plan.layout.length) if resume
+    sums = (load_checkpoint(checkpoint, photons, seed, scene.sha256, plan.layout.length,
+                            plan.layout.signature()) if resume
             else BlockSums(photons, plan.layout.length))
     t0 = time.perf_counter()
     workers = 1
@@ -188,7 +187,7 @@ def _sun_pass(scene, geo, plan, emb, photons, seed, threads, batch_size, progres
         also when the last unit had just finished, so the message's promise holds)."""
         if checkpoint and 0 < s.units_done and (final or s.units_done < s.nunits):
             part = trace_dataset(scene, geo, plan, totals_of(s, time.perf_counter() - t0, workers), seed)
-            write_atomic(checkpoint_dataset(part, s, seed, scene.sha256), checkpoint)
+            write_atomic(checkpoint_dataset(part, s, seed, scene.sha256, plan.layout.signature()), checkpoint)
 
     def every(s):
         if s.units_done % max(1, int(checkpoint_every)) == 0:

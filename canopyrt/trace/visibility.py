@@ -1,9 +1,9 @@
 """Visibility through the periodic canopy: does a ray from a point reach the top of the scene?
 
 Used by the shadow rays of the peel-off sensors (from inside the batch kernel) and by the
-hemispherical sensors. Each round runs one Embree occlusion query per live ray, limited to the extended plot box (the halo copies
-of the edge leaves are in the Embree scene); rays that reach a wall continue from the opposite
-side, those that reach the top plane are visible. Rays must point upward (``dz > 0``).
+hemispherical sensors. Each round runs one Embree occlusion query per live ray, limited to the
+extended plot box (the plot's periodic neighbours are instances in the Embree scene); rays that
+reach a wall continue from the opposite side, those that reach the top plane are visible. Rays must point upward (``dz > 0``).
 """
 
 from __future__ import annotations
@@ -80,7 +80,7 @@ def visible(origins, directions, embree, plot, halo: float, z_top: float) -> np.
     """Whether each ray (origins (n, 3) inside the plot, m; unit upward directions (n, 3))
     reaches the plane ``z = z_top`` without meeting a triangle; ``embree`` (an
     :class:`~canopyrt.trace.embree.EmbreeScene`, or ``None`` for no triangles) holds the scene
-    with its halo copies of width ``halo`` (m). Returns a bool array (n,)."""
+    with its periodic instances, rays travelling ``halo`` (m) past the walls. Returns a bool array (n,)."""
     n = origins.shape[0]
     out = np.zeros(n, dtype=np.bool_)
     if n == 0:
