@@ -15,6 +15,7 @@ from canopyrt.trace import engine as E
 from canopyrt.trace import kernels as K
 from canopyrt.trace.peel import peel_buffers, peel_kernel, peel_targets
 from canopyrt.trace.plan import ATOM, make_plan
+from canopyrt.trace.records import EVENT_DTYPE, SKY, compact, new_photons
 from canopyrt.trace.run import scene_embree, scene_geometry
 from canopyrt.trace.sources import start_photons_kernel
 from canopyrt.geometry import build_geometry
@@ -37,41 +38,40 @@ def _python_loop(ctx, first, count):
     """The wavefront loop in Python, one kernel and one Embree query at a time."""
     plan, lay, nb = ctx.plan, ctx.plan.layout, ctx.plan.nbands
     lx, ly = ctx.plot
-    pos, dirn, kind = np.empty((count, 3)), np.empty((count, 3)), np.zeros(count, np.int8)
-    dist, shift = np.zeros(count), np.zeros((count, 2))
+    kind = np.zeros(count, np.int8)
+    ph = new_photons(count, first, False)
     s = plan.sun_direction
     start_photons_kernel(ctx.seed, first, count, lx, ly, plan.z_top, float(s[0]), float(s[1]), float(s[2]),
-                         plan.diffuse_fraction, plan.cie_overcast, 0, pos, dirn, kind)
+                         plan.diffuse_fraction, plan.cie_overcast, 0, ph["pos"], ph["dir"], kind)
+    ph["flags"] |= np.where(kind == 1, SKY, 0)
     peel = plan.peel is not None
-    rec_f = np.empty((count if peel else 0, K.REC_W + nb))
-    rec_i = np.empty((count if peel else 0, 4), np.int64)
-    rec_n = np.zeros(1, np.int64)
+    events = np.empty(count if peel else 0, EVENT_DTYPE)
+    ev_w = np.empty((count if peel else 0, nb))
+    n_events = np.zeros(1, np.int64)
     w = np.ones((count, nb))
-    photon = np.arange(first, first + count, dtype=np.int64)
-    event, order = np.ones(count, np.int64), np.zeros(count, np.int64)
-    flags = (K.UNCOLLIDED | np.where(kind == 1, K.SKY, 0)).astype(np.int64)
-    walls, alive = np.zeros(count, np.int64), np.ones(count, np.int8)
     prim, thit, tfar, endkind = np.empty(count, np.int32), np.empty(count), np.empty(count), np.empty(count, np.int64)
     acc = np.zeros((-(-count // ATOM), lay.length))
     counters = np.zeros(K.NCOUNTERS, np.int64)
     mats = plan.materials
+    scene = (mats.model, mats.params, mats.ground, mats.wood, float(lx), float(ly), float(plan.z_top),
+             float(plan.halo), float(plan.eps), int(ctx.seed), int(plan.max_order), float(plan.rr_threshold))
+    tally = (ctx.engine_off, int(nb), float(plan.layer_dz), int(lay.nlayers), plan.crossings)
     _, occluded1, handle, offset = ctx.embree_args
     n = count
     while n > 0:
+        pos, dirn = np.ascontiguousarray(ph["pos"][:n]), np.ascontiguousarray(ph["dir"][:n])
         K.segment_limits(pos, dirn, n, lx, ly, plan.z_top, plan.halo, tfar, endkind)
-        ctx.embree.intersect(pos[:n], dirn[:n], tfar[:n], prim[:n], thit[:n])
+        ctx.embree.intersect(pos, dirn, tfar[:n], prim[:n], thit[:n])
         counters[K.C_QUERIES] += n
-        K.bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thit, tfar, endkind,
-                 ctx.tri, mats.model, mats.params, mats.ground, lx, ly, plan.z_top, plan.halo, plan.eps, ctx.seed,
-                 plan.max_order, plan.rr_threshold, acc, first, ATOM, ctx.engine_off, nb, plan.layer_dz, lay.nlayers,
-                 plan.crossings, np.empty(nb), counters, dist, shift, peel, mats.wood, rec_f, rec_i, rec_n)
-        if peel and rec_n[0]:
-            peel_kernel(occluded1, handle, offset, int(rec_n[0]), rec_f, rec_i, acc, *peel_targets(plan),
+        K.bounce(n, ph, w, prim, thit, tfar, endkind, ctx.tri, scene, tally, acc, first, ATOM, np.empty(nb),
+                 counters, (peel, events, ev_w, n_events))
+        if peel and n_events[0]:
+            peel_kernel(occluded1, handle, offset, int(n_events[0]), events, ev_w, acc, *peel_targets(plan),
                         mats.model, mats.params, mats.ground, nb, plan.eps, float(lx), float(ly), plan.halo,
                         plan.z_top, *peel_buffers(plan, count))
-            counters[K.C_SHADOW] += int(rec_n[0])
-            rec_n[0] = 0
-        n = K.compact(n, alive, pos, dirn, w, photon, event, order, flags, walls, dist, shift)
+            counters[K.C_SHADOW] += int(n_events[0])
+            n_events[0] = 0
+        n = compact(n, ph, w)
     return acc, counters
 
 

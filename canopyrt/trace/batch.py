@@ -13,17 +13,19 @@ The arguments come in groups (numba tuples), each built once per batch by
 
 * ``embree``: ``(rtcIntersect1, rtcOccluded1, scene handle, offset)``
   (:meth:`~canopyrt.trace.embree.EmbreeScene.kernel_args`);
-* ``state``: the photons' arrays ``(pos, dirn, w, photon, event, order, flags, walls, alive,
-  dist, shift)``;
+* ``state``: the photons ``(ph, w)``: :data:`~canopyrt.trace.records.PHOTON_DTYPE` records and
+  their per-band weights;
 * ``work``: per-iteration arrays ``(prim, thit, tfar, endkind, keys, sort_order, scratch,
   wbefore)``;
-* ``scene``: ``(tri, model, params, ground_rho, wood, lx, ly, z_top, halo, eps, seed,
-  max_order, rr_threshold)``;
-* ``tally``: ``(acc, first, atom, off, nb, layer_dz, nlayers, cross, counters)``: ``off`` the
-  offsets of the engine's blocks (:data:`~canopyrt.trace.plan.ENGINE_BLOCKS`), ``cross`` the
+* ``tri``: the :data:`~canopyrt.trace.kernels.TRI_DTYPE` record of every triangle;
+* ``scene``: ``(model, params, ground_rho, wood, lx, ly, z_top, halo, eps, seed, max_order,
+  rr_threshold)``;
+* ``tally``: ``(acc, first, atom, counters)`` and ``(off, nb, layer_dz, nlayers, cross)``: ``off``
+  the offsets of the engine's blocks (:data:`~canopyrt.trace.plan.ENGINE_BLOCKS`), ``cross`` the
   sensors' :mod:`~canopyrt.tally.crossings` table;
-* ``peel``: ``(on, rec_f, rec_i, rec_n)``, its targets (:func:`~canopyrt.trace.peel.peel_targets`)
-  and buffers (:func:`~canopyrt.trace.peel.peel_buffers`);
+* ``peel``: ``(on, events, weights, count)``: the scattering events recorded for the peel-off
+  (:data:`~canopyrt.trace.records.EVENT_DTYPE`), its targets
+  (:func:`~canopyrt.trace.peel.peel_targets`) and buffers (:func:`~canopyrt.trace.peel.peel_buffers`);
 * ``log``: ``(origins, directions, tfar, sizes, counts)``: with a non-empty ``origins`` every
   query's rays are copied there until one does not fit (for benchmarks that replay them);
   ``counts`` holds the queries and rays logged and whether the log filled up.
@@ -37,6 +39,7 @@ from . import kernels as K
 from .embree import intersect_batch
 from .embree_lib import rayhit_row
 from .peel import peel_kernel
+from .records import compact
 
 
 @njit(cache=True, nogil=True)
@@ -57,32 +60,32 @@ def _log_query(log, pos, dirn, tfar, n):
 
 
 @njit(cache=True, nogil=True)
-def trace_batch(n, embree, state, work, scene, tally, peel, targets, buffers, log):
+def trace_batch(n, embree, state, work, tri, scene, rows, tally, peel, targets, buffers, log):
     """Trace the ``n`` photons of ``state`` to their end (module docstring)."""
     intersect1, occluded1, handle, offset = embree
-    pos, dirn, w, photon, event, order, flags, walls, alive, dist, shift = state
+    ph, w = state
     prim, thit, tfar, endkind, keys, sort_order, scratch, wbefore = work
-    tri, model, params, ground_rho, wood, lx, ly, z_top, halo, eps, seed, max_order, rr_threshold = scene
-    acc, first, atom, off, nb, layer_dz, nlayers, cross, counters = tally
-    peel_on, rec_f, rec_i, rec_n = peel
+    model, params, ground_rho, wood, lx, ly, z_top, halo, eps, seed, max_order, rr_threshold = scene
+    acc, first, atom, counters = rows
+    nb = tally[1]
+    peel_on, events, ev_w, n_events = peel
     lidar, views, view_off, receiver, area, cos_half_fov, t0, tbin, nt, wave_off, out_off = targets
     ray_o, ray_d, ray_slot, ray_atom, ray_c, buf, vis = buffers
     row = rayhit_row()
     logging = log[0].shape[0] > 0
+    pos = ph["pos"]
+    dirn = ph["dir"]
     while n > 0:
         K.segment_limits(pos, dirn, n, lx, ly, z_top, halo, tfar, endkind)
         if logging:
             _log_query(log, pos, dirn, tfar, n)
         intersect_batch(intersect1, handle, offset, pos, dirn, tfar, n, prim, thit, keys, sort_order, scratch, row)
         counters[K.C_QUERIES] += n
-        K.bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thit, tfar, endkind,
-                 tri, model, params, ground_rho, lx, ly, z_top, halo, eps, seed, max_order, rr_threshold, acc,
-                 first, atom, off, nb, layer_dz, nlayers, cross, wbefore, counters, dist, shift, peel_on, wood,
-                 rec_f, rec_i, rec_n)
-        if peel_on and rec_n[0] > 0:
-            peel_kernel(occluded1, handle, offset, rec_n[0], rec_f, rec_i, acc, lidar, views, view_off, receiver,
+        K.bounce(n, ph, w, prim, thit, tfar, endkind, tri, scene, tally, acc, first, atom, wbefore, counters, peel)
+        if peel_on and n_events[0] > 0:
+            peel_kernel(occluded1, handle, offset, n_events[0], events, ev_w, acc, lidar, views, view_off, receiver,
                         area, cos_half_fov, t0, tbin, nt, wave_off, out_off, model, params, ground_rho, nb, eps,
                         lx, ly, halo, z_top, ray_o, ray_d, ray_slot, ray_atom, ray_c, buf, vis)
-            counters[K.C_SHADOW] += rec_n[0]
-            rec_n[0] = 0
-        n = K.compact(n, alive, pos, dirn, w, photon, event, order, flags, walls, dist, shift)
+            counters[K.C_SHADOW] += n_events[0]
+            n_events[0] = 0
+        n = compact(n, ph, w)

@@ -25,6 +25,7 @@ from .reduce import UNIT_ATOMS, BlockSums, block_stats
 from .batch import trace_batch
 from .laser import start_laser_kernel
 from .peel import no_peel, peel_buffers, peel_targets
+from .records import EVENT_DTYPE, SKY, new_photons
 from .sources import start_photons_kernel
 
 DEFAULT_BATCH = 1 << 15
@@ -104,47 +105,37 @@ def trace_range(ctx: BatchContext, first: int, count: int, ray_log=None):
     lay = plan.layout
     nb = plan.nbands
     lx, ly = ctx.plot
-    pos = np.empty((count, 3))
-    dirn = np.empty((count, 3))
     kind = np.zeros(count, np.int8)
-    dist = np.zeros(count)
-    shift = np.zeros((count, 2))
+    ph = new_photons(count, first, False)
     if plan.laser is None:
         s = plan.sun_direction
         start_photons_kernel(ctx.seed, first, count, lx, ly, plan.z_top, float(s[0]), float(s[1]),
-                             float(s[2]), plan.diffuse_fraction, plan.cie_overcast, 0, pos, dirn, kind)
+                             float(s[2]), plan.diffuse_fraction, plan.cie_overcast, 0, ph["pos"], ph["dir"], kind)
+        ph["flags"] |= np.where(kind == 1, SKY, 0)
     else:
         start_laser_kernel(ctx.seed, first, count, lx, ly, plan.z_top, plan.laser, plan.laser_sigma,
-                           pos, dirn, dist, shift)
+                           ph["pos"], ph["dir"], ph["dist"], ph["shift"])
     peel = plan.peel is not None
-    rec_f = np.empty((count if peel else 0, K.REC_W + nb))
-    rec_i = np.empty((count if peel else 0, 4), np.int64)
-    rec_n = np.zeros(1, np.int64)
+    events = np.empty(count if peel else 0, EVENT_DTYPE)
+    ev_w = np.empty((count if peel else 0, nb))
     w = np.ones((count, nb))
-    photon = np.arange(first, first + count, dtype=np.int64)
-    event = np.ones(count, np.int64)
-    order = np.zeros(count, np.int64)
-    flags = (K.UNCOLLIDED | np.where(kind == 1, K.SKY, 0)).astype(np.int64)
-    walls = np.zeros(count, np.int64)
-    alive = np.ones(count, np.int8)
     natoms = -(-count // ATOM)
     acc = np.zeros((natoms, lay.length))
     counters = np.zeros(K.NCOUNTERS, np.int64)
     mats = plan.materials
-    state = (pos, dirn, w, photon, event, order, flags, walls, alive, dist, shift)
     work = (np.empty(count, np.int32), np.empty(count), np.empty(count), np.empty(count, np.int64),
             np.empty(count, np.int64), np.empty(count, np.int64), np.empty(count, np.int64), np.empty(nb))
-    scene = (ctx.tri, mats.model, mats.params, mats.ground, mats.wood, float(lx), float(ly), float(plan.z_top),
+    scene = (mats.model, mats.params, mats.ground, mats.wood, float(lx), float(ly), float(plan.z_top),
              float(plan.halo), float(plan.eps), int(ctx.seed), int(plan.max_order), float(plan.rr_threshold))
-    tally = (acc, int(first), int(ATOM), ctx.engine_off, int(nb), float(plan.layer_dz), int(lay.nlayers),
-             plan.crossings, counters)
+    rows = (acc, int(first), int(ATOM), counters)
+    tally = (ctx.engine_off, int(nb), float(plan.layer_dz), int(lay.nlayers), plan.crossings)
     if peel:
         targets, buffers = peel_targets(plan), peel_buffers(plan, count)
     else:
         targets, buffers = ctx.no_peel
     log = ray_log if ray_log is not None else ctx.no_log
-    trace_batch(count, ctx.embree_args, state, work, scene, tally, (peel, rec_f, rec_i, rec_n), targets, buffers,
-                log)
+    trace_batch(count, ctx.embree_args, (ph, w), work, ctx.tri, scene, rows, tally,
+                (peel, events, ev_w, np.zeros(1, np.int64)), targets, buffers, log)
     return acc, counters
 
 

@@ -1,5 +1,9 @@
-"""The numba kernels of the wavefront loop: segment limits, events (leaf, ground, wall, escape)
-with scattering, tallies and Russian roulette, and stable compaction of the live photons.
+"""The numba kernels of the wavefront loop: segment limits, and the events that end a segment
+(leaf, ground, wall, escape) with scattering, tallies and Russian roulette.
+
+Photons are :data:`~canopyrt.trace.records.PHOTON_DTYPE` records ``ph`` with their per-band
+weights ``w`` (:mod:`canopyrt.trace.records`); :func:`bounce` is the event loop, one short
+dispatcher over the functions below, each one event of the physics.
 
 Tally vectors: each photon belongs to an *atom* (a fixed run of consecutive photon indices); its
 events add to that atom's row of ``acc`` in the order the kernel meets them (iteration by
@@ -20,6 +24,7 @@ from numba import njit
 from ..bsdf.kernels.dispatch import LAMBERTIAN, eval_pdf, sample
 from ..bsdf.kernels.lambertian import cosine_hemisphere, lambertian_side_rho
 from ..tally.crossings import DISK, GRID
+from .records import HIT_GROUND, HIT_LEAF, HIT_WOOD, SKY, UNCOLLIDED
 from .rng import uniform, uniform3
 
 # where a segment ends when nothing is hit before it
@@ -28,9 +33,6 @@ END_WALL_Y = 1
 END_GROUND = 2
 END_TOP = 3
 
-# photon flags
-UNCOLLIDED = 1
-SKY = 2
 
 # the engine's blocks (indices into ``off``; ground irradiance and its direct part are counted
 # through the crossing table's ground cell)
@@ -39,19 +41,6 @@ T_CANOPY, T_GROUND, T_REFLECT, T_GIRR, T_GDIR, T_TRUNC, T_PROFILE, T_GROUPS = ra
 # counters
 C_QUERIES, C_LEAF, C_GROUND, C_WALL, C_ESCAPE, C_MICROFACET, C_ROULETTE, C_TRUNCATED, C_STUCK, C_SHADOW = range(10)
 NCOUNTERS = 10
-
-# what a scattering event hit (peel-off records)
-HIT_LEAF = 0
-HIT_WOOD = 1
-HIT_GROUND = 2
-
-# columns of a peel-off record ``rec_f``: point (0-2, in the plot), surface normal (3-5), unit
-# vector toward where the light came from (6-8), path length from the source (9, m), offset
-# into the unrolled canopy (10-11, m), then the weights before the event; ``rec_i``: atom,
-# material (-1: ground), scattering order of the event (1 = first), hit class
-REC_DIST = 9
-REC_SHIFT = 10
-REC_W = 12
 
 TRI_DTYPE = np.dtype([("nx", np.float64), ("ny", np.float64), ("nz", np.float64),
                       ("material", np.int32), ("group", np.int32)])
@@ -150,7 +139,7 @@ def opposite_wall(x, y, dx, dy, k, lx, ly, halo):
 
 
 @njit(cache=True, nogil=True)
-def _roulette(w, i, nb, threshold, seed, ph, ev, counters):
+def _roulette(w, i, nb, threshold, seed, photon, ev, counters):
     """Russian roulette on the largest band weight; returns False if the photon is killed."""
     if threshold <= 0.0:
         return True
@@ -163,7 +152,7 @@ def _roulette(w, i, nb, threshold, seed, ph, ev, counters):
     if wmax <= 0.0:
         return False
     q = wmax / threshold
-    if uniform(seed, ph, ev, 4) < q:
+    if uniform(seed, photon, ev, 4) < q:
         for b in range(nb):
             w[i, b] = w[i, b] / q
         return True
@@ -172,25 +161,25 @@ def _roulette(w, i, nb, threshold, seed, ph, ev, counters):
 
 
 @njit(cache=True, nogil=True)
-def _truncate(w, i, nb, row, off_trunc, alive, counters):
+def _truncate(p, w, i, nb, row, off_trunc, counters):
     """The scattering-order limit: the photon's weight goes to the truncated tally."""
     for b in range(nb):
         row[off_trunc + b] += w[i, b]
         w[i, b] = 0.0
-    alive[i] = 0
+    p.alive = 0
     counters[C_TRUNCATED] += 1
 
 
 @njit(cache=True, nogil=True)
-def _scattered(ok, w, i, nb, order, flags, event, ev, rr_threshold, seed, ph, counters):
+def _scattered(ok, p, w, i, nb, ev, rr_threshold, seed, counters):
     """After a scattering event: count the order, clear the uncollided flag, advance the event
     and play Russian roulette; a failed scatter or a killed photon has its weights zeroed.
     Returns whether the photon lives on."""
     if ok:
-        order[i] += 1
-        flags[i] = flags[i] & ~UNCOLLIDED
-        event[i] = ev + 1
-        ok = _roulette(w, i, nb, rr_threshold, seed, ph, ev, counters)
+        p.order += 1
+        p.flags = p.flags & ~UNCOLLIDED
+        p.event = ev + 1
+        ok = _roulette(w, i, nb, rr_threshold, seed, p.photon, ev, counters)
     if not ok:
         for b in range(nb):
             w[i, b] = 0.0
@@ -198,27 +187,29 @@ def _scattered(ok, w, i, nb, order, flags, event, ev, rr_threshold, seed, ph, co
 
 
 @njit(cache=True, nogil=True)
-def _record(rec_f, rec_i, rec_n, a, m, order, cls, px, py, pz, nx, ny, nz, dirn, i, dist, shift, w, nb):
-    """Append a peel-off record of photon row ``i`` (before its weights change)."""
-    r = rec_n[0]
-    rec_n[0] = r + 1
-    rec_f[r, 0] = px
-    rec_f[r, 1] = py
-    rec_f[r, 2] = pz
-    rec_f[r, 3] = nx
-    rec_f[r, 4] = ny
-    rec_f[r, 5] = nz
+def _record(events, ev_w, n_events, a, m, hit, px, py, pz, nx, ny, nz, p, w, i, nb):
+    """Append the scattering event of photon ``p`` (row ``i`` of ``w``, before its weights
+    change) at ``(px, py, pz)`` on a surface of normal ``n`` to the peel-off records."""
+    r = n_events[0]
+    n_events[0] = r + 1
+    e = events[r]
+    e.point[0] = px
+    e.point[1] = py
+    e.point[2] = pz
+    e.normal[0] = nx
+    e.normal[1] = ny
+    e.normal[2] = nz
     for c in range(3):
-        rec_f[r, 6 + c] = -dirn[i, c]
-    rec_f[r, REC_DIST] = dist[i]
-    rec_f[r, REC_SHIFT] = shift[i, 0]
-    rec_f[r, REC_SHIFT + 1] = shift[i, 1]
+        e.wi[c] = -p.dir[c]
+    e.dist = p.dist
+    e.shift[0] = p.shift[0]
+    e.shift[1] = p.shift[1]
+    e.atom = a
+    e.material = m
+    e.order = p.order + 1
+    e.hit = hit
     for b in range(nb):
-        rec_f[r, REC_W + b] = w[i, b]
-    rec_i[r, 0] = a
-    rec_i[r, 1] = m
-    rec_i[r, 2] = order
-    rec_i[r, 3] = cls
+        ev_w[r, b] = w[i, b]
 
 
 @njit(cache=True, nogil=True)
@@ -250,12 +241,12 @@ def _cell(c, x, y, lx, ly, nb):
 
 
 @njit(cache=True, nogil=True)
-def count_crossings(cross, row, w, i, nb, pos, dirn, tseg, direct, lx, ly):
-    """The crossings of photon ``i``'s segment (length ``tseg``) with the sensor planes above
+def count_crossings(cross, row, p, w, i, nb, tseg, direct, lx, ly):
+    """The crossings of photon ``p``'s segment (length ``tseg``) with the sensor planes above
     the ground: down when ``z0 > h >= z1``, up when ``z0 < h <= z1``
     (:mod:`canopyrt.tally.crossings`)."""
-    z0 = pos[i, 2]
-    dzi = dirn[i, 2]
+    z0 = p.pos[2]
+    dzi = p.dir[2]
     z1 = z0 + tseg * dzi
     for k in range(cross.shape[0]):
         c = cross[k]
@@ -268,7 +259,7 @@ def count_crossings(cross, row, w, i, nb, pos, dirn, tseg, direct, lx, ly):
         if o < 0:
             continue
         tc = (h - z0) / dzi
-        cell = _cell(c, wrap(pos[i, 0] + tc * dirn[i, 0], lx), wrap(pos[i, 1] + tc * dirn[i, 1], ly), lx, ly, nb)
+        cell = _cell(c, wrap(p.pos[0] + tc * p.dir[0], lx), wrap(p.pos[1] + tc * p.dir[1], ly), lx, ly, nb)
         if cell < 0:
             continue
         _add(row, o + cell, w, i, nb)
@@ -278,7 +269,8 @@ def count_crossings(cross, row, w, i, nb, pos, dirn, tseg, direct, lx, ly):
 
 @njit(cache=True, nogil=True)
 def count_arrival(cross, row, w, i, nb, gx, gy, direct, lx, ly):
-    """Photon ``i`` reaching the ground at ``(gx, gy)``: every ground shape it falls in."""
+    """A photon (row ``i`` of ``w``) reaching the ground at ``(gx, gy)``: every ground shape it
+    falls in."""
     for k in range(cross.shape[0]):
         c = cross[k]
         if not c.ground:
@@ -292,15 +284,15 @@ def count_arrival(cross, row, w, i, nb, gx, gy, direct, lx, ly):
 
 
 @njit(cache=True, nogil=True)
-def _leave(pos, dirn, walls, i, x, y, z, dx, dy, dz):
-    """Photon ``i`` continues from ``(x, y, z)`` along ``(dx, dy, dz)`` (a unit vector)."""
-    pos[i, 0] = x
-    pos[i, 1] = y
-    pos[i, 2] = z
-    dirn[i, 0] = dx
-    dirn[i, 1] = dy
-    dirn[i, 2] = dz
-    walls[i] = 0
+def _leave(p, x, y, z, dx, dy, dz):
+    """Photon ``p`` continues from ``(x, y, z)`` along ``(dx, dy, dz)`` (a unit vector)."""
+    p.pos[0] = x
+    p.pos[1] = y
+    p.pos[2] = z
+    p.dir[0] = dx
+    p.dir[1] = dy
+    p.dir[2] = dz
+    p.walls = 0
 
 
 @njit(cache=True, nogil=True)
@@ -353,40 +345,40 @@ def scatter_hero(w, i, nb, model, P, h, wix, wiy, wiz, u0, u1, u2):
 
 
 @njit(cache=True, nogil=True)
-def leaf_event(i, a, row, tr, pos, dirn, w, photon, event, order, flags, walls, alive, dist, shift,
-               t, model, params, wood, lx, ly, eps, seed, max_order, rr_threshold, off, nb, layer_dz,
-               nlayers, wbefore, counters, peel, rec_f, rec_i, rec_n):
-    """Photon ``i`` hits leaf primitive ``tr`` (a :data:`TRI_DTYPE` record) after ``t`` m: it is
+def leaf_event(p, w, i, a, row, tr, t, scene, tally, wbefore, counters, peel):
+    """Photon ``p`` hits leaf triangle ``tr`` (a :data:`TRI_DTYPE` record) after ``t`` m: it is
     truncated at the order limit, or scatters off the leaf's BSDF (the absorbed weight tallied
     per band, layer and group), plays Russian roulette and leaves from the side it exits by."""
+    model, params, ground_rho, wood, lx, ly, ztop, halo, eps, seed, max_order, rr_threshold = scene
+    off, nb, layer_dz, nlayers, cross = tally
+    peel_on, events, ev_w, n_events = peel
     counters[C_LEAF] += 1
-    ph = photon[i]
-    rx = pos[i, 0] + t * dirn[i, 0]
-    ry = pos[i, 1] + t * dirn[i, 1]
+    rx = p.pos[0] + t * p.dir[0]
+    ry = p.pos[1] + t * p.dir[1]
     hx = wrap(rx, lx)   # a hit on a neighbour instance is the original
     hy = wrap(ry, ly)
-    hz = pos[i, 2] + t * dirn[i, 2]
-    dist[i] += t
-    shift[i, 0] += rx - hx
-    shift[i, 1] += ry - hy
+    hz = p.pos[2] + t * p.dir[2]
+    p.dist += t
+    p.shift[0] += rx - hx
+    p.shift[1] += ry - hy
     lay = min(max(int(hz / layer_dz), 0), nlayers - 1)
     g = tr.group
-    if max_order > 0 and order[i] >= max_order:
-        _truncate(w, i, nb, row, off[T_TRUNC], alive, counters)
+    if max_order > 0 and p.order >= max_order:
+        _truncate(p, w, i, nb, row, off[T_TRUNC], counters)
         return
     nx, ny, nz = tr.nx, tr.ny, tr.nz
     t1, t2 = onb(nx, ny, nz)
     # wi = -direction, in the leaf frame
-    wix = -(dirn[i, 0] * t1[0] + dirn[i, 1] * t1[1] + dirn[i, 2] * t1[2])
-    wiy = -(dirn[i, 0] * t2[0] + dirn[i, 1] * t2[1] + dirn[i, 2] * t2[2])
-    wiz = -(dirn[i, 0] * nx + dirn[i, 1] * ny + dirn[i, 2] * nz)
+    wix = -(p.dir[0] * t1[0] + p.dir[1] * t1[1] + p.dir[2] * t1[2])
+    wiy = -(p.dir[0] * t2[0] + p.dir[1] * t2[1] + p.dir[2] * t2[2])
+    wiz = -(p.dir[0] * nx + p.dir[1] * ny + p.dir[2] * nz)
     m = tr.material
     P = params[m]
-    ev = event[i]
-    if peel:
-        _record(rec_f, rec_i, rec_n, a, m, order[i] + 1, HIT_WOOD if wood[m] else HIT_LEAF,
-                hx, hy, hz, nx, ny, nz, dirn, i, dist, shift, w, nb)
-    u0, u1, u2 = uniform3(seed, ph, ev)   # = uniform(seed, ph, ev, 0 / 1 / 2)
+    ev = p.event
+    if peel_on:
+        _record(events, ev_w, n_events, a, m, HIT_WOOD if wood[m] else HIT_LEAF, hx, hy, hz, nx, ny, nz,
+                p, w, i, nb)
+    u0, u1, u2 = uniform3(seed, p.photon, ev)   # = uniform(seed, photon, ev, 0 / 1 / 2)
     for b in range(nb):
         wbefore[b] = w[i, b]
     wox = 0.0
@@ -399,16 +391,16 @@ def leaf_event(i, a, row, tr, pos, dirn, w, photon, event, order, flags, walls, 
         counters[C_MICROFACET] += 1
         h = 0
         if nb > 1:
-            h = min(int(uniform(seed, ph, ev, 3) * nb), nb - 1)
+            h = min(int(uniform(seed, p.photon, ev, 3) * nb), nb - 1)
         wox, woy, woz, ok = scatter_hero(w, i, nb, model[m], P, h, wix, wiy, wiz, u0, u1, u2)
-    ok = _scattered(ok, w, i, nb, order, flags, event, ev, rr_threshold, seed, ph, counters)
+    ok = _scattered(ok, p, w, i, nb, ev, rr_threshold, seed, counters)
     for b in range(nb):
         d = wbefore[b] - w[i, b]
         row[off[T_CANOPY] + b] += d
         row[off[T_PROFILE] + lay * nb + b] += d
         row[off[T_GROUPS] + g * nb + b] += d
     if not ok:
-        alive[i] = 0
+        p.alive = 0
         return
     # new direction in world space, origin offset to the side it leaves by
     dx = wox * t1[0] + woy * t2[0] + woz * nx
@@ -416,134 +408,104 @@ def leaf_event(i, a, row, tr, pos, dirn, w, photon, event, order, flags, walls, 
     dz = wox * t1[2] + woy * t2[2] + woz * nz
     s = eps if woz > 0.0 else -eps
     norm = math.sqrt(dx * dx + dy * dy + dz * dz)
-    _leave(pos, dirn, walls, i, hx + s * nx, hy + s * ny, max(hz + s * nz, 0.0), dx / norm, dy / norm, dz / norm)
+    _leave(p, hx + s * nx, hy + s * ny, max(hz + s * nz, 0.0), dx / norm, dy / norm, dz / norm)
 
 
 @njit(cache=True, nogil=True)
-def ground_event(i, a, row, pos, dirn, w, photon, event, order, flags, walls, alive, dist, shift,
-                 cross, ground_rho, lx, ly, seed, max_order, rr_threshold, off, nb, direct, wbefore,
-                 counters, peel, rec_f, rec_i, rec_n):
-    """Photon ``i`` reaches the ground plane ``z = 0``: its arrival is counted by the ground
+def ground_event(p, w, i, a, row, direct, scene, tally, wbefore, counters, peel):
+    """Photon ``p`` reaches the ground plane ``z = 0``: its arrival is counted by the ground
     shapes, then it is truncated at the order limit, or reflected diffusely with the ground's
     reflectance (the rest absorbed) after Russian roulette."""
+    model, params, ground_rho, wood, lx, ly, ztop, halo, eps, seed, max_order, rr_threshold = scene
+    off, nb, layer_dz, nlayers, cross = tally
+    peel_on, events, ev_w, n_events = peel
     counters[C_GROUND] += 1
-    ph = photon[i]
-    t = -pos[i, 2] / dirn[i, 2]
-    rx = pos[i, 0] + t * dirn[i, 0]
-    ry = pos[i, 1] + t * dirn[i, 1]
+    t = -p.pos[2] / p.dir[2]
+    rx = p.pos[0] + t * p.dir[0]
+    ry = p.pos[1] + t * p.dir[1]
     gx = wrap(rx, lx)
     gy = wrap(ry, ly)
-    dist[i] += t
-    shift[i, 0] += rx - gx
-    shift[i, 1] += ry - gy
+    p.dist += t
+    p.shift[0] += rx - gx
+    p.shift[1] += ry - gy
     count_arrival(cross, row, w, i, nb, gx, gy, direct, lx, ly)
-    if max_order > 0 and order[i] >= max_order:
-        _truncate(w, i, nb, row, off[T_TRUNC], alive, counters)
+    if max_order > 0 and p.order >= max_order:
+        _truncate(p, w, i, nb, row, off[T_TRUNC], counters)
         return
-    ev = event[i]
-    if peel:
-        _record(rec_f, rec_i, rec_n, a, -1, order[i] + 1, HIT_GROUND, gx, gy, 0.0,
-                0.0, 0.0, 1.0, dirn, i, dist, shift, w, nb)
+    ev = p.event
+    if peel_on:
+        _record(events, ev_w, n_events, a, -1, HIT_GROUND, gx, gy, 0.0, 0.0, 0.0, 1.0, p, w, i, nb)
     for b in range(nb):
         wbefore[b] = w[i, b]
         w[i, b] = w[i, b] * ground_rho[b]
-    ok = _scattered(True, w, i, nb, order, flags, event, ev, rr_threshold, seed, ph, counters)
+    ok = _scattered(True, p, w, i, nb, ev, rr_threshold, seed, counters)
     for b in range(nb):
         row[off[T_GROUND] + b] += wbefore[b] - w[i, b]
     if not ok:
-        alive[i] = 0
+        p.alive = 0
         return
-    dx, dy, dz = cosine_hemisphere(uniform(seed, ph, ev, 1), uniform(seed, ph, ev, 2), 1.0)
-    _leave(pos, dirn, walls, i, gx, gy, 0.0, dx, dy, dz)
+    dx, dy, dz = cosine_hemisphere(uniform(seed, p.photon, ev, 1), uniform(seed, p.photon, ev, 2), 1.0)
+    _leave(p, gx, gy, 0.0, dx, dy, dz)
 
 
 @njit(cache=True, nogil=True)
-def escape(i, row, w, alive, off, nb, counters):
-    """Photon ``i`` leaves through the top plane: its weight is reflectance."""
+def escape(p, w, i, row, off, nb, counters):
+    """Photon ``p`` leaves through the top plane: its weight is reflectance."""
     counters[C_ESCAPE] += 1
     for b in range(nb):
         row[off[T_REFLECT] + b] += w[i, b]
         w[i, b] = 0.0
-    alive[i] = 0
+    p.alive = 0
 
 
 @njit(cache=True, nogil=True)
-def wall_event(i, k, row, pos, dirn, w, walls, alive, dist, shift, tfar, lx, ly, ztop, halo, off, nb, counters):
-    """Photon ``i`` reaches wall ``k`` of the extended box and continues from the opposite
-    side of the plot; after :data:`MAX_WALLS` crossings without an event it is stopped."""
+def wall_event(p, w, i, k, row, t, lx, ly, ztop, halo, off, nb, counters):
+    """Photon ``p`` reaches wall ``k`` of the extended box after ``t`` m and continues from the
+    opposite side of the plot; after :data:`MAX_WALLS` crossings without an event it is stopped."""
     counters[C_WALL] += 1
-    t = tfar[i]
-    rx = pos[i, 0] + t * dirn[i, 0]
-    ry = pos[i, 1] + t * dirn[i, 1]
-    z = pos[i, 2] + t * dirn[i, 2]
-    x, y = opposite_wall(rx, ry, dirn[i, 0], dirn[i, 1], k, lx, ly, halo)
-    dist[i] += t
-    shift[i, 0] += rx - x
-    shift[i, 1] += ry - y
-    pos[i, 0] = x
-    pos[i, 1] = y
-    pos[i, 2] = min(max(z, 0.0), ztop)
-    walls[i] += 1
-    if walls[i] > MAX_WALLS:
+    rx = p.pos[0] + t * p.dir[0]
+    ry = p.pos[1] + t * p.dir[1]
+    z = p.pos[2] + t * p.dir[2]
+    x, y = opposite_wall(rx, ry, p.dir[0], p.dir[1], k, lx, ly, halo)
+    p.dist += t
+    p.shift[0] += rx - x
+    p.shift[1] += ry - y
+    p.pos[0] = x
+    p.pos[1] = y
+    p.pos[2] = min(max(z, 0.0), ztop)
+    p.walls += 1
+    if p.walls > MAX_WALLS:
         for b in range(nb):
             row[off[T_TRUNC] + b] += w[i, b]
             w[i, b] = 0.0
-        alive[i] = 0
+        p.alive = 0
         counters[C_STUCK] += 1
 
 
 @njit(cache=True, nogil=True)
-def bounce(n, pos, dirn, w, photon, event, order, flags, walls, alive, prim, thit, tfar, endkind,
-           tri, model, params, ground_rho, lx, ly, ztop, halo, eps, seed,
-           max_order, rr_threshold, acc, first_atom_photon, atom_size, off, nb, layer_dz, nlayers,
-           cross, wbefore, counters, dist, shift, peel, wood, rec_f, rec_i, rec_n):
-    """Resolve one segment per live photon (rows ``0..n-1``): its sensor crossings, then the
-    event that ends it: a leaf (scatter), the ground (absorb and reflect), the top plane
-    (escape) or a wall (wrap to the opposite side). Tallies go to ``acc[atom]``; dead photons
-    get ``alive = 0``. ``dist`` (m) and ``shift`` follow each photon's path length and its
-    offset into the unrolled canopy; with ``peel`` every scattering event is recorded in
-    ``rec_f``, ``rec_i`` (``rec_n[0]`` counts them) for :mod:`canopyrt.trace.peel`."""
+def bounce(n, ph, w, prim, thit, tfar, endkind, tri, scene, tally, acc, first_atom_photon, atom_size,
+           wbefore, counters, peel):
+    """Resolve one segment per live photon (rows ``0..n-1`` of ``ph`` and ``w``): its sensor
+    crossings, then the event that ends it: a leaf (scatter), the ground (absorb and reflect),
+    the top plane (escape) or a wall (wrap to the opposite side). Tallies go to
+    ``acc[atom]``; dead photons get ``alive = 0``. ``scene``: ``(model, params, ground_rho,
+    wood, lx, ly, z_top, halo, eps, seed, max_order, rr_threshold)``; ``tally``: ``(off, nb,
+    layer_dz, nlayers, cross)``; ``peel``: ``(on, events, weights, count)``: with ``on`` every
+    scattering event is recorded (:mod:`canopyrt.trace.peel` sends its shadow rays)."""
+    lx, ly, ztop, halo = scene[4], scene[5], scene[6], scene[7]
+    off, nb, cross = tally[0], tally[1], tally[4]
     for i in range(n):
-        a = (photon[i] - first_atom_photon) // atom_size
+        p = ph[i]
+        a = (p.photon - first_atom_photon) // atom_size
         row = acc[a]
-        p = prim[i]
-        direct = (flags[i] & UNCOLLIDED) != 0 and (flags[i] & SKY) == 0
-        count_crossings(cross, row, w, i, nb, pos, dirn, thit[i] if p >= 0 else tfar[i], direct, lx, ly)
-        if p >= 0:
-            leaf_event(i, a, row, tri[p], pos, dirn, w, photon, event, order, flags, walls, alive, dist, shift,
-                       thit[i], model, params, wood, lx, ly, eps, seed, max_order, rr_threshold, off, nb,
-                       layer_dz, nlayers, wbefore, counters, peel, rec_f, rec_i, rec_n)
+        hit = prim[i]
+        direct = (p.flags & UNCOLLIDED) != 0 and (p.flags & SKY) == 0
+        count_crossings(cross, row, p, w, i, nb, thit[i] if hit >= 0 else tfar[i], direct, lx, ly)
+        if hit >= 0:
+            leaf_event(p, w, i, a, row, tri[hit], thit[i], scene, tally, wbefore, counters, peel)
         elif endkind[i] == END_GROUND:
-            ground_event(i, a, row, pos, dirn, w, photon, event, order, flags, walls, alive, dist, shift,
-                         cross, ground_rho, lx, ly, seed, max_order, rr_threshold, off, nb, direct, wbefore,
-                         counters, peel, rec_f, rec_i, rec_n)
+            ground_event(p, w, i, a, row, direct, scene, tally, wbefore, counters, peel)
         elif endkind[i] == END_TOP:
-            escape(i, row, w, alive, off, nb, counters)
+            escape(p, w, i, row, off, nb, counters)
         else:
-            wall_event(i, endkind[i], row, pos, dirn, w, walls, alive, dist, shift, tfar, lx, ly, ztop, halo,
-                       off, nb, counters)
-
-
-@njit(cache=True, nogil=True)
-def compact(n, alive, pos, dirn, w, photon, event, order, flags, walls, dist, shift):
-    """Move live photons to the front, keeping their order; returns their count."""
-    j = 0
-    for i in range(n):
-        if alive[i]:
-            if j != i:
-                for c in range(3):
-                    pos[j, c] = pos[i, c]
-                    dirn[j, c] = dirn[i, c]
-                dist[j] = dist[i]
-                shift[j, 0] = shift[i, 0]
-                shift[j, 1] = shift[i, 1]
-                for b in range(w.shape[1]):
-                    w[j, b] = w[i, b]
-                photon[j] = photon[i]
-                event[j] = event[i]
-                order[j] = order[i]
-                flags[j] = flags[i]
-                walls[j] = walls[i]
-            alive[j] = 1
-            j += 1
-    return j
+            wall_event(p, w, i, endkind[i], row, tfar[i], lx, ly, ztop, halo, off, nb, counters)

@@ -1,9 +1,10 @@
 """Peel-off (next-event estimation) toward sensors outside the canopy: BRF views and lidar
 receivers.
 
-At every scattering event the bounce kernel records where it happened (point, surface normal,
-the direction the light came from, the photon's weights before the event, its scattering order,
-what was hit, and for lidar the path length and the offset into the unrolled canopy). For each
+At every scattering event the bounce kernel records where it happened (an
+:data:`~canopyrt.trace.records.EVENT_DTYPE` record: point, surface normal, the direction the
+light came from, its scattering order, what was hit, and for lidar the path length and the
+offset into the unrolled canopy; with the photon's weights before the event beside it). For each
 record and sensor target a shadow ray is cast; if it reaches the top of the scene unblocked it
 adds
 
@@ -29,6 +30,7 @@ from numba import njit
 from ..bsdf.kernels.dispatch import eval_pdf
 from ..constants import LIGHT_SPEED
 from . import kernels as K
+from .records import HIT_GROUND
 from .visibility import visible_kernel
 
 MAX_RAYS = 1 << 18
@@ -67,39 +69,39 @@ def _leaf_f(model, params, m, nb, n, frame, ws, w, out):
 
 
 @njit(cache=True, nogil=True)
-def _shadow_origin(rec_f, r, cn, eps, cls, ray_o, j):
-    """The record's point moved off its surface to the side the shadow ray leaves by."""
-    if cls == K.HIT_GROUND:
-        ray_o[j, 0] = rec_f[r, 0]
-        ray_o[j, 1] = rec_f[r, 1]
+def _shadow_origin(e, cn, eps, ray_o, j):
+    """The event's point moved off its surface to the side the shadow ray leaves by."""
+    if e.hit == HIT_GROUND:
+        ray_o[j, 0] = e.point[0]
+        ray_o[j, 1] = e.point[1]
         ray_o[j, 2] = eps
         return
     s = eps if cn > 0.0 else -eps
     for c in range(3):
-        ray_o[j, c] = rec_f[r, c] + s * rec_f[r, 3 + c]
+        ray_o[j, c] = e.point[c] + s * e.normal[c]
     ray_o[j, 2] = max(ray_o[j, 2], 0.0)
 
 
 @njit(cache=True, nogil=True)
-def brf_rays(r0, r1, rec_f, rec_i, views, view_off, model, params, ground_rho, nb, eps,
+def brf_rays(r0, r1, events, ev_w, views, view_off, model, params, ground_rho, nb, eps,
              ray_o, ray_d, ray_slot, ray_atom, ray_c, buf):
-    """Shadow rays of records ``r0 .. r1-1`` toward every BRF view; returns their count."""
+    """Shadow rays of events ``r0 .. r1-1`` toward every BRF view; returns their count."""
     j = 0
     nv = views.shape[0]
     for r in range(r0, r1):
-        a, m, order, cls = rec_i[r, 0], rec_i[r, 1], rec_i[r, 2], rec_i[r, 3]
-        part = PART_MULTIPLE if order >= 2 else (PART_SINGLE_GROUND if cls == K.HIT_GROUND
-                                                  else PART_SINGLE_CANOPY)
-        w = rec_f[r, K.REC_W:]
-        frame = _leaf_frame(rec_f[r, 3:6], rec_f[r, 6:9])   # once per record, not per view
+        e = events[r]
+        part = PART_MULTIPLE if e.order >= 2 else (PART_SINGLE_GROUND if e.hit == HIT_GROUND
+                                                    else PART_SINGLE_CANOPY)
+        w = ev_w[r]
+        frame = _leaf_frame(e.normal, e.wi)   # once per event, not per view
         for v in range(nv):
             ws = views[v]
-            if cls == K.HIT_GROUND:
+            if e.hit == HIT_GROUND:
                 cn = ws[2]
                 for b in range(nb):
                     buf[b] = w[b] * ground_rho[b]
             else:
-                cn = _leaf_f(model, params, m, nb, rec_f[r, 3:6], frame, ws, w, buf)
+                cn = _leaf_f(model, params, e.material, nb, e.normal, frame, ws, w, buf)
                 for b in range(nb):
                     buf[b] = math.pi * buf[b] / ws[2]
             nz = False
@@ -108,30 +110,30 @@ def brf_rays(r0, r1, rec_f, rec_i, views, view_off, model, params, ground_rho, n
                     nz = True
             if not nz:
                 continue
-            _shadow_origin(rec_f, r, cn, eps, cls, ray_o, j)
+            _shadow_origin(e, cn, eps, ray_o, j)
             for c in range(3):
                 ray_d[j, c] = ws[c]
             for b in range(nb):
                 ray_c[j, b] = buf[b]
             ray_slot[j] = view_off[v] + part * nb
-            ray_atom[j] = a
+            ray_atom[j] = e.atom
             j += 1
     return j
 
 
 @njit(cache=True, nogil=True)
-def lidar_rays(r0, r1, rec_f, rec_i, receiver, area, cos_half_fov, t0, tbin, nt, wave_off,
+def lidar_rays(r0, r1, events, ev_w, receiver, area, cos_half_fov, t0, tbin, nt, wave_off,
                out_off, model, params, ground_rho, nb, eps, ray_o, ray_d, ray_slot, ray_atom, ray_c, buf):
-    """Shadow rays of records ``r0 .. r1-1`` toward a lidar receiver at ``receiver[:3]`` (m)
+    """Shadow rays of events ``r0 .. r1-1`` toward a lidar receiver at ``receiver[:3]`` (m)
     looking along ``receiver[3:6]``; returns their count. The waveform block holds, per order
     class (1, 2, 3+) and hit class (leaf, wood, ground), ``nt`` time bins of ``nb`` bands."""
     j = 0
     ws = np.empty(3)
     for r in range(r0, r1):
-        a, m, order, cls = rec_i[r, 0], rec_i[r, 1], rec_i[r, 2], rec_i[r, 3]
-        px = rec_f[r, 0] + rec_f[r, K.REC_SHIFT]
-        py = rec_f[r, 1] + rec_f[r, K.REC_SHIFT + 1]
-        pz = rec_f[r, 2]
+        e = events[r]
+        px = e.point[0] + e.shift[0]
+        py = e.point[1] + e.shift[1]
+        pz = e.point[2]
         dx = receiver[0] - px
         dy = receiver[1] - py
         dz = receiver[2] - pz
@@ -144,14 +146,13 @@ def lidar_rays(r0, r1, rec_f, rec_i, receiver, area, cos_half_fov, t0, tbin, nt,
         cos_r = -(ws[0] * receiver[3] + ws[1] * receiver[4] + ws[2] * receiver[5])
         if cos_r < cos_half_fov:
             continue
-        w = rec_f[r, K.REC_W:]
-        if cls == K.HIT_GROUND:
+        w = ev_w[r]
+        if e.hit == HIT_GROUND:
             cn = ws[2]
             for b in range(nb):
                 buf[b] = w[b] * ground_rho[b] / math.pi * ws[2]
         else:
-            cn = _leaf_f(model, params, m, nb, rec_f[r, 3:6], _leaf_frame(rec_f[r, 3:6], rec_f[r, 6:9]),
-                         ws, w, buf)
+            cn = _leaf_f(model, params, e.material, nb, e.normal, _leaf_frame(e.normal, e.wi), ws, w, buf)
         g = area * cos_r / (D * D)
         nz = False
         for b in range(nb):
@@ -160,20 +161,20 @@ def lidar_rays(r0, r1, rec_f, rec_i, receiver, area, cos_half_fov, t0, tbin, nt,
                 nz = True
         if not nz:
             continue
-        t = (rec_f[r, K.REC_DIST] + D) / LIGHT_SPEED
+        t = (e.dist + D) / LIGHT_SPEED
         k = int(math.floor((t - t0) / tbin))
-        oc = min(order, 3) - 1
+        oc = min(e.order, 3) - 1
         if 0 <= k < nt:
-            slot = wave_off + ((oc * 3 + cls) * nt + k) * nb
+            slot = wave_off + ((oc * 3 + e.hit) * nt + k) * nb
         else:
             slot = out_off
-        _shadow_origin(rec_f, r, cn, eps, cls, ray_o, j)
+        _shadow_origin(e, cn, eps, ray_o, j)
         for c in range(3):
             ray_d[j, c] = ws[c]
         for b in range(nb):
             ray_c[j, b] = buf[b]
         ray_slot[j] = slot
-        ray_atom[j] = a
+        ray_atom[j] = e.atom
         j += 1
     return j
 
@@ -191,7 +192,7 @@ def add_visible(m, ray_slot, ray_atom, ray_c, vis, acc):
 
 
 @njit(cache=True, nogil=True)
-def peel_kernel(occluded1, handle, offset, nrec, rec_f, rec_i, acc, lidar, views, view_off, receiver, area,
+def peel_kernel(occluded1, handle, offset, nrec, events, ev_w, acc, lidar, views, view_off, receiver, area,
                 cos_half_fov, t0, tbin, nt, wave_off, out_off, model, params, ground_rho, nb, eps, lx, ly, halo,
                 z_top, ray_o, ray_d, ray_slot, ray_atom, ray_c, buf, vis):
     """Cast the shadow rays of ``nrec`` records toward the peel-off targets (BRF ``views``, or
@@ -203,10 +204,10 @@ def peel_kernel(occluded1, handle, offset, nrec, rec_f, rec_i, acc, lidar, views
     for r0 in range(0, nrec, chunk):
         r1 = min(nrec, r0 + chunk)
         if lidar:
-            m = lidar_rays(r0, r1, rec_f, rec_i, receiver, area, cos_half_fov, t0, tbin, nt, wave_off, out_off,
+            m = lidar_rays(r0, r1, events, ev_w, receiver, area, cos_half_fov, t0, tbin, nt, wave_off, out_off,
                            model, params, ground_rho, nb, eps, ray_o, ray_d, ray_slot, ray_atom, ray_c, buf)
         else:
-            m = brf_rays(r0, r1, rec_f, rec_i, views, view_off, model, params, ground_rho, nb, eps,
+            m = brf_rays(r0, r1, events, ev_w, views, view_off, model, params, ground_rho, nb, eps,
                          ray_o, ray_d, ray_slot, ray_atom, ray_c, buf)
         if m == 0:
             continue
