@@ -34,7 +34,6 @@ def main(argv=None) -> int:
     from canopyrt.config import load_scene
     from canopyrt.geometry import build_geometry
     from canopyrt.results.provenance import machine_description
-    from canopyrt.trace.run import scene_geometry
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
@@ -68,7 +67,7 @@ def main(argv=None) -> int:
         canopyrt.run(d, photons=5_000, seed=1, threads=2, progress=False)          # build + warm-up
         best = min(canopyrt.run(d, photons=200_000, seed=1, threads=2, progress=False).attrs["elapsed_s"]
                    for _ in range(2))
-        ntri = scene_geometry(load_scene(d), build_geometry).ntriangles
+        ntri = build_geometry(load_scene(d)).ntriangles
         cost = best / 200_000
         if base is None:
             base = (cost, ntri)

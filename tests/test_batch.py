@@ -16,9 +16,8 @@ from canopyrt.trace import kernels as K
 from canopyrt.trace.peel import peel_buffers, peel_kernel, peel_targets
 from canopyrt.trace.plan import ATOM, make_plan
 from canopyrt.trace.records import EVENT_DTYPE, SKY, compact, new_photons
-from canopyrt.trace.run import scene_embree, scene_geometry
+from canopyrt.trace.workspace import Workspace
 from canopyrt.trace.sources import start_photons_kernel
-from canopyrt.geometry import build_geometry
 
 LAYER = {"kind": "random_leaves", "name": "layer", "lai": 2.0, "height": [0.5, 1.5], "lad": "spherical",
          "shape": "disk", "size": 0.05, "material": "leaf", "seed": 5}
@@ -81,9 +80,10 @@ def _python_loop(ctx, first, count):
 ])
 def test_the_numba_loop_equals_the_python_loop_bitwise(sensors):
     scene = _scene(sensors)
-    geo = scene_geometry(scene, build_geometry)
+    ws = Workspace()
+    geo = ws.geometry(scene)
     plan = make_plan(scene, geo)
-    ctx = E.BatchContext(geo, plan, scene_embree(scene, geo), scene.simulation.seed)
+    ctx = E.BatchContext(geo, plan, ws.embree(scene, geo), scene.simulation.seed)
     first, count = 3 * ATOM, 2000              # a batch that does not start at photon 0
     acc, counters = E.trace_range(ctx, first, count)
     ref_acc, ref_counters = _python_loop(ctx, first, count)
@@ -96,9 +96,10 @@ def test_the_numba_loop_equals_the_python_loop_bitwise(sensors):
 
 def test_the_ray_log_holds_every_queried_ray():
     scene = _scene([])
-    geo = scene_geometry(scene, build_geometry)
+    ws = Workspace()
+    geo = ws.geometry(scene)
     plan = make_plan(scene, geo)
-    ctx = E.BatchContext(geo, plan, scene_embree(scene, geo), scene.simulation.seed)
+    ctx = E.BatchContext(geo, plan, ws.embree(scene, geo), scene.simulation.seed)
     log = E.ray_log(100_000)
     acc, counters = E.trace_range(ctx, 0, 1000, ray_log=log)
     queries = E.logged_queries(log)

@@ -45,14 +45,13 @@ def test_local_cluster_equals_local_run(local):
 
 
 def test_killed_worker_gives_the_same_result(local, client):
-    from canopyrt.geometry import build_geometry
     from canopyrt.results.dataset import trace_dataset
     from canopyrt.trace.distributed import trace_on_cluster
     from canopyrt.trace.plan import make_plan
-    from canopyrt.trace.run import scene_geometry
+    from canopyrt.trace.workspace import Workspace
 
     scene = load_scene(QUICK)
-    geo = scene_geometry(scene, build_geometry)
+    geo = Workspace().geometry(scene)
     plan = make_plan(scene, geo)
     pids = client.run(os.getpid)
     killed = []

@@ -20,7 +20,9 @@ def run_cases(exp, cache_dir: str, threads: int | None = None, progress: bool = 
     (keyed by resolved scene, seed and photon count) is read, not traced; a traced one is
     written there at once, so an interrupted experiment resumes where it stopped."""
     from ..trace.run import run
+    from ..trace.workspace import Workspace
 
+    workspace = Workspace()           # cases that differ only in light or sensors build their canopy once
     os.makedirs(cache_dir, exist_ok=True)
     results = []
     traced = 0
@@ -37,7 +39,7 @@ def run_cases(exp, cache_dir: str, threads: int | None = None, progress: bool = 
                     ds = f.load()
             else:
                 ds = run(case.scene, photons=case.photons, seed=case.seed, threads=threads,
-                         progress=progress)
+                         progress=progress, workspace=workspace)
                 traced += 1
                 tmp = path + ".part"
                 ds.to_netcdf(tmp, engine="h5netcdf")

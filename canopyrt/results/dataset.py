@@ -229,7 +229,7 @@ def scene_attrs(scene, geo, plan, seed: int, totals=None) -> dict:
         "photons": int(totals.photons) if totals is not None else 0,
         "seed": int(seed),
         "canopyrt_version": __version__,
-        "effects": "; ".join(plan.effects),
+        "effects": "; ".join(str(e) for e in plan.effects),
         "sun_zenith_deg": il.sun_zenith,
         "sun_azimuth_deg": il.sun_azimuth,
         "diffuse_fraction": il.diffuse_fraction,

@@ -1,7 +1,8 @@
 """Tracing on a Dask cluster: one task per unit of photons (:mod:`canopyrt.trace.reduce`).
 
-Each worker process builds the scene once per run (geometry, plan and Embree scene are cached
-in the process, keyed by the scene) and traces whole units; the client merges the units'
+Each worker process builds the scene once per run (geometry and Embree scene in a
+:class:`~canopyrt.trace.workspace.Workspace` kept on the worker, with the passes' tracing
+contexts) and traces whole units; the client merges the units'
 partial sums in unit order, so the result is bitwise the same as a local run with the same
 seed and photon count. Dask reruns the tasks of a worker that dies. At most a few units per
 worker are in flight, so the client's memory stays flat in the photon count.
@@ -18,48 +19,49 @@ import time
 
 import numpy as np
 
-_SCENES: dict = {}
-_CONTEXTS: dict = {}
+def _worker_workspace():
+    """The :class:`~canopyrt.trace.workspace.Workspace` of this Dask worker, kept on the worker
+    object (so it lives as long as the worker process, and nothing is module-global)."""
+    from distributed import get_worker
 
+    from .workspace import Workspace
 
-def _scene(config_json: str, base_dir: str):
-    """This worker process's scene, geometry, plan and Embree scene (built once per scene)."""
-    key = (config_json, base_dir)
-    if key not in _SCENES:
-        from ..config import load_scene
-        from ..geometry import build_geometry
-        from .plan import make_plan
-        from .run import scene_embree, scene_geometry
-
-        _SCENES.clear()
-        _CONTEXTS.clear()
-        scene = load_scene(json.loads(config_json), base_dir=base_dir)
-        geo = scene_geometry(scene, build_geometry)
-        plan = make_plan(scene, geo)
-        _SCENES[key] = (scene, geo, plan, scene_embree(scene, geo))
-    return _SCENES[key]
+    worker = get_worker()
+    ws = getattr(worker, "canopyrt_workspace", None)
+    if ws is None:
+        ws = worker.canopyrt_workspace = Workspace()
+    return ws
 
 
 def _context(config_json: str, base_dir: str, seed: int, lidar=None):
-    """This worker process's tracing context of a pass (built once per scene, seed and pass;
-    the passes share the scene, see :func:`_scene`); ``lidar``: ``(sensor index, pulse)`` for a
-    lidar pulse's pass, None for the sun and sky."""
-    key = (config_json, base_dir, seed, lidar)
-    if key not in _CONTEXTS:
-        from .engine import BatchContext
-        from .lidar import lidar_plan, pulse_plan, pulse_seed
+    """This worker's tracing context of a pass (built once per scene, seed and pass; the passes
+    of one scene share its geometry and Embree scene through the worker's workspace);
+    ``lidar``: ``(sensor index, pulse)`` for a lidar pulse's pass, None for the sun and sky."""
+    from ..config import load_scene
+    from .engine import BatchContext
+    from .lidar import lidar_plan, pulse_plan, pulse_seed
+    from .plan import make_plan
 
-        scene, geo, plan, emb = _scene(config_json, base_dir)
-        if any(k[2] != seed for k in _CONTEXTS):
-            _CONTEXTS.clear()
-        pass_seed = seed
-        if lidar is not None:
-            si, k = lidar
-            sensor = [x for x in scene.sensors if x.own_passes][si]
-            plan = pulse_plan(lidar_plan(plan, geo, sensor), sensor.pulse_array()[k])
-            pass_seed = pulse_seed(seed, si, k)
-        _CONTEXTS[key] = BatchContext(geo, plan, emb, pass_seed)
-    return _CONTEXTS[key]
+    ws = _worker_workspace()
+    key = (config_json, base_dir, seed, lidar)
+    if key in ws.contexts:
+        return ws.contexts[key]
+    scene = load_scene(json.loads(config_json), base_dir=base_dir)
+    geo = ws.geometry(scene)                  # a new geometry clears the contexts of the last
+    emb = ws.embree(scene, geo)
+    built = ws.contexts.get(("plan", config_json, base_dir))
+    plan = built if built is not None else make_plan(scene, geo)
+    for k in [k for k in ws.contexts if k[0] != "plan" and k[2] != seed]:
+        del ws.contexts[k]                    # another run's passes
+    ws.contexts[("plan", config_json, base_dir)] = plan
+    pass_seed = seed
+    if lidar is not None:
+        si, k = lidar
+        sensor = [x for x in scene.sensors if x.own_passes][si]
+        plan = pulse_plan(lidar_plan(plan, geo, sensor), sensor.pulse_array()[k])
+        pass_seed = pulse_seed(seed, si, k)
+    ctx = ws.contexts[key] = BatchContext(geo, plan, emb, pass_seed)
+    return ctx
 
 
 def trace_unit(config_json: str, base_dir: str, seed: int, photons: int, unit: int, lidar=None):
@@ -79,30 +81,29 @@ def trace_on_cluster(client, scene, plan, photons: int, seed: int, sums=None, on
     pulse's photons, ``plan`` being its plan) on the cluster of ``client``; returns
     :class:`~canopyrt.trace.engine.TraceTotals` (see :func:`canopyrt.trace.engine.trace` for
     ``sums`` and ``on_unit``)."""
+    from .passes import Pass
     from .reduce import BlockSums
 
     sums = sums if sums is not None else BlockSums(photons, plan.layout.length)
-    return trace_passes(client, scene, [dict(seed=seed, photons=photons, lidar=lidar, sums=sums,
-                                             on_unit=on_unit)], progress)[0]
+    return trace_passes(client, scene, [Pass(seed, photons, sums, lidar=lidar, on_unit=on_unit)], progress)[0]
 
 
 def trace_passes(client, scene, passes: list, progress: bool = True, desc: str = "tracing") -> list:
-    """Trace several passes (dicts of ``seed``, ``photons``, ``lidar``, ``sums``, ``on_unit``) at
-    once on the cluster, every pass's units merged in its own unit order; one
-    :class:`~canopyrt.trace.engine.TraceTotals` per pass."""
+    """Trace several :class:`~canopyrt.trace.passes.Pass` es at once on the cluster, every pass's
+    units merged in its own unit order; one :class:`~canopyrt.trace.engine.TraceTotals` per pass."""
     from distributed import as_completed
 
     from .engine import totals_of
 
     config_json = json.dumps(scene.config, sort_keys=True)
-    todo = [(p, u) for p, ps in enumerate(passes) for u in range(ps["sums"].units_done, ps["sums"].nunits)]
+    todo = [(p, u) for p, ps in enumerate(passes) for u in range(ps.sums.units_done, ps.sums.nunits)]
     nworkers = max(1, len(client.scheduler_info().get("workers", {})))
     window = 4 * nworkers
     bar = None
     if progress:
         from tqdm.auto import tqdm
-        bar = tqdm(total=sum(ps["sums"].nunits for ps in passes),
-                   initial=sum(ps["sums"].units_done for ps in passes), unit="unit",
+        bar = tqdm(total=sum(ps.sums.nunits for ps in passes),
+                   initial=sum(ps.sums.units_done for ps in passes), unit="unit",
                    desc=f"{desc} on {nworkers} workers")
     t0 = time.perf_counter()
     it = iter(todo)
@@ -110,9 +111,8 @@ def trace_passes(client, scene, passes: list, progress: bool = True, desc: str =
     def submit(job):
         p, u = job
         ps = passes[p]
-        tag = "sun" if ps["lidar"] is None else f"lidar{ps['lidar'][0]}-{ps['lidar'][1]}"
-        fut = client.submit(trace_unit, config_json, scene.base_dir, int(ps["seed"]), int(ps["photons"]), int(u),
-                            ps["lidar"], key=f"canopyrt-{scene.sha256[:12]}-{ps['seed']}-{ps['photons']}-{tag}-{u}",
+        fut = client.submit(trace_unit, config_json, scene.base_dir, int(ps.seed), int(ps.photons), int(u),
+                            ps.lidar, key=f"canopyrt-{scene.sha256[:12]}-{ps.seed}-{ps.photons}-{ps.tag}-{u}",
                             pure=False)
         fut.canopyrt_pass = p
         return fut
@@ -125,14 +125,14 @@ def trace_passes(client, scene, passes: list, progress: bool = True, desc: str =
             unit, partials, counters = fut.result()
             fut.release()
             done[(p, unit)] = (partials, counters)
-            sums = passes[p]["sums"]
+            sums = passes[p].sums
             while (p, sums.units_done) in done:           # merge in unit order
                 pa, c = done.pop((p, sums.units_done))
                 sums.merge(sums.units_done, pa, np.asarray(c))
                 if bar is not None:
                     bar.update(1)
-                if passes[p].get("on_unit") is not None:
-                    passes[p]["on_unit"](sums)
+                if passes[p].on_unit is not None:
+                    passes[p].on_unit(sums)
             nxt = next(it, None)
             if nxt is not None:
                 pending.add(submit(nxt))
@@ -140,12 +140,12 @@ def trace_passes(client, scene, passes: list, progress: bool = True, desc: str =
         if bar is not None:
             bar.close()
     for ps in passes:
-        if ps["sums"].units_done != ps["sums"].nunits:
-            raise RuntimeError(f"the cluster returned {ps['sums'].units_done} of {ps['sums'].nunits} units: "
+        if ps.sums.units_done != ps.sums.nunits:
+            raise RuntimeError(f"the cluster returned {ps.sums.units_done} of {ps.sums.nunits} units: "
                                "some were lost")
     elapsed = time.perf_counter() - t0
     nthreads = sum(w.get("nthreads", 1) for w in client.scheduler_info().get("workers", {}).values()) or 1
-    return [totals_of(ps["sums"], elapsed / len(passes), nthreads) for ps in passes]   # time shared out
+    return [totals_of(ps.sums, elapsed / len(passes), nthreads) for ps in passes]   # time shared out
 
 
 CONNECT_TIMEOUT = 10.0

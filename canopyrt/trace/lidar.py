@@ -1,6 +1,7 @@
-"""Lidar passes: each pulse of a lidar sensor is its own photon source (the laser), traced with
-the scene's materials at the lidar's wavelengths, with peel-off toward the co-located receiver
-binned in time (see :mod:`canopyrt.trace.peel`).
+"""The plans of lidar passes: each pulse of a lidar sensor is its own photon source (the laser),
+traced with the scene's materials at the lidar's wavelengths, with peel-off toward the
+co-located receiver binned in time (see :mod:`canopyrt.trace.peel`); :func:`canopyrt.trace.run.run`
+runs them.
 
 Pulses are independent runs of the engine with their own seed (derived from the scene seed,
 the sensor and the pulse index), so a pulse's waveform does not depend on how many pulses the
@@ -14,7 +15,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from .plan import PROFILE_LAYERS, PeelTargets, Plan, crossing_table, engine_layout
+from .plan import PROFILE_LAYERS, SHARED_WITH_LIDAR, Effect, PeelTargets, Plan, crossing_table, engine_layout
 
 
 def band_index(bands, wavelengths) -> list[int]:
@@ -48,13 +49,12 @@ def lidar_plan(plan: Plan, geo, sensor) -> Plan:
                        area=sensor.receiver_area, cos_half_fov=math.cos(0.5 * sensor.fov), t0=t0,
                        bin=sensor.bin, nt=nt, wave_off=layout["lidar/waveform"].offset,
                        out_off=layout["lidar/outside"].offset)
-    effects = [f"lidar '{sensor.name}': {pulses.shape[0]} pulse(s) of {sensor.photons} photons at "
+    effects = [Effect("lidar_pass", f"lidar '{sensor.name}': {pulses.shape[0]} pulse(s) of {sensor.photons} photons at "
                f"{', '.join(f'{w:g}' for w in sensor.wavelengths)} nm, Gaussian beam of "
                f"{sensor.divergence:g} rad divergence, receiver of radius {sensor.receiver_radius:g} m "
                f"and field of view {sensor.fov:g} rad; peel-off toward the receiver at every "
-               f"scattering event, {nt} time bins of {sensor.bin:g} ns from {t0:g} ns"]
-    effects += [e for e in plan.effects if e.startswith(("scattering truncated", "Russian", "periodic",
-                                                         "bi-Lambertian", "fitted", "Lambertian ground"))]
+               f"scattering event, {nt} time bins of {sensor.bin:g} ns from {t0:g} ns")]
+    effects += [e for e in plan.effects if e.tag in SHARED_WITH_LIDAR]
     return replace(plan, wavelengths=plan.wavelengths[idx], materials=plan.materials.bands(idx),
                    layout=layout, diffuse_fraction=0.0, crossings=crossing_table([], layout), effects=effects, peel=peel,
                    laser=pulses[0].copy(), laser_sigma=0.25 * sensor.divergence)
@@ -69,41 +69,3 @@ def pulse_seed(seed: int, sensor_index: int, pulse: int) -> int:
 def pulse_plan(lp: Plan, row) -> Plan:
     """The lidar plan ``lp`` with the laser and receiver of one pulse ``(x, y, z, dx, dy, dz)``."""
     return replace(lp, laser=np.array(row, dtype=np.float64), peel=replace(lp.peel, receiver=np.array(row, dtype=np.float64)))
-
-
-def trace_lidar(geo, plan: Plan, embree, sensor, sensor_index: int, seed: int, threads=None,
-                batch_size=None, progress: bool = True, client=None, scene=None):
-    """Trace every pulse of ``sensor``; returns ``(lidar plan, [TraceTotals per pulse])``.
-    With a Dask ``client`` (and the ``scene``) all pulses' units run on the cluster at once."""
-    import os
-
-    from .engine import trace
-
-    lp = lidar_plan(plan, geo, sensor)
-    pulses = sensor.pulse_array()
-    if client is not None:
-        from .distributed import trace_passes
-        from .reduce import BlockSums
-        passes = [dict(seed=seed, photons=sensor.photons, lidar=(sensor_index, k), on_unit=None,
-                       sums=BlockSums(sensor.photons, lp.layout.length)) for k in range(pulses.shape[0])]
-        return lp, trace_passes(client, scene, passes, progress, desc=f"lidar {sensor.name}")
-    threads = int(threads or os.cpu_count() or 1)
-    n = sensor.photons
-    if batch_size is None:    # enough batches per pulse to keep every thread busy
-        batch_size = max(256, -(-n // (4 * threads)))
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=pulses.shape[0] * n, unit="photon", unit_scale=True, desc=f"lidar {sensor.name}")
-    out = []
-    try:
-        for k, row in enumerate(pulses):
-            pk = pulse_plan(lp, row)
-            out.append(trace(geo, pk, embree, n, pulse_seed(seed, sensor_index, k), threads=threads,
-                             batch_size=batch_size, progress=False))
-            if bar is not None:
-                bar.update(n)
-    finally:
-        if bar is not None:
-            bar.close()
-    return lp, out

@@ -60,6 +60,23 @@ def crossing_table(sensors, lay: TallyLayout) -> np.ndarray:
     return crossings.table([ground] + [r for s in sensors for r in s.crossings(lay)])
 
 
+@dataclass(frozen=True)
+class Effect:
+    """One thing the engine simulates: ``text`` says it to people (``canopyrt plan``, the
+    result's ``effects`` attribute), ``tag`` to code (a lidar pass keeps the effects of the
+    tags in :data:`SHARED_WITH_LIDAR`)."""
+
+    tag: str
+    text: str
+
+    def __str__(self) -> str:
+        return self.text
+
+
+SHARED_WITH_LIDAR = ("leaves", "ground", "walls", "order_limit", "roulette")
+"""Effects of a scene that its lidar passes simulate too (not the sun, sky or BRF views)."""
+
+
 @dataclass
 class Plan:
     """Everything the engine needs besides the geometry, and the list of effects it simulates."""
@@ -77,7 +94,7 @@ class Plan:
     diffuse_fraction: float
     cie_overcast: bool
     crossings: np.ndarray
-    effects: list
+    effects: list          # Effect records
     peel: "PeelTargets | None" = None
     laser: np.ndarray | None = None     # (x, y, z, dx, dy, dz): the source is this laser pulse
     laser_sigma: float = 0.0            # rad, per axis across the beam
@@ -120,28 +137,28 @@ def make_plan(scene, geo) -> Plan:
     sim = scene.simulation
     effects = []
     if il.diffuse_fraction < 1.0:
-        effects.append(f"sun beam at zenith {il.sun_zenith:g} deg, azimuth {il.sun_azimuth:g} deg")
+        effects.append(Effect("sun", f"sun beam at zenith {il.sun_zenith:g} deg, azimuth {il.sun_azimuth:g} deg"))
     if il.diffuse_fraction > 0.0:
-        effects.append(f"diffuse sky ({il.sky}), {100 * il.diffuse_fraction:g} % of the irradiance")
+        effects.append(Effect("sky", f"diffuse sky ({il.sky}), {100 * il.diffuse_fraction:g} % of the irradiance"))
     if geo.ntriangles:
         if mats.lambertian:
-            effects.append(f"bi-Lambertian leaves: all {lam.size} bands ride on one path")
+            effects.append(Effect("leaves", f"bi-Lambertian leaves: all {lam.size} bands ride on one path"))
         else:
             fitted = [n for n, k in zip(mats.names, mats.kinds) if k == "fitted"]
-            effects.append(f"fitted leaves ({', '.join(fitted)}): microfacet kernels, hero-band "
-                           f"sampling with band-averaged pdf over {lam.size} bands")
+            effects.append(Effect("leaves", f"fitted leaves ({', '.join(fitted)}): microfacet kernels, hero-band "
+                                  f"sampling with band-averaged pdf over {lam.size} bands"))
     else:
-        effects.append("no canopy: bare ground")
-    effects.append("Lambertian ground (analytic plane z = 0)")
+        effects.append(Effect("no_canopy", "no canopy: bare ground"))
+    effects.append(Effect("ground", "Lambertian ground (analytic plane z = 0)"))
     halo = halo_width(scene.plot.size) if geo.ntriangles else 0.0
     if halo > 0:
-        effects.append(f"periodic plot walls; the plot's eight neighbours are Embree instances of its "
-                       f"geometry, so rays cross the walls within {halo:.3g} m without stopping")
+        effects.append(Effect("walls", f"periodic plot walls; the plot's eight neighbours are Embree instances "
+                                       f"of its geometry, so rays cross the walls within {halo:.3g} m without stopping"))
     else:
-        effects.append("periodic plot walls")
+        effects.append(Effect("walls", "periodic plot walls"))
     if sim.max_order is not None:
-        effects.append(f"scattering truncated after order {sim.max_order}")
-    effects.append(f"Russian roulette below weight {sim.roulette_weight:g}")
+        effects.append(Effect("order_limit", f"scattering truncated after order {sim.max_order}"))
+    effects.append(Effect("roulette", f"Russian roulette below weight {sim.roulette_weight:g}"))
     tallies = ["canopy/ground absorption", "reflectance", "ground irradiance (total, direct)",
                f"absorption profile ({PROFILE_LAYERS} layers)", "absorption by group"]
     tallies += [d for d in (s.describe() for s in scene.sensors) if d]
@@ -152,14 +169,14 @@ def make_plan(scene, geo) -> Plan:
     if viewers:
         peel = PeelTargets(np.concatenate([v[0] for v in views]).reshape(-1, 3),
                            np.concatenate([v[1] for v in views]).astype(np.int64))
-        effects.append(f"peel-off: at every scattering event a shadow ray toward each of {peel.views.shape[0]} "
-                       f"BRF view(s) ({', '.join(b.name for b in viewers)})")
+        effects.append(Effect("peel", f"peel-off: at every scattering event a shadow ray toward each of "
+                                      f"{peel.views.shape[0]} BRF view(s) ({', '.join(b.name for b in viewers)})"))
         if il.diffuse_fraction > 0.0:
-            effects.append("BRF under a diffuse sky share: the brf sensors give the HDRF")
-    effects += [e for e in (s.effect() for s in scene.sensors) if e]
+            effects.append(Effect("hdrf", "BRF under a diffuse sky share: the brf sensors give the HDRF"))
+    effects += [Effect("own_pass", e) for e in (s.effect() for s in scene.sensors) if e]
     if sim.photons == 0:
-        effects.append("no sun or sky photons (simulation.photons = 0)")
-    effects.append("tallies: " + ", ".join(tallies))
+        effects.append(Effect("no_photons", "no sun or sky photons (simulation.photons = 0)"))
+    effects.append(Effect("tallies", "tallies: " + ", ".join(tallies)))
     return Plan(lam, mats, layout, z_top, halo, eps, z_top / PROFILE_LAYERS,
                 0 if sim.max_order is None else int(sim.max_order), float(sim.roulette_weight),
                 il.sun_direction(), il.diffuse_fraction, il.sky == "cie_overcast",

@@ -1,50 +1,12 @@
-"""``canopyrt.run(scene)``: build, plan, trace, and return the labelled result."""
+"""``canopyrt.run(scene)``: the orchestrator. It checks the scene's budget, builds (through a
+:class:`~canopyrt.trace.workspace.Workspace`), plans, runs the passes (the sun and sky, then every
+lidar pulse; locally or on Dask, with checkpoints), lets the sensors that cast their own rays
+measure, and returns the labelled result. Nothing is kept between calls except in the workspace
+a caller passes."""
 
 from __future__ import annotations
 
-
-_GEOMETRY_CACHE: dict = {}
-_EMBREE_CACHE: dict = {}
-
-
-def _key(*parts) -> str:
-    import hashlib
-    import json
-    return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()
-
-
-def _shape_key(scene) -> str:
-    """What the triangles depend on: plot, canopy entries, base directory and the referenced
-    files' contents (not materials or bands, which only set per-triangle ids and optics)."""
-    cfg = scene.config
-    return _key(cfg.get("plot"), cfg.get("canopy"), scene.base_dir, scene.file_digests)
-
-
-def scene_geometry(scene, build):
-    """The scene's geometry, reused when the last scene had the same triangles, materials and
-    bands (an experiment's cases that differ only in light, sensors or photons build it once)."""
-    cfg = scene.config
-    key = _key(_shape_key(scene), cfg.get("materials"), cfg.get("spectral"))
-    if _GEOMETRY_CACHE.get("key") != key:
-        _GEOMETRY_CACHE.clear()
-        _GEOMETRY_CACHE.update(key=key, geometry=build(scene))
-    return _GEOMETRY_CACHE["geometry"]
-
-
-def scene_embree(scene, geo):
-    """The Embree scene of ``geo``: the plot's triangles once, with its eight periodic neighbours
-    as instances (:mod:`canopyrt.trace.halo`), reused while the triangles stay the same (variants
-    that change only materials or bands share it)."""
-    from .embree import EmbreeScene
-    from .embree_lib import resolve_isa
-
-    isa = resolve_isa(scene.simulation.embree_isa)
-    key = (_shape_key(scene), isa)
-    if _EMBREE_CACHE.get("key") != key:
-        _EMBREE_CACHE.clear()
-        _EMBREE_CACHE.update(key=key, scene=EmbreeScene(geo.vertices, geo.triangles, isa=isa,
-                                                        periodic=scene.plot.size))
-    return _EMBREE_CACHE["scene"]
+from dataclasses import dataclass
 
 
 class RunInterrupted(Exception):
@@ -61,7 +23,7 @@ class RunInterrupted(Exception):
 def run(scene, photons: int | None = None, seed: int | None = None, threads: int | None = None,
         batch_size: int | None = None, progress: bool = True, variant: str | None = None,
         scheduler: str | None = None, dask_workers: int | None = None, checkpoint: str | None = None,
-        checkpoint_every: int = 32, resume: bool = False, allow_big: bool = False):
+        checkpoint_every: int = 32, resume: bool = False, allow_big: bool = False, workspace=None):
     """Trace a scene and return an :class:`xarray.Dataset` of fluxes with standard errors.
 
     ``scene``: a :class:`canopyrt.config.Scene`, a TOML path or a scene dict (``variant`` picks
@@ -87,11 +49,13 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     partial result and its state every ``checkpoint_every`` units of 32,768 photons (atomically),
     and on Ctrl-C (then :class:`RunInterrupted` is raised); ``resume``: continue the run stored
     there (same scene, seed and photon count, else :class:`~canopyrt.trace.checkpoint.CheckpointError`).
+    ``workspace``: a :class:`~canopyrt.trace.workspace.Workspace` to build in, shared by calls
+    whose scenes have the same triangles (an experiment's cases build their canopy once).
     """
     from ..config import Scene, load_scene
     from ..config.counts import parse_count
-    from ..geometry import build_geometry
     from .plan import ATOM, make_plan
+    from .workspace import Workspace
 
     if not isinstance(scene, Scene):
         scene = load_scene(scene, variant=variant)
@@ -108,18 +72,18 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     if batch_size is not None:
         batch_size = parse_count(batch_size, "batch_size", lo=1)
     seed = int(sim.seed if seed is None else seed)
-    geo = scene_geometry(scene, build_geometry)
+    ws = workspace if workspace is not None else Workspace()
+    geo = ws.geometry(scene)
     plan = make_plan(scene, geo)
-    emb = scene_embree(scene, geo)
-    lidars = [s for s in scene.sensors if s.own_passes]
+    emb = ws.embree(scene, geo)
+    opts = RunOptions(photons, seed, threads, batch_size or sim.batch_size, progress, checkpoint,
+                      checkpoint_every, resume)
     if scheduler or dask_workers:
         from .distributed import cluster_client
         with cluster_client(scheduler, dask_workers) as client:
-            ds = _passes(scene, geo, plan, emb, photons, seed, threads, batch_size or sim.batch_size,
-                         progress, client, checkpoint, checkpoint_every, resume, lidars)
+            ds = _passes(scene, geo, plan, emb, opts, client)
     else:
-        ds = _passes(scene, geo, plan, emb, photons, seed, threads, batch_size or sim.batch_size,
-                     progress, None, checkpoint, checkpoint_every, resume, lidars)
+        ds = _passes(scene, geo, plan, emb, opts, None)
     import warnings
 
     from .losses import LostLightWarning, losses
@@ -128,43 +92,92 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     return ds
 
 
-def _passes(scene, geo, plan, emb, photons, seed, threads, batch_size, progress, client, checkpoint,
-            checkpoint_every, resume, lidars):
-    """The sun and sky pass, the lidar passes and the sensors that cast their own rays, into one
-    Dataset."""
+@dataclass(frozen=True)
+class RunOptions:
+    """How :func:`run` traces: photon count and seed of the sun/sky pass, threads and batch size
+    of a local run, progress bars, and the checkpoint file with its period (units) and whether
+    to resume from it."""
+
+    photons: int
+    seed: int
+    threads: int | None = None
+    batch_size: int | None = None
+    progress: bool = True
+    checkpoint: str | None = None
+    checkpoint_every: int = 32
+    resume: bool = False
+
+
+def _passes(scene, geo, plan, emb, opts: RunOptions, client):
+    """The sun and sky pass, the lidar passes and the sensors that cast their own rays, into
+    one Dataset."""
     import xarray as xr
 
     from ..results.dataset import scene_attrs, trace_dataset
     from ..results.remote import add_lidar
     from ..sensors import SceneRays
-    from .lidar import trace_lidar
 
-    if photons > 0:
-        totals = _sun_pass(scene, geo, plan, emb, photons, seed, threads, batch_size,
-                           progress, client, checkpoint, checkpoint_every, resume)
-        ds = trace_dataset(scene, geo, plan, totals, seed)
+    lidars = [s for s in scene.sensors if s.own_passes]
+    if opts.photons > 0:
+        totals = _sun_pass(scene, geo, plan, emb, opts, client)
+        ds = trace_dataset(scene, geo, plan, totals, opts.seed)
     elif lidars:
         ds = xr.Dataset(coords={"wavelength": ("wavelength", plan.wavelengths, {"units": "nm",
                                                                                 "long_name": "band centre"})},
-                        attrs=scene_attrs(scene, geo, plan, seed))
+                        attrs=scene_attrs(scene, geo, plan, opts.seed))
     else:
         raise ValueError("photons = 0 traces nothing: give photons >= 1 (0 is for scenes with a lidar)")
     for j, s in enumerate(lidars):
-        lp, runs = trace_lidar(geo, plan, emb, s, j, seed, threads=threads, progress=progress,
-                               client=client, scene=scene)
+        lp, runs = _lidar_passes(scene, geo, plan, emb, s, j, opts, client)
         add_lidar(ds, s, j, lp, runs)
         ds.attrs[f"lidar_{s.name}_elapsed_s"] = float(sum(r.elapsed for r in runs))
         for key in runs[0].counters:
             ds.attrs[f"lidar_{s.name}_rays_{key}"] = int(sum(r.counters[key] for r in runs))
-        ds.attrs["effects"] += "; " + "; ".join(lp.effects[:1])
-    rays = SceneRays(emb, scene.plot.size, plan.halo, plan.z_top, plan.eps, seed)
+        ds.attrs["effects"] += "; " + str(lp.effects[0])
+    rays = SceneRays(emb, scene.plot.size, plan.halo, plan.z_top, plan.eps, opts.seed)
     for s in scene.sensors:
         s.measure(ds, rays)
     return ds
 
 
-def _sun_pass(scene, geo, plan, emb, photons, seed, threads, batch_size, progress, client,
-              checkpoint, checkpoint_every, resume):
+def _lidar_passes(scene, geo, plan, emb, sensor, sensor_index: int, opts: RunOptions, client):
+    """Every pulse of ``sensor`` as its own pass; returns ``(lidar plan, [TraceTotals per
+    pulse])``. On a Dask ``client`` all pulses' units run at once."""
+    import os
+
+    from .engine import trace
+    from .lidar import lidar_plan, pulse_plan, pulse_seed
+    from .passes import Pass
+    from .reduce import BlockSums
+
+    lp = lidar_plan(plan, geo, sensor)
+    pulses = sensor.pulse_array()
+    n = sensor.photons
+    if client is not None:
+        from .distributed import trace_passes
+        passes = [Pass(opts.seed, n, BlockSums(n, lp.layout.length), lidar=(sensor_index, k))
+                  for k in range(pulses.shape[0])]
+        return lp, trace_passes(client, scene, passes, opts.progress, desc=f"lidar {sensor.name}")
+    threads = int(opts.threads or os.cpu_count() or 1)
+    batch_size = max(256, -(-n // (4 * threads)))   # enough batches per pulse to keep every thread busy
+    bar = None
+    if opts.progress:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=pulses.shape[0] * n, unit="photon", unit_scale=True, desc=f"lidar {sensor.name}")
+    out = []
+    try:
+        for k, row in enumerate(pulses):
+            out.append(trace(geo, pulse_plan(lp, row), emb, n, pulse_seed(opts.seed, sensor_index, k),
+                             threads=threads, batch_size=batch_size, progress=False))
+            if bar is not None:
+                bar.update(n)
+    finally:
+        if bar is not None:
+            bar.close()
+    return lp, out
+
+
+def _sun_pass(scene, geo, plan, emb, opts: RunOptions, client):
     """The sun and sky photons: locally or on Dask, with checkpoints and resume."""
     import time
 
@@ -172,12 +185,14 @@ def _sun_pass(scene, geo, plan, emb, photons, seed, threads, batch_size, progres
     from ..results.output import write_netcdf_atomic as write_atomic
     from .checkpoint import checkpoint_dataset, load_checkpoint
     from .engine import totals_of, trace
+    from .passes import Pass
     from .reduce import BlockSums
 
-    if resume and not checkpoint:
+    photons, seed, checkpoint = opts.photons, opts.seed, opts.checkpoint
+    if opts.resume and not checkpoint:
         raise ValueError("resume needs the checkpoint file to continue: give checkpoint=<path>")
     sums = (load_checkpoint(checkpoint, photons, seed, scene.sha256, plan.layout.length,
-                            plan.layout.signature()) if resume
+                            plan.layout.signature()) if opts.resume
             else BlockSums(photons, plan.layout.length))
     t0 = time.perf_counter()
     workers = 1
@@ -190,17 +205,17 @@ def _sun_pass(scene, geo, plan, emb, photons, seed, threads, batch_size, progres
             write_atomic(checkpoint_dataset(part, s, seed, scene.sha256, plan.layout.signature()), checkpoint)
 
     def every(s):
-        if s.units_done % max(1, int(checkpoint_every)) == 0:
+        if s.units_done % max(1, int(opts.checkpoint_every)) == 0:
             save(s)
 
+    on_unit = every if checkpoint else None
     try:
         if client is not None:
-            from .distributed import trace_on_cluster
+            from .distributed import trace_passes
             workers = max(1, len(client.scheduler_info().get("workers", {})))
-            return trace_on_cluster(client, scene, plan, photons, seed, sums=sums,
-                                    on_unit=every if checkpoint else None, progress=progress)
-        return trace(geo, plan, emb, photons, seed, threads=threads, batch_size=batch_size,
-                     progress=progress, sums=sums, on_unit=every if checkpoint else None)
+            return trace_passes(client, scene, [Pass(seed, photons, sums, on_unit=on_unit)], opts.progress)[0]
+        return trace(geo, plan, emb, photons, seed, threads=opts.threads, batch_size=opts.batch_size,
+                     progress=opts.progress, sums=sums, on_unit=on_unit)
     except KeyboardInterrupt as exc:          # Ctrl-C, or SIGTERM raised as its subclass
         from ..interrupts import signal_number
         signum = signal_number(exc)
