@@ -82,7 +82,7 @@ def _directions(name, w):
     return np.ascontiguousarray(a)
 
 
-def _pair(wi, wo):
+def pair_frames(wi, wo):
     a = _directions("wi", wi)
     b = _directions("wo", wo)
     if a.shape[0] != b.shape[0] and 1 not in (a.shape[0], b.shape[0]):
@@ -129,7 +129,7 @@ class BSDF:
 
     def eval_pdf(self, wi, wo):
         """``(f, pdf)``: the BSDF (1/sr) and the solid-angle density of :meth:`sample`."""
-        a, b, n = _pair(wi, wo)
+        a, b, n = pair_frames(wi, wo)
         f = np.empty((n, self.bands))
         p = np.empty((n, self.bands))
         dispatch.eval_map(self._model, self._P, a, b, f, p)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from .base import BSDF, _pair, band_table
+from .base import BSDF, band_table, pair_frames
 from .kernels import dispatch
 from .kernels.dual_btdf import ALPHA_MIN, ETA_MIN, attenuation, slab_a_front, slab_b_front
 
@@ -94,7 +94,7 @@ class DualMicrofacetBTDF(BSDF):
         slab rough on the back face, for light from either side, so that always
         ``eval = kL/pi + T f_A^alpha2 f_B^(1 - alpha2)``. Zero for reflection geometry.
         """
-        a, b, n = _pair(wi, wo)
+        a, b, n = pair_frames(wi, wo)
         fa = np.empty((n, self.bands))
         fb = np.empty((n, self.bands))
         t = np.empty((n, self.bands))

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from .base import _pair, as_band_param
+from .base import as_band_param, pair_frames
 from .kernels.dual_btdf import ALPHA_MIN, ETA_MIN
 from .microfacet import fresnel_dielectric, ggx_d, refraction_half_vector, smith_g1
 
@@ -55,7 +55,7 @@ def walter_btdf(wi, wo, n, alpha):
     """
     nn = float(as_band_param("n", n, 1.0, 10.0)[0])
     aa = float(as_band_param("alpha", alpha, 0.0, 100.0, lo_open=True)[0])
-    a, b, m = _pair(wi, wo)
+    a, b, m = pair_frames(wi, wo)
     out = np.empty(m)
     _walter_map(a, b, nn, aa, out)
     return out

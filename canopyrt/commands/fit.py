@@ -455,11 +455,11 @@ def _netcdf_ready(ds):
 
 
 def _summary(result, wl, model, paths, out):
-    from ..fit.report import mean_nrmse, success_share, _samples
+    from ..fit.report import mean_nrmse, per_sample, success_share
 
     lines = []
     rng = f"{wl.min():g}-{wl.max():g} nm" if wl.size > 1 else f"{wl[0]:g} nm"
-    for name, res in _samples(result):
+    for name, res in per_sample(result):
         who = f"sample {name}: " if name is not None else ""
         m = mean_nrmse(res)
         mtxt = f"mean NRMSE 450-2300 nm {m:.4g}" if math.isfinite(m) else "no wavelength in 450-2300 nm"

@@ -68,7 +68,7 @@ def parameter_names(result):
             if str(v).endswith("_stderr") and str(v)[: -len("_stderr")] in result.data_vars]
 
 
-def _samples(result):
+def per_sample(result):
     """``[(name, one-sample result)]``: one entry per sample of a leading ``sample`` dimension,
     else one entry named after the ``sample`` attribute (or ``None``)."""
     if "sample" in result.dims:
@@ -145,7 +145,7 @@ def mean_nrmse(result, wavelength_range=NRMSE_RANGE_NM):
     produced no value). Returns a float (NaN when no finite value is in range), or a dict
     ``{sample: float}`` when ``result`` has a ``sample`` dimension."""
     if "sample" in result.dims:
-        return {name: mean_nrmse(r, wavelength_range) for name, r in _samples(result)}
+        return {name: mean_nrmse(r, wavelength_range) for name, r in per_sample(result)}
     wl = _wavelengths(result)
     vals = np.asarray(result["nrmse"].values, dtype=np.float64)[_in_range(wl, wavelength_range)]
     vals = vals[np.isfinite(vals)]
@@ -173,7 +173,7 @@ def success_share(result):
     """Fraction (0..1) of fitted wavelengths whose fit succeeded (``success``); a dict per
     sample when ``result`` has a ``sample`` dimension."""
     if "sample" in result.dims:
-        return {name: success_share(r) for name, r in _samples(result)}
+        return {name: success_share(r) for name, r in per_sample(result)}
     ok = _success(result)
     return float(np.mean(ok)) if ok.size else float("nan")
 
@@ -641,7 +641,7 @@ def fit_report(result, measurements=None, out_dir=".", stem="fit", *, command=No
     multi = "sample" in result.dims
     paths = {}
     sections = []
-    for name, res in _samples(result):
+    for name, res in per_sample(result):
         suffix = f"_{_safe(name)}" if multi else ""
         f_nrmse = os.path.join(out_dir, f"{stem}{suffix}_nrmse.png")
         fig = nrmse_figure(res, measurements, sample=name)
@@ -657,7 +657,7 @@ def fit_report(result, measurements=None, out_dir=".", stem="fit", *, command=No
     model = str(result.attrs.get("model", "")).upper() or "leaf BSDF"
     lines = [f"# {model} fit report: {stem}", ""]
     if multi:
-        rows = [(name, _fmt(mean_nrmse(r)), f"{100 * success_share(r):.1f} %") for name, r in _samples(result)]
+        rows = [(name, _fmt(mean_nrmse(r)), f"{100 * success_share(r):.1f} %") for name, r in per_sample(result)]
         lines += ["Samples fitted:", "", _md_table(("sample", "mean NRMSE 450-2300 nm", "successful fits"), rows), ""]
     lines += _inputs_section(result, measurements, command)
     lines.append("")

@@ -11,6 +11,8 @@ A kind is a class with a ``kind`` name and ``parse(node, name, plot)`` (a classm
 the entry's keys with the :class:`~canopyrt.config.reader.Node` helpers and raises its errors).
 The methods a kind overrides:
 
+* ``check_bands(node, wavelengths)``: refuse, at scene load, bands the kind needs and the scene
+  lacks;
 * ``tally(layout)``: add its blocks to the sun/sky pass's :class:`~canopyrt.tally.layout.TallyLayout`
   (named ``<sensor name>/<part>``);
 * ``crossings(layout)``: its :mod:`~canopyrt.tally.crossings` records, pointing into those blocks;

@@ -24,6 +24,7 @@ import numpy as np
 
 from ..config.reader import Node
 from .base import Sensor, register
+from .points import parse_point
 
 
 def ring_cells(rings) -> np.ndarray:
@@ -93,8 +94,6 @@ class Hemispherical(Sensor):
 
     @classmethod
     def parse(cls, node: Node, name: str, plot) -> "Hemispherical":
-        from .points import parse_point
-
         node.allow("kind", "name", "position", "height", "rays", "rings", context="a hemispherical sensor")
         x, y = parse_point(node, "position", plot)
         h = node.float("height", 0.0, unit="m", hint="height above the ground, metres")

@@ -21,7 +21,8 @@ import numpy as np
 
 from . import kernels as K
 from .plan import ATOM, ENGINE_BLOCKS
-from .reduce import UNIT_ATOMS, BlockSums, block_stats
+from ..tally.statistics import block_stats
+from .reduce import UNIT_ATOMS, BlockSums
 from .batch import trace_batch
 from .laser import start_laser_kernel
 from .peel import no_peel, peel_buffers, peel_targets

@@ -25,17 +25,6 @@ def atoms_and_blocks(photons: int) -> tuple[int, int]:
     return natoms, min(STAT_BLOCKS, natoms)
 
 
-def block_stats(blocks: np.ndarray, sizes: np.ndarray, photons: int):
-    """Per-photon mean and its standard error from the spread of independent blocks: ``blocks``
-    (k, ...) block sums, ``sizes`` (k,) photons per block; NaN errors for fewer than 2 blocks."""
-    mean = blocks.sum(axis=0) / photons
-    k = blocks.shape[0]
-    if k < 2:
-        return mean, np.full_like(mean, np.nan)
-    dev = blocks - sizes.reshape((k,) + (1,) * (blocks.ndim - 1)) * mean[None]
-    return mean, np.sqrt(k / (k - 1) * (dev ** 2).sum(axis=0)) / photons
-
-
 def unit_range(photons: int, unit: int) -> tuple[int, int]:
     """First photon and photon count of ``unit``."""
     first = unit * UNIT_ATOMS * ATOM
