@@ -361,7 +361,7 @@ def main(argv=None):
           f"sun zenith 30 deg, 550 nm, no diffuse light")
     print(f"warm-up: canopyrt.run of {2 * RECORD_PHOTONS:,} photons on 2 threads, {warm:.1f} s "
           f"(geometry, Embree build, numba compilation or cache load)")
-    print("effects: " + "; ".join(plan.effects))
+    print("effects: " + "; ".join(str(e) for e in plan.effects))
 
     raw = raw_replay(geo, plan, emb)
     best = tracer()
