@@ -7,8 +7,8 @@ The figures are estimates from the sizes the tracer allocates, rounded up:
 
 * geometry: the procedural canopies' leaf counts (exact, as the builder rounds them) times the
   triangles and vertices of one leaf outline, at :data:`BYTES_PER_TRIANGLE` and
-  :data:`BYTES_PER_VERTEX` (numpy arrays, Embree's BVH and buffers, the per-primitive records,
-  and the wall copies of leaves near the plot edges); mesh entries at their file size times
+  :data:`BYTES_PER_VERTEX` (numpy arrays, Embree's BVH and buffers, the per-triangle records;
+  the plot's periodic neighbours are instances and cost nothing per triangle); mesh entries at their file size times
   :data:`MESH_BYTES_PER_FILE_BYTE`;
 * tallies: the tally row of :func:`~canopyrt.trace.plan.scene_layout` (sensors, bands, layers,
   groups) held by the 32 statistics blocks and by every batch in flight (two per thread);
@@ -27,7 +27,9 @@ from dataclasses import dataclass
 
 BYTES_PER_TRIANGLE = 400
 """Per triangle: vertex indices, material, group and leaf ids (48 B), its normal and record
-(56 B), Embree's BVH share and index buffer (76 B), doubled for wall copies and headroom."""
+(56 B), Embree's BVH share and index buffer (76 B), doubled for headroom (set when leaves near
+the walls were copied into Embree; the periodic instances that replaced the copies made it more
+generous, not less)."""
 BYTES_PER_VERTEX = 80
 """Per vertex: float64 coordinates (24 B) and Embree's float32 buffer (16 B), doubled likewise."""
 MESH_BYTES_PER_FILE_BYTE = 20
