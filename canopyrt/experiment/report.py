@@ -57,10 +57,9 @@ def write_report(exp, ds, out_dir: str, command: str) -> str:
         se = _se_band_reduce(ds[f"{var}_stderr"], widths)
         dif, _ = _band_reduce(ds[f"{var}_diff"], widths)
         dse = _se_band_reduce(ds[f"{var}_diff_stderr"], widths)
-        units = ds[var].attrs.get("units", "")
         lines.append(f"## {var}" + (" (mean over bands, weighted by band width)" if banded else ""))
         lines.append("")
-        lines.append(f"{ds[var].attrs.get('long_name', '')} [{units}]")
+        lines.append(f"{ds[var].attrs.get('long_name', '')} [{unit_text(ds[var])}]")
         lines.append("")
         extra = [d for d in val.dims if d not in ("variant", *dims)]
         head = dims + extra + ["variant", "value", "difference to reference", "relative", "significant"]
@@ -88,7 +87,7 @@ def write_report(exp, ds, out_dir: str, command: str) -> str:
         lines.append("")
         if dims:
             png = f"{var}.png"
-            _figure(exp, val, se, dims, var, os.path.join(out_dir, png))
+            _figure(exp, val, se, dims, var, os.path.join(out_dir, png), unit_text(ds[var]))
             lines.append(f"![{var} against {dims[0]}]({png})")
             lines.append("")
     path = os.path.join(out_dir, "report.md")
@@ -97,7 +96,7 @@ def write_report(exp, ds, out_dir: str, command: str) -> str:
     return path
 
 
-def _figure(exp, val, se, dims, var, path):
+def _figure(exp, val, se, dims, var, path, units=""):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -118,10 +117,17 @@ def _figure(exp, val, se, dims, var, path):
                             marker="o", capsize=3, label=f"{v}, {', '.join(_label(c) for c in combo)}")
         else:
             ax.errorbar(m[x].values, m.values, yerr=e.values, marker="o", capsize=3, label=v)
-    ax.set(xlabel=f"{x} ({exp.axes[0]})", ylabel=var,
+    xu = val[x].attrs.get("units")
+    ax.set(xlabel=f"{x} ({exp.axes[0]})" + (f" [{xu}]" if xu else ""), ylabel=f"{var} [{units}]" if units else var,
            title=var + (f" at {fixed}" if fixed else ""))
     ax.legend(fontsize="small")
     fig.savefig(path, dpi=110)
+
+
+def unit_text(da) -> str:
+    """A variable's units for people: the CF unit, with what a ``"1"`` is a fraction of."""
+    u, c = da.attrs.get("units", ""), da.attrs.get("comment", "")
+    return f"{u}, {c}" if u == "1" and c else u
 
 
 def _label(x) -> str:

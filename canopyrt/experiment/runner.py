@@ -7,6 +7,8 @@ import os
 import numpy as np
 import xarray as xr
 
+from ..results import cf
+
 SIGNIFICANCE = 3.0
 """A difference is called significant when it exceeds this many standard errors."""
 
@@ -64,6 +66,22 @@ def axis_names(axes: list[str]) -> list[str]:
     return [re.sub(r"[^A-Za-z0-9_]+", "_", a).strip("_") for a in axes]
 
 
+AXIS_UNITS = {"sun_zenith": "degree", "sun_azimuth": "degree", "diffuse_fraction": "1", "lai": "m2 m-2",
+              "height": "m", "size": "m", "cell": "m", "photons": "1", "ppfd": "umol m-2 s-1",
+              "roulette_weight": "1", "max_order": "1", "reflectance": "1", "transmittance": "1"}
+"""Units of the sweep axes people sweep most, by the last part of their key path."""
+
+
+def axis_attrs(key_path: str) -> dict:
+    """A sweep axis's attributes: its key path, a long name, and its units where known."""
+    import re
+    last = re.split(r"[.\[\]]+", key_path.strip("]"))[-1]
+    out = {"key_path": key_path, "long_name": f"swept scene key {key_path}"}
+    if last in AXIS_UNITS:
+        out["units"] = AXIS_UNITS[last]
+    return out
+
+
 def combine(exp, results: list) -> xr.Dataset:
     """One Dataset over (``variant``, sweep axes, ...) of the compared variables and their
     standard errors, with ``<var>_diff`` (variant minus reference), ``<var>_diff_stderr``
@@ -89,8 +107,8 @@ def combine(exp, results: list) -> xr.Dataset:
             one = items[0][var]
             if axes:
                 arr = np.stack([r[var].values for r in items]).reshape(shape_pts + list(one.shape))
-                coords = {d: (d, np.asarray(exp.coordinate(k)), {"key_path": k}) for d, k in zip(dims, axes)}
-                coords.update({d: one[d].values for d in one.dims if d in one.coords})
+                coords = {d: (d, np.asarray(exp.coordinate(k)), axis_attrs(k)) for d, k in zip(dims, axes)}
+                coords.update({d: one[d] for d in one.dims if d in one.coords})     # with their attributes
                 da = xr.DataArray(arr, dims=dims + list(one.dims), coords=coords, attrs=one.attrs)
             else:
                 da = one
@@ -103,12 +121,17 @@ def combine(exp, results: list) -> xr.Dataset:
         d = ds[var] - ref
         se = np.sqrt(ds[f"{var}_stderr"] ** 2 + rse ** 2)
         se = se.where(ds["variant"] != exp.reference, 0.0)
-        ds[f"{var}_diff"] = d.assign_attrs(long_name=f"{var} minus the reference variant {exp.reference!r}",
-                                           units=ds[var].attrs.get("units", ""))
-        ds[f"{var}_diff_stderr"] = se.assign_attrs(long_name=f"standard error of {var}_diff (independent runs)")
-        ds[f"{var}_significant"] = (np.abs(d) > SIGNIFICANCE * se) & (se > 0)
+        same = {k: ds[var].attrs[k] for k in ("units", "comment") if k in ds[var].attrs}
+        d.attrs = {**same, "long_name": f"{var} minus the reference variant {exp.reference!r}"}
+        se.attrs = {**same, "long_name": f"standard error of {var}_diff (independent runs)"}
+        ds[f"{var}_diff"] = d
+        ds[f"{var}_diff_stderr"] = se
+        ds[f"{var}_significant"] = cf.flag((np.abs(d) > SIGNIFICANCE * se) & (se > 0), "significant",
+                                           f"whether {var}_diff exceeds {SIGNIFICANCE:g} standard errors")
     from .. import __version__
     first = results[0]
+    ds.coords["variant"].attrs["long_name"] = "variant of the scene (leaf scattering, ...); the reference is " \
+                                              f"{exp.reference!r}"
     ds.attrs.update({
         "title": f"canopyrt experiment {exp.name}",
         "experiment_source": exp.source or "",
@@ -121,4 +144,4 @@ def combine(exp, results: list) -> xr.Dataset:
         "case_scene_sha256": [c.scene.sha256 for c in exp.cases],
         "effects_reference": first.attrs.get("effects", ""),
     })
-    return ds
+    return cf.conform(ds)

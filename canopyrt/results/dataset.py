@@ -25,6 +25,7 @@ import numpy as np
 import xarray as xr
 
 from .. import __version__
+from . import cf
 SCALARS = (("canopy_absorption", "absorbed by the canopy"),
            ("ground_absorption", "absorbed by the ground"),
            ("canopy_reflectance", "leaving the scene upward (scene albedo)"),
@@ -57,7 +58,9 @@ def block_statistics(totals, fn):
 
 
 PPFD_UNIT = "umol m-2 s-1"
-FRACTION_UNIT = "1 (fraction of incident horizontal irradiance)"
+FRACTION_UNIT = None
+"""The default of :meth:`Assembly.put`: dimensionless, a fraction of the incident horizontal
+irradiance (units ``"1"``, the meaning in ``comment``)."""
 
 
 class Assembly:
@@ -82,8 +85,11 @@ class Assembly:
         self._grids = self._grid_dims(scene.sensors)
 
     def put(self, name, dims, m, s, desc, unit=FRACTION_UNIT):
-        self.data[name] = (dims, m, {"units": unit, "long_name": desc})
-        self.data[f"{name}_stderr"] = (dims, s, {"units": unit, "long_name": f"Monte Carlo standard error of {name}"})
+        """Variable ``name`` (dims, mean ``m``) and ``name_stderr`` (``s``); ``unit`` a CF unit,
+        by default a fraction of the incident horizontal irradiance."""
+        attrs = {"units": unit} if unit is not None else {"units": "1", "comment": cf.FRACTION}
+        self.data[name] = (dims, m, {**attrs, "long_name": desc})
+        self.data[f"{name}_stderr"] = (dims, s, {**attrs, "long_name": f"Monte Carlo standard error of {name}"})
 
     def stats(self, fn):
         """Mean and standard error of a linear function ``fn`` of the tally row, from the blocks."""
@@ -202,17 +208,19 @@ def trace_dataset(scene, geo, plan, totals, seed: int) -> xr.Dataset:
     res.put("absorption_by_group", ("wavelength", "group"), lay.view(mean, "absorption_by_group")[:ng].T,
             lay.view(se, "absorption_by_group")[:ng].T, "fraction absorbed by each canopy group")
     res.coords.update({
-        "wavelength": ("wavelength", plan.wavelengths, {"units": "nm", "long_name": "band centre"}),
+        "wavelength": ("wavelength", plan.wavelengths, {**cf.WAVELENGTH, "long_name": "band centre"}),
         "height": ("height", (np.arange(lay.nlayers) + 0.5) * plan.layer_dz,
-                   {"units": "m", "long_name": "layer centre height"}),
-        "group": ("group", np.array(geo.group_names if ng else [], dtype=object))})
+                   {"units": "m", "long_name": "layer centre height", "standard_name": "height", "axis": "Z",
+                    "positive": "up"}),
+        "group": ("group", np.array(geo.group_names if ng else [], dtype=object),
+                  {"long_name": "canopy group: a canopy entry (its trunks <entry>_trunks, a mesh's parts by group)"})})
     for sensor in scene.sensors:
         sensor.variables(res)
     if il_par(scene):
         _add_ppfd(res)
     if scene.spectral.widths is not None:
-        res.coords["band_width"] = ("wavelength", scene.spectral.widths, {"units": "nm"})
-    return xr.Dataset(res.data, coords=res.coords, attrs=scene_attrs(scene, geo, plan, seed, totals))
+        res.coords["band_width"] = ("wavelength", scene.spectral.widths, {"units": "nm", "long_name": "band width"})
+    return cf.conform(xr.Dataset(res.data, coords=res.coords, attrs=scene_attrs(scene, geo, plan, seed, totals)))
 
 
 def scene_attrs(scene, geo, plan, seed: int, totals=None) -> dict:

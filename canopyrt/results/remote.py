@@ -8,6 +8,7 @@ from dataclasses import replace
 import numpy as np
 import xarray as xr
 
+from . import cf
 from .dataset import block_statistics
 
 ORDER_LABELS = ("1", "2", "3+")
@@ -100,7 +101,7 @@ def add_lidar(ds: xr.Dataset, sensor, index: int, lp, runs) -> None:
         "units": "ns", "long_name": f"time since emission of lidar '{name}' (bin centre)", "bin": step})
     ds.coords[pd] = (pd, np.arange(pulses.shape[0]), {"long_name": f"pulse index of lidar '{name}'"})
     ds.coords[bd] = (bd, np.asarray(lp.wavelengths, dtype=np.float64), {
-        "units": "nm", "long_name": f"wavelength of lidar '{name}'"})
+        **cf.WAVELENGTH, "long_name": f"wavelength of lidar '{name}'"})
     for j, (c, desc) in enumerate(zip("xyz", ("east", "north", "height"))):
         ds.coords[f"{name}_{c}"] = (pd, pulses[:, j], {"units": "m", "long_name": f"laser position ({desc})"})
         ds.coords[f"{name}_d{c}"] = (pd, pulses[:, 3 + j], {"units": "1", "long_name": f"beam direction, {c}"})
@@ -111,12 +112,12 @@ def add_lidar(ds: xr.Dataset, sensor, index: int, lp, runs) -> None:
             "note": "pulse_fwhm, bin in ns; divergence, fov in rad; receiver_radius in m"}
     for key, (fn, dims, desc) in parts.items():
         ms = [block_statistics(t, fn) for t in runs]
-        unit = "1 (received / emitted energy" + (", per bin)" if key.startswith("waveform") else ")")
+        unit = {"units": "1", "comment": cf.RECEIVED + (", per time bin" if key.startswith("waveform") else "")}
         dd = (pd,) + dims
         m = np.stack([x[0] for x in ms])
         s = np.stack([x[1] for x in ms])
-        var = xr.Variable(dd, m, {**base, "units": unit, "long_name": desc})
-        err = xr.Variable(dd, s, {"units": unit, "long_name": f"Monte Carlo standard error of {name}_{key}"})
+        var = xr.Variable(dd, m, {**base, **unit, "long_name": desc})
+        err = xr.Variable(dd, s, {**unit, "long_name": f"Monte Carlo standard error of {name}_{key}"})
         front = (pd,) + tuple(d for d in dims if d in ("order", "hit"))
         ds[f"{name}_{key}"] = var.transpose(*front, bd, ...)
         ds[f"{name}_{key}_stderr"] = err.transpose(*front, bd, ...)
@@ -126,16 +127,14 @@ def add_lidar(ds: xr.Dataset, sensor, index: int, lp, runs) -> None:
     for key in ("waveform", "energy_by_hit", "multiple_share"):
         if key == "multiple_share":
             m, s = _multiple_share(lay, pool)
-            dims, desc, unit = (bd,), "share of the received energy from orders >= 2", "1"
+            dims, desc, unit = (bd,), "share of the received energy from orders >= 2", {"units": "1"}
         else:
             fn, dims, desc = parts[key]
             m, s = block_statistics(pool, fn)
-            unit = "1 (received / emitted energy" + (", per bin)" if key == "waveform" else ")")
+            unit = {"units": "1", "comment": cf.RECEIVED + (", per time bin" if key == "waveform" else "")}
         front = tuple(d for d in dims if d in ("order", "hit"))
-        var = xr.Variable(dims, m, {**base, "units": unit, "long_name": f"mean over the scan's "
-                                                                                 f"pulses: {desc}"})
-        err = xr.Variable(dims, s, {"units": unit, "long_name": f"Monte Carlo standard error of "
-                                                                          f"{name}_scan_{key}"})
+        var = xr.Variable(dims, m, {**base, **unit, "long_name": f"mean over the scan's pulses: {desc}"})
+        err = xr.Variable(dims, s, {**unit, "long_name": f"Monte Carlo standard error of {name}_scan_{key}"})
         ds[f"{name}_scan_{key}"] = var.transpose(*front, bd, ...)
         ds[f"{name}_scan_{key}_stderr"] = err.transpose(*front, bd, ...)
     sh = [_multiple_share(lay, t) for t in runs]

@@ -130,16 +130,18 @@ class Brf(Sensor):
         what = "HDRF" if il.diffuse_fraction > 0 else "BRF"
         views = self.directions(il.sun_azimuth)
         dim = f"{self.name}_view"
-        res.coords[dim] = (dim, np.arange(len(views)))
+        res.coords[dim] = (dim, np.arange(len(views)), {"long_name": f"view index of brf sensor '{self.name}'"})
         res.coords[f"{self.name}_plane"] = (dim, np.array([v[0] for v in views], dtype=object),
                                             {"long_name": "view plane: principal, orthogonal, or a listed view"})
         res.coords[f"{self.name}_signed_zenith"] = (dim, np.array([v[1] for v in views]), {
             "units": "degree", "long_name": "view zenith in its plane, positive on the sun's side "
                                             "(principal) or toward sun azimuth + 90 (orthogonal)"})
-        res.coords[f"{self.name}_view_zenith"] = (dim, np.array([v[2] for v in views]), {"units": "degree"})
+        res.coords[f"{self.name}_view_zenith"] = (dim, np.array([v[2] for v in views]), {
+            "units": "degree", "long_name": "view zenith angle"})
         res.coords[f"{self.name}_view_azimuth"] = (dim, np.array([v[3] for v in views]), {
             "units": "degree", "long_name": "view azimuth, clockwise from north (+y)"})
-        attrs = {"units": "1", "quantity": what}
+        attrs = {"units": "1", "quantity": what, "comment": "reflectance factor: pi times the radiance toward "
+                                                               "the view over the incident horizontal irradiance"}
         lay, block = res.layout, f"{self.name}/brf"
 
         def put(name, m, s, desc):

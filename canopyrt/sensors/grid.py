@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..config.reader import Node
+from ..results import cf
 
 MAX_CELLS = 4_000_000
 
@@ -71,8 +72,8 @@ def put_ppfd_cells(res, sensor, block: str, quantity: str, q, what: str) -> None
 
 def add_grid_coords(res, sensor) -> None:
     dy, dx = res.grid_dims(sensor)
-    res.coords[dx] = (dx, (np.arange(sensor.nx) + 0.5) * sensor.cell, {"units": "m", "long_name": "cell centre x (east)"})
-    res.coords[dy] = (dy, (np.arange(sensor.ny) + 0.5) * sensor.cell, {"units": "m", "long_name": "cell centre y (north)"})
+    res.coords[dx] = (dx, (np.arange(sensor.nx) + 0.5) * sensor.cell, cf.x_axis("cell centre x (east)"))
+    res.coords[dy] = (dy, (np.arange(sensor.ny) + 0.5) * sensor.cell, cf.y_axis("cell centre y (north)"))
 
 
 def _bands_first(a):

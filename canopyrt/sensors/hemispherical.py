@@ -127,8 +127,8 @@ class Hemispherical(Sensor):
         dim = f"{self.name}_ring"
         se = np.sqrt(gap * (1.0 - gap) / n)
         ds.coords[dim] = (dim, rings.mean(axis=1), {"units": "degree", "long_name": "ring centre view zenith"})
-        ds.coords[f"{dim}_from"] = (dim, rings[:, 0], {"units": "degree"})
-        ds.coords[f"{dim}_to"] = (dim, rings[:, 1], {"units": "degree"})
+        ds.coords[f"{dim}_from"] = (dim, rings[:, 0], {"units": "degree", "long_name": "ring's smallest view zenith"})
+        ds.coords[f"{dim}_to"] = (dim, rings[:, 1], {"units": "degree", "long_name": "ring's largest view zenith"})
         ds[f"{self.name}_gap_fraction"] = (dim, gap, {
             "units": "1", "long_name": f"gap fraction per view-zenith ring seen from ({self.x:g}, {self.y:g}, "
                                         f"{self.height:g}) m", "rays_per_ring": int(n[0])})
@@ -136,4 +136,5 @@ class Hemispherical(Sensor):
         lai, lai_se = miller_lai(gap, rings, se)
         ds[f"{self.name}_lai_effective"] = ((), lai, {"units": "m2 m-2", "long_name":
                                                         "effective LAI by Miller's integral over the rings"})
-        ds[f"{self.name}_lai_effective_stderr"] = ((), lai_se, {"units": "m2 m-2"})
+        ds[f"{self.name}_lai_effective_stderr"] = ((), lai_se, {"units": "m2 m-2", "long_name": "standard error of the "
+                                                                  "effective LAI (from the rings' binomial errors)"})

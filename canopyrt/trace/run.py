@@ -113,6 +113,7 @@ def _passes(scene, geo, plan, emb, opts: RunOptions, client):
     one Dataset."""
     import xarray as xr
 
+    from ..results import cf
     from ..results.dataset import scene_attrs, trace_dataset
     from ..results.remote import add_lidar
     from ..sensors import SceneRays
@@ -122,7 +123,7 @@ def _passes(scene, geo, plan, emb, opts: RunOptions, client):
         totals = _sun_pass(scene, geo, plan, emb, opts, client)
         ds = trace_dataset(scene, geo, plan, totals, opts.seed)
     elif lidars:
-        ds = xr.Dataset(coords={"wavelength": ("wavelength", plan.wavelengths, {"units": "nm",
+        ds = xr.Dataset(coords={"wavelength": ("wavelength", plan.wavelengths, {**cf.WAVELENGTH,
                                                                                 "long_name": "band centre"})},
                         attrs=scene_attrs(scene, geo, plan, opts.seed))
     else:
@@ -137,7 +138,7 @@ def _passes(scene, geo, plan, emb, opts: RunOptions, client):
     rays = SceneRays(emb, scene.plot.size, plan.halo, plan.z_top, plan.eps, opts.seed)
     for s in scene.sensors:
         s.measure(ds, rays)
-    return ds
+    return cf.conform(ds)
 
 
 def _lidar_passes(scene, geo, plan, emb, sensor, sensor_index: int, opts: RunOptions, client):

@@ -1,0 +1,107 @@
+"""Result files follow the CF conventions (CF-1.10), checked with the field's own readers.
+
+References: the CF unit parser (cf-units, over UDUNITS-2) must accept every ``units`` attribute;
+cf_xarray must find the plot's horizontal axes and the vertical coordinate from the attributes;
+every standard error must be linked from its variable by ``ancillary_variables`` (CF 3.4); every
+variable and coordinate says what it is (``long_name`` or ``standard_name``). The run covers
+every sensor kind, PPFD units and a lidar.
+"""
+
+import os
+
+import cf_units
+import cf_xarray  # noqa: F401 - registers the .cf accessor
+import numpy as np
+import pytest
+import xarray as xr
+
+import canopyrt
+
+SCENE = {
+    "plot": {"size": [4.0, 4.0]},
+    "spectral": {"bands": [450.0, 550.0, 650.0, 865.0], "widths": [100.0, 100.0, 100.0, 50.0]},
+    "materials": {"leaf": {"kind": "lambertian", "reflectance": [0.05, 0.1, 0.06, 0.45],
+                           "transmittance": [0.03, 0.08, 0.04, 0.42]},
+                  "soil": {"kind": "lambertian", "reflectance": [0.1, 0.12, 0.14, 0.2]}},
+    "canopy": [{"kind": "random_leaves", "name": "layer", "lai": 1.5, "height": [0.5, 1.5],
+                "lad": "spherical", "shape": "disk", "size": 0.05, "material": "leaf", "seed": 3}],
+    "ground": {"material": "soil"},
+    "illumination": {"sun_zenith": 30.0, "diffuse_fraction": 0.2, "ppfd": 1500.0},
+    "sensors": [{"kind": "ground_map", "name": "floor", "cell": 1.0},
+                {"kind": "plane_map", "name": "mid", "cell": 2.0, "height": 1.0},
+                {"kind": "quantum", "name": "q", "position": [2.0, 2.0], "height": 0.3, "radius": 0.2},
+                {"kind": "line", "name": "bar", "start": [0.5, 0.5], "end": [3.5, 0.5], "height": 0.3, "count": 5},
+                {"kind": "brf", "name": "view", "views": [[0.0, 0.0], [30.0, 90.0]]},
+                {"kind": "hemispherical", "name": "hemi", "position": [1.0, 1.0], "rays": 500},
+                {"kind": "lidar", "name": "als", "position": [2.0, 2.0, 300.0], "wavelengths": [865.0],
+                 "photons": 2000}],
+    "simulation": {"photons": 20_000, "seed": 2},
+}
+
+
+@pytest.fixture(scope="module")
+def saved(tmp_path_factory):
+    path = os.path.join(tmp_path_factory.mktemp("cf"), "run.nc")
+    canopyrt.run(SCENE, progress=False, threads=2).to_netcdf(path, engine="h5netcdf")
+    with xr.open_dataset(path, engine="h5netcdf") as ds:
+        yield ds.load()
+
+
+def _check_units(name, attrs):
+    u = attrs.get("units")
+    if u is None:
+        return
+    try:
+        cf_units.Unit(u)
+    except ValueError:
+        pytest.fail(f"{name}: units {u!r} is not a unit CF parsers accept")
+
+
+def test_every_unit_parses_and_everything_says_what_it_is(saved):
+    assert saved.attrs["Conventions"].startswith("CF-1.")
+    for name, v in list(saved.data_vars.items()) + list(saved.coords.items()):
+        _check_units(name, v.attrs)
+        assert v.attrs.get("long_name") or v.attrs.get("standard_name"), f"{name} says not what it is"
+        if v.dtype == bool or v.dtype.kind == "b":
+            pytest.fail(f"{name}: a boolean variable (CF flags are integers with flag_values)")
+
+
+def test_standard_errors_are_ancillary_variables(saved):
+    errs = [n for n in saved.data_vars if n.endswith("_stderr")]
+    assert len(errs) > 50
+    for e in errs:
+        base = e[: -len("_stderr")]
+        assert base in saved, e
+        assert e in saved[base].attrs.get("ancillary_variables", "").split(), f"{base} does not link {e}"
+        assert saved[e].attrs.get("units") == saved[base].attrs.get("units"), e
+
+
+def test_cf_xarray_finds_the_axes(saved):
+    axes = saved.cf.axes
+    assert "x" in axes["X"] and "y" in axes["Y"]
+    assert "mid_x" in axes["X"]                              # the second grid, its own dims
+    assert "height" in saved.cf.coordinates["vertical"]
+    assert saved["height"].attrs["positive"] == "up"
+    assert saved["wavelength"].attrs["standard_name"] == "radiation_wavelength"
+    np.testing.assert_array_equal(saved["x"].values, [0.5, 1.5, 2.5, 3.5])
+
+
+def test_experiment_files_follow_cf_too(tmp_path):
+    import sys
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from test_experiment import experiment
+
+    from canopyrt.experiment import run_experiment
+
+    run_experiment(experiment(), out_dir=str(tmp_path), progress=False)
+    with xr.open_dataset(tmp_path / "experiment.nc", engine="h5netcdf") as ds:
+        assert ds.attrs["Conventions"].startswith("CF-1.")
+        for name, v in list(ds.data_vars.items()) + list(ds.coords.items()):
+            _check_units(name, v.attrs)
+            assert v.attrs.get("long_name") or v.attrs.get("standard_name"), f"{name} says not what it is"
+        assert ds["sun_zenith"].attrs["units"] == "degree"
+        assert ds["wavelength"].attrs["units"] == "nm"
+        sig = ds["canopy_absorption_significant"]
+        assert sig.dtype == np.int8 and "units" not in sig.attrs
+        assert list(sig.attrs["flag_values"]) == [0, 1] and sig.attrs["flag_meanings"] == "not_significant significant"
+        assert "canopy_absorption_diff_stderr" in ds["canopy_absorption_diff"].attrs["ancillary_variables"]
