@@ -198,6 +198,20 @@ class Device:
             self.handle = None
 
 
+def _attach(lib, scene, geometry) -> None:
+    """Commit ``geometry``, attach it to ``scene`` and drop our reference (the scene keeps one)."""
+    lib.rtcCommitGeometry(geometry)
+    lib.rtcAttachGeometry(scene, geometry)
+    lib.rtcReleaseGeometry(geometry)
+
+
+def _commit(device, scene, quality: str, what: str) -> None:
+    """Build ``scene``'s BVH at ``quality``; raise if Embree failed to ``what``."""
+    device.lib.rtcSetSceneBuildQuality(scene, BUILD_QUALITY[quality])
+    device.lib.rtcCommitScene(scene)
+    device.check(what)
+
+
 class Scene:
     """One committed Embree scene on a :class:`Device`; ``handle`` is what the kernels take."""
 
@@ -224,12 +238,8 @@ class Scene:
             lib.rtcSetSharedGeometryBuffer(g, BUFFER_VERTEX, 0, FORMAT_FLOAT3, v16.ctypes.data, 0, 16, v.shape[0])
             lib.rtcSetSharedGeometryBuffer(g, BUFFER_INDEX, 0, FORMAT_UINT4 if quads else FORMAT_UINT3,
                                            ix.ctypes.data, 0, 4 * ix.shape[1], ix.shape[0])
-            lib.rtcCommitGeometry(g)
-            lib.rtcAttachGeometry(self.handle, g)
-            lib.rtcReleaseGeometry(g)
-        lib.rtcSetSceneBuildQuality(self.handle, BUILD_QUALITY[quality])
-        lib.rtcCommitScene(self.handle)
-        device.check("build the scene")
+            _attach(lib, self.handle, g)
+        _commit(device, self.handle, quality, "build the scene")
 
     def __del__(self):
         if getattr(self, "handle", None):
@@ -257,12 +267,8 @@ class InstanceScene(Scene):
             xfm = np.array([1, 0, 0, 0, 1, 0, 0, 0, 1, tx, ty, tz], dtype=np.float32)   # columns, then the shift
             lib.rtcSetGeometryTransform(g, 0, FORMAT_FLOAT3X4_COLUMN_MAJOR, xfm.ctypes.data)
             self._keep.append(xfm)
-            lib.rtcCommitGeometry(g)
-            lib.rtcAttachGeometry(self.handle, g)
-            lib.rtcReleaseGeometry(g)
-        lib.rtcSetSceneBuildQuality(self.handle, BUILD_QUALITY[quality])
-        lib.rtcCommitScene(self.handle)
-        device.check("build the instance scene")
+            _attach(lib, self.handle, g)
+        _commit(device, self.handle, quality, "build the instance scene")
 
 
 def rayhit_buffer(n: int) -> np.ndarray:
