@@ -107,4 +107,11 @@ def test_a_ground_map_named_ground_keeps_the_plot_ppfd():
     ds = canopyrt.run(load_scene(d), photons=5000, progress=False)
     assert ds.ground_ppfd.ndim == 0 and ds.ground_ppfd_map.ndim == 2
     np.testing.assert_allclose(float(ds.ground_ppfd_map.mean()), float(ds.ground_ppfd), rtol=1e-12)
-    assert np.isfinite(float(ds.ground_par_cv)) and np.isfinite(float(ds.transmitted_par))
+    assert np.isfinite(float(ds.ground_par_cv_map)) and np.isfinite(float(ds.transmitted_par))
+    # one naming rule (README, "Results"): every variable of a sensor named like a scene-wide
+    # variable's first word ends in _map, whatever its quantity; the scene-wide ones keep theirs
+    from canopyrt.results.dataset import RESERVED
+    scene_wide = RESERVED | {f"{n}_stderr" for n in RESERVED} | {"ground_par_diffuse_share_stderr"}
+    mine = [v for v in ds.data_vars if v.startswith("ground_") and v not in scene_wide]
+    assert len(mine) >= 16 and "ground_irradiance_diffuse_map" in mine
+    assert all(v.endswith(("_map", "_map_stderr")) for v in mine), [v for v in mine if "_map" not in v]

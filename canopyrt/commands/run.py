@@ -210,8 +210,8 @@ def _summary(ds, scene, out, las_paths) -> None:
 
     for index, sensor in enumerate(s for s in scene.sensors if s.own_passes):
         band = lidar_dims(index, sensor.name)[2]
-        e, es = ds[f"{sensor.name}_scan_energy_by_hit"], ds[f"{sensor.name}_scan_energy_by_hit_stderr"]
-        ms = ds[f"{sensor.name}_scan_multiple_share"]
+        e, es = ds[sensor.var("scan_energy_by_hit")], ds[sensor.var("scan_energy_by_hit") + "_stderr"]
+        ms = ds[sensor.var("scan_multiple_share")]
         print(f"  lidar {sensor.name}: {len(sensor.pulses)} pulse(s) x {sensor.photons:,} photons in "
               f"{ds.attrs.get(f'lidar_{sensor.name}_elapsed_s', float('nan')):.2f} s; received / emitted "
               "energy (mean over pulses):")

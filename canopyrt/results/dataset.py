@@ -6,8 +6,8 @@ Data variables (fractions of the incident horizontal irradiance, per ``wavelengt
 reaching it uncollided), ``truncated`` (weight stopped by ``max_order``), ``absorption_profile``
 (``wavelength``, ``height``: absorbed per layer), ``absorption_by_group`` (``wavelength``,
 ``group``) and per sensor ``<name>_irradiance`` (``wavelength``, ``y``, ``x``: irradiance per cell
-over the incident irradiance; ``<name>_irradiance_map`` when that name is taken, as for a sensor
-named ``ground``); a plane map gives ``<name>_irradiance`` (downward), ``<name>_irradiance_up``
+over the incident irradiance; every variable of a sensor named like the first word of a
+scene-wide variable, such as ``ground``, ends in ``_map``: :func:`canopyrt.sensors.base.variable_name`); a plane map gives ``<name>_irradiance`` (downward), ``<name>_irradiance_up``
 and ``<name>_irradiance_direct`` (downward sunlight that met nothing) across its plane; every
 map, quantum and line sensor also has ``<name>_irradiance_direct`` and ``<name>_irradiance_diffuse``
 (all but uncollided sunlight); maps on another grid than the first get dims ``<name>_y``, ``<name>_x``. Each has ``<name>_stderr``, the Monte Carlo standard error from
@@ -41,11 +41,9 @@ RESERVED = {n for n, _ in SCALARS} | {"absorption_profile", "absorption_by_group
 
 
 def sensor_variable(sensor: str, quantity: str) -> str:
-    """``<sensor>_<quantity>``, or ``<sensor>_<quantity>_map`` when that name is one of the
-    scene-wide variables (a ground_map sensor named ``ground`` gives ``ground_irradiance_map``,
-    since ``ground_irradiance`` is the plot-mean over wavelength)."""
-    name = f"{sensor}_{quantity}"
-    return f"{name}_map" if name in RESERVED else name
+    """The naming rule of sensor variables (:func:`canopyrt.sensors.base.variable_name`)."""
+    from ..sensors.base import variable_name
+    return variable_name(sensor, quantity)
 
 
 def il_par(scene) -> bool:
@@ -174,24 +172,24 @@ def _add_par_statistics(scene, data, incident):
         mean = float(frac.mean())
         cv = float(frac.std() / mean) if mean > 0 else float("nan")
         noise = float(np.sqrt(np.mean((se / incident) ** 2)) / mean) if mean > 0 else float("nan")
-        data[f"{sensor.name}_par_cv"] = ((), cv, {"units": "1", "long_name": "spatial coefficient of variation "
+        data[sensor.var("par_cv")] = ((), cv, {"units": "1", "long_name": "spatial coefficient of variation "
                                                  "of PAR over the sensor's cells (Monte Carlo noise included)"})
         nan = {"units": "1", "long_name": "not estimated (a statistic of the whole map, not a tally)"}
-        data[f"{sensor.name}_par_cv_stderr"] = ((), float("nan"), nan)
-        data[f"{sensor.name}_par_cv_noise"] = ((), noise, {"units": "1", "long_name":
+        data[sensor.var("par_cv") + "_stderr"] = ((), float("nan"), nan)
+        data[sensor.var("par_cv_noise")] = ((), noise, {"units": "1", "long_name":
                                                           "coefficient of variation the cells' Monte Carlo noise alone gives"})
         dim = f"{sensor.name}_threshold"
         th = np.array(sensor.thresholds)
-        data[f"{sensor.name}_sunfleck_fraction"] = (dim, np.array([(frac > t).mean() for t in th]),
+        data[sensor.var("sunfleck_fraction")] = (dim, np.array([(frac > t).mean() for t in th]),
                                                     {"units": "1", "long_name": "share of cells above each share of "
                                                      "the incident PAR"})
-        data[f"{sensor.name}_sunfleck_fraction_stderr"] = (dim, np.full(th.size, np.nan), nan)
+        data[sensor.var("sunfleck_fraction") + "_stderr"] = (dim, np.full(th.size, np.nan), nan)
         data[dim] = (dim, th, {"units": "1", "long_name": "share of incident PAR"})
         qdim = f"{sensor.name}_quantile"
-        data[f"{sensor.name}_par_distribution"] = (qdim, np.quantile(frac, QUANTILES), {
+        data[sensor.var("par_distribution")] = (qdim, np.quantile(frac, QUANTILES), {
             "units": "1", "long_name": "quantiles of PAR over the cells (shares of the incident PAR; "
                                        "Monte Carlo noise widens them)"})
-        data[f"{sensor.name}_par_distribution_stderr"] = (qdim, np.full(len(QUANTILES), np.nan), nan)
+        data[sensor.var("par_distribution") + "_stderr"] = (qdim, np.full(len(QUANTILES), np.nan), nan)
         data[qdim] = (qdim, np.array(QUANTILES), {"units": "1", "long_name": "quantile"})
 
 

@@ -8,6 +8,7 @@ from dataclasses import replace
 import numpy as np
 import xarray as xr
 
+from ..sensors.base import variable_name
 from . import cf
 from .dataset import block_statistics
 
@@ -119,8 +120,8 @@ def add_lidar(ds: xr.Dataset, sensor, index: int, lp, runs) -> None:
         var = xr.Variable(dd, m, {**base, **unit, "long_name": desc})
         err = xr.Variable(dd, s, {**unit, "long_name": f"Monte Carlo standard error of {name}_{key}"})
         front = (pd,) + tuple(d for d in dims if d in ("order", "hit"))
-        ds[f"{name}_{key}"] = var.transpose(*front, bd, ...)
-        ds[f"{name}_{key}_stderr"] = err.transpose(*front, bd, ...)
+        ds[variable_name(name, key)] = var.transpose(*front, bd, ...)
+        ds[variable_name(name, key) + "_stderr"] = err.transpose(*front, bd, ...)
     # the scan: all pulses' photons pooled (their blocks are independent), i.e. the mean over pulses
     pool = replace(runs[0], blocks=sum(t.blocks for t in runs), sizes=sum(t.sizes for t in runs),
                    photons=sum(t.photons for t in runs))
@@ -135,17 +136,17 @@ def add_lidar(ds: xr.Dataset, sensor, index: int, lp, runs) -> None:
         front = tuple(d for d in dims if d in ("order", "hit"))
         var = xr.Variable(dims, m, {**base, **unit, "long_name": f"mean over the scan's pulses: {desc}"})
         err = xr.Variable(dims, s, {**unit, "long_name": f"Monte Carlo standard error of {name}_scan_{key}"})
-        ds[f"{name}_scan_{key}"] = var.transpose(*front, bd, ...)
-        ds[f"{name}_scan_{key}_stderr"] = err.transpose(*front, bd, ...)
+        ds[variable_name(name, f"scan_{key}")] = var.transpose(*front, bd, ...)
+        ds[variable_name(name, f"scan_{key}") + "_stderr"] = err.transpose(*front, bd, ...)
     sh = [_multiple_share(lay, t) for t in runs]
     share = np.stack([x[0] for x in sh])
     empty = np.isnan(share)
     note = "NaN where the pulse received no energy inside the time window (the share is undefined)"
-    ds[f"{name}_multiple_share"] = ((pd, bd), share, {
+    ds[variable_name(name, "multiple_share")] = ((pd, bd), share, {
         "units": "1", "long_name": "share of the received energy from scattering orders >= 2", "comment": note})
-    ds[f"{name}_multiple_share_stderr"] = ((pd, bd), np.stack([x[1] for x in sh]), {
+    ds[variable_name(name, "multiple_share") + "_stderr"] = ((pd, bd), np.stack([x[1] for x in sh]), {
         "units": "1", "long_name": "Monte Carlo standard error (delta method over the photon blocks)"})
-    ds[f"{name}_scan_multiple_share"].attrs["comment"] = note
+    ds[variable_name(name, "scan_multiple_share")].attrs["comment"] = note
     if empty.any():
         n = int(empty.any(axis=1).sum())
         warnings.warn(f"lidar '{name}': {n:,} of {share.shape[0]:,} pulses received no energy inside the "

@@ -42,6 +42,22 @@ from typing import ClassVar
 SENSOR_KINDS: dict = {}
 """Sensor kind -> its class."""
 
+SCENE_WORDS = frozenset({"canopy", "ground", "absorption", "incident", "transmitted", "truncated"})
+"""The first words of the scene-wide result variables (``canopy_absorption``, ``ground_irradiance``,
+``absorption_profile``, ``incident_ppfd``, ``transmitted_par``, ``truncated``, ...)."""
+
+
+def variable_name(sensor: str, quantity: str) -> str:
+    """The result variable of ``quantity`` of the sensor named ``sensor``: ``<sensor>_<quantity>``,
+    and ``<sensor>_<quantity>_map`` for every quantity of a sensor named like the first word of a
+    scene-wide variable (:data:`SCENE_WORDS`; a ground map called ``ground`` gives
+    ``ground_irradiance_map``, ``ground_irradiance_diffuse_map``, ``ground_par_cv_map``, ...), so
+    a sensor never shadows a scene-wide variable and all its variables follow one pattern.
+    Standard errors append ``_stderr`` to the variable's name; dimensions and coordinates keep
+    ``<sensor>_...``."""
+    name = f"{sensor}_{quantity}"
+    return f"{name}_map" if sensor in SCENE_WORDS else name
+
 
 def register(cls):
     """Add the sensor class ``cls`` (with ``kind`` and ``parse``) to :data:`SENSOR_KINDS`."""
@@ -72,6 +88,10 @@ class Sensor:
     @property
     def top(self) -> float | None:
         return None
+
+    def var(self, quantity: str) -> str:
+        """This sensor's result variable of ``quantity`` (:func:`variable_name`)."""
+        return variable_name(self.name, quantity)
 
     def check_bands(self, node, wavelengths) -> None:
         """Raise ``node.error`` when the sensor needs bands the scene lacks (``wavelengths``, nm)."""

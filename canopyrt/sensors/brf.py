@@ -150,10 +150,10 @@ class Brf(Sensor):
                                                                                              f"error of {name}"})
 
         m, s = res.stats(lambda v: sum(lay.view(v, block)[..., p, :] for p in range(3)))
-        put(f"{self.name}_brf", m, s, f"{what}: pi L / E toward each view")
+        put(self.var("brf"), m, s, f"{what}: pi L / E toward each view")
         for part, p, desc in BRF_PARTS:
             m, s = res.stats(lambda v, p=p: lay.view(v, block)[..., p, :])
-            put(f"{self.name}_brf_{part}", m, s, f"{what} part from {desc}")
+            put(self.var(f"brf_{part}"), m, s, f"{what} part from {desc}")
 
     def summary(self) -> str:
         views = self.directions(0.0)

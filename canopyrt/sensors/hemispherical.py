@@ -129,12 +129,12 @@ class Hemispherical(Sensor):
         ds.coords[dim] = (dim, rings.mean(axis=1), {"units": "degree", "long_name": "ring centre view zenith"})
         ds.coords[f"{dim}_from"] = (dim, rings[:, 0], {"units": "degree", "long_name": "ring's smallest view zenith"})
         ds.coords[f"{dim}_to"] = (dim, rings[:, 1], {"units": "degree", "long_name": "ring's largest view zenith"})
-        ds[f"{self.name}_gap_fraction"] = (dim, gap, {
+        ds[self.var("gap_fraction")] = (dim, gap, {
             "units": "1", "long_name": f"gap fraction per view-zenith ring seen from ({self.x:g}, {self.y:g}, "
                                         f"{self.height:g}) m", "rays_per_ring": int(n[0])})
-        ds[f"{self.name}_gap_fraction_stderr"] = (dim, se, {"units": "1", "long_name": "binomial standard error"})
+        ds[self.var("gap_fraction") + "_stderr"] = (dim, se, {"units": "1", "long_name": "binomial standard error"})
         lai, lai_se = miller_lai(gap, rings, se)
-        ds[f"{self.name}_lai_effective"] = ((), lai, {"units": "m2 m-2", "long_name":
+        ds[self.var("lai_effective")] = ((), lai, {"units": "m2 m-2", "long_name":
                                                         "effective LAI by Miller's integral over the rings"})
-        ds[f"{self.name}_lai_effective_stderr"] = ((), lai_se, {"units": "m2 m-2", "long_name": "standard error of the "
+        ds[self.var("lai_effective") + "_stderr"] = ((), lai_se, {"units": "m2 m-2", "long_name": "standard error of the "
                                                                   "effective LAI (from the rings' binomial errors)"})

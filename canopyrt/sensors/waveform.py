@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from ..constants import LIGHT_SPEED
+from .base import variable_name
 
 FWHM_TO_SIGMA = 1.0 / (2.0 * math.sqrt(2.0 * math.log(2.0)))
 """Standard deviation of a Gaussian per unit full width at half maximum."""
@@ -453,7 +454,7 @@ def _lidar_parts(ds, name: str):
     The pulse and time dimensions are ``<name>_pulse`` and ``<name>_time``, or ``pulse`` and
     ``time`` (the first lidar of a scene); the pulse dimension is the one the per-pulse
     coordinate ``<name>_x`` lies on; the band dimension is :func:`_band_dim`'s."""
-    var = f"{name}_waveform"
+    var = variable_name(name, "waveform")
     if var not in ds:
         lidar = sorted(str(v)[:-len("_waveform")] for v in ds.data_vars
                        if str(v).endswith("_waveform"))
@@ -479,7 +480,7 @@ def _lidar_parts(ds, name: str):
 def _ground_part(ds, name: str):
     """The part of the waveform whose last scattering was on the ground (the ``hit="ground"``
     slice of ``<name>_waveform_by_hit``), or None."""
-    by_hit = f"{name}_waveform_by_hit"
+    by_hit = variable_name(name, "waveform_by_hit")
     if by_hit in ds and "hit" in ds[by_hit].dims:
         labels = [str(h) for h in ds["hit"].values]
         if "ground" in labels:
@@ -566,7 +567,7 @@ def _pulse_coord(ds, var: str, pdim: str) -> np.ndarray:
 
 def _rh_name(name: str, p: float) -> str:
     label = f"{int(p)}" if float(p).is_integer() else f"{p:g}".replace(".", "_")
-    return f"{name}_rh{label}"
+    return variable_name(name, f"rh{label}")
 
 
 def waveform_metrics(ds, name: str, percentiles=(50, 98), threshold: float | None = None,
@@ -617,7 +618,7 @@ def waveform_metrics(ds, name: str, percentiles=(50, 98), threshold: float | Non
                    "description": f"height above ground below which {p:g} % of the waveform "
                                   "energy lies (cumulative from the bottom)",
                    "ground_from": source})
-    out[f"{name}_ground_time"] = xr.DataArray(
+    out[variable_name(name, "ground_time")] = xr.DataArray(
         tg, dims=(pdim, bdim),
         attrs={"units": "ns", "long_name": "time of the ground return", "ground_from": source})
     return out
