@@ -90,6 +90,8 @@ def test_interrupted_run_resumes_to_the_same_result(local, tmp_path, monkeypatch
         assert part.attrs["photons"] == ei.value.photons_done
     resumed = canopyrt.run(QUICK, photons=PHOTONS, seed=3, progress=False, checkpoint=out, resume=True)
     _same(resumed, local)
+    # without photons and seed, the resumed run takes those the checkpoint was started with
+    _same(canopyrt.run(QUICK, progress=False, checkpoint=out, resume=True), local)
     # a checkpoint of another run is refused, with what to do
     with pytest.raises(CheckpointError, match="another seed"):
         canopyrt.run(QUICK, photons=PHOTONS, seed=4, progress=False, checkpoint=out, resume=True)

@@ -44,7 +44,8 @@ def add_parser(subparsers) -> None:
                         "write it too")
     p.add_argument("--resume", metavar="OUT.nc",
                    help="continue the interrupted run whose result goes to OUT.nc (from its "
-                        "checkpoint OUT.checkpoint.nc; same scene, seed and photons); the result "
+                        "checkpoint OUT.checkpoint.nc; same scene, with the seed and photons it "
+                        "was started with unless given); the result "
                         "goes to OUT.nc")
     p.add_argument("--force", action="store_true",
                    help="replace an existing output that is not a result of this scene, or start "

@@ -68,6 +68,21 @@ def checkpoint_dataset(ds, sums, seed: int, scene_sha256: str, layout: str):
     return out
 
 
+def stored_run(path: str):
+    """``(photons, seed)`` the checkpoint in ``path`` was started with, or None when there is no
+    readable checkpoint there (:func:`load_checkpoint` then says what is wrong)."""
+    import xarray as xr
+
+    try:
+        with xr.open_dataset(path, engine="h5netcdf") as f:
+            a = dict(f.attrs)
+    except Exception:   # noqa: BLE001 - missing or damaged: load_checkpoint explains
+        return None
+    if "checkpoint_photons" not in a or "checkpoint_seed" not in a:
+        return None
+    return int(a["checkpoint_photons"]), int(a["checkpoint_seed"])
+
+
 def load_checkpoint(path: str, photons: int, seed: int, scene_sha256: str, length: int, layout: str):
     """The :class:`~canopyrt.trace.reduce.BlockSums` stored in ``path`` for this run, whose tally
     rows have ``length`` entries laid out as ``layout`` says (a

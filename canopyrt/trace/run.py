@@ -48,7 +48,8 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     the lidar pulses on Dask, bitwise the same result as locally. ``checkpoint``: a NetCDF path that receives the
     partial result and its state every ``checkpoint_every`` units of 32,768 photons (atomically),
     and on Ctrl-C (then :class:`RunInterrupted` is raised); ``resume``: continue the run stored
-    there (same scene, seed and photon count, else :class:`~canopyrt.trace.checkpoint.CheckpointError`).
+    there (same scene, seed and photon count, else :class:`~canopyrt.trace.checkpoint.CheckpointError`;
+    without ``photons`` or ``seed`` those the checkpoint was started with).
     ``workspace``: a :class:`~canopyrt.trace.workspace.Workspace` to build in, shared by calls
     whose scenes have the same triangles (an experiment's cases build their canopy once).
     """
@@ -64,6 +65,12 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     check_budget(scene, allow_big=allow_big, threads=threads)    # before anything is built
     check_reach(scene)                                           # photons that could not finish
     sim = scene.simulation
+    if resume and checkpoint and (photons is None or seed is None):
+        from .checkpoint import stored_run
+        stored = stored_run(checkpoint)          # a resumed run continues with what it started with
+        if stored is not None:
+            photons = stored[0] if photons is None else photons
+            seed = stored[1] if seed is None else seed
     photons = sim.photons if photons is None else parse_count(photons, "photons")
     if 0 < photons <= ATOM:
         import warnings
