@@ -189,3 +189,22 @@ def test_no_return_inside_the_window_is_said():
     assert float(ds["als_outside_window"].squeeze()) == float(ds["als_energy"].squeeze()) > 0
     assert np.isnan(ds["als_multiple_share"].values).all()
     assert "undefined" in ds["als_multiple_share"].attrs["comment"]
+
+
+def test_a_lidar_only_scene_needs_no_illumination():
+    # reference: the same scene with an [illumination] the lidar never uses gives bitwise the same
+    # waveforms; without photons = 0 the missing table is an error naming it
+    import copy
+
+    from canopyrt.config import SceneError
+    with_sun = _scene([LAYER], photons=3000)
+    without = copy.deepcopy(with_sun)
+    del without["illumination"]
+    a = canopyrt.run(with_sun, progress=False)
+    b = canopyrt.run(without, progress=False)
+    np.testing.assert_array_equal(a["als_waveform"].values, b["als_waveform"].values)
+    assert "sun beam" not in b.attrs["effects"] and "sun beam" not in a.attrs["effects"]
+    assert b.attrs["sun_from"].startswith("no illumination")
+    without["simulation"]["photons"] = 1000
+    with pytest.raises(SceneError, match=r"illumination.*missing"):
+        canopyrt.load_scene(without)

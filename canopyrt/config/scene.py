@@ -50,6 +50,7 @@ class Illumination:
     ppfd: float | None = None        # incident PPFD, umol m-2 s-1 (400-700 nm, horizontal)
     spectrum: object = None          # None, "flat", or (wavelength nm, W m-2 nm-1) arrays
     spectrum_source: str | None = None
+    given: bool = True               # False: no [illumination] (a scene traced by its lidars alone)
 
     @property
     def par_units(self) -> bool:
@@ -380,11 +381,13 @@ def _parse(data: dict, base: str, source: str | None) -> Scene:
         raise g.error("material", f"{gref.front!r} has a transmittance; the ground is opaque: use "
                                   "a material without transmittance")
 
-    il = root.table("illumination")
+    il = root.table("illumination", {})
     il.allow("sun_zenith", "sun_azimuth", "diffuse_fraction", "sky", "time", "latitude", "longitude",
              "altitude", "ppfd", "spectrum")
     place = {}
-    if il.has("time"):
+    if not root.has("illumination"):
+        zen, azi = 0.0, 0.0              # no sun: allowed only without sun and sky photons (below)
+    elif il.has("time"):
         zen, azi, place = _sun_from_time(il)
     else:
         for k in ("latitude", "longitude", "altitude"):
@@ -398,7 +401,8 @@ def _parse(data: dict, base: str, source: str | None) -> Scene:
         sun_azimuth=azi % 360.0,
         diffuse_fraction=il.float("diffuse_fraction", 0.0, lo=0.0, hi=1.0,
                                   hint="a fraction of the incident irradiance, 0 to 1"),
-        sky=il.str("sky", "isotropic", choices=SKIES), **place, **_par_source(il, spectral))
+        sky=il.str("sky", "isotropic", choices=SKIES), **place, **_par_source(il, spectral),
+        given=root.has("illumination"))
 
     taken: set = set()
     nodes = root.tables("sensors")
@@ -417,6 +421,10 @@ def _parse(data: dict, base: str, source: str | None) -> Scene:
                                 hint="the photon weight below which Russian roulette is played, "
                                      "0 < w <= 1 (lower: longer paths, less roulette noise)"),
         embree_isa=s.str("embree_isa", "pinned", choices=EMBREE_ISAS))
+    if not illumination.given and simulation.photons > 0:
+        raise root.error("illumination", "missing: add an [illumination] table (sun_zenith, or time, latitude "
+                                         "and longitude); only a scene traced by its lidars alone "
+                                         "(simulation.photons = 0) may leave it out")
 
     config = json.loads(json.dumps(data, default=str))
     digests = _file_digests(files)

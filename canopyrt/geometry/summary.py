@@ -71,7 +71,10 @@ def scene_summary(scene, geo, effects: list[str] | None = None, memory: dict | N
     il = scene.illumination
     sky = f", diffuse fraction {il.diffuse_fraction:g} ({il.sky} sky)" if il.diffuse_fraction > 0 else ""
     when = f" (at {il.time}, {il.latitude:g} N {il.longitude:g} E)" if il.time else ""
-    out.append(f"illumination: sun zenith {il.sun_zenith:.4g} deg, azimuth {il.sun_azimuth:.4g} deg{when}{sky}")
+    if il.given:
+        out.append(f"illumination: sun zenith {il.sun_zenith:.4g} deg, azimuth {il.sun_azimuth:.4g} deg{when}{sky}")
+    else:
+        out.append("illumination: none (no sun or sky photons: the lidars are the only sources)")
     if scene.sensors:
         out.append("sensors:")
         out.extend(f"  {s.summary()}" for s in scene.sensors)

@@ -236,12 +236,13 @@ def scene_attrs(scene, geo, plan, seed: int, totals=None) -> dict:
         "seed": int(seed),
         "canopyrt_version": __version__,
         "effects": "; ".join(str(e) for e in plan.effects),
-        "sun_zenith_deg": il.sun_zenith,
-        "sun_azimuth_deg": il.sun_azimuth,
+        "sun_zenith_deg": il.sun_zenith if il.given else float("nan"),
+        "sun_azimuth_deg": il.sun_azimuth if il.given else float("nan"),
         "diffuse_fraction": il.diffuse_fraction,
         "sky": il.sky,
         "sun_from": (f"time {il.time}, latitude {il.latitude:g}, longitude {il.longitude:g} (NREL SPA via pvlib)"
-                     if il.time else "sun_zenith and sun_azimuth given"),
+                     if il.time else "sun_zenith and sun_azimuth given" if il.given
+                     else "no illumination: the lidars are the only sources"),
         "plot_size_m": list(scene.plot.size),
         "lai": geo.lai(),
         "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),

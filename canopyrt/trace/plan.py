@@ -136,9 +136,11 @@ def make_plan(scene, geo) -> Plan:
     layout = scene_layout(scene, max(len(geo.group_names), 1))
     sim = scene.simulation
     effects = []
-    if il.diffuse_fraction < 1.0:
+    if sim.photons == 0:
+        pass                           # no sun or sky photons: said at the end
+    elif il.diffuse_fraction < 1.0:
         effects.append(Effect("sun", f"sun beam at zenith {il.sun_zenith:g} deg, azimuth {il.sun_azimuth:g} deg"))
-    if il.diffuse_fraction > 0.0:
+    if il.diffuse_fraction > 0.0 and sim.photons > 0:
         effects.append(Effect("sky", f"diffuse sky ({il.sky}), {100 * il.diffuse_fraction:g} % of the irradiance"))
     if geo.ntriangles:
         if mats.lambertian:
