@@ -135,6 +135,13 @@ def test_cli_check_and_run(tmp_path, capsys):
     assert main(["experiment", str(f), "-o", str(tmp_path / "out"), "--quiet"]) == 0
     assert "2 cases (2 traced, 0 from the cache)" in capsys.readouterr().out
     assert (tmp_path / "out" / "report.md").exists() and (tmp_path / "out" / "experiment.nc").exists()
+    # a smaller run of the same experiment from the command line: the file's photons and seed replaced
+    assert main(["experiment", str(f), "--check", "--photons", "1e3", "--seed", "5"]) == 0
+    assert capsys.readouterr().out.count(": 1,000 sun/sky photons, seed ") == 2
+    assert main(["experiment", str(f), "-o", str(tmp_path / "small"), "--quiet", "--photons", "1000", "--seed", "5"]) == 0
+    import xarray as xr
+    with xr.open_dataset(tmp_path / "small" / "experiment.nc", engine="h5netcdf") as small:
+        assert small.attrs["photons_per_case"] == 1000 and small.attrs["seed"] == 5
     f.write_text(f.read_text().replace('reference = "a"', 'reference = "c"'))
     assert main(["experiment", str(f), "--check"]) == 2
     assert "reference: 'c' is not a defined variant" in capsys.readouterr().err

@@ -20,6 +20,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("-o", "--out", help="output directory (default: <name>_results beside the file)")
     p.add_argument("--threads", type=count_type(1, hi=MAX_THREADS), metavar="N",
                    help="worker threads per run (default: all cores)")
+    p.add_argument("--photons", type=count_type(1), metavar="N",
+                   help="photons per case, e.g. 1e5, instead of the file's (a quicker, noisier run)")
+    p.add_argument("--seed", type=count_type(0), metavar="S", help="the experiment's seed instead of the file's")
     p.add_argument("--check", action="store_true", help="validate every case and list them; trace nothing")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument("--force", action="store_true",
@@ -33,17 +36,19 @@ def run(args) -> int:
     from ..experiment.spec import load_experiment
 
     if args.check:
-        exp = load_experiment(args.file)
+        exp = load_experiment(args.file, photons=args.photons, seed=args.seed)
         print(f"experiment {exp.name}: {len(exp.cases)} cases, reference {exp.reference!r}, "
               f"compare {', '.join(exp.compare)}")
         for c in exp.cases:
             pt = ", ".join(f"{k} = {exp.coordinate(k)[exp.sweep[k].index(v)]}" for k, v in zip(exp.axes, c.point))
-            print(f"  {c.variant}{'  ' + pt if pt else ''}: {c.photons:,} photons, seed {c.seed}")
+            lidar = "".join(f", lidar {x.name} {len(x.pulses):,} pulses x {x.photons:,} photons"
+                            for x in c.scene.sensors if x.own_passes)
+            print(f"  {c.variant}{'  ' + pt if pt else ''}: {c.photons:,} sun/sky photons{lidar}, seed {c.seed}")
         return 0
     command = "canopyrt " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ["experiment"] \
         else f"canopyrt experiment {args.file}"
     ds = run_experiment(args.file, out_dir=args.out, threads=args.threads, progress=not args.quiet,
-                        command=command, force=args.force)
+                        command=command, force=args.force, photons=args.photons, seed=args.seed)
     out = ds.attrs["output_dir"]
     print(f"{ds.attrs['cases']} cases ({ds.attrs['cases_traced']} traced, {ds.attrs['cases_cached']} "
           f"from the cache); wrote {out}/experiment.nc and {out}/report.md")

@@ -20,19 +20,20 @@ import os
 
 def run_experiment(path_or_dict, out_dir: str | None = None, threads: int | None = None,
                    progress: bool = True, command: str | None = None, base_dir: str | None = None,
-                   force: bool = False):
+                   force: bool = False, photons: int | None = None, seed: int | None = None):
     """Validate every case, run (or reuse) them, write ``<out_dir>/experiment.nc`` and
     ``report.md``, and return the combined Dataset.
 
     The output directory is checked before anything runs: it must be (or become) a directory,
     and an ``experiment.nc`` or ``report.md`` already in it is replaced only when the
-    ``experiment.nc`` there is a canopyrt experiment result (or ``force``); else ``ValueError``."""
+    ``experiment.nc`` there is a canopyrt experiment result (or ``force``); else ``ValueError``.
+    ``photons``, ``seed``: override the experiment file's."""
     from ..results.output import write_netcdf_atomic
     from .report import write_report
     from .runner import cache_dir_for, combine, run_cases
     from .spec import load_experiment
 
-    exp = load_experiment(path_or_dict, base_dir=base_dir)
+    exp = load_experiment(path_or_dict, base_dir=base_dir, photons=photons, seed=seed)
     out = os.path.abspath(out_dir or os.path.join(exp.base_dir, f"{exp.name}_results"))
     _prepare_directory(out, force)
     results = run_cases(exp, cache_dir_for(exp, out), threads=threads, progress=progress)

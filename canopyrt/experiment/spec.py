@@ -104,17 +104,24 @@ def _case_seed(seed: int, variant_index: int, point_index: int) -> int:
     return int.from_bytes(h[:7], "little")
 
 
-def load_experiment(path_or_dict, base_dir: str | None = None) -> Experiment:
+def load_experiment(path_or_dict, base_dir: str | None = None, photons: int | None = None,
+                    seed: int | None = None) -> Experiment:
     """Read and validate an experiment (TOML path or dict); every case's scene is loaded, so
-    any mistake raises :class:`SceneError` before a photon is traced."""
+    any mistake raises :class:`SceneError` before a photon is traced. ``photons``, ``seed``:
+    override the file's (a smaller run of the same experiment; its cases get their own cache
+    keys)."""
     source = None
     if isinstance(path_or_dict, dict):
-        data = path_or_dict
+        data = dict(path_or_dict)
         base = os.path.abspath(base_dir or os.getcwd())
     else:
         source = os.fspath(path_or_dict)
         data = read_toml(source, "experiment")
         base = os.path.dirname(os.path.abspath(source))
+    if photons is not None:
+        data["photons"] = int(photons)
+    if seed is not None:
+        data["seed"] = int(seed)
     try:
         return _parse(data, base, source)
     except SceneError as err:
