@@ -40,7 +40,7 @@ def run(args) -> int:
     from ..trace.losses import check_reach
     budget = check(scene, allow_big=args.allow_big)      # before the (possibly huge) build
     check_reach(scene)
-    geo = build_geometry(scene, progress=len(scene.canopy) > 1)
+    geo = build_geometry(scene, progress=True)
     memory = {"geometry": budget.geometry, "tallies": budget.tallies, "lidar": budget.lidar}
     print(scene_summary(scene, geo, effects=make_plan(scene, geo).effects, memory=memory))
     if args.export:

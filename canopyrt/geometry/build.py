@@ -70,30 +70,34 @@ class _Collector:
 def build_geometry(scene, progress: bool = False) -> Geometry:
     """Triangles of every canopy entry of ``scene`` (a :class:`canopyrt.config.Scene`), wrapped
     into the periodic plot. Deterministic: each entry draws from its own ``seed``.
-    ``progress``: print a tqdm bar over the entries. Raises :class:`SceneError` (key path
+    ``progress``: say which entry is being built when one takes longer than two seconds
+    (:mod:`canopyrt.progress`). Raises :class:`SceneError` (key path
     ``canopy[i]``) for what only shows at build time (leaves that do not fit crowns, bad meshes)."""
+    from ..progress import phase
+
     col = _Collector(scene)
     entries = []
-    items = list(enumerate(scene.canopy))
-    if progress:
-        from tqdm.auto import tqdm
-        items = tqdm(items, desc="building canopy", unit="entry")
-    for i, entry in items:
+    for i, entry in enumerate(scene.canopy):
         path = f"canopy[{i}]"
         try:
-            if isinstance(entry, RandomLeaves):
-                entries.append(_random_leaves(col, entry, scene))
-            elif isinstance(entry, Trees):
-                entries.append(_trees(col, entry, scene))
-            elif isinstance(entry, MeshCanopy):
-                entries.append(_mesh(col, entry, path))
-            else:  # pragma: no cover - config only makes the three kinds
-                raise TypeError(f"unknown canopy entry {entry!r}")
+            with phase(f"building {path} '{entry.name}' ({entry.kind})", progress):
+                entries.append(_entry(col, entry, scene, path))
         except SceneError:
             raise
         except (ValueError, FileNotFoundError) as exc:
             raise SceneError(path, str(exc)) from None
     return col.geometry(entries)
+
+
+def _entry(col, entry, scene, path):
+    """Build one canopy entry into ``col``; its summary."""
+    if isinstance(entry, RandomLeaves):
+        return _random_leaves(col, entry, scene)
+    if isinstance(entry, Trees):
+        return _trees(col, entry, scene)
+    if isinstance(entry, MeshCanopy):
+        return _mesh(col, entry, path)
+    raise TypeError(f"unknown canopy entry {entry!r}")  # pragma: no cover - config makes only the three
 
 
 def _above_ground(md, mat, path, e):

@@ -140,31 +140,15 @@ def trace_range(ctx: BatchContext, first: int, count: int, ray_log=None):
     return acc, counters
 
 
-COMPILE_NOTICE_S = 1.5
-"""Seconds after which a pass still getting its kernels ready says it is compiling them."""
-
-
 def ready(ctx: BatchContext, progress: bool = True) -> None:
     """Compile (first run) or load from numba's cache the batch kernel for this pass's argument
     types, by tracing a batch of no photons, so that a pass's elapsed time and its paths/s count
-    tracing only. With ``progress``, a compilation that takes longer than
-    :data:`COMPILE_NOTICE_S` says so on stderr (it happens once per installation and kernel
-    signature)."""
-    import sys
-    import threading
+    tracing only. With ``progress``, a compilation that takes long says so on stderr (it happens
+    once per installation and kernel signature)."""
+    from ..progress import phase
 
-    notice = None
-    if progress:
-        notice = threading.Timer(COMPILE_NOTICE_S, lambda: print(
-            "canopyrt: compiling the tracing kernels (first run only; cached afterwards) ...",
-            file=sys.stderr, flush=True))
-        notice.daemon = True
-        notice.start()
-    try:
+    with phase("compiling the tracing kernels (first run only; cached afterwards)", progress, after=1.5):
         trace_range(ctx, 0, 0)
-    finally:
-        if notice is not None:
-            notice.cancel()
 
 
 def ray_log(rays: int, queries: int = 4096):

@@ -80,9 +80,9 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
         batch_size = parse_count(batch_size, "batch_size", lo=1)
     seed = int(sim.seed if seed is None else seed)
     ws = workspace if workspace is not None else Workspace()
-    geo = ws.geometry(scene)
+    geo = ws.geometry(scene, progress=progress)
     plan = make_plan(scene, geo)
-    emb = ws.embree(scene, geo)
+    emb = ws.embree(scene, geo, progress=progress)
     opts = RunOptions(photons, seed, threads, batch_size or sim.batch_size, progress, checkpoint,
                       checkpoint_every, resume)
     if scheduler or dask_workers:

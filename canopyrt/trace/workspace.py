@@ -36,20 +36,24 @@ class Workspace:
         self._embree = (None, None)
         self.contexts: dict = {}
 
-    def geometry(self, scene, build=None):
+    def geometry(self, scene, build=None, progress: bool = False):
         """The scene's :class:`~canopyrt.geometry.Geometry`, built by ``build(scene)`` (default
-        :func:`canopyrt.geometry.build_geometry`) unless this workspace holds it."""
+        :func:`canopyrt.geometry.build_geometry`, saying what it builds with ``progress``) unless
+        this workspace holds it."""
         cfg = scene.config
         key = _key(shape_key(scene), cfg.get("materials"), cfg.get("spectral"))
         if self._geometry[0] != key:
-            if build is None:
-                from ..geometry import build_geometry as build
             self._geometry = (None, None)
             self.contexts.clear()
-            self._geometry = (key, build(scene))
+            if build is None:
+                from ..geometry import build_geometry
+                built = build_geometry(scene, progress=progress)
+            else:
+                built = build(scene)
+            self._geometry = (key, built)
         return self._geometry[1]
 
-    def embree(self, scene, geo):
+    def embree(self, scene, geo, progress: bool = False):
         """The Embree scene of ``geo``: the plot's triangles once, its eight periodic neighbours
         as instances (:mod:`canopyrt.trace.halo`), on a device pinned to the scene's
         ``simulation.embree_isa``; material or band variants of one canopy share it."""
@@ -59,6 +63,9 @@ class Workspace:
         isa = resolve_isa(scene.simulation.embree_isa)
         key = (shape_key(scene), isa)
         if self._embree[0] != key:
+            from ..progress import phase
+
             self._embree = (None, None)
-            self._embree = (key, EmbreeScene(geo.vertices, geo.triangles, isa=isa, periodic=scene.plot.size))
+            with phase(f"building Embree's BVH of {geo.ntriangles:,} triangles", progress):
+                self._embree = (key, EmbreeScene(geo.vertices, geo.triangles, isa=isa, periodic=scene.plot.size))
         return self._embree[1]
