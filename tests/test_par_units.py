@@ -115,3 +115,33 @@ def test_a_ground_map_named_ground_keeps_the_plot_ppfd():
     mine = [v for v in ds.data_vars if v.startswith("ground_") and v not in scene_wide]
     assert len(mine) >= 16 and "ground_irradiance_diffuse_map" in mine
     assert all(v.endswith(("_map", "_map_stderr")) for v in mine), [v for v in mine if "_map" not in v]
+
+
+@pytest.mark.parametrize("name, column", [("astm_g173_global", 2), ("astm_g173_direct", 3)])
+def test_built_in_reference_spectra(name, column):
+    """``spectrum = "astm_g173_global"`` needs no table. Reference: the ASTM G173-03 table read
+    here straight from pvlib's bundled data file (a CSV: nm, extraterrestrial, global, direct),
+    converted to photons by hand and integrated over 400-700 nm by the trapezoid rule; the
+    scene's incident PPFD must match it (the 0.5 nm table is dense: rule differences < 1e-4)."""
+    import os
+
+    import pvlib
+
+    path = os.path.join(os.path.dirname(pvlib.__file__), "data", "ASTMG173.csv")
+    raw = np.loadtxt(path, delimiter=",", skiprows=2)
+    nm, e = raw[:, 0], raw[:, column]
+    keep = (nm >= 400.0) & (nm <= 700.0)
+    photons = e[keep] * nm[keep] * 1e-9 / (H * C) / NA * 1e6
+    hand = float(np.sum(0.5 * (photons[1:] + photons[:-1]) * np.diff(nm[keep])))
+    d = copy.deepcopy(BASE)
+    d["illumination"] = {"sun_zenith": 30.0, "spectrum": name}
+    d["spectral"] = {"range": [400.0, 700.0, 10.0]}
+    d["materials"]["leaf"] = {"kind": "lambertian", "reflectance": 0.08, "transmittance": 0.05}
+    scene = load_scene(d)
+    q = scene.illumination.band_ppfd(scene.wavelengths, scene.spectral.widths)
+    assert q.sum() == pytest.approx(hand, rel=1e-4)
+    assert 1500.0 < hand < 2500.0              # a clear-sky noon PPFD, for scale
+    assert "ASTM G173-03" in scene.illumination.spectrum_source
+    with pytest.raises(SceneError, match="astm_g173_global"):
+        d["illumination"]["spectrum"] = "astm_g173"
+        load_scene(d)

@@ -139,8 +139,16 @@ class Scene:
     sha256: str = ""
 
 
+REFERENCE_SPECTRA = {
+    "astm_g173_global": "ASTM G173-03 global tilted (37 deg) reference spectrum, as bundled with pvlib",
+    "astm_g173_direct": "ASTM G173-03 direct normal and circumsolar reference spectrum, as bundled with pvlib",
+}
+"""Built-in solar spectra (W m-2 nm-1) a scene can name as ``spectrum``: no table needed."""
+
+
 def _par_source(il: Node, spectral) -> dict:
-    """``ppfd`` (umol m-2 s-1) and ``spectrum`` ("flat" or a table of W m-2 nm-1) of the light."""
+    """``ppfd`` (umol m-2 s-1) and ``spectrum`` ("flat", a built-in reference spectrum, or a table
+    of W m-2 nm-1) of the light."""
     if not (il.has("ppfd") or il.has("spectrum")):
         return {}
     from ..spectra.par import covers_par
@@ -154,6 +162,12 @@ def _par_source(il: Node, spectral) -> dict:
             raise il.error("ppfd", "missing: a flat spectrum needs the incident PPFD (umol m-2 s-1); or "
                                    "give spectrum = \"<table of W m-2 nm-1>\"")
         spectrum = "flat"
+    elif spec in REFERENCE_SPECTRA:
+        from ..spectra.par import reference_spectrum
+        spectrum, source = reference_spectrum(spec), REFERENCE_SPECTRA[spec]
+    elif isinstance(spec, str) and not os.path.splitext(spec)[1] and os.sep not in spec and "/" not in spec:
+        raise il.error("spectrum", f"{spec!r} is not a built-in spectrum: give \"flat\", one of "
+                                   f"{', '.join(REFERENCE_SPECTRA)}, or the path of a table (nm, W m-2 nm-1)")
     elif isinstance(spec, str):
         full = il.resolve_file(il.key("spectrum"), spec, what="solar spectrum table")
         t = read_table(il.key("spectrum"), full)
@@ -161,7 +175,8 @@ def _par_source(il: Node, spectral) -> dict:
             raise il.error("spectrum", f"{full} must cover 400-700 nm with non-negative W m-2 nm-1")
         spectrum, source = (t[:, 0], t[:, 1]), full
     else:
-        raise il.error("spectrum", "must be \"flat\" or the path of a table (nm, W m-2 nm-1)")
+        raise il.error("spectrum", "must be \"flat\", a reference spectrum (" + ", ".join(REFERENCE_SPECTRA)
+                       + ") or the path of a table (nm, W m-2 nm-1)")
     if spectral.widths is None or not covers_par(spectral.wavelengths, spectral.widths):
         raise il.error("ppfd" if il.has("ppfd") else "spectrum",
                        "PPFD results need bands that tile 400-700 nm: use e.g. [spectral] range = "

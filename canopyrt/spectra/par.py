@@ -1,7 +1,8 @@
 """Photosynthetically active radiation (400-700 nm): photon units and band weights.
 
 A scene that gives the incident PPFD (``[illumination] ppfd``, umol m-2 s-1 on a horizontal
-plane) and/or the incident spectrum (``spectrum``: ``"flat"`` = equal photon flux per nm, or a
+plane) and/or the incident spectrum (``spectrum``: ``"flat"`` = equal photon flux per nm, the
+built-in ``"astm_g173_global"`` or ``"astm_g173_direct"`` (ASTM G173-03 from pvlib), or a
 two-column table of spectral irradiance, nm and W m-2 nm-1) gets PPFD results: each band's
 incident photon flux ``Q_b`` (umol m-2 s-1) weights that band's fraction, so a map's PPFD is
 ``sum_b fraction_b Q_b``.
@@ -21,6 +22,17 @@ NA = 6.02214076e23        # 1 / mol (exact)
 UMOL_PER_J_NM = 1e-9 / (H * C) / NA * 1e6
 """Photon flux (umol s-1) of 1 W at 1 nm wavelength: multiply by the wavelength in nm
 (about 4.6 umol J-1 at 550 nm)."""
+
+
+def reference_spectrum(name: str):
+    """``(wavelength nm, W m-2 nm-1)`` of a built-in reference spectrum: ``"astm_g173_global"``
+    or ``"astm_g173_direct"``, the ASTM G173-03 tables that pvlib ships (read from its package
+    data: no network)."""
+    from pvlib.spectrum import get_reference_spectra
+
+    column = {"astm_g173_global": "global", "astm_g173_direct": "direct"}[name]
+    table = get_reference_spectra(standard="ASTM G173-03")
+    return (np.asarray(table.index, dtype=np.float64), np.asarray(table[column], dtype=np.float64))
 
 
 def photon_flux_density(wavelength_nm, irradiance_w_m2_nm):
