@@ -54,8 +54,8 @@ class GroundMap(Sensor):
         add_grid_coords(res, self)
 
     def ppfd_variables(self, res, q) -> None:
-        for block, quantity in (("all", "ppfd"), ("direct", "ppfd_direct")):
-            put_ppfd_cells(res, self, block, quantity, q, "PPFD per cell (ground)")
+        for block, quantity, what in (("all", "ppfd", "PPFD"), ("direct", "ppfd_direct", "PPFD of uncollided sunlight")):
+            put_ppfd_cells(res, self, block, quantity, q, f"{what} per cell (ground)")
 
     def describe(self) -> str:
         return f"ground_map '{self.name}' (ground, {self.nx} x {self.ny} cells)"

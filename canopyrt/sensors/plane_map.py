@@ -65,8 +65,9 @@ class PlaneMap(Sensor):
         add_grid_coords(res, self)
 
     def ppfd_variables(self, res, q) -> None:
-        for block, quantity in (("down", "ppfd"), ("direct", "ppfd_direct")):
-            put_ppfd_cells(res, self, block, quantity, q, f"PPFD per cell (plane at {self.height:g} m)")
+        for block, quantity, what in (("down", "ppfd", "downward PPFD"),
+                                      ("direct", "ppfd_direct", "downward PPFD of uncollided sunlight")):
+            put_ppfd_cells(res, self, block, quantity, q, f"{what} per cell (plane at {self.height:g} m)")
 
     def describe(self) -> str:
         return f"plane_map '{self.name}' (plane at {self.height:g} m, down and up, {self.nx} x {self.ny} cells)"

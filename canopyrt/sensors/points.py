@@ -70,11 +70,11 @@ def put_element_variables(res, sensor, where: str) -> None:
 
 def put_element_ppfd(res, sensor, q) -> None:
     frac = _shares(sensor, res)
-    for block, quantity in (("down", "ppfd"), ("direct", "ppfd_direct")):
+    for block, quantity, what in (("down", "ppfd", "PPFD"), ("direct", "ppfd_direct", "PPFD of uncollided sunlight")):
         name = f"{sensor.name}/{block}"
         m, s = res.weighted(lambda v: res.layout.view(v, name), q)
         m, s = m / frac, s / frac
         if not sensor.element_dims:
             m, s = m[0], s[0]
         res.put(res.var(sensor.name, quantity), sensor.element_dims, m, s,
-                f"PPFD on the {sensor.kind} sensor '{sensor.name}'", res.PPFD_UNIT)
+                f"{what} on the {sensor.kind} sensor '{sensor.name}'", res.PPFD_UNIT)
