@@ -50,12 +50,16 @@ def test_write_and_read_back(laspy, tmp_path):
     np.testing.assert_allclose(np.asarray(las.z), sel["z"], rtol=0, atol=1e-3)
     # return numbering: independent count of returns per pulse, first = earliest
     pulses, counts = np.unique(sel["pulse"].to_numpy(), return_counts=True)
+    # gps_time: the pulse's emission at 100 kHz plus the return's time of flight
     gps = np.asarray(las.gps_time)
-    np.testing.assert_array_equal(gps, sel["pulse"].to_numpy(float))
+    np.testing.assert_allclose(gps, sel["pulse"].to_numpy(float) / 1e5 + sel["time_ns"].to_numpy() * 1e-9,
+                               rtol=0, atol=1e-12)
+    assert np.all(np.diff(gps) > 0)                       # a scan's points in time order
     n_ret = np.asarray(las.number_of_returns)
     r_num = np.asarray(las.return_number)
+    owner = sel["pulse"].to_numpy()
     for p, c in zip(pulses, counts):
-        m = gps == p
+        m = owner == p
         assert np.all(n_ret[m] == c)
         assert sorted(r_num[m]) == list(range(1, c + 1))
     # energy: exact in the extra dimension, to half a count through the intensity scale
@@ -79,8 +83,9 @@ def test_point_formats_and_limits(laspy, tmp_path):
                                       intensity_scale=1e-5)))
     ordered = one.sort_values(["pulse", "time_ns"])["energy"].to_numpy()
     np.testing.assert_array_equal(np.asarray(las1.intensity), np.rint(ordered / 1e-5))
-    np.testing.assert_array_equal(np.asarray(las1.gps_time),
-                                  np.sort(one["pulse"].to_numpy(float)))
+    srt = one.sort_values(["pulse", "time_ns"])
+    np.testing.assert_allclose(np.asarray(las1.gps_time),
+                               srt["pulse"].to_numpy(float) / 1e5 + srt["time_ns"].to_numpy() * 1e-9, rtol=0, atol=1e-12)
     many = pd.DataFrame(dict(pulse=0, time_ns=np.arange(9.0), x=0.0, y=0.0, z=np.arange(9.0),
                              energy=0.1))                       # 9 returns in one pulse
     with pytest.raises(ValueError, match="at most 7"):
@@ -113,10 +118,26 @@ def test_write_returns_las_from_dataset(laspy, tmp_path):
               "als_x": ("als_pulse", [1.0, 2.0]), "als_y": ("als_pulse", [3.0, 4.0]),
               "als_z": ("als_pulse", [z0, z0]), "als_dx": ("als_pulse", [0.0, 0.0]),
               "als_dy": ("als_pulse", [0.0, 0.0]), "als_dz": ("als_pulse", [-1.0, -1.0])}
+    by_hit = np.zeros((2, 3, 1, t.size))        # pulse, hit (leaf, wood, ground), band, time
+    for p in range(2):
+        for h, e, k in ((8.0, 0.1, 0), (0.0, 0.05, 2)):   # the 8 m return from leaves, the 0 m one the ground
+            tt = 2 * (z0 - h) / c
+            by_hit[p, k, 0] += e * np.exp(-0.5 * ((t - tt) / s) ** 2) * dt / (s * math.sqrt(2 * math.pi))
+    coords["hit"] = ["leaf", "wood", "ground"]
     ds = xr.Dataset({"als_waveform": (("als_pulse", "wavelength", "als_time"), wave,
-                                      {"pulse_fwhm": fwhm, "bin": dt})}, coords=coords)
+                                      {"pulse_fwhm": fwhm, "bin": dt}),
+                     "als_waveform_by_hit": (("als_pulse", "hit", "wavelength", "als_time"), by_hit)},
+                    coords=coords)
     las = laspy.read(str(L.write_returns_las(ds, "als", tmp_path / "ds.las")))
     assert len(las.points) == 4
+    # ASPRS classes from what scattered last: high vegetation 5, ground 2
+    np.testing.assert_array_equal(np.asarray(las.classification), [5, 2, 5, 2])
+    # what LAS 1.4 readers (PDAL, QGIS) need for point format 6: the WKT bit and a WKT CRS record
+    assert las.header.global_encoding.wkt
+    wkt = [v for v in las.header.vlrs if v.user_id == "LASF_Projection" and v.record_id == 2112]
+    assert len(wkt) == 1 and "LOCAL_CS" in wkt[0].string
+    assert las.header.system_identifier.startswith("canopyrt")
+    assert las.header.generating_software.startswith("canopyrt")
     np.testing.assert_allclose(np.asarray(las.z), [8.0, 0.0, 8.0, 0.0], atol=2e-3)
     np.testing.assert_allclose(np.asarray(las.x), [1.0, 1.0, 2.0, 2.0], atol=1e-3)
     np.testing.assert_array_equal(np.asarray(las.return_number), [1, 2, 1, 2])

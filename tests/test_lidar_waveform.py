@@ -323,7 +323,10 @@ def test_returns_table_positions_and_energies():
     df = W.returns_table(ds, "als")
     assert len(df) == 2 * (2 + 1 + 2)
     assert list(df.columns) == ["pulse", "wavelength", "return_number", "number_of_returns",
-                                "time_ns", "range_m", "x", "y", "z", "amplitude", "energy"]
+                                "time_ns", "range_m", "x", "y", "z", "amplitude", "energy", "hit"]
+    # what scattered last, from waveform_by_hit at each return's peak: the ground at z = 0, leaves above
+    low = np.abs(df["z"].to_numpy()) < 0.5
+    assert set(df["hit"][low]) == {"ground"} and set(df["hit"][~low]) == {"leaf"}
     tol_t = 0.1 * ref["dt"]
     for (p, wl), g in df.groupby(["pulse", "wavelength"]):
         k = 0 if wl == 660.0 else 1

@@ -8,8 +8,16 @@ What a written file holds, per point (one discrete return):
 - ``x``, ``y``, ``z`` in m (the scene's coordinates), stored with a scale of ``scale_m``
   (default 1 mm) and an offset of the floor of the smallest coordinate;
 - ``return_number`` (1 = first in time) and ``number_of_returns`` of its pulse;
-- ``gps_time`` = the pulse index (a float; point formats with a time field only), so the
-  returns of one pulse share a gps_time;
+- ``classification`` (ASPRS): from what scattered last in the return's peak (the table's ``hit``
+  column), ground 2 and leaves and wood 5 (high vegetation) unless ``classes`` maps them
+  otherwise; 0 (never classified) without a ``hit`` column;
+- ``gps_time`` (s, point formats with a time field only): the pulse's emission at
+  ``pulse / pulse_rate`` (default 100 kHz, a typical airborne scanner) plus the return's time of
+  flight, so a scan's points are in time order;
+- the header: ``system_identifier`` "canopyrt simulation", ``generating_software``
+  "canopyrt <version>", the WKT bit set and a WKT coordinate system record (point formats 6-10
+  require one): by default a local engineering system in metres (x east, y north, z up: the
+  scene's own frame), or the ``crs_wkt`` given;
 - ``intensity`` = ``round(energy / intensity_scale)`` as uint16, with ``intensity_scale`` (energy
   per intensity count; default the largest energy / 65535) stored in the header in a VLR with
   user id ``"canopyrt"``, record id 1, holding one little-endian float64 (read it with
@@ -35,6 +43,17 @@ VLR_INTENSITY_SCALE = 1
 
 _MAX_RETURNS = {False: 7, True: 15}                     # legacy point formats 0-5 / formats 6-10
 
+CLASSES = {"ground": 2, "leaf": 5, "wood": 5}
+"""ASPRS classes of the returns by what scattered last (2 ground, 5 high vegetation)."""
+
+PULSE_RATE_HZ = 100_000.0
+"""Pulses per second used for ``gps_time`` unless given: a typical airborne laser scanner."""
+
+LOCAL_WKT = ('LOCAL_CS["canopyrt scene frame (metres; x east, y north, z up from the ground)",'
+             'LOCAL_DATUM["canopyrt plot origin",0],UNIT["metre",1],'
+             'AXIS["X",EAST],AXIS["Y",NORTH],AXIS["Z",UP]]')
+"""The coordinate system of a LAS file without a given one: the scene's own frame (OGC WKT 1)."""
+
 
 def _laspy():
     try:
@@ -46,7 +65,8 @@ def _laspy():
 
 
 def write_las(returns, path, wavelength=None, point_format: int = 6, scale_m: float = 0.001,
-              intensity_scale: float | None = None) -> Path:
+              intensity_scale: float | None = None, classes: dict | None = None,
+              pulse_rate: float = PULSE_RATE_HZ, crs_wkt: str | None = None) -> Path:
     """Write discrete returns to a LAS 1.4 file.
 
     Parameters
@@ -61,6 +81,9 @@ def write_las(returns, path, wavelength=None, point_format: int = 6, scale_m: fl
         pulse, formats 6-10 at most 15.
     scale_m : coordinate resolution (m).
     intensity_scale : energy per intensity count; default ``max(energy) / 65535``.
+    classes : ASPRS class per ``hit`` label (default :data:`CLASSES`).
+    pulse_rate : pulses per second of the scan, for ``gps_time`` (s).
+    crs_wkt : OGC WKT of the coordinate system (default :data:`LOCAL_WKT`).
 
     ``return_number`` and ``number_of_returns`` are recomputed per pulse from ``time_ns``
     (first = earliest). Points are written ordered by pulse, then return number. Returns the
@@ -90,7 +113,14 @@ def write_las(returns, path, wavelength=None, point_format: int = 6, scale_m: fl
     xyz = df[["x", "y", "z"]].to_numpy(np.float64)
     if not np.all(np.isfinite(xyz)):
         raise ValueError("returns have non-finite coordinates; drop them before writing")
+    if not pulse_rate > 0.0:
+        raise ValueError(f"pulse_rate must be > 0 pulses per second, got {pulse_rate}")
     header = laspy.LasHeader(version="1.4", point_format=fmt)
+    from .. import __version__
+    header.system_identifier = "canopyrt simulation"
+    header.generating_software = f"canopyrt {__version__}"[:32]
+    header.global_encoding.wkt = True
+    header.vlrs.append(laspy.vlrs.known.WktCoordinateSystemVlr(crs_wkt or LOCAL_WKT))
     header.scales = np.full(3, float(scale_m))
     header.offsets = np.floor(xyz.min(axis=0)) if xyz.size else np.zeros(3)
     header.add_extra_dims([
@@ -108,7 +138,10 @@ def write_las(returns, path, wavelength=None, point_format: int = 6, scale_m: fl
     las.return_number = ret_num
     las.number_of_returns = n_ret
     if "gps_time" in fmt.dimension_names:
-        las.gps_time = pulse.astype(np.float64)
+        las.gps_time = pulse.astype(np.float64) / float(pulse_rate) + df["time_ns"].to_numpy(np.float64) * 1e-9
+    if "hit" in df:
+        table = {**CLASSES, **(classes or {})}
+        las.classification = np.array([table.get(h, 0) for h in df["hit"].astype(str)], dtype=np.uint8)
     las.energy = energy
     wl = df["wavelength"].to_numpy(np.float64) if "wavelength" in df else np.full(len(df), np.nan)
     las.wavelength = wl

@@ -512,7 +512,9 @@ def returns_table(ds, name: str, wavelength=None, threshold: float | None = None
     Columns: ``pulse`` (index), ``wavelength`` (nm), ``return_number`` (1 = first, in time
     order, per pulse and wavelength), ``number_of_returns``, ``time_ns``, ``range_m``
     (``c t / 2``), ``x``, ``y``, ``z`` (m, ``laser position + direction * range``),
-    ``amplitude`` (per bin) and ``energy`` (received per emitted energy).
+    ``amplitude`` (per bin), ``energy`` (received per emitted energy) and ``hit`` (what
+    scattered last in the return's peak time bin: ``leaf``, ``wood`` or ``ground``, the class
+    with the most energy there in ``<name>_waveform_by_hit``; empty when the dataset lacks it).
     """
     import pandas as pd
 
@@ -524,8 +526,13 @@ def returns_table(ds, name: str, wavelength=None, threshold: float | None = None
     dirs = np.column_stack([_pulse_coord(ds, f"{name}_{c}", pdim) for c in ("dx", "dy", "dz")])
     wls = np.asarray(da[bdim].values, dtype=np.float64)
     data = np.asarray(da.values, dtype=np.float64)
+    by_hit, labels = None, None
+    if variable_name(name, "waveform_by_hit") in ds:     # what scattered last, per time bin
+        bh = _select_wavelengths(ds[variable_name(name, "waveform_by_hit")], bdim, wavelength)
+        by_hit = np.asarray(bh.transpose(pdim, bdim, "hit", tdim).values, dtype=np.float64)
+        labels = np.asarray(ds["hit"].values).astype(str)
     rows = {k: [] for k in ("pulse", "wavelength", "return_number", "number_of_returns",
-                            "time_ns", "amplitude", "energy", "_ip")}
+                            "time_ns", "amplitude", "energy", "hit", "_ip")}
     for ip in range(data.shape[0]):
         for iw in range(data.shape[1]):
             r = find_returns(data[ip, iw], time, threshold, sep)
@@ -537,6 +544,11 @@ def returns_table(ds, name: str, wavelength=None, threshold: float | None = None
             rows["time_ns"].append(r["time"])
             rows["amplitude"].append(r["amplitude"])
             rows["energy"].append(r["energy"])
+            if by_hit is not None:    # the class with the most energy in the return's peak bin
+                k = np.clip(np.rint((np.asarray(r["time"]) - time[0]) / dt).astype(np.int64), 0, time.size - 1)
+                rows["hit"].append(labels[np.argmax(by_hit[ip, iw][:, k], axis=0)] if m else np.zeros(0, str))
+            else:
+                rows["hit"].append(np.full(m, ""))
             rows["_ip"].append(np.full(m, ip))
     cols = {k: np.concatenate(v) if v else np.zeros(0) for k, v in rows.items()}
     ip = cols.pop("_ip").astype(np.int64)
@@ -555,7 +567,7 @@ def returns_table(ds, name: str, wavelength=None, threshold: float | None = None
         "number_of_returns": cols["number_of_returns"].astype(np.int64),
         "time_ns": cols["time_ns"], "range_m": rng,
         "x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2],
-        "amplitude": cols["amplitude"], "energy": cols["energy"]})
+        "amplitude": cols["amplitude"], "energy": cols["energy"], "hit": cols["hit"].astype(str)})
     return df
 
 
