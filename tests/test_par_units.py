@@ -145,3 +145,6 @@ def test_built_in_reference_spectra(name, column):
     with pytest.raises(SceneError, match="astm_g173_global"):
         d["illumination"]["spectrum"] = "astm_g173"
         load_scene(d)
+    with pytest.raises(SceneError, match="spectrum"):       # not a name at all (the fuzz test's find)
+        d["illumination"]["spectrum"] = [1.0, 2.0]
+        load_scene(d)

@@ -162,7 +162,7 @@ def _par_source(il: Node, spectral) -> dict:
             raise il.error("ppfd", "missing: a flat spectrum needs the incident PPFD (umol m-2 s-1); or "
                                    "give spectrum = \"<table of W m-2 nm-1>\"")
         spectrum = "flat"
-    elif spec in REFERENCE_SPECTRA:
+    elif isinstance(spec, str) and spec in REFERENCE_SPECTRA:
         from ..spectra.par import reference_spectrum
         spectrum, source = reference_spectrum(spec), REFERENCE_SPECTRA[spec]
     elif isinstance(spec, str) and not os.path.splitext(spec)[1] and os.sep not in spec and "/" not in spec:
