@@ -3,8 +3,8 @@
 References: the CF unit parser (cf-units, over UDUNITS-2) must accept every ``units`` attribute;
 cf_xarray must find the plot's horizontal axes and the vertical coordinate from the attributes;
 every standard error must be linked from its variable by ``ancillary_variables`` (CF 3.4); every
-variable and coordinate says what it is (``long_name`` or ``standard_name``). The run covers
-every sensor kind, PPFD units and a lidar.
+variable and coordinate says what it is (``long_name`` or ``standard_name``). The run (the results
+schema's example scene) covers every sensor kind, PPFD units and a lidar.
 """
 
 import os
@@ -16,27 +16,10 @@ import pytest
 import xarray as xr
 
 import canopyrt
+from canopyrt.results.schema import EXAMPLE
 
-SCENE = {
-    "plot": {"size": [4.0, 4.0]},
-    "spectral": {"bands": [450.0, 550.0, 650.0, 865.0], "widths": [100.0, 100.0, 100.0, 50.0]},
-    "materials": {"leaf": {"kind": "lambertian", "reflectance": [0.05, 0.1, 0.06, 0.45],
-                           "transmittance": [0.03, 0.08, 0.04, 0.42]},
-                  "soil": {"kind": "lambertian", "reflectance": [0.1, 0.12, 0.14, 0.2]}},
-    "canopy": [{"kind": "random_leaves", "name": "layer", "lai": 1.5, "height": [0.5, 1.5],
-                "lad": "spherical", "shape": "disk", "size": 0.05, "material": "leaf", "seed": 3}],
-    "ground": {"material": "soil"},
-    "illumination": {"sun_zenith": 30.0, "diffuse_fraction": 0.2, "ppfd": 1500.0},
-    "sensors": [{"kind": "ground_map", "name": "floor", "cell": 1.0},
-                {"kind": "plane_map", "name": "mid", "cell": 2.0, "height": 1.0},
-                {"kind": "quantum", "name": "q", "position": [2.0, 2.0], "height": 0.3, "radius": 0.2},
-                {"kind": "line", "name": "bar", "start": [0.5, 0.5], "end": [3.5, 0.5], "height": 0.3, "count": 5},
-                {"kind": "brf", "name": "view", "views": [[0.0, 0.0], [30.0, 90.0]]},
-                {"kind": "hemispherical", "name": "hemi", "position": [1.0, 1.0], "rays": 500},
-                {"kind": "lidar", "name": "als", "position": [2.0, 2.0, 300.0], "wavelengths": [865.0],
-                 "photons": 2000}],
-    "simulation": {"photons": 20_000, "seed": 2},
-}
+SCENE = EXAMPLE
+"""One sensor of every kind and an incident PPFD: the scene the results schema page is made from."""
 
 
 @pytest.fixture(scope="module")
@@ -79,7 +62,7 @@ def test_standard_errors_are_ancillary_variables(saved):
 def test_cf_xarray_finds_the_axes(saved):
     axes = saved.cf.axes
     assert "x" in axes["X"] and "y" in axes["Y"]
-    assert "mid_x" in axes["X"]                              # the second grid, its own dims
+    assert "plane_map_x" in axes["X"]                        # the second grid, its own dims
     assert "height" in saved.cf.coordinates["vertical"]
     assert saved["height"].attrs["positive"] == "up"
     assert saved["wavelength"].attrs["standard_name"] == "radiation_wavelength"
