@@ -46,14 +46,15 @@ def _context(config_json: str, base_dir: str, seed: int, lidar=None):
     key = (config_json, base_dir, seed, lidar)
     if key in ws.contexts:
         return ws.contexts[key]
-    scene = load_scene(json.loads(config_json), base_dir=base_dir)
+    built = ws.contexts.get(("plan", config_json, base_dir))      # (scene, plan) of this scene
+    scene = built[0] if built is not None else load_scene(json.loads(config_json), base_dir=base_dir)
     geo = ws.geometry(scene)                  # a new geometry clears the contexts of the last
     emb = ws.embree(scene, geo)
     built = ws.contexts.get(("plan", config_json, base_dir))
-    plan = built if built is not None else make_plan(scene, geo)
+    plan = built[1] if built is not None else make_plan(scene, geo)
     for k in [k for k in ws.contexts if k[0] != "plan" and k[2] != seed]:
         del ws.contexts[k]                    # another run's passes
-    ws.contexts[("plan", config_json, base_dir)] = plan
+    ws.contexts[("plan", config_json, base_dir)] = (scene, plan)
     pass_seed = seed
     if lidar is not None:
         si, k = lidar
