@@ -59,6 +59,11 @@ def test_run_lidar_only_scene(tmp_path, capsys):
     pts = laspy.read(tmp_path / "lidar_als_1064nm.las")
     assert len(pts.x) == 1
     assert abs(float(pts.z[0])) < 0.1 and abs(float(pts.x[0]) - 2.0) < 0.01
+    assert int(pts.classification[0]) == 2                 # ASPRS ground: what scattered last
+    # an output named after the lidar does not repeat its name in the LAS file's
+    assert main(["run", str(f), "-o", str(tmp_path / "als.nc"), "--quiet", "--las"]) == 0
+    capsys.readouterr()
+    assert (tmp_path / "als_1064nm.las").exists() and not (tmp_path / "als_als_1064nm.las").exists()
 
 
 def test_las_needs_a_lidar(tmp_path, capsys):

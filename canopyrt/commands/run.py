@@ -58,7 +58,8 @@ def add_parser(subparsers) -> None:
                         "(max_order, or photons stuck crossing the plot walls); the result is written")
     p.add_argument("--las", action="store_true",
                    help="also write each lidar sensor's discrete returns (peak detection) as LAS 1.4, "
-                        "<output stem>_<sensor>_<nm>nm.las (needs pip install \"canopyrt[lidar]\")")
+                        "<output stem>_<sensor>_<nm>nm.las, the sensor's name not repeated when the "
+                        "stem ends with it (needs pip install \"canopyrt[lidar]\")")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(_run=run, _prog="canopyrt run")
 
@@ -181,8 +182,14 @@ def _las_paths(args, out, lidars, inputs):
         return None if written_by_canopyrt(path) else "is not a LAS file canopyrt wrote"
 
     stem = os.path.splitext(out)[0]
-    return {(s.name, w): prepare_output(f"{stem}_{s.name}_{w:g}nm.las", "--las", replaceable=replaceable,
-                                        force=args.force, inputs=inputs)
+
+    def name(sensor, w):   # <stem>_<sensor>_<nm>nm.las, the sensor's name not repeated when the stem has it
+        b = os.path.basename(stem)
+        base = stem if b == sensor.name or b.endswith(f"_{sensor.name}") else f"{stem}_{sensor.name}"
+        return f"{base}_{w:g}nm.las"
+
+    return {(s.name, w): prepare_output(name(s, w), "--las", replaceable=replaceable, force=args.force,
+                                        inputs=inputs)
             for s in lidars for w in s.wavelengths}
 
 
