@@ -54,11 +54,12 @@ def test_run_lidar_only_scene(tmp_path, capsys):
     with xr.open_dataset(out, engine="h5netcdf") as ds:
         e = float(ds["als_energy"].squeeze())
     assert abs(e / (0.3 * 0.01 / 500 ** 2) - 1) < 0.01
-    # one return, the ground: at z = 0 below the laser (range equation geometry: R = 500 m)
+    # one return, the ground: at z = 0 below the laser (range equation geometry: R = 500 m; 2 mm,
+    # the peak interpolation bias, as in test_lidar.test_ground_return_lies_on_the_ground)
     import laspy     # in the test extra: missing, this fails rather than skips
     pts = laspy.read(tmp_path / "lidar_als_1064nm.las")
     assert len(pts.x) == 1
-    assert abs(float(pts.z[0])) < 0.1 and abs(float(pts.x[0]) - 2.0) < 0.01
+    assert abs(float(pts.z[0])) < 2e-3 and abs(float(pts.x[0]) - 2.0) < 0.01
     assert int(pts.classification[0]) == 2                 # ASPRS ground: what scattered last
     # an output named after the lidar does not repeat its name in the LAS file's
     assert main(["run", str(f), "-o", str(tmp_path / "als.nc"), "--quiet", "--las"]) == 0

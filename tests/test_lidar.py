@@ -53,17 +53,39 @@ def test_range_equation_flat_ground(tilt_deg):
     expected = 0.3 * area * math.cos(t) / (math.pi * R * R)
     energy = float(ds["als_energy"].values.squeeze())
     assert energy == pytest.approx(expected, rel=0.01)
-    # the delta-pulse waveform has its energy in the bin holding 2R/c; the pulse peaks within a bin
-    delta = ds["als_waveform_delta"].isel(pulse=0, laser_wavelength=0)
+    # the delta-pulse waveform's mean time is 2R/c; at nadir all its energy lies in the two bins
+    # whose centres enclose 2R/c (the footprint's path spread, r^2/R ~ 3e-5 m, is 1e-4 ns; tilted,
+    # the footprint spreads the paths by +-2 r tan(tilt) ~ +-0.1 m, symmetric about R)
+    delta = ds["als_waveform_delta"].isel(pulse=0, laser_wavelength=0).values
     time = ds["time"].values
-    k = int(np.argmax(delta.values))
-    assert time[k] - 0.25 <= 2 * R / LIGHT_SPEED <= time[k] + 0.25
+    k = int(np.argmax(delta))
+    assert abs(time[k] - 2 * R / LIGHT_SPEED) <= 0.25
+    if tilt_deg == 0.0:
+        assert np.count_nonzero(delta) <= 2
+    # (a histogram's mean would sit at a bin centre, up to 0.125 ns off; the footprint's second-
+    # order path terms, (2 r tan(tilt))^2 / R, are ~1e-3 ns)
+    assert float((delta * time).sum() / delta.sum()) == pytest.approx(2 * R / LIGHT_SPEED, abs=5e-3)
     wave = ds["als_waveform"].isel(pulse=0, laser_wavelength=0).values
     assert abs(time[int(np.argmax(wave))] - 2 * R / LIGHT_SPEED) <= 0.5
     # all of it is first-order ground return
     by_hit = ds["als_waveform_by_hit"].isel(pulse=0, laser_wavelength=0).sum("time")
     assert float(by_hit.sel(hit="ground")) == pytest.approx(energy, rel=1e-12)
     assert float(ds["als_multiple_share"].squeeze()) == 0.0
+
+
+@pytest.mark.parametrize("height", [500.0, 500.0187, 500.0375, 500.0562])
+def test_ground_return_lies_on_the_ground(height):
+    """The discrete ground return of a nadir pulse lies at z = 0 whatever the laser height's
+    offset within a time bin (0.5 ns bins are 7.5 cm of range; the heights step a quarter bin).
+    Reference: the range equation's geometry, ``z = height - c t / 2`` at ``t = 2 height / c``;
+    tolerance 2 mm, the peak interpolation's bias on a 4 ns pulse sampled at 0.5 ns."""
+    from canopyrt.sensors.waveform import returns_table
+
+    ds = canopyrt.run(_scene(position=[2.0, 2.0, height], pulse_fwhm=4.0, bin=0.5, photons=2_000),
+                      progress=False)
+    r = returns_table(ds, "als")
+    assert len(r) == 1 and r["hit"][0] == "ground"
+    assert abs(float(r["z"][0])) < 2e-3
 
 
 def _apparent(ds, part):

@@ -56,7 +56,8 @@ def add_lidar(ds: xr.Dataset, sensor, index: int, lp, runs) -> None:
     wavelength, time) (dims from :func:`lidar_dims`; the band dimension holds the lidar's own
     wavelengths only):
     ``<name>_waveform`` (convolved with the Gaussian pulse), ``<name>_waveform_delta`` (as
-    traced: a delta pulse), ``<name>_waveform_by_order`` (``order``: 1, 2, 3+) and
+    traced: a delta pulse; each arrival is shared between the two bins whose centres enclose
+    its time, so energy and mean time are exact), ``<name>_waveform_by_order`` (``order``: 1, 2, 3+) and
     ``<name>_waveform_by_hit`` (``hit``: what scattered last, leaf, wood or ground), each with
     ``_stderr``; per pulse ``<name>_energy`` (all received energy), ``<name>_energy_by_hit`` and
     ``<name>_energy_by_order`` (within the window), ``<name>_multiple_share``

@@ -70,7 +70,7 @@ def trace_batch(n, embree, state, work, tri, scene, rows, tally, peel, targets, 
     nb = tally[1]
     peel_on, events, ev_w, n_events = peel
     lidar, views, view_off, receiver, area, cos_half_fov, t0, tbin, nt, wave_off, out_off = targets
-    ray_o, ray_d, ray_slot, ray_atom, ray_c, buf, vis = buffers
+    ray_o, ray_d, ray_slot, ray_share, ray_atom, ray_c, buf, vis = buffers
     row = rayhit_row()
     logging = log[0].shape[0] > 0
     pos = ph["pos"]
@@ -85,7 +85,7 @@ def trace_batch(n, embree, state, work, tri, scene, rows, tally, peel, targets, 
         if peel_on and n_events[0] > 0:
             peel_kernel(occluded1, handle, offset, n_events[0], events, ev_w, acc, lidar, views, view_off, receiver,
                         area, cos_half_fov, t0, tbin, nt, wave_off, out_off, model, params, ground_rho, nb, eps,
-                        lx, ly, halo, z_top, ray_o, ray_d, ray_slot, ray_atom, ray_c, buf, vis)
+                        lx, ly, halo, z_top, ray_o, ray_d, ray_slot, ray_share, ray_atom, ray_c, buf, vis)
             counters[K.C_SHADOW] += n_events[0]
             n_events[0] = 0
         n = compact(n, ph, w)

@@ -13,8 +13,12 @@ adds
   reflectance factor ``pi L / E`` (for a Lambertian ground, ``f = rho / pi`` and the
   contribution is ``w rho``);
 * to a lidar receiver of area ``A`` at distance ``D`` whose axis makes ``cos_r`` with the ray:
-  ``w f(wi -> ws) |n . ws| A cos_r / D^2`` (the solid angle of the receiver), in the time bin
-  of ``(path + D) / c``, when the ray is within the receiver's field of view.
+  ``w f(wi -> ws) |n . ws| A cos_r / D^2`` (the solid angle of the receiver), when the ray is
+  within the receiver's field of view, at the arrival time ``(path + D) / c``: shared between
+  the two time bins whose centres enclose it, in proportion to closeness (linear
+  interpolation), so that a waveform keeps both the energy and the mean time of its arrivals
+  exactly; a histogram would move each arrival to its bin's centre, up to half a bin (3.7 cm
+  of range at 0.5 ns bins).
 
 The ground is the analytic plane ``z = 0`` (normal up). Contributions are added to the tally
 atoms in the order of the records, so results stay independent of batching.
@@ -84,7 +88,7 @@ def _shadow_origin(e, cn, eps, ray_o, j):
 
 @njit(cache=True, nogil=True)
 def brf_rays(r0, r1, events, ev_w, views, view_off, model, params, ground_rho, nb, eps,
-             ray_o, ray_d, ray_slot, ray_atom, ray_c, buf):
+             ray_o, ray_d, ray_slot, ray_share, ray_atom, ray_c, buf):
     """Shadow rays of events ``r0 .. r1-1`` toward every BRF view; returns their count."""
     j = 0
     nv = views.shape[0]
@@ -115,7 +119,8 @@ def brf_rays(r0, r1, events, ev_w, views, view_off, model, params, ground_rho, n
                 ray_d[j, c] = ws[c]
             for b in range(nb):
                 ray_c[j, b] = buf[b]
-            ray_slot[j] = view_off[v] + part * nb
+            ray_slot[j, 0] = view_off[v] + part * nb
+            ray_slot[j, 1] = -1
             ray_atom[j] = e.atom
             j += 1
     return j
@@ -123,7 +128,7 @@ def brf_rays(r0, r1, events, ev_w, views, view_off, model, params, ground_rho, n
 
 @njit(cache=True, nogil=True)
 def lidar_rays(r0, r1, events, ev_w, receiver, area, cos_half_fov, t0, tbin, nt, wave_off,
-               out_off, model, params, ground_rho, nb, eps, ray_o, ray_d, ray_slot, ray_atom, ray_c, buf):
+               out_off, model, params, ground_rho, nb, eps, ray_o, ray_d, ray_slot, ray_share, ray_atom, ray_c, buf):
     """Shadow rays of events ``r0 .. r1-1`` toward a lidar receiver at ``receiver[:3]`` (m)
     looking along ``receiver[3:6]``; returns their count. The waveform block holds, per order
     class (1, 2, 3+) and hit class (leaf, wood, ground), ``nt`` time bins of ``nb`` bands."""
@@ -161,40 +166,49 @@ def lidar_rays(r0, r1, events, ev_w, receiver, area, cos_half_fov, t0, tbin, nt,
                 nz = True
         if not nz:
             continue
-        t = (e.dist + D) / LIGHT_SPEED
-        k = int(math.floor((t - t0) / tbin))
-        oc = min(e.order, 3) - 1
-        if 0 <= k < nt:
-            slot = wave_off + ((oc * 3 + e.hit) * nt + k) * nb
-        else:
-            slot = out_off
+        # shared between the two time bins whose centres enclose the arrival, in proportion to
+        # closeness: each bin's energy sums to the arrivals', and so does their mean time
+        u = ((e.dist + D) / LIGHT_SPEED - t0) / tbin - 0.5
+        k = int(math.floor(u))
+        f = u - k
+        base = wave_off + (min(e.order, 3) - 1) * 3 * nt * nb + e.hit * nt * nb
         _shadow_origin(e, cn, eps, ray_o, j)
         for c in range(3):
             ray_d[j, c] = ws[c]
         for b in range(nb):
             ray_c[j, b] = buf[b]
-        ray_slot[j] = slot
+        ray_slot[j, 0] = base + k * nb if 0 <= k < nt else out_off
+        ray_slot[j, 1] = (base + (k + 1) * nb if 0 <= k + 1 < nt else out_off) if f > 0.0 else -1
+        ray_share[j] = f
         ray_atom[j] = e.atom
         j += 1
     return j
 
 
 @njit(cache=True, nogil=True)
-def add_visible(m, ray_slot, ray_atom, ray_c, vis, acc):
-    """Add the contributions of the visible shadow rays to their atoms' rows, in ray order."""
+def add_visible(m, ray_slot, ray_share, ray_atom, ray_c, vis, acc):
+    """Add the contributions of the visible shadow rays to their atoms' rows, in ray order: all
+    of it to slot ``ray_slot[j, 0]``, or with a second slot (``ray_slot[j, 1] >= 0``) the share
+    ``ray_share[j]`` there and the rest to the first."""
     nb = ray_c.shape[1]
     for j in range(m):
         if vis[j]:
             row = acc[ray_atom[j]]
-            o = ray_slot[j]
-            for b in range(nb):
-                row[o + b] += ray_c[j, b]
+            o, o2 = ray_slot[j, 0], ray_slot[j, 1]
+            if o2 < 0:
+                for b in range(nb):
+                    row[o + b] += ray_c[j, b]
+            else:
+                f = ray_share[j]
+                for b in range(nb):
+                    row[o + b] += ray_c[j, b] * (1.0 - f)
+                    row[o2 + b] += ray_c[j, b] * f
 
 
 @njit(cache=True, nogil=True)
 def peel_kernel(occluded1, handle, offset, nrec, events, ev_w, acc, lidar, views, view_off, receiver, area,
                 cos_half_fov, t0, tbin, nt, wave_off, out_off, model, params, ground_rho, nb, eps, lx, ly, halo,
-                z_top, ray_o, ray_d, ray_slot, ray_atom, ray_c, buf, vis):
+                z_top, ray_o, ray_d, ray_slot, ray_share, ray_atom, ray_c, buf, vis):
     """Cast the shadow rays of ``nrec`` records toward the peel-off targets (BRF ``views``, or
     with ``lidar`` the ``receiver``; see :class:`~canopyrt.trace.plan.PeelTargets`) and add
     what the visible ones carry to ``acc``, in record order; the records are taken in chunks
@@ -205,26 +219,27 @@ def peel_kernel(occluded1, handle, offset, nrec, events, ev_w, acc, lidar, views
         r1 = min(nrec, r0 + chunk)
         if lidar:
             m = lidar_rays(r0, r1, events, ev_w, receiver, area, cos_half_fov, t0, tbin, nt, wave_off, out_off,
-                           model, params, ground_rho, nb, eps, ray_o, ray_d, ray_slot, ray_atom, ray_c, buf)
+                           model, params, ground_rho, nb, eps, ray_o, ray_d, ray_slot, ray_share, ray_atom, ray_c, buf)
         else:
             m = brf_rays(r0, r1, events, ev_w, views, view_off, model, params, ground_rho, nb, eps,
-                         ray_o, ray_d, ray_slot, ray_atom, ray_c, buf)
+                         ray_o, ray_d, ray_slot, ray_share, ray_atom, ray_c, buf)
         if m == 0:
             continue
         visible_kernel(occluded1, handle, offset, ray_o, ray_d, m, lx, ly, halo, z_top, vis)
-        add_visible(m, ray_slot, ray_atom, ray_c, vis, acc)
+        add_visible(m, ray_slot, ray_share, ray_atom, ray_c, vis, acc)
 
 
 def peel_buffers(plan, records: int):
     """The shadow-ray buffers of :func:`peel_kernel` for up to ``records`` records per call:
-    ``(ray_o, ray_d, ray_slot, ray_atom, ray_c, buf, vis)``, at most :data:`MAX_RAYS` rays."""
+    ``(ray_o, ray_d, ray_slot, ray_share, ray_atom, ray_c, buf, vis)``, at most :data:`MAX_RAYS` rays."""
     pt = plan.peel
     per = max(1, pt.views.shape[0]) if pt.receiver is None else 1
     return _buffers(max(per, min(max(records, 1), max(1, MAX_RAYS // per)) * per), plan.nbands)
 
 
 def _buffers(cap: int, nb: int):
-    return (np.empty((cap, 3)), np.empty((cap, 3)), np.empty(cap, np.int64), np.empty(cap, np.int64),
+    return (np.empty((cap, 3)), np.empty((cap, 3)), np.empty((cap, 2), np.int64), np.empty(cap),
+            np.empty(cap, np.int64),
             np.empty((cap, nb)), np.empty(nb), np.empty(cap, np.bool_))
 
 
