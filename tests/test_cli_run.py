@@ -65,6 +65,19 @@ def test_run_lidar_only_scene(tmp_path, capsys):
     assert main(["run", str(f), "-o", str(tmp_path / "als.nc"), "--quiet", "--las"]) == 0
     capsys.readouterr()
     assert (tmp_path / "als_1064nm.las").exists() and not (tmp_path / "als_als_1064nm.las").exists()
+    # placed on the Earth: [plot] crs and origin shift the points and name the CRS (pyproj's
+    # EPSG database is the reference); --laz compresses the same points
+    f.write_text(f.read_text().replace("plot = { size = [4.0, 4.0] }",
+                                       'plot = { size = [4.0, 4.0], crs = "EPSG:32633", origin = [500000.0, 5400000.0] }'))
+    assert main(["run", str(f), "-o", str(tmp_path / "utm.nc"), "--quiet", "--laz",
+                 "--detection-threshold", "0.01"]) == 0
+    capsys.readouterr()
+    import pyproj
+    z = laspy.read(tmp_path / "utm_als_1064nm.laz")
+    assert pyproj.CRS(z.header.parse_crs()).to_epsg() == 32633
+    np.testing.assert_allclose([float(z.x[0]), float(z.y[0]), float(z.z[0])], [500002.0, 5400002.0, 0.0], atol=2e-3)
+    assert main(["run", str(f), "-o", str(tmp_path / "t.nc"), "--quiet", "--detection-threshold", "0.01"]) == 2
+    assert "give one of them" in capsys.readouterr().err
 
 
 def test_las_needs_a_lidar(tmp_path, capsys):

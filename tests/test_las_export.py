@@ -103,9 +103,9 @@ def test_missing_laspy_message(monkeypatch, tmp_path):
         L.write_las(returns_frame(n_pulses=2), tmp_path / "a.las", wavelength=660.0)
 
 
-def test_write_returns_las_from_dataset(laspy, tmp_path):
-    # a hand-made run result: two nadir pulses from z = 20 m, a return at 8 m and the ground at
-    # 0 m (Gaussian pulses, FWHM 2 ns); the LAS points must sit at those heights
+def two_pulse_result():
+    """A hand-made run result: two nadir pulses from z = 20 m, a leaf return at 8 m (energy 0.1)
+    and the ground at 0 m (0.05), Gaussian pulses of FWHM 2 ns."""
     c, dt, fwhm, z0 = 0.299792458, 0.25, 2.0, 20.0
     s = fwhm / (2 * math.sqrt(2 * math.log(2)))
     t = (np.arange(800) + 0.5) * dt
@@ -128,6 +128,12 @@ def test_write_returns_las_from_dataset(laspy, tmp_path):
                                       {"pulse_fwhm": fwhm, "bin": dt}),
                      "als_waveform_by_hit": (("als_pulse", "hit", "wavelength", "als_time"), by_hit)},
                     coords=coords)
+    return ds
+
+
+def test_write_returns_las_from_dataset(laspy, tmp_path):
+    # the LAS points must sit at the heights the hand-made waveforms put them
+    ds = two_pulse_result()
     las = laspy.read(str(L.write_returns_las(ds, "als", tmp_path / "ds.las")))
     assert len(las.points) == 4
     # ASPRS classes from what scattered last: high vegetation 5, ground 2
@@ -150,3 +156,69 @@ def test_write_returns_las_from_dataset(laspy, tmp_path):
     # a band the lidar does not use (NaN waveform) gives no returns and needs no choice
     ds3 = xr.concat([ds, (ds * np.nan).assign_coords(wavelength=[550.0])], dim="wavelength")
     assert len(laspy.read(str(L.write_returns_las(ds3, "als", tmp_path / "n.las"))).points) == 4
+
+
+def test_detection_threshold(laspy, tmp_path):
+    # reference: the two returns' peak heights are in the ratio of their energies, 0.05 / 0.1
+    # (equal widths), so a threshold of 0.6 of the strongest bin keeps the leaf return alone
+    # and 0.4 keeps both; the lidar's detection_threshold attribute is the default
+    ds = two_pulse_result()
+    assert len(laspy.read(str(L.write_returns_las(ds, "als", tmp_path / "a.las",
+                                                  relative_threshold=0.4))).points) == 4
+    one = laspy.read(str(L.write_returns_las(ds, "als", tmp_path / "b.las", relative_threshold=0.6)))
+    np.testing.assert_allclose(np.asarray(one.z), [8.0, 8.0], atol=2e-3)
+    ds["als_waveform"].attrs["detection_threshold"] = 0.6
+    assert len(laspy.read(str(L.write_returns_las(ds, "als", tmp_path / "c.las"))).points) == 2
+
+
+def test_crs_origin_and_laz(laspy, tmp_path):
+    # reference: pyproj's EPSG database (the CRS read back is the one asked for) and the
+    # table itself shifted by the origin; LAZ holds the same points as LAS (lossless)
+    import pyproj
+
+    df = returns_frame(seed=7, n_pulses=5)
+    origin = (500_000.0, 5_400_000.0, 120.0)
+    a = laspy.read(str(L.write_las(df, tmp_path / "a.las", wavelength=660.0, crs="EPSG:32633", origin=origin)))
+    sel = df[df["wavelength"] == 660.0].sort_values(["pulse", "time_ns"])
+    for k, c in enumerate("xyz"):
+        np.testing.assert_allclose(np.asarray(getattr(a, c)), sel[c] + origin[k], rtol=0, atol=1e-3)
+    assert a.header.global_encoding.wkt
+    assert pyproj.CRS(a.header.parse_crs()).to_epsg() == 32633
+    z = laspy.read(str(L.write_las(df, tmp_path / "a.laz", wavelength=660.0, crs="EPSG:32633", origin=origin)))
+    assert z.header.point_format.id == a.header.point_format.id
+    with open(tmp_path / "a.laz", "rb") as f:     # LAZ: the point format id has bit 7 set
+        f.seek(104)
+        assert f.read(1)[0] & 0x80
+    for c in ("X", "Y", "Z", "intensity", "classification", "return_number", "gps_time"):
+        np.testing.assert_array_equal(np.asarray(z[c]), np.asarray(a[c]))
+    with pytest.raises(ValueError, match="origin"):
+        L.write_las(df, tmp_path / "b.las", wavelength=660.0, origin=(1.0,))
+
+
+@pytest.mark.parametrize("crs, error", [
+    ("EPSG:4326", "degree"),             # geographic: metres would be read as degrees
+    ("EPSG:2263", "foot"),               # a state plane in US feet
+    ("not a crs", "neither"),
+    ("EPSG:999999", "pyproj"),
+])
+def test_scene_crs_is_checked(crs, error):
+    from canopyrt.config import SceneError, load_scene
+
+    scene = {"plot": {"size": [4.0, 4.0], "crs": crs}, "spectral": {"bands": [1064.0]},
+             "materials": {"soil": {"kind": "lambertian", "reflectance": 0.3}},
+             "ground": {"material": "soil"}}
+    with pytest.raises(SceneError, match=error) as info:
+        load_scene(scene)
+    assert "plot.crs" in str(info.value)
+
+
+def test_scene_origin_forms():
+    from canopyrt.config import SceneError, load_scene
+
+    base = {"spectral": {"bands": [1064.0]}, "materials": {"soil": {"kind": "lambertian", "reflectance": 0.3}},
+            "ground": {"material": "soil"}, "illumination": {"sun_zenith": 30.0}}
+    s = load_scene({**base, "plot": {"size": [4.0, 4.0], "crs": "EPSG:32633", "origin": [5e5, 5.4e6]}})
+    assert s.plot.origin == (5e5, 5.4e6, 0.0) and s.plot.crs == "EPSG:32633"
+    assert load_scene({**base, "plot": {"size": [4.0, 4.0], "origin": [1.0, 2.0, 3.0]}}).plot.origin == (1.0, 2.0, 3.0)
+    with pytest.raises(SceneError, match="plot.origin"):
+        load_scene({**base, "plot": {"size": [4.0, 4.0], "origin": [1.0, 2.0, 3.0, 4.0]}})

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import os
 import shlex
 import signal
@@ -60,6 +61,12 @@ def add_parser(subparsers) -> None:
                    help="also write each lidar sensor's discrete returns (peak detection) as LAS 1.4, "
                         "<output stem>_<sensor>_<nm>nm.las, the sensor's name not repeated when the "
                         "stem ends with it (needs pip install \"canopyrt[lidar]\")")
+    p.add_argument("--laz", action="store_true",
+                   help="like --las, but LAZ-compressed (.laz; needs lazrs, in canopyrt[lidar])")
+    p.add_argument("--detection-threshold", type=_fraction, default=None, metavar="F",
+                   help="with --las/--laz: the weakest return peak, as a fraction of each waveform's "
+                        "strongest bin (default: each lidar's detection_threshold, 1e-3 unless the scene "
+                        "says otherwise)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(_run=run, _prog="canopyrt run")
 
@@ -73,13 +80,20 @@ def run(args) -> int:
 
     scene = load_scene(args.scene, variant=args.variant)
     lidars = [s for s in scene.sensors if s.own_passes]
+    flag = "--laz" if args.laz else "--las"
+    args.las = args.las or args.laz
+    if args.detection_threshold is not None and not args.las:
+        raise CommandError("--detection-threshold applies to the returns --las or --laz writes: give one of them")
     if args.las:
         if not lidars:
-            raise CommandError("--las writes lidar returns, but the scene has no lidar sensor")
+            raise CommandError(f"{flag} writes lidar returns, but the scene has no lidar sensor")
         try:
-            import laspy  # noqa: F401
+            import laspy
         except ImportError:
-            raise CommandError('--las needs laspy: pip install "canopyrt[lidar]"') from None
+            raise CommandError(f'{flag} needs laspy: pip install "canopyrt[lidar]"') from None
+        if args.laz and not laspy.LazBackend.detect_available():
+            raise CommandError('--laz needs a LAZ backend: pip install "canopyrt[lidar]" (or pip install '
+                               'lazrs), or write uncompressed files with --las')
     if args.scheduler and args.dask_workers:
         raise CommandError("give --scheduler (an existing cluster) or --dask-workers (a local one), not both")
     out, checkpoint, resume = _output_paths(args, scene)
@@ -110,7 +124,7 @@ def run(args) -> int:
         if las_paths:
             from ..results.las import write_returns_las
             for (name, w), path in las_paths.items():
-                write_returns_las(ds, name, path, wavelength=w)
+                write_returns_las(ds, name, path, wavelength=w, relative_threshold=args.detection_threshold)
     if received:
         print(f"canopyrt run: {received[0]} arrived while the result was written; {out} is "
               "complete", file=sys.stderr)
@@ -128,6 +142,10 @@ def _resume_command(args, out) -> str:
     for option, value in (("--variant", args.variant), ("--photons", args.photons), ("--seed", args.seed)):
         if value is not None:
             words += [option, str(value)]
+    if args.las:
+        words.append("--laz" if args.laz else "--las")
+        if args.detection_threshold is not None:
+            words += ["--detection-threshold", f"{args.detection_threshold:g}"]
     return shlex.join(words)
 
 
@@ -173,6 +191,16 @@ def _output_paths(args, scene):
     return out, checkpoint, resume
 
 
+def _fraction(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not 0.0 < v < 1.0:
+        raise argparse.ArgumentTypeError(f"must be a fraction in (0, 1) of the waveform's strongest bin, got {text}")
+    return v
+
+
 def _las_paths(args, out, lidars, inputs):
     """``{(sensor, nm): path}`` of the LAS files ``--las`` writes, each checked like ``-o``."""
     from ..results.las import written_by_canopyrt
@@ -186,9 +214,10 @@ def _las_paths(args, out, lidars, inputs):
     def name(sensor, w):   # <stem>_<sensor>_<nm>nm.las, the sensor's name not repeated when the stem has it
         b = os.path.basename(stem)
         base = stem if b == sensor.name or b.endswith(f"_{sensor.name}") else f"{stem}_{sensor.name}"
-        return f"{base}_{w:g}nm.las"
+        return f"{base}_{w:g}nm.{'laz' if args.laz else 'las'}"
 
-    return {(s.name, w): prepare_output(name(s, w), "--las", replaceable=replaceable, force=args.force,
+    return {(s.name, w): prepare_output(name(s, w), "--laz" if args.laz else "--las", replaceable=replaceable,
+                                        force=args.force,
                                         inputs=inputs)
             for s in lidars for w in s.wavelengths}
 

@@ -26,9 +26,16 @@ TOP_KEYS = ("name", "description", "plot", "spectral", "materials", "canopy", "g
 
 @dataclass(frozen=True)
 class Plot:
-    """The periodic plot ``[0, Lx] x [0, Ly]`` (metres); the ground is ``z = 0``."""
+    """The periodic plot ``[0, Lx] x [0, Ly]`` (metres); the ground is ``z = 0``.
+
+    ``crs``: the coordinate reference system the plot lies in (an authority code or WKT, see
+    :mod:`canopyrt.config.crs`; None: the scene's own frame), ``origin``: where the plot's
+    corner ``(0, 0, 0)`` lies in it (easting, northing, elevation; m). They place exported
+    points (LAS) on the Earth and change nothing in the tracing."""
 
     size: tuple[float, float]
+    crs: str | None = None
+    origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @property
     def area(self) -> float:
@@ -354,10 +361,10 @@ def _parse(data: dict, base: str, source: str | None) -> Scene:
     description = root.str("description", "")
 
     p = root.table("plot")
-    p.allow("size")
+    p.allow("size", "crs", "origin")
     lx, ly = p.floats("size", length=2, lo=0.0, lo_open=True, unit="m",
                       hint="size = [Lx, Ly] of the periodic plot in metres")
-    plot = Plot((lx, ly))
+    plot = Plot((lx, ly), *_placement(p))
 
     spectral = parse_spectral(root.table("spectral"))
     lam = spectral.wavelengths
@@ -450,3 +457,23 @@ def _parse(data: dict, base: str, source: str | None) -> Scene:
 
 
 __all__ = ["Scene", "Plot", "Illumination", "Simulation", "load_scene", "apply_variant", "SceneError"]
+
+
+def _placement(p) -> tuple[str | None, tuple[float, float, float]]:
+    """``(crs, origin)`` of the ``[plot]`` table: see :class:`Plot`."""
+    from .crs import check_crs
+
+    crs = p.str("crs", None, hint='a projected CRS in metres, e.g. crs = "EPSG:32633" (UTM 33N)')
+    if crs is not None:
+        try:
+            crs = check_crs(crs)
+        except ValueError as err:
+            raise p.error("crs", str(err)) from None
+    raw = p.raw("origin", None)
+    if raw is None:
+        return crs, (0.0, 0.0, 0.0)
+    hint = "origin = [easting, northing] or [easting, northing, elevation] of the plot's corner, m"
+    n = len(raw) if isinstance(raw, list) and len(raw) in (2, 3) else 2
+    o = p.floats("origin", length=n, unit="m", hint=hint)
+    return crs, (o[0], o[1], o[2] if n == 3 else 0.0)
+

@@ -244,6 +244,8 @@ def scene_attrs(scene, geo, plan, seed: int, totals=None) -> dict:
                      if il.time else "sun_zenith and sun_azimuth given" if il.given
                      else "no illumination: the lidars are the only sources"),
         "plot_size_m": list(scene.plot.size),
+        "plot_crs": scene.plot.crs or "",
+        "plot_origin_m": list(scene.plot.origin),
         "lai": geo.lai(),
         "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "scene_config": json.dumps(scene.config, sort_keys=True),

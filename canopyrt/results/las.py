@@ -5,19 +5,20 @@ function here is called, so ``import canopyrt.results.las`` works without it.
 
 What a written file holds, per point (one discrete return):
 
-- ``x``, ``y``, ``z`` in m (the scene's coordinates), stored with a scale of ``scale_m``
-  (default 1 mm) and an offset of the floor of the smallest coordinate;
+- ``x``, ``y``, ``z`` in m: the scene's coordinates plus ``origin`` (where the plot's corner lies
+  in the CRS: easting, northing, elevation; the scene's ``[plot] origin``), stored with a scale
+  of ``scale_m`` (default 1 mm) and an offset of the floor of the smallest coordinate;
 - ``return_number`` (1 = first in time) and ``number_of_returns`` of its pulse;
 - ``classification`` (ASPRS): from what scattered last in the return's peak (the table's ``hit``
   column), ground 2 and leaves and wood 5 (high vegetation) unless ``classes`` maps them
   otherwise; 0 (never classified) without a ``hit`` column;
 - ``gps_time`` (s, point formats with a time field only): the pulse's emission at
-  ``pulse / pulse_rate`` (default 100 kHz, a typical airborne scanner) plus the return's time of
-  flight, so a scan's points are in time order;
+  ``pulse / pulse_rate`` (the lidar's ``pulse_rate``, default 100 kHz, a typical airborne
+  scanner) plus the return's time of flight, so a scan's points are in time order;
 - the header: ``system_identifier`` "canopyrt simulation", ``generating_software``
   "canopyrt <version>", the WKT bit set and a WKT coordinate system record (point formats 6-10
-  require one): by default a local engineering system in metres (x east, y north, z up: the
-  scene's own frame), or the ``crs_wkt`` given;
+  require one): the scene's ``[plot] crs`` (an EPSG code through pyproj, or WKT as given), by
+  default a local engineering system in metres (x east, y north, z up: the scene's own frame);
 - ``intensity`` = ``round(energy / intensity_scale)`` as uint16, with ``intensity_scale`` (energy
   per intensity count; default the largest energy / 65535) stored in the header in a VLR with
   user id ``"canopyrt"``, record id 1, holding one little-endian float64 (read it with
@@ -33,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config.crs import crs_wkt
 from .output import write_atomic
 
 VLR_USER_ID = "canopyrt"
@@ -49,11 +51,6 @@ CLASSES = {"ground": 2, "leaf": 5, "wood": 5}
 PULSE_RATE_HZ = 100_000.0
 """Pulses per second used for ``gps_time`` unless given: a typical airborne laser scanner."""
 
-LOCAL_WKT = ('LOCAL_CS["canopyrt scene frame (metres; x east, y north, z up from the ground)",'
-             'LOCAL_DATUM["canopyrt plot origin",0],UNIT["metre",1],'
-             'AXIS["X",EAST],AXIS["Y",NORTH],AXIS["Z",UP]]')
-"""The coordinate system of a LAS file without a given one: the scene's own frame (OGC WKT 1)."""
-
 
 def _laspy():
     try:
@@ -66,7 +63,8 @@ def _laspy():
 
 def write_las(returns, path, wavelength=None, point_format: int = 6, scale_m: float = 0.001,
               intensity_scale: float | None = None, classes: dict | None = None,
-              pulse_rate: float = PULSE_RATE_HZ, crs_wkt: str | None = None) -> Path:
+              pulse_rate: float = PULSE_RATE_HZ, crs: str | None = None,
+              origin=(0.0, 0.0, 0.0)) -> Path:
     """Write discrete returns to a LAS 1.4 file.
 
     Parameters
@@ -83,7 +81,9 @@ def write_las(returns, path, wavelength=None, point_format: int = 6, scale_m: fl
     intensity_scale : energy per intensity count; default ``max(energy) / 65535``.
     classes : ASPRS class per ``hit`` label (default :data:`CLASSES`).
     pulse_rate : pulses per second of the scan, for ``gps_time`` (s).
-    crs_wkt : OGC WKT of the coordinate system (default :data:`LOCAL_WKT`).
+    crs : the coordinate system: an authority code (``"EPSG:32633"``, needs pyproj) or OGC WKT
+        (default :data:`~canopyrt.config.crs.LOCAL_WKT`, the scene's own frame).
+    origin : (easting, northing[, elevation]) in m added to the scene's coordinates.
 
     ``return_number`` and ``number_of_returns`` are recomputed per pulse from ``time_ns``
     (first = earliest). Points are written ordered by pulse, then return number. Returns the
@@ -110,7 +110,11 @@ def write_las(returns, path, wavelength=None, point_format: int = 6, scale_m: fl
     if not scale > 0.0:
         raise ValueError(f"intensity_scale must be > 0 (energy per count), got {intensity_scale}")
 
-    xyz = df[["x", "y", "z"]].to_numpy(np.float64)
+    o = np.zeros(3)
+    o[:len(origin)] = np.asarray(origin, dtype=np.float64)
+    if len(origin) not in (2, 3) or not np.all(np.isfinite(o)):
+        raise ValueError(f"origin must be [easting, northing] or [easting, northing, elevation] in m, got {origin}")
+    xyz = df[["x", "y", "z"]].to_numpy(np.float64) + o
     if not np.all(np.isfinite(xyz)):
         raise ValueError("returns have non-finite coordinates; drop them before writing")
     if not pulse_rate > 0.0:
@@ -120,7 +124,7 @@ def write_las(returns, path, wavelength=None, point_format: int = 6, scale_m: fl
     header.system_identifier = "canopyrt simulation"
     header.generating_software = f"canopyrt {__version__}"[:32]
     header.global_encoding.wkt = True
-    header.vlrs.append(laspy.vlrs.known.WktCoordinateSystemVlr(crs_wkt or LOCAL_WKT))
+    header.vlrs.append(laspy.vlrs.known.WktCoordinateSystemVlr(crs_wkt(crs)))
     header.scales = np.full(3, float(scale_m))
     header.offsets = np.floor(xyz.min(axis=0)) if xyz.size else np.zeros(3)
     header.add_extra_dims([
@@ -146,8 +150,12 @@ def write_las(returns, path, wavelength=None, point_format: int = 6, scale_m: fl
     wl = df["wavelength"].to_numpy(np.float64) if "wavelength" in df else np.full(len(df), np.nan)
     las.wavelength = wl
     path = Path(path)
-    compress = path.suffix.lower() == ".laz"       # the temporary name has no telling suffix
-    write_atomic(path, lambda tmp: las.write(tmp, do_compress=compress))
+    compress = path.suffix.lower() == ".laz"
+
+    def write(tmp):     # to a stream: given a path, laspy takes compression from its suffix alone
+        with open(tmp, "wb") as f:
+            las.write(f, do_compress=compress)
+    write_atomic(path, write)
     return path
 
 
@@ -202,17 +210,27 @@ def read_intensity_scale(las_or_path) -> float:
 
 def write_returns_las(ds, name: str, path, wavelength=None, threshold: float | None = None,
                       min_separation_ns: float | None = None, wrap: bool = False,
-                      **las_options) -> Path:
+                      relative_threshold: float | None = None, **las_options) -> Path:
     """Detect the returns of lidar sensor ``name`` in a run's Dataset and write them to LAS.
 
     :func:`canopyrt.sensors.waveform.returns_table` with ``wavelength`` (nm; needed when the
     lidar has returns at several; bands it does not use hold NaN and give none),
-    ``threshold``, ``min_separation_ns`` and ``wrap``, then :func:`write_las`
-    with ``las_options`` (``point_format``, ``scale_m``, ``intensity_scale``). Returns the path.
+    ``threshold``, ``relative_threshold`` (default: the sensor's ``detection_threshold``),
+    ``min_separation_ns`` and ``wrap``, then :func:`write_las` with ``las_options``
+    (``point_format``, ``scale_m``, ``intensity_scale``, ``classes``, ``pulse_rate``, ``crs``,
+    ``origin``); ``pulse_rate``, ``crs`` and ``origin`` default to the run's (the lidar's
+    ``pulse_rate``, the scene's ``[plot] crs`` and ``origin``). Returns the path.
     """
+    from ..sensors.base import variable_name
     from ..sensors.waveform import returns_table
 
     _laspy()                                            # fail early, before the detection
     df = returns_table(ds, name, wavelength=wavelength, threshold=threshold,
-                       min_separation_ns=min_separation_ns, wrap=wrap)
+                       min_separation_ns=min_separation_ns, wrap=wrap,
+                       relative_threshold=relative_threshold)
+    attrs = ds[variable_name(name, "waveform")].attrs
+    las_options.setdefault("pulse_rate", float(attrs.get("pulse_rate", PULSE_RATE_HZ)))
+    las_options.setdefault("crs", ds.attrs.get("plot_crs") or None)
+    las_options.setdefault("origin", tuple(np.asarray(ds.attrs.get("plot_origin_m", (0.0, 0.0, 0.0)),
+                                                      dtype=np.float64).reshape(-1)))
     return write_las(df, path, wavelength=wavelength, **las_options)

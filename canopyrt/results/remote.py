@@ -111,7 +111,9 @@ def add_lidar(ds: xr.Dataset, sensor, index: int, lp, runs) -> None:
     ds.coords["hit"] = ("hit", np.array(HIT_LABELS, dtype=object), {"long_name": "what scattered last"})
     base = {"pulse_fwhm": fwhm, "bin": step, "divergence": sensor.divergence, "fov": sensor.fov,
             "receiver_radius": sensor.receiver_radius, "photons_per_pulse": sensor.photons,
-            "note": "pulse_fwhm, bin in ns; divergence, fov in rad; receiver_radius in m"}
+            "detection_threshold": sensor.detection_threshold, "pulse_rate": sensor.pulse_rate,
+            "note": "pulse_fwhm, bin in ns; divergence, fov in rad; receiver_radius in m; pulse_rate "
+                    "in Hz; detection_threshold: of discrete returns, per strongest bin"}
     for key, (fn, dims, desc) in parts.items():
         ms = [block_statistics(t, fn) for t in runs]
         unit = {"units": "1", "comment": cf.RECEIVED + (", per time bin" if key.startswith("waveform") else "")}

@@ -73,7 +73,10 @@ class Lidar(Sensor):
     pulse); ``wavelengths`` (nm, among the scene's bands); ``receiver_radius`` (m);
     ``fov``: full field-of-view angle of the receiver (rad), centred on the beam; ``bin`` (ns);
     ``photons``: photons traced per pulse; ``window``: ``(start, end)`` in ns since emission, or
-    ``None`` for the span from the canopy top to past the ground.
+    ``None`` for the span from the canopy top to past the ground; ``detection_threshold``: the
+    weakest peak a discrete return is made of, as a fraction of the waveform's strongest bin
+    (LAS export, :func:`~canopyrt.sensors.waveform.returns_table`); ``pulse_rate``: pulses per
+    second of the scan (Hz), which times the returns (LAS ``gps_time``).
     """
 
     name: str
@@ -86,6 +89,8 @@ class Lidar(Sensor):
     bin: float
     photons: int
     window: tuple | None
+    detection_threshold: float = 1e-3
+    pulse_rate: float = 100_000.0
     kind: ClassVar[str] = "lidar"
     sun_photons: ClassVar[bool] = False
     own_passes: ClassVar[bool] = True
@@ -120,7 +125,8 @@ class Lidar(Sensor):
     @classmethod
     def parse(cls, node: Node, name: str, plot) -> "Lidar":
         node.allow("kind", "name", "position", "direction", "divergence", "pulse_fwhm", "wavelengths",
-                   "receiver_radius", "fov", "bin", "photons", "window", "scan", context="a lidar sensor")
+                   "receiver_radius", "fov", "bin", "photons", "window", "scan", "detection_threshold",
+                   "pulse_rate", context="a lidar sensor")
         position = np.asarray(node.floats("position", length=3, unit="m",
                                           hint="position = [x, y, z] of the laser, metres"))
         beam = _unit(node, "direction", [0.0, 0.0, -1.0])
@@ -147,9 +153,13 @@ class Lidar(Sensor):
             if (b - a) / step > 200_000:
                 raise node.error("window", "holds more than 200,000 bins: use a wider bin or a shorter window")
             window = (a, b)
+        threshold = node.float("detection_threshold", 1e-3, lo=0.0, lo_open=True, hi=1.0, hi_open=True,
+                               hint="the weakest return peak, as a fraction of the waveform's strongest bin")
+        rate = node.float("pulse_rate", 100_000.0, lo=0.0, lo_open=True, hi=1e9, unit="Hz",
+                          hint="pulses per second of the scan (100 kHz is a typical airborne scanner)")
         pulses = tuple(tuple(float(v) for v in row) for row in _scan(node, position, beam))
         return cls(name, pulses, div, fwhm, tuple(lam), rr, fov, step,
-                     photons, window)
+                   photons, window, threshold, rate)
 
     def check_bands(self, node, wavelengths) -> None:
         """The lidar's wavelengths must be bands of the scene (its materials are resolved there)."""

@@ -181,7 +181,8 @@ def _interpolate_peak(w: np.ndarray, t: np.ndarray, first: int, last: int,
 
 
 def find_returns(waveform, time, threshold: float | None = None,
-                 min_separation_ns: float | None = None) -> np.ndarray:
+                 min_separation_ns: float | None = None,
+                 relative: float = DEFAULT_RELATIVE_THRESHOLD) -> np.ndarray:
     """Discrete returns of one waveform by peak detection.
 
     Parameters
@@ -189,8 +190,9 @@ def find_returns(waveform, time, threshold: float | None = None,
     waveform : 1-D array, energy per bin (dimensionless, per emitted energy).
     time : 1-D array, bin centres (ns), uniform spacing ``bin``.
     threshold : detection threshold (same unit as ``waveform``, per bin). Default
-        ``1e-3 * max(waveform)``. Bins at or below it belong to no return. For Monte Carlo
+        ``relative * max(waveform)``. Bins at or below it belong to no return. For Monte Carlo
         waveforms with visible noise give a value above the noise.
+    relative : the default threshold's fraction of the waveform's maximum (1e-3).
     min_separation_ns : peaks closer than this (ns) are merged into the stronger one. Default
         two bins; for pulse-convolved waveforms the pulse FWHM is a natural choice
         (:func:`returns_table` uses ``max(pulse_fwhm, 2 bin)``).
@@ -223,7 +225,10 @@ def find_returns(waveform, time, threshold: float | None = None,
     if threshold is None:
         if wmax <= 0.0:
             return out
-        thr = DEFAULT_RELATIVE_THRESHOLD * wmax
+        if not 0.0 < relative < 1.0:
+            raise ValueError(f"relative threshold must be in (0, 1), a fraction of the waveform's "
+                             f"maximum, got {relative}")
+        thr = relative * wmax
     else:
         thr = float(threshold)
     sep = 2.0 * dt if min_separation_ns is None else float(min_separation_ns)
@@ -500,11 +505,14 @@ def _select_wavelengths(da, bdim: str, wavelength):
 
 
 def returns_table(ds, name: str, wavelength=None, threshold: float | None = None,
-                  min_separation_ns: float | None = None, wrap: bool = False):
+                  min_separation_ns: float | None = None, wrap: bool = False,
+                  relative_threshold: float | None = None):
     """Discrete returns of every pulse and wavelength of lidar sensor ``name`` as a DataFrame.
 
-    Uses ``<name>_waveform`` (the pulse-convolved waveform; NaN waveforms give no returns) and :func:`find_returns` with
-    ``threshold`` (per bin; default 1e-3 of each waveform's maximum) and ``min_separation_ns``
+    Uses ``<name>_waveform`` (the pulse-convolved waveform; NaN waveforms give no returns) and
+    :func:`find_returns` with ``threshold`` (per bin; default ``relative_threshold`` times each
+    waveform's maximum, ``relative_threshold`` by default the sensor's ``detection_threshold``,
+    the waveform's attribute, else 1e-3) and ``min_separation_ns``
     (default ``max(pulse_fwhm, 2 bin)``). ``wavelength``: nm, one value or several (default
     all). ``wrap``: wrap x, y into the periodic plot ``[0, Lx) x [0, Ly)`` given by the
     dataset attribute ``plot_size_m``; otherwise positions lie on the straight, unfolded beam.
@@ -521,6 +529,8 @@ def returns_table(ds, name: str, wavelength=None, threshold: float | None = None
     da, tdim, pdim, bdim, time, dt, fwhm = _lidar_parts(ds, name)
     da = _select_wavelengths(da, bdim, wavelength).transpose(pdim, bdim, tdim)
     sep = max(fwhm, 2.0 * dt) if min_separation_ns is None else float(min_separation_ns)
+    rel = float(da.attrs.get("detection_threshold", DEFAULT_RELATIVE_THRESHOLD)
+                if relative_threshold is None else relative_threshold)
     pulses = np.asarray(ds[pdim].values)
     pos = np.column_stack([_pulse_coord(ds, f"{name}_{c}", pdim) for c in ("x", "y", "z")])
     dirs = np.column_stack([_pulse_coord(ds, f"{name}_{c}", pdim) for c in ("dx", "dy", "dz")])
@@ -535,7 +545,7 @@ def returns_table(ds, name: str, wavelength=None, threshold: float | None = None
                             "time_ns", "amplitude", "energy", "hit", "_ip")}
     for ip in range(data.shape[0]):
         for iw in range(data.shape[1]):
-            r = find_returns(data[ip, iw], time, threshold, sep)
+            r = find_returns(data[ip, iw], time, threshold, sep, rel)
             m = r.size
             rows["pulse"].append(np.full(m, pulses[ip]))
             rows["wavelength"].append(np.full(m, wls[iw]))
