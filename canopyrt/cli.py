@@ -48,7 +48,19 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMANDS:
         importlib.import_module(name).add_parser(sub)
+    for command in _leaf_parsers(parser):
+        command.add_argument("-v", "--verbose", action="count", default=0,
+                             help="also print diagnostics (where Embree was found, what the BVH holds, "
+                                  "batches, checkpoints) on stderr")
     return parser
+
+
+def _leaf_parsers(parser):
+    """The parsers that take options: every (sub-)command without sub-actions of its own."""
+    subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    if not subs:
+        return [parser]
+    return [leaf for a in subs for p in dict.fromkeys(a.choices.values()) for leaf in _leaf_parsers(p)]
 
 
 def main(argv=None) -> int:
@@ -66,6 +78,8 @@ def main(argv=None) -> int:
         print(f"canopyrt {args.command}: give an action; see `canopyrt {args.command} -h`", file=sys.stderr)
         return EXIT_USAGE
     prog = getattr(args, "_prog", f"canopyrt {args.command}")
+    from .progress import configure
+    configure(verbose=getattr(args, "verbose", 0), quiet=getattr(args, "quiet", False))
     try:
         with sigterm_as_interrupt():
             code = int(run(args) or 0)

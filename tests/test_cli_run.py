@@ -83,3 +83,14 @@ def test_run_lidar_only_scene(tmp_path, capsys):
 def test_las_needs_a_lidar(tmp_path, capsys):
     assert main(["run", QUICK, "--photons", "1000", "-o", str(tmp_path / "q.nc"), "--las", "--quiet"]) == 2
     assert "the scene has no lidar sensor" in capsys.readouterr().err
+
+
+def test_verbosity(tmp_path, capsys):
+    # -v adds diagnostics on stderr (what Embree runs on, how the photons are traced); --quiet
+    # leaves stderr empty; by default neither diagnostics nor (for this short run) phases
+    for flags, want in ((["-v"], True), ([], False), (["--quiet"], False)):
+        assert main(["run", QUICK, "--photons", "2000", "-o", str(tmp_path / "q.nc"), "--force", *flags]) == 0
+        err = capsys.readouterr().err
+        assert ("canopyrt: Embree device" in err and "canopyrt: tracing photons 0 to 2000" in err) == want, err
+        if "--quiet" in flags:
+            assert err == ""

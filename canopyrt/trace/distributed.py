@@ -19,6 +19,8 @@ import time
 
 import numpy as np
 
+from ..progress import log
+
 def _worker_workspace():
     """The :class:`~canopyrt.trace.workspace.Workspace` of this Dask worker, kept on the worker
     object (so it lives as long as the worker process, and nothing is module-global)."""
@@ -178,6 +180,8 @@ class cluster_client:
             self.cluster = LocalCluster(n_workers=int(self.workers), threads_per_worker=1, processes=True,
                                         dashboard_address=":0")
             self.client = Client(self.cluster)
+        log.debug("Dask: scheduler %s, %d worker(s)", self.client.scheduler.address,
+                  len(self.client.scheduler_info().get("workers", {})))
         return self.client
 
     def __exit__(self, *exc):

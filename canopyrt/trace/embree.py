@@ -48,6 +48,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 from numba import njit
 
+from ..progress import log
 from .embree_lib import DEFAULT_ISA, INVALID_ID, Device, rayhit_buffer, rayhit_row, set_ray
 from .ray_order import coherent_order, coherent_order_into
 
@@ -257,6 +258,10 @@ class EmbreeScene:
             self._plot = self._scene
             self._scene = self._device.instances(self._plot, shifts)
         self.build_seconds = {"mesh": t1 - t0, "bvh": time.perf_counter() - t1}
+        log.debug("Embree scene: %d triangles, %d vertices (%.0f MB of float32 buffers)%s; "
+                  "built in %.2f s on %s", self.ntriangles, v32.shape[0], (v32.nbytes + t32.nbytes) / 1e6,
+                  ", the plot and its 8 neighbours as instances" if periodic is not None else "",
+                  self.build_seconds["bvh"], isa or "the processor's widest instruction set")
 
     def kernel_args(self):
         """``(rtcIntersect1, rtcOccluded1, scene handle, offset)``: what numba kernels take to

@@ -41,6 +41,8 @@ import sys
 import numpy as np
 from numba import njit, prange
 
+from ..progress import log
+
 INVALID_ID = 0xFFFFFFFF
 """Embree's ``RTC_INVALID_GEOMETRY_ID``: no hit."""
 RAYHIT_SLOTS = 24
@@ -145,6 +147,7 @@ def embree_library(candidates: list[str] | None = None):
             f = getattr(lib, name)
             f.argtypes, f.restype = args, res
         _LIBRARY[path] = lib
+        log.debug("Embree library: %s", path)
     return _LIBRARY[path]
 
 
@@ -163,6 +166,7 @@ class Device:
         self.isa = isa
         config = f"threads={int(threads)}" + (f",isa={isa}" if isa else "")
         self.handle = self.lib.rtcNewDevice(config.encode())
+        log.debug("Embree device (%s)%s", config, "" if self.handle else ": refused")
         if not self.handle:
             code = self.lib.rtcGetDeviceError(None)
             if code == 5:

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..progress import log
 from . import kernels as K
 from .plan import ATOM, ENGINE_BLOCKS
 from ..tally.statistics import block_stats
@@ -193,6 +194,8 @@ def trace(geo, plan, embree, photons: int, seed: int, threads: int | None = None
     ctx = BatchContext(geo, plan, embree, seed)
     start = sums.photons_done
     starts = list(range(start, photons, batch))
+    log.debug("tracing photons %d to %d on %d thread(s), batches of %d, tally rows of %d values",
+              start, photons, threads, batch, L)
     ready(ctx, progress)          # compile or load the kernels first: the clock counts tracing only
     bar = None
     if progress:

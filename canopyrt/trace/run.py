@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from ..progress import log
+
 
 class RunInterrupted(Exception):
     """A run stopped by Ctrl-C or ``SIGTERM`` (``signum``) after its partial result was written
@@ -211,6 +213,7 @@ def _sun_pass(scene, geo, plan, emb, opts: RunOptions, client):
         if checkpoint and 0 < s.units_done and (final or s.units_done < s.nunits):
             part = trace_dataset(scene, geo, plan, totals_of(s, time.perf_counter() - t0, workers), seed)
             write_atomic(checkpoint_dataset(part, s, seed, scene.sha256, plan.layout.signature()), checkpoint)
+            log.debug("checkpoint %s: %d of %d photons", checkpoint, s.photons_done, photons)
 
     def every(s):
         if s.units_done % max(1, int(opts.checkpoint_every)) == 0:
