@@ -130,10 +130,19 @@ def test_cli_check_and_run(tmp_path, capsys):
     f.write_text(f'scene = "{os.path.join(ROOT, "scenes", "quickstart.toml")}"\n'
                  'reference = "a"\ncompare = ["canopy_absorption"]\nphotons = 2000\n'
                  '[variants.a]\n[variants.b]\n"canopy[0].lad" = "planophile"\n')
-    assert main(["experiment", str(f), "--check"]) == 0
-    assert "2 cases, reference 'a'" in capsys.readouterr().out
+    assert main(["experiment", str(f), "--check", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "2 cases, reference 'a'" in out
+    # each case with a pilot's estimate, and nothing written (no cache, no result)
+    assert out.count(": 2,000 sun/sky photons, seed ") == 2 and out.count("; about ") == 2
+    assert "estimated: " in out and "for 2 case(s) to trace" in out
+    assert sorted(os.listdir(tmp_path)) == ["exp.toml"]
     assert main(["experiment", str(f), "-o", str(tmp_path / "out"), "--quiet"]) == 0
     assert "2 cases (2 traced, 0 from the cache)" in capsys.readouterr().out
+    # cases in the cache are read, not traced: the check says so and pilots nothing
+    assert main(["experiment", str(f), "--check", "--quiet", "-o", str(tmp_path / "out")]) == 0
+    out = capsys.readouterr().out
+    assert out.count("; cached (read, not traced)") == 2 and "for 0 case(s) to trace (2 cached)" in out
     assert (tmp_path / "out" / "report.md").exists() and (tmp_path / "out" / "experiment.nc").exists()
     # a smaller run of the same experiment from the command line: the file's photons and seed replaced
     assert main(["experiment", str(f), "--check", "--photons", "1e3", "--seed", "5"]) == 0

@@ -23,7 +23,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--photons", type=count_type(1), metavar="N",
                    help="photons per case, e.g. 1e5, instead of the file's (a quicker, noisier run)")
     p.add_argument("--seed", type=count_type(0), metavar="S", help="the experiment's seed instead of the file's")
-    p.add_argument("--check", action="store_true", help="validate every case and list them; trace nothing")
+    p.add_argument("--check", action="store_true",
+                   help="validate every case and list them with an estimate of their time from a short "
+                        "pilot of each (at most 65,536 sun photons and one lidar pulse); write nothing")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument("--force", action="store_true",
                    help="replace an experiment.nc or report.md in the output directory that a "
@@ -36,15 +38,7 @@ def run(args) -> int:
     from ..experiment.spec import load_experiment
 
     if args.check:
-        exp = load_experiment(args.file, photons=args.photons, seed=args.seed)
-        print(f"experiment {exp.name}: {len(exp.cases)} cases, reference {exp.reference!r}, "
-              f"compare {', '.join(exp.compare)}")
-        for c in exp.cases:
-            pt = ", ".join(f"{k} = {exp.coordinate(k)[exp.sweep[k].index(v)]}" for k, v in zip(exp.axes, c.point))
-            lidar = "".join(f", lidar {x.name} {len(x.pulses):,} pulses x {x.photons:,} photons"
-                            for x in c.scene.sensors if x.own_passes)
-            print(f"  {c.variant}{'  ' + pt if pt else ''}: {c.photons:,} sun/sky photons{lidar}, seed {c.seed}")
-        return 0
+        return _check(args)
     command = "canopyrt " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ["experiment"] \
         else f"canopyrt experiment {args.file}"
     ds = run_experiment(args.file, out_dir=args.out, threads=args.threads, progress=not args.quiet,
@@ -53,3 +47,59 @@ def run(args) -> int:
     print(f"{ds.attrs['cases']} cases ({ds.attrs['cases_traced']} traced, {ds.attrs['cases_cached']} "
           f"from the cache); wrote {out}/experiment.nc and {out}/report.md")
     return 0
+
+
+def _check(args) -> int:
+    """List the cases of the experiment with their photons and a pilot's estimate of their time."""
+    import os
+
+    from ..experiment.runner import cache_dir_for
+    from ..experiment.spec import load_experiment
+    from ..trace.pilot import estimate
+    from ..trace.workspace import Workspace
+
+    exp = load_experiment(args.file, photons=args.photons, seed=args.seed)
+    print(f"experiment {exp.name}: {len(exp.cases)} cases, reference {exp.reference!r}, "
+          f"compare {', '.join(exp.compare)}")
+    cache = cache_dir_for(exp, args.out)
+    workspace = Workspace()            # as the run shares builds between cases, so does the pilot
+    bar = None
+    if not args.quiet:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=len(exp.cases), desc="pilot", unit="case", leave=False)
+    total = setup = pilot = 0.0
+    cached = 0
+    lines = []
+    for c in exp.cases:
+        pt = ", ".join(f"{k} = {exp.coordinate(k)[exp.sweep[k].index(v)]}" for k, v in zip(exp.axes, c.point))
+        lidar = "".join(f", lidar {x.name} {len(x.pulses):,} pulses x {x.photons:,} photons"
+                        for x in c.scene.sensors if x.own_passes)
+        head = f"  {c.variant}{'  ' + pt if pt else ''}: {c.photons:,} sun/sky photons{lidar}, seed {c.seed}"
+        if os.path.exists(os.path.join(cache, f"{c.key}.nc")):
+            cached += 1
+            lines.append(f"{head}; cached (read, not traced)")
+        else:
+            e = estimate(c.scene, c.photons, seed=c.seed, threads=args.threads, workspace=workspace)
+            total += e.total_s
+            setup += e.setup_s
+            pilot += e.pilot_s
+            rate = f", {e.sun_rate:,.0f} paths/s" if e.sun_rate > 0 else ""
+            lines.append(f"{head}; about {_duration(e.total_s)}{rate}")
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    print("\n".join(lines))
+    print(f"estimated: {_duration(total)} for {len(exp.cases) - cached} case(s) to trace"
+          + (f" ({cached} cached)" if cached else "")
+          + f", of which {_duration(setup)} building and compiling; from pilots that took "
+            f"{_duration(pilot)} on {args.threads or os.cpu_count() or 1} thread(s) of this machine")
+    return 0
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 90:
+        return f"{seconds:.1f} s"
+    if seconds < 5400:
+        return f"{seconds / 60:.1f} min"
+    return f"{seconds / 3600:.1f} h"
