@@ -69,6 +69,40 @@ def test_cf_xarray_finds_the_axes(saved):
     np.testing.assert_array_equal(saved["x"].values, [0.5, 1.5, 2.5, 3.5])
 
 
+CANONICAL = {"surface_albedo": "1", "surface_bidirectional_reflectance": "1",
+             "surface_downwelling_photosynthetic_photon_flux_in_air": "mol m-2 s-1",
+             "radiation_wavelength": "m", "height": "m", "solar_zenith_angle": "degree",
+             "solar_azimuth_angle": "degree"}
+"""Canonical units of the standard names canopyrt uses, from the CF standard name table."""
+
+
+def _check_standard_names(ds):
+    for name, v in list(ds.data_vars.items()) + list(ds.coords.items()):
+        std = v.attrs.get("standard_name")
+        if std is None:
+            continue
+        assert std in CANONICAL, f"{name}: standard name {std!r} unknown to this test"
+        assert cf_units.Unit(v.attrs["units"]).is_convertible(cf_units.Unit(CANONICAL[std])), name
+
+
+def test_standard_names_where_cf_has_one(saved):
+    # cf_xarray finds the variables by their standard names; each unit converts to the name's canonical one
+    _check_standard_names(saved)
+    assert saved.cf["surface_albedo"].name == "canopy_reflectance"
+    assert saved.cf["surface_downwelling_photosynthetic_photon_flux_in_air"].name == "ground_ppfd"
+    brf = [n for n in saved.data_vars if n.endswith("_brf")]
+    assert brf
+    for n in brf:    # with sky light it is an HDRF, which CF does not name
+        assert saved[n].attrs["quantity"] == "HDRF" and "standard_name" not in saved[n].attrs
+    # under the sun alone: a BRF
+    sun_only = {**SCENE, "illumination": {"sun_zenith": 30.0}, "simulation": {"photons": 2_000, "seed": 1},
+                "sensors": [{"kind": "brf", "name": "brf", "views": [[0.0, 0.0]]}]}
+    ds = canopyrt.run(sun_only, progress=False)
+    assert ds["brf_brf"].attrs["standard_name"] == "surface_bidirectional_reflectance"
+    assert "standard_name" not in ds["brf_brf_multiple"].attrs       # a part of it is not a BRF
+    _check_standard_names(ds)
+
+
 def test_experiment_files_follow_cf_too(tmp_path):
     import sys
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -83,6 +117,8 @@ def test_experiment_files_follow_cf_too(tmp_path):
             _check_units(name, v.attrs)
             assert v.attrs.get("long_name") or v.attrs.get("standard_name"), f"{name} says not what it is"
         assert ds["sun_zenith"].attrs["units"] == "degree"
+        assert ds["sun_zenith"].attrs["standard_name"] == "solar_zenith_angle"
+        _check_standard_names(ds)
         assert ds["wavelength"].attrs["units"] == "nm"
         sig = ds["canopy_absorption_significant"]
         assert sig.dtype == np.int8 and "units" not in sig.attrs

@@ -79,6 +79,8 @@ def axis_attrs(key_path: str) -> dict:
     out = {"key_path": key_path, "long_name": f"swept scene key {key_path}"}
     if last in AXIS_UNITS:
         out["units"] = AXIS_UNITS[last]
+    if key_path in ("illumination.sun_zenith", "illumination.sun_azimuth"):
+        out["standard_name"] = f"solar_{last[4:]}_angle"        # CF's names (azimuth clockwise from north)
     return out
 
 

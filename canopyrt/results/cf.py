@@ -25,6 +25,14 @@ RECEIVED = "received energy over the energy the pulse emitted"
 
 WAVELENGTH = {"units": "nm", "standard_name": "radiation_wavelength"}
 
+STANDARD_NAMES = {"canopy_reflectance": "surface_albedo",
+                  "ground_ppfd": "surface_downwelling_photosynthetic_photon_flux_in_air"}
+"""CF standard names of the scene-wide variables that have one (the canopy's top is CF's
+"surface", the lower boundary of the atmosphere; the ground PPFD is at the soil surface under
+the canopy, the only height CF names a PPFD for). A ``brf`` sensor's BRF (no diffuse light) is
+``surface_bidirectional_reflectance`` (:mod:`canopyrt.sensors.brf`); an experiment's sun-angle
+axes are ``solar_zenith_angle`` and ``solar_azimuth_angle``."""
+
 
 def x_axis(long_name: str) -> dict:
     return {"units": "m", "axis": "X", "long_name": long_name}
@@ -46,6 +54,9 @@ def conform(ds):
     """Link every ``<var>_stderr`` from ``<var>`` (``ancillary_variables``) and set the global
     ``Conventions``; returns ``ds`` (changed in place)."""
     ds.attrs["Conventions"] = CONVENTIONS
+    for name, standard in STANDARD_NAMES.items():
+        if name in ds.data_vars:
+            ds[name].attrs["standard_name"] = standard
     for name in list(ds.data_vars):
         err = f"{name}_stderr"
         if err in ds.data_vars:

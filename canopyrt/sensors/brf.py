@@ -145,7 +145,9 @@ class Brf(Sensor):
         lay, block = res.layout, f"{self.name}/brf"
 
         def put(name, m, s, desc):
-            res.data[name] = (("wavelength", dim), m.T, {**attrs, "long_name": desc})
+            std = ({"standard_name": "surface_bidirectional_reflectance"}
+                   if what == "BRF" and name == self.var("brf") else {})
+            res.data[name] = (("wavelength", dim), m.T, {**attrs, **std, "long_name": desc})
             res.data[f"{name}_stderr"] = (("wavelength", dim), s.T, {**attrs, "long_name": f"Monte Carlo standard "
                                                                                              f"error of {name}"})
 
