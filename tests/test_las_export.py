@@ -222,3 +222,20 @@ def test_scene_origin_forms():
     assert load_scene({**base, "plot": {"size": [4.0, 4.0], "origin": [1.0, 2.0, 3.0]}}).plot.origin == (1.0, 2.0, 3.0)
     with pytest.raises(SceneError, match="plot.origin"):
         load_scene({**base, "plot": {"size": [4.0, 4.0], "origin": [1.0, 2.0, 3.0, 4.0]}})
+
+
+@pytest.mark.skipif(__import__("shutil").which("pdal") is None,
+                    reason="PDAL's command line is not installed (the package index has only its "
+                           "Python bindings' source, which need the PDAL library: conda install pdal)")
+def test_pdal_reads_the_file(laspy, tmp_path):
+    # reference: PDAL itself, the reader QGIS uses: it must accept the file, count its points and
+    # report the coordinate system written
+    import json
+    import subprocess
+
+    df = returns_frame(seed=2, n_pulses=4)
+    path = L.write_las(df, tmp_path / "p.las", wavelength=660.0, crs="EPSG:32633", origin=(5e5, 5.4e6))
+    out = subprocess.run(["pdal", "info", "--metadata", str(path)], capture_output=True, text=True, check=True)
+    meta = json.loads(out.stdout)["metadata"]
+    assert meta["count"] == int((df["wavelength"] == 660.0).sum())
+    assert "32633" in json.dumps(meta.get("srs", {}))
