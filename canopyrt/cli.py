@@ -78,10 +78,9 @@ def main(argv=None) -> int:
         print(f"canopyrt {args.command}: give an action; see `canopyrt {args.command} -h`", file=sys.stderr)
         return EXIT_USAGE
     prog = getattr(args, "_prog", f"canopyrt {args.command}")
-    from .progress import configure
-    configure(verbose=getattr(args, "verbose", 0), quiet=getattr(args, "quiet", False))
+    from .progress import configured
     try:
-        with sigterm_as_interrupt():
+        with sigterm_as_interrupt(), configured(getattr(args, "verbose", 0), getattr(args, "quiet", False)):
             code = int(run(args) or 0)
             sys.stdout.flush()            # here, where a closed pipe is still caught below
             return code

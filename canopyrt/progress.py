@@ -5,13 +5,12 @@ says what it is doing once that time has passed, and how long it took when it en
 itself has its own progress bar (tqdm); phases are what comes before it (building a canopy
 entry, building Embree's BVH, compiling the numba kernels on a first run).
 
-Everything goes through Python's :mod:`logging`, under the logger ``canopyrt``: phases at
-``INFO``, diagnostics (where Embree was found and on which instruction set, what the BVH holds,
-batch sizes, checkpoint writes, the cluster) at ``DEBUG``. The command line sets the level with
-:func:`configure` (``--quiet``: warnings only, ``-v``: diagnostics too). A program that imports
-canopyrt and configures no logging of its own still sees the phases of a run with
-``progress=True`` on stderr, as the command line shows them; once it configures logging, its
-handlers and levels decide.
+Phases are part of the progress display, like the tracing bar: on stderr whenever progress is
+on (``progress=True``; the command line's default, off with ``--quiet``). Diagnostics (where
+Embree was found and on which instruction set, what the BVH holds, batch sizes, checkpoint
+writes, the cluster, how long each phase took) go through Python's :mod:`logging` under the
+logger ``canopyrt`` at ``DEBUG``; the command line shows them with ``-v``
+(:func:`configured`), and a program that imports canopyrt routes them as it configures logging.
 """
 
 from __future__ import annotations
@@ -30,26 +29,28 @@ log = logging.getLogger("canopyrt")
 FORMAT = "canopyrt: %(message)s"
 
 
-def configure(verbose: int = 0, quiet: bool = False) -> None:
-    """Send canopyrt's log records to stderr as ``canopyrt: ...`` lines: warnings only with
-    ``quiet``, phases (``INFO``) by default, diagnostics too (``DEBUG``) with ``verbose``.
-    Called once by the command line; idempotent."""
-    level = logging.WARNING if quiet else logging.DEBUG if verbose else logging.INFO
-    for h in list(log.handlers):
-        if getattr(h, "_canopyrt", False):
-            log.removeHandler(h)
+@contextmanager
+def configured(verbose: int = 0, quiet: bool = False):
+    """While the block runs (a command of the command line), canopyrt's log records go to
+    stderr as ``canopyrt: ...`` lines: warnings only with ``quiet``, ``INFO`` and up by default,
+    diagnostics too (``DEBUG``) with ``verbose``. The logger is as it was afterwards."""
+    saved = log.level, log.propagate
     handler = _Stderr()
     handler.setFormatter(logging.Formatter(FORMAT))
     log.addHandler(handler)
-    log.setLevel(level)
+    log.setLevel(logging.WARNING if quiet else logging.DEBUG if verbose else logging.INFO)
     log.propagate = False
+    try:
+        yield
+    finally:
+        log.removeHandler(handler)
+        log.setLevel(saved[0])
+        log.propagate = saved[1]
 
 
 class _Stderr(logging.StreamHandler):
     """A handler writing to whatever ``sys.stderr`` is when a record comes (a test's captured
     stream, a notebook's), not to the stream of the moment it was made."""
-
-    _canopyrt = True
 
     def __init__(self):
         super().__init__()
@@ -64,17 +65,14 @@ class _Stderr(logging.StreamHandler):
 
 
 def _say(message: str) -> None:
-    if log.hasHandlers():                # the command line's handler, or the program's own
-        log.info(message)
-    else:                                # a program that set up no logging: stderr, as the CLI
-        print(f"canopyrt: {message}", file=sys.stderr, flush=True)
+    print(f"canopyrt: {message}", file=sys.stderr, flush=True)
 
 
 @contextmanager
 def phase(what: str, enabled: bool = True, after: float = QUIET_SECONDS):
     """``with phase("building the Embree scene"):`` says ``canopyrt: building the Embree
     scene ...`` if the block is still running after ``after`` seconds, then its duration
-    (always logged at ``DEBUG``)."""
+    (its duration is always logged at ``DEBUG``)."""
     if not enabled:
         yield
         return
@@ -95,5 +93,4 @@ def phase(what: str, enabled: bool = True, after: float = QUIET_SECONDS):
         took = time.perf_counter() - t0
         if said.is_set():
             _say(f"{what}: done in {took:.1f} s")
-        else:
-            log.debug("%s: %.2f s", what, took)
+        log.debug("%s: %.2f s", what, took)
