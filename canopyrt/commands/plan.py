@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from . import MAX_THREADS, count_type
+
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
@@ -19,6 +21,12 @@ def add_parser(subparsers) -> None:
                         "angles against the requested distribution) to this image")
     p.add_argument("--allow-big", action="store_true",
                    help="build a scene whose memory estimate exceeds 80 %% of this machine's memory")
+    p.add_argument("--estimate", action="store_true",
+                   help="also trace a short pilot (at most 65,536 sun photons and one lidar pulse of "
+                        "5,000) and print, per output, the photons and time that bring its relative "
+                        "standard error to 1 %% and 0.3 %%")
+    p.add_argument("--threads", type=count_type(1, hi=MAX_THREADS), metavar="N",
+                   help="with --estimate: threads of the pilot (default: all cores)")
     p.set_defaults(_run=run, _prog="canopyrt plan")
 
 
@@ -51,4 +59,53 @@ def run(args) -> int:
         from ..results.scene_plots import scene_figure
         scene_figure(scene, geo).savefig(args.plot, dpi=110)
         print(f"wrote {args.plot}")
+    if args.estimate:
+        _estimate(scene, args.threads)
     return 0
+
+
+TARGETS = (0.01, 0.003)
+"""Relative standard errors ``plan --estimate`` prices."""
+
+
+def _estimate(scene, threads) -> None:
+    import os
+
+    from ..trace.pilot import output_costs, pilot
+    from ..trace.workspace import Workspace
+    from .experiment import _duration
+
+    ds, est = pilot(scene, scene.simulation.photons or 0, seed=scene.simulation.seed, threads=threads,
+                    workspace=Workspace())
+    rows = output_costs(scene, ds, est, TARGETS)
+    lidar = "".join(f", one pulse of {n:,} photons for lidar {k}" for k, n in est.lidar_pilot_photons.items())
+    print(f"estimate, from a pilot of {est.pilot_photons:,} sun and sky photons{lidar} in "
+          f"{_duration(est.pilot_s)} on {threads or os.cpu_count() or 1} thread(s)"
+          + (f" ({est.sun_rate:,.0f} paths/s)" if est.sun_rate > 0 else "")
+          + f"; building and compiling {_duration(est.setup_s)}:")
+    if not rows:
+        print("  no output with a standard error (the scene traces no photons)")
+        return
+    width = max(len(r.name) for r in rows)
+    head = "".join(f"   {'photons for ' + f'{t * 100:g} %':>18s} {'time':>8s}" for t in TARGETS)
+    print(f"  {'output':{width}s} {'rel. error':>10s}{head}")
+    for r in rows:
+        cells = "".join(f"   {_count(r.photons[t]):>18s} {_time(r.seconds[t]):>8s}" for t in TARGETS)
+        unit = "" if r.source == "sun" else f"   (photons per pulse of lidar {r.source})"
+        print(f"  {r.name:{width}s} {_pct(r.error):>10s}{cells}{unit}")
+    top = rows[0]
+    print(f"  most expensive: {top.name} ({_time(top.seconds[TARGETS[0]])} for {TARGETS[0] * 100:g} %); "
+          f"relative errors are RMS over cells above 1 % of the largest, worst band")
+
+
+def _pct(x: float) -> str:
+    return "no signal" if x != x else f"{100 * x:.3g} %"
+
+
+def _count(n: float) -> str:
+    return "-" if n == float("inf") else f"{n:,.0f}" if n < 1e7 else f"{n:.2e}"
+
+
+def _time(s: float) -> str:
+    from .experiment import _duration
+    return "-" if s == float("inf") or s != s else _duration(s)

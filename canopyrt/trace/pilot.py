@@ -13,9 +13,10 @@ photons is the run, and its estimate is what it took.
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 PILOT_PHOTONS = 65_536
 """Sun and sky photons of a pilot at most (two units of 32,768: the engine at full speed)."""
@@ -31,13 +32,18 @@ class Estimate:
     ``setup_s``: the part that does not grow with photons (as measured in the pilot, which
     shares the caller's workspace: a canopy already built costs nothing again); ``sun_s``: the
     sun and sky photons at the pilot's ``sun_rate`` (paths/s, 0 without them); ``lidar_s``: per
-    lidar name, its pulses x photons at its pilot rate; ``pilot_s``: what the pilot took."""
+    lidar name, its pulses x photons at its pilot rate (``lidar_photon_s``: seconds per photon
+    of one pulse); ``pilot_s``: what the pilot took; ``pilot_photons``: its sun and sky photons;
+    ``lidar_pilot_photons``: per lidar, the photons of its one pilot pulse."""
 
     setup_s: float
     sun_s: float
     sun_rate: float
     lidar_s: dict
     pilot_s: float
+    pilot_photons: int = 0
+    lidar_pilot_photons: dict = field(default_factory=dict)
+    lidar_photon_s: dict = field(default_factory=dict)
 
     @property
     def total_s(self) -> float:
@@ -54,6 +60,12 @@ def _pilot_scene(scene):
 def estimate(scene, photons: int, seed: int = 1, threads: int | None = None, workspace=None) -> Estimate:
     """Trace a pilot of ``scene`` (a loaded :class:`~canopyrt.config.Scene`) and predict the
     wall time of a run of ``photons`` sun and sky photons with all its lidar pulses."""
+    return pilot(scene, photons, seed, threads, workspace)[1]
+
+
+def pilot(scene, photons: int, seed: int = 1, threads: int | None = None, workspace=None):
+    """``(dataset, estimate)``: the pilot's result (its outputs and their standard errors, for
+    :mod:`canopyrt.tally.accuracy`) and :func:`estimate`'s prediction."""
     from .run import run
 
     pilot_photons = min(int(photons), PILOT_PHOTONS)
@@ -66,11 +78,58 @@ def estimate(scene, photons: int, seed: int = 1, threads: int | None = None, wor
     traced = float(ds.attrs.get("elapsed_s", 0.0)) if pilot_photons > 0 else 0.0
     sun_rate = pilot_photons / traced if pilot_photons > 0 and traced > 0 else 0.0
     sun_s = photons / sun_rate if sun_rate > 0 else 0.0
-    lidar_s = {}
+    lidar_s, lidar_pp, lidar_ps = {}, {}, {}
     for s in scene.sensors:
         if s.own_passes:
             took = float(ds.attrs.get(f"lidar_{s.name}_elapsed_s", 0.0))
             traced += took
-            per_photon = took / min(s.photons, PILOT_LIDAR_PHOTONS)
-            lidar_s[s.name] = per_photon * len(s.pulses) * s.photons
-    return Estimate(max(0.0, wall - traced), sun_s, sun_rate, lidar_s, wall)
+            lidar_pp[s.name] = min(s.photons, PILOT_LIDAR_PHOTONS)
+            lidar_ps[s.name] = took / lidar_pp[s.name]
+            lidar_s[s.name] = lidar_ps[s.name] * len(s.pulses) * s.photons
+    return ds, Estimate(max(0.0, wall - traced), sun_s, sun_rate, lidar_s, wall, pilot_photons, lidar_pp, lidar_ps)
+
+
+@dataclass(frozen=True)
+class OutputCost:
+    """What one output needs for each target: ``error`` its relative standard error in the
+    pilot; ``source`` ``"sun"`` (sun and sky photons) or the lidar's name (photons per pulse);
+    ``photons[t]`` and ``seconds[t]`` per target ``t`` (seconds: tracing those photons, plus
+    the run's fixed part for the sun's)."""
+
+    name: str
+    error: float
+    source: str
+    photons: dict
+    seconds: dict
+
+
+def output_costs(scene, ds, est: Estimate, targets=(0.01, 0.003)) -> list[OutputCost]:
+    """Per output of the pilot's result ``ds``: the photons and time that reach each of
+    ``targets`` (relative standard errors; :mod:`canopyrt.tally.accuracy`), most expensive at
+    the first target first."""
+    from ..results.remote import lidar_dims
+    from ..tally.accuracy import outputs, photons_for, relative_error
+
+    owner = {}
+    for j, s in enumerate(x for x in scene.sensors if x.own_passes):
+        for d in lidar_dims(j, s.name):
+            owner[d] = s.name
+    rows = []
+    for name in outputs(ds):
+        err = relative_error(ds, name)
+        source = next((owner[d] for d in ds[name].dims if d in owner), "sun")
+        if source == "sun":
+            n0 = est.pilot_photons
+            per = 1.0 / est.sun_rate if est.sun_rate > 0 else math.nan
+            pulses, fixed = 1, est.setup_s
+        else:
+            n0 = est.lidar_pilot_photons[source]
+            per = est.lidar_photon_s[source]
+            pulses, fixed = len(next(s for s in scene.sensors if s.name == source).pulses), 0.0
+        if not n0:
+            continue
+        n = {t: photons_for(err, n0, t) for t in targets}
+        rows.append(OutputCost(name, err, source, n, {t: fixed + n[t] * pulses * per for t in targets}))
+    first = targets[0]
+    return sorted(rows, key=lambda r: (not math.isfinite(r.seconds[first]),
+                                       -r.seconds[first] if math.isfinite(r.seconds[first]) else 0.0))
