@@ -13,7 +13,7 @@ def run(scene, photons=None, seed=None, threads=None, batch_size=None, progress=
         **cluster_and_checkpoints):
     """Trace a scene (path, dict or Scene) and return the result Dataset: see
     :func:`canopyrt.trace.run.run` (also for ``scheduler``, ``dask_workers``, ``checkpoint``,
-    ``checkpoint_every``, ``resume``, ``allow_big`` and ``workspace``)."""
+    ``checkpoint_every``, ``resume``, ``allow_big``, ``target`` and ``workspace``)."""
     from .trace.run import run as _run
     return _run(scene, photons=photons, seed=seed, threads=threads, batch_size=batch_size,
                 progress=progress, variant=variant, **cluster_and_checkpoints)

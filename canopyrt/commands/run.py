@@ -67,6 +67,10 @@ def add_parser(subparsers) -> None:
                    help="with --las/--laz: the weakest return peak, as a fraction of each waveform's "
                         "strongest bin (default: each lidar's detection_threshold, 1e-3 unless the scene "
                         "says otherwise)")
+    p.add_argument("--target", action="append", type=_target, metavar="[OUTPUT=]ERROR",
+                   help="stop the sun and sky photons once the output's relative standard error is at "
+                        "most ERROR (e.g. 0.005; without OUTPUT=, every output's), the photon count "
+                        "being the cap; repeatable; replaces the scene's simulation.target")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(_run=run, _prog="canopyrt run")
 
@@ -108,7 +112,7 @@ def run(args) -> int:
                            batch_size=args.batch_size, progress=not args.quiet, scheduler=args.scheduler,
                            dask_workers=args.dask_workers, checkpoint=checkpoint,
                            checkpoint_every=args.checkpoint_every, resume=resume,
-                           allow_big=args.allow_big)
+                           allow_big=args.allow_big, target=_targets(args.target))
         lost = [str(w.message) for w in caught if issubclass(w.category, LostLightWarning)]
         other = [" ".join(str(w.message).split()) for w in caught if not issubclass(w.category, LostLightWarning)]
     except RunInterrupted as exc:
@@ -191,6 +195,21 @@ def _output_paths(args, scene):
     return out, checkpoint, resume
 
 
+def _target(text: str) -> tuple:
+    name, _, value = text.rpartition("=")
+    try:
+        v = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be ERROR or OUTPUT=ERROR with ERROR a number, got {text!r}") from None
+    if not 0.0 < v < 1.0:
+        raise argparse.ArgumentTypeError(f"a relative standard error in (0, 1) is needed, e.g. 0.005, got {value}")
+    return (name.strip() or "*", v)
+
+
+def _targets(given):
+    return None if not given else dict(given)
+
+
 def _fraction(text: str) -> float:
     try:
         v = float(text)
@@ -229,6 +248,12 @@ def _summary(ds, scene, out, las_paths) -> None:
         paths = ds.attrs["photons"] / max(ds.attrs["elapsed_s"], 1e-9)
         print(f"{ds.attrs['photons']:,} photons in {ds.attrs['elapsed_s']:.2f} s ({paths:,.0f} paths/s); "
               f"wrote {out}")
+        if "target_met" in ds.attrs:
+            import json
+            errors = json.loads(ds.attrs["target_errors"])
+            reached = ", ".join(f"{n} {100 * e:.3g} %" for n, e in errors.items())
+            print(f"  targets {'met' if ds.attrs['target_met'] else 'NOT met (the photon cap came first)'}: "
+                  f"relative errors {reached}")
         print(f"  {'band (nm)':26s} " + "".join(f"{lam[b]:>18g}" for b in show)
               + ("   (first, middle, last band)" if lam.size > 4 else ""))
         shown = ["canopy_absorption", "ground_absorption", "canopy_reflectance", "ground_irradiance",

@@ -81,7 +81,9 @@ class Simulation:
     """Photon count, seed, highest scattering order (``None``: no limit), batch size and the
     Russian roulette weight (a photon whose largest band weight falls below it survives with
     probability weight / roulette_weight, its weights raised to roulette_weight) and the
-    instruction set of the Embree queries (:data:`EMBREE_ISAS`)."""
+    instruction set of the Embree queries (:data:`EMBREE_ISAS`); ``target``: relative standard
+    errors per output at which the run stops (:mod:`canopyrt.trace.targets`; ``photons`` is then
+    the cap)."""
 
     photons: int = 1_000_000
     seed: int = 1
@@ -89,6 +91,7 @@ class Simulation:
     batch_size: int | None = None
     roulette_weight: float = 0.05
     embree_isa: str = "pinned"
+    target: object = None            # a canopyrt.trace.targets.Targets: photons is then the cap
 
 
 EMBREE_ISAS = ("pinned", "native", "sse2", "sse4.2", "avx", "avx2", "avx512")
@@ -433,7 +436,7 @@ def _parse(data: dict, base: str, source: str | None) -> Scene:
         sensor.check_bands(n, lam)
 
     s = root.table("simulation", {})
-    s.allow("photons", "seed", "max_order", "batch_size", "roulette_weight", "embree_isa")
+    s.allow("photons", "seed", "max_order", "batch_size", "roulette_weight", "embree_isa", "target")
     simulation = Simulation(
         photons=_photons(s, sensors),
         seed=s.int("seed", 1, lo=0, hi=2**63 - 1),
@@ -442,7 +445,8 @@ def _parse(data: dict, base: str, source: str | None) -> Scene:
         roulette_weight=s.float("roulette_weight", 0.05, lo=0.0, lo_open=True, hi=1.0,
                                 hint="the photon weight below which Russian roulette is played, "
                                      "0 < w <= 1 (lower: longer paths, less roulette noise)"),
-        embree_isa=s.str("embree_isa", "pinned", choices=EMBREE_ISAS))
+        embree_isa=s.str("embree_isa", "pinned", choices=EMBREE_ISAS),
+        target=_targets(s))
     if not illumination.given and simulation.photons > 0:
         raise root.error("illumination", "missing: add an [illumination] table (sun_zenith, or time, latitude "
                                          "and longitude); only a scene traced by its lidars alone "
@@ -476,4 +480,21 @@ def _placement(p) -> tuple[str | None, tuple[float, float, float]]:
     n = len(raw) if isinstance(raw, list) and len(raw) in (2, 3) else 2
     o = p.floats("origin", length=n, unit="m", hint=hint)
     return crs, (o[0], o[1], o[2] if n == 3 else 0.0)
+
+
+def _targets(s):
+    """``simulation.target``: one relative standard error for every output, or a table of them
+    by output name (:mod:`canopyrt.trace.targets`)."""
+    from ..trace.targets import ALL, Targets
+
+    raw = s.raw("target", None)
+    if raw is None:
+        return None
+    hint = "a relative standard error, e.g. 0.01 for 1 %"
+    if not isinstance(raw, dict):
+        return Targets.of({ALL: s.float("target", lo=0.0, lo_open=True, hi=1.0, hi_open=True, hint=hint)})
+    t = s.table("target")
+    if not t.data:
+        raise s.error("target", "is empty: give output = relative error, e.g. target = { ground_irradiance = 0.005 }")
+    return Targets.of({k: t.float(k, lo=0.0, lo_open=True, hi=1.0, hi_open=True, hint=hint) for k in t.data})
 

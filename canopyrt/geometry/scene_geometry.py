@@ -54,9 +54,15 @@ class Geometry:
         return self.vertices[self.triangles]
 
     def triangle_areas(self) -> np.ndarray:
-        """Area of each triangle, m^2."""
+        """Area of each triangle, m^2; computed once, like :meth:`normals`, then read-only."""
+        cached = self.__dict__.get("_areas")
+        if cached is not None and cached.shape[0] == self.ntriangles:
+            return cached
         c = self.corners()
-        return 0.5 * np.linalg.norm(np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]), axis=1)
+        a = 0.5 * np.linalg.norm(np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]), axis=1)
+        a.flags.writeable = False
+        self.__dict__["_areas"] = a
+        return a
 
     def normals(self) -> np.ndarray:
         """Unit front normal of each triangle (T, 3); computed once (the triangles are not

@@ -81,6 +81,9 @@ def scene_summary(scene, geo, effects: list[str] | None = None, memory: dict | N
     sim = scene.simulation
     order = "no limit" if sim.max_order is None else f"up to order {sim.max_order}"
     out.append(f"simulation: {sim.photons:,} photons, seed {sim.seed}, scattering {order}")
+    if sim.target is not None:
+        goals = ", ".join(f"{'every output' if k == '*' else k} {100 * v:g} %" for k, v in sim.target.errors)
+        out.append(f"  stops once the relative errors reach {goals} (the photons are the cap)")
     if memory:
         out.append("memory (estimate): " + ", ".join(f"{k} {bytes_text(v)}" for k, v in memory.items())
                    + f"; total {bytes_text(sum(memory.values()))}")

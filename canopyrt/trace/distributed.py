@@ -99,7 +99,10 @@ def trace_passes(client, scene, passes: list, progress: bool = True, desc: str =
     from .engine import totals_of
 
     config_json = json.dumps(scene.config, sort_keys=True)
-    todo = [(p, u) for p, ps in enumerate(passes) for u in range(ps.sums.units_done, ps.sums.nunits)]
+    stopped = {p for p, ps in enumerate(passes)
+               if ps.stop is not None and ps.sums.units_done > 0 and ps.stop(ps.sums)}
+    todo = [(p, u) for p, ps in enumerate(passes) if p not in stopped
+            for u in range(ps.sums.units_done, ps.sums.nunits)]
     nworkers = max(1, len(client.scheduler_info().get("workers", {})))
     window = 4 * nworkers
     bar = None
@@ -127,23 +130,26 @@ def trace_passes(client, scene, passes: list, progress: bool = True, desc: str =
             p = fut.canopyrt_pass
             unit, partials, counters = fut.result()
             fut.release()
-            done[(p, unit)] = (partials, counters)
             sums = passes[p].sums
-            while (p, sums.units_done) in done:           # merge in unit order
+            if p not in stopped:
+                done[(p, unit)] = (partials, counters)
+            while p not in stopped and (p, sums.units_done) in done:      # merge in unit order
                 pa, c = done.pop((p, sums.units_done))
                 sums.merge(sums.units_done, pa, np.asarray(c))
                 if bar is not None:
                     bar.update(1)
                 if passes[p].on_unit is not None:
                     passes[p].on_unit(sums)
-            nxt = next(it, None)
+                if passes[p].stop is not None and passes[p].stop(sums):
+                    stopped.add(p)                        # its units still in flight are dropped
+            nxt = next((job for job in it if job[0] not in stopped), None)
             if nxt is not None:
                 pending.add(submit(nxt))
     finally:
         if bar is not None:
             bar.close()
-    for ps in passes:
-        if ps.sums.units_done != ps.sums.nunits:
+    for p, ps in enumerate(passes):
+        if p not in stopped and ps.sums.units_done != ps.sums.nunits:
             raise RuntimeError(f"the cluster returned {ps.sums.units_done} of {ps.sums.nunits} units: "
                                "some were lost")
     elapsed = time.perf_counter() - t0

@@ -178,11 +178,13 @@ COUNTER_NAMES = ("embree_queries", "leaf_events", "ground_events", "wall_crossin
 
 def trace(geo, plan, embree, photons: int, seed: int, threads: int | None = None,
           batch_size: int | None = None, progress: bool = True, sums: "BlockSums | None" = None,
-          on_unit=None) -> TraceTotals:
+          on_unit=None, stop=None) -> TraceTotals:
     """Trace ``photons`` photons of ``plan`` through ``geo``; see the module docstring.
 
     ``sums``: a :class:`~canopyrt.trace.reduce.BlockSums` to continue (its merged units are
-    skipped: a resumed run); ``on_unit(sums)``: called after every merged unit (checkpoints)."""
+    skipped: a resumed run); ``on_unit(sums)``: called after every merged unit (checkpoints);
+    ``stop(sums)``: called after that, and a true answer ends the run there (the units merged
+    so far are the result: :mod:`canopyrt.trace.targets`)."""
     photons = int(photons)
     if photons < 1:
         raise ValueError(f"photons must be >= 1, got {photons}")
@@ -221,9 +223,11 @@ def trace(geo, plan, embree, photons: int, seed: int, threads: int | None = None
                 pending.append(pool.submit(job, nxt))
 
     rows, counts = [], np.zeros(K.NCOUNTERS, np.int64)   # the unit being filled
+    stopped = stop is not None and sums.units_done > 0 and stop(sums)     # a resumed run already done
     try:
         with ThreadPoolExecutor(max_workers=threads) as pool:
-            for first, (acc, cnt) in ordered_results(pool):   # in photon order
+            results = ordered_results(pool) if not stopped else iter(())
+            for first, (acc, cnt) in results:   # in photon order
                 counts += cnt
                 a = first // ATOM
                 for j in range(acc.shape[0]):
@@ -234,8 +238,14 @@ def trace(geo, plan, embree, photons: int, seed: int, threads: int | None = None
                         rows, counts = [], np.zeros(K.NCOUNTERS, np.int64)
                         if on_unit is not None:
                             on_unit(sums)
+                        if stop is not None and stop(sums):
+                            stopped = True
+                            break
                 if bar is not None:
                     bar.update(min(batch, photons - first))
+                if stopped:
+                    pool.shutdown(wait=True, cancel_futures=True)   # batches in flight: not merged
+                    break
     finally:
         if bar is not None:
             bar.close()

@@ -18,13 +18,15 @@ class Pass:
     """``photons`` photons traced with ``seed`` into ``sums`` (a
     :class:`~canopyrt.trace.reduce.BlockSums`, possibly resumed); ``lidar``: ``(sensor index,
     pulse index)`` of a lidar pulse's pass, None for the sun and sky; ``on_unit(sums)``: called
-    after every merged unit (checkpoints)."""
+    after every merged unit (checkpoints); ``stop(sums)``: called after that, a true answer ends
+    the pass there (:mod:`canopyrt.trace.targets`)."""
 
     seed: int
     photons: int
     sums: object
     lidar: tuple | None = None
     on_unit: Callable | None = None
+    stop: Callable | None = None
 
     @property
     def tag(self) -> str:

@@ -1,9 +1,12 @@
 """How tally atoms become the statistical blocks, in an order fixed by the photon count alone.
 
 Photons are grouped in *units* of :data:`UNIT_ATOMS` tally atoms (:data:`~canopyrt.trace.plan.ATOM`
-photons each). A unit's atoms are summed per statistical block in atom order starting from
-zero (:func:`unit_partials`), and the units' partial sums are added to the blocks in unit order
-(:meth:`BlockSums.merge`). Whoever traces a unit (a local thread or a Dask worker) and however
+photons each). Atoms are dealt to the statistical blocks in turn (atom ``a`` to block
+``a mod nblocks``), so every unit feeds every block alike and any prefix of units is itself a
+run whose blocks are all filled: a checkpoint's partial result, or a run that stops once its
+targets are met (:mod:`canopyrt.trace.targets`), has standard errors from all its blocks. A
+unit's atoms are summed per block in atom order starting from zero (:func:`unit_partials`), and
+the units' partial sums are added to the blocks in unit order (:meth:`BlockSums.merge`). Whoever traces a unit (a local thread or a Dask worker) and however
 its photons were batched, the additions are the same, so the result is bitwise the same. The
 merged state (a prefix of units) is what a checkpoint stores.
 """
@@ -69,20 +72,15 @@ class BlockSums:
 
 def unit_partials(unit: int, acc: np.ndarray, photons: int) -> list:
     """The in-order per-block sums of one unit's atom rows in a run of ``photons`` photons (see
-    the module docstring)."""
+    the module docstring): atom ``a`` belongs to block ``a mod nblocks``."""
     natoms, nblocks = atoms_and_blocks(photons)
     a0 = unit * UNIT_ATOMS
-    out = []
-    cur, row, n = -1, None, 0
+    rows, sizes = {}, {}
     for j in range(acc.shape[0]):
         atom = a0 + j
-        blk = atom * nblocks // natoms
-        if blk != cur:
-            if row is not None:
-                out.append((cur, row, n))
-            cur, row, n = blk, np.zeros(acc.shape[1]), 0
-        row += acc[j]
-        n += min(ATOM, photons - atom * ATOM)
-    if row is not None:
-        out.append((cur, row, n))
-    return out
+        blk = atom % nblocks
+        if blk not in rows:
+            rows[blk], sizes[blk] = np.zeros(acc.shape[1]), 0
+        rows[blk] += acc[j]
+        sizes[blk] += min(ATOM, photons - atom * ATOM)
+    return [(b, rows[b], sizes[b]) for b in sorted(rows)]

@@ -25,7 +25,8 @@ class RunInterrupted(Exception):
 def run(scene, photons: int | None = None, seed: int | None = None, threads: int | None = None,
         batch_size: int | None = None, progress: bool = True, variant: str | None = None,
         scheduler: str | None = None, dask_workers: int | None = None, checkpoint: str | None = None,
-        checkpoint_every: int = 32, resume: bool = False, allow_big: bool = False, workspace=None):
+        checkpoint_every: int = 32, resume: bool = False, allow_big: bool = False, workspace=None,
+        target=None):
     """Trace a scene and return an :class:`xarray.Dataset` of fluxes with standard errors.
 
     ``scene``: a :class:`canopyrt.config.Scene`, a TOML path or a scene dict (``variant`` picks
@@ -54,6 +55,11 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     without ``photons`` or ``seed`` those the checkpoint was started with).
     ``workspace``: a :class:`~canopyrt.trace.workspace.Workspace` to build in, shared by calls
     whose scenes have the same triangles (an experiment's cases build their canopy once).
+    ``target``: relative standard errors at which the sun and sky photons stop (a number for
+    every output, or ``{output: error}``; default the scene's ``simulation.target``), the photon
+    count then being the cap (:mod:`canopyrt.trace.targets`; the result's attributes
+    ``target_met`` and ``target_errors`` say how it ended, and a
+    :class:`~canopyrt.trace.targets.TargetsNotMetWarning` when the cap came first).
     """
     from ..config import Scene, load_scene
     from ..config.counts import parse_count
@@ -81,12 +87,17 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     if batch_size is not None:
         batch_size = parse_count(batch_size, "batch_size", lo=1)
     seed = int(sim.seed if seed is None else seed)
+    targets = _targets(target, sim.target)
+    if targets is not None and photons == 0:
+        from ..config import SceneError
+        raise SceneError("simulation.target", "the scene traces no sun or sky photons (photons = 0): "
+                                              "targets apply to them, not to the lidars' own passes")
     ws = workspace if workspace is not None else Workspace()
     geo = ws.geometry(scene, progress=progress)
     plan = make_plan(scene, geo)
     emb = ws.embree(scene, geo, progress=progress)
     opts = RunOptions(photons, seed, threads, batch_size or sim.batch_size, progress, checkpoint,
-                      checkpoint_every, resume)
+                      checkpoint_every, resume, targets)
     if scheduler or dask_workers:
         from .distributed import cluster_client
         with cluster_client(scheduler, dask_workers) as client:
@@ -104,8 +115,8 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
 @dataclass(frozen=True)
 class RunOptions:
     """How :func:`run` traces: photon count and seed of the sun/sky pass, threads and batch size
-    of a local run, progress bars, and the checkpoint file with its period (units) and whether
-    to resume from it."""
+    of a local run, progress bars, the checkpoint file with its period (units) and whether
+    to resume from it, and the targets at which the sun/sky pass stops."""
 
     photons: int
     seed: int
@@ -115,6 +126,7 @@ class RunOptions:
     checkpoint: str | None = None
     checkpoint_every: int = 32
     resume: bool = False
+    targets: object = None           # canopyrt.trace.targets.Targets: photons is the cap
 
 
 def _passes(scene, geo, plan, emb, opts: RunOptions, client):
@@ -129,8 +141,13 @@ def _passes(scene, geo, plan, emb, opts: RunOptions, client):
 
     lidars = [s for s in scene.sensors if s.own_passes]
     if opts.photons > 0:
-        totals = _sun_pass(scene, geo, plan, emb, opts, client)
+        from .targets import Judge
+        judge = Judge(opts.targets, scene, geo, plan, opts.seed) if opts.targets is not None else None
+        totals = _sun_pass(scene, geo, plan, emb, opts, client, judge)
         ds = trace_dataset(scene, geo, plan, totals, opts.seed)
+        if judge is not None:
+            ds.attrs.update(judge.attrs())
+            judge.warn_unmet(opts.photons)
     elif lidars:
         ds = xr.Dataset(coords={"wavelength": ("wavelength", plan.wavelengths, {**cf.WAVELENGTH,
                                                                                 "long_name": "band centre"})},
@@ -187,8 +204,9 @@ def _lidar_passes(scene, geo, plan, emb, sensor, sensor_index: int, opts: RunOpt
     return lp, out
 
 
-def _sun_pass(scene, geo, plan, emb, opts: RunOptions, client):
-    """The sun and sky photons: locally or on Dask, with checkpoints and resume."""
+def _sun_pass(scene, geo, plan, emb, opts: RunOptions, client, judge=None):
+    """The sun and sky photons: locally or on Dask, with checkpoints and resume; with a
+    ``judge`` (:class:`~canopyrt.trace.targets.Judge`) they stop once its targets hold."""
     import time
 
     from ..results.dataset import trace_dataset
@@ -224,9 +242,10 @@ def _sun_pass(scene, geo, plan, emb, opts: RunOptions, client):
         if client is not None:
             from .distributed import trace_passes
             workers = max(1, len(client.scheduler_info().get("workers", {})))
-            return trace_passes(client, scene, [Pass(seed, photons, sums, on_unit=on_unit)], opts.progress)[0]
+            return trace_passes(client, scene, [Pass(seed, photons, sums, on_unit=on_unit, stop=judge)],
+                                opts.progress)[0]
         return trace(geo, plan, emb, photons, seed, threads=opts.threads, batch_size=opts.batch_size,
-                     progress=opts.progress, sums=sums, on_unit=on_unit)
+                     progress=opts.progress, sums=sums, on_unit=on_unit, stop=judge)
     except KeyboardInterrupt as exc:          # Ctrl-C, or SIGTERM raised as its subclass
         from ..interrupts import signal_number
         signum = signal_number(exc)
@@ -234,3 +253,18 @@ def _sun_pass(scene, geo, plan, emb, opts: RunOptions, client):
             save(sums, final=True)
             raise RunInterrupted(checkpoint, sums.photons_done, photons, signum) from None
         raise RunInterrupted(None, sums.photons_done, photons, signum) from None
+
+
+def _targets(given, scene_targets):
+    """The run's :class:`~canopyrt.trace.targets.Targets`: ``given`` (a number for every output,
+    or ``{output: error}``) over the scene's."""
+    from .targets import ALL, Targets
+
+    if given is None:
+        return scene_targets
+    mapping = given if isinstance(given, dict) else {ALL: given}
+    for k, v in mapping.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 < float(v) < 1.0:
+            raise ValueError(f"target {k}: a relative standard error in (0, 1) is needed, got {v!r}")
+    return Targets.of(mapping)
+

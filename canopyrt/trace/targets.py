@@ -1,0 +1,108 @@
+"""Runs that stop when their outputs are accurate enough.
+
+Invariant: a run with targets traces its sun and sky photons unit by unit, in unit order, and
+stops after the first unit at which every target holds; whether a target holds is judged from
+the merged block sums of the units so far and nothing else (:mod:`canopyrt.trace.reduce` deals
+atoms to the blocks in turn, so every prefix of units is a run of its own with all blocks
+filled). The result therefore depends on the scene, the seed and the targets only: bitwise the
+same on any thread count, batch size or Dask cluster, and after a resume. The run's photon count
+is a cap: when the targets still do not hold there, the run stops and says so.
+
+A target is a relative standard error (:func:`canopyrt.tally.accuracy.relative_error`) per
+output, the variables of the result that have a standard error (``ground_irradiance``, a map's
+``<name>_irradiance``, ...); ``"*"`` sets one for every output. The lidar's outputs (their own
+passes) and the hemispherical sensors' (their own rays, not photons) take no targets.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+from dataclasses import dataclass
+
+ALL = "*"
+"""The key of a target for every output."""
+
+
+class TargetsNotMetWarning(UserWarning):
+    """A run with targets reached its photon cap before every target held."""
+
+
+@dataclass(frozen=True)
+class Targets:
+    """Relative standard errors per output name (``"*"``: every output)."""
+
+    errors: tuple               # ((name, relative error), ...), sorted
+
+    @classmethod
+    def of(cls, mapping) -> "Targets | None":
+        return cls(tuple(sorted((str(k), float(v)) for k, v in mapping.items()))) if mapping else None
+
+    def as_dict(self) -> dict:
+        return dict(self.errors)
+
+    def wanted(self, names: list[str]) -> dict:
+        """``{output: target}`` for the outputs ``names`` of a result: each named one, and with
+        ``"*"`` every other one too. A named output that is not among ``names`` is a
+        :class:`~canopyrt.config.SceneError` at ``simulation.target.<name>``."""
+        from ..config import SceneError
+
+        given = self.as_dict()
+        for name in given:
+            if name != ALL and name not in names:
+                from ..config.errors import closest
+                raise SceneError(f"simulation.target.{name}",
+                                 f"the run has no output {name!r}{closest(name, names)}; outputs that take "
+                                 f"targets: {', '.join(names)}")
+        out = {n: given[ALL] for n in names} if ALL in given else {}
+        out.update({n: t for n, t in given.items() if n != ALL})
+        return out
+
+
+class Judge:
+    """``judge(sums) -> bool``: whether every target holds for the merged ``sums`` (a
+    :class:`~canopyrt.trace.reduce.BlockSums`), by the outputs the result would have. Keeps the
+    last verdict's relative errors in ``errors`` and the units judged in ``units``."""
+
+    def __init__(self, targets: Targets, scene, geo, plan, seed: int):
+        self.targets, self.scene, self.geo, self.plan, self.seed = targets, scene, geo, plan, seed
+        self.wanted = None
+        self.errors = {}
+        self.units = 0
+
+    def __call__(self, sums) -> bool:
+        from ..results.dataset import trace_dataset
+        from ..tally.accuracy import outputs, relative_error
+        from .engine import totals_of
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")           # a prefix may have too few photons for some band
+            ds = trace_dataset(self.scene, self.geo, self.plan, totals_of(sums, 0.0, 1), self.seed)
+        if self.wanted is None:
+            self.wanted = self.targets.wanted(outputs(ds))
+        self.errors = {n: relative_error(ds, n) for n in self.wanted}
+        self.units = sums.units_done
+        return all(math.isfinite(e) and e <= self.wanted[n] for n, e in self.errors.items()) \
+            or not self.wanted
+
+    @property
+    def met(self) -> bool:
+        return bool(self.wanted is not None and all(
+            math.isfinite(e) and e <= self.wanted[n] for n, e in self.errors.items()))
+
+    def attrs(self) -> dict:
+        """Result attributes: the targets, whether they were met, the relative errors reached."""
+        return {"target": json.dumps(self.targets.as_dict(), sort_keys=True),
+                "target_met": int(self.met),
+                "target_errors": json.dumps({n: round(e, 6) for n, e in sorted(self.errors.items())})}
+
+    def warn_unmet(self, photons: int) -> None:
+        if self.met:
+            return
+        worst = sorted(((e / self.wanted[n] if math.isfinite(e) else math.inf, n, e)
+                        for n, e in self.errors.items()), reverse=True)
+        said = ", ".join(f"{n} at {100 * e:.3g} % (target {100 * self.wanted[n]:.3g} %)"
+                         for _, n, e in worst[:3] if not (math.isfinite(e) and e <= self.wanted[n]))
+        warnings.warn(f"the targets were not met within the cap of {photons:,} photons: {said}; raise "
+                      "simulation.photons (the cap) or loosen the targets", TargetsNotMetWarning, stacklevel=3)

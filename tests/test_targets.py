@@ -1,0 +1,95 @@
+"""Runs that stop when their targets hold (canopyrt.trace.targets).
+
+References: the definition of the stopping rule, checked against independent plain runs: a run
+with a target on an output stops at k units exactly when a plain run of k units (the same seed:
+bitwise the same photons, since atoms are dealt to the blocks in turn) meets it and one of k - 1
+units does not; determinism over threads, batch sizes and a Dask cluster; the cap and the
+scene's own checks.
+"""
+
+from __future__ import annotations
+
+import os
+import tomllib
+import warnings
+
+import numpy as np
+import pytest
+
+import canopyrt
+from canopyrt.config import SceneError, load_scene
+from canopyrt.tally.accuracy import relative_error
+from canopyrt.trace.targets import TargetsNotMetWarning
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+QUICK = os.path.join(ROOT, "scenes", "quickstart.toml")
+UNIT = 32_768
+TARGET = {"ground_irradiance": 0.004}
+
+
+def _same(a, b):
+    assert set(a.data_vars) == set(b.data_vars)
+    for v in a.data_vars:
+        np.testing.assert_array_equal(a[v].values, b[v].values, err_msg=v)
+
+
+def test_a_target_run_stops_at_the_first_unit_that_meets_it():
+    ds = canopyrt.run(QUICK, photons=2_000_000, seed=4, target=TARGET, progress=False)
+    assert ds.attrs["target_met"] == 1
+    k = ds.attrs["photons"] // UNIT
+    assert ds.attrs["photons"] == k * UNIT and k >= 2
+    plain = canopyrt.run(QUICK, photons=k * UNIT, seed=4, progress=False)
+    _same(ds, plain)
+    assert relative_error(plain, "ground_irradiance") <= 0.004
+    before = canopyrt.run(QUICK, photons=(k - 1) * UNIT, seed=4, progress=False)
+    assert relative_error(before, "ground_irradiance") > 0.004
+
+
+def test_the_same_on_any_thread_count_and_batch_size():
+    a = canopyrt.run(QUICK, photons=2_000_000, seed=4, target=TARGET, progress=False, threads=1)
+    b = canopyrt.run(QUICK, photons=2_000_000, seed=4, target=TARGET, progress=False, threads=2,
+                     batch_size=8_192)
+    c = canopyrt.run(QUICK, photons=2_000_000, seed=4, target=TARGET, progress=False, threads=2,
+                     batch_size=3 * UNIT)
+    _same(a, b)
+    _same(a, c)
+    assert a.attrs["photons"] == b.attrs["photons"] == c.attrs["photons"]
+
+
+def test_a_cap_that_comes_first_is_said():
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        ds = canopyrt.run(QUICK, photons=2 * UNIT, seed=4, target=0.001, progress=False)
+    assert ds.attrs["target_met"] == 0 and ds.attrs["photons"] == 2 * UNIT
+    msgs = [str(w.message) for w in caught if issubclass(w.category, TargetsNotMetWarning)]
+    assert len(msgs) == 1 and "not met within the cap of 65,536 photons" in msgs[0]
+
+
+def test_targets_are_checked():
+    with open(QUICK, "rb") as f:
+        d = tomllib.load(f)
+    base = os.path.dirname(QUICK)
+    d["simulation"]["target"] = {"ground_irradiance": 0.005}
+    assert load_scene(d, base_dir=base).simulation.target.as_dict() == {"ground_irradiance": 0.005}
+    for bad, path in ((1.5, "simulation.target"), ({"ground_irradiance": 0.0}, "simulation.target.ground_irradiance"),
+                      ({}, "simulation.target"), ("1 %", "simulation.target")):
+        d["simulation"]["target"] = bad
+        with pytest.raises(SceneError) as info:
+            load_scene(d, base_dir=base)
+        assert info.value.path == path, (bad, info.value)
+    # an output the run does not have: named, with the outputs that take targets
+    d["simulation"]["target"] = {"ground_irradiance_mapp": 0.01}
+    with pytest.raises(SceneError, match="did you mean 'ground_irradiance_map'") as info:
+        canopyrt.run(load_scene(d, base_dir=base), photons=UNIT * 4, progress=False)
+    assert info.value.path == "simulation.target.ground_irradiance_mapp"
+    with pytest.raises(ValueError, match="relative standard error"):
+        canopyrt.run(QUICK, target=2.0, progress=False)
+
+
+@pytest.mark.slow
+def test_a_target_run_on_a_dask_cluster_equals_the_local_one():
+    pytest.importorskip("distributed")
+    local = canopyrt.run(QUICK, photons=2_000_000, seed=4, target=TARGET, progress=False)
+    remote = canopyrt.run(QUICK, photons=2_000_000, seed=4, target=TARGET, progress=False, dask_workers=2)
+    _same(local, remote)
+    assert remote.attrs["target_met"] == 1 and remote.attrs["photons"] == local.attrs["photons"]
