@@ -85,3 +85,30 @@ def test_plan_estimate_lists_every_output(capsys):
     full = canopyrt.run(QUICK, photons=2_000, progress=False)
     assert sorted(rows) == sorted(outputs(full))
     assert f"most expensive: {rows[0]} (" in out
+
+
+def test_estimates_for_a_scene_with_targets(tmp_path, capsys):
+    # the scene's own targets are priced by plan --estimate and by experiment --check; the
+    # prediction is the pilot's 1/sqrt(N) law in whole units (reference: photons_for by hand)
+    import tomllib
+
+    from canopyrt.cli import main
+    from canopyrt.trace.pilot import photons_to_targets
+    from canopyrt.trace.targets import Targets
+
+    with open(QUICK, "rb") as f:
+        d = tomllib.load(f)
+    d["simulation"]["target"] = {"ground_irradiance": 0.004}
+    scene = load_scene(d, base_dir=os.path.dirname(QUICK))
+    ds, est = pilot(scene, scene.simulation.photons, seed=1)
+    want = photons_for(relative_error(ds, "ground_irradiance"), est.pilot_photons, 0.004)
+    need = photons_to_targets(scene.simulation.target, ds, est.pilot_photons)
+    assert need == max(1, math.ceil(want / 32_768)) * 32_768
+    with pytest.raises(Exception, match="no output 'nope'"):
+        photons_to_targets(Targets.of({"nope": 0.01}), ds, est.pilot_photons)
+    f = tmp_path / "t.toml"
+    text = open(QUICK).read()
+    f.write_text(text.replace("[simulation]", "[simulation]\ntarget = { ground_irradiance = 0.004 }", 1)
+                 .replace('"../', f'"{ROOT}/'))
+    assert main(["plan", str(f), "--estimate"]) == 0
+    assert "the scene's targets (ground_irradiance 0.4 %): about " in capsys.readouterr().out

@@ -55,7 +55,8 @@ def _check(args) -> int:
 
     from ..experiment.runner import cache_dir_for
     from ..experiment.spec import load_experiment
-    from ..trace.pilot import estimate
+    from ..trace.pilot import photons_to_targets
+    from ..trace.pilot import pilot as run_pilot
     from ..trace.workspace import Workspace
 
     exp = load_experiment(args.file, photons=args.photons, seed=args.seed)
@@ -79,12 +80,16 @@ def _check(args) -> int:
             cached += 1
             lines.append(f"{head}; cached (read, not traced)")
         else:
-            e = estimate(c.scene, c.photons, seed=c.seed, threads=args.threads, workspace=workspace)
-            total += e.total_s
+            ds, e = run_pilot(c.scene, c.photons, seed=c.seed, threads=args.threads, workspace=workspace)
+            seconds, rate = e.total_s, f", {e.sun_rate:,.0f} paths/s" if e.sun_rate > 0 else ""
+            if c.scene.simulation.target is not None and e.sun_rate > 0:
+                need = min(c.photons, photons_to_targets(c.scene.simulation.target, ds, e.pilot_photons))
+                seconds = e.total_s - e.sun_s + need / e.sun_rate
+                rate += f"; its targets at about {need:,.0f} photons (the cap {c.photons:,})"
+            total += seconds
             setup += e.setup_s
             pilot += e.pilot_s
-            rate = f", {e.sun_rate:,.0f} paths/s" if e.sun_rate > 0 else ""
-            lines.append(f"{head}; about {_duration(e.total_s)}{rate}")
+            lines.append(f"{head}; about {_duration(seconds)}{rate}")
         if bar is not None:
             bar.update(1)
     if bar is not None:

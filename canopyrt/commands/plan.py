@@ -96,6 +96,15 @@ def _estimate(scene, threads) -> None:
     top = rows[0]
     print(f"  most expensive: {top.name} ({_time(top.seconds[TARGETS[0]])} for {TARGETS[0] * 100:g} %); "
           f"relative errors are RMS over cells above 1 % of the largest, worst band")
+    target = scene.simulation.target
+    if target is not None and est.sun_rate > 0:
+        from ..trace.pilot import photons_to_targets
+        need = photons_to_targets(target, ds, est.pilot_photons)
+        cap = scene.simulation.photons
+        goals = ", ".join(f"{'every output' if k == '*' else k} {100 * v:g} %" for k, v in target.errors)
+        when = (f"about {_count(need)} photons, {_time(est.setup_s + need / est.sun_rate)}" if need <= cap
+                else f"more than the cap of {cap:,} photons (about {_count(need)}): the run will stop at the cap")
+        print(f"  the scene's targets ({goals}): {when}")
 
 
 def _pct(x: float) -> str:

@@ -133,3 +133,18 @@ def output_costs(scene, ds, est: Estimate, targets=(0.01, 0.003)) -> list[Output
     first = targets[0]
     return sorted(rows, key=lambda r: (not math.isfinite(r.seconds[first]),
                                        -r.seconds[first] if math.isfinite(r.seconds[first]) else 0.0))
+
+
+def photons_to_targets(targets, ds, pilot_photons: int) -> float:
+    """Sun and sky photons at which every target of ``targets`` (a
+    :class:`~canopyrt.trace.targets.Targets`) should hold, from the pilot's result ``ds`` of
+    ``pilot_photons`` photons, in whole units of 32,768 (a target run stops at a unit's end).
+    Naming an output the run does not have is the run's own :class:`~canopyrt.config.SceneError`."""
+    from ..tally.accuracy import outputs, photons_for, relative_error
+    from .reduce import UNIT_ATOMS
+    from .plan import ATOM
+
+    wanted = targets.wanted(outputs(ds))
+    need = max((photons_for(relative_error(ds, n), pilot_photons, t) for n, t in wanted.items()), default=0.0)
+    unit = UNIT_ATOMS * ATOM
+    return math.inf if not math.isfinite(need) else max(1, math.ceil(need / unit)) * unit
