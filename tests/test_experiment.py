@@ -205,3 +205,26 @@ def test_every_result_variable_can_be_compared():
     exp = load_experiment({"scene": d, "reference": "base", "compare": produced,
                            "variants": {"base": {}, "same": {}}})
     assert exp.compare == produced
+
+
+def test_an_experiment_with_a_target(tmp_path, capsys):
+    # every case stops at its target (photons the cap): each result says it met it, in whole
+    # units, and --check prices the target instead of the cap
+    import xarray as xr
+
+    from canopyrt.cli import main
+    f = tmp_path / "exp.toml"
+    f.write_text(f'scene = "{os.path.join(ROOT, "scenes", "quickstart.toml")}"\n'
+                 'reference = "a"\ncompare = ["canopy_absorption"]\nphotons = 2_000_000\n'
+                 'target = { canopy_absorption = 0.004 }\n'
+                 '[variants.a]\n[variants.b]\n"canopy[0].lad" = "planophile"\n')
+    assert main(["experiment", str(f), "--check", "--quiet"]) == 0
+    assert capsys.readouterr().out.count("its targets at about ") == 2
+    ds = run_experiment(str(f), out_dir=str(tmp_path / "out"), progress=False)
+    cases = sorted((tmp_path / "out" / ".canopyrt-cache").glob("*.nc"))
+    assert len(cases) == 2
+    for c in cases:
+        with xr.open_dataset(c, engine="h5netcdf") as one:
+            assert one.attrs["target_met"] == 1 and one.attrs["photons"] % 32_768 == 0
+            assert one.attrs["photons"] < 2_000_000
+    assert "canopy_absorption_diff" in ds

@@ -132,8 +132,8 @@ def load_experiment(path_or_dict, base_dir: str | None = None, photons: int | No
 
 def _parse(data, base, source):
     root = Node(data, "", base)
-    root.allow("name", "scene", "reference", "compare", "photons", "seed", "base", "variants", "sweep",
-               context="an experiment")
+    root.allow("name", "scene", "reference", "compare", "photons", "seed", "target", "base", "variants",
+               "sweep", context="an experiment")
     default = "experiment"
     if source:
         stem = os.path.splitext(os.path.basename(source))[0]
@@ -163,6 +163,8 @@ def _parse(data, base, source):
         base_cfg = assign(base_cfg, key, value, "base")
     photons = root.int("photons", None, lo=1)
     seed = root.int("seed", 1, lo=0)
+    if root.has("target"):    # every case's simulation.target: its photons are then the cap
+        base_cfg = assign({"simulation": {}, **base_cfg}, "simulation.target", root.raw("target"), "target")
     vt = root.table("variants")
     if not vt.data:
         raise vt.error(None, "define at least two variants to compare, e.g. [variants.fitted] and [variants.lambertian]")

@@ -17,7 +17,8 @@ error against a reference run of four times the largest prediction (a third seed
 the estimate defines it (``canopyrt.tally.accuracy``: relative, RMS over the cells above 1 % of
 the largest, worst band), with the reference's own noise taken out in quadrature. A scalar's
 error in one run is one random draw, so for the ground irradiance the achieved error is the
-RMS over six runs with different seeds. The tracing time measured is the runs' ``elapsed_s``.
+RMS over sixteen runs with different seeds. The tracing time measured is the runs'
+``elapsed_s``.
 
 Writes ``estimator.md`` beside this script (the table, the command, the machine).
 """
@@ -36,7 +37,7 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 SCENES = os.path.join(HERE, "..", "..", "scenes")
 UNIT = 32_768
-SCALAR_SEEDS = 6
+SCALAR_SEEDS = 16
 
 
 def scenes(reduced: bool):
@@ -57,9 +58,10 @@ def achieved(runs, ref, name):
     for b in range(r_all.shape[0]):
         r, se = r_all[b].ravel(), se_all[b].ravel()
         keep = np.abs(r) > SIGNAL_FLOOR * np.abs(r).max()
-        sq = [np.mean(((ds[name].transpose("wavelength", ...).values[b].ravel() - r) / r)[keep] ** 2)
+        r, se = r[keep], se[keep]
+        sq = [np.mean(((ds[name].transpose("wavelength", ...).values[b].ravel()[keep] - r) / r) ** 2)
               for ds in runs]
-        noise = np.mean((se / r)[keep] ** 2)
+        noise = np.mean((se / r) ** 2)
         worst = max(worst, math.sqrt(max(float(np.mean(sq)) - noise, 0.0)))
     return worst
 
@@ -113,7 +115,7 @@ def write_report(out_dir, rows, started, args) -> None:
              "error; the Monte Carlo law behind it is that standard errors fall as 1/sqrt(photons). "
              "Here each prediction is run and its achieved error measured against a reference run of "
              "four times the largest prediction (its own noise removed in quadrature; for the ground "
-             "irradiance, a scalar, the RMS over six seeds), as the estimate defines the error "
+             "irradiance, a scalar, the RMS over sixteen seeds), as the estimate defines the error "
              "(relative, RMS over the cells above 1 % of the largest, worst band).", "",
              f"Produced by `{cmd}` on {platform.machine()} ({os.cpu_count()} cores), "
              f"{started:%Y-%m-%d %H:%M} UTC, canopyrt {canopyrt.__version__}, {args.threads} threads.", "",
