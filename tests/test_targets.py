@@ -118,3 +118,19 @@ def test_an_interrupted_target_run_resumes_to_the_same_result(tmp_path, monkeypa
                            resume=True)
     _same(resumed, whole)
     assert resumed.attrs["photons"] == whole.attrs["photons"] and resumed.attrs["target_met"] == 1
+
+
+def test_the_resume_command_keeps_the_targets():
+    # reference: the CLI's own parser reads the printed command back to the same targets
+    import argparse
+    import shlex
+
+    from canopyrt.cli import build_parser
+    from canopyrt.commands.run import _resume_command
+
+    args = argparse.Namespace(scene="s.toml", resume=None, output="o.nc", variant=None, photons=None, seed=None,
+                              target=[("*", 0.005), ("ground_irradiance", 0.002)], las=True, laz=False,
+                              detection_threshold=0.01)
+    again = build_parser().parse_args(shlex.split(_resume_command(args, "o.nc"))[1:])
+    assert again.target == args.target and again.resume == "o.nc" and again.las
+    assert again.detection_threshold == 0.01

@@ -146,6 +146,8 @@ def _resume_command(args, out) -> str:
     for option, value in (("--variant", args.variant), ("--photons", args.photons), ("--seed", args.seed)):
         if value is not None:
             words += [option, str(value)]
+    for name, value in args.target or ():
+        words += ["--target", f"{value:g}" if name == "*" else f"{name}={value:g}"]
     if args.las:
         words.append("--laz" if args.laz else "--las")
         if args.detection_threshold is not None:

@@ -202,7 +202,8 @@ def trace(geo, plan, embree, photons: int, seed: int, threads: int | None = None
     bar = None
     if progress:
         from tqdm.auto import tqdm
-        bar = tqdm(total=photons, initial=start, unit="photon", unit_scale=True, desc="tracing", smoothing=0.1)
+        bar = tqdm(total=photons, initial=start, unit="photon", unit_scale=True, smoothing=0.1,
+                   desc="tracing" if stop is None else "tracing (to the targets; the cap)")
     t0 = time.perf_counter()
 
     def job(first):
