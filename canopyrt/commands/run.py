@@ -197,15 +197,21 @@ def _output_paths(args, scene):
     return out, checkpoint, resume
 
 
-def _target(text: str) -> tuple:
-    name, _, value = text.rpartition("=")
+def _open_fraction(text: str, what: str) -> float:
+    """``text`` as a number in (0, 1), or an argparse error saying it is ``what``."""
     try:
-        v = float(value)
+        v = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be ERROR or OUTPUT=ERROR with ERROR a number, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"must be a number, {what}, got {text!r}") from None
     if not 0.0 < v < 1.0:
-        raise argparse.ArgumentTypeError(f"a relative standard error in (0, 1) is needed, e.g. 0.005, got {value}")
-    return (name.strip() or "*", v)
+        raise argparse.ArgumentTypeError(f"must be in (0, 1), {what}, got {text}")
+    return v
+
+
+def _target(text: str) -> tuple:
+    """``ERROR`` (every output) or ``OUTPUT=ERROR``: ``(output or "*", error)``."""
+    name, _, value = text.rpartition("=")
+    return (name.strip() or "*", _open_fraction(value, "a relative standard error such as 0.005"))
 
 
 def _targets(given):
@@ -213,13 +219,7 @@ def _targets(given):
 
 
 def _fraction(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
-    if not 0.0 < v < 1.0:
-        raise argparse.ArgumentTypeError(f"must be a fraction in (0, 1) of the waveform's strongest bin, got {text}")
-    return v
+    return _open_fraction(text, "a fraction of the waveform's strongest bin")
 
 
 def _las_paths(args, out, lidars, inputs):
