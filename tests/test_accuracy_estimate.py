@@ -94,7 +94,7 @@ def test_estimates_for_a_scene_with_targets(tmp_path, capsys):
 
     from canopyrt.cli import main
     from canopyrt.trace.pilot import photons_to_targets
-    from canopyrt.trace.targets import Targets
+    from canopyrt.config.targets import Targets
 
     with open(QUICK, "rb") as f:
         d = tomllib.load(f)

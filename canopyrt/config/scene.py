@@ -485,7 +485,7 @@ def _placement(p) -> tuple[str | None, tuple[float, float, float]]:
 def _targets(s):
     """``simulation.target``: one relative standard error for every output, or a table of them
     by output name (:mod:`canopyrt.trace.targets`)."""
-    from ..trace.targets import ALL, Targets
+    from .targets import ALL, Targets
 
     raw = s.raw("target", None)
     if raw is None:

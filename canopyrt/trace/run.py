@@ -258,7 +258,7 @@ def _sun_pass(scene, geo, plan, emb, opts: RunOptions, client, judge=None):
 def _targets(given, scene_targets):
     """The run's :class:`~canopyrt.trace.targets.Targets`: ``given`` (a number for every output,
     or ``{output: error}``) over the scene's."""
-    from .targets import ALL, Targets
+    from ..config.targets import ALL, Targets
 
     if given is None:
         return scene_targets
