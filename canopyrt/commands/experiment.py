@@ -35,7 +35,6 @@ def add_parser(subparsers) -> None:
 
 def run(args) -> int:
     from ..experiment import run_experiment
-    from ..experiment.spec import load_experiment
 
     if args.check:
         return _check(args)
