@@ -78,12 +78,17 @@ class Geometry:
         return n
 
     def leaf_area(self, group: str | None = None) -> float:
-        """One-sided area of non-opaque surfaces (m^2), of one group or all."""
-        opaque = np.array([bool(getattr(m, "opaque", False)) for m in self.materials], dtype=bool)
-        keep = ~opaque[self.material] if self.materials else np.ones(self.ntriangles, bool)
-        if group is not None:
-            keep &= self.group == self.group_names.index(group)
-        return float(self.triangle_areas()[keep].sum())
+        """One-sided area of non-opaque surfaces (m^2), of one group or all; computed once per
+        group, like :meth:`triangle_areas` (a run with targets asks for it at every unit)."""
+        cache = self.__dict__.setdefault("_leaf_area", {})
+        key = (group, self.ntriangles)
+        if key not in cache:
+            opaque = np.array([bool(getattr(m, "opaque", False)) for m in self.materials], dtype=bool)
+            keep = ~opaque[self.material] if self.materials else np.ones(self.ntriangles, bool)
+            if group is not None:
+                keep &= self.group == self.group_names.index(group)
+            cache[key] = float(self.triangle_areas()[keep].sum())
+        return cache[key]
 
     def lai(self, group: str | None = None) -> float:
         """Leaf area index: :meth:`leaf_area` per plot area."""
