@@ -69,21 +69,12 @@ def test_killed_worker_gives_the_same_result(local, client):
         np.testing.assert_array_equal(ds[v].values, local[v].values, err_msg=v)
 
 
-def test_interrupted_run_resumes_to_the_same_result(local, tmp_path, monkeypatch):
+def test_interrupted_run_resumes_to_the_same_result(local, tmp_path, interrupted_at_unit):
     out = str(tmp_path / "run.nc")
-    original = R.BlockSums.merge
-
-    def interrupt(self, unit, *a, **k):
-        if unit == 5:
-            raise KeyboardInterrupt
-        return original(self, unit, *a, **k)
-
-    monkeypatch.setattr(R.BlockSums, "merge", interrupt)
     from canopyrt.trace.run import RunInterrupted
-    with pytest.raises(RunInterrupted) as ei:
+    with interrupted_at_unit(5), pytest.raises(RunInterrupted) as ei:
         canopyrt.run(QUICK, photons=PHOTONS, seed=3, progress=False, checkpoint=out, checkpoint_every=2)
     assert ei.value.photons_done == 5 * R.UNIT_ATOMS * 256
-    monkeypatch.setattr(R.BlockSums, "merge", original)
     import xarray as xr
     with xr.open_dataset(out, engine="h5netcdf") as part:
         assert part.attrs["complete"] == 0 and part.attrs["photons_done"] == ei.value.photons_done

@@ -95,25 +95,15 @@ def test_a_target_run_on_a_dask_cluster_equals_the_local_one():
     assert remote.attrs["target_met"] == 1 and remote.attrs["photons"] == local.attrs["photons"]
 
 
-def test_an_interrupted_target_run_resumes_to_the_same_result(tmp_path, monkeypatch):
-    import canopyrt.trace.reduce as R
+def test_an_interrupted_target_run_resumes_to_the_same_result(tmp_path, interrupted_at_unit):
     from canopyrt.trace.run import RunInterrupted
 
     whole = canopyrt.run(QUICK, photons=2_000_000, seed=4, target=TARGET, progress=False)
     assert whole.attrs["photons"] >= 3 * UNIT                     # the interruption comes first
     out = str(tmp_path / "run.nc")
-    original = R.BlockSums.merge
-
-    def interrupt(self, unit, *a, **k):
-        if unit == 2:
-            raise KeyboardInterrupt
-        return original(self, unit, *a, **k)
-
-    monkeypatch.setattr(R.BlockSums, "merge", interrupt)
-    with pytest.raises(RunInterrupted):
+    with interrupted_at_unit(2), pytest.raises(RunInterrupted):
         canopyrt.run(QUICK, photons=2_000_000, seed=4, target=TARGET, progress=False, checkpoint=out,
                      checkpoint_every=1)
-    monkeypatch.setattr(R.BlockSums, "merge", original)
     resumed = canopyrt.run(QUICK, photons=2_000_000, seed=4, target=TARGET, progress=False, checkpoint=out,
                            resume=True)
     _same(resumed, whole)

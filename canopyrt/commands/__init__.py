@@ -34,5 +34,14 @@ def count_type(lo: int = 0, hi: int | None = None, what: str = "the count"):
     return parse
 
 
+def duration(seconds: float) -> str:
+    """A wall time as people read it: ``12.3 s``, ``4.5 min``, ``2.1 h``."""
+    if seconds < 90:
+        return f"{seconds:.1f} s"
+    if seconds < 5400:
+        return f"{seconds / 60:.1f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
 class CommandError(Exception):
     """A mistake the user can fix (bad option value, missing file): printed without traceback."""

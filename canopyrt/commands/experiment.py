@@ -6,7 +6,7 @@ from __future__ import annotations
 import shlex
 import sys
 
-from . import MAX_THREADS, count_type
+from . import MAX_THREADS, count_type, duration
 
 
 def add_parser(subparsers) -> None:
@@ -88,22 +88,15 @@ def _check(args) -> int:
             total += seconds
             setup += e.setup_s
             pilot += e.pilot_s
-            lines.append(f"{head}; about {_duration(seconds)}{rate}")
+            lines.append(f"{head}; about {duration(seconds)}{rate}")
         if bar is not None:
             bar.update(1)
     if bar is not None:
         bar.close()
     print("\n".join(lines))
-    print(f"estimated: {_duration(total)} for {len(exp.cases) - cached} case(s) to trace"
+    print(f"estimated: {duration(total)} for {len(exp.cases) - cached} case(s) to trace"
           + (f" ({cached} cached)" if cached else "")
-          + f", of which {_duration(setup)} building and compiling; from pilots that took "
-            f"{_duration(pilot)} on {args.threads or os.cpu_count() or 1} thread(s) of this machine")
+          + f", of which {duration(setup)} building and compiling; from pilots that took "
+            f"{duration(pilot)} on {args.threads or os.cpu_count() or 1} thread(s) of this machine")
     return 0
 
-
-def _duration(seconds: float) -> str:
-    if seconds < 90:
-        return f"{seconds:.1f} s"
-    if seconds < 5400:
-        return f"{seconds / 60:.1f} min"
-    return f"{seconds / 3600:.1f} h"

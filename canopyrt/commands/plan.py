@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from . import MAX_THREADS, count_type
+from . import MAX_THREADS, count_type, duration
 
 
 def add_parser(subparsers) -> None:
@@ -73,16 +73,15 @@ def _estimate(scene, threads) -> None:
 
     from ..trace.pilot import output_costs, pilot
     from ..trace.workspace import Workspace
-    from .experiment import _duration
 
     ds, est = pilot(scene, scene.simulation.photons or 0, seed=scene.simulation.seed, threads=threads,
                     workspace=Workspace())
     rows = output_costs(scene, ds, est, TARGETS)
     lidar = "".join(f", one pulse of {n:,} photons for lidar {k}" for k, n in est.lidar_pilot_photons.items())
     print(f"estimate, from a pilot of {est.pilot_photons:,} sun and sky photons{lidar} in "
-          f"{_duration(est.pilot_s)} on {threads or os.cpu_count() or 1} thread(s)"
+          f"{duration(est.pilot_s)} on {threads or os.cpu_count() or 1} thread(s)"
           + (f" ({est.sun_rate:,.0f} paths/s)" if est.sun_rate > 0 else "")
-          + f"; building and compiling {_duration(est.setup_s)}:")
+          + f"; building and compiling {duration(est.setup_s)}:")
     if not rows:
         print("  no output with a standard error (the scene traces no photons)")
         return
@@ -116,5 +115,4 @@ def _count(n: float) -> str:
 
 
 def _time(s: float) -> str:
-    from .experiment import _duration
-    return "-" if s == float("inf") or s != s else _duration(s)
+    return "-" if s == float("inf") or s != s else duration(s)

@@ -50,13 +50,16 @@ class Judge:
             self.wanted = self.targets.wanted(outputs(ds))
         self.errors = {n: relative_error(ds, n) for n in self.wanted}
         self.units = sums.units_done
-        return all(math.isfinite(e) and e <= self.wanted[n] for n, e in self.errors.items()) \
-            or not self.wanted
+        return self.met
+
+    def _holds(self, name: str) -> bool:
+        e = self.errors[name]
+        return math.isfinite(e) and e <= self.wanted[name]
 
     @property
     def met(self) -> bool:
-        return bool(self.wanted is not None and all(
-            math.isfinite(e) and e <= self.wanted[n] for n, e in self.errors.items()))
+        """Whether every target held at the last verdict (none judged yet: not met)."""
+        return self.wanted is not None and all(self._holds(n) for n in self.errors)
 
     def attrs(self) -> dict:
         """Result attributes: the targets, whether they were met, the relative errors reached."""
@@ -70,6 +73,6 @@ class Judge:
         worst = sorted(((e / self.wanted[n] if math.isfinite(e) else math.inf, n, e)
                         for n, e in self.errors.items()), reverse=True)
         said = ", ".join(f"{n} at {100 * e:.3g} % (target {100 * self.wanted[n]:.3g} %)"
-                         for _, n, e in worst[:3] if not (math.isfinite(e) and e <= self.wanted[n]))
+                         for _, n, e in worst[:3] if not self._holds(n))
         warnings.warn(f"the targets were not met within the cap of {photons:,} photons: {said}; raise "
                       "simulation.photons (the cap) or loosen the targets", TargetsNotMetWarning, stacklevel=3)
