@@ -2,14 +2,16 @@
 
 References: the definition (RMS over the cells with signal, worst band) worked by hand on a
 small dataset; and the Monte Carlo law that standard errors fall as 1 / sqrt(photons), checked
-against an independent long run: the photons a pilot predicts for a 2 % ground map give an
-achieved RMS error (against a run of 2,000,000 photons with its own seed, its own noise taken out
-in quadrature) within a factor 1.5 of 2 %; over the 25 cells the achieved RMS itself scatters by
-about 1 / sqrt(2 x 25) = 14 %, so 1.5 is three of those.
+against independent long runs on three shipped scenes and a lidar: the photons a pilot predicts
+for 1 % give an achieved RMS error (against a run of eight times those photons with its own seed,
+its own noise taken out in quadrature) within a factor 1.5 of 1 %. Over a map's 25 cells the
+achieved RMS itself scatters by about 1 / sqrt(2 x 25) = 14 %, so 1.5 is three of those; the
+pilot's standard errors come from 32 blocks (13 %), which the prediction inherits.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 
@@ -21,6 +23,7 @@ import canopyrt
 from canopyrt.config import load_scene
 from canopyrt.tally.accuracy import SIGNAL_FLOOR, outputs, photons_for, relative_error
 from canopyrt.trace.pilot import output_costs, pilot
+from canopyrt.trace.workspace import Workspace
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 QUICK = os.path.join(ROOT, "scenes", "quickstart.toml")
@@ -43,33 +46,66 @@ def test_relative_error_by_hand():
         photons_for(0.04, 1000, 0.0)
 
 
-def _achieved(run, ref, name):
-    """RMS relative error of ``run`` against ``ref`` over the cells above the floor, worst band,
-    with the reference's own noise removed in quadrature."""
+def _achieved(runs, ref, name):
+    """RMS relative error of ``runs`` (independent results) against ``ref`` over the cells above
+    the floor, worst band, with the reference's own noise removed in quadrature."""
+    band = next(d for d in ref[name].dims if str(d).endswith("wavelength"))
     worst = 0.0
-    for b in range(run.sizes["wavelength"]):
-        r = ref[name].isel(wavelength=b).values.ravel()
-        x = run[name].isel(wavelength=b).values.ravel()
-        se = ref[f"{name}_stderr"].isel(wavelength=b).values.ravel()
+    for b in range(ref.sizes[band]):
+        r = ref[name].isel({band: b}).values.ravel()
+        se = ref[f"{name}_stderr"].isel({band: b}).values.ravel()
         keep = np.abs(r) > SIGNAL_FLOOR * np.abs(r).max()
-        total = np.mean(((x - r) / r)[keep] ** 2)
-        noise = np.mean((se / r)[keep] ** 2)
+        r, se = r[keep], se[keep]
+        total = np.mean([np.mean(((x[name].isel({band: b}).values.ravel()[keep] - r) / r) ** 2) for x in runs])
+        noise = np.mean((se / r) ** 2)
         worst = max(worst, math.sqrt(max(total - noise, 0.0)))
     return worst
 
 
+def _lidar_layer():
+    """Two nadir pulses over a bi-Lambertian leaf layer (the lidar tests' canopy)."""
+    return load_scene({
+        "plot": {"size": [4.0, 4.0]}, "spectral": {"bands": [1064.0]},
+        "materials": {"leaf": {"kind": "lambertian", "reflectance": 0.4, "transmittance": 0.2},
+                      "soil": {"kind": "lambertian", "reflectance": 0.3}},
+        "canopy": [{"kind": "random_leaves", "name": "layer", "lai": 1.0, "height": [1.0, 2.0], "lad": "spherical",
+                    "shape": "disk", "size": 0.05, "material": "leaf", "seed": 5}],
+        "ground": {"material": "soil"}, "illumination": {"sun_zenith": 30.0}, "simulation": {"photons": 0},
+        "sensors": [{"kind": "lidar", "name": "als", "position": [1.0, 2.0, 500.0], "wavelengths": [1064.0],
+                     "photons": 20_000, "pulse_fwhm": 2.0, "bin": 0.5, "divergence": 2e-3, "fov": 4e-3,
+                     "scan": {"kind": "line", "end": [3.0, 2.0, 500.0], "count": 2}}]})
+
+
+# (scene, output, independent runs at the predicted photons): the achieved error of one run is
+# itself a random draw (over a 5 x 5 map's cells it scatters by about 1 / sqrt(2 x 25) = 14 %;
+# a profile's RMS is carried by its few dimmest layers, a convolved waveform's bins are
+# correlated), so it is the RMS over four runs (eight for a profile or a waveform)
+CASES = [("quickstart", "ground_irradiance_map", 4), ("rami_hom03", "absorption_profile", 8),
+         ("maple_stand", "absorption_profile", 8), ("lidar layer", "als_waveform", 8)]
+
+
 @pytest.mark.slow
-def test_predicted_photons_reach_the_target():
-    scene = load_scene(QUICK)
-    ds, est = pilot(scene, 200_000, seed=5)
-    target = 0.02
-    (cost,) = [c for c in output_costs(scene, ds, est, (target,)) if c.name == "ground_irradiance_map"]
-    n = int(math.ceil(cost.photons[target] / 32_768)) * 32_768     # whole units, as a run traces
-    assert 65_536 < n < 2_000_000
-    run = canopyrt.run(scene, photons=n, seed=11, progress=False)
-    ref = canopyrt.run(scene, photons=2_000_000, seed=12, progress=False)
-    achieved = _achieved(run, ref, "ground_irradiance_map")
-    assert target / 1.5 < achieved < target * 1.5, (n, achieved)
+@pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
+def test_predicted_photons_for_one_percent_are_achieved(case):
+    # reference: a run of eight times the predicted photons (its own seed), its noise removed
+    # in quadrature; the prediction is the pilot's, as plan --estimate prints it
+    name, output, nruns = case
+    lidar = name == "lidar layer"
+    scene = _lidar_layer() if lidar else load_scene(os.path.join(ROOT, "scenes", f"{name}.toml"))
+    ws = Workspace()                                  # the canopy built once for all the runs
+    ds, est = pilot(scene, scene.simulation.photons, seed=5, workspace=ws)
+    (cost,) = [c for c in output_costs(scene, ds, est, (0.01,)) if c.name == output]
+    n = int(math.ceil(cost.photons[0.01]))
+    assert 20_000 <= n <= 2_000_000, n
+
+    def at(photons, seed):
+        if not lidar:
+            return canopyrt.run(scene, photons=photons, seed=seed, progress=False, workspace=ws)
+        sensor = dataclasses.replace(scene.sensors[0], photons=photons)
+        return canopyrt.run(dataclasses.replace(scene, sensors=[sensor]), seed=seed, progress=False, workspace=ws)
+
+    achieved = _achieved([at(n, 11 + k) for k in range(nruns)], at(8 * n, 99), output)
+    assert 0.01 / 1.5 < achieved < 0.01 * 1.5, (n, achieved)
 
 
 def test_plan_estimate_lists_every_output(capsys):
@@ -102,13 +138,13 @@ def test_estimates_for_a_scene_with_targets(tmp_path, capsys):
     scene = load_scene(d, base_dir=os.path.dirname(QUICK))
     ds, est = pilot(scene, scene.simulation.photons, seed=1)
     want = photons_for(relative_error(ds, "ground_irradiance"), est.pilot_photons, 0.004)
-    need = photons_to_targets(scene.simulation.target, ds, est.pilot_photons)
-    assert need == max(1, math.ceil(want / 32_768)) * 32_768
+    need = photons_to_targets(scene.simulation.target, scene, ds, est)
+    assert need == {"sun": max(1, math.ceil(want / 32_768)) * 32_768}
     with pytest.raises(Exception, match="no output 'nope'"):
-        photons_to_targets(Targets.of({"nope": 0.01}), ds, est.pilot_photons)
+        photons_to_targets(Targets.of({"nope": 0.01}), scene, ds, est)
     f = tmp_path / "t.toml"
     text = open(QUICK).read()
     f.write_text(text.replace("[simulation]", "[simulation]\ntarget = { ground_irradiance = 0.004 }", 1)
                  .replace('"../', f'"{ROOT}/'))
     assert main(["plan", str(f), "--estimate"]) == 0
-    assert "the scene's targets (ground_irradiance 0.4 %): about " in capsys.readouterr().out
+    assert "the scene's targets (ground_irradiance 0.4 %):\n    sun and sky photons: about " in capsys.readouterr().out

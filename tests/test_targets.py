@@ -9,6 +9,7 @@ scene's own checks.
 
 from __future__ import annotations
 
+import math
 import os
 import tomllib
 import warnings
@@ -124,3 +125,109 @@ def test_the_resume_command_keeps_the_targets():
     again = build_parser().parse_args(shlex.split(_resume_command(args, "o.nc"))[1:])
     assert again.target == args.target and again.resume == "o.nc" and again.las
     assert again.detection_threshold == 0.01
+
+
+# --- lidar targets: the pulses traced in rounds of one unit each, judged together -------------
+
+LEAF = {"kind": "lambertian", "reflectance": 0.4, "transmittance": 0.2}
+LAYER = {"kind": "random_leaves", "name": "layer", "lai": 1.0, "height": [1.0, 2.0], "lad": "spherical",
+         "shape": "disk", "size": 0.05, "material": "leaf", "seed": 5}
+
+
+def _lidar_scene(photons, sun=0, target=None, hemispherical=False, **lidar):
+    """Two pulses over a leaf layer: ``photons`` per pulse (the cap of a target run)."""
+    sensors = [{"kind": "lidar", "name": "als", "position": [1.0, 2.0, 500.0], "wavelengths": [1064.0],
+                "photons": photons, "pulse_fwhm": 2.0, "bin": 0.5, "divergence": 2e-3, "fov": 4e-3,
+                "scan": {"kind": "line", "end": [3.0, 2.0, 500.0], "count": 2}, **lidar}]
+    if hemispherical:
+        sensors.append({"kind": "hemispherical", "name": "lai2200", "position": [2.0, 2.0], "rays": 1000})
+    sim = {"photons": sun, "seed": 3}
+    if target is not None:
+        sim["target"] = target
+    return {"plot": {"size": [4.0, 4.0]}, "spectral": {"bands": [1064.0]},
+            "materials": {"leaf": LEAF, "soil": {"kind": "lambertian", "reflectance": 0.3}},
+            "canopy": [LAYER], "ground": {"material": "soil"}, "illumination": {"sun_zenith": 30.0},
+            "sensors": sensors, "simulation": sim}
+
+
+LIDAR_TARGET = {"als_waveform": 0.009}
+
+
+def test_a_lidar_target_stops_every_pulse_at_the_first_round_that_meets_it():
+    # reference: plain runs of k and k - 1 units per pulse (same seed: the same photons)
+    ds = canopyrt.run(_lidar_scene(8 * UNIT, target=LIDAR_TARGET), progress=False)
+    assert ds.attrs["target_met"] == 1
+    n = ds.attrs["lidar_als_photons_per_pulse"]
+    k = n // UNIT
+    assert n == k * UNIT and 2 <= k < 8
+    assert ds["als_waveform"].attrs["photons_per_pulse"] == n
+    plain = canopyrt.run(_lidar_scene(k * UNIT), progress=False)
+    _same(ds, plain)
+    assert relative_error(plain, "als_waveform") <= 0.009
+    before = canopyrt.run(_lidar_scene((k - 1) * UNIT), progress=False)
+    assert relative_error(before, "als_waveform") > 0.009
+    assert json_errors(ds)["als_waveform"] == pytest.approx(relative_error(plain, "als_waveform"), abs=1e-6)
+
+
+def json_errors(ds):
+    import json
+    return json.loads(ds.attrs["target_errors"])
+
+
+def test_a_lidar_target_run_is_the_same_on_any_thread_count():
+    a = canopyrt.run(_lidar_scene(8 * UNIT, target=LIDAR_TARGET), progress=False, threads=1)
+    b = canopyrt.run(_lidar_scene(8 * UNIT, target=LIDAR_TARGET), progress=False, threads=2)
+    _same(a, b)
+    assert a.attrs["lidar_als_photons_per_pulse"] == b.attrs["lidar_als_photons_per_pulse"]
+
+
+def test_sun_and_lidar_targets_in_one_run():
+    # "*" judges every output of both passes: each pass stops on its own outputs, and the
+    # result holds every relative error it reached (checked against the result itself). The
+    # window holds every return (3,300-3,600 ns for 498-500 m), so outside_window has no
+    # signal and nothing to judge
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", TargetsNotMetWarning)
+        ds = canopyrt.run(_lidar_scene(8 * UNIT, sun=8 * UNIT, target=0.015, window=[3300.0, 3600.0]),
+                          progress=False)
+    errors = json_errors(ds)
+    assert ds.attrs["target_met"] == 1
+    assert float(ds["als_outside_window"].max()) == 0.0 and math.isnan(errors["als_outside_window"])
+    assert {"ground_irradiance", "absorption_profile", "als_waveform", "als_scan_waveform"} <= set(errors)
+    for name, e in errors.items():
+        if name != "als_outside_window":
+            assert e == pytest.approx(relative_error(ds, name), abs=1e-6), name
+            assert e <= 0.015, name
+    assert UNIT < ds.attrs["photons"] < 8 * UNIT and UNIT < ds.attrs["lidar_als_photons_per_pulse"] < 8 * UNIT
+
+
+def test_a_lidar_cap_that_comes_first_is_said():
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        ds = canopyrt.run(_lidar_scene(UNIT, target={"als_waveform": 0.001}), progress=False)
+    assert ds.attrs["target_met"] == 0 and ds.attrs["lidar_als_photons_per_pulse"] == UNIT
+    msgs = [str(w.message) for w in caught if issubclass(w.category, TargetsNotMetWarning)]
+    assert len(msgs) == 1 and "lidar als's cap of 32,768 photons per pulse" in msgs[0], msgs
+    assert "als_waveform at" in msgs[0] and "raise lidar als's photons" in msgs[0]
+
+
+def test_lidar_and_hemispherical_target_names_are_checked():
+    with pytest.raises(SceneError, match="did you mean 'als_waveform'") as info:
+        canopyrt.run(_lidar_scene(UNIT, target={"als_wavefrom": 0.01}), progress=False)
+    assert info.value.path == "simulation.target.als_wavefrom"
+    with pytest.raises(SceneError, match="casts its own visibility rays") as info:
+        canopyrt.run(_lidar_scene(UNIT, target={"lai2200_gap_fraction": 0.01}, hemispherical=True),
+                     progress=False)
+    assert info.value.path == "simulation.target.lai2200_gap_fraction"
+    # a sun output in a scene without sun photons: no pass makes it
+    with pytest.raises(SceneError, match="no output 'ground_irradiance'"):
+        canopyrt.run(_lidar_scene(UNIT, target={"ground_irradiance": 0.01}), progress=False)
+
+
+@pytest.mark.slow
+def test_a_lidar_target_run_on_a_dask_cluster_equals_the_local_one():
+    pytest.importorskip("distributed")
+    local = canopyrt.run(_lidar_scene(8 * UNIT, target=LIDAR_TARGET), progress=False)
+    remote = canopyrt.run(_lidar_scene(8 * UNIT, target=LIDAR_TARGET), progress=False, dask_workers=2)
+    _same(local, remote)
+    assert remote.attrs["lidar_als_photons_per_pulse"] == local.attrs["lidar_als_photons_per_pulse"]

@@ -81,10 +81,20 @@ def _check(args) -> int:
         else:
             ds, e = run_pilot(c.scene, c.photons, seed=c.seed, threads=args.threads, workspace=workspace)
             seconds, rate = e.total_s, f", {e.sun_rate:,.0f} paths/s" if e.sun_rate > 0 else ""
-            if c.scene.simulation.target is not None and e.sun_rate > 0:
-                need = min(c.photons, photons_to_targets(c.scene.simulation.target, ds, e.pilot_photons))
-                seconds = e.total_s - e.sun_s + need / e.sun_rate
-                rate += f"; its targets at about {need:,.0f} photons (the cap {c.photons:,})"
+            if c.scene.simulation.target is not None:
+                need = photons_to_targets(c.scene.simulation.target, c.scene, ds, e)
+                said = []
+                for source, n in need.items():
+                    if source == "sun" and e.sun_rate > 0:
+                        n = min(c.photons, n)
+                        seconds += n / e.sun_rate - e.sun_s
+                        said.append(f"about {n:,.0f} photons (the cap {c.photons:,})")
+                    elif source != "sun":
+                        lidar = next(x for x in c.scene.sensors if x.name == source)
+                        n = min(lidar.photons, n)
+                        seconds += n / lidar.photons * e.lidar_s[source] - e.lidar_s[source]
+                        said.append(f"lidar {source} about {n:,.0f} photons per pulse (the cap {lidar.photons:,})")
+                rate += f"; its targets at {', '.join(said)}" if said else ""
             total += seconds
             setup += e.setup_s
             pilot += e.pilot_s

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from . import MAX_THREADS, count_type, duration
 
 
@@ -96,14 +98,21 @@ def _estimate(scene, threads) -> None:
     print(f"  most expensive: {top.name} ({_time(top.seconds[TARGETS[0]])} for {TARGETS[0] * 100:g} %); "
           f"relative errors are RMS over cells above 1 % of the largest, worst band")
     target = scene.simulation.target
-    if target is not None and est.sun_rate > 0:
+    if target is not None:
         from ..trace.pilot import photons_to_targets
-        need = photons_to_targets(target, ds, est.pilot_photons)
-        cap = scene.simulation.photons
+        need = photons_to_targets(target, scene, ds, est)
         goals = ", ".join(f"{'every output' if k == '*' else k} {100 * v:g} %" for k, v in target.errors)
-        when = (f"about {_count(need)} photons, {_time(est.setup_s + need / est.sun_rate)}" if need <= cap
-                else f"more than the cap of {cap:,} photons (about {_count(need)}): the run will stop at the cap")
-        print(f"  the scene's targets ({goals}): {when}")
+        print(f"  the scene's targets ({goals}):")
+        for source, n in need.items():
+            if source == "sun":
+                cap, what = scene.simulation.photons, "sun and sky photons"
+                seconds = est.setup_s + n / est.sun_rate if est.sun_rate > 0 else math.nan
+            else:
+                lidar = next(s for s in scene.sensors if s.name == source)
+                cap, what = lidar.photons, f"photons per pulse of lidar {source}"
+                seconds = n * len(lidar.pulses) * est.lidar_photon_s[source]
+            print(f"    {what}: " + (f"about {_count(n)}, {_time(seconds)}" if n <= cap else
+                                      f"more than the cap of {cap:,} (about {_count(n)}): the run will stop at the cap"))
 
 
 def _pct(x: float) -> str:

@@ -110,7 +110,7 @@ def add_lidar(ds: xr.Dataset, sensor, index: int, lp, runs) -> None:
     ds.coords["order"] = ("order", np.array(ORDER_LABELS, dtype=object), {"long_name": "scattering order"})
     ds.coords["hit"] = ("hit", np.array(HIT_LABELS, dtype=object), {"long_name": "what scattered last"})
     base = {"pulse_fwhm": fwhm, "bin": step, "divergence": sensor.divergence, "fov": sensor.fov,
-            "receiver_radius": sensor.receiver_radius, "photons_per_pulse": sensor.photons,
+            "receiver_radius": sensor.receiver_radius, "photons_per_pulse": int(runs[0].photons),
             "detection_threshold": sensor.detection_threshold, "pulse_rate": sensor.pulse_rate,
             "note": "pulse_fwhm, bin in ns; divergence, fov in rad; receiver_radius in m; pulse_rate "
                     "in Hz; detection_threshold: of discrete returns, per strongest bin"}

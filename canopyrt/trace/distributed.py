@@ -102,13 +102,13 @@ def trace_passes(client, scene, passes: list, progress: bool = True, desc: str =
     stopped = {p for p, ps in enumerate(passes)
                if ps.stop is not None and ps.sums.units_done > 0 and ps.stop(ps.sums)}
     todo = [(p, u) for p, ps in enumerate(passes) if p not in stopped
-            for u in range(ps.sums.units_done, ps.sums.nunits)]
+            for u in range(ps.sums.units_done, ps.end_unit)]
     nworkers = max(1, len(client.scheduler_info().get("workers", {})))
     window = 4 * nworkers
     bar = None
     if progress:
         from tqdm.auto import tqdm
-        bar = tqdm(total=sum(ps.sums.nunits for ps in passes),
+        bar = tqdm(total=sum(ps.end_unit for ps in passes),
                    initial=sum(ps.sums.units_done for ps in passes), unit="unit",
                    desc=f"{desc} on {nworkers} workers")
     t0 = time.perf_counter()
@@ -149,8 +149,8 @@ def trace_passes(client, scene, passes: list, progress: bool = True, desc: str =
         if bar is not None:
             bar.close()
     for p, ps in enumerate(passes):
-        if p not in stopped and ps.sums.units_done != ps.sums.nunits:
-            raise RuntimeError(f"the cluster returned {ps.sums.units_done} of {ps.sums.nunits} units: "
+        if p not in stopped and ps.sums.units_done != ps.end_unit:
+            raise RuntimeError(f"the cluster returned {ps.sums.units_done} of {ps.end_unit} units: "
                                "some were lost")
     elapsed = time.perf_counter() - t0
     nthreads = sum(w.get("nthreads", 1) for w in client.scheduler_info().get("workers", {}).values()) or 1

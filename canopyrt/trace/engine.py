@@ -178,13 +178,14 @@ COUNTER_NAMES = ("embree_queries", "leaf_events", "ground_events", "wall_crossin
 
 def trace(geo, plan, embree, photons: int, seed: int, threads: int | None = None,
           batch_size: int | None = None, progress: bool = True, sums: "BlockSums | None" = None,
-          on_unit=None, stop=None) -> TraceTotals:
+          on_unit=None, stop=None, units: int | None = None) -> TraceTotals:
     """Trace ``photons`` photons of ``plan`` through ``geo``; see the module docstring.
 
     ``sums``: a :class:`~canopyrt.trace.reduce.BlockSums` to continue (its merged units are
     skipped: a resumed run); ``on_unit(sums)``: called after every merged unit (checkpoints);
     ``stop(sums)``: called after that, and a true answer ends the run there (the units merged
-    so far are the result: :mod:`canopyrt.trace.targets`)."""
+    so far are the result: :mod:`canopyrt.trace.targets`); ``units``: trace only up to the end
+    of that many units (of the whole run: ``sums`` then continues there, as a lidar's rounds do)."""
     photons = int(photons)
     if photons < 1:
         raise ValueError(f"photons must be >= 1, got {photons}")
@@ -195,7 +196,8 @@ def trace(geo, plan, embree, photons: int, seed: int, threads: int | None = None
     sums = sums if sums is not None else BlockSums(photons, L)
     ctx = BatchContext(geo, plan, embree, seed)
     start = sums.photons_done
-    starts = list(range(start, photons, batch))
+    end = photons if units is None else min(photons, int(units) * UNIT_ATOMS * ATOM)
+    starts = list(range(start, end, batch))
     log.debug("tracing photons %d to %d on %d thread(s), batches of %d, tally rows of %d values",
               start, photons, threads, batch, L)
     ready(ctx, progress)          # compile or load the kernels first: the clock counts tracing only
@@ -207,7 +209,7 @@ def trace(geo, plan, embree, photons: int, seed: int, threads: int | None = None
     t0 = time.perf_counter()
 
     def job(first):
-        return first, trace_range(ctx, first, min(batch, photons - first))
+        return first, trace_range(ctx, first, min(batch, end - first))
 
     def ordered_results(pool):
         # a sliding window of 2 x threads batches in flight: memory stays flat in photon count
@@ -243,7 +245,7 @@ def trace(geo, plan, embree, photons: int, seed: int, threads: int | None = None
                             stopped = True
                             break
                 if bar is not None:
-                    bar.update(min(batch, photons - first))
+                    bar.update(min(batch, end - first))
                 if stopped:
                     pool.shutdown(wait=True, cancel_futures=True)   # batches in flight: not merged
                     break

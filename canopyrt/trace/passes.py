@@ -19,7 +19,8 @@ class Pass:
     :class:`~canopyrt.trace.reduce.BlockSums`, possibly resumed); ``lidar``: ``(sensor index,
     pulse index)`` of a lidar pulse's pass, None for the sun and sky; ``on_unit(sums)``: called
     after every merged unit (checkpoints); ``stop(sums)``: called after that, a true answer ends
-    the pass there (:mod:`canopyrt.trace.targets`)."""
+    the pass there (:mod:`canopyrt.trace.targets`); ``units``: trace only up to the end of that
+    many units (None: all; a lidar's rounds)."""
 
     seed: int
     photons: int
@@ -27,6 +28,12 @@ class Pass:
     lidar: tuple | None = None
     on_unit: Callable | None = None
     stop: Callable | None = None
+    units: int | None = None
+
+    @property
+    def end_unit(self) -> int:
+        """The unit count this pass traces to."""
+        return self.sums.nunits if self.units is None else min(self.sums.nunits, int(self.units))
 
     @property
     def tag(self) -> str:

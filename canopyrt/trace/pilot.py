@@ -106,45 +106,65 @@ class OutputCost:
 def output_costs(scene, ds, est: Estimate, targets=(0.01, 0.003)) -> list[OutputCost]:
     """Per output of the pilot's result ``ds``: the photons and time that reach each of
     ``targets`` (relative standard errors; :mod:`canopyrt.tally.accuracy`), most expensive at
-    the first target first."""
-    from ..results.remote import lidar_dims
-    from ..tally.accuracy import outputs, photons_for, relative_error
+    the first target first. A lidar's photons are per pulse; its scan outputs pool all pulses,
+    so they need the pilot pulse's photons over the pulse count."""
+    from ..tally.accuracy import photons_for
 
-    owner = {}
-    for j, s in enumerate(x for x in scene.sensors if x.own_passes):
-        for d in lidar_dims(j, s.name):
-            owner[d] = s.name
     rows = []
-    for name in outputs(ds):
-        err = relative_error(ds, name)
-        source = next((owner[d] for d in ds[name].dims if d in owner), "sun")
+    for name, err, source, n0, pulses in _pilot_outputs(scene, ds, est):
         if source == "sun":
-            n0 = est.pilot_photons
             per = 1.0 / est.sun_rate if est.sun_rate > 0 else math.nan
-            pulses, fixed = 1, est.setup_s
+            runs, fixed = 1, est.setup_s
         else:
-            n0 = est.lidar_pilot_photons[source]
             per = est.lidar_photon_s[source]
-            pulses, fixed = len(next(s for s in scene.sensors if s.name == source).pulses), 0.0
-        if not n0:
-            continue
-        n = {t: photons_for(err, n0, t) for t in targets}
-        rows.append(OutputCost(name, err, source, n, {t: fixed + n[t] * pulses * per for t in targets}))
+            runs, fixed = len(next(s for s in scene.sensors if s.name == source).pulses), 0.0
+        n = {t: photons_for(err, n0, t) / pulses for t in targets}
+        rows.append(OutputCost(name, err, source, n, {t: fixed + n[t] * runs * per for t in targets}))
     first = targets[0]
     return sorted(rows, key=lambda r: (not math.isfinite(r.seconds[first]),
                                        -r.seconds[first] if math.isfinite(r.seconds[first]) else 0.0))
 
 
-def photons_to_targets(targets, ds, pilot_photons: int) -> float:
-    """Sun and sky photons at which every target of ``targets`` (a
-    :class:`~canopyrt.trace.targets.Targets`) should hold, from the pilot's result ``ds`` of
-    ``pilot_photons`` photons, in whole units of 32,768 (a target run stops at a unit's end).
-    Naming an output the run does not have is the run's own :class:`~canopyrt.config.SceneError`."""
-    from ..tally.accuracy import outputs, photons_for, relative_error
-    from .reduce import UNIT_ATOMS
+def _pilot_outputs(scene, ds, est: Estimate):
+    """``(output, relative error, source, pilot photons, pulses pooled)`` per output of the
+    pilot's result ``ds`` with photons behind it: ``source`` ``"sun"`` or a lidar's name;
+    ``pulses pooled`` the scan's pulse count for a lidar's scan outputs (over all pulses), else 1."""
+    from ..results.remote import lidar_dims
+    from ..tally.accuracy import outputs, relative_error
+
+    owner = {}
+    for j, s in enumerate(x for x in scene.sensors if x.own_passes):
+        for d in lidar_dims(j, s.name):
+            owner[d] = (s, lidar_dims(j, s.name)[0])
+    for name in outputs(ds):
+        found = next((owner[d] for d in ds[name].dims if d in owner), None)
+        if found is None:
+            if est.pilot_photons:
+                yield name, relative_error(ds, name), "sun", est.pilot_photons, 1
+            continue
+        s, pulse_dim = found
+        n0 = est.lidar_pilot_photons.get(s.name, 0)
+        if n0:
+            pooled = 1 if pulse_dim in ds[name].dims else len(s.pulses)
+            yield name, relative_error(ds, name), s.name, n0, pooled
+
+
+def photons_to_targets(targets, scene, ds, est: Estimate) -> dict:
+    """The photons at which every target of ``targets`` (a
+    :class:`~canopyrt.config.targets.Targets`) should hold, from the pilot's result ``ds`` and
+    estimate ``est``: ``{"sun": sun and sky photons, <lidar name>: photons per pulse}`` for the
+    passes the targets judge, in whole units of 32,768 (a target run stops at a unit's end), not
+    capped (``inf`` for an output without signal). Naming an output the run does not have is the
+    run's own :class:`~canopyrt.config.SceneError`."""
+    from ..tally.accuracy import outputs, photons_for
     from .plan import ATOM
+    from .reduce import UNIT_ATOMS
 
     wanted = targets.wanted(outputs(ds))
-    need = max((photons_for(relative_error(ds, n), pilot_photons, t) for n, t in wanted.items()), default=0.0)
+    given = targets.as_dict()
+    need = {}
+    for name, err, source, n0, pooled in _pilot_outputs(scene, ds, est):
+        if name in wanted and (math.isfinite(err) or name in given):
+            need[source] = max(need.get(source, 0.0), photons_for(err, n0, wanted[name]) / pooled)
     unit = UNIT_ATOMS * ATOM
-    return math.inf if not math.isfinite(need) else max(1, math.ceil(need / unit)) * unit
+    return {k: math.inf if not math.isfinite(v) else max(1, math.ceil(v / unit)) * unit for k, v in need.items()}

@@ -88,10 +88,6 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
         batch_size = parse_count(batch_size, "batch_size", lo=1)
     seed = int(sim.seed if seed is None else seed)
     targets = _targets(target, sim.target)
-    if targets is not None and photons == 0:
-        from ..config import SceneError
-        raise SceneError("simulation.target", "the scene traces no sun or sky photons (photons = 0): "
-                                              "targets apply to them, not to the lidars' own passes")
     ws = workspace if workspace is not None else Workspace()
     geo = ws.geometry(scene, progress=progress)
     plan = make_plan(scene, geo)
@@ -138,70 +134,97 @@ def _passes(scene, geo, plan, emb, opts: RunOptions, client):
     from ..results.dataset import scene_attrs, trace_dataset
     from ..results.remote import add_lidar
     from ..sensors import SceneRays
+    from .lidar import lidar_plan
+    from .targets import target_run
 
     lidars = [s for s in scene.sensors if s.own_passes]
+    lidar_plans = {s.name: (j, lidar_plan(plan, geo, s)) for j, s in enumerate(lidars)}
+    judges = (target_run(opts.targets, scene, geo, plan, opts.seed, opts.photons, lidar_plans)
+              if opts.targets is not None else None)
     if opts.photons > 0:
-        from .targets import Judge
-        judge = Judge(opts.targets, scene, geo, plan, opts.seed) if opts.targets is not None else None
-        totals = _sun_pass(scene, geo, plan, emb, opts, client, judge)
+        totals = _sun_pass(scene, geo, plan, emb, opts, client, judges.sun if judges is not None else None)
         ds = trace_dataset(scene, geo, plan, totals, opts.seed)
-        if judge is not None:
-            ds.attrs.update(judge.attrs())
-            judge.warn_unmet(opts.photons)
     elif lidars:
         ds = xr.Dataset(coords={"wavelength": ("wavelength", plan.wavelengths, {**cf.WAVELENGTH,
                                                                                 "long_name": "band centre"})},
                         attrs=scene_attrs(scene, geo, plan, opts.seed))
     else:
         raise ValueError("photons = 0 traces nothing: give photons >= 1 (0 is for scenes with a lidar)")
-    for j, s in enumerate(lidars):
-        lp, runs = _lidar_passes(scene, geo, plan, emb, s, j, opts, client)
+    for s in lidars:
+        j, lp = lidar_plans[s.name]
+        judge = judges.lidar.get(s.name) if judges is not None else None
+        runs = _lidar_passes(scene, geo, emb, s, j, lp, opts, client, judge)
         add_lidar(ds, s, j, lp, runs)
         ds.attrs[f"lidar_{s.name}_elapsed_s"] = float(sum(r.elapsed for r in runs))
+        ds.attrs[f"lidar_{s.name}_photons_per_pulse"] = int(runs[0].photons)
         for key in runs[0].counters:
             ds.attrs[f"lidar_{s.name}_rays_{key}"] = int(sum(r.counters[key] for r in runs))
         ds.attrs["effects"] += "; " + str(lp.effects[0])
+    if judges is not None:
+        ds.attrs.update(judges.attrs())
+        judges.warn_unmet({"sun": opts.photons, **{s.name: s.photons for s in lidars}})
     rays = SceneRays(emb, scene.plot.size, plan.halo, plan.z_top, plan.eps, opts.seed)
     for s in scene.sensors:
         s.measure(ds, rays)
     return cf.conform(ds)
 
 
-def _lidar_passes(scene, geo, plan, emb, sensor, sensor_index: int, opts: RunOptions, client):
-    """Every pulse of ``sensor`` as its own pass; returns ``(lidar plan, [TraceTotals per
-    pulse])``. On a Dask ``client`` all pulses' units run at once."""
+def _lidar_passes(scene, geo, emb, sensor, sensor_index: int, lp, opts: RunOptions, client, judge=None):
+    """Every pulse of ``sensor`` (its lidar plan ``lp``) as its own pass; returns one
+    :class:`~canopyrt.trace.engine.TraceTotals` per pulse. On a Dask ``client`` all pulses'
+    units run at once. With a ``judge`` (:class:`~canopyrt.trace.targets.Judge`) the pulses are
+    traced in rounds of one unit each, judged together after every round, until its targets
+    hold or the photons per pulse (the cap) are traced."""
     import os
+    import time
 
-    from .engine import trace
-    from .lidar import lidar_plan, pulse_plan, pulse_seed
+    from .engine import totals_of, trace
+    from .lidar import pulse_plan, pulse_seed
     from .passes import Pass
-    from .reduce import BlockSums
+    from .reduce import UNIT_ATOMS, BlockSums
+    from .plan import ATOM
 
-    lp = lidar_plan(plan, geo, sensor)
     pulses = sensor.pulse_array()
     n = sensor.photons
-    if client is not None:
-        from .distributed import trace_passes
-        passes = [Pass(opts.seed, n, BlockSums(n, lp.layout.length), lidar=(sensor_index, k))
-                  for k in range(pulses.shape[0])]
-        return lp, trace_passes(client, scene, passes, opts.progress, desc=f"lidar {sensor.name}")
+    sums = [BlockSums(n, lp.layout.length) for _ in range(pulses.shape[0])]
+    rounds = [None] if judge is None else list(range(1, sums[0].nunits + 1))
     threads = int(opts.threads or os.cpu_count() or 1)
-    batch_size = max(256, -(-n // (4 * threads)))   # enough batches per pulse to keep every thread busy
+    # enough batches per pulse (or per round's unit) to keep every thread busy
+    per = n if judge is None else min(n, UNIT_ATOMS * ATOM)
+    batch_size = max(256, -(-per // (4 * threads)))
     bar = None
     if opts.progress:
         from tqdm.auto import tqdm
-        bar = tqdm(total=pulses.shape[0] * n, unit="photon", unit_scale=True, desc=f"lidar {sensor.name}")
-    out = []
+        bar = tqdm(total=pulses.shape[0] * n, unit="photon", unit_scale=True,
+                   desc=f"lidar {sensor.name}" + ("" if judge is None else " (to the targets; the cap)"))
+    elapsed = [0.0] * pulses.shape[0]
     try:
-        for k, row in enumerate(pulses):
-            out.append(trace(geo, pulse_plan(lp, row), emb, n, pulse_seed(opts.seed, sensor_index, k),
-                             threads=threads, batch_size=batch_size, progress=False))
-            if bar is not None:
-                bar.update(n)
+        for upto in rounds:
+            if client is not None:
+                from .distributed import trace_passes
+                passes = [Pass(opts.seed, n, sums[k], lidar=(sensor_index, k), units=upto)
+                          for k in range(pulses.shape[0])]
+                t0 = time.perf_counter()
+                trace_passes(client, scene, passes, progress=False)
+                elapsed = [e + (time.perf_counter() - t0) / len(passes) for e in elapsed]
+                if bar is not None:
+                    bar.update(sum(s.photons_done for s in sums) - bar.n)
+            else:
+                for k, row in enumerate(pulses):
+                    before = sums[k].photons_done
+                    t = trace(geo, pulse_plan(lp, row), emb, n, pulse_seed(opts.seed, sensor_index, k),
+                              threads=threads, batch_size=batch_size, progress=False, sums=sums[k], units=upto)
+                    elapsed[k] += t.elapsed
+                    if bar is not None:
+                        bar.update(sums[k].photons_done - before)
+            if judge is not None and judge(sums):
+                break
     finally:
         if bar is not None:
             bar.close()
-    return lp, out
+    threads_used = threads if client is None else max(1, sum(
+        w.get("nthreads", 1) for w in client.scheduler_info().get("workers", {}).values()))
+    return [totals_of(s, e, threads_used) for s, e in zip(sums, elapsed)]
 
 
 def _sun_pass(scene, geo, plan, emb, opts: RunOptions, client, judge=None):
