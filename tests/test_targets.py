@@ -215,10 +215,10 @@ def test_lidar_and_hemispherical_target_names_are_checked():
     with pytest.raises(SceneError, match="did you mean 'als_waveform'") as info:
         canopyrt.run(_lidar_scene(UNIT, target={"als_wavefrom": 0.01}), progress=False)
     assert info.value.path == "simulation.target.als_wavefrom"
-    with pytest.raises(SceneError, match="casts its own visibility rays") as info:
-        canopyrt.run(_lidar_scene(UNIT, target={"lai2200_gap_fraction": 0.01}, hemispherical=True),
+    with pytest.raises(SceneError, match="did you mean 'lai2200_gap_fraction'") as info:
+        canopyrt.run(_lidar_scene(UNIT, target={"lai2200_gap_fractoin": 0.01}, hemispherical=True),
                      progress=False)
-    assert info.value.path == "simulation.target.lai2200_gap_fraction"
+    assert info.value.path == "simulation.target.lai2200_gap_fractoin"
     # a sun output in a scene without sun photons: no pass makes it
     with pytest.raises(SceneError, match="no output 'ground_irradiance'"):
         canopyrt.run(_lidar_scene(UNIT, target={"ground_irradiance": 0.01}), progress=False)
@@ -231,3 +231,112 @@ def test_a_lidar_target_run_on_a_dask_cluster_equals_the_local_one():
     remote = canopyrt.run(_lidar_scene(8 * UNIT, target=LIDAR_TARGET), progress=False, dask_workers=2)
     _same(local, remote)
     assert remote.attrs["lidar_als_photons_per_pulse"] == local.attrs["lidar_als_photons_per_pulse"]
+
+
+def test_lidar_targets_from_the_command_line(tmp_path, capsys):
+    # the CLI's run and plan --estimate with a lidar target; reference: the library's own run
+    # of the same scene and target, and the pilot's prediction in whole units
+    import json
+
+    from canopyrt.cli import main
+
+    scene = tmp_path / "lidar.toml"
+    d = _lidar_scene(8 * UNIT)
+    scene.write_text("\n".join(_toml(d)))
+    out = tmp_path / "out.nc"
+    assert main(["run", str(scene), "-o", str(out), "--target", "als_waveform=0.009", "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    lib = canopyrt.run(_lidar_scene(8 * UNIT, target=LIDAR_TARGET), progress=False)
+    k = lib.attrs["lidar_als_photons_per_pulse"]
+    assert "targets met: relative errors als_waveform" in printed and f"2 pulse(s) x {k:,} photons" in printed
+    import xarray as xr
+    with xr.open_dataset(out) as got:
+        np.testing.assert_array_equal(got["als_waveform"].values, lib["als_waveform"].values)
+        assert json.loads(got.attrs["target"]) == LIDAR_TARGET
+    d["simulation"]["target"] = LIDAR_TARGET
+    scene.write_text("\n".join(_toml(d)))
+    assert main(["plan", str(scene), "--estimate"]) == 0
+    printed = capsys.readouterr().out
+    assert "the scene's targets (als_waveform 0.9 %):\n    photons per pulse of lidar als: about " in printed
+
+
+def _toml(d, prefix=""):
+    """A nested dict as TOML lines (tables and arrays of tables; enough for these scenes)."""
+    def value(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return json_quote(v)
+        if isinstance(v, dict):
+            return "{ " + ", ".join(f"{k} = {value(x)}" for k, x in v.items()) + " }"
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        return repr(v)
+
+    lines = []
+    for k, v in d.items():
+        if isinstance(v, dict):
+            lines.append(f"[{prefix}{k}]")
+            lines += [f"{a} = {value(b)}" for a, b in v.items()]
+        elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
+            for x in v:
+                lines.append(f"[[{prefix}{k}]]")
+                lines += [f"{a} = {value(b)}" for a, b in x.items()]
+    return lines
+
+
+def json_quote(s):
+    import json
+    return json.dumps(s)
+
+
+def _hemispherical_scene(rays, target=None):
+    d = _lidar_scene(UNIT, sun=2_000, target=target, hemispherical=True)
+    d["sensors"] = d["sensors"][1:]
+    d["sensors"][0]["rays"] = rays
+    return d
+
+
+def test_a_hemispherical_target_stops_its_rays_at_the_first_chunk_that_meets_it():
+    # reference: plain runs with the rays of k and k - 1 chunks per ring (the same rays: each
+    # chunk of each ring has its own stream)
+    from canopyrt.sensors.hemispherical import CHUNK
+
+    rings = 5
+    ds = canopyrt.run(_hemispherical_scene(8 * CHUNK * rings, {"lai2200_gap_fraction": 0.02}), progress=False)
+    assert ds.attrs["target_met"] == 1
+    n = ds["lai2200_gap_fraction"].attrs["rays_per_ring"]
+    k = n // CHUNK
+    assert n == k * CHUNK and 2 <= k < 8
+    plain = canopyrt.run(_hemispherical_scene(k * CHUNK * rings), progress=False)
+    _same(ds, plain)
+    assert relative_error(plain, "lai2200_gap_fraction") <= 0.02
+    before = canopyrt.run(_hemispherical_scene((k - 1) * CHUNK * rings), progress=False)
+    assert relative_error(before, "lai2200_gap_fraction") > 0.02
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        capped = canopyrt.run(_hemispherical_scene(CHUNK * rings, {"lai2200_lai_effective": 0.001}), progress=False)
+    assert capped.attrs["target_met"] == 0
+    msgs = [str(w.message) for w in caught if issubclass(w.category, TargetsNotMetWarning)]
+    assert len(msgs) == 1 and f"sensor lai2200's cap of {CHUNK * rings:,} rays" in msgs[0], msgs
+
+
+def test_a_hemispherical_target_is_priced_in_rays(tmp_path, capsys):
+    # reference: the binomial 1/sqrt(N) law by hand from the pilot's own error, in whole chunks
+    from canopyrt.cli import main
+    from canopyrt.sensors.hemispherical import CHUNK
+    from canopyrt.tally.accuracy import photons_for
+    from canopyrt.trace.pilot import photons_to_targets, pilot
+
+    d = _hemispherical_scene(5 * CHUNK, {"lai2200_gap_fraction": 0.01})
+    scene = load_scene(d)
+    ds, est = pilot(scene, scene.simulation.photons, seed=scene.simulation.seed)     # as plan runs it
+    want = photons_for(relative_error(ds, "lai2200_gap_fraction"), 5 * CHUNK, 0.01)
+    need = photons_to_targets(scene.simulation.target, scene, ds, est)
+    assert need == {"lai2200": math.ceil(want / (5 * CHUNK)) * 5 * CHUNK}
+    f = tmp_path / "h.toml"
+    f.write_text("\n".join(_toml(d)))
+    assert main(["plan", str(f), "--estimate"]) == 0
+    out = capsys.readouterr().out
+    assert f"rays of sensor lai2200: more than the cap of {5 * CHUNK:,} (about {need['lai2200']:,})" in out
+    assert "(rays of sensor lai2200, a fraction of a second)" in out

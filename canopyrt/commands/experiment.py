@@ -89,7 +89,7 @@ def _check(args) -> int:
                         n = min(c.photons, n)
                         seconds += n / e.sun_rate - e.sun_s
                         said.append(f"about {n:,.0f} photons (the cap {c.photons:,})")
-                    elif source != "sun":
+                    elif source in e.lidar_s:
                         lidar = next(x for x in c.scene.sensors if x.name == source)
                         n = min(lidar.photons, n)
                         seconds += n / lidar.photons * e.lidar_s[source] - e.lidar_s[source]

@@ -92,7 +92,9 @@ def _estimate(scene, threads) -> None:
     print(f"  {'output':{width}s} {'rel. error':>10s}{head}")
     for r in rows:
         cells = "".join(f"   {_count(r.photons[t]):>18s} {_time(r.seconds[t]):>8s}" for t in TARGETS)
-        unit = "" if r.source == "sun" else f"   (photons per pulse of lidar {r.source})"
+        kind = next(s.kind for s in scene.sensors if s.name == r.source) if r.source != "sun" else "sun"
+        unit = ("" if r.source == "sun" else f"   (photons per pulse of lidar {r.source})" if kind == "lidar"
+                else f"   (rays of sensor {r.source}, a fraction of a second)")
         print(f"  {r.name:{width}s} {_pct(r.error):>10s}{cells}{unit}")
     top = rows[0]
     print(f"  most expensive: {top.name} ({_time(top.seconds[TARGETS[0]])} for {TARGETS[0] * 100:g} %); "
@@ -107,10 +109,13 @@ def _estimate(scene, threads) -> None:
             if source == "sun":
                 cap, what = scene.simulation.photons, "sun and sky photons"
                 seconds = est.setup_s + n / est.sun_rate if est.sun_rate > 0 else math.nan
-            else:
+            elif source in est.lidar_photon_s:
                 lidar = next(s for s in scene.sensors if s.name == source)
                 cap, what = lidar.photons, f"photons per pulse of lidar {source}"
                 seconds = n * len(lidar.pulses) * est.lidar_photon_s[source]
+            else:
+                sensor = next(s for s in scene.sensors if s.name == source)
+                cap, what, seconds = sensor.rays, f"rays of sensor {source}", math.nan
             print(f"    {what}: " + (f"about {_count(n)}, {_time(seconds)}" if n <= cap else
                                       f"more than the cap of {cap:,} (about {_count(n)}): the run will stop at the cap"))
 

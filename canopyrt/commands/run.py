@@ -68,9 +68,10 @@ def add_parser(subparsers) -> None:
                         "strongest bin (default: each lidar's detection_threshold, 1e-3 unless the scene "
                         "says otherwise)")
     p.add_argument("--target", action="append", type=_target, metavar="[OUTPUT=]ERROR",
-                   help="stop the sun and sky photons once the output's relative standard error is at "
-                        "most ERROR (e.g. 0.005; without OUTPUT=, every output's), the photon count "
-                        "being the cap; repeatable; replaces the scene's simulation.target")
+                   help="stop tracing once the output's relative standard error is at most ERROR "
+                        "(e.g. 0.005; without OUTPUT=, every output's): the sun and sky photons on their "
+                        "outputs, a lidar's pulses on its outputs (e.g. als_waveform=0.02), the photon "
+                        "counts being caps; repeatable; replaces the scene's simulation.target")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(_run=run, _prog="canopyrt run")
 
@@ -243,6 +244,17 @@ def _las_paths(args, out, lidars, inputs):
             for s in lidars for w in s.wavelengths}
 
 
+def _targets_line(ds) -> None:
+    """How a run with targets ended: met or not, and the relative errors it reached."""
+    if "target_met" not in ds.attrs:
+        return
+    import json
+    errors = json.loads(ds.attrs["target_errors"])
+    reached = ", ".join(f"{n} {100 * e:.3g} %" if e == e else f"{n} no signal" for n, e in errors.items())
+    print(f"  targets {'met' if ds.attrs['target_met'] else 'NOT met (a photon cap came first)'}: "
+          f"relative errors {reached}")
+
+
 def _summary(ds, scene, out, las_paths) -> None:
     lam = ds.wavelength.values
     show = list(range(lam.size)) if lam.size <= 4 else [0, lam.size // 2, lam.size - 1]
@@ -250,12 +262,7 @@ def _summary(ds, scene, out, las_paths) -> None:
         paths = ds.attrs["photons"] / max(ds.attrs["elapsed_s"], 1e-9)
         print(f"{ds.attrs['photons']:,} photons in {ds.attrs['elapsed_s']:.2f} s ({paths:,.0f} paths/s); "
               f"wrote {out}")
-        if "target_met" in ds.attrs:
-            import json
-            errors = json.loads(ds.attrs["target_errors"])
-            reached = ", ".join(f"{n} {100 * e:.3g} %" for n, e in errors.items())
-            print(f"  targets {'met' if ds.attrs['target_met'] else 'NOT met (the photon cap came first)'}: "
-                  f"relative errors {reached}")
+        _targets_line(ds)
         print(f"  {'band (nm)':26s} " + "".join(f"{lam[b]:>18g}" for b in show)
               + ("   (first, middle, last band)" if lam.size > 4 else ""))
         shown = ["canopy_absorption", "ground_absorption", "canopy_reflectance", "ground_irradiance",
@@ -270,13 +277,15 @@ def _summary(ds, scene, out, las_paths) -> None:
             print(f"  {stuck:,} photons stopped at the wall-crossing limit (in truncated)")
     else:
         print(f"no sun or sky photons (lidar passes only); wrote {out}")
+        _targets_line(ds)
     from ..results.remote import lidar_dims
 
     for index, sensor in enumerate(s for s in scene.sensors if s.own_passes):
         band = lidar_dims(index, sensor.name)[2]
         e, es = ds[sensor.var("scan_energy_by_hit")], ds[sensor.var("scan_energy_by_hit") + "_stderr"]
         ms = ds[sensor.var("scan_multiple_share")]
-        print(f"  lidar {sensor.name}: {len(sensor.pulses)} pulse(s) x {sensor.photons:,} photons in "
+        per = int(ds.attrs.get(f"lidar_{sensor.name}_photons_per_pulse", sensor.photons))
+        print(f"  lidar {sensor.name}: {len(sensor.pulses)} pulse(s) x {per:,} photons in "
               f"{ds.attrs.get(f'lidar_{sensor.name}_elapsed_s', float('nan')):.2f} s; received / emitted "
               "energy (mean over pulses):")
         for w in sensor.wavelengths:

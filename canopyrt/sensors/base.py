@@ -21,8 +21,9 @@ The methods a kind overrides:
 * ``top``: the highest point it measures at (m; the scene's top plane lies above it), or None;
 * ``peel_views(layout, sun_azimuth)``: the views the peel-off sends shadow rays toward, and
   where in the row each view's parts start;
-* ``measure(ds, rays)``: for a kind that casts its own rays after the passes (through a
-  :class:`SceneRays`), its variables into ``ds``;
+* ``measure(ds, rays, judge)``: for a kind that casts its own rays after the passes (through a
+  :class:`SceneRays`), its variables into ``ds``, casting until ``judge`` (a
+  :class:`~canopyrt.trace.targets.Judge` of its ``outputs()``, or None) holds;
 * ``describe()``: one phrase for the plan's list of tallies; ``effect()``: a line for its
   effects; ``summary()``: its line in ``canopyrt plan``.
 
@@ -106,8 +107,18 @@ class Sensor:
     def variables(self, res) -> None:
         return None
 
-    def measure(self, ds, rays) -> None:
+    def measure(self, ds, rays, judge=None) -> None:
         return None
+
+    def outputs(self) -> list[str]:
+        """For a kind that measures (``measure``): its result variables with a standard error,
+        which targets may name."""
+        return []
+
+    @property
+    def ray_grain(self) -> int:
+        """For a kind that measures: the rays it adds at a time when a target stops it."""
+        return 1
 
     def ppfd_variables(self, res, q) -> None:
         return None

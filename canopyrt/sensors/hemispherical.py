@@ -10,7 +10,9 @@ rings whose cells split the hemisphere at the midpoints between rings (first fro
 deg), so that a canopy with spherical leaves and Beer-Lambert gaps gives ``L_e = LAI``.
 
 No tallies: the sensor casts its own rays after the photon passes (:meth:`Hemispherical.measure`),
-so a scene with only hemispherical sensors needs no photons.
+so a scene with only hemispherical sensors needs no photons. The rays go in chunks of
+:data:`CHUNK` per ring, each from its own random stream, so a target on the sensor's outputs
+(:mod:`canopyrt.trace.targets`) can stop them after any chunk, ``rays`` being the cap.
 """
 
 from __future__ import annotations
@@ -48,28 +50,49 @@ def miller_lai(gap: np.ndarray, rings, gap_se: np.ndarray | None = None):
     return lai, se
 
 
-def gap_fractions(sensor, embree, plot, halo: float, z_top: float, eps: float, seed: int):
-    """``(gap, n_rays)`` per ring of ``sensor`` (a :class:`Hemispherical`) through the scene in
-    ``embree`` (rays travelling up to ``halo`` m past the plot walls)."""
+CHUNK = 1024
+"""Visibility rays per ring in one chunk: each chunk of each ring draws from its own random
+stream, so the first ``k`` chunks are the same rays whatever the ray count (a run with a target
+adds chunks until it holds)."""
+
+
+def _chunk(sensor, embree, plot, halo: float, z_top: float, eps: float, seed: int, c: int, per: int):
+    """``(open, cast)`` per ring of chunk ``c`` of ``sensor`` (``per`` rays per ring in all):
+    the rays that reach the sky and the rays cast (``min(CHUNK, per - c CHUNK)`` per ring)."""
     from ..trace.visibility import visible
 
-    lx, ly = plot
-    rings = np.asarray(sensor.rings, dtype=np.float64)
-    per = max(sensor.rays // len(rings), 1)
-    # the sensor's stream follows from its name by a fixed hash (Python's hash() of a str
-    # changes from process to process), so results repeat across runs and machines
-    rng = np.random.default_rng([int(seed), 0x4E4D, zlib.crc32(sensor.name.encode("utf-8"))])
-    gaps, counts = [], []
-    for a, b in np.radians(rings):
-        mu = rng.uniform(math.cos(b), math.cos(a), per)
-        phi = rng.uniform(0.0, 2.0 * math.pi, per)
-        s = np.sqrt(np.maximum(0.0, 1.0 - mu * mu))
-        d = np.column_stack([s * np.cos(phi), s * np.sin(phi), mu])
-        pos = np.tile([sensor.x, sensor.y, min(sensor.height + eps, z_top)], (per, 1))
-        open_sky = visible(pos, d, embree, plot, halo, z_top)
-        gaps.append(open_sky.mean())
-        counts.append(per)
-    return np.asarray(gaps), np.asarray(counts)
+    k = min(CHUNK, per - c * CHUNK)
+    rings = np.radians(np.asarray(sensor.rings, dtype=np.float64))
+    key = zlib.crc32(sensor.name.encode("utf-8"))
+    opened = np.zeros(len(rings))
+    for r, (a, b) in enumerate(rings):
+        # the stream follows from the sensor's name by a fixed hash (Python's hash() of a str
+        # changes from process to process), so results repeat across runs and machines; the
+        # rows of one draw are a prefix of a longer draw's
+        u = np.random.default_rng([int(seed), 0x4E4D, key, r, c]).random((k, 2))
+        mu = math.cos(b) + (math.cos(a) - math.cos(b)) * u[:, 0]
+        phi = 2.0 * math.pi * u[:, 1]
+        st = np.sqrt(np.maximum(0.0, 1.0 - mu * mu))
+        d = np.column_stack([st * np.cos(phi), st * np.sin(phi), mu])
+        pos = np.tile([sensor.x, sensor.y, min(sensor.height + eps, z_top)], (k, 1))
+        opened[r] = float(np.count_nonzero(visible(pos, d, embree, plot, halo, z_top)))
+    return opened, np.full(len(rings), float(k))
+
+
+def gap_fractions(sensor, embree, plot, halo: float, z_top: float, eps: float, seed: int, judge=None):
+    """``(gap, n_rays)`` per ring of ``sensor`` (a :class:`Hemispherical`) through the scene in
+    ``embree`` (rays travelling up to ``halo`` m past the plot walls): ``rays / rings`` rays per
+    ring, cast in chunks of :data:`CHUNK`; with ``judge(gap, n_rays) -> bool`` (targets) the
+    chunks stop once it is true, ``rays`` being the cap."""
+    per = max(sensor.rays // len(sensor.rings), 1)
+    opened, cast = np.zeros(len(sensor.rings)), np.zeros(len(sensor.rings))
+    for c in range(-(-per // CHUNK)):
+        o, n = _chunk(sensor, embree, plot, halo, z_top, eps, seed, c, per)
+        opened += o
+        cast += n
+        if judge is not None and judge(opened / cast, cast):
+            break
+    return opened / cast, cast
 
 
 LAI2200_RINGS = ((0.0, 13.0), (16.0, 28.0), (32.0, 43.0), (47.0, 58.0), (61.0, 74.0))
@@ -118,11 +141,31 @@ class Hemispherical(Sensor):
                     raise node.error("rings", f"rings [{a0:g}, {b0:g}] and [{a1:g}, {b1:g}] overlap")
         return cls(name, x, y, h, rays, tuple(rings))
 
-    def measure(self, ds, rays) -> None:
+    def measure(self, ds, rays, judge=None) -> None:
         """Cast the rays through ``rays`` (a :class:`~canopyrt.sensors.base.SceneRays`) and add
         ``<name>_gap_fraction`` (over ``<name>_ring``, binomial standard error) and
-        ``<name>_lai_effective`` (Miller's integral) to ``ds`` in place."""
-        gap, n = gap_fractions(self, rays.embree, rays.plot, rays.halo, rays.z_top, rays.eps, rays.seed)
+        ``<name>_lai_effective`` (Miller's integral) to ``ds`` in place. With a ``judge`` (a
+        :class:`~canopyrt.trace.targets.Judge` of these outputs) the rays stop once it holds."""
+        def verdict(gap, n):
+            import xarray as xr
+            part = xr.Dataset()
+            self._variables(part, gap, n)
+            return judge(part)
+
+        gap, n = gap_fractions(self, rays.embree, rays.plot, rays.halo, rays.z_top, rays.eps, rays.seed,
+                               verdict if judge is not None else None)
+        self._variables(ds, gap, n)
+
+    def outputs(self) -> list[str]:
+        """The result variables with a standard error (what a target can name)."""
+        return [self.var("gap_fraction"), self.var("lai_effective")]
+
+    @property
+    def ray_grain(self) -> int:
+        """Rays added at a time under a target: a chunk of every ring."""
+        return CHUNK * len(self.rings)
+
+    def _variables(self, ds, gap, n) -> None:
         rings = np.asarray(self.rings, dtype=np.float64)
         dim = f"{self.name}_ring"
         se = np.sqrt(gap * (1.0 - gap) / n)

@@ -115,9 +115,11 @@ def output_costs(scene, ds, est: Estimate, targets=(0.01, 0.003)) -> list[Output
         if source == "sun":
             per = 1.0 / est.sun_rate if est.sun_rate > 0 else math.nan
             runs, fixed = 1, est.setup_s
-        else:
+        elif source in est.lidar_photon_s:
             per = est.lidar_photon_s[source]
             runs, fixed = len(next(s for s in scene.sensors if s.name == source).pulses), 0.0
+        else:                      # a sensor's own visibility rays: not timed apart (a fraction of a second)
+            per, runs, fixed = math.nan, 1, 0.0
         n = {t: photons_for(err, n0, t) / pulses for t in targets}
         rows.append(OutputCost(name, err, source, n, {t: fixed + n[t] * runs * per for t in targets}))
     first = targets[0]
@@ -126,8 +128,9 @@ def output_costs(scene, ds, est: Estimate, targets=(0.01, 0.003)) -> list[Output
 
 
 def _pilot_outputs(scene, ds, est: Estimate):
-    """``(output, relative error, source, pilot photons, pulses pooled)`` per output of the
-    pilot's result ``ds`` with photons behind it: ``source`` ``"sun"`` or a lidar's name;
+    """``(output, relative error, source, pilot count, pulses pooled)`` per output of the
+    pilot's result ``ds`` with photons or rays behind it: ``source`` ``"sun"``, a lidar's name
+    (count: photons per pulse) or the name of a sensor casting its own rays (count: its rays);
     ``pulses pooled`` the scan's pulse count for a lidar's scan outputs (over all pulses), else 1."""
     from ..results.remote import lidar_dims
     from ..tally.accuracy import outputs, relative_error
@@ -136,7 +139,12 @@ def _pilot_outputs(scene, ds, est: Estimate):
     for j, s in enumerate(x for x in scene.sensors if x.own_passes):
         for d in lidar_dims(j, s.name):
             owner[d] = (s, lidar_dims(j, s.name)[0])
+    measured = {n: s for s in scene.sensors for n in s.outputs()}
     for name in outputs(ds):
+        if name in measured:
+            s = measured[name]
+            yield name, relative_error(ds, name), s.name, s.rays, 1
+            continue
         found = next((owner[d] for d in ds[name].dims if d in owner), None)
         if found is None:
             if est.pilot_photons:
@@ -152,8 +160,9 @@ def _pilot_outputs(scene, ds, est: Estimate):
 def photons_to_targets(targets, scene, ds, est: Estimate) -> dict:
     """The photons at which every target of ``targets`` (a
     :class:`~canopyrt.config.targets.Targets`) should hold, from the pilot's result ``ds`` and
-    estimate ``est``: ``{"sun": sun and sky photons, <lidar name>: photons per pulse}`` for the
-    passes the targets judge, in whole units of 32,768 (a target run stops at a unit's end), not
+    estimate ``est``: ``{"sun": sun and sky photons, <lidar name>: photons per pulse, <name of a
+    sensor casting its own rays>: its rays}`` for the passes the targets judge, in whole units of
+    32,768 photons (a target run stops at a unit's end) or the sensor's ``ray_grain``, not
     capped (``inf`` for an output without signal). Naming an output the run does not have is the
     run's own :class:`~canopyrt.config.SceneError`."""
     from ..tally.accuracy import outputs, photons_for
@@ -167,4 +176,6 @@ def photons_to_targets(targets, scene, ds, est: Estimate) -> dict:
         if name in wanted and (math.isfinite(err) or name in given):
             need[source] = max(need.get(source, 0.0), photons_for(err, n0, wanted[name]) / pooled)
     unit = UNIT_ATOMS * ATOM
-    return {k: math.inf if not math.isfinite(v) else max(1, math.ceil(v / unit)) * unit for k, v in need.items()}
+    grain = {s.name: s.ray_grain for s in scene.sensors if s.outputs()}   # rays: whole chunks
+    return {k: math.inf if not math.isfinite(v) else max(1, math.ceil(v / grain.get(k, unit))) * grain.get(k, unit)
+            for k, v in need.items()}

@@ -55,9 +55,9 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     without ``photons`` or ``seed`` those the checkpoint was started with).
     ``workspace``: a :class:`~canopyrt.trace.workspace.Workspace` to build in, shared by calls
     whose scenes have the same triangles (an experiment's cases build their canopy once).
-    ``target``: relative standard errors at which the sun and sky photons stop (a number for
-    every output, or ``{output: error}``; default the scene's ``simulation.target``), the photon
-    count then being the cap (:mod:`canopyrt.trace.targets`; the result's attributes
+    ``target``: relative standard errors at which the sun and sky photons stop, and a lidar's
+    pulses for its outputs (a number for every output, or ``{output: error}``; default the
+    scene's ``simulation.target``), the photon counts then being caps (:mod:`canopyrt.trace.targets`; the result's attributes
     ``target_met`` and ``target_errors`` say how it ended, and a
     :class:`~canopyrt.trace.targets.TargetsNotMetWarning` when the cap came first).
     """
@@ -112,7 +112,7 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
 class RunOptions:
     """How :func:`run` traces: photon count and seed of the sun/sky pass, threads and batch size
     of a local run, progress bars, the checkpoint file with its period (units) and whether
-    to resume from it, and the targets at which the sun/sky pass stops."""
+    to resume from it, and the targets at which the passes stop."""
 
     photons: int
     seed: int
@@ -122,7 +122,7 @@ class RunOptions:
     checkpoint: str | None = None
     checkpoint_every: int = 32
     resume: bool = False
-    targets: object = None           # canopyrt.trace.targets.Targets: photons is the cap
+    targets: object = None           # canopyrt.config.targets.Targets: photon counts are caps
 
 
 def _passes(scene, geo, plan, emb, opts: RunOptions, client):
@@ -160,12 +160,13 @@ def _passes(scene, geo, plan, emb, opts: RunOptions, client):
         for key in runs[0].counters:
             ds.attrs[f"lidar_{s.name}_rays_{key}"] = int(sum(r.counters[key] for r in runs))
         ds.attrs["effects"] += "; " + str(lp.effects[0])
-    if judges is not None:
-        ds.attrs.update(judges.attrs())
-        judges.warn_unmet({"sun": opts.photons, **{s.name: s.photons for s in lidars}})
     rays = SceneRays(emb, scene.plot.size, plan.halo, plan.z_top, plan.eps, opts.seed)
     for s in scene.sensors:
-        s.measure(ds, rays)
+        s.measure(ds, rays, judges.measured.get(s.name) if judges is not None else None)
+    if judges is not None:
+        ds.attrs.update(judges.attrs())
+        judges.warn_unmet({"sun": opts.photons, **{s.name: s.photons for s in lidars},
+                           **{s.name: getattr(s, "rays", 0) for s in scene.sensors if s.name in judges.measured}})
     return cf.conform(ds)
 
 

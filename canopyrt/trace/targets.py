@@ -19,8 +19,9 @@ A target is a relative standard error (:func:`canopyrt.tally.accuracy.relative_e
 output, an output being a result variable with a standard error beside it; ``"*"`` sets one for
 every output, and then an output without any signal (every cell zero: a lidar's
 ``outside_window`` when the window holds every return) has nothing to judge and is left out.
-The hemispherical sensors' outputs take no targets: they cast their own visibility rays after the
-passes, as many as their ``rays``.
+A sensor that casts its own rays after the passes (``hemispherical``: visibility rays) adds them
+in chunks until the targets on its outputs hold, its ``rays`` being the cap
+(:meth:`~canopyrt.sensors.hemispherical.Hemispherical.measure`).
 """
 
 from __future__ import annotations
@@ -29,7 +30,6 @@ import json
 import math
 import warnings
 
-from ..config.errors import SceneError
 
 
 class TargetsNotMetWarning(UserWarning):
@@ -37,25 +37,23 @@ class TargetsNotMetWarning(UserWarning):
 
 
 class Judge:
-    """``judge(sums) -> bool``: whether every target of ``wanted`` (``{output: relative error}``)
-    holds for ``dataset(sums)``, the outputs of one pass family from its merged block sums (a
-    :class:`~canopyrt.trace.reduce.BlockSums`, or a list of them: a lidar's pulses). Outputs in
-    ``implicit`` (set by ``"*"``) hold when they have no signal. Keeps the last verdict's relative
-    errors in ``errors`` and the units of a pass judged in ``units``."""
+    """``judge(state) -> bool``: whether every target of ``wanted`` (``{output: relative error}``)
+    holds for ``dataset(state)``, the outputs of one pass from what it has merged so far (the
+    sun's :class:`~canopyrt.trace.reduce.BlockSums`, a lidar's list of them, a measuring
+    sensor's partial Dataset). Outputs in ``implicit`` (set by ``"*"``) hold when they have no
+    signal. Keeps the last verdict's relative errors in ``errors``."""
 
     def __init__(self, wanted: dict, implicit: frozenset, dataset):
         self.wanted, self.implicit, self.dataset = dict(wanted), frozenset(implicit), dataset
         self.errors: dict = {}
-        self.units = 0
 
-    def __call__(self, sums) -> bool:
+    def __call__(self, state) -> bool:
         from ..tally.accuracy import relative_error
 
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")        # a prefix may have too few photons for some band
-            ds = self.dataset(sums)
+            ds = self.dataset(state)
         self.errors = {n: relative_error(ds, n) for n in self.wanted}
-        self.units = (sums[0] if isinstance(sums, list) else sums).units_done
         return self.met
 
     def holds(self, name: str) -> bool:
@@ -70,27 +68,23 @@ class Judge:
 
 
 class TargetRun:
-    """The judges of one run: ``sun`` (a :class:`Judge` of the sun and sky pass, or None) and
-    ``lidar`` (``{sensor name: Judge}``), split from the run's
-    :class:`~canopyrt.config.targets.Targets` over the outputs each pass makes (``sun_outputs``,
-    ``lidar_outputs``: ``{sensor name: [output, ...]}``, ``sun_dataset(sums)``,
-    ``lidar_dataset[name](list of sums)``). A target naming an output that no pass makes is a
+    """The judges of one run: ``sun`` (a :class:`Judge` of the sun and sky pass, or None),
+    ``lidar`` (``{sensor name: Judge}``) and ``measured`` (``{sensor name: Judge}`` of the
+    sensors that cast their own rays), split from the run's
+    :class:`~canopyrt.config.targets.Targets` over the outputs each makes (``sun_outputs``;
+    ``lidar_outputs``, ``measured_outputs``: ``{sensor name: [output, ...]}``; and how each
+    pass's merged state becomes a Dataset, ``sun_dataset(sums)``, ``lidar_dataset[name](list of
+    sums)``). A target naming an output that nothing makes is a
     :class:`~canopyrt.config.SceneError` at ``simulation.target.<name>``."""
 
     def __init__(self, targets, sun_outputs, sun_dataset, lidar_outputs: dict, lidar_dataset: dict,
-                 measured=()):
-        from ..config.targets import ALL
-
+                 measured_outputs: dict | None = None):
         self.targets = targets
-        given = targets.as_dict()
-        for name in given:
-            owner = next((m for m in measured if name.startswith(f"{m}_")), None)
-            if name != ALL and owner is not None and name not in sun_outputs:
-                raise SceneError(f"simulation.target.{name}",
-                                 f"{name!r} is an output of sensor {owner!r}, which casts its own visibility "
-                                 "rays after the passes: no target stops them; set the sensor's rays instead")
-        names = list(sun_outputs) + [n for v in lidar_outputs.values() for n in v]
+        measured_outputs = measured_outputs or {}
+        names = (list(sun_outputs) + [n for v in lidar_outputs.values() for n in v]
+                 + [n for v in measured_outputs.values() for n in v])
         wanted = targets.wanted(names)
+        given = targets.as_dict()
         implicit = frozenset(n for n in wanted if n not in given)
 
         def part(of):
@@ -98,15 +92,12 @@ class TargetRun:
 
         sun = part(sun_outputs)
         self.sun = Judge(sun, implicit, sun_dataset) if sun else None
-        self.lidar = {}
-        for s, outs in lidar_outputs.items():
-            w = part(outs)
-            if w:
-                self.lidar[s] = Judge(w, implicit, lidar_dataset[s])
+        self.lidar = {s: Judge(part(o), implicit, lidar_dataset[s]) for s, o in lidar_outputs.items() if part(o)}
+        self.measured = {s: Judge(part(o), implicit, lambda ds: ds) for s, o in measured_outputs.items() if part(o)}
 
     @property
     def judges(self) -> list:
-        return ([self.sun] if self.sun is not None else []) + list(self.lidar.values())
+        return ([self.sun] if self.sun is not None else []) + list(self.lidar.values()) + list(self.measured.values())
 
     @property
     def met(self) -> bool:
@@ -121,17 +112,20 @@ class TargetRun:
 
     def warn_unmet(self, caps: dict) -> None:
         """Warn when a pass reached its cap (``caps``: ``{"sun": photons, lidar name: photons per
-        pulse}``) before its targets held."""
-        for key, j in (("sun", self.sun), *self.lidar.items()):
+        pulse, measuring sensor's name: rays}``) before its targets held."""
+        for key, j in (("sun", self.sun), *self.lidar.items(), *self.measured.items()):
             if j is None or j.met:
                 continue
             worst = sorted(((e / j.wanted[n] if math.isfinite(e) else math.inf, n, e)
                             for n, e in j.errors.items() if not j.holds(n)), reverse=True)
             said = ", ".join(f"{n} at {100 * e:.3g} % (target {100 * j.wanted[n]:.3g} %)" if math.isfinite(e)
                              else f"{n} without signal (target {100 * j.wanted[n]:.3g} %)" for _, n, e in worst[:3])
-            where = (f"the cap of {caps[key]:,} photons" if key == "sun"
-                     else f"lidar {key}'s cap of {caps[key]:,} photons per pulse")
-            fix = "raise simulation.photons (the cap)" if key == "sun" else f"raise lidar {key}'s photons (the cap)"
+            if key == "sun":
+                where, fix = f"the cap of {caps[key]:,} photons", "raise simulation.photons (the cap)"
+            elif key in self.lidar:
+                where, fix = f"lidar {key}'s cap of {caps[key]:,} photons per pulse", f"raise lidar {key}'s photons (the cap)"
+            else:
+                where, fix = f"sensor {key}'s cap of {caps[key]:,} rays", f"raise sensor {key}'s rays (the cap)"
             warnings.warn(f"the targets were not met within {where}: {said}; {fix} or loosen the targets",
                           TargetsNotMetWarning, stacklevel=3)
 
@@ -170,5 +164,5 @@ def target_run(targets, scene, geo, plan, seed: int, photons: int, lidar_plans: 
             lidar_dataset[s.name] = lidar_dataset_of(s, index, lp)
             zero = [BlockSums(s.photons, lp.layout.length)] * len(s.pulses)
             lidar_outputs[s.name] = names(lidar_dataset[s.name], zero)
-    measured = [s.name for s in scene.sensors if not s.own_passes and not s.sun_photons]
+    measured = {s.name: s.outputs() for s in scene.sensors if s.outputs()}
     return TargetRun(targets, sun_outputs, sun_dataset, lidar_outputs, lidar_dataset, measured)
