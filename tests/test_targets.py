@@ -339,4 +339,4 @@ def test_a_hemispherical_target_is_priced_in_rays(tmp_path, capsys):
     assert main(["plan", str(f), "--estimate"]) == 0
     out = capsys.readouterr().out
     assert f"rays of sensor lai2200: more than the cap of {5 * CHUNK:,} (about {need['lai2200']:,})" in out
-    assert "(rays of sensor lai2200, a fraction of a second)" in out
+    assert "(rays of sensor lai2200; their time is in the fixed part)" in out

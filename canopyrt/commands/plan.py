@@ -94,7 +94,7 @@ def _estimate(scene, threads) -> None:
         cells = "".join(f"   {_count(r.photons[t]):>18s} {_time(r.seconds[t]):>8s}" for t in TARGETS)
         kind = next(s.kind for s in scene.sensors if s.name == r.source) if r.source != "sun" else "sun"
         unit = ("" if r.source == "sun" else f"   (photons per pulse of lidar {r.source})" if kind == "lidar"
-                else f"   (rays of sensor {r.source}, a fraction of a second)")
+                else f"   (rays of sensor {r.source}; their time is in the fixed part)")
         print(f"  {r.name:{width}s} {_pct(r.error):>10s}{cells}{unit}")
     top = rows[0]
     print(f"  most expensive: {top.name} ({_time(top.seconds[TARGETS[0]])} for {TARGETS[0] * 100:g} %); "

@@ -111,16 +111,16 @@ def output_costs(scene, ds, est: Estimate, targets=(0.01, 0.003)) -> list[Output
     from ..tally.accuracy import photons_for
 
     rows = []
-    for name, err, source, n0, pulses in _pilot_outputs(scene, ds, est):
+    for name, err, source, n0, pooled in _pilot_outputs(scene, ds, est):
         if source == "sun":
             per = 1.0 / est.sun_rate if est.sun_rate > 0 else math.nan
             runs, fixed = 1, est.setup_s
         elif source in est.lidar_photon_s:
             per = est.lidar_photon_s[source]
             runs, fixed = len(next(s for s in scene.sensors if s.name == source).pulses), 0.0
-        else:                      # a sensor's own visibility rays: not timed apart (a fraction of a second)
+        else:                      # a sensor's own visibility rays: not timed apart from the rest
             per, runs, fixed = math.nan, 1, 0.0
-        n = {t: photons_for(err, n0, t) / pulses for t in targets}
+        n = {t: photons_for(err, n0, t) / pooled for t in targets}
         rows.append(OutputCost(name, err, source, n, {t: fixed + n[t] * runs * per for t in targets}))
     first = targets[0]
     return sorted(rows, key=lambda r: (not math.isfinite(r.seconds[first]),

@@ -194,7 +194,7 @@ def _lidar_passes(scene, geo, emb, sensor, sensor_index: int, lp, opts: RunOptio
     per = n if judge is None else min(n, UNIT_ATOMS * ATOM)
     batch_size = max(256, -(-per // (4 * threads)))
     bar = None
-    if opts.progress:
+    if opts.progress and (client is None or judge is not None):   # else the cluster's bar counts the units
         from tqdm.auto import tqdm
         bar = tqdm(total=pulses.shape[0] * n, unit="photon", unit_scale=True,
                    desc=f"lidar {sensor.name}" + ("" if judge is None else " (to the targets; the cap)"))
@@ -206,7 +206,8 @@ def _lidar_passes(scene, geo, emb, sensor, sensor_index: int, lp, opts: RunOptio
                 passes = [Pass(opts.seed, n, sums[k], lidar=(sensor_index, k), units=upto)
                           for k in range(pulses.shape[0])]
                 t0 = time.perf_counter()
-                trace_passes(client, scene, passes, progress=False)
+                trace_passes(client, scene, passes, progress=opts.progress and judge is None,
+                             desc=f"lidar {sensor.name}")
                 elapsed = [e + (time.perf_counter() - t0) / len(passes) for e in elapsed]
                 if bar is not None:
                     bar.update(sum(s.photons_done for s in sums) - bar.n)
