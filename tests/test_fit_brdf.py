@@ -58,7 +58,7 @@ def test_noise_free_recovery_and_format():
             assert float(res[k].values[i]) == pytest.approx(true[k], rel=0.01), (i, k)
         assert res["nrmse"].values[i] < 1e-3 and bool(res["success"].values[i])
     expect = set(NAMES) | {k + "_stderr" for k in NAMES} | {
-        "correlation", "nrmse", "nrmse_by_source", "success", "restarts", "nfev"}
+        "correlation", "nrmse", "nrmse_by_source", "success", "at_bound", "restarts", "nfev"}
     assert set(res.data_vars) == expect
     assert list(res["param"].values) == list(NAMES)
     assert res.attrs["model"] == "brdf" and res.attrs["parameters"] == "kd,ks,n,alpha"
@@ -88,12 +88,62 @@ def test_noisy_nrmse_tracks_the_noise():
 
 
 def test_lambertian_leaf_and_wrong_quantity():
-    """A leaf without specular lobe (ks = 0): ks is pinned at its lower bound, n and alpha are
-    undetermined: flagged, not raised. Transmittance data are refused with a pointer."""
+    """A leaf without specular lobe (ks = 0): ks is pinned at its lower bound (flagged
+    ``at_bound``, not raised), n and alpha are undetermined. Transmittance data are refused with a pointer."""
     res = fit_brdf(goniometer(dict(kd=0.3, ks=0.0, n=1.5, alpha=0.3), [500.0, 501.0], model="brdf"),
                    workers=1, progress=False)
-    assert not res["success"].any()
+    assert res["at_bound"].all() and res["ks"].values == pytest.approx([0.0, 0.0], abs=1e-3)
     assert res["kd"].values == pytest.approx([0.3, 0.3], rel=1e-3)
     with pytest.raises(ValueError, match="fit_btdf"):
         fit_brdf(goniometer(dict(kL=0.2, n=1.4, alpha=0.5, alpha2=0.6, beta=0.8), [500.0]),
                  progress=False)
+
+
+def test_a_fixed_parameter_is_held_and_the_others_fitted():
+    """``fixed={"n": value}``: n stays at the value, the others are recovered noise-free to 1 %;
+    with noise, the standard errors of the free parameters are the linearized ones of the free
+    columns alone (reference: the class's Jacobian by central differences, s^2 (J_f^T J_f)^-1 with
+    s^2 the residual sum of squares over m - 3 degrees of freedom)."""
+    true = TRUE_SETS[0]
+    wl = np.array([500.0, 501.0])
+    res = fit_brdf(goniometer(stack([true, true]), wl, model="brdf"), fixed={"n": true["n"]},
+                   workers=1, progress=False)
+    for k in ("kd", "ks", "alpha"):
+        assert res[k].values == pytest.approx([true[k]] * 2, rel=0.01), k
+    assert np.all(res["n"].values == true["n"]) and np.all(res["n_stderr"].values == 0.0)
+    assert res.attrs["fixed_n"] == true["n"] and "fixed_kd" not in res.attrs
+    assert (res["success"] & ~res["at_bound"]).all()
+    corr = res["correlation"].values[0]
+    assert np.isnan(corr[2]).all() and np.isnan(corr[:, 2]).all() and np.isfinite(corr[[0, 1, 3]][:, [0, 1, 3]]).all()
+
+    ds = goniometer(stack([true]), np.array([500.0]), snr=300, seed=8, model="brdf")
+    res = fit_brdf(ds, fixed={"n": 1.5}, workers=1, progress=False, stability=False)
+    p = np.array([float(res[k].values[0]) for k in NAMES])
+    ti, to, po = pattern()
+    d = K.goniometer_dirs(ti, to, po, transmission=False)
+    y = ds["bcrf"].values[:, 0]
+
+    def model(q):
+        return np.pi * MicrofacetBRDF(*q, check=False).eval(d[:, :3], d[:, 3:])
+
+    J = np.empty((len(d), 3))
+    for c, j in enumerate((0, 1, 3)):
+        a, b = p.copy(), p.copy()
+        a[j] += 1e-6
+        b[j] -= 1e-6
+        J[:, c] = (model(a) - model(b)) / 2e-6
+    s2 = np.sum((y - model(p)) ** 2) / (len(y) - 3)
+    se = np.sqrt(np.diag(s2 * np.linalg.inv(J.T @ J)))
+    got = np.array([float(res[f"{k}_stderr"].values[0]) for k in ("kd", "ks", "alpha")])
+    assert got == pytest.approx(se, rel=0.01)
+
+
+@pytest.mark.parametrize("fixed,match", [
+    ({"n": 3.0}, "fixed n = 3.0 lies outside its bounds"),
+    ({"nn": 1.5}, "unknown parameters"),
+    ({"kd": 0.1, "ks": 0.2, "n": 1.5, "alpha": 0.3}, "every parameter is fixed"),
+])
+def test_fixing_errors_say_what_to_change(fixed, match):
+    with pytest.raises(ValueError, match=match):
+        fit_brdf(goniometer(stack([TRUE_SETS[0]]), np.array([500.0]), model="brdf"), fixed=fixed,
+                 workers=1, progress=False)

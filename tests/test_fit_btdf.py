@@ -288,8 +288,13 @@ def test_bounds_and_absorbing_wavelengths_are_flagged_not_raised():
     values = np.concatenate([v, tiny, few, none], axis=1)
     ds = goniometer(None, np.arange(400.0, 400.0 + values.shape[1]), values=values)
     res = fit_btdf(ds, workers=1, progress=False)
-    ok = res["success"].values
+    ok = res["success"].values & ~res["at_bound"].values          # usable: converged, not on a bound
     assert list(ok) == [False] * 4 + [True] + [False] * 5
+    # on a bound is its own flag, apart from convergence: the pinned fits converge (but the one
+    # whose kL lies beyond the bound), the ones without views do not
+    assert list(res["at_bound"].values) == [True] * 4 + [False] + [True] * 3 + [False] * 2
+    assert list(res["success"].values[[0, 1, 2, 4, 5, 6, 7]]) == [True] * 7
+    assert not res["success"].values[8:].any()
     assert res["kL"].values[0] == pytest.approx(0.003, abs=1e-3)
     assert res["alpha2"].values[1] == pytest.approx(0.8, abs=1e-3)
     assert res["alpha"].values[2] == pytest.approx(3.0, abs=1e-2)
@@ -324,7 +329,7 @@ def test_nan_views_are_skipped():
 def test_output_has_exactly_the_fit_result_layout():
     res = fit_btdf(goniometer(TRUE_SETS[0], [550.0, 551.0]), workers=1, progress=False)
     expect = set(NAMES) | {k + "_stderr" for k in NAMES} | {
-        "correlation", "nrmse", "nrmse_by_source", "success", "restarts", "nfev"}
+        "correlation", "nrmse", "nrmse_by_source", "success", "at_bound", "restarts", "nfev"}
     assert set(res.data_vars) == expect
     assert set(res.dims) == {"wavelength", "param", "param2", "theta_i"}
     for k in NAMES:

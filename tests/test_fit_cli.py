@@ -533,3 +533,29 @@ def test_fit_exits_non_zero_when_no_wavelength_was_fitted(tmp_path, capsys, monk
     assert main(["fit", str(csv), "-o", str(out), "--no-report", "--quiet"]) == 2
     err = capsys.readouterr().err
     assert "no wavelength could be fitted" in err and not out.exists()
+
+
+def test_fix_holds_a_parameter_from_the_command_line(tmp_path, capsys):
+    # reference: the library's fit with the same fixed value (fit_brdf(fixed=...)) on the same data
+    from canopyrt.cli import main
+    from canopyrt.fit import fit_brdf
+    from canopyrt.fit.measurements import write_measurements
+    from test_fit_btdf import goniometer, stack
+
+    true = dict(kd=0.05, ks=0.30, n=1.50, alpha=0.30)
+    meas = goniometer(stack([true, true]), np.array([500.0, 501.0]), snr=300, seed=3, model="brdf")
+    src = tmp_path / "m.nc"
+    write_measurements(meas, str(src))
+    out = tmp_path / "p.nc"
+    assert main(["fit", str(src), "-o", str(out), "--fix", "n=1.5", "--workers", "1", "--no-report"]) == 0
+    printed = capsys.readouterr().out
+    assert "% successful (converged 100.0 %, a parameter at a bound 0.0 %)" in printed
+    lib = fit_brdf(meas, fixed={"n": 1.5}, workers=1, progress=False)
+    with xr.open_dataset(out, engine="h5netcdf") as got:
+        np.testing.assert_allclose(got["ks"].values, lib["ks"].values, rtol=1e-12)
+        assert got.attrs["fixed_n"] == 1.5 and "--fix n=1.5" in got.attrs["command"]
+    for bad, said in ((["--fix", "n=3"], "--fix n=3 lies outside the default bounds 1..2.5 of n"),
+                      (["--fix", "kd=0.1", "ks=0.2", "n=1.5", "alpha=0.3"], "leave at least one to fit"),
+                      (["--fix", "q=1"], "no parameter 'q'")):
+        assert main(["fit", str(src), "-o", str(tmp_path / "x.nc"), *bad]) == 2
+        assert said in capsys.readouterr().err

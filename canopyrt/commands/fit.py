@@ -163,16 +163,17 @@ def _items(values):
     return out
 
 
-def parse_init(items, model):
+def parse_init(items, model, option="--init"):
     """``["n=1.4", "alpha=0.5"]`` -> ``{"n": 1.4, "alpha": 0.5}`` for ``model`` (``"btdf"`` or
-    ``"brdf"``); names are matched ignoring case. Raises ``CommandError`` naming the bad item."""
+    ``"brdf"``); names are matched ignoring case. Raises ``CommandError`` naming the bad item
+    and ``option`` (``--init`` or ``--fix``)."""
     out = {}
     for item in _items(items):
         name, sep, value = item.partition("=")
         if not sep or not name.strip() or not value.strip():
-            raise CommandError(f"--init {item}: expected NAME=VALUE, e.g. --init n=1.4")
-        p = _canonical(name.strip(), model, "--init", item)
-        out[p] = _number(value, "--init", item)
+            raise CommandError(f"{option} {item}: expected NAME=VALUE, e.g. {option} n=1.4")
+        p = _canonical(name.strip(), model, option, item)
+        out[p] = _number(value, option, item)
     return out
 
 
@@ -230,6 +231,9 @@ def add_parser(subparsers):
                    help="initial value of a parameter (default: Table II of the paper), e.g. n=1.4")
     g.add_argument("--bounds", action="append", nargs="+", default=None, metavar="NAME=LO:HI",
                    help="bounds of a parameter (default: Table II of the paper), e.g. n=1:2.5")
+    g.add_argument("--fix", action="append", nargs="+", default=None, metavar="NAME=VALUE",
+                   help="hold a parameter at a value at every wavelength instead of fitting it, e.g. "
+                        "n=1.5 (what the views cannot identify: see the report's identifiability)")
     r = p.add_argument_group("output")
     r.add_argument("--report-dir", dest="report_dir", default=None, metavar="DIR",
                    help="folder for the report (default: the output's folder)")
@@ -263,6 +267,8 @@ def command_line(args):
         argv += ["--init", *_items(args.init)]
     if args.bounds:
         argv += ["--bounds", *_items(args.bounds)]
+    if getattr(args, "fix", None):
+        argv += ["--fix", *_items(args.fix)]
     if args.report_dir is not None:
         argv += ["--report-dir", str(args.report_dir)]
     if not args.report:
@@ -329,13 +335,13 @@ SCALED_MEDIAN = 20.0
 mostly 0.01-1; specular peaks reach a few tens, but not the median of a whole data set)."""
 
 
-def _check_fittable(meas, quantity, model, wl, source) -> None:
+def _check_fittable(meas, quantity, model, wl, source, k=None) -> None:
     """Refuse, before fitting, data no wavelength of which can be fitted: too few views per
-    sample for the model's parameters, no positive value, or values that are not reflectance
-    factors (e.g. scaled by 1e6)."""
+    sample for the ``k`` parameters fitted (default: all the model's), no positive value, or
+    values that are not reflectance factors (e.g. scaled by 1e6)."""
     import numpy as np
 
-    k = len(PARAMETERS[model])
+    k = len(PARAMETERS[model]) if k is None else int(k)
     samples = np.asarray(meas["sample"].values).astype(str)
     v = np.asarray(meas[quantity].sel(wavelength=wl).values, dtype=np.float64) if len(wl) else np.empty((0, 0))
     finite = np.isfinite(v)
@@ -343,7 +349,7 @@ def _check_fittable(meas, quantity, model, wl, source) -> None:
     best = max(per_sample.values(), default=0)
     if best <= k:
         raise CommandError(f"{source}: at most {best} view(s) per wavelength in any sample, but the {model} "
-                           f"model has {k} parameters: a fit needs more views than parameters (measure "
+                           f"model fits {k} parameters: a fit needs more views than parameters (measure "
                            "more view and source angles, or combine samples under one name)")
     positive = v[finite & (v > 0)]
     if positive.size == 0:
@@ -392,10 +398,20 @@ def _defaults(model):
     return dict(getattr(mod, "DEFAULT_INIT", {})), dict(getattr(mod, "DEFAULT_BOUNDS", {}))
 
 
-def check_start(model, init, bounds):
-    """Check that every parameter's initial value (``--init`` or the default) lies inside its
-    bounds (``--bounds`` or the default); a ``CommandError`` says which option to change."""
+def check_start(model, init, bounds, fixed=None):
+    """Check that every parameter's initial value (``--init`` or the default) and fixed value
+    (``--fix``) lies inside its bounds (``--bounds`` or the default), and that one parameter at
+    least is left to fit; a ``CommandError`` says which option to change."""
     d_init, d_bounds = _defaults(model)
+    fixed = fixed or {}
+    if fixed and len(fixed) == len(PARAMETERS[model]):
+        raise CommandError(f"--fix holds every parameter of the {model} model: leave at least one to fit")
+    for p, x in fixed.items():
+        lo, hi = (float(v) for v in bounds.get(p, d_bounds.get(p)))
+        if not lo <= x <= hi:
+            where = f"--bounds {p}={lo:g}:{hi:g}" if p in bounds else f"the default bounds {lo:g}..{hi:g} of {p}"
+            raise CommandError(f"--fix {p}={x:g} lies outside {where}: fix it inside, or give --bounds {p}=LO:HI")
+    init = {**init, **fixed}
     for p in PARAMETERS[model]:
         x = init.get(p, d_init.get(p))
         lo_hi = bounds.get(p, d_bounds.get(p))
@@ -412,7 +428,7 @@ def check_start(model, init, bounds):
         raise CommandError(f"{start} lies outside {where}: {fix}")
 
 
-def _fit_kwargs(wavelengths, args, init, bounds):
+def _fit_kwargs(wavelengths, args, init, bounds, fixed=None):
     """Keyword arguments for the fit function from the options."""
     kw = {"wavelengths": wavelengths, "smooth_nm": args.smooth_nm,
           "remove_outliers": bool(args.remove_outliers),
@@ -426,6 +442,8 @@ def _fit_kwargs(wavelengths, args, init, bounds):
         kw["init"] = init
     if bounds:
         kw["bounds"] = bounds
+    if fixed:
+        kw["fixed"] = fixed
     return kw
 
 
@@ -455,7 +473,7 @@ def _netcdf_ready(ds):
 
 
 def _summary(result, wl, model, paths, out):
-    from ..fit.report import mean_nrmse, per_sample, success_share
+    from ..fit.report import flag_share, mean_nrmse, per_sample, success_share
 
     lines = []
     rng = f"{wl.min():g}-{wl.max():g} nm" if wl.size > 1 else f"{wl[0]:g} nm"
@@ -463,8 +481,10 @@ def _summary(result, wl, model, paths, out):
         who = f"sample {name}: " if name is not None else ""
         m = mean_nrmse(res)
         mtxt = f"mean NRMSE 450-2300 nm {m:.4g}" if math.isfinite(m) else "no wavelength in 450-2300 nm"
+        flags = (f" (converged {100 * flag_share(res, 'success'):.1f} %, a parameter at a bound "
+                 f"{100 * flag_share(res, 'at_bound'):.1f} %)" if "at_bound" in res else "")
         lines.append(f"{who}fitted {res.sizes['wavelength']} wavelengths ({rng}) with the {model} model, "
-                     f"{100 * success_share(res):.1f} % successful, {mtxt}")
+                     f"{100 * success_share(res):.1f} % successful{flags}, {mtxt}")
     lines.append(f"wrote {out}")
     if paths:
         lines.append("report: " + ", ".join(str(p) for p in paths.values()))
@@ -503,16 +523,17 @@ def run(args) -> int:
                                f"(or leave --model out)")
         init = parse_init(args.init, model)
         bounds = parse_bounds(args.bounds, model)
-        check_start(model, init, bounds)
+        fixed = parse_init(getattr(args, "fix", None), model, "--fix")
+        check_start(model, init, bounds, fixed)
 
         if args.sample is not None:
             meas = _select_sample(meas, args.sample)
         measured = np.asarray(meas["wavelength"].values, dtype=np.float64)
         wl = spec.select(measured) if spec is not None else measured
 
-        _check_fittable(meas, quantity, model, wl, args.measurements)
+        _check_fittable(meas, quantity, model, wl, args.measurements, len(PARAMETERS[model]) - len(fixed))
         fn = _fit_function(model)
-        kwargs = _fit_kwargs(wl, args, init, bounds)
+        kwargs = _fit_kwargs(wl, args, init, bounds, fixed)
         result = fn(meas, **kwargs)
         _check_fitted(result, model, args.measurements)
 

@@ -15,7 +15,7 @@ beta [0.001, 4]."""
 
 def fit_btdf(measurements, wavelengths=None, sample=None, init=None, bounds=None,
              stability=True, stability_threshold=0.1, smooth_nm=0, remove_outliers=False,
-             workers=None, progress=True) -> xr.Dataset:
+             workers=None, progress=True, fixed=None) -> xr.Dataset:
     """Fit :class:`~canopyrt.bsdf.DualMicrofacetBTDF` ``(kL, n, alpha, alpha2, beta)`` per wavelength.
 
     The model value of a view is the BCTF ``pi * f_T(wi, wo)`` (dimensionless); all source and
@@ -42,6 +42,9 @@ def fit_btdf(measurements, wavelengths=None, sample=None, init=None, bounds=None
     init, bounds
         Overrides of :data:`DEFAULT_INIT` and :data:`DEFAULT_BOUNDS` (Table II), e.g.
         ``init={"n": 1.4}``, ``bounds={"beta": (0.001, 6)}``; other parameters keep the defaults.
+    fixed
+        Parameters held at a value at every wavelength instead of fitted, e.g. ``{"n": 1.5}``
+        (within the bounds); their standard error is 0.
     stability, stability_threshold
         The paper's multi-regression stability procedure (restart from the midpoint with the
         previous wavelength's parameters when ``|delta n| > stability_threshold``, at most 3
@@ -63,8 +66,10 @@ def fit_btdf(measurements, wavelengths=None, sample=None, init=None, bounds=None
         Format (2): over ``wavelength`` (nm) the parameters ``kL, n, alpha, alpha2, beta``
         (dimensionless; ``n`` relative to air) and their ``*_stderr``, ``correlation``
         (wavelength, param, param2), ``nrmse`` and ``nrmse_by_source`` (wavelength, theta_i),
-        ``success``, ``restarts``, ``nfev``; attributes with the model, bounds, initial values
-        and processing options. Failed fits are flagged ``success=False``, never raised.
+        ``success`` (converged), ``at_bound`` (a fitted parameter on a bound), ``restarts``,
+        ``nfev``; attributes with the model, bounds, initial values, fixed values
+        (``fixed_<name>``) and processing options. Failed fits are flagged ``success=False``,
+        never raised.
 
     Notes
     -----
@@ -88,4 +93,4 @@ def fit_btdf(measurements, wavelengths=None, sample=None, init=None, bounds=None
     return fit_spectra(BTDF, measurements, wavelengths=wavelengths, sample=sample, init=init,
                        bounds=bounds, stability=stability,
                        stability_threshold=stability_threshold, smooth_nm=smooth_nm,
-                       remove_outliers=remove_outliers, workers=workers, progress=progress)
+                       remove_outliers=remove_outliers, workers=workers, progress=progress, fixed=fixed)

@@ -46,12 +46,16 @@ Processing steps, in this order:
    mean measured value over all fitted views and ``nrmse_by_source`` per source angle (NaN when
    the mean is not positive or no view is left); ``restarts`` (stability restarts used); ``nfev``
    (residual evaluations of all fits at that wavelength, as lmfit counts them: each Jacobian,
-   three model evaluations, is not counted); ``success``, defined as: lmfit reports success (MINPACK
-   ``ier`` 1-4) **and** every standard error is finite **and** no parameter lies within
-   ``PIN_RTOL`` (0.1 %) of the bound range from a bound (pinned: the data would have the
-   parameter elsewhere, its standard error is then meaningless). Fits that fail (singular
-   Jacobian, too few views, a tiny or negative signal at absorbing wavelengths, parameters
-   pinned) finish and are flagged ``success=False``; nothing raises.
+   three model evaluations, is not counted); ``success``: the fit converged (MINPACK ``ier``
+   1-4, finite parameters); ``at_bound``, its own flag: a fitted parameter lies within
+   ``PIN_RTOL`` (0.1 %) of the bound range from a bound (pinned: the data would have it
+   elsewhere, and its standard error means nothing). A fit is usable where it converged and is
+   not at a bound. Fits that fail (singular Jacobian, too few views, a tiny or negative signal at
+   absorbing wavelengths) finish and are flagged ``success=False``; nothing raises.
+5. **Fixed parameters** (``fixed={name: value}``): held at the value given at every wavelength
+   (lmfit ``vary=False``); the others are fitted. Their standard error is 0 and their
+   correlations NaN; they are never at a bound. Fix what the views cannot identify (one source
+   zenith per leaf cannot separate a BRDF's ``n`` from ``ks``).
 
 Parallel runs: the wavelengths are split into ``workers`` contiguous chunks, each processed
 sequentially by its own chain of tasks (blocks of ``BLOCK`` wavelengths, each block started
@@ -204,10 +208,12 @@ def low_outliers(values, groups, factor=IQR_FACTOR):
 class _Fitter:
     """Fits one model to one wavelength's views; holds the geometry and bounds (picklable data)."""
 
-    def __init__(self, model, dirs, source_index, n_sources, lower, upper):
+    def __init__(self, model, dirs, source_index, n_sources, lower, upper, free=None):
         self.spec = SPECS[model]
         self.names = self.spec.params
         self.np = len(self.names)
+        self.free = np.ones(self.np, dtype=bool) if free is None else np.asarray(free, dtype=bool)
+        self.nfree = int(self.free.sum())
         self.residual_kernel, self.jacobian_kernel = _KERNELS[model]
         self.dirs = np.ascontiguousarray(dirs, dtype=np.float64)
         self.source_index = np.asarray(source_index, dtype=np.int64)
@@ -223,14 +229,14 @@ class _Fitter:
         npar = self.np
         return {"p": np.full(npar, np.nan), "se": np.full(npar, np.nan),
                 "corr": np.full((npar, npar), np.nan), "nrmse": np.nan,
-                "nrmse_src": np.full(self.n_sources, np.nan), "success": False,
+                "nrmse_src": np.full(self.n_sources, np.nan), "success": False, "at_bound": False,
                 "nfev": int(nfev), "chi2": np.inf}
 
     def prepare(self, y):
         """Select the measured views of one wavelength; False when too few remain."""
         valid = np.isfinite(y)
         self.m = int(valid.sum())
-        if self.m < self.np + 1:
+        if self.m < self.nfree + 1:
             return False
         self.d = np.ascontiguousarray(self.dirs[valid])
         self.y = np.ascontiguousarray(y[valid], dtype=np.float64)
@@ -252,15 +258,18 @@ class _Fitter:
         for j, name in enumerate(self.names):
             pb[j] = params[name].value
         self.jacobian_kernel(self.d, pb, self.jbuf)
-        return self.jbuf
+        # lmfit wants the columns of the varying parameters only
+        return self.jbuf if self.nfree == self.np else np.ascontiguousarray(self.jbuf[:, self.free])
 
     def fit(self, start):
-        """One lmfit ``leastsq`` fit from ``start`` (clipped inside the bounds); a result dict."""
-        start = np.clip(np.asarray(start, dtype=np.float64), self.start_lo, self.start_hi)
+        """One lmfit ``leastsq`` fit from ``start`` (the fitted parameters clipped inside the
+        bounds; a fixed one exactly at its value); a result dict."""
+        start = np.asarray(start, dtype=np.float64)
+        start = np.where(self.free, np.clip(start, self.start_lo, self.start_hi), start)
         params = lmfit.Parameters()
         for j, name in enumerate(self.names):
             params.add(name, value=float(start[j]), min=float(self.lower[j]),
-                       max=float(self.upper[j]))
+                       max=float(self.upper[j]), vary=bool(self.free[j]))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             mini = lmfit.Minimizer(self._residual, params, nan_policy="raise")
@@ -268,19 +277,22 @@ class _Fitter:
         p = np.array([out.params[name].value for name in self.names], dtype=np.float64)
         if not np.all(np.isfinite(p)):
             return self.failure(out.nfev)
-        npar = self.np
-        se = np.full(npar, np.nan)
+        npar, k = self.np, self.nfree
+        se = np.where(self.free, np.nan, 0.0)
         corr = np.full((npar, npar), np.nan)
         cov = getattr(out, "covar", None)
-        if out.errorbars and cov is not None and np.shape(cov) == (npar, npar):
+        if out.errorbars and cov is not None and np.shape(cov) == (k, k):
             cov = np.asarray(cov, dtype=np.float64)
             d = np.diag(cov)
             good = np.isfinite(d) & (d >= 0)
-            se[good] = np.sqrt(d[good])
+            sf = np.full(k, np.nan)
+            sf[good] = np.sqrt(d[good])
             with np.errstate(invalid="ignore", divide="ignore"):
-                corr = cov / np.outer(se, se)
-            corr[~np.isfinite(corr)] = np.nan
-            np.fill_diagonal(corr, np.where(good, 1.0, np.nan))
+                cf_ = cov / np.outer(sf, sf)
+            cf_[~np.isfinite(cf_)] = np.nan
+            np.fill_diagonal(cf_, np.where(good, 1.0, np.nan))
+            se[self.free] = sf
+            corr[np.ix_(self.free, self.free)] = cf_
         # residual, NRMSE at the final parameters (from the kernel, not lmfit's buffers)
         r = np.empty(self.m)
         chi2 = float(self.residual_kernel(self.d, self.y, p, r))
@@ -290,10 +302,9 @@ class _Fitter:
             sel = self.src == s
             if sel.any():
                 by_src[s] = _nrmse(r[sel], self.y[sel])
-        pinned = np.any((p - self.lower < self.pin) | (self.upper - p < self.pin))
-        success = bool(out.success) and bool(np.all(np.isfinite(se))) and not pinned
+        pinned = bool(np.any(self.free & ((p - self.lower < self.pin) | (self.upper - p < self.pin))))
         return {"p": p, "se": se, "corr": corr, "nrmse": nrmse, "nrmse_src": by_src,
-                "success": success, "nfev": int(out.nfev), "chi2": chi2}
+                "success": bool(out.success), "at_bound": pinned, "nfev": int(out.nfev), "chi2": chi2}
 
 
 def _nrmse(r, y):
@@ -353,7 +364,7 @@ def run_block(task):
 def _run_block(task, callback):
     spec = SPECS[task["model"]]
     fitter = _Fitter(task["model"], task["dirs"], task["source_index"], task["n_sources"],
-                     task["lower"], task["upper"])
+                     task["lower"], task["upper"], task.get("free"))
     init = np.asarray(task["init"], dtype=np.float64)
     k_stab = spec.params.index(spec.stability_param)
     values = np.asarray(task["values"], dtype=np.float64)
@@ -361,8 +372,8 @@ def _run_block(task, callback):
     npar = len(spec.params)
     out = {"p": np.empty((nb, npar)), "se": np.empty((nb, npar)), "corr": np.empty((nb, npar, npar)),
            "nrmse": np.empty(nb), "nrmse_src": np.empty((nb, fitter.n_sources)),
-           "success": np.empty(nb, dtype=bool), "restarts": np.empty(nb, dtype=np.int64),
-           "nfev": np.empty(nb, dtype=np.int64)}
+           "success": np.empty(nb, dtype=bool), "at_bound": np.empty(nb, dtype=bool),
+           "restarts": np.empty(nb, dtype=np.int64), "nfev": np.empty(nb, dtype=np.int64)}
     prev = task.get("prev")
     prev = None if prev is None else np.asarray(prev, dtype=np.float64)
     for j in range(nb):
@@ -422,18 +433,18 @@ class _Chains:
 
 
 def _run_fits(model, dirs, source_index, n_sources, values, init, lower, upper, stability,
-              threshold, workers, progress, executor_box, desc):
+              threshold, workers, progress, executor_box, desc, free=None):
     """Fit every column of ``values`` (view, wavelength); stacked result arrays."""
     n_wl = values.shape[1]
     npar = len(SPECS[model].params)
     out = {"p": np.full((n_wl, npar), np.nan), "se": np.full((n_wl, npar), np.nan),
            "corr": np.full((n_wl, npar, npar), np.nan), "nrmse": np.full(n_wl, np.nan),
            "nrmse_src": np.full((n_wl, n_sources), np.nan),
-           "success": np.zeros(n_wl, dtype=bool), "restarts": np.zeros(n_wl, dtype=np.int64),
-           "nfev": np.zeros(n_wl, dtype=np.int64)}
+           "success": np.zeros(n_wl, dtype=bool), "at_bound": np.zeros(n_wl, dtype=bool),
+           "restarts": np.zeros(n_wl, dtype=np.int64), "nfev": np.zeros(n_wl, dtype=np.int64)}
     base = {"model": model, "dirs": dirs, "source_index": source_index, "n_sources": n_sources,
             "init": init, "lower": lower, "upper": upper, "stability": bool(stability),
-            "threshold": float(threshold)}
+            "threshold": float(threshold), "free": free}
     from tqdm.auto import tqdm
 
     _warm_up(model)
@@ -455,7 +466,7 @@ def _run_fits(model, dirs, source_index, n_sources, values, init, lower, upper, 
     pool = executor_box.get("pool")
     if pool is None:  # no processes available: run in-process
         return _run_fits(model, dirs, source_index, n_sources, values, init, lower, upper,
-                         stability, threshold, 1, progress, executor_box, desc)
+                         stability, threshold, 1, progress, executor_box, desc, free)
 
     def submit(block, prev):
         c, s, e, keep = block
@@ -514,9 +525,12 @@ def _run_fits(model, dirs, source_index, n_sources, values, init, lower, upper, 
 # --------------------------------------------------------------------------------- public engine
 
 
-def _check_params(spec, init, bounds):
+def _check_params(spec, init, bounds, fixed=None):
+    """``(init, lower, upper, free)`` in parameter order, from the model's defaults and the
+    caller's ``init``, ``bounds`` and ``fixed`` (a fixed parameter starts, and stays, at its
+    value, which must lie within its bounds)."""
     names = spec.params
-    for what, d in (("init", init), ("bounds", bounds)):
+    for what, d in (("init", init), ("bounds", bounds), ("fixed", fixed)):
         if d is None:
             continue
         if not isinstance(d, dict):
@@ -543,11 +557,22 @@ def _check_params(spec, init, bounds):
             ini[k] = float(v)
         except (TypeError, ValueError):
             raise ValueError(f"init[{k!r}] must be a number, not {v!r}") from None
+    for k, v in (fixed or {}).items():
+        try:
+            ini[k] = float(v)
+        except (TypeError, ValueError):
+            raise ValueError(f"fixed[{k!r}] must be a number, not {v!r}") from None
+        if not (np.isfinite(ini[k]) and lo[k] <= ini[k] <= hi[k]):
+            raise ValueError(f"fixed {k} = {v!r} lies outside its bounds [{lo[k]:g}, {hi[k]:g}]: fix it "
+                             f"inside, or widen bounds[{k!r}]")
+    if fixed and len(fixed) == len(names):
+        raise ValueError(f"every parameter is fixed ({', '.join(names)}): leave at least one to fit")
     for k in names:
         if not (lo[k] <= ini[k] <= hi[k]):
             raise ValueError(f"initial {k} = {ini[k]:g} lies outside its bounds [{lo[k]:g}, "
                              f"{hi[k]:g}]: change init[{k!r}] or bounds[{k!r}]")
-    return ([ini[k] for k in names], [lo[k] for k in names], [hi[k] for k in names])
+    return ([ini[k] for k in names], [lo[k] for k in names], [hi[k] for k in names],
+            [k not in (fixed or {}) for k in names])
 
 
 def _is_measurement_dataset(ds, q):
@@ -649,14 +674,14 @@ def _samples(ds, sample):
 
 def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bounds=None,
                 stability=True, stability_threshold=0.1, smooth_nm=0, remove_outliers=False,
-                workers=None, progress=True):
+                workers=None, progress=True, fixed=None):
     """Fit ``spec``'s model per wavelength (see the module docstring); returns the fit-result dataset.
 
     Arguments as :func:`canopyrt.fit.fit_btdf`; ``spec`` is :data:`BTDF` or :data:`BRDF`.
     """
     if isinstance(spec, str):
         spec = SPECS[spec]
-    ini, lo, hi = _check_params(spec, init, bounds)
+    ini, lo, hi, free = _check_params(spec, init, bounds, fixed)
     threshold = float(stability_threshold)
     if stability and not (threshold > 0 and np.isfinite(threshold)):
         raise ValueError(f"stability_threshold must be a positive number (|delta n| between "
@@ -702,9 +727,9 @@ def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bo
             src_index = np.searchsorted(sources, ti_all[sel])
             desc = f"fit {spec.model}" + (f" {name}" if len(names) > 1 else "")
             raw = _run_fits(spec.model, dirs_all[sel], src_index, sources.size, vals, ini, lo, hi,
-                            stability, threshold, workers, progress, box, desc)
+                            stability, threshold, workers, progress, box, desc, free)
             results.append(_to_dataset(spec, raw, all_wl[idx], sources, name, ds, ini, lo, hi,
-                                       smooth_nm, remove_outliers, stability, threshold))
+                                       smooth_nm, remove_outliers, stability, threshold, free))
     finally:
         if box.get("pool") is not None:
             box["pool"].shutdown(wait=True, cancel_futures=True)
@@ -715,11 +740,12 @@ def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bo
     out.attrs = dict(results[0].attrs)
     out.attrs["sample"] = ",".join(names)
     out["success"] = out["success"].fillna(False).astype(bool)
+    out["at_bound"] = out["at_bound"].fillna(False).astype(bool)
     return out
 
 
 def _to_dataset(spec, raw, wl, sources, name, ds, ini, lo, hi, smooth_nm, remove_outliers,
-                stability, threshold):
+                stability, threshold, free=None):
     from .. import __version__
 
     names = list(spec.params)
@@ -731,7 +757,7 @@ def _to_dataset(spec, raw, wl, sources, name, ds, ini, lo, hi, smooth_nm, remove
         data[p] = ("wavelength", raw["p"][:, j], {"units": "1", "long_name": spec.long_names[p]})
         data[p + "_stderr"] = ("wavelength", raw["se"][:, j], {
             "units": "1", "long_name": f"standard error of {p} (lmfit covariance, scaled by the "
-                                       "reduced chi-square)"})
+                                       "reduced chi-square; 0 when fixed)"})
     data["correlation"] = (("wavelength", "param", "param2"), raw["corr"], {
         "units": "1", "long_name": "parameter correlation matrix (lmfit)"})
     data["nrmse"] = ("wavelength", raw["nrmse"], {
@@ -739,7 +765,9 @@ def _to_dataset(spec, raw, wl, sources, name, ds, ini, lo, hi, smooth_nm, remove
     data["nrmse_by_source"] = (("wavelength", "theta_i"), raw["nrmse_src"], {
         "units": "1", "long_name": "RMSE / mean measured value per source zenith"})
     data["success"] = ("wavelength", raw["success"].astype(bool), {
-        "long_name": "lmfit success, finite standard errors and no parameter pinned at a bound"})
+        "long_name": "the fit converged (MINPACK ier 1-4, finite parameters)"})
+    data["at_bound"] = ("wavelength", raw["at_bound"].astype(bool), {
+        "long_name": "a fitted parameter lies within 0.1 % of its bound range from a bound"})
     data["restarts"] = ("wavelength", raw["restarts"].astype(np.int64), {
         "long_name": "stability-procedure restarts used"})
     data["nfev"] = ("wavelength", raw["nfev"].astype(np.int64), {
@@ -749,6 +777,8 @@ def _to_dataset(spec, raw, wl, sources, name, ds, ini, lo, hi, smooth_nm, remove
         attrs[f"init_{p}"] = float(ini[j])
         attrs[f"lower_{p}"] = float(lo[j])
         attrs[f"upper_{p}"] = float(hi[j])
+        if free is not None and not free[j]:
+            attrs[f"fixed_{p}"] = float(ini[j])
     attrs.update({
         "smoothing_nm": float(smooth_nm),
         "outlier_removal": int(bool(remove_outliers)),

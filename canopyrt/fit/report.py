@@ -132,9 +132,12 @@ def _ranges_text(wl, mask, limit=12):
 
 
 def _success(res):
-    if "success" not in res:
-        return np.ones(res.sizes["wavelength"], dtype=bool)
-    return np.asarray(res["success"].values).astype(bool)
+    """Usable fits: converged (``success``) and no fitted parameter at a bound (``at_bound``)."""
+    ok = (np.asarray(res["success"].values).astype(bool) if "success" in res
+          else np.ones(res.sizes["wavelength"], dtype=bool))
+    if "at_bound" in res:
+        ok = ok & ~np.asarray(res["at_bound"].values).astype(bool)
+    return ok
 
 
 # ----------------------------------------------------------------------------------- numbers
@@ -170,12 +173,24 @@ def mean_nrmse_by_source(result, wavelength_range=NRMSE_RANGE_NM):
 
 
 def success_share(result):
-    """Fraction (0..1) of fitted wavelengths whose fit succeeded (``success``); a dict per
-    sample when ``result`` has a ``sample`` dimension."""
+    """Fraction (0..1) of fitted wavelengths whose fit is usable: converged (``success``) with
+    no fitted parameter at a bound (``at_bound``); a dict per sample when ``result`` has a
+    ``sample`` dimension."""
     if "sample" in result.dims:
         return {name: success_share(r) for name, r in per_sample(result)}
     ok = _success(result)
     return float(np.mean(ok)) if ok.size else float("nan")
+
+
+def flag_share(result, flag: str):
+    """Fraction (0..1) of fitted wavelengths where the boolean variable ``flag`` (``success``:
+    converged; ``at_bound``) is true; NaN without it; a dict per sample with a ``sample``
+    dimension."""
+    if "sample" in result.dims:
+        return {name: flag_share(r, flag) for name, r in per_sample(result)}
+    if flag not in result or not result.sizes["wavelength"]:
+        return float("nan")
+    return float(np.mean(np.asarray(result[flag].values).astype(bool)))
 
 
 def _pairs(names):
@@ -552,6 +567,9 @@ def _sample_section(name, res, figures, level="##"):
     lines += [f"{sub} Fit success", "",
               f"Successful fits: {int(ok.sum())} of {ok.size} wavelengths ({100 * share:.1f} %)."
               if ok.size else "No wavelength was fitted."]
+    if ok.size and "at_bound" in res:
+        lines.append(f"Converged: {100 * flag_share(res, 'success'):.1f} %; with a fitted parameter at a "
+                     f"bound: {100 * flag_share(res, 'at_bound'):.1f} % (successful: converged and at no bound).")
     if ok.size and not ok.all():
         lines.append(f"Failed at: {_ranges_text(wl, ~ok)}.")
     if "restarts" in res:
