@@ -5,11 +5,13 @@
   parameter spectra: :func:`synthetic_goniometer`.
 * Fits per wavelength (Levenberg-Marquardt, Roth et al. 2021 eq. 31): :func:`fit_btdf` for
   transmittance factors (dual-microfacet BTDF), :func:`fit_brdf` for reflectance factors
-  (Lambertian + GGX lobe); reports: :func:`canopyrt.fit.report.fit_report`.
+  (Lambertian + GGX lobe); reports: :func:`canopyrt.fit.report.fit_report`; which parameters the
+  views cannot identify: :func:`identifiability`.
 """
 
 from .brdf import fit_brdf
 from .btdf import fit_btdf
+from .identifiability import IdentifiabilityWarning, identifiability
 from .measurements import measurement_directions, read_measurements, write_measurements
 from .synthetic import synthetic_goniometer
 
@@ -20,4 +22,6 @@ __all__ = [
     "write_measurements",
     "measurement_directions",
     "synthetic_goniometer",
+    "identifiability",
+    "IdentifiabilityWarning",
 ]

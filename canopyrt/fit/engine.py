@@ -733,6 +733,11 @@ def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bo
     finally:
         if box.get("pool") is not None:
             box["pool"].shutdown(wait=True, cancel_futures=True)
+    from .identifiability import IdentifiabilityWarning, identifiability
+
+    for name, res in zip(names, results):
+        for finding in identifiability(res):
+            warnings.warn(finding.message(name if len(names) > 1 else None), IdentifiabilityWarning, stacklevel=3)
     if not multi:
         return results[0]
     out = xr.concat(results, dim=xr.DataArray(names, dims="sample", name="sample"),

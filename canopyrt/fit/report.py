@@ -520,7 +520,8 @@ def _inputs_section(result, measurements, command):
     rows.append(("IQR outlier removal", "yes" if str(a.get("outlier_removal", 0)) in ("1", "True", "true") else "no"))
     thr = a.get("stability_threshold")
     rows.append(("stability threshold on n", "off" if thr in (None, "", 0, 0.0) else _fmt(thr)))
-    inits = [f"{p} = {_fmt(a[f'init_{p}'])}" for p in parameter_names(result) if f"init_{p}" in a]
+    inits = [f"{p} = {_fmt(a[f'init_{p}'])}" for p in parameter_names(result) if f"init_{p}" in a
+             and f"fixed_{p}" not in a]
     if inits:
         rows.append(("initial values", ", ".join(inits)))
     if measurements is not None:
@@ -581,6 +582,19 @@ def _sample_section(name, res, figures, level="##"):
         if nf.size:
             lines.append(f"Function evaluations per wavelength: median {np.median(nf):g}, max {nf.max():g}.")
     lines.append("")
+    # what the views cannot identify
+    if "correlation" in res and "param" in res.coords:
+        from .identifiability import identifiability
+
+        fixed = [f"{p} = {_fmt(res.attrs[f'fixed_{p}'])}" for p in parameter_names(res) if f"fixed_{p}" in res.attrs]
+        found = identifiability(res)
+        lines += [f"{sub} Identifiability", ""]
+        if fixed:
+            lines.append(f"Fixed (not fitted): {', '.join(fixed)}.")
+        lines += [f"- {f.message()}" for f in found] if found else [
+            "The views separate every fitted parameter: no pair has |r| >= 0.95, and none lies on a bound, "
+            "at half the wavelengths or more."]
+        lines.append("")
     # Table IV
     tab = correlation_table(res)
     lines += [f"{sub} Largest parameter correlations (cf. Table IV)", ""]
