@@ -559,3 +559,20 @@ def test_fix_holds_a_parameter_from_the_command_line(tmp_path, capsys):
                       (["--fix", "q=1"], "no parameter 'q'")):
         assert main(["fit", str(src), "-o", str(tmp_path / "x.nc"), *bad]) == 2
         assert said in capsys.readouterr().err
+
+
+def test_a_failed_fit_does_not_blow_up_the_parameter_axes():
+    # reference: the fit bounds (0..3 in fake_result); a failed fit's standard error of 4e15 (as
+    # met on real leaves) and a pinned one's must not set the axis limits
+    from canopyrt.fit.report import parameters_figure
+
+    ds = fake_result(fail=(3,))
+    ds["n_stderr"].values[3] = 4e15
+    ds["at_bound"] = ("wavelength", np.zeros(ds.sizes["wavelength"], dtype=bool))
+    ds["at_bound"].values[5] = True
+    ds["kL_stderr"].values[5] = 1e12
+    fig = parameters_figure(ds)
+    for ax in fig.axes:
+        if ax.get_visible() and ax.get_title():
+            lo, hi = ax.get_ylim()
+            assert -1.0 < lo and hi < 4.0, (ax.get_title(), lo, hi)

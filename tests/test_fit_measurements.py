@@ -411,3 +411,28 @@ def test_leaf_variation():
     n1 = synthetic_goniometer(sp, wavelengths=wl, noise=100.0, leaf_variation=0.2, seed=9)
     np.testing.assert_allclose(n0["bctf"].values / base["bctf"].values,
                                n1["bctf"].values / var["bctf"].values, rtol=1e-12)
+
+
+def test_mirrored_azimuths_are_said():
+    # reference: measurements from the public class (forward lobe at phi_o = 180) are not
+    # flagged; the same values with their azimuths counted from the other side are
+    import warnings
+
+    from canopyrt.fit import fit_brdf
+    from canopyrt.fit.measurements import MeasurementWarning, forward_ratio, make_dataset
+    from test_fit_btdf import goniometer, stack
+
+    true = dict(kd=0.1, ks=0.3, n=1.5, alpha=0.3)
+    ds = goniometer(stack([true]), np.array([550.0]), model="brdf")
+    r, n = forward_ratio(ds)
+    assert r > 1.1 and n == 1
+    flipped = make_dataset(ds["sample"].values, ds["theta_i"].values, ds["theta_o"].values,
+                           (180.0 - ds["phi_o"].values) % 360.0, ds["wavelength"].values,
+                           ds["bcrf"].values, "bcrf", "flipped")
+    assert forward_ratio(flipped)[0] == pytest.approx(1 / r, rel=1e-9)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        fit_brdf(flipped, workers=1, progress=False)
+        fit_brdf(ds, workers=1, progress=False)
+    said = [str(w.message) for w in caught if issubclass(w.category, MeasurementWarning)]
+    assert len(said) == 1 and "look azimuth-mirrored" in said[0] and "(180 - phi_o) mod 360" in said[0]

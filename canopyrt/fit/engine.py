@@ -697,6 +697,9 @@ def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bo
 
     ds = _load(measurements, spec)
     q = spec.quantity
+    from .measurements import warn_if_mirrored
+
+    warn_if_mirrored(ds, q)
     all_wl = np.asarray(ds["wavelength"].values, dtype=np.float64)
     idx = _select_wavelengths(all_wl, wavelengths)
     names, multi = _samples(ds, sample)

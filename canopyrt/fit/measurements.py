@@ -468,3 +468,47 @@ def measurement_directions(ds, quantity=None):
     ``wo.z < 0``, reflection (``bcrf``) views ``wo.z > 0``. ``quantity`` overrides the dataset's."""
     q = quantity or _quantity_of(ds)
     return view_directions(ds["theta_i"].values, ds["theta_o"].values, ds["phi_o"].values, q)
+
+
+MIRRORED_BELOW = 0.9
+"""A forward / backward brightness ratio (median over the samples) below this looks mirrored."""
+
+
+def forward_ratio(ds, quantity=None):
+    """``(ratio, samples)``: the median over samples of how much brighter the views on the far
+    side of the normal from the source (``cos phi_o < -0.75``, within 41 deg of ``phi_o = 180``:
+    the mirror or straight-through side) are than those on the source's side (``cos phi_o >
+    0.75``), at view zeniths
+    of 30 deg or more and source zeniths of 20 deg or more (per sample: the median over
+    wavelengths of the ratio of the two sides' means); NaN with no sample measured on both sides.
+    Leaves scatter forward, so it is above 1 (1.35 median, 0.92 lowest, over the 491 principal-plane
+    leaves of the PROSPECULAR set; 1.6 over its 160 hemispherical ones): below
+    :data:`MIRRORED_BELOW` the azimuths were most likely counted from the other side."""
+    q = quantity or _quantity_of(ds)
+    v = np.asarray(ds[q].transpose("view", "wavelength").values, dtype=np.float64)
+    names = np.asarray(ds["sample"].values).astype(str)
+    ti, to = np.asarray(ds["theta_i"].values, float), np.asarray(ds["theta_o"].values, float)
+    c = np.cos(np.radians(np.asarray(ds["phi_o"].values, float)))
+    oblique = (to >= 30.0) & (ti >= 20.0)
+    ratios = []
+    with np.errstate(invalid="ignore", divide="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        for name in np.unique(names):
+            fw = (names == name) & oblique & (c < -0.75)
+            bk = (names == name) & oblique & (c > 0.75)
+            if fw.any() and bk.any():
+                r = np.nanmedian(np.nanmean(v[fw], axis=0) / np.nanmean(v[bk], axis=0))
+                if np.isfinite(r):
+                    ratios.append(r)
+    return (float(np.median(ratios)) if ratios else float("nan")), len(ratios)
+
+
+def warn_if_mirrored(ds, quantity=None) -> None:
+    """A :class:`MeasurementWarning` when :func:`forward_ratio` says the azimuths look mirrored."""
+    r, n = forward_ratio(ds, quantity)
+    if r < MIRRORED_BELOW:
+        _warn(f"the data look azimuth-mirrored: over {n} sample(s) the views near phi_o = 0 (the source's "
+              f"side) are {1 / r:.2f} times as bright as those near phi_o = 180 (median), where a leaf "
+              "scatters forward; in canopyrt phi_o counts from the source azimuth and the mirror (or "
+              "straight-through) direction is phi_o = 180: if your instrument counts from the other side, "
+              "convert with phi_o -> (180 - phi_o) mod 360")

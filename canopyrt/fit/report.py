@@ -435,10 +435,19 @@ _PARAM_LABEL = {"kL": "kL (Lambertian transmittance)", "n": "n (refractive index
                 "ks": "ks (specular scale)"}
 
 
+def _attr_float(result, key, default):
+    try:
+        v = float(result.attrs.get(key, default))
+    except (TypeError, ValueError):
+        return default
+    return v if math.isfinite(v) else default
+
+
 def parameters_figure(result, sample=None):
     """Fig. 12 style: each fitted parameter against wavelength (nm) for a one-sample result, with
-    a ±1 standard-error band (``<p>_stderr``), the fit bounds as dashed lines and failed fits
-    (``success`` False) shaded red. Returns a matplotlib ``Figure``."""
+    a ±1 standard-error band (``<p>_stderr``, over the usable fits only and clipped to the fit
+    bounds), the fit bounds as dashed lines and fits that are not usable (not converged, or a
+    parameter at a bound) shaded red. Returns a matplotlib ``Figure``."""
     names = parameter_names(result)
     wl = _wavelengths(result)
     ok = _success(result)
@@ -451,10 +460,14 @@ def parameters_figure(result, sample=None):
         y = np.asarray(result[p].values, dtype=np.float64)
         ax.plot(wl, y, color="tab:blue", lw=1.1, marker=marker, ms=3, label=p)
         if f"{p}_stderr" in result:
+            # the band only where the fit is usable, and clipped to the fit bounds: a failed or
+            # pinned fit's standard error means nothing and can reach 1e15, which would set the axis
             se = np.asarray(result[f"{p}_stderr"].values, dtype=np.float64)
-            good = np.isfinite(se) & np.isfinite(y)
+            good = np.isfinite(se) & np.isfinite(y) & ok
+            lo_b, hi_b = (_attr_float(result, f"{k}_{p}", d) for k, d in (("lower", -np.inf), ("upper", np.inf)))
             if good.any():
-                ax.fill_between(wl, y - np.where(good, se, 0), y + np.where(good, se, 0), where=good,
+                ax.fill_between(wl, np.maximum(y - np.where(good, se, 0), lo_b),
+                                np.minimum(y + np.where(good, se, 0), hi_b), where=good,
                                 color="tab:blue", alpha=0.25, lw=0, label="± 1 std. error")
         # the fit bounds, drawn when they are near the values (a far bound would squash the curve)
         fin = y[np.isfinite(y)]
