@@ -58,7 +58,8 @@ def test_noise_free_recovery_and_format():
             assert float(res[k].values[i]) == pytest.approx(true[k], rel=0.01), (i, k)
         assert res["nrmse"].values[i] < 1e-3 and bool(res["success"].values[i])
     expect = set(NAMES) | {k + "_stderr" for k in NAMES} | {
-        "correlation", "nrmse", "nrmse_by_source", "success", "at_bound", "restarts", "nfev"}
+        "correlation", "nrmse", "nrmse_by_source", "rmse", "nrmse_sample", "success", "at_bound",
+        "restarts", "nfev"}
     assert set(res.data_vars) == expect
     assert list(res["param"].values) == list(NAMES)
     assert res.attrs["model"] == "brdf" and res.attrs["parameters"] == "kd,ks,n,alpha"

@@ -214,6 +214,9 @@ def test_nrmse_tracks_the_noise_level(snr):
     meas = ds["bctf"].values
     rss = (res["nrmse"].values * meas.mean(axis=0)) ** 2 * y.size
     assert abs(rss.mean() - e_rss) < 4 * sd, (rss.mean(), e_rss, sd)
+    # the absolute RMSE and the one over the sample's mean are the same residuals
+    np.testing.assert_allclose(res["rmse"].values ** 2 * y.size, rss, rtol=1e-9)
+    np.testing.assert_allclose(res["nrmse_sample"].values, res["rmse"].values / meas.mean(), rtol=1e-9)
     expected_nrmse = np.sqrt(e_rss / y.size) / y.mean()
     assert 1.1 / snr < expected_nrmse < 1.35 / snr  # the factor rms(y)/mean(y) sqrt(1 - p/N)
     assert res["nrmse"].mean() == pytest.approx(expected_nrmse, rel=0.1)
@@ -304,6 +307,9 @@ def test_bounds_and_absorbing_wavelengths_are_flagged_not_raised():
         assert np.all(np.isnan([res[k].values[j] for k in NAMES]))
         assert np.isnan(res["nrmse"].values[j]) and res["nfev"].values[j] == 0
     assert np.isnan(res["nrmse"].values[6:8]).all()  # mean measured value <= 0: NRMSE undefined
+    # ... but not the RMSE over the sample's mean: there the residual is at most the model's
+    # smallest value (kL on its bound, ~1e-3), small against the sample's mean, and finite
+    assert np.all(res["nrmse_sample"].values[5:8] < 0.02) and np.isnan(res["nrmse_sample"].values[8:]).all()
 
 
 def test_nan_views_are_skipped():
@@ -329,7 +335,8 @@ def test_nan_views_are_skipped():
 def test_output_has_exactly_the_fit_result_layout():
     res = fit_btdf(goniometer(TRUE_SETS[0], [550.0, 551.0]), workers=1, progress=False)
     expect = set(NAMES) | {k + "_stderr" for k in NAMES} | {
-        "correlation", "nrmse", "nrmse_by_source", "success", "at_bound", "restarts", "nfev"}
+        "correlation", "nrmse", "nrmse_by_source", "rmse", "nrmse_sample", "success", "at_bound",
+        "restarts", "nfev"}
     assert set(res.data_vars) == expect
     assert set(res.dims) == {"wavelength", "param", "param2", "theta_i"}
     for k in NAMES:

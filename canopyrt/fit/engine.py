@@ -44,7 +44,10 @@ Processing steps, in this order:
    error (about 2x for a moderately peaked leaf, up to ~8x for a peak 50x the diffuse level at
    SNR 500, in this project's tests); the correlation matrix (NaN when unavailable); ``nrmse`` = RMSE /
    mean measured value over all fitted views and ``nrmse_by_source`` per source angle (NaN when
-   the mean is not positive or no view is left); ``restarts`` (stability restarts used); ``nfev``
+   the mean is not positive or no view is left); ``rmse`` (absolute) and ``nrmse_sample`` = RMSE /
+   the sample's mean measured value over all its fitted wavelengths and views, one scale per
+   sample, so that it stays finite and small where the signal vanishes (a detector's last
+   nanometres, where ``nrmse`` divides by a mean near 0 and explodes); ``restarts`` (stability restarts used); ``nfev``
    (residual evaluations of all fits at that wavelength, as lmfit counts them: each Jacobian,
    three model evaluations, is not counted); ``success``: the fit converged (MINPACK ``ier``
    1-4, finite parameters); ``at_bound``, its own flag: a fitted parameter lies within
@@ -229,8 +232,8 @@ class _Fitter:
         npar = self.np
         return {"p": np.full(npar, np.nan), "se": np.full(npar, np.nan),
                 "corr": np.full((npar, npar), np.nan), "nrmse": np.nan,
-                "nrmse_src": np.full(self.n_sources, np.nan), "success": False, "at_bound": False,
-                "nfev": int(nfev), "chi2": np.inf}
+                "nrmse_src": np.full(self.n_sources, np.nan), "rmse": np.nan, "success": False,
+                "at_bound": False, "nfev": int(nfev), "chi2": np.inf}
 
     def prepare(self, y):
         """Select the measured views of one wavelength; False when too few remain."""
@@ -304,7 +307,8 @@ class _Fitter:
                 by_src[s] = _nrmse(r[sel], self.y[sel])
         pinned = bool(np.any(self.free & ((p - self.lower < self.pin) | (self.upper - p < self.pin))))
         return {"p": p, "se": se, "corr": corr, "nrmse": nrmse, "nrmse_src": by_src,
-                "success": bool(out.success), "at_bound": pinned, "nfev": int(out.nfev), "chi2": chi2}
+                "rmse": math.sqrt(float(np.mean(r * r))), "success": bool(out.success), "at_bound": pinned,
+                "nfev": int(out.nfev), "chi2": chi2}
 
 
 def _nrmse(r, y):
@@ -371,7 +375,7 @@ def _run_block(task, callback):
     nb = values.shape[1]
     npar = len(spec.params)
     out = {"p": np.empty((nb, npar)), "se": np.empty((nb, npar)), "corr": np.empty((nb, npar, npar)),
-           "nrmse": np.empty(nb), "nrmse_src": np.empty((nb, fitter.n_sources)),
+           "nrmse": np.empty(nb), "nrmse_src": np.empty((nb, fitter.n_sources)), "rmse": np.empty(nb),
            "success": np.empty(nb, dtype=bool), "at_bound": np.empty(nb, dtype=bool),
            "restarts": np.empty(nb, dtype=np.int64), "nfev": np.empty(nb, dtype=np.int64)}
     prev = task.get("prev")
@@ -439,7 +443,7 @@ def _run_fits(model, dirs, source_index, n_sources, values, init, lower, upper, 
     npar = len(SPECS[model].params)
     out = {"p": np.full((n_wl, npar), np.nan), "se": np.full((n_wl, npar), np.nan),
            "corr": np.full((n_wl, npar, npar), np.nan), "nrmse": np.full(n_wl, np.nan),
-           "nrmse_src": np.full((n_wl, n_sources), np.nan),
+           "nrmse_src": np.full((n_wl, n_sources), np.nan), "rmse": np.full(n_wl, np.nan),
            "success": np.zeros(n_wl, dtype=bool), "at_bound": np.zeros(n_wl, dtype=bool),
            "restarts": np.zeros(n_wl, dtype=np.int64), "nfev": np.zeros(n_wl, dtype=np.int64)}
     base = {"model": model, "dirs": dirs, "source_index": source_index, "n_sources": n_sources,
@@ -731,6 +735,10 @@ def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bo
             desc = f"fit {spec.model}" + (f" {name}" if len(names) > 1 else "")
             raw = _run_fits(spec.model, dirs_all[sel], src_index, sources.size, vals, ini, lo, hi,
                             stability, threshold, workers, progress, box, desc, free)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)          # a sample without any value
+                scale = float(np.nanmean(vals))
+            raw["nrmse_sample"] = raw["rmse"] / scale if scale > 0 else np.full(n_wl, np.nan)
             results.append(_to_dataset(spec, raw, all_wl[idx], sources, name, ds, ini, lo, hi,
                                        smooth_nm, remove_outliers, stability, threshold, free))
     finally:
@@ -772,6 +780,11 @@ def _to_dataset(spec, raw, wl, sources, name, ds, ini, lo, hi, smooth_nm, remove
         "units": "1", "long_name": "RMSE / mean measured value over all fitted views"})
     data["nrmse_by_source"] = (("wavelength", "theta_i"), raw["nrmse_src"], {
         "units": "1", "long_name": "RMSE / mean measured value per source zenith"})
+    data["rmse"] = ("wavelength", raw["rmse"], {
+        "units": "1", "long_name": "RMSE over all fitted views (reflectance or transmittance factor)"})
+    data["nrmse_sample"] = ("wavelength", raw["nrmse_sample"], {
+        "units": "1", "long_name": "RMSE / the sample's mean measured value over all fitted wavelengths "
+                                   "and views (does not grow where the signal vanishes)"})
     data["success"] = ("wavelength", raw["success"].astype(bool), {
         "long_name": "the fit converged (MINPACK ier 1-4, finite parameters)"})
     data["at_bound"] = ("wavelength", raw["at_bound"].astype(bool), {

@@ -324,7 +324,9 @@ def _use_log(values):
 
 def nrmse_figure(result, measurements=None, sample=None, log=None):
     """Fig. 11 style: NRMSE (dimensionless) against wavelength (nm) for a one-sample result,
-    one line per source zenith (``nrmse_by_source``) and the overall ``nrmse`` in black; the
+    one line per source zenith (``nrmse_by_source``) and the overall ``nrmse`` in black (and
+    ``nrmse_sample``, RMSE over the sample's mean, dotted red: it does not explode where the
+    signal vanishes); the
     range outside 450-2300 nm is greyed, failed fits shaded. ``log``: logarithmic y axis (default:
     when the values span more than a factor 30). With ``measurements`` (format of
     :func:`canopyrt.fit.read_measurements`), a lower panel shows the mean measured value per
@@ -355,6 +357,9 @@ def nrmse_figure(result, measurements=None, sample=None, log=None):
         c, ls = style[float(t)]
         ax.plot(wl, y, color=c, linestyle=ls, lw=1.0, marker=marker, ms=3, label=f"θi = {t:g}°")
     ax.plot(wl, all_vals[0], color="black", lw=1.2, marker=marker, ms=3, label="all views")
+    if "nrmse_sample" in result:       # the same residuals over one scale: finite where the signal vanishes
+        ax.plot(wl, np.asarray(result["nrmse_sample"].values, dtype=np.float64), color="tab:red", lw=1.0,
+                ls=":", label="all views, RMSE / the sample's mean")
     if log is None:
         log = _use_log(np.concatenate(all_vals))
     if log:
