@@ -436,3 +436,43 @@ def test_mirrored_azimuths_are_said():
         fit_brdf(ds, workers=1, progress=False)
     said = [str(w.message) for w in caught if issubclass(w.category, MeasurementWarning)]
     assert len(said) == 1 and "look azimuth-mirrored" in said[0] and "(180 - phi_o) mod 360" in said[0]
+
+
+def test_a_table_read_in_chunks_is_the_table_read_whole(tmp_path, monkeypatch):
+    # reference: pandas' own groupby mean of the valid rows, and the same table read in one
+    # chunk; rows that repeat, are missing, out of range or shuffled, and chunks of 7 rows
+    import warnings
+
+    import pandas as pd
+
+    from canopyrt.fit import table
+    from canopyrt.fit.measurements import MeasurementWarning, read_measurements
+
+    rng = np.random.default_rng(2)
+    rows = [(s, ti, to, po, wl, float(rng.uniform(0.01, 0.5)))
+            for s in ("b", "a") for ti in (0.0, 30.0) for to in (0.0, 20.0, 40.0) for po in (0.0, 180.0)
+            for wl in (700.0, 500.0, 600.0)]
+    rows += rows[:9]                                        # repeated measurements
+    rows += [("a", 95.0, 10.0, 0.0, 500.0, 0.2), ("b", 10.0, 10.0, 0.0, -5.0, 0.2), ("", 0.0, 0.0, 0.0, 500.0, 0.1)]
+    order = rng.permutation(len(rows))
+    df = pd.DataFrame([rows[i] for i in order], columns=["sample", "theta_i", "theta_o", "phi_o", "wavelength", "bcrf"])
+    path = tmp_path / "t.csv"
+    df.to_csv(path, index=False)
+
+    def read():
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            ds = read_measurements(str(path))
+        return ds, [str(w.message) for w in caught if issubclass(w.category, MeasurementWarning)]
+
+    whole, said_whole = read()
+    monkeypatch.setattr(table, "CHUNK_ROWS", 7)
+    parts, said_parts = read()
+    assert said_parts == said_whole and len(said_whole) == 4       # missing, angle, wavelength, repeats
+    np.testing.assert_array_equal(parts["bcrf"].values, whole["bcrf"].values)
+    for k in ("sample", "theta_i", "theta_o", "phi_o", "wavelength"):
+        np.testing.assert_array_equal(parts[k].values, whole[k].values)
+    good = df[(df["sample"] != "") & df["sample"].notna() & (df["theta_i"] < 90) & (df["wavelength"] > 0)]
+    ref = good.groupby(["sample", "theta_i", "theta_o", "phi_o", "wavelength"])["bcrf"].mean().unstack("wavelength")
+    np.testing.assert_allclose(whole["bcrf"].values, ref.to_numpy(), rtol=1e-12)
+    assert list(whole["wavelength"].values) == [500.0, 600.0, 700.0] and whole["sample"].values[0] == "a"

@@ -156,6 +156,10 @@ def _open_netcdf(path):
 
 
 def _read_csv(path):
+    """The CSV table as an iterator of DataFrame chunks of :data:`~canopyrt.fit.table.CHUNK_ROWS`
+    rows (memory independent of the file's length)."""
+    from .table import CHUNK_ROWS
+
     skip = 0
     with open(path, encoding="utf-8-sig") as fh:
         for line in fh:
@@ -172,11 +176,20 @@ def _read_csv(path):
                          | {"NaN", "N/A", "<NA>"})
         dtype = {c: str for c in header if str(c).strip().lower() == "sample"}
         na_values = {c: markers for c in header if c not in dtype}
-        return pd.read_csv(path, dtype=dtype, keep_default_na=False, na_values=na_values, **kw)
+        reader = pd.read_csv(path, dtype=dtype, keep_default_na=False, na_values=na_values,
+                             chunksize=CHUNK_ROWS, **kw)
     except pd.errors.EmptyDataError:
         raise ValueError(f"{path} is empty: {_LAYOUT}") from None
     except pd.errors.ParserError as err:
         raise ValueError(f"{path} is not a readable CSV table ({err}); {_LAYOUT}") from None
+
+    def chunks():
+        with reader:
+            try:
+                yield from reader
+            except pd.errors.ParserError as err:
+                raise ValueError(f"{path} is not a readable CSV table ({err}); {_LAYOUT}") from None
+    return chunks()
 
 
 def _pick_quantity(names, quantity, where):
@@ -240,121 +253,18 @@ def _dataset_to_frame(ds, quantity, where="the dataset"):
     return df, extra, dict(ds.attrs), q
 
 
-def _normalize(df, quantity, name):
-    """Check and clean a long table; return the dataset."""
-    where = name
-    df = df.copy()
-    df.columns = [str(c).strip().lower() for c in df.columns]
-    if df.columns.duplicated().any():
-        dup = sorted(set(df.columns[df.columns.duplicated()]))
-        raise ValueError(f"{where}: columns {dup} appear more than once")
-    q = _pick_quantity(set(df.columns), quantity, where)
-    missing = [k for k in KEYS if k not in df.columns]
-    if missing:
-        raise ValueError(
-            f"{where} lacks the columns {missing}; found columns {list(df.columns)}; {_LAYOUT}")
-    df = df[list(KEYS) + [q]].reset_index(drop=True)
-    total = len(df)
-    if total == 0:
-        raise ValueError(f"{where} holds no measurements (no rows): {_LAYOUT}")
-    dropped = []  # (count, reason) for the final error if nothing is left
+def _normalize(chunks, quantity, name):
+    """Check and clean a long table (a DataFrame, or an iterable of DataFrame chunks: a CSV read
+    in pieces, :mod:`canopyrt.fit.table`); return the dataset."""
+    from .table import TableReader
 
-    def drop(mask, reason):
-        nonlocal df
-        mask = np.asarray(mask, dtype=bool)
-        k = int(mask.sum())
-        if k:
-            _warn(f"{where}: dropped {k} of {total} rows {reason}")
-            dropped.append((k, reason))
-            df = df[~mask].reset_index(drop=True)
-
-    # missing values (NaN / empty cells / "NA" text) and non-numeric values
-    numeric = KEYS[1:] + (q,)
-    codes, uniques = pd.factorize(df["sample"], use_na_sentinel=True)
-    names = np.array([str(u).strip() for u in uniques] + [""], dtype=object)
-    missing = (codes < 0) | (names[codes] == "")
-    df["sample"] = names[codes]
-    notnum = np.zeros(len(df), dtype=bool)
-    examples = {}
-    for k in numeric:
-        col = df[k]
-        if col.dtype.kind in "fiu":
-            num = col.to_numpy(dtype=np.float64)
-            na = np.isnan(num)
-            bad = np.zeros(len(df), dtype=bool)
-        else:
-            num = pd.to_numeric(col, errors="coerce").to_numpy(dtype=np.float64, copy=True)
-            na = pd.isna(col).to_numpy().copy()
-            bad = np.zeros(len(df), dtype=bool)
-            retry = np.isnan(num) & ~na
-            if retry.any():  # text with spaces, missing-value markers, or not a number
-                text = col[retry].astype(str).str.strip()
-                marker = text.str.lower().isin(_MISSING_TEXT).to_numpy()
-                again = pd.to_numeric(text.where(~marker, "nan"), errors="coerce").to_numpy(
-                    dtype=np.float64)
-                num[retry] = again
-                na[retry] = marker
-                bad[retry] = ~marker & np.isnan(again)
-            if bad.any() and bad.sum() == (~na).sum():
-                raise ValueError(
-                    f"{where}: column {k!r} holds no numbers (e.g. {list(col[bad].iloc[:3])}); "
-                    f"it must be numeric ({_unit(k)}, with '.' as the decimal point)")
-            if bad.any():
-                examples[k] = list(col[bad].iloc[:3])
-        missing |= na
-        notnum |= bad
-        df[k] = num
-    drop(missing, "with missing (NaN or empty) values")
-    notnum = notnum[~missing]
-    if notnum.any():
-        desc = "; ".join(f"{k}: e.g. {v}" for k, v in examples.items())
-        drop(notnum, f"with non-numeric values ({desc})")
-
-    # angle ranges and wavelengths
-    ti, to, po = (df[k].to_numpy() for k in ANGLES)
-    df.loc[po == 360.0, "phi_o"] = 0.0
-    reasons = []
-    out = np.zeros(len(df), dtype=bool)
-    for k, ok, rng in (("theta_i", (ti >= 0) & (ti < 90), "[0, 90)"),
-                       ("theta_o", (to >= 0) & (to < 90), "[0, 90)"),
-                       ("phi_o", (po >= 0) & (po <= 360), "[0, 360]")):
-        if (~ok).any():
-            reasons.append(f"{int((~ok).sum())} with {k} outside {rng} deg")
-        out |= ~ok
-    if out.any():
-        drop(out, "with angles out of range (" + ", ".join(reasons) + ")")
-    wl = df["wavelength"].to_numpy()
-    drop(~(np.isfinite(wl) & (wl > 0)), "with a wavelength that is not a positive number of nm")
-    val = df[q].to_numpy()
-    drop(~np.isfinite(val), f"with an infinite {q}")
-    neg = np.isfinite(val) & (val < 0)
-    if neg.any():
-        # noise at absorbing wavelengths makes small negative readings legitimate: dropping them
-        # would bias the fit upward there, so they are kept as measured
-        _warn(f"{where}: kept {int(neg.sum())} of {total} rows with a negative {q} "
-              f"(as low as {val[neg].min():.3g}): instrument noise at low signal is fitted "
-              "as measured; remove such rows first if they are errors")
-
-    if len(df) == 0:
-        why = "; ".join(f"{k} {r}" for k, r in dropped)
-        raise ValueError(f"{where}: no valid measurement is left after dropping all {total} rows "
-                         f"({why}); fix the data: {_LAYOUT}")
-
-    # repeated measurements: average
-    grouped = df.groupby(list(KEYS), sort=True)[q]
-    counts = grouped.size()
-    if (counts > 1).any():
-        nrep = int((counts > 1).sum())
-        nrows = int(counts[counts > 1].sum())
-        _warn(f"{where}: {nrows} rows repeat {nrep} (sample, theta_i, theta_o, phi_o, "
-              f"wavelength) combinations; their {q} values were averaged")
-    mean = grouped.mean()
-    table = mean.unstack("wavelength").sort_index()
-    views = table.index.to_frame(index=False)
-    return make_dataset(views["sample"].to_numpy(), views["theta_i"].to_numpy(),
-                        views["theta_o"].to_numpy(), views["phi_o"].to_numpy(),
-                        table.columns.to_numpy(dtype=np.float64),
-                        table.to_numpy(dtype=np.float64), q, name)
+    reader = TableReader(name, quantity, KEYS, ANGLES, _MISSING_TEXT, _LAYOUT, _unit, _warn)
+    for df in ([chunks] if isinstance(chunks, pd.DataFrame) else chunks):
+        reader.add(df)
+    views, wavelengths, values = reader.finish()
+    sample, ti, to, po = (np.asarray([v[j] for v in views]) for j in range(4))
+    return make_dataset(sample, ti.astype(np.float64), to.astype(np.float64), po.astype(np.float64),
+                        wavelengths, values, reader.q, name)
 
 
 def _unit(k):
