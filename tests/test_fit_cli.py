@@ -576,3 +576,35 @@ def test_a_failed_fit_does_not_blow_up_the_parameter_axes():
         if ax.get_visible() and ax.get_title():
             lo, hi = ax.get_ylim()
             assert -1.0 < lo and hi < 4.0, (ax.get_title(), lo, hi)
+
+
+def test_many_samples_get_one_summary_figure(tmp_path):
+    # reference: the report's own rule (more than MAX_SAMPLE_FIGURES samples: one summary figure,
+    # no per-sample figures) and the per-sample numbers of the table, recomputed here
+    from canopyrt.fit.report import MAX_SAMPLE_FIGURES, mean_nrmse, per_sample
+
+    n = MAX_SAMPLE_FIGURES + 1
+    parts = [fake_result(seed=k, sample=f"leaf-{k:02d}", fail=(k % 5,)) for k in range(n)]
+    res = xr.concat(parts, dim=xr.DataArray([f"leaf-{k:02d}" for k in range(n)], dims="sample", name="sample"))
+    paths = fit_report(res, out_dir=str(tmp_path), stem="many")
+    assert set(paths) == {"markdown", "summary"}
+    _check_png(paths["summary"])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["many.md", "many_summary.png"]
+    text = (tmp_path / "many.md").read_text(encoding="utf-8")
+    for name, r in per_sample(res):
+        assert f"| {name} | {mean_nrmse(r):.4g} |" in text or f"| {name} | {mean_nrmse(r):.4f} |" in text
+    two = xr.concat(parts[:2], dim=xr.DataArray(["leaf-00", "leaf-01"], dims="sample", name="sample"))
+    assert "summary" not in fit_report(two, out_dir=str(tmp_path / "two"), stem="two")
+    assert set(fit_report(two, out_dir=str(tmp_path / "s"), stem="s", figures="summary")) == {"markdown", "summary"}
+
+
+def test_a_sample_legend_holds_its_own_source_zeniths():
+    # reference: the sample's own source zeniths (a two-sample result shares one theta_i axis)
+    from canopyrt.fit.report import nrmse_figure
+
+    a = fake_result(thetas=(20.0,), sample="a")
+    b = fake_result(thetas=(50.0,), sample="b", seed=1)
+    both = xr.concat([a, b], dim=xr.DataArray(["a", "b"], dims="sample", name="sample"), join="outer")
+    fig = nrmse_figure(both.sel(sample="a"), sample="a")
+    labels = fig.axes[0].get_legend_handles_labels()[1]
+    assert "θi = 20°" in labels and "θi = 50°" not in labels

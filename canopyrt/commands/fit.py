@@ -238,6 +238,9 @@ def add_parser(subparsers):
     r.add_argument("--report-dir", dest="report_dir", default=None, metavar="DIR",
                    help="folder for the report (default: the output's folder)")
     r.add_argument("--no-report", dest="report", action="store_false", help="write no report")
+    r.add_argument("--report-figures", dest="report_figures", choices=("auto", "all", "summary"), default="auto",
+                   help="two figures per sample (all), one figure of all samples (summary), or summary "
+                        "above 12 samples (auto)")
     r.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
     r.add_argument("--force", action="store_true",
                    help="replace an existing -o file that is not a canopyrt fit result")
@@ -273,6 +276,8 @@ def command_line(args):
         argv += ["--report-dir", str(args.report_dir)]
     if not args.report:
         argv.append("--no-report")
+    if getattr(args, "report_figures", "auto") != "auto":
+        argv += ["--report-figures", args.report_figures]
     if args.quiet:
         argv.append("--quiet")
     return shlex.join(argv)
@@ -551,7 +556,8 @@ def run(args) -> int:
         from ..fit.report import fit_report
 
         try:
-            paths = fit_report(result, meas, out_dir=report_dir, stem=stem, command=command)
+            paths = fit_report(result, meas, out_dir=report_dir, stem=stem, command=command,
+                               figures=getattr(args, "report_figures", "auto"))
         except OSError as exc:
             raise CommandError(f"cannot write the report to {report_dir}: {exc}") from exc
     if not args.quiet:

@@ -30,6 +30,7 @@ import math
 import os
 import platform
 import re
+import warnings
 
 import numpy as np
 
@@ -353,6 +354,8 @@ def nrmse_figure(result, measurements=None, sample=None, log=None):
     all_vals = [np.asarray(result["nrmse"].values, dtype=np.float64)]
     for j, t in enumerate(thetas):
         y = np.asarray(da.values[:, j], dtype=np.float64)
+        if not np.isfinite(y).any():
+            continue       # a source zenith of another sample (a multi-sample result's shared axis)
         all_vals.append(y)
         c, ls = style[float(t)]
         ax.plot(wl, y, color=c, linestyle=ls, lw=1.0, marker=marker, ms=3, label=f"θi = {t:g}°")
@@ -667,7 +670,69 @@ def _provenance(result):
     return ["## Provenance", "", _md_table(("item", "value"), rows), ""]
 
 
-def fit_report(result, measurements=None, out_dir=".", stem="fit", *, command=None, dpi=110):
+MAX_SAMPLE_FIGURES = 12
+"""With more samples than this, ``figures="auto"`` writes the summary figure only."""
+
+
+def summary_figure(result):
+    """For a result with a ``sample`` dimension: per sample, the median NRMSE over 450-2300 nm
+    (``nrmse`` and, where present, ``nrmse_sample``) and the share of usable fits, samples sorted
+    by NRMSE; and per parameter its median over the samples' usable fits against wavelength with
+    the 10-90 % range. Returns a matplotlib ``Figure``."""
+    names = parameter_names(result)
+    rows = per_sample(result)
+    lo_nm, hi_nm = NRMSE_RANGE_NM
+
+    def med(r, var):
+        if var not in r:
+            return np.nan
+        wl = _wavelengths(r)
+        v = np.asarray(r[var].values, dtype=np.float64)[_in_range(wl, NRMSE_RANGE_NM)]
+        v = v[np.isfinite(v)]
+        return float(np.median(v)) if v.size else np.nan
+
+    stats = sorted(((med(r, "nrmse"), med(r, "nrmse_sample"), success_share(r), n) for n, r in rows),
+                   key=lambda t: (not np.isfinite(t[0]), t[0]))
+    ncols = 3 if len(names) > 4 else 2
+    nrows = 1 + max(1, math.ceil(len(names) / ncols))
+    fig = _new_figure((4.0 * ncols, 2.8 * nrows + 0.6))
+    grid = fig.add_gridspec(nrows, ncols)
+    ax = fig.add_subplot(grid[0, :])
+    x = np.arange(len(stats))
+    ax.plot(x, [t[0] for t in stats], "o", ms=3, color="black", label="median NRMSE (RMSE / mean)")
+    if any(np.isfinite(t[1]) for t in stats):
+        ax.plot(x, [t[1] for t in stats], "s", ms=3, color="tab:red", mfc="none",
+                label="median RMSE / the sample's mean")
+    ax.set_ylabel(f"median over {lo_nm:g}-{hi_nm:g} nm")
+    ax.set_xlabel(f"samples ({len(stats)}), sorted by median NRMSE")
+    ax.grid(True, alpha=0.3)
+    ax2 = ax.twinx()
+    ax2.plot(x, [100 * t[2] for t in stats], "-", lw=0.8, color="tab:green", label="usable fits (%)")
+    ax2.set_ylim(0, 105)
+    ax2.set_ylabel("usable fits (%)", color="tab:green")
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = ax2.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper left")
+    wl = _wavelengths(result)
+    for k, p in enumerate(names):
+        a = fig.add_subplot(grid[1 + k // ncols, k % ncols])
+        v = np.stack([np.where(_success(r), np.asarray(r[p].values, dtype=np.float64), np.nan) for _, r in rows])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            q10, q50, q90 = np.nanpercentile(v, [10, 50, 90], axis=0)
+        a.fill_between(wl, q10, q90, color="tab:blue", alpha=0.25, lw=0, label="10-90 % of samples")
+        a.plot(wl, q50, color="tab:blue", lw=1.0, label="median")
+        a.set_title(_PARAM_LABEL.get(p, p), fontsize=9)
+        a.set_xlabel("wavelength (nm)")
+        a.grid(True, alpha=0.3)
+        if k == 0:
+            a.legend(fontsize=7)
+    fig.suptitle(_title("samples at a glance (usable fits: converged, at no bound)", None, result), fontsize=9)
+    return fig
+
+
+def fit_report(result, measurements=None, out_dir=".", stem="fit", *, command=None, dpi=110,
+               figures="auto"):
     """Write the figures and the markdown report of a fit result; returns ``{name: path}``.
 
     ``result``: a fit result dataset (see the module docstring); a leading ``sample`` dimension
@@ -677,8 +742,15 @@ def fit_report(result, measurements=None, out_dir=".", stem="fit", *, command=No
     ``stem``: file name stem. ``command``: the command line to quote (default: the result's
     ``command`` attribute). ``dpi``: figure resolution.
 
-    Keys of the returned dict: ``"markdown"`` and, per sample, ``"nrmse"``/``"parameters"``
-    (single sample) or ``"nrmse/<sample>"``/``"parameters/<sample>"`` (several samples)."""
+    ``figures``: ``"all"`` (two figures per sample), ``"summary"`` (for several samples, one
+    figure of them all: :func:`summary_figure`, and the per-sample table) or ``"auto"``
+    (``"summary"`` above :data:`MAX_SAMPLE_FIGURES` samples, else ``"all"``).
+
+    Keys of the returned dict: ``"markdown"``; per sample, ``"nrmse"``/``"parameters"``
+    (single sample) or ``"nrmse/<sample>"``/``"parameters/<sample>"`` (several samples, all
+    figures); ``"summary"`` (several samples, summary only)."""
+    if figures not in ("auto", "all", "summary"):
+        raise ValueError(f"figures must be 'auto', 'all' or 'summary', not {figures!r}")
     if "nrmse" not in result or "wavelength" not in result.dims:
         raise ValueError("this is not a fit result: it needs an 'nrmse' variable over 'wavelength' "
                          "(the dataset fit_btdf / fit_brdf return)")
@@ -689,9 +761,16 @@ def fit_report(result, measurements=None, out_dir=".", stem="fit", *, command=No
     if command is None:
         command = result.attrs.get("command")
     multi = "sample" in result.dims
+    if figures == "auto":
+        figures = "summary" if multi and result.sizes["sample"] > MAX_SAMPLE_FIGURES else "all"
+    summary = multi and figures == "summary"
     paths = {}
     sections = []
-    for name, res in per_sample(result):
+    if summary:
+        f_sum = os.path.join(out_dir, f"{stem}_summary.png")
+        summary_figure(result).savefig(f_sum, dpi=dpi)
+        paths["summary"] = f_sum
+    for name, res in ([] if summary else per_sample(result)):
         suffix = f"_{_safe(name)}" if multi else ""
         f_nrmse = os.path.join(out_dir, f"{stem}{suffix}_nrmse.png")
         fig = nrmse_figure(res, measurements, sample=name)
@@ -708,7 +787,16 @@ def fit_report(result, measurements=None, out_dir=".", stem="fit", *, command=No
     lines = [f"# {model} fit report: {stem}", ""]
     if multi:
         rows = [(name, _fmt(mean_nrmse(r)), f"{100 * success_share(r):.1f} %") for name, r in per_sample(result)]
-        lines += ["Samples fitted:", "", _md_table(("sample", "mean NRMSE 450-2300 nm", "successful fits"), rows), ""]
+        if summary:
+            rows = [(*row, f"{100 * flag_share(r, 'success'):.1f} %", f"{100 * flag_share(r, 'at_bound'):.1f} %")
+                    for row, (_, r) in zip(rows, per_sample(result))]
+            lines += [f"![samples at a glance]({os.path.basename(paths['summary'])})", "",
+                      f"{result.sizes['sample']} samples: one summary figure (per-sample figures with "
+                      "figures='all', or canopyrt fit --report-figures all).", ""]
+            head = ("sample", "mean NRMSE 450-2300 nm", "successful fits", "converged", "a parameter at a bound")
+        else:
+            head = ("sample", "mean NRMSE 450-2300 nm", "successful fits")
+        lines += ["Samples fitted:", "", _md_table(head, rows), ""]
     lines += _inputs_section(result, measurements, command)
     lines.append("")
     lines += sections
