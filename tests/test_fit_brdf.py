@@ -148,3 +148,47 @@ def test_fixing_errors_say_what_to_change(fixed, match):
     with pytest.raises(ValueError, match=match):
         fit_brdf(goniometer(stack([TRUE_SETS[0]]), np.array([500.0]), model="brdf"), fixed=fixed,
                  workers=1, progress=False)
+
+
+def test_a_tied_parameter_is_the_minimum_of_the_profile():
+    """``tie="n"``: one n for the whole spectrum. Reference: the profile X^2(n) by brute force,
+    the sum over the wavelengths of fits with n fixed at each value of a grid (X^2 = rmse^2 m);
+    the tied value lies within a grid step of the grid's minimum and within three of its
+    standard errors of the true n, which is the same at every wavelength here."""
+    wl = np.arange(500.0, 508.0)
+    sets = [dict(kd=0.05 + 0.02 * j, ks=0.3, n=1.45, alpha=0.25 + 0.02 * j) for j in range(wl.size)]
+    ds = goniometer(stack(sets), wl, snr=200, seed=5, model="brdf")
+    res = fit_brdf(ds, tie="n", workers=1, progress=False)
+    v, se = res.attrs["tied_n"], res.attrs["tied_n_stderr"]
+    assert np.all(res["n"].values == v) and np.all(res["n_stderr"].values == se)
+    assert abs(v - 1.45) < 3 * se and 0 < se < 0.05
+    grid = np.linspace(1.3, 1.6, 31)
+    m = np.isfinite(ds["bcrf"].values).sum(axis=0)
+    prof = [float(np.sum(fit_brdf(ds, fixed={"n": g}, workers=1, progress=False, stability=False)["rmse"].values ** 2 * m))
+            for g in grid]
+    assert abs(v - grid[int(np.argmin(prof))]) <= grid[1] - grid[0]
+    with pytest.raises(ValueError, match="both fixed and tied"):
+        fit_brdf(ds, tie="n", fixed={"n": 1.5}, workers=1, progress=False)
+
+
+def test_tying_across_the_samples_of_a_species():
+    # reference: tying is a profile over the group's summed X^2, so two samples of one species
+    # share one value, which is what tying all samples together gives; another species its own
+    import xarray as xr
+
+    wl = np.arange(500.0, 504.0)
+    parts = []
+    for j, (sp, n) in enumerate((("oak", 1.4), ("oak", 1.4), ("elm", 1.6))):
+        d = goniometer(stack([dict(kd=0.1, ks=0.3, n=n, alpha=0.3)] * wl.size), wl, snr=200, seed=10 + j, model="brdf")
+        d = d.assign_coords(sample=("view", [f"leaf{j}"] * d.sizes["view"]), species=("view", [sp] * d.sizes["view"]))
+        parts.append(d)
+    ds = xr.concat(parts, dim="view")
+    by = fit_brdf(ds, tie="n", tie_by="species", workers=1, progress=False)
+    n = {s: float(by["n"].sel(sample=s).values[0]) for s in ("leaf0", "leaf1", "leaf2")}
+    assert n["leaf0"] == n["leaf1"] != n["leaf2"]
+    oaks = fit_brdf(ds.isel(view=np.asarray(ds["species"].values) == "oak"), tie="n", tie_by="all",
+                    workers=1, progress=False)
+    assert float(oaks["n"].values[0, 0]) == pytest.approx(n["leaf0"], abs=1e-12)
+    assert abs(n["leaf0"] - 1.4) < 0.05 and abs(n["leaf2"] - 1.6) < 0.05
+    with pytest.raises(ValueError, match="per-view 'species' coordinate"):
+        fit_brdf(parts[0].drop_vars("species"), tie="n", tie_by="species", workers=1, progress=False)

@@ -608,3 +608,31 @@ def test_a_sample_legend_holds_its_own_source_zeniths():
     fig = nrmse_figure(both.sel(sample="a"), sample="a")
     labels = fig.axes[0].get_legend_handles_labels()[1]
     assert "θi = 20°" in labels and "θi = 50°" not in labels
+
+
+def test_tie_by_species_from_a_csv_species_column(tmp_path, capsys):
+    # reference: the library's tied fit of the same table (fit_brdf(tie="n", tie_by="species"))
+    import pandas as pd
+
+    from canopyrt.cli import main
+    from canopyrt.fit import fit_brdf, read_measurements
+    from test_fit_btdf import goniometer, stack
+
+    frames = []
+    for j, sp in enumerate(("oak", "oak")):
+        d = goniometer(stack([dict(kd=0.1, ks=0.3, n=1.45, alpha=0.3)] * 3), np.array([500.0, 501.0, 502.0]),
+                       snr=200, seed=20 + j, model="brdf")
+        f = d["bcrf"].to_dataframe().reset_index()
+        f["sample"], f["species"] = f"leaf{j}", sp
+        frames.append(f[["sample", "species", "theta_i", "theta_o", "phi_o", "wavelength", "bcrf"]])
+    csv = tmp_path / "m.csv"
+    pd.concat(frames).to_csv(csv, index=False)
+    out = tmp_path / "p.nc"
+    assert main(["fit", str(csv), "-o", str(out), "--tie", "N", "--tie-by", "species", "--workers", "1",
+                 "--no-report", "--quiet"]) == 0
+    lib = fit_brdf(read_measurements(str(csv)), tie="n", tie_by="species", workers=1, progress=False)
+    with xr.open_dataset(out, engine="h5netcdf") as got:
+        np.testing.assert_allclose(got["n"].values, lib["n"].values, rtol=1e-12)
+        assert "--tie n --tie-by species" in got.attrs["command"] and got.attrs["tie_group"] == "oak"
+    assert main(["fit", str(csv), "-o", str(tmp_path / "x.nc"), "--tie", "n", "--fix", "n=1.5"]) == 2
+    assert "tied or fixed, not both" in capsys.readouterr().err

@@ -234,6 +234,11 @@ def add_parser(subparsers):
     g.add_argument("--fix", action="append", nargs="+", default=None, metavar="NAME=VALUE",
                    help="hold a parameter at a value at every wavelength instead of fitting it, e.g. "
                         "n=1.5 (what the views cannot identify: see the report's identifiability)")
+    g.add_argument("--tie", default=None, metavar="NAME",
+                   help="give a parameter one value for every wavelength, the one that fits the whole "
+                        "spectrum best (a profile fit), e.g. n")
+    g.add_argument("--tie-by", dest="tie_by", choices=("sample", "species", "all"), default="sample",
+                   help="with --tie: one value per sample, per species (a species column) or for all")
     r = p.add_argument_group("output")
     r.add_argument("--report-dir", dest="report_dir", default=None, metavar="DIR",
                    help="folder for the report (default: the output's folder)")
@@ -272,6 +277,8 @@ def command_line(args):
         argv += ["--bounds", *_items(args.bounds)]
     if getattr(args, "fix", None):
         argv += ["--fix", *_items(args.fix)]
+    if getattr(args, "tie", None):
+        argv += ["--tie", args.tie] + (["--tie-by", args.tie_by] if args.tie_by != "sample" else [])
     if args.report_dir is not None:
         argv += ["--report-dir", str(args.report_dir)]
     if not args.report:
@@ -449,6 +456,8 @@ def _fit_kwargs(wavelengths, args, init, bounds, fixed=None):
         kw["bounds"] = bounds
     if fixed:
         kw["fixed"] = fixed
+    if getattr(args, "tie", None):
+        kw["tie"], kw["tie_by"] = args.tie, args.tie_by
     return kw
 
 
@@ -530,6 +539,12 @@ def run(args) -> int:
         bounds = parse_bounds(args.bounds, model)
         fixed = parse_init(getattr(args, "fix", None), model, "--fix")
         check_start(model, init, bounds, fixed)
+        if getattr(args, "tie", None):
+            args.tie = _canonical(args.tie.strip(), model, "--tie", args.tie)
+            if args.tie in fixed:
+                raise CommandError(f"--tie {args.tie} and --fix {args.tie}=...: a parameter is tied or fixed, not both")
+            if args.tie_by == "species" and "species" not in meas.coords:
+                raise CommandError(f"--tie-by species: {args.measurements} has no species column (one per sample)")
 
         if args.sample is not None:
             meas = _select_sample(meas, args.sample)

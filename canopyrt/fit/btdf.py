@@ -15,7 +15,7 @@ beta [0.001, 4]."""
 
 def fit_btdf(measurements, wavelengths=None, sample=None, init=None, bounds=None,
              stability=True, stability_threshold=0.1, smooth_nm=0, remove_outliers=False,
-             workers=None, progress=True, fixed=None) -> xr.Dataset:
+             workers=None, progress=True, fixed=None, tie=None, tie_by="sample") -> xr.Dataset:
     """Fit :class:`~canopyrt.bsdf.DualMicrofacetBTDF` ``(kL, n, alpha, alpha2, beta)`` per wavelength.
 
     The model value of a view is the BCTF ``pi * f_T(wi, wo)`` (dimensionless); all source and
@@ -45,6 +45,12 @@ def fit_btdf(measurements, wavelengths=None, sample=None, init=None, bounds=None
     fixed
         Parameters held at a value at every wavelength instead of fitted, e.g. ``{"n": 1.5}``
         (within the bounds); their standard error is 0.
+    tie, tie_by
+        A parameter given one value for every wavelength (e.g. ``tie="n"``), the one that fits
+        the whole spectrum best (:mod:`canopyrt.fit.tie`: a profile fit over 64 wavelengths,
+        then the spectrum fitted with it held), per sample (``tie_by="sample"``), per species
+        (``"species"``: a per-view ``species`` coordinate) or for all samples together
+        (``"all"``); attributes ``tied_<name>``, ``tied_<name>_stderr`` and ``tie_group``.
     stability, stability_threshold
         The paper's multi-regression stability procedure (restart from the midpoint with the
         previous wavelength's parameters when ``|delta n| > stability_threshold``, at most 3
@@ -93,4 +99,5 @@ def fit_btdf(measurements, wavelengths=None, sample=None, init=None, bounds=None
     return fit_spectra(BTDF, measurements, wavelengths=wavelengths, sample=sample, init=init,
                        bounds=bounds, stability=stability,
                        stability_threshold=stability_threshold, smooth_nm=smooth_nm,
-                       remove_outliers=remove_outliers, workers=workers, progress=progress, fixed=fixed)
+                       remove_outliers=remove_outliers, workers=workers, progress=progress, fixed=fixed,
+                       tie=tie, tie_by=tie_by)

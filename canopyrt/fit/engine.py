@@ -376,6 +376,7 @@ def _run_block(task, callback):
     npar = len(spec.params)
     out = {"p": np.empty((nb, npar)), "se": np.empty((nb, npar)), "corr": np.empty((nb, npar, npar)),
            "nrmse": np.empty(nb), "nrmse_src": np.empty((nb, fitter.n_sources)), "rmse": np.empty(nb),
+           "chi2": np.empty(nb), "m": np.empty(nb, dtype=np.int64),
            "success": np.empty(nb, dtype=bool), "at_bound": np.empty(nb, dtype=bool),
            "restarts": np.empty(nb, dtype=np.int64), "nfev": np.empty(nb, dtype=np.int64)}
     prev = task.get("prev")
@@ -383,6 +384,7 @@ def _run_block(task, callback):
     for j in range(nb):
         res = _fit_wavelength(fitter, values[:, j], init, prev, task["stability"],
                               task["threshold"], k_stab)
+        res["m"] = int(np.isfinite(values[:, j]).sum())
         for key in out:
             out[key][j] = res[key]
         if np.all(np.isfinite(res["p"])):
@@ -444,6 +446,7 @@ def _run_fits(model, dirs, source_index, n_sources, values, init, lower, upper, 
     out = {"p": np.full((n_wl, npar), np.nan), "se": np.full((n_wl, npar), np.nan),
            "corr": np.full((n_wl, npar, npar), np.nan), "nrmse": np.full(n_wl, np.nan),
            "nrmse_src": np.full((n_wl, n_sources), np.nan), "rmse": np.full(n_wl, np.nan),
+           "chi2": np.full(n_wl, np.inf), "m": np.zeros(n_wl, dtype=np.int64),
            "success": np.zeros(n_wl, dtype=bool), "at_bound": np.zeros(n_wl, dtype=bool),
            "restarts": np.zeros(n_wl, dtype=np.int64), "nfev": np.zeros(n_wl, dtype=np.int64)}
     base = {"model": model, "dirs": dirs, "source_index": source_index, "n_sources": n_sources,
@@ -678,7 +681,7 @@ def _samples(ds, sample):
 
 def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bounds=None,
                 stability=True, stability_threshold=0.1, smooth_nm=0, remove_outliers=False,
-                workers=None, progress=True, fixed=None):
+                workers=None, progress=True, fixed=None, tie=None, tie_by="sample"):
     """Fit ``spec``'s model per wavelength (see the module docstring); returns the fit-result dataset.
 
     Arguments as :func:`canopyrt.fit.fit_btdf`; ``spec`` is :data:`BTDF` or :data:`BRDF`.
@@ -719,28 +722,42 @@ def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bo
         workers = _default_workers(n_wl)
     workers = max(1, min(workers, n_wl))
 
+    def inputs(name):
+        """``(dirs, source index, sources, values (view, fitted wavelength))`` of one sample."""
+        sel = view_sample == name
+        vals = values_all[sel]
+        if smooth_nm > 0:
+            vals = moving_average(vals, all_wl, smooth_nm)
+        vals = vals[:, idx]
+        if remove_outliers:
+            vals = np.where(low_outliers(vals, ti_all[sel]), np.nan, vals)
+        sources = np.unique(ti_all[sel])
+        return dirs_all[sel], np.searchsorted(sources, ti_all[sel]), sources, vals
+
+    tied = {}
     results = []
     box = {"pool": None}
     try:
+        if tie is not None:
+            tied = _tied_values(spec, tie, tie_by, ds, names, inputs, ini, lo, hi, free, workers, box, progress)
         for name in names:
-            sel = view_sample == name
-            vals = values_all[sel]
-            if smooth_nm > 0:
-                vals = moving_average(vals, all_wl, smooth_nm)
-            vals = vals[:, idx]
-            if remove_outliers:
-                vals = np.where(low_outliers(vals, ti_all[sel]), np.nan, vals)
-            sources = np.unique(ti_all[sel])
-            src_index = np.searchsorted(sources, ti_all[sel])
+            dirs, src_index, sources, vals = inputs(name)
+            ini_s, free_s, tied_s = ini, free, None
+            if name in tied:
+                k, v, se, group = tied[name]
+                ini_s = list(ini)
+                ini_s[k] = v
+                free_s = [f and j != k for j, f in enumerate(free)]
+                tied_s = (k, v, se, group)
             desc = f"fit {spec.model}" + (f" {name}" if len(names) > 1 else "")
-            raw = _run_fits(spec.model, dirs_all[sel], src_index, sources.size, vals, ini, lo, hi,
-                            stability, threshold, workers, progress, box, desc, free)
+            raw = _run_fits(spec.model, dirs, src_index, sources.size, vals, ini_s, lo, hi,
+                            stability, threshold, workers, progress, box, desc, free_s)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)          # a sample without any value
                 scale = float(np.nanmean(vals))
             raw["nrmse_sample"] = raw["rmse"] / scale if scale > 0 else np.full(n_wl, np.nan)
-            results.append(_to_dataset(spec, raw, all_wl[idx], sources, name, ds, ini, lo, hi,
-                                       smooth_nm, remove_outliers, stability, threshold, free))
+            results.append(_to_dataset(spec, raw, all_wl[idx], sources, name, ds, ini_s, lo, hi,
+                                       smooth_nm, remove_outliers, stability, threshold, free, tied_s))
     finally:
         if box.get("pool") is not None:
             box["pool"].shutdown(wait=True, cancel_futures=True)
@@ -760,8 +777,66 @@ def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bo
     return out
 
 
+def _tied_values(spec, tie, tie_by, ds, names, inputs, ini, lo, hi, free, workers, box, progress):
+    """``{sample: (parameter index, value, standard error, group)}`` of the tied parameter
+    (:mod:`canopyrt.fit.tie`), one value per group of samples: each sample (``tie_by="sample"``),
+    each species (``"species"``: the measurements' per-view ``species`` coordinate) or all
+    (``"all"``)."""
+    from .tie import profile_value, search_columns
+
+    names_t = [tie] if isinstance(tie, str) else list(tie)
+    if len(names_t) != 1 or names_t[0] not in spec.params:
+        raise ValueError(f"tie= takes one parameter of the {spec.model.upper()} model ({', '.join(spec.params)}), "
+                         f"not {tie!r}")
+    k = spec.params.index(names_t[0])
+    if not free[k]:
+        raise ValueError(f"{names_t[0]} is both fixed and tied: give it to one of fixed= or tie=")
+    if tie_by == "sample":
+        groups = {n: [n] for n in names}
+    elif tie_by == "all":
+        groups = {"all": list(names)}
+    elif tie_by == "species":
+        if "species" not in ds.coords and "species" not in ds:
+            raise ValueError("tie_by='species' needs a per-view 'species' coordinate in the measurements "
+                             "(a 'species' column in the CSV)")
+        species = np.asarray(ds["species"].values).astype(str)
+        view_sample = np.asarray(ds["sample"].values).astype(str)
+        groups = {}
+        for n in names:
+            kinds = sorted(set(species[view_sample == n]))
+            if len(kinds) != 1:
+                raise ValueError(f"sample {n} has views of {len(kinds)} species ({', '.join(kinds)}): one expected")
+            groups.setdefault(kinds[0], []).append(n)
+    else:
+        raise ValueError(f"tie_by must be 'sample', 'species' or 'all', not {tie_by!r}")
+    fixed_free = [f and j != k for j, f in enumerate(free)]
+    prepared = {n: inputs(n) for n in names}
+    out = {}
+    for group, members in groups.items():
+        cols = {n: search_columns(prepared[n][3].shape[1]) for n in members}
+
+        def chi2(v, members=members, cols=cols):
+            start = list(ini)
+            start[k] = float(v)
+            total = 0.0
+            for n in members:
+                dirs, src, sources, vals = prepared[n]
+                raw = _run_fits(spec.model, dirs, src, sources.size, vals[:, cols[n]], start, lo, hi, False, 1.0,
+                                workers, False, box, "", fixed_free)
+                c = raw["chi2"]
+                total += float(np.sum(c[np.isfinite(c)]))
+            return total
+
+        obs = sum(int(np.isfinite(prepared[n][3][:, cols[n]]).sum()) for n in members)
+        fitted = sum(cols[n].size for n in members) * int(sum(fixed_free)) + 1
+        v, se = profile_value(chi2, float(lo[k]), float(hi[k]), obs, fitted)
+        for n in members:
+            out[n] = (k, v, se, group)
+    return out
+
+
 def _to_dataset(spec, raw, wl, sources, name, ds, ini, lo, hi, smooth_nm, remove_outliers,
-                stability, threshold, free=None):
+                stability, threshold, free=None, tied=None):
     from .. import __version__
 
     names = list(spec.params)
@@ -800,6 +875,14 @@ def _to_dataset(spec, raw, wl, sources, name, ds, ini, lo, hi, smooth_nm, remove
         attrs[f"upper_{p}"] = float(hi[j])
         if free is not None and not free[j]:
             attrs[f"fixed_{p}"] = float(ini[j])
+    if tied is not None:          # one value for every wavelength, from the profile fit
+        k, v, se, group = tied
+        p = names[k]
+        data[p + "_stderr"] = ("wavelength", np.full(wl.size, se), {
+            "units": "1", "long_name": f"standard error of the tied {p} (profile curvature)"})
+        attrs[f"tied_{p}"] = float(v)
+        attrs[f"tied_{p}_stderr"] = float(se)
+        attrs["tie_group"] = str(group)
     attrs.update({
         "smoothing_nm": float(smooth_nm),
         "outlier_removal": int(bool(remove_outliers)),

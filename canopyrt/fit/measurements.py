@@ -19,6 +19,8 @@ CSV layout (long format, one row per measured value, header line required)::
   ``phi_o = 180``. Reflection (``bcrf``): ``wo = (sin to cos po, sin to sin po, +cos to)``, the
   mirror direction is ``phi_o = 180``.
 * ``wavelength``: nm.
+* ``species`` (optional): the sample's species, for fits that tie a parameter across the samples
+  of a species (``tie_by="species"``); one per sample.
 * ``bctf`` (transmission) **or** ``bcrf`` (reflection): the biconical transmittance or reflectance
   factor, dimensionless, ``= pi * BSDF`` (BSDF in 1/sr); small negative values (instrument noise
   at low signal) are kept as measured.
@@ -243,6 +245,8 @@ def _dataset_to_frame(ds, quantity, where="the dataset"):
         "wavelength": np.tile(np.asarray(ds["wavelength"].values), nv),
         q: values.reshape(-1),
     }
+    if "species" in ds.coords and ds["species"].dims == ("view",):
+        cols["species"] = np.repeat(np.asarray(ds["species"].values).astype(str), nw)
     df = pd.DataFrame(cols)
     if values.dtype.kind in "fc":
         df = df[~pd.isna(df[q]).to_numpy()]
@@ -263,8 +267,12 @@ def _normalize(chunks, quantity, name):
         reader.add(df)
     views, wavelengths, values = reader.finish()
     sample, ti, to, po = (np.asarray([v[j] for v in views]) for j in range(4))
-    return make_dataset(sample, ti.astype(np.float64), to.astype(np.float64), po.astype(np.float64),
-                        wavelengths, values, reader.q, name)
+    ds = make_dataset(sample, ti.astype(np.float64), to.astype(np.float64), po.astype(np.float64),
+                      wavelengths, values, reader.q, name)
+    if reader.species:            # the optional species column: one per sample (tie_by="species")
+        ds.coords["species"] = ("view", np.array([reader.species[str(x)] for x in sample], dtype=object),
+                                {"long_name": "species of the sample"})
+    return ds
 
 
 def _unit(k):

@@ -39,6 +39,7 @@ class TableReader:
         self.view_index, self.views = {}, []
         self.wl_index, self.wls = {}, []
         self.sums = np.zeros((0, 0))
+        self.species = {}                      # sample -> species (an optional column)
         self.counts = np.zeros((0, 0))
 
     # ------------------------------------------------------------------ columns and numbers
@@ -57,7 +58,8 @@ class TableReader:
         if missing:
             raise ValueError(f"{self.where} lacks the columns {missing}; found columns {list(df.columns)}; "
                              f"{self.layout}")
-        return df[list(self.keys) + [self.q]].reset_index(drop=True)
+        extra = ["species"] if "species" in df.columns else []
+        return df[list(self.keys) + [self.q] + extra].reset_index(drop=True)
 
     def _numbers(self, df):
         """Sample names as text; the other columns as float64; masks of missing and non-numeric."""
@@ -128,7 +130,16 @@ class TableReader:
             self.n_negative += int(neg.sum())
             self.negative_min = min(self.negative_min, float(val[neg].min()))
         if keep.any():
+            if "species" in df.columns:
+                self._species(cols["sample"][keep], df["species"].to_numpy()[keep])
             self._accumulate(cols["sample"][keep], ti[keep], to[keep], po[keep], wl[keep], val[keep])
+
+    def _species(self, sample, species):
+        pairs = pd.DataFrame({"s": sample, "k": pd.Series(species).astype(str).str.strip().to_numpy()})
+        for s_, k in pairs.drop_duplicates().itertuples(index=False):
+            if self.species.setdefault(s_, k) != k:
+                raise ValueError(f"{self.where}: sample {s_!r} is listed under two species, "
+                                 f"{self.species[s_]!r} and {k!r}: one per sample")
 
     def _accumulate(self, sample, ti, to, po, wl, val):
         views = pd.MultiIndex.from_arrays([sample, ti, to, po])
