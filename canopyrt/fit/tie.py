@@ -33,13 +33,15 @@ def search_columns(n_wl: int) -> np.ndarray:
 def profile_value(chi2, lower: float, upper: float, observations: int, fitted: int):
     """``(v, se)``: the value in ``[lower, upper]`` minimising ``chi2(v)`` (the group's summed
     least squares with the tied parameter held at ``v``) and its standard error from the
-    curvature (NaN when the profile is flat or the fit has no degree of freedom left)."""
+    curvature (NaN on a bound, when the profile is flat, or with no degree of freedom left)."""
     from scipy.optimize import minimize_scalar
 
     span = upper - lower
     res = minimize_scalar(chi2, bounds=(lower, upper), method="bounded",
                           options={"xatol": XTOL * span})
     v = float(res.x)
+    if min(v - lower, upper - v) < 10.0 * XTOL * span:
+        return v, math.nan              # on a bound: the data would put it beyond, no error to give
     h = 1e-2 * span
     a, b = max(lower, v - h), min(upper, v + h)
     if b - a < 1e-12:
