@@ -1,0 +1,229 @@
+"""Which leaf BRDF lobes fit real leaves? Candidate models compared on measured reflectance factors.
+
+    python3 experiments/real_leaf_fits/candidates.py MEASUREMENTS.nc [--leaves 30] [--step 25]
+
+A research tool for choosing the BRDF that ``canopyrt fit`` and the tracer should use: each
+candidate is fitted per wavelength (every ``--step`` nm from 450 to 2300 nm) to each of
+``--leaves`` leaves (spread over the species; measurements as written by ``prospecular.py``),
+with scipy's bounded least squares (trust-region reflective, numerical Jacobian, three starts),
+and compared by the median NRMSE (RMSE / mean measured value) and by how often a parameter ends
+on a bound. The candidates, all as pi x BRDF, the source at azimuth 0 and the mirror direction at
+``phi_o = 180`` (canopyrt's convention):
+
+* ``lambert+ggx``: ``kd/pi + ks F(n) D_GGX G / (4 cos_i cos_o)``, canopyrt's
+  :class:`~canopyrt.bsdf.MicrofacetBRDF` (kd, ks, n, alpha);
+* ``lambert+ggx n=1.5``: the same with the cuticle's index held at 1.5 (kd, ks, alpha);
+* ``oren-nayar+ggx n=1.5``: a rough diffuse term (Oren and Nayar 1994, qualitative model,
+  roughness sigma), brighter toward the source at grazing views (kd, sigma, ks, alpha);
+* ``minnaert+ggx n=1.5``: ``kd/pi (cos_i cos_o)^(k-1)``, brighter toward grazing on both sides
+  for ``k < 1`` (kd, k, ks, alpha);
+* ``lambert+beckmann n=1.5``: a Beckmann (Gaussian-slope) lobe, lighter tails than GGX, with its
+  Smith masking (kd, ks, m);
+* ``oren-nayar+beckmann n=1.5``.
+
+Prints a table and writes ``candidates.md`` beside the measurements' report folder given by
+``--out`` (default: this folder). The numbers depend on the data you give: the report says which
+file, which leaves and which command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import math
+import os
+import platform
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+# --------------------------------------------------------------------------------- geometry
+
+def directions(ti, to, po):
+    """``(wi, wo)`` unit vectors (N, 3), leaf frame, degrees in."""
+    ti, to, po = (np.radians(np.asarray(x, dtype=np.float64)) for x in (ti, to, po))
+    wi = np.stack([np.sin(ti), np.zeros_like(ti), np.cos(ti)], -1)
+    wo = np.stack([np.sin(to) * np.cos(po), np.sin(to) * np.sin(po), np.cos(to)], -1)
+    return wi, wo
+
+
+def fresnel(c, n):
+    """Unpolarised Fresnel reflectance of a dielectric of index ``n`` at incidence cosine ``c``."""
+    c = np.clip(c, 1e-9, 1.0)
+    g = np.sqrt(np.maximum(n * n - 1.0 + c * c, 0.0))
+    a, b = (g - c) / (g + c), (c * (g + c) - 1.0) / (c * (g - c) + 1.0)
+    return 0.5 * a * a * (1.0 + b * b)
+
+
+def _half(wi, wo):
+    h = wi + wo
+    return h / np.linalg.norm(h, axis=-1, keepdims=True)
+
+
+# --------------------------------------------------------------------------------- lobes
+
+def ggx_spec(wi, wo, ks, n, alpha):
+    from canopyrt.bsdf import MicrofacetBRDF
+
+    return np.pi * MicrofacetBRDF(0.0, ks, n, alpha, check=False).eval(wi, wo)
+
+
+def beckmann_spec(wi, wo, ks, n, m):
+    """``pi ks F D_B G / (4 cos_i cos_o)``, Beckmann slopes of rms ``m``, Smith masking (Walter
+    et al. 2007's rational approximation)."""
+    h = _half(wi, wo)
+    ch = np.clip(h[:, 2], 1e-9, 1.0)
+    t2 = (1.0 - ch * ch) / (ch * ch)
+    d = np.exp(-t2 / (m * m)) / (np.pi * m * m * ch ** 4)
+
+    def g1(w):
+        c = np.clip(w[:, 2], 1e-9, 1.0)
+        a = c / (m * np.sqrt(np.maximum(1.0 - c * c, 1e-18)))
+        return np.where(a < 1.6, (3.535 * a + 2.181 * a * a) / (1.0 + 2.276 * a + 2.577 * a * a), 1.0)
+
+    f = fresnel(np.sum(wi * h, -1), n)
+    return np.pi * ks * f * d * g1(wi) * g1(wo) / (4.0 * wi[:, 2] * wo[:, 2])
+
+
+def lambert(wi, wo, kd):
+    return np.full(wi.shape[0], kd)
+
+
+def oren_nayar(wi, wo, kd, sigma):
+    s2 = sigma * sigma
+    a, b = 1.0 - 0.5 * s2 / (s2 + 0.33), 0.45 * s2 / (s2 + 0.09)
+    ti, to = np.arccos(np.clip(wi[:, 2], -1, 1)), np.arccos(np.clip(wo[:, 2], -1, 1))
+    # cos of the azimuth difference: the source lies at azimuth 0
+    so = np.sqrt(np.maximum(wo[:, 0] ** 2 + wo[:, 1] ** 2, 1e-18))
+    cphi = np.where(so > 1e-9, wo[:, 0] / so, 0.0)
+    al, be = np.maximum(ti, to), np.minimum(ti, to)
+    return kd * (a + b * np.maximum(0.0, cphi) * np.sin(al) * np.tan(be))
+
+
+def minnaert(wi, wo, kd, k):
+    return kd * (np.clip(wi[:, 2], 1e-6, 1) * np.clip(wo[:, 2], 1e-6, 1)) ** (k - 1.0)
+
+
+# name: (parameter names, lower, upper, starts, model(wi, wo, p) -> BRF)
+CANDIDATES = {
+    "lambert+ggx": (("kd", "ks", "n", "alpha"), (0, 0, 1, 0.02), (0.6, 1, 2.5, 1),
+                    ((0.05, 0.3, 1.5, 0.3), (0.2, 0.1, 1.4, 0.5), (0.1, 0.6, 2.0, 0.2)),
+                    lambda wi, wo, p: lambert(wi, wo, p[0]) + ggx_spec(wi, wo, p[1], p[2], p[3])),
+    "lambert+ggx n=1.5": (("kd", "ks", "alpha"), (0, 0, 0.02), (0.6, 1, 1),
+                          ((0.05, 0.3, 0.3), (0.2, 0.1, 0.5), (0.1, 0.6, 0.2)),
+                          lambda wi, wo, p: lambert(wi, wo, p[0]) + ggx_spec(wi, wo, p[1], 1.5, p[2])),
+    "oren-nayar+ggx n=1.5": (("kd", "sigma", "ks", "alpha"), (0, 0, 0, 0.02), (0.8, 1.5, 1, 1),
+                             ((0.05, 0.3, 0.3, 0.3), (0.2, 0.6, 0.1, 0.5), (0.1, 0.1, 0.6, 0.2)),
+                             lambda wi, wo, p: oren_nayar(wi, wo, p[0], p[1]) + ggx_spec(wi, wo, p[2], 1.5, p[3])),
+    "minnaert+ggx n=1.5": (("kd", "k", "ks", "alpha"), (0, 0.3, 0, 0.02), (0.8, 1.5, 1, 1),
+                           ((0.05, 0.9, 0.3, 0.3), (0.2, 0.7, 0.1, 0.5), (0.1, 1.0, 0.6, 0.2)),
+                           lambda wi, wo, p: minnaert(wi, wo, p[0], p[1]) + ggx_spec(wi, wo, p[2], 1.5, p[3])),
+    "lambert+beckmann n=1.5": (("kd", "ks", "m"), (0, 0, 0.02), (0.6, 1, 1),
+                               ((0.05, 0.3, 0.3), (0.2, 0.1, 0.5), (0.1, 0.6, 0.2)),
+                               lambda wi, wo, p: lambert(wi, wo, p[0]) + beckmann_spec(wi, wo, p[1], 1.5, p[2])),
+    "oren-nayar+beckmann n=1.5": (("kd", "sigma", "ks", "m"), (0, 0, 0, 0.02), (0.8, 1.5, 1, 1),
+                                  ((0.05, 0.3, 0.3, 0.3), (0.2, 0.6, 0.1, 0.5), (0.1, 0.1, 0.6, 0.2)),
+                                  lambda wi, wo, p: oren_nayar(wi, wo, p[0], p[1]) + beckmann_spec(wi, wo, p[2], 1.5, p[3])),
+}
+
+
+def fit_one(model, wi, wo, y):
+    """``(parameters, nrmse, on a bound)`` of the best of the candidate's starts."""
+    from scipy.optimize import least_squares
+
+    names, lo, hi, starts, f = model
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    best = None
+    for s in starts:
+        s = np.clip(np.asarray(s, float), lo + 1e-6 * (hi - lo), hi - 1e-6 * (hi - lo))
+        try:
+            r = least_squares(lambda p: f(wi, wo, p) - y, s, bounds=(lo, hi), method="trf", x_scale="jac")
+        except Exception:       # noqa: BLE001 - a failed start is skipped
+            continue
+        if best is None or r.cost < best.cost:
+            best = r
+    if best is None:
+        return None, math.nan, False
+    rmse = math.sqrt(2.0 * best.cost / y.size)
+    pinned = bool(np.any((best.x - lo < 1e-3 * (hi - lo)) | (hi - best.x < 1e-3 * (hi - lo))))
+    return best.x, rmse / float(np.mean(y)), pinned
+
+
+def pick_leaves(ds, count):
+    """``count`` leaves spread over the species (round-robin over species, in name order)."""
+    samples = np.asarray(ds["sample"].values).astype(str)
+    species = np.asarray(ds["species"].values).astype(str) if "species" in ds.coords else samples
+    by = {}
+    for s, k in zip(samples, species):
+        by.setdefault(k, [])
+        if s not in by[k]:
+            by[k].append(s)
+    out, i = [], 0
+    while len(out) < count and any(i < len(v) for v in by.values()):
+        for k in sorted(by):
+            if i < len(by[k]) and len(out) < count:
+                out.append(by[k][i])
+        i += 1
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("measurements", help="a bcrf measurement file (.nc or .csv, e.g. from prospecular.py)")
+    ap.add_argument("--leaves", type=int, default=30)
+    ap.add_argument("--step", type=float, default=25.0, help="nm between the wavelengths fitted")
+    ap.add_argument("--out", default=HERE, help="folder of candidates.md (default: beside this script)")
+    args = ap.parse_args(argv)
+    from canopyrt.fit import read_measurements
+
+    ds = read_measurements(args.measurements, quantity="bcrf")
+    leaves = pick_leaves(ds, args.leaves)
+    wl_all = np.asarray(ds["wavelength"].values, float)
+    wls = [w for w in np.arange(450.0, 2300.0 + 1e-9, args.step) if np.any(np.isclose(wl_all, w))]
+    samples = np.asarray(ds["sample"].values).astype(str)
+    rows = []
+    t_all = time.perf_counter()
+    for name, model in CANDIDATES.items():
+        t0 = time.perf_counter()
+        per_leaf, pinned, fits = [], 0, 0
+        for leaf in leaves:
+            sel = samples == leaf
+            wi, wo = directions(ds["theta_i"].values[sel], ds["theta_o"].values[sel], ds["phi_o"].values[sel])
+            errs = []
+            for w in wls:
+                y = ds["bcrf"].sel(wavelength=w).values[sel]
+                ok = np.isfinite(y)
+                if ok.sum() <= len(model[0]) or not np.mean(y[ok]) > 0:
+                    continue
+                _, e, pin = fit_one(model, wi[ok], wo[ok], y[ok])
+                errs.append(e)
+                pinned += int(pin)
+                fits += 1
+            per_leaf.append(float(np.nanmedian(errs)) if errs else math.nan)
+        rows.append((name, len(model[0]), float(np.nanmedian(per_leaf)), float(np.nanpercentile(per_leaf, 90)),
+                     pinned / max(fits, 1), time.perf_counter() - t0))
+        print(f"{name:28s} params {len(model[0])}  median NRMSE {rows[-1][2]:.4f}  90th pct {rows[-1][3]:.4f}  "
+              f"on a bound {100 * rows[-1][4]:.1f} %  ({rows[-1][5]:.0f} s)", flush=True)
+    stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    lines = ["# Candidate leaf BRDF lobes on measured leaves", "",
+             f"Produced by `python3 experiments/real_leaf_fits/candidates.py {os.path.basename(args.measurements)} "
+             f"--leaves {args.leaves} --step {args.step:g}` on {platform.machine()} ({os.cpu_count()} cores), {stamp}, "
+             f"{time.perf_counter() - t_all:.0f} s. Data: {ds.attrs.get('source', args.measurements)}; "
+             f"{len(leaves)} leaves spread over the species, {len(wls)} wavelengths from 450 to 2300 nm every "
+             f"{args.step:g} nm, one fit per leaf and wavelength (best of three starts).", "",
+             "| candidate | parameters | median over leaves of the median NRMSE | 90th percentile | fits with a parameter on a bound |",
+             "|---|---|---|---|---|"]
+    lines += [f"| {n} | {k} | {m:.4f} | {p90:.4f} | {100 * b:.1f} % |" for n, k, m, p90, b, _ in rows]
+    lines += ["", "Leaves: " + ", ".join(leaves) + "."]
+    path = os.path.join(args.out, "candidates.md")
+    with open(path, "w") as f:
+        f.write("\n".join(lines) + "\n")
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

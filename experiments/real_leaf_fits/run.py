@@ -1,0 +1,146 @@
+"""How canopyrt's leaf BRDF fit does on real measured leaves, and what its options change.
+
+    python3 experiments/real_leaf_fits/run.py DATASET_DIR [--leaves 30] [--set principal]
+
+``DATASET_DIR`` is the ``Dataset`` folder of the PROSPECULAR repository (see ``prospecular.py``
+beside this script: the measured workbooks are public but unlicensed, so canopyrt ships none of
+them and nothing is fetched; they are read from where you put them). ``--leaves`` leaves, spread
+over the species, are converted to a measurement file in a temporary folder and fitted over all
+their 2,101 wavelengths (400-2500 nm) with ``canopyrt.fit.fit_brdf`` on all cores, three ways:
+
+* ``free``: the default fit, every parameter free at every wavelength;
+* ``n fixed at 1.5``: the cuticle's refractive index held (``fixed={"n": 1.5}``), which one
+  source zenith per leaf cannot separate from ``ks``;
+* ``n tied``: one ``n`` per leaf for all wavelengths, the best for the whole spectrum
+  (``tie="n"``).
+
+Per configuration: the wall time, the median over leaves of the median NRMSE over 450-2300 nm,
+the share of wavelengths that converged, that are usable (converged and at no bound) and that
+end with a parameter on a bound. Writes ``report.md`` and ``nrmse_by_configuration.png``
+beside this script (or in ``--out``); the candidate lobes are compared by ``candidates.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import platform
+import sys
+import tempfile
+import time
+import warnings
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+
+CONFIGS = {
+    "free": {},
+    "n fixed at 1.5": {"fixed": {"n": 1.5}},
+    "n tied (one per leaf)": {"tie": "n"},
+}
+
+
+def leaves_of(dataset_dir, which, count):
+    """``count`` leaf names of the set, round-robin over its species."""
+    import prospecular
+
+    geo = prospecular.geometry(dataset_dir, which)
+    by = {}
+    for name, (species, _, _) in geo.items():
+        by.setdefault(species, []).append(name)
+    out, i = [], 0
+    while len(out) < count and any(i < len(v) for v in by.values()):
+        for k in sorted(by):
+            if i < len(by[k]) and len(out) < count:
+                out.append(by[k][i])
+        i += 1
+    return out
+
+
+def summary(res):
+    from canopyrt.fit.report import flag_share, per_sample, success_share
+
+    med, conv, usable, bound = [], [], [], []
+    for _, r in per_sample(res):
+        d = r.sel(wavelength=slice(450, 2300))
+        v = d["nrmse"].values
+        med.append(float(np.nanmedian(v)) if np.isfinite(v).any() else np.nan)
+        conv.append(flag_share(d, "success"))
+        usable.append(success_share(d))
+        bound.append(flag_share(d, "at_bound"))
+    return {"median NRMSE": float(np.nanmedian(med)), "90th pct NRMSE": float(np.nanpercentile(med, 90)),
+            "converged": float(np.mean(conv)), "usable": float(np.mean(usable)), "on a bound": float(np.mean(bound))}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("dataset_dir")
+    ap.add_argument("--leaves", type=int, default=30)
+    ap.add_argument("--set", dest="which", default="principal", choices=("principal", "hemispherical"))
+    ap.add_argument("--out", default=HERE)
+    args = ap.parse_args(argv)
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    import prospecular
+    from canopyrt.fit import IdentifiabilityWarning, fit_brdf
+
+    leaves = leaves_of(args.dataset_dir, args.which, args.leaves)
+    rows, spectra = [], {}
+    with tempfile.TemporaryDirectory() as tmp:
+        meas = os.path.join(tmp, "leaves.nc")
+        t0 = time.perf_counter()
+        prospecular.convert(args.dataset_dir, meas, args.which, leaves, progress=False)
+        t_read = time.perf_counter() - t0
+        for name, kw in CONFIGS.items():
+            t0 = time.perf_counter()
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", IdentifiabilityWarning)
+                res = fit_brdf(meas, progress=False, **kw)
+            took = time.perf_counter() - t0
+            rows.append((name, took, summary(res)))
+            spectra[name] = (res["wavelength"].values, np.nanmedian(res["nrmse"].values, axis=0))
+            print(f"{name}: {took:.0f} s, " + ", ".join(f"{k} {v:.4g}" for k, v in rows[-1][2].items()), flush=True)
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for name, (wl, y) in spectra.items():
+        ax.plot(wl, y, lw=1.0, label=name)
+    ax.set_yscale("log")
+    ax.set_xlabel("wavelength (nm)")
+    ax.set_ylabel("median NRMSE over the leaves")
+    ax.axvspan(400, 450, color="grey", alpha=0.12, lw=0)
+    ax.axvspan(2300, 2500, color="grey", alpha=0.12, lw=0, label="outside 450-2300 nm")
+    ax.grid(True, alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    ax.set_title(f"Lambertian + GGX BRDF fitted to {len(leaves)} measured leaves ({args.which} set)", fontsize=9)
+    fig.tight_layout()
+    png = os.path.join(args.out, "nrmse_by_configuration.png")
+    fig.savefig(png, dpi=110)
+    stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    lines = ["# The leaf BRDF fit on real measured leaves", "",
+             f"Produced by `python3 experiments/real_leaf_fits/run.py DATASET_DIR --leaves {args.leaves} --set "
+             f"{args.which}` on {platform.machine()} ({os.cpu_count()} cores), {stamp}. Data: the PROSPECULAR "
+             f"{args.which} set (Li, Sun, Lu and Omasa 2023), read from the user's copy (not shipped); "
+             f"{len(leaves)} leaves spread over the species, all 2,101 wavelengths (400-2500 nm), one source "
+             f"zenith per leaf. Reading the workbooks took {t_read:.0f} s.", "",
+             "| configuration | wall time | median NRMSE 450-2300 nm (median over leaves) | 90th percentile | "
+             "converged | usable (converged, at no bound) | a parameter on a bound |", "|---|---|---|---|---|---|---|"]
+    lines += [f"| {n} | {t:.0f} s | {s['median NRMSE']:.4f} | {s['90th pct NRMSE']:.4f} | {100 * s['converged']:.1f} % | "
+              f"{100 * s['usable']:.1f} % | {100 * s['on a bound']:.1f} % |" for n, t, s in rows]
+    lines += ["", f"![median NRMSE against wavelength]({os.path.basename(png)})", "",
+              "Leaves: " + ", ".join(leaves) + ".", "",
+              "Targets of issue 23 (for the model the project adopts): median NRMSE <= 0.02 over 450-2300 nm with "
+              ">= 95 % of the wavelengths converged and at no bound the user did not set; 30 leaves x 2101 "
+              "wavelengths in <= 5 minutes on 2 cores."]
+    md = os.path.join(args.out, "report.md")
+    with open(md, "w") as f:
+        f.write("\n".join(lines) + "\n")
+    print(f"wrote {md}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
