@@ -214,7 +214,8 @@ def _pick_quantity(names, quantity, where):
 
 
 def _dataset_to_frame(ds, quantity, where="the dataset"):
-    """A measurement dataset as a long table (NaN values = not measured, silently left out)."""
+    """A measurement dataset as a long table in chunks of views (NaN values = not measured,
+    silently left out): ``(chunks, extra coordinates over wavelength, attributes, quantity)``."""
     names = set(ds.data_vars) | set(ds.coords)
     if quantity is None and ds.attrs.get("quantity") in QUANTITIES and ds.attrs["quantity"] in ds:
         quantity = ds.attrs["quantity"]
@@ -237,24 +238,33 @@ def _dataset_to_frame(ds, quantity, where="the dataset"):
     da = da.transpose("view", "wavelength")
     nv, nw = da.shape
     values = np.asarray(da.values)
-    cols = {
-        "sample": np.repeat(np.asarray(ds["sample"].values).astype(str), nw),
-        "theta_i": np.repeat(np.asarray(ds["theta_i"].values), nw),
-        "theta_o": np.repeat(np.asarray(ds["theta_o"].values), nw),
-        "phi_o": np.repeat(np.asarray(ds["phi_o"].values), nw),
-        "wavelength": np.tile(np.asarray(ds["wavelength"].values), nv),
-        q: values.reshape(-1),
-    }
-    if "species" in ds.coords and ds["species"].dims == ("view",):
-        cols["species"] = np.repeat(np.asarray(ds["species"].values).astype(str), nw)
-    df = pd.DataFrame(cols)
-    if values.dtype.kind in "fc":
-        df = df[~pd.isna(df[q]).to_numpy()]
+    from .table import CHUNK_ROWS
+
+    def chunk(a, b):
+        """Views ``a:b`` as long rows."""
+        k = b - a
+        cols = {
+            "sample": np.repeat(np.asarray(ds["sample"].values[a:b]).astype(str), nw),
+            "theta_i": np.repeat(np.asarray(ds["theta_i"].values[a:b]), nw),
+            "theta_o": np.repeat(np.asarray(ds["theta_o"].values[a:b]), nw),
+            "phi_o": np.repeat(np.asarray(ds["phi_o"].values[a:b]), nw),
+            "wavelength": np.tile(np.asarray(ds["wavelength"].values), k),
+            q: values[a:b].reshape(-1),
+        }
+        if "species" in ds.coords and ds["species"].dims == ("view",):
+            cols["species"] = np.repeat(np.asarray(ds["species"].values[a:b]).astype(str), nw)
+        df = pd.DataFrame(cols)
+        if values.dtype.kind in "fc":
+            df = df[~pd.isna(df[q]).to_numpy()]
+        return df
+
+    step = max(1, CHUNK_ROWS // max(nw, 1))          # views per chunk: memory independent of the views
+    chunks = [chunk(0, 0)] if nv == 0 else (chunk(a, min(nv, a + step)) for a in range(0, nv, step))
     extra = {}
     for k, v in list(ds.coords.items()) + list(ds.data_vars.items()):
         if k not in KEYS and k != q and v.dims == ("wavelength",):
             extra[k] = v.drop_vars([c for c in v.coords if c != "wavelength"])
-    return df, extra, dict(ds.attrs), q
+    return chunks, extra, dict(ds.attrs), q
 
 
 def _normalize(chunks, quantity, name):
