@@ -33,11 +33,13 @@ import datetime
 import math
 import os
 import platform
+import sys
 import time
 
 import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
 
 
 # --------------------------------------------------------------------------------- geometry
@@ -153,21 +155,12 @@ def fit_one(model, wi, wo, y):
 
 
 def pick_leaves(ds, count):
-    """``count`` leaves spread over the species (round-robin over species, in name order)."""
+    """``count`` leaves spread over the species (:func:`prospecular.spread_over_species`)."""
+    import prospecular
+
     samples = np.asarray(ds["sample"].values).astype(str)
     species = np.asarray(ds["species"].values).astype(str) if "species" in ds.coords else samples
-    by = {}
-    for s, k in zip(samples, species):
-        by.setdefault(k, [])
-        if s not in by[k]:
-            by[k].append(s)
-    out, i = [], 0
-    while len(out) < count and any(i < len(v) for v in by.values()):
-        for k in sorted(by):
-            if i < len(by[k]) and len(out) < count:
-                out.append(by[k][i])
-        i += 1
-    return out
+    return prospecular.spread_over_species(zip(samples, species), count)
 
 
 def main(argv=None) -> int:

@@ -99,6 +99,22 @@ def geometry(dataset_dir: str, which: str) -> dict:
     return out
 
 
+def spread_over_species(pairs, count: int) -> list:
+    """``count`` leaf names from ``(leaf, species)`` pairs, taken in turn from each species
+    (species and leaves in name order), so a subset covers the species as evenly as it can."""
+    by = {}
+    for leaf_name, species in pairs:
+        by.setdefault(species, set()).add(leaf_name)
+    by = {k: sorted(v) for k, v in by.items()}
+    out, i = [], 0
+    while len(out) < count and any(i < len(v) for v in by.values()):
+        for k in sorted(by):
+            if i < len(by[k]) and len(out) < count:
+                out.append(by[k][i])
+        i += 1
+    return out
+
+
 def leaf(dataset_dir: str, which: str, name: str, views) -> np.ndarray:
     """``(views, 2101)`` reflectance factors of one leaf, in the order of ``views``."""
     rows = _rows(os.path.join(dataset_dir, SETS[which][0], f"{name}.xlsx"))

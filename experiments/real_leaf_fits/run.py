@@ -44,20 +44,11 @@ CONFIGS = {
 
 
 def leaves_of(dataset_dir, which, count):
-    """``count`` leaf names of the set, round-robin over its species."""
+    """``count`` leaf names of the set, spread over its species."""
     import prospecular
 
     geo = prospecular.geometry(dataset_dir, which)
-    by = {}
-    for name, (species, _, _) in geo.items():
-        by.setdefault(species, []).append(name)
-    out, i = [], 0
-    while len(out) < count and any(i < len(v) for v in by.values()):
-        for k in sorted(by):
-            if i < len(by[k]) and len(out) < count:
-                out.append(by[k][i])
-        i += 1
-    return out
+    return prospecular.spread_over_species(((n, sp) for n, (sp, _, _) in geo.items()), count)
 
 
 def summary(res):
