@@ -17,6 +17,7 @@ on a bound. The candidates, all as pi x BRDF, the source at azimuth 0 and the mi
   roughness sigma), brighter toward the source at grazing views (kd, sigma, ks, alpha);
 * ``minnaert+ggx n=1.5``: ``kd/pi (cos_i cos_o)^(k-1)``, brighter toward grazing on both sides
   for ``k < 1`` (kd, k, ks, alpha);
+* ``minnaert+ggx``: the same with ``n`` free (kd, k, ks, n, alpha);
 * ``lambert+beckmann n=1.5``: a Beckmann (Gaussian-slope) lobe, lighter tails than GGX, with its
   Smith masking (kd, ks, m);
 * ``oren-nayar+beckmann n=1.5``.
@@ -123,6 +124,9 @@ CANDIDATES = {
     "minnaert+ggx n=1.5": (("kd", "k", "ks", "alpha"), (0, 0.3, 0, 0.02), (0.8, 1.5, 1, 1),
                            ((0.05, 0.9, 0.3, 0.3), (0.2, 0.7, 0.1, 0.5), (0.1, 1.0, 0.6, 0.2)),
                            lambda wi, wo, p: minnaert(wi, wo, p[0], p[1]) + ggx_spec(wi, wo, p[2], 1.5, p[3])),
+    "minnaert+ggx": (("kd", "k", "ks", "n", "alpha"), (0, 0.3, 0, 1, 0.02), (0.8, 1.5, 1, 2.5, 1),
+                     ((0.05, 0.9, 0.3, 1.5, 0.3), (0.2, 0.7, 0.1, 1.4, 0.5), (0.1, 1.0, 0.6, 2.0, 0.2)),
+                     lambda wi, wo, p: minnaert(wi, wo, p[0], p[1]) + ggx_spec(wi, wo, p[2], p[3], p[4])),
     "lambert+beckmann n=1.5": (("kd", "ks", "m"), (0, 0, 0.02), (0.6, 1, 1),
                                ((0.05, 0.3, 0.3), (0.2, 0.1, 0.5), (0.1, 0.6, 0.2)),
                                lambda wi, wo, p: lambert(wi, wo, p[0]) + beckmann_spec(wi, wo, p[1], 1.5, p[2])),
@@ -169,6 +173,7 @@ def main(argv=None) -> int:
     ap.add_argument("--leaves", type=int, default=30)
     ap.add_argument("--step", type=float, default=25.0, help="nm between the wavelengths fitted")
     ap.add_argument("--out", default=HERE, help="folder of candidates.md (default: beside this script)")
+    ap.add_argument("--only", default=None, help="comma-separated candidate names (default: all)")
     args = ap.parse_args(argv)
     from canopyrt.fit import read_measurements
 
@@ -179,7 +184,8 @@ def main(argv=None) -> int:
     samples = np.asarray(ds["sample"].values).astype(str)
     rows = []
     t_all = time.perf_counter()
-    for name, model in CANDIDATES.items():
+    chosen = CANDIDATES if not args.only else {k: CANDIDATES[k] for k in args.only.split(",")}
+    for name, model in chosen.items():
         t0 = time.perf_counter()
         per_leaf, pinned, fits = [], 0, 0
         for leaf in leaves:
@@ -203,7 +209,8 @@ def main(argv=None) -> int:
     stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     lines = ["# Candidate leaf BRDF lobes on measured leaves", "",
              f"Produced by `python3 experiments/real_leaf_fits/candidates.py {os.path.basename(args.measurements)} "
-             f"--leaves {args.leaves} --step {args.step:g}` on {platform.machine()} ({os.cpu_count()} cores), {stamp}, "
+             f"--leaves {args.leaves} --step {args.step:g}" + (f" --only {args.only!r}" if args.only else "")
+             + f"` on {platform.machine()} ({os.cpu_count()} cores), {stamp}, "
              f"{time.perf_counter() - t_all:.0f} s. Data: {ds.attrs.get('source', args.measurements)}; "
              f"{len(leaves)} leaves spread over the species, {len(wls)} wavelengths from 450 to 2300 nm every "
              f"{args.step:g} nm, one fit per leaf and wavelength (best of three starts).", "",
