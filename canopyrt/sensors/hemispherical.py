@@ -56,41 +56,47 @@ stream, so the first ``k`` chunks are the same rays whatever the ray count (a ru
 adds chunks until it holds)."""
 
 
-def _chunk(sensor, embree, plot, halo: float, z_top: float, eps: float, seed: int, c: int, per: int):
-    """``(open, cast)`` per ring of chunk ``c`` of ``sensor`` (``per`` rays per ring in all):
-    the rays that reach the sky and the rays cast (``min(CHUNK, per - c CHUNK)`` per ring)."""
+def _cast(sensor, embree, plot, halo: float, z_top: float, eps: float, seed: int, chunks: range, per: int):
+    """``(open, cast)`` per ring of the chunks ``chunks`` of ``sensor`` (``per`` rays per ring
+    in all; chunk ``c`` holds ``min(CHUNK, per - c CHUNK)`` rays): the rays that reach the sky
+    and the rays cast, one visibility query per ring."""
     from ..trace.visibility import visible
 
-    k = min(CHUNK, per - c * CHUNK)
     rings = np.radians(np.asarray(sensor.rings, dtype=np.float64))
     key = zlib.crc32(sensor.name.encode("utf-8"))
-    opened = np.zeros(len(rings))
+    opened, cast = np.zeros(len(rings)), np.zeros(len(rings))
     for r, (a, b) in enumerate(rings):
-        # the stream follows from the sensor's name by a fixed hash (Python's hash() of a str
-        # changes from process to process), so results repeat across runs and machines; the
-        # rows of one draw are a prefix of a longer draw's
-        u = np.random.default_rng([int(seed), 0x4E4D, key, r, c]).random((k, 2))
+        # each chunk's stream follows from the sensor's name by a fixed hash (Python's hash() of
+        # a str changes from process to process), so results repeat across runs and machines;
+        # the rows of one draw are a prefix of a longer draw's
+        u = np.concatenate([np.random.default_rng([int(seed), 0x4E4D, key, r, c]).random((min(CHUNK, per - c * CHUNK), 2))
+                            for c in chunks])
         mu = math.cos(b) + (math.cos(a) - math.cos(b)) * u[:, 0]
         phi = 2.0 * math.pi * u[:, 1]
         st = np.sqrt(np.maximum(0.0, 1.0 - mu * mu))
         d = np.column_stack([st * np.cos(phi), st * np.sin(phi), mu])
-        pos = np.tile([sensor.x, sensor.y, min(sensor.height + eps, z_top)], (k, 1))
+        pos = np.tile([sensor.x, sensor.y, min(sensor.height + eps, z_top)], (len(u), 1))
         opened[r] = float(np.count_nonzero(visible(pos, d, embree, plot, halo, z_top)))
-    return opened, np.full(len(rings), float(k))
+        cast[r] = float(len(u))
+    return opened, cast
 
 
 def gap_fractions(sensor, embree, plot, halo: float, z_top: float, eps: float, seed: int, judge=None):
     """``(gap, n_rays)`` per ring of ``sensor`` (a :class:`Hemispherical`) through the scene in
     ``embree`` (rays travelling up to ``halo`` m past the plot walls): ``rays / rings`` rays per
-    ring, cast in chunks of :data:`CHUNK`; with ``judge(gap, n_rays) -> bool`` (targets) the
-    chunks stop once it is true, ``rays`` being the cap."""
+    ring, drawn in chunks of :data:`CHUNK`; with ``judge(gap, n_rays) -> bool`` (targets) they
+    are cast a chunk at a time and stop once it is true, ``rays`` being the cap."""
     per = max(sensor.rays // len(sensor.rings), 1)
+    nchunks = -(-per // CHUNK)
+    if judge is None:
+        opened, cast = _cast(sensor, embree, plot, halo, z_top, eps, seed, range(nchunks), per)
+        return opened / cast, cast
     opened, cast = np.zeros(len(sensor.rings)), np.zeros(len(sensor.rings))
-    for c in range(-(-per // CHUNK)):
-        o, n = _chunk(sensor, embree, plot, halo, z_top, eps, seed, c, per)
+    for c in range(nchunks):
+        o, n = _cast(sensor, embree, plot, halo, z_top, eps, seed, range(c, c + 1), per)
         opened += o
         cast += n
-        if judge is not None and judge(opened / cast, cast):
+        if judge(opened / cast, cast):
             break
     return opened / cast, cast
 
