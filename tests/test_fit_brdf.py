@@ -192,3 +192,24 @@ def test_tying_across_the_samples_of_a_species():
     assert abs(n["leaf0"] - 1.4) < 0.05 and abs(n["leaf2"] - 1.6) < 0.05
     with pytest.raises(ValueError, match="per-view 'species' coordinate"):
         fit_brdf(parts[0].drop_vars("species"), tie="n", tie_by="species", workers=1, progress=False)
+
+
+def test_a_smoothly_tied_parameter_is_the_free_fits_moving_average():
+    """``tie="n", tie_smooth_nm=w``: n is the free fit's n at its usable wavelengths averaged
+    over w nm (reference: that average computed here from a plain free fit), held while the
+    others are fitted again; on data whose n is a smooth ramp it follows the ramp."""
+    wl = np.arange(500.0, 520.0)
+    true_n = np.linspace(1.40, 1.60, wl.size)
+    sets = [dict(kd=0.1, ks=0.3, n=float(v), alpha=0.3) for v in true_n]
+    ds = goniometer(stack(sets), wl, snr=300, seed=9, model="brdf")
+    free = fit_brdf(ds, workers=1, progress=False)
+    res = fit_brdf(ds, tie="n", tie_smooth_nm=6.0, workers=1, progress=False)
+    ok = free["success"].values & ~free["at_bound"].values
+    v = np.where(ok, free["n"].values, np.nan)
+    want = np.array([np.nanmean(v[np.abs(wl - w) <= 3.0 + 1e-9]) for w in wl])
+    np.testing.assert_allclose(res["n"].values, want, rtol=1e-12)
+    assert res.attrs["tied_n"] == "smooth" and res.attrs["tie_smooth_nm"] == 6.0
+    assert np.max(np.abs(res["n"].values - true_n)) < 0.05
+    assert np.std(np.diff(res["n"].values)) < np.std(np.diff(free["n"].values))
+    with pytest.raises(ValueError, match="tie_by='sample'"):
+        fit_brdf(ds, tie="n", tie_smooth_nm=6.0, tie_by="all", workers=1, progress=False)

@@ -636,3 +636,25 @@ def test_tie_by_species_from_a_csv_species_column(tmp_path, capsys):
         assert "--tie n --tie-by species" in got.attrs["command"] and got.attrs["tie_group"] == "oak"
     assert main(["fit", str(csv), "-o", str(tmp_path / "x.nc"), "--tie", "n", "--fix", "n=1.5"]) == 2
     assert "tied or fixed, not both" in capsys.readouterr().err
+
+
+def test_tie_smooth_from_the_command_line(tmp_path, capsys):
+    # reference: the library's smooth tie of the same data
+    from canopyrt.cli import main
+    from canopyrt.fit import fit_brdf
+    from canopyrt.fit.measurements import write_measurements
+    from test_fit_btdf import goniometer, stack
+
+    meas = goniometer(stack([dict(kd=0.1, ks=0.3, n=1.5, alpha=0.3)] * 6), np.arange(500.0, 506.0), snr=300, seed=4,
+                      model="brdf")
+    src = tmp_path / "m.nc"
+    write_measurements(meas, str(src))
+    out = tmp_path / "p.nc"
+    assert main(["fit", str(src), "-o", str(out), "--tie", "n", "--tie-smooth-nm", "4", "--workers", "1",
+                 "--no-report", "--quiet"]) == 0
+    lib = fit_brdf(meas, tie="n", tie_smooth_nm=4.0, workers=1, progress=False)
+    with xr.open_dataset(out, engine="h5netcdf") as got:
+        np.testing.assert_allclose(got["n"].values, lib["n"].values, rtol=1e-12)
+        assert "--tie n --tie-smooth-nm 4" in got.attrs["command"]
+    assert main(["fit", str(src), "-o", str(tmp_path / "x.nc"), "--tie-smooth-nm", "4"]) == 2
+    assert "needs --tie NAME" in capsys.readouterr().err

@@ -239,6 +239,8 @@ def add_parser(subparsers):
                         "spectrum best (a profile fit), e.g. n")
     g.add_argument("--tie-by", dest="tie_by", choices=("sample", "species", "all"), default="sample",
                    help="with --tie: one value per sample, per species (a species column) or for all")
+    g.add_argument("--tie-smooth-nm", dest="tie_smooth_nm", type=float, default=None, metavar="NM",
+                   help="with --tie: a smooth spectrum instead of one value, the free fit averaged over NM nm")
     r = p.add_argument_group("output")
     r.add_argument("--report-dir", dest="report_dir", default=None, metavar="DIR",
                    help="folder for the report (default: the output's folder)")
@@ -279,6 +281,8 @@ def command_line(args):
         argv += ["--fix", *_items(args.fix)]
     if getattr(args, "tie", None):
         argv += ["--tie", args.tie] + (["--tie-by", args.tie_by] if args.tie_by != "sample" else [])
+        if getattr(args, "tie_smooth_nm", None) is not None:
+            argv += ["--tie-smooth-nm", f"{args.tie_smooth_nm:g}"]
     if args.report_dir is not None:
         argv += ["--report-dir", str(args.report_dir)]
     if not args.report:
@@ -458,6 +462,8 @@ def _fit_kwargs(wavelengths, args, init, bounds, fixed=None):
         kw["fixed"] = fixed
     if getattr(args, "tie", None):
         kw["tie"], kw["tie_by"] = args.tie, args.tie_by
+        if getattr(args, "tie_smooth_nm", None) is not None:
+            kw["tie_smooth_nm"] = args.tie_smooth_nm
     return kw
 
 
@@ -539,10 +545,16 @@ def run(args) -> int:
         bounds = parse_bounds(args.bounds, model)
         fixed = parse_init(getattr(args, "fix", None), model, "--fix")
         check_start(model, init, bounds, fixed)
+        if getattr(args, "tie_smooth_nm", None) is not None and not getattr(args, "tie", None):
+            raise CommandError("--tie-smooth-nm needs --tie NAME: the parameter whose spectrum to smooth")
         if getattr(args, "tie", None):
             args.tie = _canonical(args.tie.strip(), model, "--tie", args.tie)
             if args.tie in fixed:
                 raise CommandError(f"--tie {args.tie} and --fix {args.tie}=...: a parameter is tied or fixed, not both")
+            smooth = getattr(args, "tie_smooth_nm", None)
+            if smooth is not None and (not math.isfinite(smooth) or smooth <= 0 or args.tie_by != "sample"):
+                raise CommandError(f"--tie-smooth-nm {smooth:g}: give a width > 0 nm, with --tie-by sample "
+                                   "(each sample's own spectrum is smoothed)")
             if args.tie_by == "species" and "species" not in meas.coords:
                 raise CommandError(f"--tie-by species: {args.measurements} has no species column (one per sample)")
 

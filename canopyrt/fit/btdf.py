@@ -15,7 +15,8 @@ beta [0.001, 4]."""
 
 def fit_btdf(measurements, wavelengths=None, sample=None, init=None, bounds=None,
              stability=True, stability_threshold=0.1, smooth_nm=0, remove_outliers=False,
-             workers=None, progress=True, fixed=None, tie=None, tie_by="sample") -> xr.Dataset:
+             workers=None, progress=True, fixed=None, tie=None, tie_by="sample",
+             tie_smooth_nm=None) -> xr.Dataset:
     """Fit :class:`~canopyrt.bsdf.DualMicrofacetBTDF` ``(kL, n, alpha, alpha2, beta)`` per wavelength.
 
     The model value of a view is the BCTF ``pi * f_T(wi, wo)`` (dimensionless); all source and
@@ -51,6 +52,9 @@ def fit_btdf(measurements, wavelengths=None, sample=None, init=None, bounds=None
         then the spectrum fitted with it held), per sample (``tie_by="sample"``), per species
         (``"species"``: a per-view ``species`` coordinate) or for all samples together
         (``"all"``); attributes ``tied_<name>``, ``tied_<name>_stderr`` and ``tie_group``.
+        With ``tie_smooth_nm`` (nm) the parameter is a smooth spectrum instead: each sample's free
+        fit at its usable wavelengths, averaged over that width, interpolated between, then held
+        while the others are fitted again.
     stability, stability_threshold
         The paper's multi-regression stability procedure (restart from the midpoint with the
         previous wavelength's parameters when ``|delta n| > stability_threshold``, at most 3
@@ -100,4 +104,4 @@ def fit_btdf(measurements, wavelengths=None, sample=None, init=None, bounds=None
                        bounds=bounds, stability=stability,
                        stability_threshold=stability_threshold, smooth_nm=smooth_nm,
                        remove_outliers=remove_outliers, workers=workers, progress=progress, fixed=fixed,
-                       tie=tie, tie_by=tie_by)
+                       tie=tie, tie_by=tie_by, tie_smooth_nm=tie_smooth_nm)

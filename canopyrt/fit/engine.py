@@ -217,6 +217,7 @@ class _Fitter:
         self.np = len(self.names)
         self.free = np.ones(self.np, dtype=bool) if free is None else np.asarray(free, dtype=bool)
         self.nfree = int(self.free.sum())
+        self.held = None       # values of the fixed parameters at the wavelength being fitted
         self.residual_kernel, self.jacobian_kernel = _KERNELS[model]
         self.dirs = np.ascontiguousarray(dirs, dtype=np.float64)
         self.source_index = np.asarray(source_index, dtype=np.int64)
@@ -268,7 +269,8 @@ class _Fitter:
         """One lmfit ``leastsq`` fit from ``start`` (the fitted parameters clipped inside the
         bounds; a fixed one exactly at its value); a result dict."""
         start = np.asarray(start, dtype=np.float64)
-        start = np.where(self.free, np.clip(start, self.start_lo, self.start_hi), start)
+        held = start if self.held is None else self.held          # a restart's midpoint moves no fixed value
+        start = np.where(self.free, np.clip(start, self.start_lo, self.start_hi), held)
         params = lmfit.Parameters()
         for j, name in enumerate(self.names):
             params.add(name, value=float(start[j]), min=float(self.lower[j]),
@@ -381,8 +383,16 @@ def _run_block(task, callback):
            "restarts": np.empty(nb, dtype=np.int64), "nfev": np.empty(nb, dtype=np.int64)}
     prev = task.get("prev")
     prev = None if prev is None else np.asarray(prev, dtype=np.float64)
+    held = task.get("held")          # (nb,) values of the smoothly tied parameter, or None
+    k_held = task.get("held_index")
+    fitter.held = init.copy()
     for j in range(nb):
-        res = _fit_wavelength(fitter, values[:, j], init, prev, task["stability"],
+        start = init
+        if held is not None:
+            start = init.copy()
+            start[k_held] = held[j]
+            fitter.held = start.copy()
+        res = _fit_wavelength(fitter, values[:, j], start, prev, task["stability"],
                               task["threshold"], k_stab)
         res["m"] = int(np.isfinite(values[:, j]).sum())
         for key in out:
@@ -439,7 +449,7 @@ class _Chains:
 
 
 def _run_fits(model, dirs, source_index, n_sources, values, init, lower, upper, stability,
-              threshold, workers, progress, executor_box, desc, free=None):
+              threshold, workers, progress, executor_box, desc, free=None, held=None):
     """Fit every column of ``values`` (view, wavelength); stacked result arrays."""
     n_wl = values.shape[1]
     npar = len(SPECS[model].params)
@@ -451,13 +461,20 @@ def _run_fits(model, dirs, source_index, n_sources, values, init, lower, upper, 
            "restarts": np.zeros(n_wl, dtype=np.int64), "nfev": np.zeros(n_wl, dtype=np.int64)}
     base = {"model": model, "dirs": dirs, "source_index": source_index, "n_sources": n_sources,
             "init": init, "lower": lower, "upper": upper, "stability": bool(stability),
-            "threshold": float(threshold), "free": free}
+            "threshold": float(threshold), "free": free,
+            "held_index": None if held is None else held[0]}
+    held_v = None if held is None else np.asarray(held[1], dtype=np.float64)
+
+    def part(a, b):
+        """The task fields of wavelength columns ``a:b``."""
+        return {"values": np.ascontiguousarray(values[:, a:b]),
+                "held": None if held_v is None else held_v[a:b]}
     from tqdm.auto import tqdm
 
     _warm_up(model)
     if workers <= 1 or n_wl < 2:
         with tqdm(total=n_wl, desc=desc, unit="wl", disable=not progress, leave=True) as bar:
-            task = dict(base, values=values, prev=None)
+            task = dict(base, **part(0, n_wl), prev=None)
             res = _run_block(task, lambda j: bar.update(1))
         for key in out:
             out[key][:] = res[key]
@@ -473,11 +490,11 @@ def _run_fits(model, dirs, source_index, n_sources, values, init, lower, upper, 
     pool = executor_box.get("pool")
     if pool is None:  # no processes available: run in-process
         return _run_fits(model, dirs, source_index, n_sources, values, init, lower, upper,
-                         stability, threshold, 1, progress, executor_box, desc, free)
+                         stability, threshold, 1, progress, executor_box, desc, free, held)
 
     def submit(block, prev):
         c, s, e, keep = block
-        task = dict(base, values=np.ascontiguousarray(values[:, s:e]), prev=prev)
+        task = dict(base, **part(s, e), prev=prev)
         pending[pool.submit(run_block, task)] = block
 
     pending = {}
@@ -521,7 +538,7 @@ def _run_fits(model, dirs, source_index, n_sources, values, init, lower, upper, 
                 while j < n_wl and not filled[j]:
                     j += 1
                 prev = out["p"][i - 1] if i > 0 and np.all(np.isfinite(out["p"][i - 1])) else None
-                res = _run_block(dict(base, values=values[:, i:j], prev=prev), lambda k: bar.update(1))
+                res = _run_block(dict(base, **part(i, j), prev=prev), lambda k: bar.update(1))
                 for key in out:
                     out[key][i:j] = res[key]
                 filled[i:j] = True
@@ -681,7 +698,7 @@ def _samples(ds, sample):
 
 def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bounds=None,
                 stability=True, stability_threshold=0.1, smooth_nm=0, remove_outliers=False,
-                workers=None, progress=True, fixed=None, tie=None, tie_by="sample"):
+                workers=None, progress=True, fixed=None, tie=None, tie_by="sample", tie_smooth_nm=None):
     """Fit ``spec``'s model per wavelength (see the module docstring); returns the fit-result dataset.
 
     Arguments as :func:`canopyrt.fit.fit_btdf`; ``spec`` is :data:`BTDF` or :data:`BRDF`.
@@ -738,12 +755,24 @@ def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bo
     results = []
     box = {"pool": None}
     try:
-        if tie is not None:
+        if tie is not None and tie_smooth_nm is None:
             tied = _tied_values(spec, tie, tie_by, ds, names, inputs, ini, lo, hi, free, workers, box, progress)
+        elif tie_smooth_nm is not None:
+            _check_tie(spec, tie, free)
+            if tie_by != "sample" or not (float(tie_smooth_nm) > 0):
+                raise ValueError("tie_smooth_nm= (a width in nm > 0) smooths each sample's own spectrum: "
+                                 "give tie_by='sample'")
         for name in names:
             dirs, src_index, sources, vals = inputs(name)
-            ini_s, free_s, tied_s = ini, free, None
-            if name in tied:
+            ini_s, free_s, tied_s, held = ini, free, None, None
+            if tie_smooth_nm is not None:
+                k = spec.params.index(tie if isinstance(tie, str) else list(tie)[0])
+                spectrum = _smooth_spectrum(spec, dirs, src_index, sources, vals, all_wl[idx], k, ini, lo, hi,
+                                            free, stability, threshold, workers, box, float(tie_smooth_nm))
+                free_s = [f and j != k for j, f in enumerate(free)]
+                held = (k, spectrum)
+                tied_s = (k, spectrum, np.nan, float(tie_smooth_nm))
+            elif name in tied:
                 k, v, se, group = tied[name]
                 ini_s = list(ini)
                 ini_s[k] = v
@@ -751,7 +780,7 @@ def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bo
                 tied_s = (k, v, se, group)
             desc = f"fit {spec.model}" + (f" {name}" if len(names) > 1 else "")
             raw = _run_fits(spec.model, dirs, src_index, sources.size, vals, ini_s, lo, hi,
-                            stability, threshold, workers, progress, box, desc, free_s)
+                            stability, threshold, workers, progress, box, desc, free_s, held)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)          # a sample without any value
                 scale = float(np.nanmean(vals))
@@ -777,6 +806,33 @@ def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bo
     return out
 
 
+def _check_tie(spec, tie, free) -> int:
+    """The index of the one parameter ``tie`` names; errors say what to change."""
+    names_t = [tie] if isinstance(tie, str) else list(tie or ())
+    if len(names_t) != 1 or names_t[0] not in spec.params:
+        raise ValueError(f"tie= takes one parameter of the {spec.model.upper()} model ({', '.join(spec.params)}), "
+                         f"not {tie!r}")
+    k = spec.params.index(names_t[0])
+    if not free[k]:
+        raise ValueError(f"{names_t[0]} is both fixed and tied: give it to one of fixed= or tie=")
+    return k
+
+
+def _smooth_spectrum(spec, dirs, src_index, sources, vals, wl, k, ini, lo, hi, free, stability, threshold,
+                     workers, box, width_nm):
+    """Parameter ``k``'s spectrum for a smooth tie: the free fit's values at its usable
+    wavelengths (converged, at no bound), averaged over ``width_nm`` (:func:`moving_average`),
+    interpolated over the others; the start value where no wavelength is usable."""
+    raw = _run_fits(spec.model, dirs, src_index, sources.size, vals, ini, lo, hi, stability, threshold,
+                    workers, False, box, "", free)
+    v = np.where(raw["success"] & ~raw["at_bound"], raw["p"][:, k], np.nan)
+    sm = moving_average(v[None, :], wl, width_nm)[0]
+    ok = np.isfinite(sm)
+    if not ok.any():
+        return np.full(wl.size, float(ini[k]))
+    return np.interp(wl, wl[ok], sm[ok])
+
+
 def _tied_values(spec, tie, tie_by, ds, names, inputs, ini, lo, hi, free, workers, box, progress):
     """``{sample: (parameter index, value, standard error, group)}`` of the tied parameter
     (:mod:`canopyrt.fit.tie`), one value per group of samples: each sample (``tie_by="sample"``),
@@ -784,13 +840,7 @@ def _tied_values(spec, tie, tie_by, ds, names, inputs, ini, lo, hi, free, worker
     (``"all"``)."""
     from .tie import profile_value, search_columns
 
-    names_t = [tie] if isinstance(tie, str) else list(tie)
-    if len(names_t) != 1 or names_t[0] not in spec.params:
-        raise ValueError(f"tie= takes one parameter of the {spec.model.upper()} model ({', '.join(spec.params)}), "
-                         f"not {tie!r}")
-    k = spec.params.index(names_t[0])
-    if not free[k]:
-        raise ValueError(f"{names_t[0]} is both fixed and tied: give it to one of fixed= or tie=")
+    k = _check_tie(spec, tie, free)
     if tie_by == "sample":
         groups = {n: [n] for n in names}
     elif tie_by == "all":
@@ -875,7 +925,7 @@ def _to_dataset(spec, raw, wl, sources, name, ds, ini, lo, hi, smooth_nm, remove
         attrs[f"upper_{p}"] = float(hi[j])
         if free is not None and not free[j]:
             attrs[f"fixed_{p}"] = float(ini[j])
-    if tied is not None:          # one value for every wavelength, from the profile fit
+    if tied is not None and np.ndim(tied[1]) == 0:      # one value for every wavelength: the profile fit
         k, v, se, group = tied
         p = names[k]
         data[p + "_stderr"] = ("wavelength", np.full(wl.size, se), {
@@ -883,6 +933,13 @@ def _to_dataset(spec, raw, wl, sources, name, ds, ini, lo, hi, smooth_nm, remove
         attrs[f"tied_{p}"] = float(v)
         attrs[f"tied_{p}_stderr"] = float(se)
         attrs["tie_group"] = str(group)
+    elif tied is not None:                               # a smooth spectrum
+        k, v, se, width = tied
+        p = names[k]
+        data[p + "_stderr"] = ("wavelength", np.full(wl.size, np.nan), {
+            "units": "1", "long_name": f"none: {p} is the free fit's spectrum averaged over {width:g} nm, held"})
+        attrs[f"tied_{p}"] = "smooth"
+        attrs["tie_smooth_nm"] = float(width)
     attrs.update({
         "smoothing_nm": float(smooth_nm),
         "outlier_removal": int(bool(remove_outliers)),
