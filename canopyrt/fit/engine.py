@@ -739,8 +739,12 @@ def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bo
         workers = _default_workers(n_wl)
     workers = max(1, min(workers, n_wl))
 
+    kept = {}          # a tied fit's profile search prepares every sample first: kept for the fits
+
     def inputs(name):
         """``(dirs, source index, sources, values (view, fitted wavelength))`` of one sample."""
+        if name in kept:
+            return kept.pop(name)
         sel = view_sample == name
         vals = values_all[sel]
         if smooth_nm > 0:
@@ -756,7 +760,8 @@ def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bo
     box = {"pool": None}
     try:
         if tie is not None and tie_smooth_nm is None:
-            tied = _tied_values(spec, tie, tie_by, ds, names, inputs, ini, lo, hi, free, workers, box, progress)
+            kept.update({n: inputs(n) for n in names})
+            tied = _tied_values(spec, tie, tie_by, ds, names, kept, ini, lo, hi, free, workers, box, progress)
         elif tie_smooth_nm is not None:
             _check_tie(spec, tie, free)
             if tie_by != "sample" or not (float(tie_smooth_nm) > 0):
@@ -833,9 +838,9 @@ def _smooth_spectrum(spec, dirs, src_index, sources, vals, wl, k, ini, lo, hi, f
     return np.interp(wl, wl[ok], sm[ok])
 
 
-def _tied_values(spec, tie, tie_by, ds, names, inputs, ini, lo, hi, free, workers, box, progress):
+def _tied_values(spec, tie, tie_by, ds, names, prepared, ini, lo, hi, free, workers, box, progress):
     """``{sample: (parameter index, value, standard error, group)}`` of the tied parameter
-    (:mod:`canopyrt.fit.tie`), one value per group of samples: each sample (``tie_by="sample"``),
+    (:mod:`canopyrt.fit.tie`; ``prepared``: each sample's fit inputs), one value per group of samples: each sample (``tie_by="sample"``),
     each species (``"species"``: the measurements' per-view ``species`` coordinate) or all
     (``"all"``)."""
     from .tie import profile_value, search_columns
@@ -860,7 +865,6 @@ def _tied_values(spec, tie, tie_by, ds, names, inputs, ini, lo, hi, free, worker
     else:
         raise ValueError(f"tie_by must be 'sample', 'species' or 'all', not {tie_by!r}")
     fixed_free = [f and j != k for j, f in enumerate(free)]
-    prepared = {n: inputs(n) for n in names}
     out = {}
     for group, members in groups.items():
         cols = {n: search_columns(prepared[n][3].shape[1]) for n in members}
