@@ -54,7 +54,9 @@ def _check(args) -> int:
 
     from ..experiment.runner import cache_dir_for
     from ..experiment.spec import load_experiment
-    from ..trace.pilot import photons_to_targets
+    import math
+
+    from ..trace.pilot import target_costs
     from ..trace.pilot import pilot as run_pilot
     from ..trace.workspace import Workspace
 
@@ -82,18 +84,13 @@ def _check(args) -> int:
             ds, e = run_pilot(c.scene, c.photons, seed=c.seed, threads=args.threads, workspace=workspace)
             seconds, rate = e.total_s, f", {e.sun_rate:,.0f} paths/s" if e.sun_rate > 0 else ""
             if c.scene.simulation.target is not None:
-                need = photons_to_targets(c.scene.simulation.target, c.scene, ds, e)
                 said = []
-                for source, n in need.items():
-                    if source == "sun" and e.sun_rate > 0:
-                        n = min(c.photons, n)
-                        seconds += n / e.sun_rate - e.sun_s
-                        said.append(f"about {n:,.0f} photons (the cap {c.photons:,})")
-                    elif source in e.lidar_s:
-                        lidar = next(x for x in c.scene.sensors if x.name == source)
-                        n = min(lidar.photons, n)
-                        seconds += n / lidar.photons * e.lidar_s[source] - e.lidar_s[source]
-                        said.append(f"lidar {source} about {n:,.0f} photons per pulse (the cap {lidar.photons:,})")
+                for t in target_costs(c.scene.simulation.target, c.scene, ds, e):
+                    if math.isfinite(t.seconds):
+                        seconds += t.capped_s() - t.planned_s
+                        n = min(t.need, t.cap)
+                        said.append(f"about {n:,.0f} photons (the cap {t.cap:,})" if t.source == "sun" else
+                                    f"lidar {t.source} about {n:,.0f} photons per pulse (the cap {t.cap:,})")
                 rate += f"; its targets at {', '.join(said)}" if said else ""
             total += seconds
             setup += e.setup_s

@@ -101,23 +101,14 @@ def _estimate(scene, threads) -> None:
           f"relative errors are RMS over cells above 1 % of the largest, worst band")
     target = scene.simulation.target
     if target is not None:
-        from ..trace.pilot import photons_to_targets
-        need = photons_to_targets(target, scene, ds, est)
+        from ..trace.pilot import target_costs
         goals = ", ".join(f"{'every output' if k == '*' else k} {100 * v:g} %" for k, v in target.errors)
         print(f"  the scene's targets ({goals}):")
-        for source, n in need.items():
-            if source == "sun":
-                cap, what = scene.simulation.photons, "sun and sky photons"
-                seconds = est.setup_s + n / est.sun_rate if est.sun_rate > 0 else math.nan
-            elif source in est.lidar_photon_s:
-                lidar = next(s for s in scene.sensors if s.name == source)
-                cap, what = lidar.photons, f"photons per pulse of lidar {source}"
-                seconds = n * len(lidar.pulses) * est.lidar_photon_s[source]
-            else:
-                sensor = next(s for s in scene.sensors if s.name == source)
-                cap, what, seconds = sensor.rays, f"rays of sensor {source}", math.nan
-            print(f"    {what}: " + (f"about {_count(n)}, {_time(seconds)}" if n <= cap else
-                                      f"more than the cap of {cap:,} (about {_count(n)}): the run will stop at the cap"))
+        for c in target_costs(target, scene, ds, est):
+            seconds = c.seconds + (est.setup_s if c.source == "sun" else 0.0)
+            print(f"    {c.what}: " + (f"about {_count(c.need)}, {_time(seconds)}" if c.need <= c.cap else
+                                        f"more than the cap of {c.cap:,} (about {_count(c.need)}): the run will "
+                                        "stop at the cap"))
 
 
 def _pct(x: float) -> str:

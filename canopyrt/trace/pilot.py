@@ -179,3 +179,40 @@ def photons_to_targets(targets, scene, ds, est: Estimate) -> dict:
     grain = {s.name: s.ray_grain for s in scene.sensors if s.outputs()}   # rays: whole chunks
     return {k: math.inf if not math.isfinite(v) else max(1, math.ceil(v / grain.get(k, unit))) * grain.get(k, unit)
             for k, v in need.items()}
+
+
+@dataclass(frozen=True)
+class TargetCost:
+    """What a run's targets cost in one pass: ``source`` (``"sun"``, a lidar's or a measuring
+    sensor's name), ``what`` its count in words, ``need`` (:func:`photons_to_targets`), ``cap``
+    (the scene's count for that pass), ``seconds`` (tracing ``need``, NaN when not timed apart)
+    and ``planned_s`` (what the pilot's estimate counted for the pass at the cap)."""
+
+    source: str
+    what: str
+    need: float
+    cap: int
+    seconds: float
+    planned_s: float
+
+    def capped_s(self) -> float:
+        """Tracing time of ``min(need, cap)``."""
+        return self.seconds * min(1.0, self.cap / self.need) if self.need > 0 else 0.0
+
+
+def target_costs(targets, scene, ds, est: Estimate) -> list[TargetCost]:
+    """Per pass the targets judge: the counts and tracing times that reach them (from the
+    pilot's result ``ds`` and estimate ``est``)."""
+    out = []
+    for source, n in photons_to_targets(targets, scene, ds, est).items():
+        if source == "sun":
+            per = 1.0 / est.sun_rate if est.sun_rate > 0 else math.nan
+            out.append(TargetCost(source, "sun and sky photons", n, scene.simulation.photons, n * per, est.sun_s))
+            continue
+        sensor = next(s for s in scene.sensors if s.name == source)
+        if source in est.lidar_photon_s:
+            out.append(TargetCost(source, f"photons per pulse of lidar {source}", n, sensor.photons,
+                                  n * len(sensor.pulses) * est.lidar_photon_s[source], est.lidar_s[source]))
+        else:
+            out.append(TargetCost(source, f"rays of sensor {source}", n, sensor.rays, math.nan, 0.0))
+    return out
