@@ -658,3 +658,24 @@ def test_tie_smooth_from_the_command_line(tmp_path, capsys):
         assert "--tie n --tie-smooth-nm 4" in got.attrs["command"]
     assert main(["fit", str(src), "-o", str(tmp_path / "x.nc"), "--tie-smooth-nm", "4"]) == 2
     assert "needs --tie NAME" in capsys.readouterr().err
+
+
+def test_tilt_from_the_command_line(tmp_path):
+    # reference: the library's tilted fit of the same data (fit_brdf(tilt=True)), and the tilt the
+    # measurements were made with (test_fit_tilt's generator)
+    from canopyrt.cli import main
+    from canopyrt.fit import fit_brdf
+    from canopyrt.fit.measurements import write_measurements
+    from test_fit_tilt import tilted_measurements
+
+    meas = tilted_measurements(4.0, 70.0).isel(wavelength=slice(0, 3))
+    src = tmp_path / "m.nc"
+    write_measurements(meas, str(src))
+    out = tmp_path / "p.nc"
+    assert main(["fit", str(src), "-o", str(out), "--tilt", "--fix", "n=1.5", "--workers", "1", "--quiet"]) == 0
+    lib = fit_brdf(meas, tilt=True, fixed={"n": 1.5}, workers=1, progress=False)
+    with xr.open_dataset(out, engine="h5netcdf") as got:
+        assert float(got["tilt"]) == pytest.approx(float(lib["tilt"]), abs=1e-9)
+        assert float(got["tilt"]) == pytest.approx(4.0, abs=0.05)
+        assert "--tilt" in got.attrs["command"]
+    assert "Sample tilt (fitted" in (tmp_path / "p.md").read_text()

@@ -241,6 +241,9 @@ def add_parser(subparsers):
                    help="with --tie: one value per sample, per species (a species column) or for all")
     g.add_argument("--tie-smooth-nm", dest="tie_smooth_nm", type=float, default=None, metavar="NM",
                    help="with --tie: a smooth spectrum instead of one value, the free fit averaged over NM nm")
+    g.add_argument("--tilt", action="store_true",
+                   help="fit each sample's tilt too (the leaf leaning from the goniometer's axis, one "
+                        "value for all wavelengths); the parameters are then in the leaf's own frame")
     r = p.add_argument_group("output")
     r.add_argument("--report-dir", dest="report_dir", default=None, metavar="DIR",
                    help="folder for the report (default: the output's folder)")
@@ -283,6 +286,8 @@ def command_line(args):
         argv += ["--tie", args.tie] + (["--tie-by", args.tie_by] if args.tie_by != "sample" else [])
         if getattr(args, "tie_smooth_nm", None) is not None:
             argv += ["--tie-smooth-nm", f"{args.tie_smooth_nm:g}"]
+    if getattr(args, "tilt", False):
+        argv.append("--tilt")
     if args.report_dir is not None:
         argv += ["--report-dir", str(args.report_dir)]
     if not args.report:
@@ -464,6 +469,8 @@ def _fit_kwargs(wavelengths, args, init, bounds, fixed=None):
         kw["tie"], kw["tie_by"] = args.tie, args.tie_by
         if getattr(args, "tie_smooth_nm", None) is not None:
             kw["tie_smooth_nm"] = args.tie_smooth_nm
+    if getattr(args, "tilt", False):
+        kw["tilt"] = True
     return kw
 
 

@@ -24,7 +24,7 @@ when the specular lobe is weak.
 def fit_brdf(measurements, wavelengths=None, sample=None, init=None, bounds=None,
              stability=True, stability_threshold=0.1, smooth_nm=0, remove_outliers=False,
              workers=None, progress=True, fixed=None, tie=None, tie_by="sample",
-             tie_smooth_nm=None) -> xr.Dataset:
+             tie_smooth_nm=None, tilt=False) -> xr.Dataset:
     """Fit :class:`~canopyrt.bsdf.MicrofacetBRDF` ``(kd, ks, n, alpha)`` per wavelength.
 
     The model value of a view is the BCRF ``pi * f_R(wi, wo)`` (dimensionless) with the
@@ -38,4 +38,4 @@ def fit_brdf(measurements, wavelengths=None, sample=None, init=None, bounds=None
                        bounds=bounds, stability=stability,
                        stability_threshold=stability_threshold, smooth_nm=smooth_nm,
                        remove_outliers=remove_outliers, workers=workers, progress=progress, fixed=fixed,
-                       tie=tie, tie_by=tie_by, tie_smooth_nm=tie_smooth_nm)
+                       tie=tie, tie_by=tie_by, tie_smooth_nm=tie_smooth_nm, tilt=tilt)

@@ -16,7 +16,7 @@ beta [0.001, 4]."""
 def fit_btdf(measurements, wavelengths=None, sample=None, init=None, bounds=None,
              stability=True, stability_threshold=0.1, smooth_nm=0, remove_outliers=False,
              workers=None, progress=True, fixed=None, tie=None, tie_by="sample",
-             tie_smooth_nm=None) -> xr.Dataset:
+             tie_smooth_nm=None, tilt=False) -> xr.Dataset:
     """Fit :class:`~canopyrt.bsdf.DualMicrofacetBTDF` ``(kL, n, alpha, alpha2, beta)`` per wavelength.
 
     The model value of a view is the BCTF ``pi * f_T(wi, wo)`` (dimensionless); all source and
@@ -55,6 +55,13 @@ def fit_btdf(measurements, wavelengths=None, sample=None, init=None, bounds=None
         With ``tie_smooth_nm`` (nm) the parameter is a smooth spectrum instead: each sample's free
         fit at its usable wavelengths, averaged over that width, interpolated between, then held
         while the others are fitted again.
+    tilt
+        Fit each sample's tilt too (:mod:`canopyrt.fit.tilt`): the leaf's mean normal leaning from
+        the goniometer's axis, the same at every wavelength, found from 16 wavelengths together
+        before the spectrum is fitted in the leaf's own frame. Variables ``tilt`` and
+        ``tilt_azimuth`` (degrees, azimuth counted like ``phi_o`` from the source) with their
+        ``*_stderr``. For leaves that were not level in the holder: a specular peak short of or
+        beyond the mirror zenith, views at ``phi_o`` and ``360 - phi_o`` that differ.
     stability, stability_threshold
         The paper's multi-regression stability procedure (restart from the midpoint with the
         previous wavelength's parameters when ``|delta n| > stability_threshold``, at most 3
@@ -104,4 +111,4 @@ def fit_btdf(measurements, wavelengths=None, sample=None, init=None, bounds=None
                        bounds=bounds, stability=stability,
                        stability_threshold=stability_threshold, smooth_nm=smooth_nm,
                        remove_outliers=remove_outliers, workers=workers, progress=progress, fixed=fixed,
-                       tie=tie, tie_by=tie_by, tie_smooth_nm=tie_smooth_nm)
+                       tie=tie, tie_by=tie_by, tie_smooth_nm=tie_smooth_nm, tilt=tilt)

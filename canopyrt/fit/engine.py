@@ -698,7 +698,8 @@ def _samples(ds, sample):
 
 def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bounds=None,
                 stability=True, stability_threshold=0.1, smooth_nm=0, remove_outliers=False,
-                workers=None, progress=True, fixed=None, tie=None, tie_by="sample", tie_smooth_nm=None):
+                workers=None, progress=True, fixed=None, tie=None, tie_by="sample", tie_smooth_nm=None,
+                tilt=False):
     """Fit ``spec``'s model per wavelength (see the module docstring); returns the fit-result dataset.
 
     Arguments as :func:`canopyrt.fit.fit_btdf`; ``spec`` is :data:`BTDF` or :data:`BRDF`.
@@ -753,9 +754,13 @@ def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bo
         if remove_outliers:
             vals = np.where(low_outliers(vals, ti_all[sel]), np.nan, vals)
         sources = np.unique(ti_all[sel])
-        return dirs_all[sel], np.searchsorted(sources, ti_all[sel]), sources, vals
+        prepared = dirs_all[sel], np.searchsorted(sources, ti_all[sel]), sources, vals
+        if tilt:
+            prepared, tilts[name] = _level(spec, prepared, ini, lo, hi, free, workers, box)
+        return prepared
 
     tied = {}
+    tilts = {}         # sample: (tx, ty, covariance) of the fitted tilt (canopyrt.fit.tilt)
     results = []
     box = {"pool": None}
     try:
@@ -791,7 +796,8 @@ def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bo
                 scale = float(np.nanmean(vals))
             raw["nrmse_sample"] = raw["rmse"] / scale if scale > 0 else np.full(n_wl, np.nan)
             results.append(_to_dataset(spec, raw, all_wl[idx], sources, name, ds, ini_s, lo, hi,
-                                       smooth_nm, remove_outliers, stability, threshold, free, tied_s))
+                                       smooth_nm, remove_outliers, stability, threshold, free, tied_s,
+                                       tilts.get(name)))
     finally:
         if box.get("pool") is not None:
             box["pool"].shutdown(wait=True, cancel_futures=True)
@@ -889,8 +895,31 @@ def _tied_values(spec, tie, tie_by, ds, names, prepared, ini, lo, hi, free, work
     return out
 
 
+def _level(spec, prepared, ini, lo, hi, free, workers, box):
+    """``(inputs in the leaf's frame, (tx, ty, covariance))``: one sample's fit inputs turned by
+    its fitted tilt (:mod:`canopyrt.fit.tilt`, the profile over a few wavelengths)."""
+    from .tilt import profile_tilt, search_columns, to_leaf_frame
+
+    dirs, src, sources, vals = prepared
+    cols = search_columns(vals.shape[1])
+    sub = vals[:, cols]
+
+    def chi2(tx, ty):
+        d, v, scale = to_leaf_frame(dirs, sub, tx, ty)
+        raw = _run_fits(spec.model, d, src, sources.size, v, ini, lo, hi, False, 1.0, workers, False,
+                        box, "", free)
+        c = raw["chi2"]
+        return float(np.sum(c[np.isfinite(c)])) / float(np.nanmean(scale * scale))
+
+    obs = int(np.isfinite(sub).sum())
+    fitted = cols.size * int(sum(bool(f) for f in free)) + 2
+    tx, ty, cov = profile_tilt(chi2, obs, fitted)
+    d, v, _scale = to_leaf_frame(dirs, vals, tx, ty)
+    return (d, src, sources, v), (tx, ty, cov)
+
+
 def _to_dataset(spec, raw, wl, sources, name, ds, ini, lo, hi, smooth_nm, remove_outliers,
-                stability, threshold, free=None, tied=None):
+                stability, threshold, free=None, tied=None, tilt=None):
     from .. import __version__
 
     names = list(spec.params)
@@ -944,6 +973,18 @@ def _to_dataset(spec, raw, wl, sources, name, ds, ini, lo, hi, smooth_nm, remove
             "units": "1", "long_name": f"none: {p} is the free fit's spectrum averaged over {width:g} nm, held"})
         attrs[f"tied_{p}"] = "smooth"
         attrs["tie_smooth_nm"] = float(width)
+    if tilt is not None:
+        from .tilt import polar
+
+        d, a, sd, sa = polar(*tilt)
+        for key, value, text in (("tilt", d, "the sample's tilt: its mean normal's zenith in the goniometer's frame"),
+                                 ("tilt_azimuth", a, "azimuth of the sample's tilt, counted like phi_o from "
+                                                     "the source (0: leaning toward the source)")):
+            data[key] = ((), value, {"units": "deg", "long_name": text + " (fitted; the parameters are "
+                                                                  "in the leaf's own frame)"})
+            data[key + "_stderr"] = ((), sd if key == "tilt" else sa, {
+                "units": "deg", "long_name": f"standard error of {key} (profile curvature)"})
+        attrs["tilt_fitted"] = 1
     attrs.update({
         "smoothing_nm": float(smooth_nm),
         "outlier_removal": int(bool(remove_outliers)),

@@ -612,6 +612,8 @@ def _sample_section(name, res, figures, level="##"):
         lines += [f"{sub} Identifiability", ""]
         if fixed:
             lines.append(f"Fixed (not fitted): {', '.join(fixed)}.")
+        if "tilt" in res:
+            lines.append(_tilt_text(res))
         lines += [f"- {f.message()}" for f in found] if found else [
             "The views separate every fitted parameter: no pair has |r| >= 0.95, and none lies on a bound, "
             "at half the wavelengths or more."]
@@ -654,6 +656,15 @@ def _sample_section(name, res, figures, level="##"):
             lines.append(f"![{label}]({os.path.basename(path)})")
             lines.append("")
     return lines
+
+
+def _tilt_text(res):
+    """One sentence on the sample's fitted tilt (:mod:`canopyrt.fit.tilt`)."""
+    d, a = float(res["tilt"].values), float(res["tilt_azimuth"].values)
+    sd, sa = float(res["tilt_stderr"].values), float(res["tilt_azimuth_stderr"].values)
+    err = (lambda v: f" ± {v:.2f}°" if np.isfinite(v) else "")
+    return (f"Sample tilt (fitted, one value for all wavelengths): {d:.2f}°{err(sd)} toward azimuth "
+            f"{a:.1f}°{err(sa)} (0° = toward the source); the parameters are in the leaf's own frame.")
 
 
 def _provenance(result):

@@ -12,11 +12,13 @@ their 2,101 wavelengths (400-2500 nm) with ``canopyrt.fit.fit_brdf`` on all core
 * ``n fixed at 1.5``: the cuticle's refractive index held (``fixed={"n": 1.5}``), which one
   source zenith per leaf cannot separate from ``ks``;
 * ``n tied``: one ``n`` per leaf for all wavelengths, the best for the whole spectrum
-  (``tie="n"``).
+  (``tie="n"``);
+* the last two with the leaf's tilt fitted too (``tilt=True``): each leaf's mean normal leaning
+  from the goniometer's axis, one value per leaf (:mod:`canopyrt.fit.tilt`).
 
 Per configuration: the wall time, the median over leaves of the median NRMSE over 450-2300 nm,
 the share of wavelengths that converged, that are usable (converged and at no bound) and that
-end with a parameter on a bound. Writes ``report.md`` and ``nrmse_by_configuration.png``
+end with a parameter on a bound. Writes ``report_<set>.md`` and ``nrmse_by_configuration_<set>.png``
 beside this script (or in ``--out``); the candidate lobes are compared by ``candidates.py``.
 """
 
@@ -40,6 +42,8 @@ CONFIGS = {
     "free": {},
     "n fixed at 1.5": {"fixed": {"n": 1.5}},
     "n tied (one per leaf)": {"tie": "n"},
+    "n fixed at 1.5, tilt fitted": {"fixed": {"n": 1.5}, "tilt": True},
+    "n tied, tilt fitted": {"tie": "n", "tilt": True},
 }
 
 
@@ -62,7 +66,9 @@ def summary(res):
         conv.append(flag_share(d, "success"))
         usable.append(success_share(d))
         bound.append(flag_share(d, "at_bound"))
-    return {"median NRMSE": float(np.nanmedian(med)), "90th pct NRMSE": float(np.nanpercentile(med, 90)),
+    tilt = np.atleast_1d(res["tilt"].values) if "tilt" in res else np.array([np.nan])
+    return {"median tilt (deg)": float(np.nanmedian(tilt)),
+            "median NRMSE": float(np.nanmedian(med)), "90th pct NRMSE": float(np.nanpercentile(med, 90)),
             "converged": float(np.mean(conv)), "usable": float(np.mean(usable)), "on a bound": float(np.mean(bound))}
 
 
@@ -72,7 +78,9 @@ def main(argv=None) -> int:
     ap.add_argument("--leaves", type=int, default=30)
     ap.add_argument("--set", dest="which", default="principal", choices=("principal", "hemispherical"))
     ap.add_argument("--out", default=HERE)
+    ap.add_argument("--only", default=None, help="comma-separated configuration names (default: all)")
     args = ap.parse_args(argv)
+    configs = CONFIGS if not args.only else {k: CONFIGS[k] for k in args.only.split(",")}
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -87,7 +95,7 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         prospecular.convert(args.dataset_dir, meas, args.which, leaves, progress=False)
         t_read = time.perf_counter() - t0
-        for name, kw in CONFIGS.items():
+        for name, kw in configs.items():
             t0 = time.perf_counter()
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", IdentifiabilityWarning)
@@ -108,7 +116,7 @@ def main(argv=None) -> int:
     ax.legend(fontsize=8)
     ax.set_title(f"Lambertian + GGX BRDF fitted to {len(leaves)} measured leaves ({args.which} set)", fontsize=9)
     fig.tight_layout()
-    png = os.path.join(args.out, "nrmse_by_configuration.png")
+    png = os.path.join(args.out, f"nrmse_by_configuration_{args.which}.png")
     fig.savefig(png, dpi=110)
     stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     lines = ["# The leaf BRDF fit on real measured leaves", "",
@@ -118,15 +126,18 @@ def main(argv=None) -> int:
              f"{len(leaves)} leaves spread over the species, all 2,101 wavelengths (400-2500 nm), one source "
              f"zenith per leaf. Reading the workbooks took {t_read:.0f} s.", "",
              "| configuration | wall time | median NRMSE 450-2300 nm (median over leaves) | 90th percentile | "
-             "converged | usable (converged, at no bound) | a parameter on a bound |", "|---|---|---|---|---|---|---|"]
+             "converged | usable (converged, at no bound) | a parameter on a bound | median tilt |",
+             "|---|---|---|---|---|---|---|---|"]
     lines += [f"| {n} | {t:.0f} s | {s['median NRMSE']:.4f} | {s['90th pct NRMSE']:.4f} | {100 * s['converged']:.1f} % | "
-              f"{100 * s['usable']:.1f} % | {100 * s['on a bound']:.1f} % |" for n, t, s in rows]
+              f"{100 * s['usable']:.1f} % | {100 * s['on a bound']:.1f} % | "
+              + ("-" if not np.isfinite(s["median tilt (deg)"]) else f"{s['median tilt (deg)']:.1f} deg") + " |"
+              for n, t, s in rows]
     lines += ["", f"![median NRMSE against wavelength]({os.path.basename(png)})", "",
               "Leaves: " + ", ".join(leaves) + ".", "",
               "Targets of issue 23 (for the model the project adopts): median NRMSE <= 0.02 over 450-2300 nm with "
               ">= 95 % of the wavelengths converged and at no bound the user did not set; 30 leaves x 2101 "
               "wavelengths in <= 5 minutes on 2 cores."]
-    md = os.path.join(args.out, "report.md")
+    md = os.path.join(args.out, f"report_{args.which}.md")
     with open(md, "w") as f:
         f.write("\n".join(lines) + "\n")
     print(f"wrote {md}")
