@@ -20,6 +20,13 @@ from test_fit_btdf import clean_values, goniometer, pattern, stack
 
 NAMES = ("kd", "ks", "n", "alpha")
 
+
+def fit4(*args, **kw):
+    """The four-parameter fit (ks freed: by default the BRDF fit holds ks at 1), whose mechanisms
+    these tests check; the default three-parameter fit is tested at the end."""
+    return fit_brdf(*args, free=("ks",), **kw)
+
+
 TRUE_SETS = [
     dict(kd=0.05, ks=0.30, n=1.50, alpha=0.30),
     dict(kd=0.40, ks=0.10, n=1.40, alpha=0.60),
@@ -52,7 +59,7 @@ def test_bcrf_kernels_match_class_eval():
 
 def test_noise_free_recovery_and_format():
     wl = np.arange(500.0, 500.0 + len(TRUE_SETS))
-    res = fit_brdf(goniometer(stack(TRUE_SETS), wl, model="brdf"), workers=1, progress=False)
+    res = fit4(goniometer(stack(TRUE_SETS), wl, model="brdf"), workers=1, progress=False)
     for i, true in enumerate(TRUE_SETS):
         for k in NAMES:
             assert float(res[k].values[i]) == pytest.approx(true[k], rel=0.01), (i, k)
@@ -83,7 +90,7 @@ def test_noisy_nrmse_tracks_the_noise():
     A = S @ (np.eye(y.size) - H) @ S
     e_rss, sd = np.trace(A), np.sqrt(2 * np.trace(A @ A) / W)
     ds = goniometer(true, np.arange(600.0, 600.0 + W), snr=snr, seed=4, model="brdf")
-    res = fit_brdf(ds, workers=1, progress=False)
+    res = fit4(ds, workers=1, progress=False)
     rss = (res["nrmse"].values * ds["bcrf"].values.mean(axis=0)) ** 2 * y.size
     assert abs(rss.mean() - e_rss) < 4 * sd, (rss.mean(), e_rss, sd)
 
@@ -91,12 +98,12 @@ def test_noisy_nrmse_tracks_the_noise():
 def test_lambertian_leaf_and_wrong_quantity():
     """A leaf without specular lobe (ks = 0): ks is pinned at its lower bound (flagged
     ``at_bound``, not raised), n and alpha are undetermined. Transmittance data are refused with a pointer."""
-    res = fit_brdf(goniometer(dict(kd=0.3, ks=0.0, n=1.5, alpha=0.3), [500.0, 501.0], model="brdf"),
+    res = fit4(goniometer(dict(kd=0.3, ks=0.0, n=1.5, alpha=0.3), [500.0, 501.0], model="brdf"),
                    workers=1, progress=False)
     assert res["at_bound"].all() and res["ks"].values == pytest.approx([0.0, 0.0], abs=1e-3)
     assert res["kd"].values == pytest.approx([0.3, 0.3], rel=1e-3)
     with pytest.raises(ValueError, match="fit_btdf"):
-        fit_brdf(goniometer(dict(kL=0.2, n=1.4, alpha=0.5, alpha2=0.6, beta=0.8), [500.0]),
+        fit4(goniometer(dict(kL=0.2, n=1.4, alpha=0.5, alpha2=0.6, beta=0.8), [500.0]),
                  progress=False)
 
 
@@ -107,7 +114,7 @@ def test_a_fixed_parameter_is_held_and_the_others_fitted():
     s^2 the residual sum of squares over m - 3 degrees of freedom)."""
     true = TRUE_SETS[0]
     wl = np.array([500.0, 501.0])
-    res = fit_brdf(goniometer(stack([true, true]), wl, model="brdf"), fixed={"n": true["n"]},
+    res = fit4(goniometer(stack([true, true]), wl, model="brdf"), fixed={"n": true["n"]},
                    workers=1, progress=False)
     for k in ("kd", "ks", "alpha"):
         assert res[k].values == pytest.approx([true[k]] * 2, rel=0.01), k
@@ -118,7 +125,7 @@ def test_a_fixed_parameter_is_held_and_the_others_fitted():
     assert np.isnan(corr[2]).all() and np.isnan(corr[:, 2]).all() and np.isfinite(corr[[0, 1, 3]][:, [0, 1, 3]]).all()
 
     ds = goniometer(stack([true]), np.array([500.0]), snr=300, seed=8, model="brdf")
-    res = fit_brdf(ds, fixed={"n": 1.5}, workers=1, progress=False, stability=False)
+    res = fit4(ds, fixed={"n": 1.5}, workers=1, progress=False, stability=False)
     p = np.array([float(res[k].values[0]) for k in NAMES])
     ti, to, po = pattern()
     d = K.goniometer_dirs(ti, to, po, transmission=False)
@@ -140,7 +147,7 @@ def test_a_fixed_parameter_is_held_and_the_others_fitted():
 
 
 @pytest.mark.parametrize("fixed,match", [
-    ({"n": 3.0}, "fixed n = 3.0 lies outside its bounds"),
+    ({"n": 6.0}, "fixed n = 6.0 lies outside its bounds"),
     ({"nn": 1.5}, "unknown parameters"),
     ({"kd": 0.1, "ks": 0.2, "n": 1.5, "alpha": 0.3}, "every parameter is fixed"),
 ])
@@ -158,17 +165,17 @@ def test_a_tied_parameter_is_the_minimum_of_the_profile():
     wl = np.arange(500.0, 508.0)
     sets = [dict(kd=0.05 + 0.02 * j, ks=0.3, n=1.45, alpha=0.25 + 0.02 * j) for j in range(wl.size)]
     ds = goniometer(stack(sets), wl, snr=200, seed=5, model="brdf")
-    res = fit_brdf(ds, tie="n", workers=1, progress=False)
+    res = fit4(ds, tie="n", workers=1, progress=False)
     v, se = res.attrs["tied_n"], res.attrs["tied_n_stderr"]
     assert np.all(res["n"].values == v) and np.all(res["n_stderr"].values == se)
     assert abs(v - 1.45) < 3 * se and 0 < se < 0.05
     grid = np.linspace(1.3, 1.6, 31)
     m = np.isfinite(ds["bcrf"].values).sum(axis=0)
-    prof = [float(np.sum(fit_brdf(ds, fixed={"n": g}, workers=1, progress=False, stability=False)["rmse"].values ** 2 * m))
+    prof = [float(np.sum(fit4(ds, fixed={"n": g}, workers=1, progress=False, stability=False)["rmse"].values ** 2 * m))
             for g in grid]
     assert abs(v - grid[int(np.argmin(prof))]) <= grid[1] - grid[0]
     with pytest.raises(ValueError, match="both fixed and tied"):
-        fit_brdf(ds, tie="n", fixed={"n": 1.5}, workers=1, progress=False)
+        fit4(ds, tie="n", fixed={"n": 1.5}, workers=1, progress=False)
 
 
 def test_tying_across_the_samples_of_a_species():
@@ -183,15 +190,15 @@ def test_tying_across_the_samples_of_a_species():
         d = d.assign_coords(sample=("view", [f"leaf{j}"] * d.sizes["view"]), species=("view", [sp] * d.sizes["view"]))
         parts.append(d)
     ds = xr.concat(parts, dim="view")
-    by = fit_brdf(ds, tie="n", tie_by="species", workers=1, progress=False)
+    by = fit4(ds, tie="n", tie_by="species", workers=1, progress=False)
     n = {s: float(by["n"].sel(sample=s).values[0]) for s in ("leaf0", "leaf1", "leaf2")}
     assert n["leaf0"] == n["leaf1"] != n["leaf2"]
-    oaks = fit_brdf(ds.isel(view=np.asarray(ds["species"].values) == "oak"), tie="n", tie_by="all",
+    oaks = fit4(ds.isel(view=np.asarray(ds["species"].values) == "oak"), tie="n", tie_by="all",
                     workers=1, progress=False)
     assert float(oaks["n"].values[0, 0]) == pytest.approx(n["leaf0"], abs=1e-12)
     assert abs(n["leaf0"] - 1.4) < 0.05 and abs(n["leaf2"] - 1.6) < 0.05
     with pytest.raises(ValueError, match="per-view 'species' coordinate"):
-        fit_brdf(parts[0].drop_vars("species"), tie="n", tie_by="species", workers=1, progress=False)
+        fit4(parts[0].drop_vars("species"), tie="n", tie_by="species", workers=1, progress=False)
 
 
 def test_a_smoothly_tied_parameter_is_the_free_fits_moving_average():
@@ -202,8 +209,8 @@ def test_a_smoothly_tied_parameter_is_the_free_fits_moving_average():
     true_n = np.linspace(1.40, 1.60, wl.size)
     sets = [dict(kd=0.1, ks=0.3, n=float(v), alpha=0.3) for v in true_n]
     ds = goniometer(stack(sets), wl, snr=300, seed=9, model="brdf")
-    free = fit_brdf(ds, workers=1, progress=False)
-    res = fit_brdf(ds, tie="n", tie_smooth_nm=6.0, workers=1, progress=False)
+    free = fit4(ds, workers=1, progress=False)
+    res = fit4(ds, tie="n", tie_smooth_nm=6.0, workers=1, progress=False)
     ok = free["success"].values & ~free["at_bound"].values
     v = np.where(ok, free["n"].values, np.nan)
     want = np.array([np.nanmean(v[np.abs(wl - w) <= 3.0 + 1e-9]) for w in wl])
@@ -212,4 +219,47 @@ def test_a_smoothly_tied_parameter_is_the_free_fits_moving_average():
     assert np.max(np.abs(res["n"].values - true_n)) < 0.05
     assert np.std(np.diff(res["n"].values)) < np.std(np.diff(free["n"].values))
     with pytest.raises(ValueError, match="tie_by='sample'"):
-        fit_brdf(ds, tie="n", tie_smooth_nm=6.0, tie_by="all", workers=1, progress=False)
+        fit4(ds, tie="n", tie_smooth_nm=6.0, tie_by="all", workers=1, progress=False)
+
+
+# ------------------------------------------------------------------ the default: ks held at 1
+
+
+def test_the_default_fit_holds_ks_at_1_and_lets_n_set_the_lobe():
+    """Reference: leaves generated with ks = 1 (the Bousquet et al. 2005 form), n up to 3.2 (beyond
+    the old bound 2.5): kd, n, alpha recovered to 1 % noise free, ks recorded as held, no
+    parameter at a bound, and no identifiability warning (one source zenith no longer has a
+    ks-n pair to confuse)."""
+    import warnings
+
+    from canopyrt.fit import IdentifiabilityWarning
+
+    sets = [dict(kd=0.05, ks=1.0, n=1.5, alpha=0.3), dict(kd=0.3, ks=1.0, n=2.4, alpha=0.5),
+            dict(kd=0.1, ks=1.0, n=3.2, alpha=0.15)]
+    ds = goniometer(stack(sets), np.arange(500.0, 503.0), model="brdf")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", IdentifiabilityWarning)
+        res = fit_brdf(ds, workers=1, progress=False)
+    for i, true in enumerate(sets):
+        for k in ("kd", "n", "alpha"):
+            assert float(res[k].values[i]) == pytest.approx(true[k], rel=0.01), (i, k)
+    assert np.all(res["ks"].values == 1.0) and res.attrs["fixed_ks"] == 1.0
+    assert not res["at_bound"].any() and res["success"].all()
+    assert float(res["ks_stderr"].values[0]) == 0.0
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(free=("ks",), fixed={"ks": 0.5}), "both fixed and freed"),
+    (dict(bounds={"ks": (0.0, 0.5)}), r"holds ks at 1 unless it is freed.*free=\('ks',\)"),
+    (dict(free=("gloss",)), "free= has unknown parameters"),
+])
+def test_freeing_errors_say_what_to_change(kw, match):
+    with pytest.raises(ValueError, match=match):
+        fit_brdf(goniometer(stack([TRUE_SETS[0]]), np.array([500.0]), model="brdf"), workers=1, progress=False, **kw)
+
+
+def test_a_fixed_value_replaces_the_held_ks():
+    # reference: the held value's rule (a parameter fixed= names is the caller's to hold)
+    ds = goniometer(stack([TRUE_SETS[0]] * 2), np.array([500.0, 501.0]), model="brdf")
+    res = fit_brdf(ds, fixed={"ks": 0.3}, workers=1, progress=False)
+    assert res.attrs["fixed_ks"] == 0.3 and res["n"].values == pytest.approx([1.5, 1.5], rel=0.01)

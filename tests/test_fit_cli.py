@@ -469,7 +469,7 @@ def test_end_to_end_two_samples_brdf_netcdf(tmp_path, capsys):
     path = tmp_path / "refl.nc"
     write_measurements(meas, path)
     out = tmp_path / "refl_params.nc"
-    assert main(["fit", str(path), "-o", str(out), "--workers", "1"]) == 0, capsys.readouterr().err
+    assert main(["fit", str(path), "-o", str(out), "--workers", "1", "--free", "ks"]) == 0, capsys.readouterr().err
     stdout = capsys.readouterr().out
     assert "sample a: fitted 2 wavelengths" in stdout and "sample b: fitted 2 wavelengths" in stdout
     with xr.open_dataset(out, engine="h5netcdf") as res:
@@ -554,7 +554,7 @@ def test_fix_holds_a_parameter_from_the_command_line(tmp_path, capsys):
     with xr.open_dataset(out, engine="h5netcdf") as got:
         np.testing.assert_allclose(got["ks"].values, lib["ks"].values, rtol=1e-12)
         assert got.attrs["fixed_n"] == 1.5 and "--fix n=1.5" in got.attrs["command"]
-    for bad, said in ((["--fix", "n=3"], "--fix n=3 lies outside the default bounds 1..2.5 of n"),
+    for bad, said in ((["--fix", "n=6"], "--fix n=6 lies outside the default bounds 1..5 of n"),
                       (["--fix", "kd=0.1", "ks=0.2", "n=1.5", "alpha=0.3"], "leave at least one to fit"),
                       (["--fix", "q=1"], "no parameter 'q'")):
         assert main(["fit", str(src), "-o", str(tmp_path / "x.nc"), *bad]) == 2
@@ -672,10 +672,29 @@ def test_tilt_from_the_command_line(tmp_path):
     src = tmp_path / "m.nc"
     write_measurements(meas, str(src))
     out = tmp_path / "p.nc"
-    assert main(["fit", str(src), "-o", str(out), "--tilt", "--fix", "n=1.5", "--workers", "1", "--quiet"]) == 0
-    lib = fit_brdf(meas, tilt=True, fixed={"n": 1.5}, workers=1, progress=False)
+    assert main(["fit", str(src), "-o", str(out), "--tilt", "--workers", "1", "--quiet"]) == 0
+    lib = fit_brdf(meas, tilt=True, workers=1, progress=False)
     with xr.open_dataset(out, engine="h5netcdf") as got:
         assert float(got["tilt"]) == pytest.approx(float(lib["tilt"]), abs=1e-9)
         assert float(got["tilt"]) == pytest.approx(4.0, abs=0.05)
         assert "--tilt" in got.attrs["command"]
     assert "Sample tilt (fitted" in (tmp_path / "p.md").read_text()
+
+
+def test_free_from_the_command_line(tmp_path, capsys):
+    # reference: the library's four-parameter fit of the same data (fit_brdf(free=("ks",)))
+    from canopyrt.fit import fit_brdf
+    from canopyrt.fit.measurements import write_measurements
+    from test_fit_btdf import goniometer, stack
+
+    meas = goniometer(stack([dict(kd=0.1, ks=0.3, n=1.5, alpha=0.3)] * 2), np.array([500.0, 501.0]), model="brdf")
+    src = tmp_path / "m.nc"
+    write_measurements(meas, str(src))
+    out = tmp_path / "p.nc"
+    assert main(["fit", str(src), "-o", str(out), "--free", "KS", "--workers", "1", "--no-report", "--quiet"]) == 0
+    lib = fit_brdf(meas, free=("ks",), workers=1, progress=False)
+    with xr.open_dataset(out, engine="h5netcdf") as got:
+        np.testing.assert_allclose(got["ks"].values, lib["ks"].values, rtol=1e-12)
+        assert "--free ks" in got.attrs["command"] and "fixed_ks" not in got.attrs
+    assert main(["fit", str(src), "-o", str(tmp_path / "x.nc"), "--free", "ks", "--fix", "ks=0.3"]) == 2
+    assert "freed or fixed, not both" in capsys.readouterr().err

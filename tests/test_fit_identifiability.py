@@ -45,7 +45,7 @@ def test_one_source_zenith_cannot_separate_ks_from_n():
     ds, d, y = _principal_plane([40.0])
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        res = fit_brdf(ds, workers=1, progress=False)
+        res = fit_brdf(ds, workers=1, progress=False, free=("ks",))
     found = identifiability(res)
     pairs = [f.params for f in found if f.kind == "correlated"]
     assert ("ks", "n") in pairs, found
@@ -65,18 +65,18 @@ def test_one_source_zenith_cannot_separate_ks_from_n():
     assert float(res["correlation"].values[0, 1, 2]) == pytest.approx(r, abs=0.01)
     assert abs(r) >= 0.95
     # with n fixed nothing is left to report about it
-    res = fit_brdf(ds, workers=1, progress=False, fixed={"n": 1.5})
+    res = fit_brdf(ds, workers=1, progress=False, fixed={"n": 1.5}, free=("ks",))
     assert not [f for f in identifiability(res) if "n" in f.params]
 
 
 def test_several_source_zeniths_can_and_a_missing_lobe_sits_on_its_bound():
     ds, _, _ = _principal_plane([0.0, 20.0, 40.0, 60.0])
-    res = fit_brdf(ds, workers=1, progress=False)
+    res = fit_brdf(ds, workers=1, progress=False, free=("ks",))
     assert not [f for f in identifiability(res) if f.kind == "correlated"], identifiability(res)
     flat, _, _ = _principal_plane([20.0, 40.0], dict(TRUE, ks=0.0), snr=None)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", IdentifiabilityWarning)
-        res = fit_brdf(flat, workers=1, progress=False)
+        res = fit_brdf(flat, workers=1, progress=False, free=("ks",))
     (f,) = [f for f in identifiability(res) if f.kind == "at_bound" and f.params == ("ks",)]
     assert f.value == 0.0 and f.share == 1.0
     assert "ks lies on its bound 0 at 100 % of the wavelengths" in f.message()

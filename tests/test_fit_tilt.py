@@ -23,8 +23,9 @@ from canopyrt.bsdf import MicrofacetBRDF
 from canopyrt.fit.brdf import fit_brdf
 from canopyrt.fit.tilt import leaf_rotation, polar, to_leaf_frame
 
-SETS = dict(kd=np.linspace(0.05, 0.35, 6), ks=np.linspace(0.6, 0.3, 6), n=np.full(6, 1.5),
+SETS = dict(kd=np.linspace(0.05, 0.35, 6), ks=np.ones(6), n=np.linspace(2.2, 1.6, 6),
             alpha=np.linspace(0.2, 0.35, 6))
+"""The default fit's model (ks held at 1, the lobe's size set by n)."""
 
 
 def normal(tilt, azimuth):
@@ -81,13 +82,13 @@ def test_a_view_the_tilt_moves_behind_the_leaf_is_left_out():
 
 def test_a_tilted_leaf_is_levelled_and_its_spectrum_recovered():
     ds = tilted_measurements(4.0, 70.0)
-    with pytest.warns(UserWarning):          # ks and n: one source zenith cannot separate them
-        flat = fit_brdf(ds, workers=1, progress=False)
-        res = fit_brdf(ds, tilt=True, workers=1, progress=False)
+    flat = fit_brdf(ds, workers=1, progress=False)
+    res = fit_brdf(ds, tilt=True, workers=1, progress=False)
     assert float(res["tilt"]) == pytest.approx(4.0, abs=0.05)
     assert float(res["tilt_azimuth"]) == pytest.approx(70.0, abs=1.0)
     for k, v in SETS.items():
         assert res[k].values == pytest.approx(v, rel=0.01), k
+    assert res.attrs["fixed_ks"] == 1.0
     assert np.all(res["nrmse"].values < 1e-3)
     # the level fit cannot reach the tilted leaf's values (a check that the test sees the tilt)
     assert np.all(flat["nrmse"].values > 10 * res["nrmse"].values)
@@ -95,11 +96,11 @@ def test_a_tilted_leaf_is_levelled_and_its_spectrum_recovered():
 
 
 def _joint_model(theta):
-    """All views x wavelengths of the generator for ``theta = (tx, ty, kd[6], ks[6], alpha[6])``."""
+    """All views x wavelengths of the generator for ``theta = (tx, ty, kd[6], n[6], alpha[6])``."""
     tx, ty = theta[:2]
-    kd, ks, alpha = np.asarray(theta[2:]).reshape(3, -1)
+    kd, n, alpha = np.asarray(theta[2:]).reshape(3, -1)
     return tilted_measurements(math.hypot(tx, ty), math.degrees(math.atan2(ty, tx)),
-                               sets=dict(kd=kd, ks=ks, n=np.full(kd.size, 1.5), alpha=alpha))["bcrf"].values.ravel()
+                               sets=dict(kd=kd, ks=np.ones(kd.size), n=n, alpha=alpha))["bcrf"].values.ravel()
 
 
 def test_the_tilts_standard_errors_are_the_linearised_ones():
@@ -110,7 +111,7 @@ def test_the_tilts_standard_errors_are_the_linearised_ones():
     parameters, so s / sigma scatters by ~5 %); the errors actually made lie within 4 of them."""
     tilt, az = 3.0, -40.0
     a = math.radians(az)
-    theta = np.r_[tilt * math.cos(a), tilt * math.sin(a), SETS["kd"], SETS["ks"], SETS["alpha"]]
+    theta = np.r_[tilt * math.cos(a), tilt * math.sin(a), SETS["kd"], SETS["n"], SETS["alpha"]]
     y = _joint_model(theta)
     jac = np.empty((y.size, theta.size))
     for k in range(theta.size):
@@ -122,7 +123,7 @@ def test_the_tilts_standard_errors_are_the_linearised_ones():
     cov = sigma ** 2 * np.linalg.inv(jac.T @ jac)[:2, :2]
     ds = tilted_measurements(tilt, az)
     ds["bcrf"] = ds["bcrf"] + sigma * np.random.default_rng(5).standard_normal(ds["bcrf"].shape)
-    res = fit_brdf(ds, tilt=True, fixed={"n": 1.5}, workers=1, progress=False)
+    res = fit_brdf(ds, tilt=True, workers=1, progress=False)
     d, b = float(res["tilt"]), math.radians(float(res["tilt_azimuth"]))
     u, v = np.array([math.cos(b), math.sin(b)]), np.array([-math.sin(b), math.cos(b)])
     along, across = float(res["tilt_stderr"]), d * math.radians(float(res["tilt_azimuth_stderr"]))
@@ -133,7 +134,7 @@ def test_the_tilts_standard_errors_are_the_linearised_ones():
 
 
 def test_a_level_leafs_tilt_is_zero_within_its_error():
-    res = fit_brdf(tilted_measurements(0.0, 0.0, snr=200.0, seed=11), tilt=True, fixed={"n": 1.5},
-                   workers=1, progress=False)
+    res = fit_brdf(tilted_measurements(0.0, 0.0, snr=200.0, seed=11), tilt=True, workers=1,
+                   progress=False)
     se = float(res["tilt_stderr"])
     assert np.isfinite(se) and float(res["tilt"]) < 4 * se

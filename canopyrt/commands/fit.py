@@ -234,6 +234,9 @@ def add_parser(subparsers):
     g.add_argument("--fix", action="append", nargs="+", default=None, metavar="NAME=VALUE",
                    help="hold a parameter at a value at every wavelength instead of fitting it, e.g. "
                         "n=1.5 (what the views cannot identify: see the report's identifiability)")
+    g.add_argument("--free", nargs="+", default=None, metavar="NAME",
+                   help="fit a parameter the model holds by default (the BRDF holds ks at 1: its lobe's "
+                        "size is set by n), e.g. --free ks")
     g.add_argument("--tie", default=None, metavar="NAME",
                    help="give a parameter one value for every wavelength, the one that fits the whole "
                         "spectrum best (a profile fit), e.g. n")
@@ -282,6 +285,8 @@ def command_line(args):
         argv += ["--bounds", *_items(args.bounds)]
     if getattr(args, "fix", None):
         argv += ["--fix", *_items(args.fix)]
+    if getattr(args, "free", None):
+        argv += ["--free", *args.free]
     if getattr(args, "tie", None):
         argv += ["--tie", args.tie] + (["--tie-by", args.tie_by] if args.tie_by != "sample" else [])
         if getattr(args, "tie_smooth_nm", None) is not None:
@@ -471,6 +476,8 @@ def _fit_kwargs(wavelengths, args, init, bounds, fixed=None):
             kw["tie_smooth_nm"] = args.tie_smooth_nm
     if getattr(args, "tilt", False):
         kw["tilt"] = True
+    if getattr(args, "free", None):
+        kw["free"] = tuple(args.free)
     return kw
 
 
@@ -552,6 +559,11 @@ def run(args) -> int:
         bounds = parse_bounds(args.bounds, model)
         fixed = parse_init(getattr(args, "fix", None), model, "--fix")
         check_start(model, init, bounds, fixed)
+        if getattr(args, "free", None):
+            args.free = [_canonical(k.strip(), model, "--free", k) for k in args.free]
+            both = [k for k in args.free if k in fixed]
+            if both:
+                raise CommandError(f"--free {both[0]} and --fix {both[0]}=...: a parameter is freed or fixed, not both")
         if getattr(args, "tie_smooth_nm", None) is not None and not getattr(args, "tie", None):
             raise CommandError("--tie-smooth-nm needs --tie NAME: the parameter whose spectrum to smooth")
         if getattr(args, "tie", None):

@@ -9,23 +9,31 @@ from .engine import BRDF, fit_spectra
 DEFAULT_INIT = dict(BRDF.init)
 """Initial values: kd 0.05, ks 0.3, n 1.5, alpha 0.3."""
 DEFAULT_BOUNDS = {p: (BRDF.lower[p], BRDF.upper[p]) for p in BRDF.params}
-"""Bounds: kd [0, 0.6], ks [0, 1], n [1, 2.5], alpha [0.02, 1].
+"""Bounds: kd [0, 0.6], ks [0, 1], n [1, 5], alpha [0.02, 1].
 
 Chosen for leaves: kd is a leaf's diffuse reflectance (below ~0.6 at any wavelength), ks a
-scale of the Fresnel-weighted lobe (0..1), n the cuticle's index for the Fresnel term (as the
-BTDF's ``n``, 1..2.5), alpha the GGX roughness (0.02: nearly a mirror, where the 15-deg view
-grid can no longer resolve the lobe; 1: nearly diffuse). The starting point is a dark, moderately
-glossy leaf in the visible. Note that ``ks`` and ``n`` are strongly correlated (both scale the
-lobe; ``n`` only through the angular shape of the Fresnel factor), so ``n`` is poorly determined
-when the specular lobe is weak.
+scale of the Fresnel-weighted lobe (0..1), n the surface's index for the Fresnel term, alpha the
+GGX roughness (0.02: nearly a mirror, where the 15-deg view grid can no longer resolve the lobe;
+1: nearly diffuse). The starting point is a dark, moderately glossy leaf in the visible.
+"""
+HELD = dict(BRDF.held)
+"""Held unless freed: ``ks = 1``. Measurements with one source zenith per leaf cannot tell ``ks``
+from ``n`` (both set the lobe's size; ``n`` adds only the Fresnel factor's slow change across
+the views), so the fit holds the scale at 1 and lets ``n`` alone set the size, the form of
+Bousquet et al. (2005) and PROSPECULAR (Li et al. 2023). On 30 measured leaves of the PROSPECULAR
+sets this fits as well as ``ks`` and ``n`` both free and better than ``n`` held at 1.5, whose
+``ks <= 1`` caps the lobe (``experiments/real_leaf_fits/``); ``n`` is then an effective index
+(up to 5 is allowed: the surface's hairs and waxes reflect more than a smooth cuticle).
+``free=("ks",)`` fits the scale too.
 """
 
 
 def fit_brdf(measurements, wavelengths=None, sample=None, init=None, bounds=None,
              stability=True, stability_threshold=0.1, smooth_nm=0, remove_outliers=False,
              workers=None, progress=True, fixed=None, tie=None, tie_by="sample",
-             tie_smooth_nm=None, tilt=False) -> xr.Dataset:
-    """Fit :class:`~canopyrt.bsdf.MicrofacetBRDF` ``(kd, ks, n, alpha)`` per wavelength.
+             tie_smooth_nm=None, tilt=False, free=None) -> xr.Dataset:
+    """Fit :class:`~canopyrt.bsdf.MicrofacetBRDF` ``(kd, ks, n, alpha)`` per wavelength, ``ks`` held
+    at 1 unless freed (:data:`HELD`; ``free=("ks",)``, or ``tie``/``fixed`` naming it).
 
     The model value of a view is the BCRF ``pi * f_R(wi, wo)`` (dimensionless) with the
     observer on the source's side (``wo.z > 0``, mirror direction at ``phi_o = 180``). Arguments,
@@ -38,4 +46,4 @@ def fit_brdf(measurements, wavelengths=None, sample=None, init=None, bounds=None
                        bounds=bounds, stability=stability,
                        stability_threshold=stability_threshold, smooth_nm=smooth_nm,
                        remove_outliers=remove_outliers, workers=workers, progress=progress, fixed=fixed,
-                       tie=tie, tie_by=tie_by, tie_smooth_nm=tie_smooth_nm, tilt=tilt)
+                       tie=tie, tie_by=tie_by, tie_smooth_nm=tie_smooth_nm, tilt=tilt, free=free)

@@ -16,7 +16,7 @@ beta [0.001, 4]."""
 def fit_btdf(measurements, wavelengths=None, sample=None, init=None, bounds=None,
              stability=True, stability_threshold=0.1, smooth_nm=0, remove_outliers=False,
              workers=None, progress=True, fixed=None, tie=None, tie_by="sample",
-             tie_smooth_nm=None, tilt=False) -> xr.Dataset:
+             tie_smooth_nm=None, tilt=False, free=None) -> xr.Dataset:
     """Fit :class:`~canopyrt.bsdf.DualMicrofacetBTDF` ``(kL, n, alpha, alpha2, beta)`` per wavelength.
 
     The model value of a view is the BCTF ``pi * f_T(wi, wo)`` (dimensionless); all source and
@@ -55,6 +55,9 @@ def fit_btdf(measurements, wavelengths=None, sample=None, init=None, bounds=None
         With ``tie_smooth_nm`` (nm) the parameter is a smooth spectrum instead: each sample's free
         fit at its usable wavelengths, averaged over that width, interpolated between, then held
         while the others are fitted again.
+    free
+        Names of parameters the model holds by default that are to be fitted (the BRDF holds
+        ``ks = 1``: :data:`canopyrt.fit.brdf.HELD`); the BTDF holds none.
     tilt
         Fit each sample's tilt too (:mod:`canopyrt.fit.tilt`): the leaf's mean normal leaning from
         the goniometer's axis, the same at every wavelength, found from 16 wavelengths together
@@ -111,4 +114,4 @@ def fit_btdf(measurements, wavelengths=None, sample=None, init=None, bounds=None
                        bounds=bounds, stability=stability,
                        stability_threshold=stability_threshold, smooth_nm=smooth_nm,
                        remove_outliers=remove_outliers, workers=workers, progress=progress, fixed=fixed,
-                       tie=tie, tie_by=tie_by, tie_smooth_nm=tie_smooth_nm, tilt=tilt)
+                       tie=tie, tie_by=tie_by, tie_smooth_nm=tie_smooth_nm, tilt=tilt, free=free)

@@ -122,6 +122,10 @@ class ModelSpec:
     upper: dict
     long_names: dict
     stability_param: str = "n"
+    held: tuple = ()
+    """``((name, value), ...)``: parameters held at a value unless the caller frees them
+    (``free=``, ``tie=`` or ``fixed=`` naming them): the model's own choice for what one source
+    zenith cannot identify."""
 
 
 BTDF = ModelSpec(
@@ -140,9 +144,10 @@ BRDF = ModelSpec(
     model="brdf", quantity="bcrf", params=K.BRDF_PARAMS,
     init={"kd": 0.05, "ks": 0.3, "n": 1.5, "alpha": 0.3},
     lower={"kd": 0.0, "ks": 0.0, "n": 1.0, "alpha": 0.02},
-    upper={"kd": 0.6, "ks": 1.0, "n": 2.5, "alpha": 1.0},
+    upper={"kd": 0.6, "ks": 1.0, "n": 5.0, "alpha": 1.0},
     long_names={"kd": "diffuse (Lambertian) reflectance", "ks": "specular scale",
                 "n": "surface refractive index (Fresnel)", "alpha": "GGX roughness"},
+    held=(("ks", 1.0),),
 )
 """Lambertian + GGX BRDF; defaults documented in :func:`canopyrt.fit.fit_brdf`."""
 
@@ -385,9 +390,10 @@ def _run_block(task, callback):
     prev = None if prev is None else np.asarray(prev, dtype=np.float64)
     held = task.get("held")          # (nb,) values of the smoothly tied parameter, or None
     k_held = task.get("held_index")
+    starts = task.get("starts")      # (nb, npar) a start per wavelength (a warm start), or None
     fitter.held = init.copy()
     for j in range(nb):
-        start = init
+        start = init if starts is None else np.where(np.isfinite(starts[j]), starts[j], init)
         if held is not None:
             start = init.copy()
             start[k_held] = held[j]
@@ -449,8 +455,9 @@ class _Chains:
 
 
 def _run_fits(model, dirs, source_index, n_sources, values, init, lower, upper, stability,
-              threshold, workers, progress, executor_box, desc, free=None, held=None):
-    """Fit every column of ``values`` (view, wavelength); stacked result arrays."""
+              threshold, workers, progress, executor_box, desc, free=None, held=None, starts=None):
+    """Fit every column of ``values`` (view, wavelength); stacked result arrays. ``starts``
+    (wavelength, parameter): each column's own start instead of ``init`` (NaN: ``init``'s)."""
     n_wl = values.shape[1]
     npar = len(SPECS[model].params)
     out = {"p": np.full((n_wl, npar), np.nan), "se": np.full((n_wl, npar), np.nan),
@@ -468,7 +475,8 @@ def _run_fits(model, dirs, source_index, n_sources, values, init, lower, upper, 
     def part(a, b):
         """The task fields of wavelength columns ``a:b``."""
         return {"values": np.ascontiguousarray(values[:, a:b]),
-                "held": None if held_v is None else held_v[a:b]}
+                "held": None if held_v is None else held_v[a:b],
+                "starts": None if starts is None else np.asarray(starts, dtype=np.float64)[a:b]}
     from tqdm.auto import tqdm
 
     _warm_up(model)
@@ -490,7 +498,7 @@ def _run_fits(model, dirs, source_index, n_sources, values, init, lower, upper, 
     pool = executor_box.get("pool")
     if pool is None:  # no processes available: run in-process
         return _run_fits(model, dirs, source_index, n_sources, values, init, lower, upper,
-                         stability, threshold, 1, progress, executor_box, desc, free, held)
+                         stability, threshold, 1, progress, executor_box, desc, free, held, starts)
 
     def submit(block, prev):
         c, s, e, keep = block
@@ -549,11 +557,24 @@ def _run_fits(model, dirs, source_index, n_sources, values, init, lower, upper, 
 # --------------------------------------------------------------------------------- public engine
 
 
-def _check_params(spec, init, bounds, fixed=None):
+def _check_params(spec, init, bounds, fixed=None, free=None, tie=None):
     """``(init, lower, upper, free)`` in parameter order, from the model's defaults and the
     caller's ``init``, ``bounds`` and ``fixed`` (a fixed parameter starts, and stays, at its
-    value, which must lie within its bounds)."""
+    value, which must lie within its bounds). The model's ``held`` parameters are fixed too,
+    unless ``free`` (names), ``tie`` or ``fixed`` names them."""
     names = spec.params
+    free_names = [free] if isinstance(free, str) else list(free or ())
+    bad = [k for k in free_names if k not in names]
+    if bad:
+        raise ValueError(f"free= has unknown parameters {bad}; the {spec.model.upper()} parameters are "
+                         f"{', '.join(names)}")
+    both = [k for k in free_names if k in (fixed or {})]
+    if both:
+        raise ValueError(f"{', '.join(both)} both fixed and freed: give it to one of fixed= or free=")
+    released = set(free_names) | set([tie] if isinstance(tie, str) else list(tie or ())) | set(fixed or {})
+    held = {k: v for k, v in spec.held if k not in released}
+    if held:
+        fixed = dict(held, **(fixed or {}))
     for what, d in (("init", init), ("bounds", bounds), ("fixed", fixed)):
         if d is None:
             continue
@@ -581,6 +602,10 @@ def _check_params(spec, init, bounds, fixed=None):
             ini[k] = float(v)
         except (TypeError, ValueError):
             raise ValueError(f"init[{k!r}] must be a number, not {v!r}") from None
+    for k, v in held.items():
+        if not lo[k] <= v <= hi[k]:
+            raise ValueError(f"the {spec.model.upper()} model holds {k} at {v:g} unless it is freed, and your "
+                             f"bounds [{lo[k]:g}, {hi[k]:g}] exclude it: give free=('{k}',) (--free {k}) to fit it")
     for k, v in (fixed or {}).items():
         try:
             ini[k] = float(v)
@@ -699,14 +724,14 @@ def _samples(ds, sample):
 def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bounds=None,
                 stability=True, stability_threshold=0.1, smooth_nm=0, remove_outliers=False,
                 workers=None, progress=True, fixed=None, tie=None, tie_by="sample", tie_smooth_nm=None,
-                tilt=False):
+                tilt=False, free=None):
     """Fit ``spec``'s model per wavelength (see the module docstring); returns the fit-result dataset.
 
     Arguments as :func:`canopyrt.fit.fit_btdf`; ``spec`` is :data:`BTDF` or :data:`BRDF`.
     """
     if isinstance(spec, str):
         spec = SPECS[spec]
-    ini, lo, hi, free = _check_params(spec, init, bounds, fixed)
+    ini, lo, hi, free = _check_params(spec, init, bounds, fixed, free, tie)
     threshold = float(stability_threshold)
     if stability and not (threshold > 0 and np.isfinite(threshold)):
         raise ValueError(f"stability_threshold must be a positive number (|delta n| between "
@@ -904,10 +929,13 @@ def _level(spec, prepared, ini, lo, hi, free, workers, box):
     cols = search_columns(vals.shape[1])
     sub = vals[:, cols]
 
+    warm = {"p": None}     # each wavelength's fit starts where the previous tilt's ended
+
     def chi2(tx, ty):
         d, v, scale = to_leaf_frame(dirs, sub, tx, ty)
         raw = _run_fits(spec.model, d, src, sources.size, v, ini, lo, hi, False, 1.0, workers, False,
-                        box, "", free)
+                        box, "", free, starts=warm["p"])
+        warm["p"] = raw["p"]
         c = raw["chi2"]
         return float(np.sum(c[np.isfinite(c)])) / float(np.nanmean(scale * scale))
 

@@ -18,6 +18,9 @@ on a bound. The candidates, all as pi x BRDF, the source at azimuth 0 and the mi
 * ``minnaert+ggx n=1.5``: ``kd/pi (cos_i cos_o)^(k-1)``, brighter toward grazing on both sides
   for ``k < 1`` (kd, k, ks, alpha);
 * ``minnaert+ggx``: the same with ``n`` free (kd, k, ks, n, alpha);
+* ``lambert+ggx ks=1``: the lobe's scale held at 1, its size set by ``n`` alone through the
+  Fresnel factor, as in Bousquet et al. 2005 and PROSPECULAR (kd, n, alpha; ``n`` up to 5);
+* ``minnaert+ggx ks=1``: the same with the Minnaert-type diffuse term (kd, k, n, alpha);
 * ``lambert+beckmann n=1.5``: a Beckmann (Gaussian-slope) lobe, lighter tails than GGX, with its
   Smith masking (kd, ks, m);
 * ``oren-nayar+beckmann n=1.5``.
@@ -127,6 +130,12 @@ CANDIDATES = {
     "minnaert+ggx": (("kd", "k", "ks", "n", "alpha"), (0, 0.3, 0, 1, 0.02), (0.8, 1.5, 1, 2.5, 1),
                      ((0.05, 0.9, 0.3, 1.5, 0.3), (0.2, 0.7, 0.1, 1.4, 0.5), (0.1, 1.0, 0.6, 2.0, 0.2)),
                      lambda wi, wo, p: minnaert(wi, wo, p[0], p[1]) + ggx_spec(wi, wo, p[2], p[3], p[4])),
+    "lambert+ggx ks=1": (("kd", "n", "alpha"), (0, 1, 0.02), (0.8, 5, 1),
+                         ((0.05, 1.5, 0.3), (0.2, 1.4, 0.5), (0.1, 2.0, 0.2)),
+                         lambda wi, wo, p: lambert(wi, wo, p[0]) + ggx_spec(wi, wo, 1.0, p[1], p[2])),
+    "minnaert+ggx ks=1": (("kd", "k", "n", "alpha"), (0, 0.3, 1, 0.02), (0.8, 1.5, 5, 1),
+                          ((0.05, 0.9, 1.5, 0.3), (0.2, 0.7, 1.4, 0.5), (0.1, 1.0, 2.0, 0.2)),
+                          lambda wi, wo, p: minnaert(wi, wo, p[0], p[1]) + ggx_spec(wi, wo, 1.0, p[2], p[3])),
     "lambert+beckmann n=1.5": (("kd", "ks", "m"), (0, 0, 0.02), (0.6, 1, 1),
                                ((0.05, 0.3, 0.3), (0.2, 0.1, 0.5), (0.1, 0.6, 0.2)),
                                lambda wi, wo, p: lambert(wi, wo, p[0]) + beckmann_spec(wi, wo, p[1], 1.5, p[2])),
