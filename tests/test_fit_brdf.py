@@ -243,7 +243,7 @@ def test_the_default_fit_holds_ks_at_1_and_lets_n_set_the_lobe():
     for i, true in enumerate(sets):
         for k in ("kd", "n", "alpha"):
             assert float(res[k].values[i]) == pytest.approx(true[k], rel=0.01), (i, k)
-    assert np.all(res["ks"].values == 1.0) and res.attrs["fixed_ks"] == 1.0
+    assert np.all(res["ks"].values == 1.0) and res.attrs["fixed_ks"] == 1.0 and res.attrs["held"] == "ks"
     assert not res["at_bound"].any() and res["success"].all()
     assert float(res["ks_stderr"].values[0]) == 0.0
 

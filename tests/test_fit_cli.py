@@ -678,7 +678,8 @@ def test_tilt_from_the_command_line(tmp_path):
         assert float(got["tilt"]) == pytest.approx(float(lib["tilt"]), abs=1e-9)
         assert float(got["tilt"]) == pytest.approx(4.0, abs=0.05)
         assert "--tilt" in got.attrs["command"]
-    assert "Sample tilt (fitted" in (tmp_path / "p.md").read_text()
+    text = (tmp_path / "p.md").read_text()
+    assert "Sample tilt (fitted" in text and "Held by the model (not fitted): ks = 1" in text
 
 
 def test_free_from_the_command_line(tmp_path, capsys):
@@ -695,6 +696,6 @@ def test_free_from_the_command_line(tmp_path, capsys):
     lib = fit_brdf(meas, free=("ks",), workers=1, progress=False)
     with xr.open_dataset(out, engine="h5netcdf") as got:
         np.testing.assert_allclose(got["ks"].values, lib["ks"].values, rtol=1e-12)
-        assert "--free ks" in got.attrs["command"] and "fixed_ks" not in got.attrs
+        assert "--free ks" in got.attrs["command"] and "fixed_ks" not in got.attrs and "held" not in got.attrs
     assert main(["fit", str(src), "-o", str(tmp_path / "x.nc"), "--free", "ks", "--fix", "ks=0.3"]) == 2
     assert "freed or fixed, not both" in capsys.readouterr().err

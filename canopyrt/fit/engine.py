@@ -732,6 +732,7 @@ def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bo
     if isinstance(spec, str):
         spec = SPECS[spec]
     ini, lo, hi, free = _check_params(spec, init, bounds, fixed, free, tie)
+    held_names = [k for k, _ in spec.held if not free[spec.params.index(k)] and k not in (fixed or {})]
     threshold = float(stability_threshold)
     if stability and not (threshold > 0 and np.isfinite(threshold)):
         raise ValueError(f"stability_threshold must be a positive number (|delta n| between "
@@ -823,6 +824,8 @@ def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bo
             results.append(_to_dataset(spec, raw, all_wl[idx], sources, name, ds, ini_s, lo, hi,
                                        smooth_nm, remove_outliers, stability, threshold, free, tied_s,
                                        tilts.get(name)))
+            if held_names:      # fixed by the model's default, not by the caller (fixed_<name> has the value)
+                results[-1].attrs["held"] = ",".join(held_names)
     finally:
         if box.get("pool") is not None:
             box["pool"].shutdown(wait=True, cancel_futures=True)

@@ -607,9 +607,15 @@ def _sample_section(name, res, figures, level="##"):
     if "correlation" in res and "param" in res.coords:
         from .identifiability import identifiability
 
-        fixed = [f"{p} = {_fmt(res.attrs[f'fixed_{p}'])}" for p in parameter_names(res) if f"fixed_{p}" in res.attrs]
+        held = [p for p in str(res.attrs.get("held", "")).split(",") if p]
+        fixed = [f"{p} = {_fmt(res.attrs[f'fixed_{p}'])}" for p in parameter_names(res)
+                 if f"fixed_{p}" in res.attrs and p not in held]
         found = identifiability(res)
         lines += [f"{sub} Identifiability", ""]
+        if held:
+            lines.append("Held by the model (not fitted): " + ", ".join(
+                f"{p} = {_fmt(res.attrs[f'fixed_{p}'])}" for p in held if f"fixed_{p}" in res.attrs)
+                + f" (--free {' '.join(held)} to fit: one source zenith cannot tell it from n).")
         if fixed:
             lines.append(f"Fixed (not fitted): {', '.join(fixed)}.")
         if "tilt" in res:

@@ -21,6 +21,8 @@ on a bound. The candidates, all as pi x BRDF, the source at azimuth 0 and the mi
 * ``lambert+ggx ks=1``: the lobe's scale held at 1, its size set by ``n`` alone through the
   Fresnel factor, as in Bousquet et al. 2005 and PROSPECULAR (kd, n, alpha; ``n`` up to 5);
 * ``minnaert+ggx ks=1``: the same with the Minnaert-type diffuse term (kd, k, n, alpha);
+* ``grazing+ggx ks=1``: a bounded, reciprocal diffuse term brighter toward grazing,
+  ``kd (1 + b (1 - cos_i)(1 - cos_o))`` (kd, b, n, alpha);
 * ``lambert+beckmann n=1.5``: a Beckmann (Gaussian-slope) lobe, lighter tails than GGX, with its
   Smith masking (kd, ks, m);
 * ``oren-nayar+beckmann n=1.5``.
@@ -109,6 +111,14 @@ def oren_nayar(wi, wo, kd, sigma):
     return kd * (a + b * np.maximum(0.0, cphi) * np.sin(al) * np.tan(be))
 
 
+def grazing(wi, wo, kd, b):
+    """``kd (1 + b (1 - cos_i)(1 - cos_o))``: brighter toward grazing on both sides for ``b > 0``,
+    reciprocal, and bounded (directional albedo ``kd (1 + b (1 - cos_i) / 3)``), unlike Minnaert's
+    factor, whose albedo grows without bound at grazing incidence for ``k < 1``."""
+    ci, co = np.clip(wi[:, 2], 0, 1), np.clip(wo[:, 2], 0, 1)
+    return kd * (1.0 + b * (1.0 - ci) * (1.0 - co))
+
+
 def minnaert(wi, wo, kd, k):
     return kd * (np.clip(wi[:, 2], 1e-6, 1) * np.clip(wo[:, 2], 1e-6, 1)) ** (k - 1.0)
 
@@ -136,6 +146,9 @@ CANDIDATES = {
     "minnaert+ggx ks=1": (("kd", "k", "n", "alpha"), (0, 0.3, 1, 0.02), (0.8, 1.5, 5, 1),
                           ((0.05, 0.9, 1.5, 0.3), (0.2, 0.7, 1.4, 0.5), (0.1, 1.0, 2.0, 0.2)),
                           lambda wi, wo, p: minnaert(wi, wo, p[0], p[1]) + ggx_spec(wi, wo, 1.0, p[2], p[3])),
+    "grazing+ggx ks=1": (("kd", "b", "n", "alpha"), (0, -1, 1, 0.02), (0.8, 10, 5, 1),
+                         ((0.05, 0.3, 1.5, 0.3), (0.2, 1.0, 1.4, 0.5), (0.1, 0.0, 2.0, 0.2)),
+                         lambda wi, wo, p: grazing(wi, wo, p[0], p[1]) + ggx_spec(wi, wo, 1.0, p[2], p[3])),
     "lambert+beckmann n=1.5": (("kd", "ks", "m"), (0, 0, 0.02), (0.6, 1, 1),
                                ((0.05, 0.3, 0.3), (0.2, 0.1, 0.5), (0.1, 0.6, 0.2)),
                                lambda wi, wo, p: lambert(wi, wo, p[0]) + beckmann_spec(wi, wo, p[1], 1.5, p[2])),
@@ -143,6 +156,28 @@ CANDIDATES = {
                                   ((0.05, 0.3, 0.3, 0.3), (0.2, 0.6, 0.1, 0.5), (0.1, 0.1, 0.6, 0.2)),
                                   lambda wi, wo, p: oren_nayar(wi, wo, p[0], p[1]) + beckmann_spec(wi, wo, p[2], 1.5, p[3])),
 }
+
+
+def with_tilt(model):
+    """The candidate seen through a tilted leaf: two more parameters, the leaf normal's tilt and
+    azimuth (degrees; as :mod:`canopyrt.fit.tilt`, which fits one tilt per leaf: fitted here per
+    wavelength, so an optimistic bound on what the tilt gives). The factor is
+    ``model(R wi, R wo) cos(theta_i') / cos(theta_i)``, ``R`` the rotation taking the normal to z."""
+    from canopyrt.fit.tilt import leaf_rotation
+
+    names, lo, hi, starts, f = model
+
+    def g(wi, wo, p):
+        d, a = np.radians(p[-2]), np.radians(p[-1])
+        r = leaf_rotation(np.degrees(d) * np.cos(a), np.degrees(d) * np.sin(a))
+        li, lo_ = wi @ r.T, wo @ r.T
+        ok = (li[:, 2] > 1e-3) & (lo_[:, 2] > 1e-3)
+        up = np.array([0.0, 0.0, 1.0])
+        v = f(np.where(ok[:, None], li, up), np.where(ok[:, None], lo_, up), p[:-2])
+        return np.where(ok, v, 0.0) * np.clip(li[:, 2], 0.0, 1.0) / wi[:, 2]
+
+    starts = [tuple(s) + (3.0, a) for s in starts for a in (0.0,)] + [tuple(starts[0]) + (3.0, a) for a in (90.0, 180.0, -90.0)]
+    return names + ("tilt", "tilt_azimuth"), tuple(lo) + (0.0, -180.0), tuple(hi) + (15.0, 180.0), starts, g
 
 
 def fit_one(model, wi, wo, y):
@@ -163,7 +198,8 @@ def fit_one(model, wi, wo, y):
     if best is None:
         return None, math.nan, False
     rmse = math.sqrt(2.0 * best.cost / y.size)
-    pinned = bool(np.any((best.x - lo < 1e-3 * (hi - lo)) | (hi - best.x < 1e-3 * (hi - lo))))
+    leaf = np.array([n not in ("tilt", "tilt_azimuth") for n in names])   # a level leaf is not "on a bound"
+    pinned = bool(np.any(leaf & ((best.x - lo < 1e-3 * (hi - lo)) | (hi - best.x < 1e-3 * (hi - lo)))))
     return best.x, rmse / float(np.mean(y)), pinned
 
 
@@ -183,6 +219,8 @@ def main(argv=None) -> int:
     ap.add_argument("--step", type=float, default=25.0, help="nm between the wavelengths fitted")
     ap.add_argument("--out", default=HERE, help="folder of candidates.md (default: beside this script)")
     ap.add_argument("--only", default=None, help="comma-separated candidate names (default: all)")
+    ap.add_argument("--tilt", action="store_true",
+                    help="fit each candidate through a tilted leaf (two more parameters per wavelength)")
     args = ap.parse_args(argv)
     from canopyrt.fit import read_measurements
 
@@ -194,6 +232,8 @@ def main(argv=None) -> int:
     rows = []
     t_all = time.perf_counter()
     chosen = CANDIDATES if not args.only else {k: CANDIDATES[k] for k in args.only.split(",")}
+    if args.tilt:
+        chosen = {k + " + tilt": with_tilt(v) for k, v in chosen.items()}
     for name, model in chosen.items():
         t0 = time.perf_counter()
         per_leaf, pinned, fits = [], 0, 0

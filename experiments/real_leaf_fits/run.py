@@ -6,15 +6,14 @@
 beside this script: the measured workbooks are public but unlicensed, so canopyrt ships none of
 them and nothing is fetched; they are read from where you put them). ``--leaves`` leaves, spread
 over the species, are converted to a measurement file in a temporary folder and fitted over all
-their 2,101 wavelengths (400-2500 nm) with ``canopyrt.fit.fit_brdf`` on all cores, three ways:
+their 2,101 wavelengths (400-2500 nm) with ``canopyrt.fit.fit_brdf`` on all cores, four ways:
 
-* ``free``: the default fit, every parameter free at every wavelength;
-* ``n fixed at 1.5``: the cuticle's refractive index held (``fixed={"n": 1.5}``), which one
-  source zenith per leaf cannot separate from ``ks``;
-* ``n tied``: one ``n`` per leaf for all wavelengths, the best for the whole spectrum
-  (``tie="n"``);
-* the last two with the leaf's tilt fitted too (``tilt=True``): each leaf's mean normal leaning
-  from the goniometer's axis, one value per leaf (:mod:`canopyrt.fit.tilt`).
+* ``ks and n free``: every parameter fitted at every wavelength (``free=("ks",)``);
+* ``n fixed at 1.5, ks free``: the cuticle's refractive index held instead (``fixed={"n": 1.5}``);
+* ``default: ks held at 1``: the fit's default, the lobe's size set by ``n`` alone
+  (:data:`canopyrt.fit.brdf.HELD`), which one source zenith per leaf can identify;
+* ``default, tilt fitted``: the same with each leaf's tilt fitted (``tilt=True``): its mean
+  normal leaning from the goniometer's axis, one value per leaf (:mod:`canopyrt.fit.tilt`).
 
 Per configuration: the wall time, the median over leaves of the median NRMSE over 450-2300 nm,
 the share of wavelengths that converged, that are usable (converged and at no bound) and that
@@ -39,11 +38,10 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
 CONFIGS = {
-    "free": {},
-    "n fixed at 1.5": {"fixed": {"n": 1.5}},
-    "n tied (one per leaf)": {"tie": "n"},
-    "n fixed at 1.5, tilt fitted": {"fixed": {"n": 1.5}, "tilt": True},
-    "n tied, tilt fitted": {"tie": "n", "tilt": True},
+    "ks and n free": {"free": ("ks",)},
+    "n fixed at 1.5, ks free": {"fixed": {"n": 1.5}, "free": ("ks",)},
+    "default: ks held at 1": {},
+    "default, tilt fitted": {"tilt": True},
 }
 
 
