@@ -138,3 +138,20 @@ def test_a_level_leafs_tilt_is_zero_within_its_error():
                    progress=False)
     se = float(res["tilt_stderr"])
     assert np.isfinite(se) and float(res["tilt"]) < 4 * se
+
+
+def test_a_tilt_fitted_to_principal_plane_views_is_flagged():
+    # reference: the geometry (every view at phi_o 0 or 180 lies in the plane of incidence)
+    from canopyrt.fit import IdentifiabilityWarning
+    from canopyrt.fit.tilt import in_one_plane
+
+    ds = tilted_measurements(0.0, 0.0)
+    plane = ds.isel(view=np.isin(ds["phi_o"].values, (0.0, 180.0)))
+    from canopyrt.fit import kernels as K
+
+    assert in_one_plane(K.goniometer_dirs(plane["theta_i"].values, plane["theta_o"].values, plane["phi_o"].values,
+                                          transmission=False))
+    assert not in_one_plane(K.goniometer_dirs(ds["theta_i"].values, ds["theta_o"].values, ds["phi_o"].values,
+                                              transmission=False))
+    with pytest.warns(IdentifiabilityWarning, match="views in one plane"):
+        fit_brdf(plane.isel(wavelength=[0]), tilt=True, workers=1, progress=False)

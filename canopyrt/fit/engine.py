@@ -58,7 +58,13 @@ Processing steps, in this order:
 5. **Fixed parameters** (``fixed={name: value}``): held at the value given at every wavelength
    (lmfit ``vary=False``); the others are fitted. Their standard error is 0 and their
    correlations NaN; they are never at a bound. Fix what the views cannot identify (one source
-   zenith per leaf cannot separate a BRDF's ``n`` from ``ks``).
+   zenith per leaf cannot separate a BRDF's ``n`` from ``ks``). A model may **hold** parameters
+   by default (``ModelSpec.held``: the BRDF holds ``ks = 1``), fixed in the same way unless the
+   caller names them in ``free=``, ``fixed=`` or ``tie=``; the result's ``held`` attribute lists
+   them.
+6. **Tilt** (``tilt=True``): each sample's tilt is fitted first (:mod:`canopyrt.fit.tilt`) and
+   the sample's views and values (smoothed, outliers removed) are turned into the leaf's frame
+   before they are fitted (and before a tie's profile search).
 
 Parallel runs: the wavelengths are split into ``workers`` contiguous chunks, each processed
 sequentially by its own chain of tasks (blocks of ``BLOCK`` wavelengths, each block started
@@ -926,9 +932,15 @@ def _tied_values(spec, tie, tie_by, ds, names, prepared, ini, lo, hi, free, work
 def _level(spec, prepared, ini, lo, hi, free, workers, box):
     """``(inputs in the leaf's frame, (tx, ty, covariance))``: one sample's fit inputs turned by
     its fitted tilt (:mod:`canopyrt.fit.tilt`, the profile over a few wavelengths)."""
-    from .tilt import profile_tilt, search_columns, to_leaf_frame
+    from .identifiability import IdentifiabilityWarning
+    from .tilt import in_one_plane, profile_tilt, search_columns, to_leaf_frame
 
     dirs, src, sources, vals = prepared
+    if in_one_plane(dirs):
+        warnings.warn("tilt=True with views in one plane (the principal plane): a tilt across it is not "
+                      "identified and one within it trades against the lobe's shape, so the fitted tilt "
+                      "absorbs model error; fit a tilt only to views off the plane (a hemispherical set)",
+                      IdentifiabilityWarning, stacklevel=4)
     cols = search_columns(vals.shape[1])
     sub = vals[:, cols]
 

@@ -70,6 +70,20 @@ def to_leaf_frame(dirs: np.ndarray, values: np.ndarray, tx: float, ty: float):
     return np.ascontiguousarray(np.concatenate([wi, wo], axis=1)), vals, scale
 
 
+PLANE_SPREAD = 0.05
+"""Views whose directions all lie within this sine (about 3 deg) of one plane through the normal
+and the source are in one plane: see :func:`in_one_plane`."""
+
+
+def in_one_plane(dirs: np.ndarray) -> bool:
+    """Whether every view ``(wi, wo)`` lies in the source's plane of incidence (the principal
+    plane: ``|wo.y| <= PLANE_SPREAD`` with the source at azimuth 0). Such views leave a tilt across
+    the plane unidentified, and a tilt within it trades against the lobe's own shape (a specular
+    peak that falls off faster than the model's beyond the mirror is also fitted by leaning the
+    leaf): a tilt fitted to them absorbs model error rather than measuring the mounting."""
+    return bool(np.all(np.abs(dirs[:, 4]) <= PLANE_SPREAD) and np.all(np.abs(dirs[:, 1]) <= PLANE_SPREAD))
+
+
 def search_columns(n_wl: int) -> np.ndarray:
     """Indices of the wavelengths the tilt search fits."""
     if n_wl <= TILT_WAVELENGTHS:
