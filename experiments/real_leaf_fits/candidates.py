@@ -267,6 +267,7 @@ def main(argv=None) -> int:
              "|---|---|---|---|---|"]
     lines += [f"| {n} | {k} | {m:.4f} | {p90:.4f} | {100 * b:.1f} % |" for n, k, m, p90, b, _ in rows]
     lines += ["", "Leaves: " + ", ".join(leaves) + "."]
+    os.makedirs(args.out, exist_ok=True)
     path = os.path.join(args.out, "candidates.md")
     with open(path, "w") as f:
         f.write("\n".join(lines) + "\n")

@@ -130,14 +130,12 @@ def main(argv=None) -> int:
               f"{100 * s['usable']:.1f} % | {100 * s['on a bound']:.1f} % | "
               + ("-" if not np.isfinite(s["median tilt (deg)"]) else f"{s['median tilt (deg)']:.1f} deg") + " |"
               for n, t, s in rows]
-    if any(kw.get("tilt") for kw in configs.values()):
-        lines += ["", ("With views in the principal plane only, the tilt is not identified (the fit warns: a tilt "
-                       "across the plane does not change these views, and one within it trades against the lobe's "
-                       "shape). The tilted fit's lower NRMSE here comes from leaning each leaf by the median tilt "
-                       "above to mimic a specular lobe that falls off beyond the mirror faster than GGX's: read it "
-                       "as the model's error, not as the leaves' mounting.") if args.which == "principal" else
-                  ("Views off the principal plane identify the tilt: a leaf leaning by a few degrees makes views at "
-                   "phi_o and 360 - phi_o differ, which no flat, isotropic BRDF can fit.")]
+    if args.which == "principal" and any(kw.get("tilt") for kw in configs.values()):
+        lines += ["", "With views in the principal plane only, the tilt is not identified (the fit warns: a tilt "
+                      "across the plane does not change these views, and one within it trades against the lobe's "
+                      "shape). The tilted fit's lower NRMSE here comes from leaning each leaf by the median tilt "
+                      "above to mimic a specular lobe that falls off beyond the mirror faster than GGX's: read it "
+                      "as the model's error, not as the leaves' mounting."]
     lines += ["", f"![median NRMSE against wavelength]({os.path.basename(png)})", "",
               "Leaves: " + ", ".join(leaves) + ".", "",
               "Targets of issue 23 (for the model the project adopts): median NRMSE <= 0.02 over 450-2300 nm with "
