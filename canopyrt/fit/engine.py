@@ -564,10 +564,10 @@ def _run_fits(model, dirs, source_index, n_sources, values, init, lower, upper, 
 
 
 def _check_params(spec, init, bounds, fixed=None, free=None, tie=None):
-    """``(init, lower, upper, free)`` in parameter order, from the model's defaults and the
+    """``(init, lower, upper, free, held)`` in parameter order, from the model's defaults and the
     caller's ``init``, ``bounds`` and ``fixed`` (a fixed parameter starts, and stays, at its
     value, which must lie within its bounds). The model's ``held`` parameters are fixed too,
-    unless ``free`` (names), ``tie`` or ``fixed`` names them."""
+    unless ``free`` (names), ``tie`` or ``fixed`` names them; ``held`` lists those so held."""
     names = spec.params
     free_names = [free] if isinstance(free, str) else list(free or ())
     bad = [k for k in free_names if k not in names]
@@ -627,7 +627,7 @@ def _check_params(spec, init, bounds, fixed=None, free=None, tie=None):
             raise ValueError(f"initial {k} = {ini[k]:g} lies outside its bounds [{lo[k]:g}, "
                              f"{hi[k]:g}]: change init[{k!r}] or bounds[{k!r}]")
     return ([ini[k] for k in names], [lo[k] for k in names], [hi[k] for k in names],
-            [k not in (fixed or {}) for k in names])
+            [k not in (fixed or {}) for k in names], list(held))
 
 
 def _is_measurement_dataset(ds, q):
@@ -737,8 +737,7 @@ def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bo
     """
     if isinstance(spec, str):
         spec = SPECS[spec]
-    ini, lo, hi, free = _check_params(spec, init, bounds, fixed, free, tie)
-    held_names = [k for k, _ in spec.held if not free[spec.params.index(k)] and k not in (fixed or {})]
+    ini, lo, hi, free, held_names = _check_params(spec, init, bounds, fixed, free, tie)
     threshold = float(stability_threshold)
     if stability and not (threshold > 0 and np.isfinite(threshold)):
         raise ValueError(f"stability_threshold must be a positive number (|delta n| between "
