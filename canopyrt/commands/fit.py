@@ -247,6 +247,9 @@ def add_parser(subparsers):
     g.add_argument("--tilt", action="store_true",
                    help="fit each sample's tilt too (the leaf leaning from the goniometer's axis, one "
                         "value for all wavelengths); the parameters are then in the leaf's own frame")
+    g.add_argument("--exclude-near-source", dest="exclude_near_source", type=float, default=0.0, metavar="DEG",
+                   help="leave out the reflectance views within DEG degrees of the source's direction, where "
+                        "the goniometer shades the spot it measures (e.g. 15; default 0: keep every view)")
     r = p.add_argument_group("output")
     r.add_argument("--report-dir", dest="report_dir", default=None, metavar="DIR",
                    help="folder for the report (default: the output's folder)")
@@ -293,6 +296,8 @@ def command_line(args):
             argv += ["--tie-smooth-nm", f"{args.tie_smooth_nm:g}"]
     if getattr(args, "tilt", False):
         argv.append("--tilt")
+    if getattr(args, "exclude_near_source", 0.0):
+        argv += ["--exclude-near-source", f"{args.exclude_near_source:g}"]
     if args.report_dir is not None:
         argv += ["--report-dir", str(args.report_dir)]
     if not args.report:
@@ -476,6 +481,8 @@ def _fit_kwargs(wavelengths, args, init, bounds, fixed=None):
             kw["tie_smooth_nm"] = args.tie_smooth_nm
     if getattr(args, "tilt", False):
         kw["tilt"] = True
+    if getattr(args, "exclude_near_source", 0.0):
+        kw["exclude_near_source"] = args.exclude_near_source
     if getattr(args, "free", None):
         kw["free"] = tuple(args.free)
     return kw
@@ -564,6 +571,12 @@ def run(args) -> int:
             both = [k for k in args.free if k in fixed]
             if both:
                 raise CommandError(f"--free {both[0]} and --fix {both[0]}=...: a parameter is freed or fixed, not both")
+        near = getattr(args, "exclude_near_source", 0.0)
+        if near and model != "brdf":
+            raise CommandError(f"--exclude-near-source {near:g}: a transmittance view is never near the source "
+                               "(the detector is behind the leaf); it applies to reflectance (--model brdf)")
+        if near and not (math.isfinite(near) and 0 < near < 90):
+            raise CommandError(f"--exclude-near-source {near:g}: give an angle between 0 and 90 degrees")
         if getattr(args, "tie_smooth_nm", None) is not None and not getattr(args, "tie", None):
             raise CommandError("--tie-smooth-nm needs --tie NAME: the parameter whose spectrum to smooth")
         if getattr(args, "tie", None):

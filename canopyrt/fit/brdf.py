@@ -31,7 +31,7 @@ sets this fits as well as ``ks`` and ``n`` both free and better than ``n`` held 
 def fit_brdf(measurements, wavelengths=None, sample=None, init=None, bounds=None,
              stability=True, stability_threshold=0.1, smooth_nm=0, remove_outliers=False,
              workers=None, progress=True, fixed=None, tie=None, tie_by="sample",
-             tie_smooth_nm=None, tilt=False, free=None) -> xr.Dataset:
+             tie_smooth_nm=None, tilt=False, free=None, exclude_near_source=0.0) -> xr.Dataset:
     """Fit :class:`~canopyrt.bsdf.MicrofacetBRDF` ``(kd, ks, n, alpha)`` per wavelength, ``ks`` held
     at 1 unless freed (:data:`HELD`; ``free=("ks",)``, or ``tie``/``fixed`` naming it).
 
@@ -41,9 +41,15 @@ def fit_brdf(measurements, wavelengths=None, sample=None, init=None, bounds=None
     of :func:`canopyrt.fit.fit_btdf`, with the defaults :data:`DEFAULT_INIT` and
     :data:`DEFAULT_BOUNDS`; the stability procedure watches ``n`` here too. Measurements must
     hold ``bcrf`` (reflectance factors).
+
+    ``exclude_near_source`` (degrees, default 0: none) leaves out the views within that angle of
+    the source's direction, where the goniometer shades what it measures (the detector's and the
+    arm's shadow on the spot seen); 15 suits a goniometer like the PROSPECULAR one. The result's
+    ``views_excluded`` counts them, its ``exclude_near_source_deg`` attribute gives the angle.
     """
     return fit_spectra(BRDF, measurements, wavelengths=wavelengths, sample=sample, init=init,
                        bounds=bounds, stability=stability,
                        stability_threshold=stability_threshold, smooth_nm=smooth_nm,
                        remove_outliers=remove_outliers, workers=workers, progress=progress, fixed=fixed,
-                       tie=tie, tie_by=tie_by, tie_smooth_nm=tie_smooth_nm, tilt=tilt, free=free)
+                       tie=tie, tie_by=tie_by, tie_smooth_nm=tie_smooth_nm, tilt=tilt, free=free,
+                       exclude_near_source=exclude_near_source)

@@ -62,7 +62,12 @@ Processing steps, in this order:
    by default (``ModelSpec.held``: the BRDF holds ``ks = 1``), fixed in the same way unless the
    caller names them in ``free=``, ``fixed=`` or ``tie=``; the result's ``held`` attribute lists
    them.
-6. **Tilt** (``tilt=True``): each sample's tilt is fitted first (:mod:`canopyrt.fit.tilt`) and
+6. **Views near the source** (``exclude_near_source=deg``, reflectance only): views whose
+   direction lies within ``deg`` of the source's direction are left out of every fit (NaN). There
+   the goniometer's own detector and arm shade the spot they look at: on the PROSPECULAR leaves the views within ~15 deg of the source
+   read 3-13 % below every smooth model, leaf after leaf, always darker
+   (``experiments/real_leaf_fits/``). The result's ``views_excluded`` counts them per sample.
+7. **Tilt** (``tilt=True``): each sample's tilt is fitted first (:mod:`canopyrt.fit.tilt`) and
    the sample's views and values (smoothed, outliers removed) are turned into the leaf's frame
    before they are fitted (and before a tie's profile search).
 
@@ -730,7 +735,7 @@ def _samples(ds, sample):
 def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bounds=None,
                 stability=True, stability_threshold=0.1, smooth_nm=0, remove_outliers=False,
                 workers=None, progress=True, fixed=None, tie=None, tie_by="sample", tie_smooth_nm=None,
-                tilt=False, free=None):
+                tilt=False, free=None, exclude_near_source=0.0):
     """Fit ``spec``'s model per wavelength (see the module docstring); returns the fit-result dataset.
 
     Arguments as :func:`canopyrt.fit.fit_btdf`; ``spec`` is :data:`BTDF` or :data:`BRDF`.
@@ -751,6 +756,7 @@ def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bo
         if workers < 1:
             raise ValueError(f"workers must be >= 1 (or None for one per core), not {workers}")
 
+    near = _check_near_source(spec, exclude_near_source)
     ds = _load(measurements, spec)
     q = spec.quantity
     from .measurements import warn_if_mirrored
@@ -784,6 +790,10 @@ def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bo
         vals = vals[:, idx]
         if remove_outliers:
             vals = np.where(low_outliers(vals, ti_all[sel]), np.nan, vals)
+        if near > 0:
+            close = near_source(dirs_all[sel], near)
+            vals = np.where(close[:, None], np.nan, vals)
+            excluded[name] = int(np.count_nonzero(close))
         sources = np.unique(ti_all[sel])
         prepared = dirs_all[sel], np.searchsorted(sources, ti_all[sel]), sources, vals
         if tilt:
@@ -792,6 +802,7 @@ def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bo
 
     tied = {}
     tilts = {}         # sample: (tx, ty, covariance) of the fitted tilt (canopyrt.fit.tilt)
+    excluded = {}      # sample: views left out near the source
     results = []
     box = {"pool": None}
     try:
@@ -831,6 +842,11 @@ def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bo
                                        tilts.get(name)))
             if held_names:      # fixed by the model's default, not by the caller (fixed_<name> has the value)
                 results[-1].attrs["held"] = ",".join(held_names)
+            if near > 0:
+                results[-1].attrs["exclude_near_source_deg"] = near
+                results[-1]["views_excluded"] = ((), excluded.get(name, 0), {
+                    "units": "1", "long_name": f"views within {near:g} deg of the source direction, "
+                                               "left out of the fits (the instrument's shadow)"})
     finally:
         if box.get("pool") is not None:
             box["pool"].shutdown(wait=True, cancel_futures=True)
@@ -848,6 +864,29 @@ def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bo
     out["success"] = out["success"].fillna(False).astype(bool)
     out["at_bound"] = out["at_bound"].fillna(False).astype(bool)
     return out
+
+
+def _check_near_source(spec, deg) -> float:
+    """``exclude_near_source`` as a float; errors say what to change."""
+    try:
+        deg = float(deg or 0.0)
+    except (TypeError, ValueError):
+        raise ValueError(f"exclude_near_source must be an angle in degrees (0 = keep every view), "
+                         f"not {deg!r}") from None
+    if not (0.0 <= deg < 90.0):
+        raise ValueError(f"exclude_near_source must lie in [0, 90) deg (0 = keep every view), not {deg:g}")
+    if deg > 0 and spec.quantity != "bcrf":
+        raise ValueError("exclude_near_source applies to reflectance (the detector shades the spot it "
+                         "sees from the source's side); a transmittance view is never near the source: "
+                         "leave it at 0")
+    return deg
+
+
+def near_source(dirs, deg):
+    """Whether each view ``(wi, wo)`` of ``dirs`` ``(m, 6)`` looks from within ``deg`` degrees of the
+    source's direction (the angle between ``wi`` and ``wo``)."""
+    c = np.sum(dirs[:, :3] * dirs[:, 3:], axis=1)
+    return c >= math.cos(math.radians(deg)) - 1e-12
 
 
 def _check_tie(spec, tie, free) -> int:

@@ -602,6 +602,10 @@ def _sample_section(name, res, figures, level="##"):
         nf = np.asarray(res["nfev"].values, dtype=float)
         if nf.size:
             lines.append(f"Function evaluations per wavelength: median {np.median(nf):g}, max {nf.max():g}.")
+    if "views_excluded" in res:
+        lines.append(f"Views left out near the source (within {_fmt(res.attrs.get('exclude_near_source_deg'))}° "
+                     f"of its direction, where the instrument shades the spot it measures): "
+                     f"{int(res['views_excluded'].values)}.")
     lines.append("")
     # what the views cannot identify
     if "correlation" in res and "param" in res.coords:

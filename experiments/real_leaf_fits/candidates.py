@@ -149,6 +149,12 @@ CANDIDATES = {
     "grazing+ggx ks=1": (("kd", "b", "n", "alpha"), (0, -1, 1, 0.02), (0.8, 10, 5, 1),
                          ((0.05, 0.3, 1.5, 0.3), (0.2, 1.0, 1.4, 0.5), (0.1, 0.0, 2.0, 0.2)),
                          lambda wi, wo, p: grazing(wi, wo, p[0], p[1]) + ggx_spec(wi, wo, 1.0, p[2], p[3])),
+    "lambert+beckmann ks=1": (("kd", "n", "m"), (0, 1, 0.02), (0.8, 5, 1),
+                              ((0.05, 1.5, 0.3), (0.2, 1.4, 0.5), (0.1, 2.0, 0.2)),
+                              lambda wi, wo, p: lambert(wi, wo, p[0]) + beckmann_spec(wi, wo, 1.0, p[1], p[2])),
+    "grazing+beckmann ks=1": (("kd", "b", "n", "m"), (0, -1, 1, 0.02), (0.8, 10, 5, 1),
+                              ((0.05, 0.3, 1.5, 0.3), (0.2, 1.0, 1.4, 0.5), (0.1, 0.0, 2.0, 0.2)),
+                              lambda wi, wo, p: grazing(wi, wo, p[0], p[1]) + beckmann_spec(wi, wo, 1.0, p[2], p[3])),
     "lambert+beckmann n=1.5": (("kd", "ks", "m"), (0, 0, 0.02), (0.6, 1, 1),
                                ((0.05, 0.3, 0.3), (0.2, 0.1, 0.5), (0.1, 0.6, 0.2)),
                                lambda wi, wo, p: lambert(wi, wo, p[0]) + beckmann_spec(wi, wo, p[1], 1.5, p[2])),
@@ -219,6 +225,8 @@ def main(argv=None) -> int:
     ap.add_argument("--step", type=float, default=25.0, help="nm between the wavelengths fitted")
     ap.add_argument("--out", default=HERE, help="folder of candidates.md (default: beside this script)")
     ap.add_argument("--only", default=None, help="comma-separated candidate names (default: all)")
+    ap.add_argument("--exclude-near-source", dest="near", type=float, default=0.0, metavar="DEG",
+                    help="leave out the views within DEG of the source (as fit_brdf(exclude_near_source=))")
     ap.add_argument("--tilt", action="store_true",
                     help="fit each candidate through a tilted leaf (two more parameters per wavelength)")
     args = ap.parse_args(argv)
@@ -240,10 +248,11 @@ def main(argv=None) -> int:
         for leaf in leaves:
             sel = samples == leaf
             wi, wo = directions(ds["theta_i"].values[sel], ds["theta_o"].values[sel], ds["phi_o"].values[sel])
+            far = np.sum(wi * wo, -1) < math.cos(math.radians(args.near)) if args.near > 0 else np.ones(len(wi), bool)
             errs = []
             for w in wls:
                 y = ds["bcrf"].sel(wavelength=w).values[sel]
-                ok = np.isfinite(y)
+                ok = np.isfinite(y) & far
                 if ok.sum() <= len(model[0]) or not np.mean(y[ok]) > 0:
                     continue
                 _, e, pin = fit_one(model, wi[ok], wo[ok], y[ok])
@@ -259,6 +268,7 @@ def main(argv=None) -> int:
     lines = ["# Candidate leaf BRDF lobes on measured leaves", "",
              f"Produced by `python3 experiments/real_leaf_fits/candidates.py {os.path.basename(args.measurements)} "
              f"--leaves {args.leaves} --step {args.step:g}" + (f" --only {args.only!r}" if args.only else "")
+             + (" --tilt" if args.tilt else "") + (f" --exclude-near-source {args.near:g}" if args.near > 0 else "")
              + f"` on {platform.machine()} ({os.cpu_count()} cores), {stamp}, "
              f"{time.perf_counter() - t_all:.0f} s. Data: {ds.attrs.get('source', args.measurements)}; "
              f"{len(leaves)} leaves spread over the species, {len(wls)} wavelengths from 450 to 2300 nm every "

@@ -6,14 +6,17 @@
 beside this script: the measured workbooks are public but unlicensed, so canopyrt ships none of
 them and nothing is fetched; they are read from where you put them). ``--leaves`` leaves, spread
 over the species, are converted to a measurement file in a temporary folder and fitted over all
-their 2,101 wavelengths (400-2500 nm) with ``canopyrt.fit.fit_brdf`` on all cores, four ways:
+their 2,101 wavelengths (400-2500 nm) with ``canopyrt.fit.fit_brdf`` on all cores, six ways:
 
 * ``ks and n free``: every parameter fitted at every wavelength (``free=("ks",)``);
 * ``n fixed at 1.5, ks free``: the cuticle's refractive index held instead (``fixed={"n": 1.5}``);
 * ``default: ks held at 1``: the fit's default, the lobe's size set by ``n`` alone
   (:data:`canopyrt.fit.brdf.HELD`), which one source zenith per leaf can identify;
 * ``default, tilt fitted``: the same with each leaf's tilt fitted (``tilt=True``): its mean
-  normal leaning from the goniometer's axis, one value per leaf (:mod:`canopyrt.fit.tilt`).
+  normal leaning from the goniometer's axis, one value per leaf (:mod:`canopyrt.fit.tilt`);
+* ``..., near-source views left out``: the default and the tilted fit again without the views
+  within :data:`NEAR_SOURCE_DEG` of the source (``exclude_near_source``), where the instrument
+  shades the spot it measures.
 
 Per configuration: the wall time, the median over leaves of the median NRMSE over 450-2300 nm,
 the share of wavelengths that converged, that are usable (converged and at no bound) and that
@@ -37,11 +40,18 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
+NEAR_SOURCE_DEG = 15.0
+"""Views within this angle of the source are left out in the last two configurations: on these
+leaves they read 3-13 % below every smooth model, leaf after leaf (the goniometer's shadow on
+the spot it measures; see the report)."""
+
 CONFIGS = {
     "ks and n free": {"free": ("ks",)},
     "n fixed at 1.5, ks free": {"fixed": {"n": 1.5}, "free": ("ks",)},
     "default: ks held at 1": {},
     "default, tilt fitted": {"tilt": True},
+    "default, near-source views left out": {"exclude_near_source": NEAR_SOURCE_DEG},
+    "default, tilt fitted, near-source views left out": {"tilt": True, "exclude_near_source": NEAR_SOURCE_DEG},
 }
 
 
