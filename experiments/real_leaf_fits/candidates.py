@@ -96,6 +96,29 @@ def beckmann_spec(wi, wo, ks, n, m):
     return np.pi * ks * f * d * g1(wi) * g1(wo) / (4.0 * wi[:, 2] * wo[:, 2])
 
 
+def gtr_spec(wi, wo, ks, n, alpha, gamma):
+    """GGX's lobe with its tail made free: the generalized Trowbridge-Reitz distribution
+    ``D = c / (1 + (alpha^2 - 1) cos^2 theta_h)^gamma`` (Burley 2012; ``gamma = 2`` is GGX, larger
+    falls off faster, toward Beckmann), normalised so that ``int D cos theta_h dw = 1``, with GGX's
+    Smith masking of the same ``alpha`` (exact for ``gamma = 2``, an approximation elsewhere: this
+    candidate measures which tail the data want, it is not a model for the tracer)."""
+    h = _half(wi, wo)
+    ch = np.clip(h[:, 2], 1e-9, 1.0)
+    a2 = alpha * alpha
+    if abs(gamma - 1.0) < 1e-6:
+        c = (a2 - 1.0) / (np.pi * np.log(a2))
+    else:
+        c = (gamma - 1.0) * (a2 - 1.0) / (np.pi * (1.0 - a2 ** (1.0 - gamma)))
+    d = c / (1.0 + (a2 - 1.0) * ch * ch) ** gamma
+
+    def lam(w):
+        z = np.clip(w[:, 2], 1e-9, 1.0)
+        return 0.5 * (np.sqrt(1.0 + a2 * (1.0 - z * z) / (z * z)) - 1.0)
+
+    f = fresnel(np.sum(wi * h, -1), n)
+    return np.pi * ks * f * d / (1.0 + lam(wi) + lam(wo)) / (4.0 * wi[:, 2] * wo[:, 2])
+
+
 def lambert(wi, wo, kd):
     return np.full(wi.shape[0], kd)
 
@@ -149,6 +172,9 @@ CANDIDATES = {
     "grazing+ggx ks=1": (("kd", "b", "n", "alpha"), (0, -1, 1, 0.02), (0.8, 10, 5, 1),
                          ((0.05, 0.3, 1.5, 0.3), (0.2, 1.0, 1.4, 0.5), (0.1, 0.0, 2.0, 0.2)),
                          lambda wi, wo, p: grazing(wi, wo, p[0], p[1]) + ggx_spec(wi, wo, 1.0, p[2], p[3])),
+    "lambert+gtr ks=1": (("kd", "n", "alpha", "gamma"), (0, 1, 0.02, 0.6), (0.8, 5, 1, 6),
+                         ((0.05, 1.5, 0.3, 2.0), (0.2, 1.4, 0.5, 1.2), (0.1, 2.0, 0.2, 3.5)),
+                         lambda wi, wo, p: lambert(wi, wo, p[0]) + gtr_spec(wi, wo, 1.0, p[1], p[2], p[3])),
     "lambert+beckmann ks=1": (("kd", "n", "m"), (0, 1, 0.02), (0.8, 5, 1),
                               ((0.05, 1.5, 0.3), (0.2, 1.4, 0.5), (0.1, 2.0, 0.2)),
                               lambda wi, wo, p: lambert(wi, wo, p[0]) + beckmann_spec(wi, wo, 1.0, p[1], p[2])),

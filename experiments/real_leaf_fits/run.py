@@ -63,6 +63,25 @@ def leaves_of(dataset_dir, which, count):
     return prospecular.spread_over_species(((n, sp) for n, (sp, _, _) in geo.items()), count)
 
 
+def bounds_hit(res):
+    """Which fitted parameter ends on which bound, as a share of all fits (as the engine's
+    ``at_bound``: within ``PIN_RTOL`` of the bound range), e.g. ``"n upper 6.1 %"``."""
+    from canopyrt.fit.engine import PIN_RTOL
+
+    parts = []
+    for p in str(res.attrs["parameters"]).split(","):
+        if f"fixed_{p}" in res.attrs:
+            continue
+        lo, hi = float(res.attrs[f"lower_{p}"]), float(res.attrs[f"upper_{p}"])
+        v = np.asarray(res[p].values, float)
+        tol = PIN_RTOL * (hi - lo)
+        for side, hit in (("lower", v - lo < tol), ("upper", hi - v < tol)):
+            share = np.count_nonzero(hit & np.isfinite(v)) / v.size
+            if share >= 0.0005:
+                parts.append(f"{p} {side} {100 * share:.1f} %")
+    return ", ".join(parts) or "none"
+
+
 def summary(res):
     from canopyrt.fit.report import flag_share, per_sample, success_share
 
@@ -75,7 +94,8 @@ def summary(res):
         usable.append(success_share(d))
         bound.append(flag_share(d, "at_bound"))
     tilt = np.atleast_1d(res["tilt"].values) if "tilt" in res else np.array([np.nan])
-    return {"median tilt (deg)": float(np.nanmedian(tilt)),
+    return {"bounds hit": bounds_hit(res.sel(wavelength=slice(450, 2300))),
+            "median tilt (deg)": float(np.nanmedian(tilt)),
             "median NRMSE": float(np.nanmedian(med)), "90th pct NRMSE": float(np.nanpercentile(med, 90)),
             "converged": float(np.mean(conv)), "usable": float(np.mean(usable)), "on a bound": float(np.mean(bound))}
 
@@ -86,9 +106,9 @@ def main(argv=None) -> int:
     ap.add_argument("--leaves", type=int, default=30)
     ap.add_argument("--set", dest="which", default="principal", choices=("principal", "hemispherical"))
     ap.add_argument("--out", default=HERE)
-    ap.add_argument("--only", default=None, help="comma-separated configuration names (default: all)")
+    ap.add_argument("--only", default=None, help="configuration names separated by ';' (default: all)")
     args = ap.parse_args(argv)
-    configs = CONFIGS if not args.only else {k: CONFIGS[k] for k in args.only.split(",")}
+    configs = CONFIGS if not args.only else {k.strip(): CONFIGS[k.strip()] for k in args.only.split(";")}
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -111,7 +131,8 @@ def main(argv=None) -> int:
             took = time.perf_counter() - t0
             rows.append((name, took, summary(res)))
             spectra[name] = (res["wavelength"].values, np.nanmedian(res["nrmse"].values, axis=0))
-            print(f"{name}: {took:.0f} s, " + ", ".join(f"{k} {v:.4g}" for k, v in rows[-1][2].items()), flush=True)
+            print(f"{name}: {took:.0f} s, " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k}: {v}"
+                                                          for k, v in rows[-1][2].items()), flush=True)
     fig, ax = plt.subplots(figsize=(8, 4))
     for name, (wl, y) in spectra.items():
         ax.plot(wl, y, lw=1.0, label=name)
@@ -134,10 +155,10 @@ def main(argv=None) -> int:
              f"{len(leaves)} leaves spread over the species, all 2,101 wavelengths (400-2500 nm), one source "
              f"zenith per leaf. Reading the workbooks took {t_read:.0f} s.", "",
              "| configuration | wall time | median NRMSE 450-2300 nm (median over leaves) | 90th percentile | "
-             "converged | usable (converged, at no bound) | a parameter on a bound | median tilt |",
-             "|---|---|---|---|---|---|---|---|"]
+             "converged | usable (converged, at no bound) | a parameter on a bound | which | median tilt |",
+             "|---|---|---|---|---|---|---|---|---|"]
     lines += [f"| {n} | {t:.0f} s | {s['median NRMSE']:.4f} | {s['90th pct NRMSE']:.4f} | {100 * s['converged']:.1f} % | "
-              f"{100 * s['usable']:.1f} % | {100 * s['on a bound']:.1f} % | "
+              f"{100 * s['usable']:.1f} % | {100 * s['on a bound']:.1f} % | {s['bounds hit']} | "
               + ("-" if not np.isfinite(s["median tilt (deg)"]) else f"{s['median tilt (deg)']:.1f} deg") + " |"
               for n, t, s in rows]
     if args.which == "principal" and any(kw.get("tilt") for kw in configs.values()):
