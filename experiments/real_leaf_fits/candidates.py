@@ -119,6 +119,22 @@ def gtr_spec(wi, wo, ks, n, alpha, gamma):
     return np.pi * ks * f * d / (1.0 + lam(wi) + lam(wo)) / (4.0 * wi[:, 2] * wo[:, 2])
 
 
+def aniso_ggx_spec(wi, wo, ks, n, ax, ay):
+    """GGX's lobe with two roughnesses: ``ax`` along the source's azimuth (the principal plane),
+    ``ay`` across it, ``D = 1 / (pi ax ay (hx^2/ax^2 + hy^2/ay^2 + hz^2)^2)``, anisotropic Smith
+    masking ``Lambda = (sqrt(1 + (ax^2 wx^2 + ay^2 wy^2) / wz^2) - 1) / 2`` (Heitz 2014). A leaf
+    curved about an axis in the principal plane, or with parallel veins, spreads its lobe across."""
+    h = _half(wi, wo)
+    d = 1.0 / (np.pi * ax * ay * ((h[:, 0] / ax) ** 2 + (h[:, 1] / ay) ** 2 + h[:, 2] ** 2) ** 2)
+
+    def lam(w):
+        z = np.clip(w[:, 2], 1e-9, 1.0)
+        return 0.5 * (np.sqrt(1.0 + ((ax * w[:, 0]) ** 2 + (ay * w[:, 1]) ** 2) / (z * z)) - 1.0)
+
+    f = fresnel(np.sum(wi * h, -1), n)
+    return np.pi * ks * f * d / (1.0 + lam(wi) + lam(wo)) / (4.0 * wi[:, 2] * wo[:, 2])
+
+
 def lambert(wi, wo, kd):
     return np.full(wi.shape[0], kd)
 
@@ -175,6 +191,9 @@ CANDIDATES = {
     "lambert+gtr ks=1": (("kd", "n", "alpha", "gamma"), (0, 1, 0.02, 0.6), (0.8, 5, 1, 6),
                          ((0.05, 1.5, 0.3, 2.0), (0.2, 1.4, 0.5, 1.2), (0.1, 2.0, 0.2, 3.5)),
                          lambda wi, wo, p: lambert(wi, wo, p[0]) + gtr_spec(wi, wo, 1.0, p[1], p[2], p[3])),
+    "lambert+aniso-ggx ks=1": (("kd", "n", "alpha_x", "alpha_y"), (0, 1, 0.02, 0.02), (0.8, 5, 1, 1),
+                               ((0.05, 1.5, 0.3, 0.3), (0.2, 1.4, 0.5, 0.3), (0.1, 2.0, 0.2, 0.4)),
+                               lambda wi, wo, p: lambert(wi, wo, p[0]) + aniso_ggx_spec(wi, wo, 1.0, p[1], p[2], p[3])),
     "lambert+beckmann ks=1": (("kd", "n", "m"), (0, 1, 0.02), (0.8, 5, 1),
                               ((0.05, 1.5, 0.3), (0.2, 1.4, 0.5), (0.1, 2.0, 0.2)),
                               lambda wi, wo, p: lambert(wi, wo, p[0]) + beckmann_spec(wi, wo, 1.0, p[1], p[2])),
