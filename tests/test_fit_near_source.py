@@ -111,3 +111,18 @@ def test_from_the_command_line(tmp_path):
         assert "--exclude-near-source 15" in got.attrs["command"]
     text = (tmp_path / "p.md").read_text()
     assert "Views left out near the source (within 15° of its direction" in text and f": {count}." in text
+
+
+def test_a_summary_report_lists_each_samples_excluded_views(tmp_path):
+    # reference: the count made here by the law of cosines, per sample
+    from canopyrt.cli import main
+    from canopyrt.fit.measurements import write_measurements
+
+    a, n = shaded()
+    b = a.copy(deep=True).isel(view=angle_to_source(a) > 15.0)
+    b = b.assign_coords(sample=("view", np.full(b.sizes["view"], "other")))
+    write_measurements(xr.concat([a, b], dim="view").isel(wavelength=[0]), str(tmp_path / "m.nc"))
+    assert main(["fit", str(tmp_path / "m.nc"), "-o", str(tmp_path / "p.nc"), "--exclude-near-source", "15",
+                 "--workers", "1", "--quiet", "--report-figures", "summary"]) == 0
+    rows = [r for r in (tmp_path / "p.md").read_text().splitlines() if r.startswith("| leaf") or r.startswith("| other")]
+    assert rows[0].rstrip(" |").endswith(str(n)) and rows[1].rstrip(" |").endswith("0")

@@ -817,6 +817,9 @@ def fit_report(result, measurements=None, out_dir=".", stem="fit", *, command=No
             head = ("sample", "mean NRMSE 450-2300 nm", "successful fits", "converged", "a parameter at a bound")
         else:
             head = ("sample", "mean NRMSE 450-2300 nm", "successful fits")
+        if "views_excluded" in result:
+            head = (*head, f"views left out within {_fmt(result.attrs.get('exclude_near_source_deg'))}° of the source")
+            rows = [(*row, str(int(r["views_excluded"].values))) for row, (_, r) in zip(rows, per_sample(result))]
         lines += ["Samples fitted:", "", _md_table(head, rows), ""]
     lines += _inputs_section(result, measurements, command)
     lines.append("")
