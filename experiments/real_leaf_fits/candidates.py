@@ -272,6 +272,8 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default=None, help="comma-separated candidate names (default: all)")
     ap.add_argument("--exclude-near-source", dest="near", type=float, default=0.0, metavar="DEG",
                     help="leave out the views within DEG of the source (as fit_brdf(exclude_near_source=))")
+    ap.add_argument("--params", action="store_true",
+                    help="also write every fit's parameters to params.csv (candidate, leaf, wavelength, NRMSE, ...)")
     ap.add_argument("--tilt", action="store_true",
                     help="fit each candidate through a tilted leaf (two more parameters per wavelength)")
     args = ap.parse_args(argv)
@@ -282,7 +284,7 @@ def main(argv=None) -> int:
     wl_all = np.asarray(ds["wavelength"].values, float)
     wls = [w for w in np.arange(450.0, 2300.0 + 1e-9, args.step) if np.any(np.isclose(wl_all, w))]
     samples = np.asarray(ds["sample"].values).astype(str)
-    rows = []
+    rows, table = [], []
     t_all = time.perf_counter()
     chosen = CANDIDATES if not args.only else {k: CANDIDATES[k] for k in args.only.split(",")}
     if args.tilt:
@@ -300,7 +302,9 @@ def main(argv=None) -> int:
                 ok = np.isfinite(y) & far
                 if ok.sum() <= len(model[0]) or not np.mean(y[ok]) > 0:
                     continue
-                _, e, pin = fit_one(model, wi[ok], wo[ok], y[ok])
+                p, e, pin = fit_one(model, wi[ok], wo[ok], y[ok])
+                if args.params and p is not None:
+                    table.append((name, leaf, w, e, *(f"{n_}={v:.6g}" for n_, v in zip(model[0], p))))
                 errs.append(e)
                 pinned += int(pin)
                 fits += 1
@@ -327,7 +331,39 @@ def main(argv=None) -> int:
     with open(path, "w") as f:
         f.write("\n".join(lines) + "\n")
     print(f"wrote {path}")
+    if args.params:
+        import csv
+
+        with open(os.path.join(args.out, "params.csv"), "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["candidate", "leaf", "wavelength_nm", "nrmse", "parameters"])
+            for row in table:
+                w.writerow([row[0], row[1], f"{row[2]:g}", f"{row[3]:.5f}", " ".join(row[4:])])
+        print(f"wrote {os.path.join(args.out, 'params.csv')}")
+        for line in anisotropy_summary(table):
+            print(line)
     return 0
+
+
+def anisotropy_summary(table):
+    """For candidates with ``alpha_x`` and ``alpha_y``: per leaf, the share of wavelengths whose
+    lobe is wider across the principal plane than along it, and the median ratio; then how many
+    leaves keep one order at 80 % of their wavelengths or more."""
+    per = {}
+    for name, leaf, _, _, *params in table:
+        p = dict(kv.split("=") for kv in params)
+        if "alpha_x" in p and "alpha_y" in p:
+            per.setdefault((name, leaf), []).append((float(p["alpha_x"]), float(p["alpha_y"])))
+    lines, kept = [], {}
+    for (name, leaf), v in per.items():
+        v = np.array(v)
+        wider = float(np.mean(v[:, 1] > v[:, 0]))
+        kept.setdefault(name, []).append(max(wider, 1.0 - wider) >= 0.8)
+        lines.append(f"{name} {leaf}: wider across at {100 * wider:.0f} % of the wavelengths, "
+                     f"median alpha_y / alpha_x {np.median(v[:, 1] / v[:, 0]):.2f}")
+    lines += [f"{name}: {sum(k)} of {len(k)} leaves keep one order at >= 80 % of their wavelengths"
+              for name, k in kept.items()]
+    return lines
 
 
 if __name__ == "__main__":
