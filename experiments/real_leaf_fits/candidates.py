@@ -110,29 +110,28 @@ def gtr_spec(wi, wo, ks, n, alpha, gamma):
     else:
         c = (gamma - 1.0) * (a2 - 1.0) / (np.pi * (1.0 - a2 ** (1.0 - gamma)))
     d = c / (1.0 + (a2 - 1.0) * ch * ch) ** gamma
-
-    def lam(w):
-        z = np.clip(w[:, 2], 1e-9, 1.0)
-        return 0.5 * (np.sqrt(1.0 + a2 * (1.0 - z * z) / (z * z)) - 1.0)
-
     f = fresnel(np.sum(wi * h, -1), n)
-    return np.pi * ks * f * d / (1.0 + lam(wi) + lam(wo)) / (4.0 * wi[:, 2] * wo[:, 2])
+    g2 = 1.0 / (1.0 + smith_lambda(wi, alpha, alpha) + smith_lambda(wo, alpha, alpha))
+    return np.pi * ks * f * d * g2 / (4.0 * wi[:, 2] * wo[:, 2])
+
+
+def smith_lambda(w, ax, ay):
+    """GGX's Smith ``Lambda`` of directions ``w`` (N, 3) for roughness ``ax`` along x and ``ay``
+    along y: ``(sqrt(1 + (ax^2 wx^2 + ay^2 wy^2) / wz^2) - 1) / 2`` (Heitz 2014)."""
+    z = np.clip(w[:, 2], 1e-9, 1.0)
+    return 0.5 * (np.sqrt(1.0 + ((ax * w[:, 0]) ** 2 + (ay * w[:, 1]) ** 2) / (z * z)) - 1.0)
 
 
 def aniso_ggx_spec(wi, wo, ks, n, ax, ay):
     """GGX's lobe with two roughnesses: ``ax`` along the source's azimuth (the principal plane),
     ``ay`` across it, ``D = 1 / (pi ax ay (hx^2/ax^2 + hy^2/ay^2 + hz^2)^2)``, anisotropic Smith
-    masking ``Lambda = (sqrt(1 + (ax^2 wx^2 + ay^2 wy^2) / wz^2) - 1) / 2`` (Heitz 2014). A leaf
+    masking (:func:`smith_lambda`). A leaf
     curved about an axis in the principal plane, or with parallel veins, spreads its lobe across."""
     h = _half(wi, wo)
     d = 1.0 / (np.pi * ax * ay * ((h[:, 0] / ax) ** 2 + (h[:, 1] / ay) ** 2 + h[:, 2] ** 2) ** 2)
-
-    def lam(w):
-        z = np.clip(w[:, 2], 1e-9, 1.0)
-        return 0.5 * (np.sqrt(1.0 + ((ax * w[:, 0]) ** 2 + (ay * w[:, 1]) ** 2) / (z * z)) - 1.0)
-
     f = fresnel(np.sum(wi * h, -1), n)
-    return np.pi * ks * f * d / (1.0 + lam(wi) + lam(wo)) / (4.0 * wi[:, 2] * wo[:, 2])
+    g2 = 1.0 / (1.0 + smith_lambda(wi, ax, ay) + smith_lambda(wo, ax, ay))
+    return np.pi * ks * f * d * g2 / (4.0 * wi[:, 2] * wo[:, 2])
 
 
 def lambert(wi, wo, kd):
@@ -278,6 +277,7 @@ def main(argv=None) -> int:
                     help="fit each candidate through a tilted leaf (two more parameters per wavelength)")
     args = ap.parse_args(argv)
     from canopyrt.fit import read_measurements
+    from canopyrt.fit.engine import near_source
 
     ds = read_measurements(args.measurements, quantity="bcrf")
     leaves = pick_leaves(ds, args.leaves)
@@ -295,7 +295,7 @@ def main(argv=None) -> int:
         for leaf in leaves:
             sel = samples == leaf
             wi, wo = directions(ds["theta_i"].values[sel], ds["theta_o"].values[sel], ds["phi_o"].values[sel])
-            far = np.sum(wi * wo, -1) < math.cos(math.radians(args.near)) if args.near > 0 else np.ones(len(wi), bool)
+            far = ~near_source(np.concatenate([wi, wo], 1), args.near) if args.near > 0 else np.ones(len(wi), bool)
             errs = []
             for w in wls:
                 y = ds["bcrf"].sel(wavelength=w).values[sel]
@@ -304,7 +304,7 @@ def main(argv=None) -> int:
                     continue
                 p, e, pin = fit_one(model, wi[ok], wo[ok], y[ok])
                 if args.params and p is not None:
-                    table.append((name, leaf, w, e, *(f"{n_}={v:.6g}" for n_, v in zip(model[0], p))))
+                    table.append((name, leaf, w, e, dict(zip(model[0], p))))
                 errs.append(e)
                 pinned += int(pin)
                 fits += 1
@@ -338,7 +338,7 @@ def main(argv=None) -> int:
             w = csv.writer(f)
             w.writerow(["candidate", "leaf", "wavelength_nm", "nrmse", "parameters"])
             for row in table:
-                w.writerow([row[0], row[1], f"{row[2]:g}", f"{row[3]:.5f}", " ".join(row[4:])])
+                w.writerow([*row[:2], f"{row[2]:g}", f"{row[3]:.5f}", " ".join(f"{k}={v:.6g}" for k, v in row[4].items())])
         print(f"wrote {os.path.join(args.out, 'params.csv')}")
         for line in anisotropy_summary(table):
             print(line)
@@ -350,8 +350,7 @@ def anisotropy_summary(table):
     lobe is wider across the principal plane than along it, and the median ratio; then how many
     leaves keep one order at 80 % of their wavelengths or more."""
     per = {}
-    for name, leaf, _, _, *params in table:
-        p = dict(kv.split("=") for kv in params)
+    for name, leaf, _, _, p in table:
         if "alpha_x" in p and "alpha_y" in p:
             per.setdefault((name, leaf), []).append((float(p["alpha_x"]), float(p["alpha_y"])))
     lines, kept = [], {}
