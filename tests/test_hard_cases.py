@@ -44,6 +44,7 @@ ALPHA_GRID = [1e-4, 0.2, 3.0, 10.0]
 ALPHA2_GRID = [0.0, 0.5, 1.0]
 BETA_GRID = [0.0, 4.0, 50.0]
 KL_GRID = [0.0, 0.3]
+ALPHA_Y_GRID = [None, 1e-4, 10.0]  # None: isotropic (alpha_y = alpha)
 
 
 def grid_directions():
@@ -83,8 +84,12 @@ def btdf_grid():
 
 
 def brdf_grid():
-    rows = list(itertools.product([0.0, 0.3], [0.0, 0.5, 1.0], N_GRID, ALPHA_GRID))
-    return np.array(rows)  # columns kd, ks, n, alpha
+    """Columns kd, ks, n, alpha, alpha_y: each roughness isotropic (alpha_y = alpha) and paired
+    with the grid's extremes across (a mirror one way and nearly flat-diffuse the other)."""
+    rows = [(kd, ks, n, a, a if ay is None else ay)
+            for kd, ks, n, a, ay in itertools.product([0.0, 0.3], [0.0, 0.5, 1.0], N_GRID, ALPHA_GRID,
+                                                      ALPHA_Y_GRID)]
+    return np.array(rows)
 
 
 LAMB_GRID = np.array([(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (0.4, 0.3), (0.5, 0.5), (0.0, 0.2)])
@@ -115,7 +120,7 @@ def make_btdf(p):
 
 
 def make_brdf(p):
-    return MicrofacetBRDF(kd=p[0], ks=p[1], n=p[2], alpha=p[3], check=False)
+    return MicrofacetBRDF(kd=p[0], ks=p[1], n=p[2], alpha=p[3], alpha_y=p[4], check=False)
 
 
 def make_leaf(front, back, t):
@@ -128,14 +133,16 @@ def all_btdf_bands():
 
 
 def all_brdf_bands():
-    return MicrofacetBRDF(kd=BRDF_P[:, 0], ks=BRDF_P[:, 1], n=BRDF_P[:, 2], alpha=BRDF_P[:, 3], check=False)
+    return MicrofacetBRDF(kd=BRDF_P[:, 0], ks=BRDF_P[:, 1], n=BRDF_P[:, 2], alpha=BRDF_P[:, 3],
+                          alpha_y=BRDF_P[:, 4], check=False)
 
 
 def all_leaf_bands():
     f = np.array([r[0] for r in LEAF_ROWS])
     b = np.array([r[1] for r in LEAF_ROWS])
-    return Leaf(MicrofacetBRDF(f[:, 0], f[:, 1], f[:, 2], f[:, 3], check=False),
-                MicrofacetBRDF(b[:, 0], b[:, 1], b[:, 2], b[:, 3], check=False), all_btdf_bands(), check=False)
+    return Leaf(MicrofacetBRDF(f[:, 0], f[:, 1], f[:, 2], f[:, 3], f[:, 4], check=False),
+                MicrofacetBRDF(b[:, 0], b[:, 1], b[:, 2], b[:, 3], b[:, 4], check=False), all_btdf_bands(),
+                check=False)
 
 
 def grid_u(rng, k):
@@ -290,7 +297,7 @@ def test_grid_sample_btdf():
 
 
 def test_grid_sample_brdf():
-    models = [(f"BRDF(kd,ks,n,alpha)={fmt(p)}", make_brdf(p)) for p in BRDF_P]
+    models = [(f"BRDF(kd,ks,n,alpha,alpha_y)={fmt(p)}", make_brdf(p)) for p in BRDF_P]
     _sample_grid(models, "R", "MicrofacetBRDF", 2)
 
 

@@ -51,10 +51,11 @@ def wi_dir(mu, phi_deg=0.0):
     return directions(float(mu), np.radians(phi_deg))
 
 
-def incidence(theta_deg, side="front"):
-    """The direction ``dht()`` / ``reflectance()`` use: ``(sin t, 0, +-cos t)``."""
-    t = np.radians(theta_deg)
-    return np.array([np.sin(t), 0.0, (1.0 if side == "front" else -1.0) * np.cos(t)])
+def incidence(theta_deg, side="front", phi_deg=0.0):
+    """The direction ``dht()`` / ``reflectance()`` use: ``(sin t cos p, sin t sin p, +-cos t)``."""
+    t, p = np.radians(theta_deg), np.radians(phi_deg)
+    return np.array([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p),
+                     (1.0 if side == "front" else -1.0) * np.cos(t)])
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -104,6 +105,13 @@ BRDF_CASES = [
     ("back-grazing", (0.3, 0.3, 2.0, 0.1), -0.01, 300.0, (40, 80)),
     ("mixed-sharp", (0.5, 1.0, 1.3, 0.05), 0.7, 0.0, (40, 80)),
     ("rough-75deg", (0.05, 0.6, 1.6, 1.0), 0.26, 0.0, (40, 80)),
+    # anisotropic: MicrofacetBRDF(kd, ks, n, alpha_x, alpha_y), light along, across and between
+    # the axes, sharp one way and rough the other
+    ("aniso-sharp-x", (0.0, 1.0, 1.5, 0.05, 0.4), 0.6, 0.0, (80, 160)),
+    ("aniso-sharp-y", (0.0, 1.0, 1.5, 0.4, 0.05), 0.6, 90.0, (80, 160)),
+    ("aniso-oblique", (0.1, 0.8, 1.6, 0.1, 0.8), 0.5, 35.0, (80, 160)),
+    ("aniso-grazing", (0.05, 1.0, 1.4, 0.3, 0.06), 0.02, 60.0, (80, 160)),
+    ("aniso-back", (0.2, 0.5, 1.5, 0.6, 0.15), -0.7, 120.0, (40, 80)),
 ]
 
 B, T = MicrofacetBRDF, DualMicrofacetBTDF
@@ -117,6 +125,7 @@ LEAVES = {
     "F": lambda: Leaf(B(0.1, 0.3, 1.4, 0.3), B(0.05, 0.2, 1.8, 0.4), T(0.1, 1.35, 0.8, 1.0, 0.6)),
     "G": lambda: Leaf(Lambertian(0.3), B(0.05, 0.4, 1.5, 0.15), T(0.05, 1.8, 0.4, 0.6, 0.4)),
     "H": lambda: Leaf(B(0.1, 0.4, 1.5, 0.2), Lambertian(0.2), Lambertian(0.0, 0.4)),
+    "I": lambda: Leaf(B(0.05, 0.4, 1.5, 0.1, 0.35), B(0.1, 0.2, 1.4, 0.5, 0.2), T(0.1, 1.4, 0.5, 0.3, 0.5)),
 }
 
 LEAF_CASES = [
@@ -133,6 +142,8 @@ LEAF_CASES = [
     ("G-lambertian-front", "G", 0.6, 0.0, (40, 80)),
     ("G-back", "G", -0.6, 0.0, (40, 80)),
     ("H-lambertian-btdf", "H", -0.4, 0.0, (40, 80)),
+    ("I-aniso-front", "I", 0.7, 40.0, (80, 160)),
+    ("I-aniso-back", "I", -0.5, 100.0, (40, 80)),
 ]
 
 LAMBERTIAN_CASES = [
@@ -161,7 +172,7 @@ def _cases():
 ALL_CASES = _cases()
 CASE_IDS = [c[0] for c in ALL_CASES]
 
-HERO_CASES = [("leaf", 2, -0.7), ("btdf", 1, 0.8), ("brdf", 0, 0.9)]
+HERO_CASES = [("leaf", 2, -0.7), ("btdf", 1, 0.8), ("brdf", 0, 0.9), ("brdf-aniso", 0, 0.6)]
 VMF_CASES = [(2000.0, 1.0), (2000.0, 0.6), (300.0, -0.05), (5.0, 0.3)]
 N_CHI2_TESTS = len(ALL_CASES) + len(HERO_CASES) + len(VMF_CASES)
 # Each test requires p > P_MIN with the Sidak correction (as Mitsuba 3's harness does): with
@@ -245,6 +256,11 @@ def _multiband_brdf():
     return MicrofacetBRDF([0.0, 0.2, 0.5], [1.0, 0.5, 0.1], [1.3, 1.5, 2.0], [0.05, 0.3, 1.0])
 
 
+def _multiband_brdf_aniso():
+    return MicrofacetBRDF([0.0, 0.2, 0.5], [1.0, 0.5, 0.1], [1.3, 1.5, 2.0], [0.05, 0.3, 1.0],
+                          [0.3, 0.1, 0.5])
+
+
 def _multiband_leaf():
     return Leaf(MicrofacetBRDF([0.03, 0.1, 0.3], [0.4, 0.3, 0.2], [1.5, 1.45, 1.4], [0.2, 0.3, 0.5]),
                 MicrofacetBRDF([0.05, 0.15, 0.25], 0.1, 1.5, [0.5, 0.6, 0.7]),
@@ -256,7 +272,8 @@ def _multiband_lambertian():
     return Lambertian([0.05, 0.3, 0.5], [0.02, 0.25, 0.45])
 
 
-MULTIBAND = {"btdf": _multiband_btdf, "brdf": _multiband_brdf, "leaf": _multiband_leaf,
+MULTIBAND = {"btdf": _multiband_btdf, "brdf": _multiband_brdf, "brdf-aniso": _multiband_brdf_aniso,
+             "leaf": _multiband_leaf,
              "lambertian": _multiband_lambertian}
 
 
@@ -328,7 +345,7 @@ def test_weight_per_band_hero(model, hero, mu):
 
 DHT_ALLOWANCE = 1e-3  # allowance for the deterministic quadrature behind dht()/albedo()
 
-# (id, model factory, theta_i [deg], side)
+# (id, model factory, theta_i [deg], side[, phi_i [deg]])
 ALBEDO_CASES = [
     ("btdf-moderate-0", functools.partial(T, 0.1, 1.5, 0.5, 0.5, 0.2), 0.0, "front"),
     ("btdf-moderate-40", functools.partial(T, 0.1, 1.5, 0.5, 0.5, 0.2), 40.0, "front"),
@@ -351,6 +368,10 @@ ALBEDO_CASES = [
     ("leaf-D-0", LEAVES["D"], 0.0, "front"),
     ("leaf-E-60-back", LEAVES["E"], 60.0, "back"),
     ("leaf-H-30", LEAVES["H"], 30.0, "front"),
+    ("brdf-aniso-sharp-x-50", functools.partial(B, 0.0, 1.0, 1.5, 0.05, 0.4), 50.0, "front"),
+    ("brdf-aniso-sharp-y-50", functools.partial(B, 0.0, 1.0, 1.5, 0.05, 0.4), 50.0, "front", 90.0),
+    ("brdf-aniso-oblique-70-back", functools.partial(B, 0.1, 0.8, 1.6, 0.1, 0.8), 70.0, "back", 35.0),
+    ("leaf-I-40", LEAVES["I"], 40.0, "front", 60.0),
 ]
 ALBEDO_IDS = [c[0] for c in ALBEDO_CASES]
 _ALBEDO = {c[0]: c for c in ALBEDO_CASES}
@@ -368,9 +389,10 @@ def hemisphere_integral(func, sign, n_cos=20, n_phi=80, atol=1e-6, rtol=1e-6):
 def albedo_data(cid):
     """MC means (and standard errors) of the sampling weights split into reflection and
     transmission, the model's quadrature values, and the direct quadrature of f |cos|."""
-    _, make, theta, side = _ALBEDO[cid]
+    _, make, theta, side, *phi = _ALBEDO[cid]
+    phi = phi[0] if phi else 0.0
     bsdf = make()
-    wi = incidence(theta, side)
+    wi = incidence(theta, side, phi)
     u = np.random.default_rng(seed_of("dht" + cid)).random((N_DHT, 3))
     wo, w, _ = bsdf.sample(wi, u)
     refl = wo[:, 2] * wi[2] > 0.0
@@ -384,9 +406,9 @@ def albedo_data(cid):
     x = w
     out["A_mc"] = (x.mean(), x.std() / np.sqrt(N_DHT))
     out["A_direct"] = (out["R_direct"][0] + out["T_direct"][0], out["R_direct"][1] + out["T_direct"][1])
-    out["R_quad"] = float(bsdf.reflectance(theta, side))
-    out["T_quad"] = float(bsdf.transmittance(theta, side))
-    out["A_quad"] = float(bsdf.albedo(theta, side))
+    out["R_quad"] = float(bsdf.reflectance(theta, side, phi_i_deg=phi))
+    out["T_quad"] = float(bsdf.transmittance(theta, side, phi_i_deg=phi))
+    out["A_quad"] = float(bsdf.albedo(theta, side, phi_i_deg=phi))
     if isinstance(bsdf, DualMicrofacetBTDF):
         out["T_quad"] = float(bsdf.dht(theta, side))
     return bsdf, out
@@ -575,7 +597,8 @@ def test_btdf_reciprocity_well_conditioned(params):
             _assert_close(fwd[k], rev[k], 1e-10, f"{what}(wi, wo) vs {what}(wo, wi)")
 
 
-@pytest.mark.parametrize("params", [(0.1, 0.5, 1.5, 0.05), (0.0, 1.0, 2.0, 0.5), (0.5, 0.05, 1.3, 1.0)])
+@pytest.mark.parametrize("params", [(0.1, 0.5, 1.5, 0.05), (0.0, 1.0, 2.0, 0.5), (0.5, 0.05, 1.3, 1.0),
+                                    (0.05, 0.8, 1.5, 0.05, 0.6), (0.0, 1.0, 2.0, 1.0, 0.1)])
 def test_brdf_reciprocity(params):
     """BRDF: f(wi, wo) == f(wo, wi) for pairs on the same side (either side), relative 1e-10."""
     bsdf = MicrofacetBRDF(*params)
@@ -598,8 +621,8 @@ def test_leaf_reciprocity(leaf):
         _assert_close(bsdf.eval(wi, wo), bsdf.eval(wo, wi), 1e-10, "reflection f(wi, wo) vs f(wo, wi)")
         wi, wo = _pairs(f"rleafT{leaf}{sign}", sign)
         keep = np.ones(N_RECIP, dtype=bool)
-        if p[13] > 0:
+        if p[15] > 0:   # the leaf row: the BTDF's specular flag and its n (kernels/leaf.py)
             front, back = (wi, wo) if sign > 0 else (wo, wi)
-            keep = _well_conditioned(front, back, max(p[9], 1.0 + 1e-4))
+            keep = _well_conditioned(front, back, max(p[11], 1.0 + 1e-4))
         a, b = wi[keep], wo[keep]
         _assert_close(bsdf.eval(a, b), bsdf.eval(b, a), 1e-10, "transmission f(wi, wo) vs f(wo, wi)")

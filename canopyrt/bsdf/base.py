@@ -23,6 +23,11 @@ ALBEDO_CHECK_ANGLES = (0.0, 20.0, 40.0, 55.0, 70.0, 80.0, 87.0, 89.5)
 """Incidence zeniths (degrees) at which a new model's albedo is checked, on each lit side."""
 ALBEDO_TOLERANCE = 2e-3
 """Quadrature allowance when refusing a model whose albedo exceeds 1."""
+ALBEDO_CHECK_AZIMUTHS = (0.0, 30.0, 60.0, 90.0)
+"""Incidence azimuths (degrees from the ``x`` axis) at which an anisotropic model is checked:
+its lobe is symmetric about both axes, so a quarter turn covers every azimuth."""
+_AZIMUTHS_ANISO = 8
+"""Incidence azimuths of the bihemispherical mean of an anisotropic model."""
 _CHECK_RULE = dict(nodes=8, azimuths=48, sampling_nodes=32, horizon_widths=60.0, grazing_cos=0.1)
 """The albedo rule of the construction check: a coarse direction grid (fast enough for 2,000
 bands) that hands grazing incidence (beyond 84 deg) and narrow lobes near the horizon to the
@@ -177,26 +182,36 @@ class BSDF:
         dispatch.sample_map(self._model, self._P, int(hero), a, np.ascontiguousarray(uu), wo, w, pdf)
         return wo, self._shape(w), pdf
 
+    @property
+    def anisotropic(self) -> bool:
+        """Whether the model depends on the incidence azimuth (an anisotropic reflection lobe)."""
+        return False
+
     def _refuse_albedo_above_one(self, sides, what: str, describe, hint: str) -> None:
         """Raise ``ValueError`` if the directional albedo (reflectance + transmittance) exceeds 1
         (beyond :data:`ALBEDO_TOLERANCE`) at any of :data:`ALBEDO_CHECK_ANGLES` with light on
         any of ``sides``, in any band: a surface cannot scatter more light than it receives.
+        An anisotropic model is checked from the azimuths :data:`ALBEDO_CHECK_AZIMUTHS` too.
         The message names ``what``, the band, the side, the angle and ``describe(band)``."""
+        azimuths = ALBEDO_CHECK_AZIMUTHS if self.anisotropic else (0.0,)
         for side in sides:
-            r, t = self._albedo_parts(ALBEDO_CHECK_ANGLES, side_sign(side), **_CHECK_RULE)
-            a = r + t
-            if np.any(a > 1.0 + ALBEDO_TOLERANCE):
-                j, b = np.unravel_index(np.argmax(a), a.shape)
-                raise ValueError(
-                    f"{what} albedo {a[j, b]:.4f} > 1 in band {b}, light on the {side} side at "
-                    f"{ALBEDO_CHECK_ANGLES[j]} deg (reflectance {r[j, b]:.4f}, transmittance "
-                    f"{t[j, b]:.4f}): it would scatter more light than it receives; parameters: "
-                    f"{describe(b)}. {hint}")
+            for phi in azimuths:
+                r, t = self._albedo_parts(ALBEDO_CHECK_ANGLES, side_sign(side), phi_i_deg=phi,
+                                          **_CHECK_RULE)
+                a = r + t
+                if np.any(a > 1.0 + ALBEDO_TOLERANCE):
+                    j, b = np.unravel_index(np.argmax(a), a.shape)
+                    at = f" from azimuth {phi:g} deg" if self.anisotropic else ""
+                    raise ValueError(
+                        f"{what} albedo {a[j, b]:.4f} > 1 in band {b}, light on the {side} side at "
+                        f"{ALBEDO_CHECK_ANGLES[j]} deg{at} (reflectance {r[j, b]:.4f}, transmittance "
+                        f"{t[j, b]:.4f}): it would scatter more light than it receives; parameters: "
+                        f"{describe(b)}. {hint}")
 
     def _albedo_parts(self, theta_i_deg, side=1.0, nodes=_QUAD_NODES, azimuths=_QUAD_AZIMUTHS,
                       sampling_nodes=_SAMPLING_NODES, horizon_widths=albedo.HORIZON_WIDTHS,
-                      grazing_cos=0.0):
-        wi = incidence(theta_i_deg, side=side)
+                      grazing_cos=0.0, phi_i_deg=0.0):
+        wi = incidence(theta_i_deg, phi_i_deg, side=side)
         x, wq = albedo.gauss_legendre_01(nodes)
         xs, ws = albedo.gauss_legendre_01(sampling_nodes)
         r = np.empty((wi.shape[0], self.bands))
@@ -209,19 +224,23 @@ class BSDF:
         a = a[:, 0] if self._scalar else a
         return a[0] if np.ndim(theta_i_deg) == 0 else a
 
-    def reflectance(self, theta_i_deg, side="front"):
-        """Directional-hemispherical reflectance at incidence ``theta_i_deg`` (degrees)."""
-        r, _ = self._albedo_parts(theta_i_deg, side_sign(side))
+    def reflectance(self, theta_i_deg, side="front", phi_i_deg=0.0):
+        """Directional-hemispherical reflectance at incidence ``theta_i_deg`` (degrees) from the
+        azimuth ``phi_i_deg`` (degrees from the frame's ``x`` axis; only an anisotropic model
+        depends on it)."""
+        r, _ = self._albedo_parts(theta_i_deg, side_sign(side), phi_i_deg=phi_i_deg)
         return self._out(r, theta_i_deg)
 
-    def transmittance(self, theta_i_deg, side="front"):
-        """Directional-hemispherical transmittance at incidence ``theta_i_deg`` (degrees)."""
-        _, t = self._albedo_parts(theta_i_deg, side_sign(side))
+    def transmittance(self, theta_i_deg, side="front", phi_i_deg=0.0):
+        """Directional-hemispherical transmittance at incidence ``theta_i_deg`` (degrees) from
+        the azimuth ``phi_i_deg`` (degrees)."""
+        _, t = self._albedo_parts(theta_i_deg, side_sign(side), phi_i_deg=phi_i_deg)
         return self._out(t, theta_i_deg)
 
-    def albedo(self, theta_i_deg, side="front"):
-        """Directional albedo (reflectance + transmittance) at incidence ``theta_i_deg``."""
-        r, t = self._albedo_parts(theta_i_deg, side_sign(side))
+    def albedo(self, theta_i_deg, side="front", phi_i_deg=0.0):
+        """Directional albedo (reflectance + transmittance) at incidence ``theta_i_deg`` from the
+        azimuth ``phi_i_deg`` (degrees)."""
+        r, t = self._albedo_parts(theta_i_deg, side_sign(side), phi_i_deg=phi_i_deg)
         return self._out(r + t, theta_i_deg)
 
     def bihemispherical(self, side="front", nodes=16):
@@ -231,7 +250,17 @@ class BSDF:
         per panel, 64 azimuths): accurate to ~1e-4 and fast enough for thousands of bands."""
         x, wq = albedo.gauss_legendre_01(nodes)
         theta = np.degrees(np.arccos(x))
-        r, t = self._albedo_parts(theta, side_sign(side), nodes=8, azimuths=64)
+        if self.anisotropic:
+            # mean over the incidence azimuth: the lobe is symmetric about both axes (x -> -x,
+            # y -> -y), so the midpoint rule on [0, 90] deg is the periodic midpoint rule over the
+            # circle (exact for its Fourier terms below degree 4 * AZIMUTHS_ANISO)
+            r = t = 0.0
+            for k in range(_AZIMUTHS_ANISO):
+                rk, tk = self._albedo_parts(theta, side_sign(side), nodes=8, azimuths=64,
+                                            phi_i_deg=(k + 0.5) * 90.0 / _AZIMUTHS_ANISO)
+                r, t = r + rk / _AZIMUTHS_ANISO, t + tk / _AZIMUTHS_ANISO
+        else:
+            r, t = self._albedo_parts(theta, side_sign(side), nodes=8, azimuths=64)
         k = 2.0 * wq * x
         rr, tt = k @ r, k @ t
         if self._scalar:

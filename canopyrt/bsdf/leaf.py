@@ -15,7 +15,7 @@ from .lambertian import Lambertian
 
 def _reflection_columns(side, name):
     if isinstance(side, MicrofacetBRDF):
-        return side.params  # kd, ks, n, alpha
+        return side.params  # kd, ks, n, alpha_x, alpha_y
     if isinstance(side, Lambertian):
         if np.any(side.params[:, 1] != 0.0):
             raise ValueError(
@@ -27,7 +27,7 @@ def _reflection_columns(side, name):
                 f"Lambertian(rho) for the {name} side (the other side is the other argument)")
         rho = side.params[:, :1]
         one = np.ones_like(rho)
-        return np.hstack([rho, 0.0 * rho, 1.5 * one, 0.3 * one])
+        return np.hstack([rho, 0.0 * rho, 1.5 * one, 0.3 * one, 0.3 * one])
     raise TypeError(f"{name} must be a MicrofacetBRDF or a Lambertian, got {type(side).__name__}")
 
 
@@ -78,12 +78,21 @@ class Leaf(BSDF):
         if check:
             self._check_albedo()
 
+    @property
+    def anisotropic(self) -> bool:
+        """Whether either side's reflection lobe is anisotropic (``alpha_y != alpha``)."""
+        p = self._P
+        return bool(np.any(p[:, 3] != p[:, 4]) or np.any(p[:, 8] != p[:, 9]))
+
     def _check_albedo(self):
+        def side(p, o):
+            a = f"alpha={p[o + 3]:.4g}" + (f" alpha_y={p[o + 4]:.4g}" if p[o + 4] != p[o + 3] else "")
+            return f"kd={p[o]:.4g} ks={p[o + 1]:.4g} n={p[o + 2]:.4g} {a}"
+
         def describe(b):
             p = self._P[b]
-            return (f"front kd={p[0]:.4g} ks={p[1]:.4g} n={p[2]:.4g} alpha={p[3]:.4g}, back "
-                    f"kd={p[4]:.4g} ks={p[5]:.4g} n={p[6]:.4g} alpha={p[7]:.4g}, btdf kL={p[8]:.4g} "
-                    f"n={p[9]:.4g} alpha={p[10]:.4g} alpha2={p[11]:.4g} beta={p[12]:.4g}")
+            return (f"front {side(p, 0)}, back {side(p, 5)}, btdf kL={p[10]:.4g} "
+                    f"n={p[11]:.4g} alpha={p[12]:.4g} alpha2={p[13]:.4g} beta={p[14]:.4g}")
         self._refuse_albedo_above_one(("front", "back"), "leaf", describe,
                                       "Lower kd/ks/kL so that the leaf absorbs something.")
 

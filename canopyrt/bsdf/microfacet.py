@@ -19,6 +19,11 @@ Conventions follow ``canopyrt/bsdf/leaf-bsdf.md``:
   normals", JCGT 7(4)).
 * ``refraction_half_vector``: the generalized half vector of a refraction (Walter et al. 2007).
 * ``refract`` and ``reflect`` about a facet normal.
+* ``ggx_d_aniso``, ``smith_lambda_aniso``, ``sample_vndf_aniso``, ``vndf_pdf_aniso``: the same
+  for an anisotropic GGX surface, roughness ``ax`` along the frame's ``x`` axis and ``ay``
+  along ``y`` (Heitz 2014, "Understanding the masking-shadowing function", JCGT 3(2), sec. 5;
+  the visible normals by the same stretch). With ``ax == ay`` they equal the isotropic ones up
+  to rounding; the isotropic functions stay the ones used for an isotropic surface.
 """
 
 from __future__ import annotations
@@ -226,3 +231,64 @@ def refraction_half_vector(ix, iy, iz, ox, oy, oz, eta_i, eta_o):
     if hz < 0.0:
         inv = -inv
     return hx * inv, hy * inv, hz * inv, nrm2
+
+
+@njit(cache=True)
+def ggx_d_aniso(hx, hy, hz, ax, ay):
+    """Anisotropic GGX ``D(h) = 1 / (pi ax ay (hx^2/ax^2 + hy^2/ay^2 + hz^2)^2)`` (1/sr); 0 for
+    ``h.z <= 0``. Normalised: the projected facet area ``int D(h) h.z dh`` is 1."""
+    if hz <= 0.0:
+        return 0.0
+    sx = hx / ax
+    sy = hy / ay
+    t = sx * sx + sy * sy + hz * hz
+    if t <= 0.0:
+        return 0.0
+    return 1.0 / (math.pi * ax * ay * t * t)
+
+
+@njit(cache=True)
+def smith_lambda_aniso(wx, wy, wz, ax, ay):
+    """Smith's ``Lambda(w)`` for anisotropic GGX: the isotropic form with the roughness of
+    ``w``'s azimuth, ``alpha(phi)^2 tan^2 = (ax^2 wx^2 + ay^2 wy^2) / wz^2``; ``inf`` for a
+    tangent ``w``, 0 along the normal."""
+    px = ax * wx
+    py = ay * wy
+    s2 = px * px + py * py
+    if s2 <= 0.0:
+        return 0.0
+    if wz == 0.0:
+        return math.inf
+    t = math.sqrt(s2) / abs(wz)
+    if t > 1e15:
+        return 0.5 * t - 0.5
+    x = t * t
+    return x / (2.0 * (1.0 + math.sqrt(1.0 + x)))
+
+
+@njit(cache=True)
+def sample_vndf_aniso(wx, wy, wz, ax, ay, u1, u2):
+    """Sample a facet normal of an anisotropic GGX surface visible from ``w`` (``w.z > 0``):
+    stretch ``w`` by ``(ax, ay, 1)`` to the unit-roughness surface, sample its visible normals
+    (:func:`sample_vndf` with roughness 1), unstretch by the same factors. Density
+    :func:`vndf_pdf_aniso`."""
+    nx, ny, nz = sample_vndf(ax * wx, ay * wy, wz, 1.0, u1, u2)
+    hx = ax * nx
+    hy = ay * ny
+    hz = max(0.0, nz)
+    inv = 1.0 / math.sqrt(hx * hx + hy * hy + hz * hz)
+    return hx * inv, hy * inv, hz * inv
+
+
+@njit(cache=True)
+def vndf_pdf_aniso(wx, wy, wz, hx, hy, hz, ax, ay):
+    """Density of :func:`sample_vndf_aniso`: ``G1(w) max(0, w.h) D(h) / w.z`` (1/sr over ``h``)."""
+    if wz <= 0.0:
+        return 0.0
+    wh = wx * hx + wy * hy + wz * hz
+    if wh <= 0.0:
+        return 0.0
+    lam = smith_lambda_aniso(wx, wy, wz, ax, ay)
+    if lam == math.inf:
+        return 0.0
+    return wh * ggx_d_aniso(hx, hy, hz, ax, ay) / ((1.0 + lam) * wz)

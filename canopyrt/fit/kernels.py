@@ -10,14 +10,16 @@ parameter vector ``p``. All values are *factors*, i.e. ``pi`` times the BSDF:
   alpha2, beta)``, evaluated through the scalar slab functions of
   :mod:`canopyrt.bsdf.kernels.dual_btdf` (the same code the tracer uses);
 * BCRF (reflection) ``= pi f_R = kd + pi ks F D G2 / (4 |wi.z| |wo.z|)``, ``p = (kd, ks, n,
-  alpha)``, through :func:`canopyrt.bsdf.kernels.brdf.brdf_eval_pdf`.
+  alpha)``, or ``(kd, ks, n, alpha, alpha_y)`` for the anisotropic lobe (``alpha`` along the
+  frame's ``x`` axis, ``alpha_y`` along ``y``), through
+  :func:`canopyrt.bsdf.kernels.brdf.brdf_eval_pdf`.
 
 Directions on the wrong sides (a reflection pair for the BCTF, a transmission pair for the BCRF,
 a tangent direction) give 0, as the models do.
 
 The Jacobians ``d model / d p`` (``(m, len(p))``, row per view) are analytic in the parameters the
 models are linear or exponential in (``kL``, ``alpha2``, ``beta``; ``kd``, ``ks``) and forward
-differences in ``n`` and ``alpha`` (step ``1e-7 max(1, |p|)``, relative accuracy ~1e-7, ample for
+differences in ``n`` and the roughnesses (step ``1e-7 max(1, |p|)``, relative accuracy ~1e-7, ample for
 Levenberg-Marquardt and the covariance estimate). One Jacobian costs three model evaluations, not
 the six of MINPACK's own differences, and one Python call instead of six.
 """
@@ -43,6 +45,8 @@ BTDF_PARAMS = ("kL", "n", "alpha", "alpha2", "beta")
 """Parameter order of the BCTF kernels."""
 BRDF_PARAMS = ("kd", "ks", "n", "alpha")
 """Parameter order of the BCRF kernels."""
+BRDF_ANISO_PARAMS = ("kd", "ks", "n", "alpha", "alpha_y")
+"""Parameter order of the BCRF kernels for the anisotropic lobe (a fifth column)."""
 
 _FD_REL = 1e-7
 
@@ -157,20 +161,30 @@ def bctf_jacobian(dirs, p, jac):
 
 
 @njit(cache=True)
-def _brdf_lobe(d, k, n, alpha):
+def _brdf_lobe(d, k, n, ax, ay):
     """Specular lobe ``F D G2 / (4 |wi.z| |wo.z|)`` (1/sr, for ``ks = 1``) at view ``k``;
     -1 for a view that is not a reflection."""
     if d[k, 2] * d[k, 5] <= 0.0:
         return -1.0
-    return brdf_eval_pdf(d[k, 0], d[k, 1], d[k, 2], d[k, 3], d[k, 4], d[k, 5], 0.0, 1.0, n, alpha)[0]
+    return brdf_eval_pdf(d[k, 0], d[k, 1], d[k, 2], d[k, 3], d[k, 4], d[k, 5], 0.0, 1.0, n, ax, ay)[0]
+
+
+@njit(cache=True)
+def _roughness(p):
+    """``(alpha_x, alpha_y)`` of a BCRF parameter vector (4 entries: isotropic), clamped."""
+    ax = max(p[3], ALPHA_MIN)
+    if p.shape[0] > 4:
+        return ax, max(p[4], ALPHA_MIN)
+    return ax, ax
 
 
 @njit(cache=True)
 def bcrf_model(dirs, p, out):
-    """BCRF ``pi f_R`` at every view of ``dirs`` for ``p = (kd, ks, n, alpha)``, into ``out``."""
-    alpha = max(p[3], ALPHA_MIN)
+    """BCRF ``pi f_R`` at every view of ``dirs`` for ``p = (kd, ks, n, alpha[, alpha_y])``,
+    into ``out``."""
+    ax, ay = _roughness(p)
     for k in range(dirs.shape[0]):
-        s = _brdf_lobe(dirs, k, p[2], alpha)
+        s = _brdf_lobe(dirs, k, p[2], ax, ay)
         out[k] = 0.0 if s < 0.0 else p[0] + math.pi * p[1] * s
 
 
@@ -183,21 +197,35 @@ def bcrf_residual(dirs, meas, p, out):
 
 @njit(cache=True)
 def bcrf_jacobian(dirs, p, jac):
-    """``d BCRF / d p`` into ``jac`` (m, 4), columns in :data:`BRDF_PARAMS` order."""
+    """``d BCRF / d p`` into ``jac`` (m, 4 or 5), columns in :data:`BRDF_PARAMS` (or
+    :data:`BRDF_ANISO_PARAMS`) order. In the isotropic case ``alpha`` moves the one roughness;
+    in the anisotropic case ``alpha`` and ``alpha_y`` move their own axis each."""
     ks = p[1]
-    alpha = max(p[3], ALPHA_MIN)
+    npar = p.shape[0]
+    ax, ay = _roughness(p)
     hn = _FD_REL * max(1.0, abs(p[2]))
     ha = _FD_REL * max(1.0, abs(p[3]))
-    alpha_h = max(p[3] + ha, ALPHA_MIN)
+    ax_h = max(p[3] + ha, ALPHA_MIN)
+    hy = ha
+    ay_h = ax_h
+    if npar > 4:
+        hy = _FD_REL * max(1.0, abs(p[4]))
+        ay_h = max(p[4] + hy, ALPHA_MIN)
     for k in range(dirs.shape[0]):
-        s = _brdf_lobe(dirs, k, p[2], alpha)
+        s = _brdf_lobe(dirs, k, p[2], ax, ay)
         if s < 0.0:
-            for j in range(4):
+            for j in range(npar):
                 jac[k, j] = 0.0
             continue
-        s_n = _brdf_lobe(dirs, k, p[2] + hn, alpha)
-        s_a = _brdf_lobe(dirs, k, p[2], alpha_h)
+        s_n = _brdf_lobe(dirs, k, p[2] + hn, ax, ay)
         jac[k, 0] = 1.0
         jac[k, 1] = math.pi * s
         jac[k, 2] = math.pi * ks * (s_n - s) / hn
-        jac[k, 3] = math.pi * ks * (s_a - s) / ha
+        if npar > 4:
+            s_a = _brdf_lobe(dirs, k, p[2], ax_h, ay)
+            s_y = _brdf_lobe(dirs, k, p[2], ax, ay_h)
+            jac[k, 3] = math.pi * ks * (s_a - s) / ha
+            jac[k, 4] = math.pi * ks * (s_y - s) / hy
+        else:
+            s_a = _brdf_lobe(dirs, k, p[2], ax_h, ax_h)
+            jac[k, 3] = math.pi * ks * (s_a - s) / ha

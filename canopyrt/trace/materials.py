@@ -7,8 +7,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..bsdf.kernels import dispatch
+from ..bsdf.kernels.leaf import LEAF_NPARAM
 
-NPARAM = 14
+NPARAM = LEAF_NPARAM
 """Columns of the packed table: the widest model row (the two-sided leaf)."""
 
 

@@ -53,16 +53,16 @@ def lobe_width(model, P, b):
         return w
     if model == BRDF:
         if P[b, 1] > 0.0:
-            w = min(w, max(P[b, 3], ALPHA_MIN))
+            w = min(w, max(min(P[b, 3], P[b, 4]), ALPHA_MIN))
         return w
     if model == BTDF:
         return min(w, max(P[b, 2], ALPHA_MIN) * (max(P[b, 1], ETA_MIN) - 1.0))
     # leaf
-    for o in (0, 4):
+    for o in (0, 5):
         if P[b, o + 1] > 0.0:
-            w = min(w, max(P[b, o + 3], ALPHA_MIN))
-    if P[b, 13] > 0.0:
-        w = min(w, max(P[b, 10], ALPHA_MIN) * (max(P[b, 9], ETA_MIN) - 1.0))
+            w = min(w, max(min(P[b, o + 3], P[b, o + 4]), ALPHA_MIN))
+    if P[b, 15] > 0.0:
+        w = min(w, max(P[b, 12], ALPHA_MIN) * (max(P[b, 11], ETA_MIN) - 1.0))
     return w
 
 
@@ -78,8 +78,8 @@ def transmission_edges(model, P, b, wiz):
         k = 1
     elif model == LAMBERTIAN or model == BRDF:
         return -1.0, -1.0
-    elif P[b, 13] > 0.0:
-        k = 9
+    elif P[b, 15] > 0.0:
+        k = 11
     else:
         return -1.0, -1.0
     eta = max(P[b, k], ETA_MIN)

@@ -12,7 +12,7 @@ from .lambertian import lambertian_eval_pdf, lambertian_lobe_probs, lambertian_s
 from .leaf import leaf_eval_pdf, leaf_lobe_probs, leaf_sample
 
 LAMBERTIAN = 0  # P row: rho (front), tau, rho_back
-BRDF = 1  # P row: kd, ks, n, alpha
+BRDF = 1  # P row: kd, ks, n, alpha_x, alpha_y
 BTDF = 2  # P row: kL, n, alpha, alpha2, beta
 LEAF = 3  # P row: see kernels.leaf
 
@@ -23,7 +23,7 @@ def eval_pdf(model, P, b, wix, wiy, wiz, wox, woy, woz):
     if model == LAMBERTIAN:
         return lambertian_eval_pdf(wix, wiy, wiz, wox, woy, woz, P[b, 0], P[b, 1], P[b, 2])
     if model == BRDF:
-        return brdf_eval_pdf(wix, wiy, wiz, wox, woy, woz, P[b, 0], P[b, 1], P[b, 2], P[b, 3])
+        return brdf_eval_pdf(wix, wiy, wiz, wox, woy, woz, P[b, 0], P[b, 1], P[b, 2], P[b, 3], P[b, 4])
     if model == BTDF:
         return dual_btdf_eval_pdf(wix, wiy, wiz, wox, woy, woz,
                                   P[b, 0], P[b, 1], P[b, 2], P[b, 3], P[b, 4])
@@ -36,7 +36,7 @@ def sample(model, P, b, wix, wiy, wiz, u0, u1, u2):
     if model == LAMBERTIAN:
         return lambertian_sample(wix, wiy, wiz, u0, u1, u2, P[b, 0], P[b, 1], P[b, 2])
     if model == BRDF:
-        return brdf_sample(wix, wiy, wiz, u0, u1, u2, P[b, 0], P[b, 1], P[b, 2], P[b, 3])
+        return brdf_sample(wix, wiy, wiz, u0, u1, u2, P[b, 0], P[b, 1], P[b, 2], P[b, 3], P[b, 4])
     if model == BTDF:
         return dual_btdf_sample(wix, wiy, wiz, u0, u1, u2,
                                 P[b, 0], P[b, 1], P[b, 2], P[b, 3], P[b, 4])

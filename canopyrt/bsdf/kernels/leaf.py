@@ -2,10 +2,10 @@
 
 Parameters come as one float64 row ``p`` of length :data:`LEAF_NPARAM` (per band)::
 
-    p[0:4]   front BRDF  kd, ks, n, alpha      (light arriving on the +z side)
-    p[4:8]   back BRDF   kd, ks, n, alpha
-    p[8:13]  BTDF        kL, n, alpha, alpha2, beta
-    p[13]    1 when the BTDF has its specular (dual-microfacet) part, 0 for diffuse only
+    p[0:5]   front BRDF  kd, ks, n, alpha_x, alpha_y   (light arriving on the +z side)
+    p[5:10]  back BRDF   kd, ks, n, alpha_x, alpha_y
+    p[10:15] BTDF        kL, n, alpha, alpha2, beta
+    p[15]    1 when the BTDF has its specular (dual-microfacet) part, 0 for diffuse only
 
 A Lambertian side is ``ks = 0``; a Lambertian transmittance ``tau`` is ``kL = tau, p[13] = 0``.
 """
@@ -18,24 +18,24 @@ from ..microfacet import fresnel_dielectric
 from .brdf import brdf_eval_pdf, brdf_lobe_probs, brdf_sample
 from .dual_btdf import dual_btdf_eval_pdf, dual_btdf_lobe_probs, dual_btdf_sample, specular_share
 
-LEAF_NPARAM = 14
+LEAF_NPARAM = 16
 
 
 @njit(cache=True)
 def _side(p, wiz):
-    o = 0 if wiz > 0.0 else 4
-    return p[o], p[o + 1], p[o + 2], p[o + 3]
+    o = 0 if wiz > 0.0 else 5
+    return p[o], p[o + 1], p[o + 2], p[o + 3], p[o + 4]
 
 
 @njit(cache=True)
 def leaf_reflect_prob(wix, wiy, wiz, p):
     """Probability of sampling reflection: reflection against transmission albedo estimates."""
-    kd, ks, nr, _ = _side(p, wiz)
+    kd, ks, nr, _, _ = _side(p, wiz)
     r = kd + ks * fresnel_dielectric(abs(wiz), nr)
-    t = p[8]
-    if p[13] > 0.0:
-        a2 = p[11] if wiz > 0.0 else 1.0 - p[11]
-        t += specular_share(wix, wiy, abs(wiz), p[9], p[10], a2, p[12])
+    t = p[10]
+    if p[15] > 0.0:
+        a2 = p[13] if wiz > 0.0 else 1.0 - p[13]
+        t += specular_share(wix, wiy, abs(wiz), p[11], p[12], a2, p[14])
     tot = r + t
     if tot > 0.0:
         return r / tot
@@ -44,12 +44,12 @@ def leaf_reflect_prob(wix, wiy, wiz, p):
 
 @njit(cache=True)
 def _btdf_eval_pdf(wix, wiy, wiz, wox, woy, woz, p):
-    if p[13] > 0.0:
-        return dual_btdf_eval_pdf(wix, wiy, wiz, wox, woy, woz, p[8], p[9], p[10], p[11], p[12])
+    if p[15] > 0.0:
+        return dual_btdf_eval_pdf(wix, wiy, wiz, wox, woy, woz, p[10], p[11], p[12], p[13], p[14])
     # diffuse transmission only: the dual model with its specular part switched off
     if wiz * woz >= 0.0:
         return 0.0, 0.0
-    return p[8] / math.pi, abs(woz) / math.pi
+    return p[10] / math.pi, abs(woz) / math.pi
 
 
 @njit(cache=True)
@@ -59,8 +59,8 @@ def leaf_eval_pdf(wix, wiy, wiz, wox, woy, woz, p):
         return 0.0, 0.0
     pr = leaf_reflect_prob(wix, wiy, wiz, p)
     if wiz * woz > 0.0:
-        kd, ks, nr, ar = _side(p, wiz)
-        f, pdf = brdf_eval_pdf(wix, wiy, wiz, wox, woy, woz, kd, ks, nr, ar)
+        kd, ks, nr, ax, ay = _side(p, wiz)
+        f, pdf = brdf_eval_pdf(wix, wiy, wiz, wox, woy, woz, kd, ks, nr, ax, ay)
         return f, pr * pdf
     f, pdf = _btdf_eval_pdf(wix, wiy, wiz, wox, woy, woz, p)
     return f, (1.0 - pr) * pdf
@@ -71,13 +71,13 @@ def leaf_lobe_probs(wix, wiy, wiz, p):
     """Five lobe probabilities in sampling order: reflection diffuse, reflection specular,
     transmission diffuse, slab A, slab B."""
     pr = leaf_reflect_prob(wix, wiy, wiz, p)
-    kd, ks, nr, _ = _side(p, wiz)
+    kd, ks, nr, _, _ = _side(p, wiz)
     prd = brdf_lobe_probs(abs(wiz), kd, ks, nr)
-    if p[13] > 0.0:
+    if p[15] > 0.0:
         if wiz > 0.0:
-            pd, pa, pb = dual_btdf_lobe_probs(wix, wiy, wiz, p[8], p[9], p[10], p[11], p[12])
+            pd, pa, pb = dual_btdf_lobe_probs(wix, wiy, wiz, p[10], p[11], p[12], p[13], p[14])
         else:
-            pd, pa, pb = dual_btdf_lobe_probs(wix, wiy, -wiz, p[8], p[9], p[10], 1.0 - p[11], p[12])
+            pd, pa, pb = dual_btdf_lobe_probs(wix, wiy, -wiz, p[10], p[11], p[12], 1.0 - p[13], p[14])
     else:
         pd, pa, pb = 1.0, 0.0, 0.0
     pt = 1.0 - pr
@@ -91,13 +91,13 @@ def leaf_sample(wix, wiy, wiz, u0, u1, u2, p):
         return -wix, -wiy, -wiz, 0.0, 0.0
     pr = leaf_reflect_prob(wix, wiy, wiz, p)
     if u0 < pr:
-        kd, ks, nr, ar = _side(p, wiz)
-        wox, woy, woz, f, pdf = brdf_sample(wix, wiy, wiz, u0 / pr, u1, u2, kd, ks, nr, ar)
+        kd, ks, nr, ax, ay = _side(p, wiz)
+        wox, woy, woz, f, pdf = brdf_sample(wix, wiy, wiz, u0 / pr, u1, u2, kd, ks, nr, ax, ay)
         return wox, woy, woz, f, pr * pdf
     v0 = (u0 - pr) / (1.0 - pr)
-    if p[13] > 0.0:
+    if p[15] > 0.0:
         wox, woy, woz, f, pdf = dual_btdf_sample(
-            wix, wiy, wiz, v0, u1, u2, p[8], p[9], p[10], p[11], p[12])
+            wix, wiy, wiz, v0, u1, u2, p[10], p[11], p[12], p[13], p[14])
         return wox, woy, woz, f, (1.0 - pr) * pdf
     r = math.sqrt(u1)
     phi = 2.0 * math.pi * u2
@@ -106,4 +106,4 @@ def leaf_sample(wix, wiy, wiz, u0, u1, u2, p):
         woz = -woz
     if woz == 0.0:
         return -wix, -wiy, -wiz, 0.0, 0.0
-    return r * math.cos(phi), r * math.sin(phi), woz, p[8] / math.pi, (1.0 - pr) * abs(woz) / math.pi
+    return r * math.cos(phi), r * math.sin(phi), woz, p[10] / math.pi, (1.0 - pr) * abs(woz) / math.pi
