@@ -17,7 +17,6 @@ summaries). Prints a short summary at the end.
 from __future__ import annotations
 
 import argparse
-import importlib
 import math
 import os
 import shlex
@@ -26,8 +25,10 @@ import warnings
 
 from . import CommandError
 
-PARAMETERS = {"btdf": ("kL", "n", "alpha", "alpha2", "beta"), "brdf": ("kd", "ks", "n", "alpha")}
-"""Fitted parameters per model (the names of the fit result's variables)."""
+PARAMETERS = {"btdf": ("kL", "n", "alpha", "alpha2", "beta"), "brdf": ("kd", "ks", "n", "alpha"),
+              "brdf-aniso": ("kd", "ks", "n", "alpha", "alpha_y")}
+"""Fitted parameters per model (the names of the fit result's variables); ``brdf-aniso`` is the
+BRDF with ``--anisotropic``."""
 
 MODEL_OF_QUANTITY = {"bctf": "btdf", "bcrf": "brdf"}
 """The model fitted by default to each measured quantity."""
@@ -247,6 +248,9 @@ def add_parser(subparsers):
     g.add_argument("--tilt", action="store_true",
                    help="fit each sample's tilt too (the leaf leaning from the goniometer's axis, one "
                         "value for all wavelengths); the parameters are then in the leaf's own frame")
+    g.add_argument("--anisotropic", action="store_true",
+                   help="BRDF: fit the anisotropic lobe, roughness alpha along the principal plane and "
+                        "alpha_y across it (curved or folded leaves; the leaf's axis in the principal plane)")
     g.add_argument("--exclude-near-source", dest="exclude_near_source", type=float, default=0.0, metavar="DEG",
                    help="leave out the reflectance views within DEG degrees of the source's direction, where "
                         "the goniometer shades the spot it measures (e.g. 15; default 0: keep every view)")
@@ -296,6 +300,8 @@ def command_line(args):
             argv += ["--tie-smooth-nm", f"{args.tie_smooth_nm:g}"]
     if getattr(args, "tilt", False):
         argv.append("--tilt")
+    if getattr(args, "anisotropic", False):
+        argv.append("--anisotropic")
     if getattr(args, "exclude_near_source", 0.0):
         argv += ["--exclude-near-source", f"{args.exclude_near_source:g}"]
     if args.report_dir is not None:
@@ -422,11 +428,10 @@ def _select_sample(meas, name):
 def _defaults(model):
     """``(init, bounds)``: the fit's default initial values and bounds (Table II), or empty dicts
     if the fit module does not publish them."""
-    try:
-        mod = importlib.import_module(f"canopyrt.fit.{model}")
-    except ImportError:  # pragma: no cover - only while the fit engine is missing
-        return {}, {}
-    return dict(getattr(mod, "DEFAULT_INIT", {})), dict(getattr(mod, "DEFAULT_BOUNDS", {}))
+    from ..fit.engine import SPECS
+
+    spec = SPECS[model]
+    return dict(spec.init), {p: (spec.lower[p], spec.upper[p]) for p in spec.params}
 
 
 def check_start(model, init, bounds, fixed=None):
@@ -483,6 +488,8 @@ def _fit_kwargs(wavelengths, args, init, bounds, fixed=None):
         kw["tilt"] = True
     if getattr(args, "exclude_near_source", 0.0):
         kw["exclude_near_source"] = args.exclude_near_source
+    if getattr(args, "anisotropic", False):
+        kw["anisotropic"] = True
     if getattr(args, "free", None):
         kw["free"] = tuple(args.free)
     return kw
@@ -562,6 +569,11 @@ def run(args) -> int:
             what = "transmission (bctf)" if quantity == "bctf" else "reflection (bcrf)"
             raise CommandError(f"--model {model} does not fit {what} measurements: use --model {want} "
                                f"(or leave --model out)")
+        if getattr(args, "anisotropic", False):
+            if model != "brdf":
+                raise CommandError("--anisotropic is a reflection lobe's option: it applies to reflectance "
+                                   "(bcrf) data and --model brdf")
+            model = "brdf-aniso"
         init = parse_init(args.init, model)
         bounds = parse_bounds(args.bounds, model)
         fixed = parse_init(getattr(args, "fix", None), model, "--fix")
@@ -572,7 +584,7 @@ def run(args) -> int:
             if both:
                 raise CommandError(f"--free {both[0]} and --fix {both[0]}=...: a parameter is freed or fixed, not both")
         near = getattr(args, "exclude_near_source", 0.0)
-        if near and model != "brdf":
+        if near and model == "btdf":
             raise CommandError(f"--exclude-near-source {near:g}: a transmittance view is never near the source "
                                "(the detector is behind the leaf); it applies to reflectance (--model brdf)")
         if near and not (math.isfinite(near) and 0 < near < 90):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import xarray as xr
 
-from .engine import BRDF, fit_spectra
+from .engine import BRDF, BRDF_ANISO, fit_spectra
 
 DEFAULT_INIT = dict(BRDF.init)
 """Initial values: kd 0.05, ks 0.3, n 1.5, alpha 0.3."""
@@ -31,7 +31,8 @@ sets this fits as well as ``ks`` and ``n`` both free and better than ``n`` held 
 def fit_brdf(measurements, wavelengths=None, sample=None, init=None, bounds=None,
              stability=True, stability_threshold=0.1, smooth_nm=0, remove_outliers=False,
              workers=None, progress=True, fixed=None, tie=None, tie_by="sample",
-             tie_smooth_nm=None, tilt=False, free=None, exclude_near_source=0.0) -> xr.Dataset:
+             tie_smooth_nm=None, tilt=False, free=None, exclude_near_source=0.0,
+             anisotropic=False) -> xr.Dataset:
     """Fit :class:`~canopyrt.bsdf.MicrofacetBRDF` ``(kd, ks, n, alpha)`` per wavelength, ``ks`` held
     at 1 unless freed (:data:`HELD`; ``free=("ks",)``, or ``tie``/``fixed`` naming it).
 
@@ -46,8 +47,20 @@ def fit_brdf(measurements, wavelengths=None, sample=None, init=None, bounds=None
     the source's direction, where the goniometer shades what it measures (the detector's and the
     arm's shadow on the spot seen); 15 suits a goniometer like the PROSPECULAR one. The result's
     ``views_excluded`` counts them, its ``exclude_near_source_deg`` attribute gives the angle.
+
+    ``anisotropic=True`` fits the anisotropic lobe (:data:`canopyrt.fit.engine.BRDF_ANISO`):
+    ``alpha`` is then the roughness along the principal plane (the goniometer's ``x`` axis,
+    ``phi_o = 0/180``) and ``alpha_y`` the one across it, as
+    ``MicrofacetBRDF(kd, ks, n, alpha, alpha_y=...)`` takes them; the leaf's axis (its midrib, or
+    a fold) must lie in the principal plane or across it. Curved and folded leaves spread their
+    glint more across the fold: on 30 measured leaves (``experiments/real_leaf_fits/``) this
+    lowered the median NRMSE by a sixth over the hemisphere. Bounds and start of ``alpha_y`` are
+    those of ``alpha``. In the principal plane ``alpha_y`` only scales the lobe (the
+    distribution's normalisation), as ``n`` does: a principal-plane set alone cannot separate
+    them, and the identifiability warning says so.
     """
-    return fit_spectra(BRDF, measurements, wavelengths=wavelengths, sample=sample, init=init,
+    spec = BRDF_ANISO if anisotropic else BRDF
+    return fit_spectra(spec, measurements, wavelengths=wavelengths, sample=sample, init=init,
                        bounds=bounds, stability=stability,
                        stability_threshold=stability_threshold, smooth_nm=smooth_nm,
                        remove_outliers=remove_outliers, workers=workers, progress=progress, fixed=fixed,

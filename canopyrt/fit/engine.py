@@ -126,7 +126,7 @@ IQR_FACTOR = 1.5
 class ModelSpec:
     """What the engine needs to know about a model."""
 
-    model: str  # "btdf" | "brdf"
+    model: str  # "btdf" | "brdf" | "brdf-aniso"
     quantity: str  # "bctf" | "bcrf"
     params: tuple
     init: dict
@@ -163,8 +163,22 @@ BRDF = ModelSpec(
 )
 """Lambertian + GGX BRDF; defaults documented in :func:`canopyrt.fit.fit_brdf`."""
 
-SPECS = {"btdf": BTDF, "brdf": BRDF}
-_KERNELS = {"btdf": (K.bctf_residual, K.bctf_jacobian), "brdf": (K.bcrf_residual, K.bcrf_jacobian)}
+BRDF_ANISO = ModelSpec(
+    model="brdf-aniso", quantity="bcrf", params=K.BRDF_ANISO_PARAMS,
+    init={**BRDF.init, "alpha_y": BRDF.init["alpha"]},
+    lower={**BRDF.lower, "alpha_y": BRDF.lower["alpha"]},
+    upper={**BRDF.upper, "alpha_y": BRDF.upper["alpha"]},
+    long_names={**BRDF.long_names, "alpha": "GGX roughness along the principal plane (x)",
+                "alpha_y": "GGX roughness across the principal plane (y)"},
+    held=BRDF.held,
+)
+"""Lambertian + anisotropic GGX BRDF: :data:`BRDF` with a roughness along the goniometer's
+principal plane (``alpha``, the frame's ``x`` axis, ``phi_o = 0/180``) and one across it
+(``alpha_y``); the leaf's axis is taken to lie in the principal plane."""
+
+SPECS = {"btdf": BTDF, "brdf": BRDF, "brdf-aniso": BRDF_ANISO}
+_KERNELS = {"btdf": (K.bctf_residual, K.bctf_jacobian), "brdf": (K.bcrf_residual, K.bcrf_jacobian),
+            "brdf-aniso": (K.bcrf_residual, K.bcrf_jacobian)}
 
 
 # --------------------------------------------------------------------------------- preprocessing
@@ -739,7 +753,8 @@ def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bo
                 tilt=False, free=None, exclude_near_source=0.0):
     """Fit ``spec``'s model per wavelength (see the module docstring); returns the fit-result dataset.
 
-    Arguments as :func:`canopyrt.fit.fit_btdf`; ``spec`` is :data:`BTDF` or :data:`BRDF`.
+    Arguments as :func:`canopyrt.fit.fit_btdf`; ``spec`` is :data:`BTDF`, :data:`BRDF` or
+    :data:`BRDF_ANISO` (or its name).
     """
     if isinstance(spec, str):
         spec = SPECS[spec]
