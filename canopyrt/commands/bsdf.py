@@ -21,7 +21,7 @@ THETA_I_DEFAULT = (0.0, 15.0, 30.0, 45.0, 60.0, 75.0)
 
 # Parameter names in the classes' error messages -> the option that sets them.
 _BTDF_OPTS = {"kL": "--kL", "n": "--n", "alpha": "--alpha", "alpha2": "--alpha2", "beta": "--beta"}
-_BRDF_OPTS = {"kd": "--kd", "ks": "--ks", "n": "--n-r", "alpha": "--alpha-r"}
+_BRDF_OPTS = {"kd": "--kd", "ks": "--ks", "n": "--n-r", "alpha": "--alpha-r", "alpha_y": "--alpha-y-r"}
 
 
 def add_parser(subparsers):
@@ -55,7 +55,9 @@ def add_parser(subparsers):
     r.add_argument("--n-r", dest="n_r", type=float, default=BRDF_DEFAULTS["n_r"],
                    help="surface refractive index for the Fresnel term, >= 1")
     r.add_argument("--alpha-r", dest="alpha_r", type=float, default=BRDF_DEFAULTS["alpha_r"],
-                   help="GGX roughness of the reflection lobe, > 0")
+                   help="GGX roughness of the reflection lobe, > 0 (along x, with --alpha-y-r)")
+    r.add_argument("--alpha-y-r", dest="alpha_y_r", type=float, default=None,
+                   help="GGX roughness across x (along y), > 0: an anisotropic lobe (default: --alpha-r)")
     v = plot.add_argument_group("view")
     v.add_argument("--theta-i", dest="theta_i", type=float, nargs="+", default=list(THETA_I_DEFAULT),
                    metavar="DEG", help="incidence zenith angles in degrees, each in [0, 90)")
@@ -95,7 +97,8 @@ def make_model(args):
         btdf = _build(DualMicrofacetBTDF, _BTDF_OPTS, "--kL, --beta", kL=args.kL, n=args.n, alpha=args.alpha,
                       alpha2=args.alpha2, beta=args.beta)
     if args.model in ("brdf", "leaf"):
-        brdf = _build(MicrofacetBRDF, _BRDF_OPTS, "--kd, --ks", kd=args.kd, ks=args.ks, n=args.n_r, alpha=args.alpha_r)
+        brdf = _build(MicrofacetBRDF, _BRDF_OPTS, "--kd, --ks", kd=args.kd, ks=args.ks, n=args.n_r, alpha=args.alpha_r,
+                      alpha_y=getattr(args, "alpha_y_r", None))
     if args.model == "btdf":
         return btdf, ("btdf",)
     if args.model == "brdf":

@@ -46,6 +46,8 @@ class LambertianMaterial:
     def opaque(self) -> bool:
         return bool(np.all(self.transmittance == 0.0))
 
+    anisotropic = False
+
     def bsdf(self):
         """The :class:`canopyrt.bsdf.Lambertian` of this material over the scene's bands."""
         from ..bsdf import Lambertian
@@ -77,18 +79,26 @@ class FittedMaterial:
 
     def bsdf(self, check: bool = True):
         """The :class:`canopyrt.bsdf.Leaf` of this material over the scene's bands."""
-        from ..bsdf import DualMicrofacetBTDF, Leaf, MicrofacetBRDF
+        from ..bsdf import DualMicrofacetBTDF, Leaf
+        from ..leaves import side_brdf
 
         p = {k: self.parameters[k].values for k in self.parameters.data_vars}
         # parts unchecked: the leaf's check covers each of them (see canopyrt.leaves.load_leaf)
-        front = MicrofacetBRDF(p["front_kd"], p["front_ks"], p["front_n"], p["front_alpha"], check=False)
-        back = MicrofacetBRDF(p["back_kd"], p["back_ks"], p["back_n"], p["back_alpha"], check=False)
         btdf = DualMicrofacetBTDF(p["kL"], p["n"], p["alpha"], p["alpha2"], p["beta"], check=False)
-        return Leaf(front, back, btdf, check=check)
+        return Leaf(side_brdf(p, "front"), side_brdf(p, "back"), btdf, check=check)
+
+    @property
+    def anisotropic(self) -> bool:
+        """Whether a side's reflection lobe is anisotropic (its ``alpha_y`` differs from its
+        ``alpha``): the tracer then turns the lobe with each leaf's midrib."""
+        p = self.parameters
+        return any(f"{s}_alpha_y" in p and bool(np.any(p[f"{s}_alpha_y"].values != p[f"{s}_alpha"].values))
+                   for s in ("front", "back"))
 
     def describe(self) -> str:
         src = f"shipped set {self.leaf!r}" if self.leaf else self.path
-        return f"fitted leaf ({src}): BRDF lobes per side + dual-microfacet BTDF"
+        lobe = "anisotropic BRDF lobes (along/across the midrib)" if self.anisotropic else "BRDF lobes"
+        return f"fitted leaf ({src}): {lobe} per side + dual-microfacet BTDF"
 
 
 def parse_material(node: Node, name: str, wavelengths: np.ndarray):
@@ -154,7 +164,7 @@ def _fitted(node: Node, name: str, wavelengths: np.ndarray):
 def _read_parameter_file(node: Node, full: str, wavelengths: np.ndarray):
     import xarray as xr
 
-    from ..leaves import PARAMETERS
+    from ..leaves import OPTIONAL, PARAMETERS
 
     try:
         with xr.open_dataset(full) as f:
@@ -178,12 +188,13 @@ def _read_parameter_file(node: Node, full: str, wavelengths: np.ndarray):
     if np.any(outside):
         raise node.error("path", f"band {wavelengths[outside][0]:g} nm is outside the range of "
                                  f"{full}, {lo:g}-{hi:g} nm: change the scene's bands or the file")
-    ds = ds[list(PARAMETERS)].astype(np.float64).sortby("wavelength")
+    names = list(PARAMETERS) + [k for k in OPTIONAL if k in ds.data_vars]
+    ds = ds[names].astype(np.float64).sortby("wavelength")
     if grid.size == 1:
         out = ds.sel(wavelength=np.full(wavelengths.size, grid[0])).assign_coords(wavelength=wavelengths)
     else:
         out = ds.interp(wavelength=wavelengths)
-    for k in PARAMETERS:
+    for k in names:
         if not np.all(np.isfinite(out[k].values)):
             raise node.error("path", f"parameter {k} in {full} is not finite at the scene's bands")
     _check_leaf(node, full, out, wavelengths)
@@ -196,7 +207,8 @@ def _check_leaf(node: Node, full: str, ds, wavelengths: np.ndarray) -> None:
     parameter and the wavelength."""
     import re
 
-    from ..bsdf import DualMicrofacetBTDF, Leaf, MicrofacetBRDF
+    from ..bsdf import DualMicrofacetBTDF, Leaf
+    from ..leaves import side_brdf
 
     p = {k: ds[k].values for k in ds.data_vars}
 
@@ -214,10 +226,8 @@ def _check_leaf(node: Node, full: str, ds, wavelengths: np.ndarray) -> None:
                 text = prefix + text
             raise node.error("path", f"{full}: {label}{text}") from None
 
-    front = part("the front BRDF: ", "front_", lambda: MicrofacetBRDF(
-        p["front_kd"], p["front_ks"], p["front_n"], p["front_alpha"], check=False))
-    back = part("the back BRDF: ", "back_", lambda: MicrofacetBRDF(
-        p["back_kd"], p["back_ks"], p["back_n"], p["back_alpha"], check=False))
+    front = part("the front BRDF: ", "front_", lambda: side_brdf(p, "front"))
+    back = part("the back BRDF: ", "back_", lambda: side_brdf(p, "back"))
     btdf = part("the BTDF (kL, n, alpha, alpha2, beta): ", "", lambda: DualMicrofacetBTDF(
         p["kL"], p["n"], p["alpha"], p["alpha2"], p["beta"], check=False))
     part("", "", lambda: Leaf(front, back, btdf))

@@ -25,7 +25,7 @@ class _Collector:
     def __init__(self, scene):
         self.scene = scene
         self.plot = scene.plot.size
-        self.v, self.t, self.m, self.g, self.l = [], [], [], [], []
+        self.v, self.t, self.m, self.g, self.l, self.axes = [], [], [], [], [], []
         self.nv = 0
         self.nleaf = 0
         self.materials, self.material_names, self.group_names = [], [], []
@@ -46,6 +46,13 @@ class _Collector:
         Returns (triangle count, non-opaque area, opaque area)."""
         if triangles.shape[0] == 0:
             return 0, 0.0, 0.0
+        if leaf is None:
+            for i in np.unique(np.asarray(material)):
+                if getattr(self.materials[i], "anisotropic", False):
+                    raise ValueError(
+                        f"material {self.material_names[i]!r} has an anisotropic reflection lobe (alpha_y "
+                        "differs from alpha), which turns with each leaf's midrib, but these triangles "
+                        "(a mesh or trunks) have no leaves and no midribs: give them an isotropic material")
         v2, t2, parent = wrap_mesh(vertices, triangles, *self.plot)
         mat = np.asarray(material, dtype=np.int32)[parent]
         self.v.append(v2)
@@ -59,12 +66,21 @@ class _Collector:
         opaque = np.array([bool(getattr(m, "opaque", False)) for m in self.materials])[mat]
         return int(t2.shape[0]), float(area[~opaque].sum()), float(area[opaque].sum())
 
+    def add_leaves(self, ls, material: int, group: int) -> tuple[int, float, float]:
+        """Add a :class:`~canopyrt.geometry.leaves.LeafSet` (all of one material): its triangles,
+        numbered as leaves after those added before, and its leaves' midribs."""
+        counts = self.add(ls.vertices, ls.triangles, np.full(ls.triangles.shape[0], material), group, ls.leaf)
+        self.axes.append(np.asarray(ls.axes, dtype=np.float64).reshape(ls.count, 3))
+        self.nleaf += ls.count
+        return counts
+
     def geometry(self, entries) -> Geometry:
         def cat(parts, shape, dtype):
             return np.concatenate(parts).astype(dtype, copy=False) if parts else np.zeros(shape, dtype)
         return Geometry(cat(self.v, (0, 3), np.float64), cat(self.t, (0, 3), np.int64),
                         cat(self.m, (0,), np.int32), cat(self.g, (0,), np.int32), cat(self.l, (0,), np.int64),
-                        self.materials, self.material_names, self.group_names, self.plot, entries)
+                        self.materials, self.material_names, self.group_names, self.plot, entries,
+                        cat(self.axes, (0, 3), np.float64))
 
 
 def build_geometry(scene, progress: bool = False) -> Geometry:
@@ -139,9 +155,7 @@ def _random_leaves(col, e: RandomLeaves, scene) -> EntrySummary:
     rng = np.random.default_rng(e.seed)
     ls = random_leaves(e.lai, scene.plot.size, e.height, lad_of(e.leaf.lad), e.leaf.shape, e.leaf.size, rng,
                        e.leaf.sides)
-    mid = col.material_id(e.leaf.material)
-    counts = col.add(ls.vertices, ls.triangles, np.full(ls.triangles.shape[0], mid), col.group_id(e.name), ls.leaf)
-    col.nleaf += ls.count
+    counts = col.add_leaves(ls, col.material_id(e.leaf.material), col.group_id(e.name))
     return _summary(e.name, e.kind, ls.count, counts, scene.plot.area, e.lai, _size_note(e.leaf, ls.size))
 
 
@@ -158,10 +172,7 @@ def _trees(col, e: Trees, scene) -> EntrySummary:
     else:
         area = np.array([e.leaf_area_density * c.volume for c in crowns])
     ls = crown_leaves(crowns, area, lad_of(e.leaf.lad), e.leaf.shape, e.leaf.size, rng, e.leaf.sides)
-    mid = col.material_id(e.leaf.material)
-    gid = col.group_id(e.name)
-    c1 = col.add(ls.vertices, ls.triangles, np.full(ls.triangles.shape[0], mid), gid, ls.leaf)
-    col.nleaf += ls.count
+    c1 = col.add_leaves(ls, col.material_id(e.leaf.material), col.group_id(e.name))
     total = list(c1)
     notes = _size_note(e.leaf, ls.size)
     notes.append(f"{len(crowns)} {e.crown} crowns, {sum(c.volume for c in crowns):.4g} m^3 in all")

@@ -17,7 +17,8 @@ class LeafSet:
     ``vertices`` (V, 3) m, ``triangles`` (T, 3), ``leaf`` (T,) index of each triangle's leaf,
     ``normals`` (count, 3) the leaves' front normals, ``size`` the leaf size actually used (m:
     the requested size rescaled so that the leaf count gives the requested area exactly),
-    ``leaf_area`` one leaf's area (m^2)."""
+    ``leaf_area`` one leaf's area (m^2), ``axes`` (count, 3) the leaves' midribs (unit, in the
+    leaf's plane, petiole to tip: the outline's ``+v``), the ``x`` axis of an anisotropic BRDF."""
 
     vertices: np.ndarray
     triangles: np.ndarray
@@ -25,6 +26,7 @@ class LeafSet:
     normals: np.ndarray
     size: float
     leaf_area: float
+    axes: np.ndarray | None = None
 
     @property
     def count(self) -> int:
@@ -107,4 +109,4 @@ def random_leaves(lai: float, plot: tuple[float, float], height: tuple[float, fl
     xy = rng.random((count, 2)) * np.array([lx, ly])
     centres = np.column_stack([xy, zc])
     verts, tris, leaf = place_leaves(ov, ot, centres, u, v)
-    return LeafSet(verts, tris, leaf, normals, used, math.pi * used * used)
+    return LeafSet(verts, tris, leaf, normals, used, math.pi * used * used, v)

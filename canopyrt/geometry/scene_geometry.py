@@ -31,7 +31,9 @@ class Geometry:
     front side; ``material`` (T,) index into ``materials`` (the effective two-sided materials,
     named in ``material_names``); ``group`` (T,) index into ``group_names``; ``leaf`` (T,) the
     leaf (element) each triangle belongs to, counted over the whole scene (-1: not a leaf, e.g.
-    trunks and imported meshes); ``entries``: one :class:`EntrySummary` per canopy entry.
+    trunks and imported meshes); ``entries``: one :class:`EntrySummary` per canopy entry;
+    ``leaf_axes`` (leaves, 3) each leaf's midrib (unit, in its plane), the ``x`` axis of an
+    anisotropic leaf BRDF (:meth:`axis_spins`).
     """
 
     vertices: np.ndarray
@@ -44,6 +46,7 @@ class Geometry:
     group_names: list
     plot: tuple
     entries: list = field(default_factory=list)
+    leaf_axes: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
     @property
     def ntriangles(self) -> int:
@@ -76,6 +79,27 @@ class Geometry:
         n.flags.writeable = False
         self.__dict__["_normals"] = n
         return n
+
+    def axis_spins(self) -> np.ndarray:
+        """Per triangle, the angle (radians) of its leaf's midrib from the first tangent of the
+        tracer's frame of the triangle's normal (:func:`canopyrt.trace.kernels.onb`), about the
+        normal: the midrib is ``cos(s) t1 + sin(s) t2``. The midrib is projected onto the
+        triangle's plane first (a no-op on flat leaves). NaN where a triangle has no leaf
+        (trunks, imported meshes) or its leaf no axis."""
+        from ..trace.kernels import onb_array
+
+        out = np.full(self.ntriangles, np.nan)
+        keep = (self.leaf >= 0) & (self.leaf < self.leaf_axes.shape[0])
+        if not np.any(keep):
+            return out
+        n = self.normals()[keep]
+        a = self.leaf_axes[self.leaf[keep]]
+        a = a - np.sum(a * n, axis=1, keepdims=True) * n
+        t1, t2 = onb_array(n)
+        s = np.arctan2(np.sum(a * t2, axis=1), np.sum(a * t1, axis=1))
+        ok = np.linalg.norm(a, axis=1) > 1e-9
+        out[np.flatnonzero(keep)[ok]] = s[ok]
+        return out
 
     def leaf_area(self, group: str | None = None) -> float:
         """One-sided area of non-opaque surfaces (m^2), of one group or all; computed once per

@@ -68,7 +68,7 @@ def fill_crown(crown: Crown, count: int, lad, ov: np.ndarray, ot: np.ndarray,
     centres, normals, spins = centres[:count], normals[:count], spins[:count]
     u, v = leaf_frames(normals, spins)
     verts, tris, leaf = place_leaves(ov, ot, centres, u, v)
-    return verts, tris, leaf, normals
+    return verts, tris, leaf, normals, v
 
 
 def outline_area(ov, ot) -> float:
@@ -87,23 +87,24 @@ def crown_leaves(crowns: list[Crown], leaf_area: np.ndarray | float, lad, shape:
     count, used = leaf_count(total, shape, size)
     counts = split_count(count, per) if count else np.zeros(len(crowns), dtype=np.int64)
     ov, ot = leaf_mesh(shape, used, sides)
-    parts_v, parts_t, parts_l, parts_n = [], [], [], []
+    parts_v, parts_t, parts_l, parts_n, parts_a = [], [], [], [], []
     offset_v = offset_l = 0
     for crown, n in zip(crowns, counts):
         if n == 0:
             continue
-        v, t, lf, nrm = fill_crown(crown, int(n), lad, ov, ot, rng)
+        v, t, lf, nrm, ax = fill_crown(crown, int(n), lad, ov, ot, rng)
         parts_v.append(v)
         parts_t.append(t + offset_v)
         parts_l.append(lf + offset_l)
         parts_n.append(nrm)
+        parts_a.append(ax)
         offset_v += v.shape[0]
         offset_l += int(n)
     if not parts_v:
         z = np.zeros((0, 3))
-        return LeafSet(z, np.zeros((0, 3), np.int64), np.zeros(0, np.int64), z, used, math.pi * used ** 2)
+        return LeafSet(z, np.zeros((0, 3), np.int64), np.zeros(0, np.int64), z, used, math.pi * used ** 2, z)
     return LeafSet(np.vstack(parts_v), np.vstack(parts_t), np.concatenate(parts_l), np.vstack(parts_n),
-                   used, math.pi * used * used)
+                   used, math.pi * used * used, np.vstack(parts_a))
 
 
 def trunk_mesh(x: float, y: float, radius: float, top: float, sides: int = 12):

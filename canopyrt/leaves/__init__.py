@@ -28,7 +28,7 @@ import os
 import numpy as np
 import xarray as xr
 
-__all__ = ["available", "leaf_parameters", "load_leaf", "PARAMETERS", "DATA_DIR"]
+__all__ = ["available", "leaf_parameters", "load_leaf", "PARAMETERS", "OPTIONAL", "side_brdf", "DATA_DIR"]
 
 DATA_DIR = os.path.join(os.path.dirname(__file__), "data")
 """Directory of the shipped ``<name>.nc`` files."""
@@ -38,6 +38,21 @@ _NAMES = ("maple", "sweetgum", "oak")
 PARAMETERS = ("front_kd", "front_ks", "front_n", "front_alpha", "back_kd", "back_ks", "back_n",
               "back_alpha", "kL", "n", "alpha", "alpha2", "beta")
 """The model parameters every set holds (all dimensionless, over ``wavelength`` in nm)."""
+OPTIONAL = ("front_alpha_y", "back_alpha_y")
+"""Parameters a set may hold: a side's GGX roughness across the leaf's midrib (its ``alpha`` is
+then the roughness along it; an anisotropic lobe, :class:`canopyrt.bsdf.MicrofacetBRDF`);
+absent, the side is isotropic (``alpha_y = alpha``)."""
+
+
+def side_brdf(p, side: str):
+    """The :class:`canopyrt.bsdf.MicrofacetBRDF` of ``side`` (``"front"`` or ``"back"``) of a
+    parameter mapping ``p`` (name -> value or per-band array), unchecked (the leaf's own check
+    covers it)."""
+    from ..bsdf import MicrofacetBRDF
+
+    ay = p[f"{side}_alpha_y"] if f"{side}_alpha_y" in p else None
+    return MicrofacetBRDF(p[f"{side}_kd"], p[f"{side}_ks"], p[f"{side}_n"], p[f"{side}_alpha"],
+                          alpha_y=ay, check=False)
 
 _cache: dict[str, xr.Dataset] = {}
 
@@ -116,17 +131,12 @@ def load_leaf(name: str, wavelengths, check: bool = True):
     within [400, 2500]. ``check``: run the Leaf's albedo check (about 0.05 s per band; every
     stored 1-nm band passed it when the set was built, so ``check=False`` is safe on that grid).
     """
-    from ..bsdf import DualMicrofacetBTDF, Leaf, MicrofacetBRDF
+    from ..bsdf import DualMicrofacetBTDF, Leaf
 
     ds = leaf_parameters(name, wavelengths)
 
-    def get(k):
-        v = ds[k].values
-        return float(v) if v.ndim == 0 else v
-
+    p = {k: (float(v.values) if v.ndim == 0 else v.values) for k, v in ds.data_vars.items()}
     # the parts unchecked: the leaf's own check covers each of them (every part's albedo is at
     # most the leaf's, light on the same side)
-    front = MicrofacetBRDF(get("front_kd"), get("front_ks"), get("front_n"), get("front_alpha"), check=False)
-    back = MicrofacetBRDF(get("back_kd"), get("back_ks"), get("back_n"), get("back_alpha"), check=False)
-    btdf = DualMicrofacetBTDF(get("kL"), get("n"), get("alpha"), get("alpha2"), get("beta"), check=False)
-    return Leaf(front, back, btdf, check=check)
+    btdf = DualMicrofacetBTDF(p["kL"], p["n"], p["alpha"], p["alpha2"], p["beta"], check=False)
+    return Leaf(side_brdf(p, "front"), side_brdf(p, "back"), btdf, check=check)

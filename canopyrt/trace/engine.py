@@ -91,7 +91,12 @@ def _triangle_table(geo, embree) -> np.ndarray:
     if cached is not None and cached[0] is geo:
         return cached[1]
     if geo.ntriangles:
-        rec = K.triangle_records(geo.normals(), np.asarray(geo.material), np.asarray(geo.group))
+        # the leaf's midrib only where the material's lobe is anisotropic: elsewhere the frame's
+        # azimuth is unseen, and onb's frame keeps isotropic scenes' paths as they were
+        aniso = np.array([bool(getattr(m, "anisotropic", False)) for m in geo.materials] or [False])
+        mat = np.asarray(geo.material)
+        spin = np.where(aniso[mat], geo.axis_spins(), np.nan) if aniso.any() else None
+        rec = K.triangle_records(geo.normals(), mat, np.asarray(geo.group), spin)
     else:
         rec = np.zeros(1, K.TRI_DTYPE)
     embree._tri_records = (geo, rec)

@@ -43,21 +43,30 @@ C_QUERIES, C_LEAF, C_GROUND, C_WALL, C_ESCAPE, C_MICROFACET, C_ROULETTE, C_TRUNC
 NCOUNTERS = 10
 
 TRI_DTYPE = np.dtype([("nx", np.float64), ("ny", np.float64), ("nz", np.float64),
-                      ("material", np.int32), ("group", np.int32)])
+                      ("material", np.int16), ("group", np.int16), ("spin", np.float32)])
 """What a leaf event reads of the triangle it hit, one 32-byte record per triangle (the same on
-every periodic instance): unit normal, material index, canopy group. One record instead of three
-arrays is one cache miss per hit instead of three, on scenes whose triangles do not fit in the
-caches."""
+every periodic instance): unit normal, material index, canopy group, and ``spin``: the angle
+(radians) of the leaf's midrib from the first tangent of :func:`onb` of the normal, where the
+material is anisotropic (its BRDF's ``x`` axis), NaN elsewhere (the frame is then :func:`onb`'s,
+whose azimuth an isotropic BSDF does not see). One record instead of several arrays is one cache
+miss per hit instead of several, on scenes whose triangles do not fit in the caches."""
+
+MAX_IDS = int(np.iinfo(np.int16).max) + 1
+"""Materials, and canopy groups, a scene may have (the record's 16-bit ids)."""
 
 
-def triangle_records(normals, material, group) -> np.ndarray:
+def triangle_records(normals, material, group, spin=None) -> np.ndarray:
     """The :data:`TRI_DTYPE` records of the triangles with ``normals`` (T, 3), ``material`` and
-    ``group`` (T,)."""
+    ``group`` (T,) and ``spin`` (T,) radians or NaN (default: NaN, no axis)."""
+    for what, ids in (("materials", material), ("canopy groups", group)):
+        if len(ids) and int(np.max(ids)) >= MAX_IDS:
+            raise ValueError(f"the scene has {int(np.max(ids)) + 1} {what}; the tracer holds at most {MAX_IDS}")
     rec = np.empty(normals.shape[0], TRI_DTYPE)
     for k, name in enumerate(("nx", "ny", "nz")):
         rec[name] = normals[:, k]
     rec["material"] = material
     rec["group"] = group
+    rec["spin"] = np.nan if spin is None else spin
     return rec
 
 
@@ -113,6 +122,30 @@ def onb(nx, ny, nz):
     a = -1.0 / (s + nz)
     b = nx * ny * a
     return (1.0 + s * nx * nx * a, s * b, -s * nx), (b, s + ny * ny * a, -ny)
+
+
+def onb_array(n):
+    """:func:`onb` of every row of ``n`` (N, 3): ``(t1, t2)``, each (N, 3)."""
+    nx, ny, nz = n[:, 0], n[:, 1], n[:, 2]
+    s = np.where(nz >= 0.0, 1.0, -1.0)
+    a = -1.0 / (s + nz)
+    b = nx * ny * a
+    return (np.column_stack([1.0 + s * nx * nx * a, s * b, -s * nx]),
+            np.column_stack([b, s + ny * ny * a, -ny]))
+
+
+@njit(cache=True, nogil=True)
+def leaf_frame(nx, ny, nz, spin):
+    """Tangents ``t1, t2`` of a leaf's frame, ``(t1, t2, n)`` right-handed orthonormal:
+    :func:`onb`'s turned by ``spin`` radians about ``n`` (``t1`` then lies along the leaf's
+    midrib), or :func:`onb`'s as they are for a NaN ``spin``."""
+    t1, t2 = onb(nx, ny, nz)
+    if spin != spin:
+        return t1, t2
+    c = math.cos(spin)
+    s = math.sin(spin)
+    return ((c * t1[0] + s * t2[0], c * t1[1] + s * t2[1], c * t1[2] + s * t2[2]),
+            (c * t2[0] - s * t1[0], c * t2[1] - s * t1[1], c * t2[2] - s * t1[2]))
 
 
 @njit(cache=True, nogil=True)
@@ -187,9 +220,10 @@ def _scattered(ok, p, w, i, nb, ev, rr_threshold, seed, counters):
 
 
 @njit(cache=True, nogil=True)
-def _record(events, ev_w, n_events, a, m, hit, px, py, pz, nx, ny, nz, p, w, i, nb):
+def _record(events, ev_w, n_events, a, m, hit, px, py, pz, nx, ny, nz, spin, p, w, i, nb):
     """Append the scattering event of photon ``p`` (row ``i`` of ``w``, before its weights
-    change) at ``(px, py, pz)`` on a surface of normal ``n`` to the peel-off records."""
+    change) at ``(px, py, pz)`` on a surface of normal ``n`` (and leaf ``spin``, see
+    :func:`leaf_frame`) to the peel-off records."""
     r = n_events[0]
     n_events[0] = r + 1
     e = events[r]
@@ -199,6 +233,7 @@ def _record(events, ev_w, n_events, a, m, hit, px, py, pz, nx, ny, nz, p, w, i, 
     e.normal[0] = nx
     e.normal[1] = ny
     e.normal[2] = nz
+    e.spin = spin
     for c in range(3):
         e.wi[c] = -p.dir[c]
     e.dist = p.dist
@@ -367,7 +402,7 @@ def leaf_event(p, w, i, a, row, tr, t, scene, tally, wbefore, counters, peel):
         _truncate(p, w, i, nb, row, off[T_TRUNC], counters)
         return
     nx, ny, nz = tr.nx, tr.ny, tr.nz
-    t1, t2 = onb(nx, ny, nz)
+    t1, t2 = leaf_frame(nx, ny, nz, tr.spin)
     # wi = -direction, in the leaf frame
     wix = -(p.dir[0] * t1[0] + p.dir[1] * t1[1] + p.dir[2] * t1[2])
     wiy = -(p.dir[0] * t2[0] + p.dir[1] * t2[1] + p.dir[2] * t2[2])
@@ -377,7 +412,7 @@ def leaf_event(p, w, i, a, row, tr, t, scene, tally, wbefore, counters, peel):
     ev = p.event
     if peel_on:
         _record(events, ev_w, n_events, a, m, HIT_WOOD if wood[m] else HIT_LEAF, hx, hy, hz, nx, ny, nz,
-                p, w, i, nb)
+                tr.spin, p, w, i, nb)
     u0, u1, u2 = uniform3(seed, p.photon, ev)   # = uniform(seed, photon, ev, 0 / 1 / 2)
     for b in range(nb):
         wbefore[b] = w[i, b]
@@ -434,7 +469,7 @@ def ground_event(p, w, i, a, row, direct, scene, tally, wbefore, counters, peel)
         return
     ev = p.event
     if peel_on:
-        _record(events, ev_w, n_events, a, -1, HIT_GROUND, gx, gy, 0.0, 0.0, 0.0, 1.0, p, w, i, nb)
+        _record(events, ev_w, n_events, a, -1, HIT_GROUND, gx, gy, 0.0, 0.0, 0.0, 1.0, math.nan, p, w, i, nb)
     for b in range(nb):
         wbefore[b] = w[i, b]
         w[i, b] = w[i, b] * ground_rho[b]

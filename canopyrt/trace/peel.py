@@ -44,10 +44,11 @@ PART_SINGLE_CANOPY, PART_SINGLE_GROUND, PART_MULTIPLE = range(3)
 
 
 @njit(cache=True, nogil=True)
-def _leaf_frame(n, wi):
-    """The leaf frame of unit normal ``n`` (tangents ``t1, t2``) and ``wi`` (world, toward the
-    light's origin) in it: ``(t1, t2, wix, wiy, wiz)``."""
-    t1, t2 = K.onb(n[0], n[1], n[2])
+def _leaf_frame(n, spin, wi):
+    """The leaf frame of unit normal ``n`` and midrib angle ``spin`` (tangents ``t1, t2``, see
+    :func:`canopyrt.trace.kernels.leaf_frame`) and ``wi`` (world, toward the light's origin) in
+    it: ``(t1, t2, wix, wiy, wiz)``."""
+    t1, t2 = K.leaf_frame(n[0], n[1], n[2], spin)
     wix = wi[0] * t1[0] + wi[1] * t1[1] + wi[2] * t1[2]
     wiy = wi[0] * t2[0] + wi[1] * t2[1] + wi[2] * t2[2]
     wiz = wi[0] * n[0] + wi[1] * n[1] + wi[2] * n[2]
@@ -97,7 +98,7 @@ def brf_rays(r0, r1, events, ev_w, views, view_off, model, params, ground_rho, n
         part = PART_MULTIPLE if e.order >= 2 else (PART_SINGLE_GROUND if e.hit == HIT_GROUND
                                                     else PART_SINGLE_CANOPY)
         w = ev_w[r]
-        frame = _leaf_frame(e.normal, e.wi)   # once per event, not per view
+        frame = _leaf_frame(e.normal, e.spin, e.wi)   # once per event, not per view
         for v in range(nv):
             ws = views[v]
             if e.hit == HIT_GROUND:
@@ -157,7 +158,7 @@ def lidar_rays(r0, r1, events, ev_w, receiver, area, cos_half_fov, t0, tbin, nt,
             for b in range(nb):
                 buf[b] = w[b] * ground_rho[b] / math.pi * ws[2]
         else:
-            cn = _leaf_f(model, params, e.material, nb, e.normal, _leaf_frame(e.normal, e.wi), ws, w, buf)
+            cn = _leaf_f(model, params, e.material, nb, e.normal, _leaf_frame(e.normal, e.spin, e.wi), ws, w, buf)
         g = area * cos_r / (D * D)
         nz = False
         for b in range(nb):

@@ -38,6 +38,7 @@ HIT_GROUND = 2
 EVENT_DTYPE = np.dtype([
     ("point", np.float64, (3,)),   # m, in the plot
     ("normal", np.float64, (3,)),  # unit surface normal (the ground: +z)
+    ("spin", np.float64),          # the leaf's midrib about the normal (kernels.leaf_frame); NaN: none
     ("wi", np.float64, (3,)),      # unit vector toward where the light came from
     ("dist", np.float64),          # m of path from the source
     ("shift", np.float64, (2,)),   # m: offset into the unrolled canopy

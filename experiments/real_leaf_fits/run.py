@@ -6,7 +6,7 @@
 beside this script: the measured workbooks are public but unlicensed, so canopyrt ships none of
 them and nothing is fetched; they are read from where you put them). ``--leaves`` leaves, spread
 over the species, are converted to a measurement file in a temporary folder and fitted over all
-their 2,101 wavelengths (400-2500 nm) with ``canopyrt.fit.fit_brdf`` on all cores, six ways:
+their 2,101 wavelengths (400-2500 nm) with ``canopyrt.fit.fit_brdf`` on all cores, eight ways:
 
 * ``ks and n free``: every parameter fitted at every wavelength (``free=("ks",)``);
 * ``n fixed at 1.5, ks free``: the cuticle's refractive index held instead (``fixed={"n": 1.5}``);
@@ -16,7 +16,9 @@ their 2,101 wavelengths (400-2500 nm) with ``canopyrt.fit.fit_brdf`` on all core
   normal leaning from the goniometer's axis, one value per leaf (:mod:`canopyrt.fit.tilt`);
 * ``..., near-source views left out``: the default and the tilted fit again without the views
   within :data:`NEAR_SOURCE_DEG` of the source (``exclude_near_source``), where the instrument
-  shades the spot it measures.
+  shades the spot it measures;
+* ``anisotropic, ...``: the anisotropic lobe (``anisotropic=True``: roughness ``alpha`` along the
+  principal plane, ``alpha_y`` across it), without and with the tilt, near-source views left out.
 
 Per configuration: the wall time, the median over leaves of the median NRMSE over 450-2300 nm,
 the share of wavelengths that converged, that are usable (converged and at no bound) and that
@@ -52,6 +54,9 @@ CONFIGS = {
     "default, tilt fitted": {"tilt": True},
     "default, near-source views left out": {"exclude_near_source": NEAR_SOURCE_DEG},
     "default, tilt fitted, near-source views left out": {"tilt": True, "exclude_near_source": NEAR_SOURCE_DEG},
+    "anisotropic, near-source views left out": {"anisotropic": True, "exclude_near_source": NEAR_SOURCE_DEG},
+    "anisotropic, tilt fitted, near-source views left out": {"anisotropic": True, "tilt": True,
+                                                              "exclude_near_source": NEAR_SOURCE_DEG},
 }
 
 
@@ -133,7 +138,7 @@ def main(argv=None) -> int:
             spectra[name] = (res["wavelength"].values, np.nanmedian(res["nrmse"].values, axis=0))
             print(f"{name}: {took:.0f} s, " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k}: {v}"
                                                           for k, v in rows[-1][2].items()), flush=True)
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig, ax = plt.subplots(figsize=(8, 5.5))
     for name, (wl, y) in spectra.items():
         ax.plot(wl, y, lw=1.0, label=name)
     ax.set_yscale("log")
@@ -142,7 +147,8 @@ def main(argv=None) -> int:
     ax.axvspan(400, 450, color="grey", alpha=0.12, lw=0)
     ax.axvspan(2300, 2500, color="grey", alpha=0.12, lw=0, label="outside 450-2300 nm")
     ax.grid(True, alpha=0.3, which="both")
-    ax.legend(fontsize=8)
+    # below the axes: eight curves leave no corner free
+    ax.legend(fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, frameon=False)
     ax.set_title(f"Lambertian + GGX BRDF fitted to {len(leaves)} measured leaves ({args.which} set)", fontsize=9)
     fig.tight_layout()
     png = os.path.join(args.out, f"nrmse_by_configuration_{args.which}.png")
