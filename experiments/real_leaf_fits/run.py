@@ -102,7 +102,9 @@ def summary(res):
     return {"bounds hit": bounds_hit(res.sel(wavelength=slice(450, 2300))),
             "median tilt (deg)": float(np.nanmedian(tilt)),
             "median NRMSE": float(np.nanmedian(med)), "90th pct NRMSE": float(np.nanpercentile(med, 90)),
-            "converged": float(np.mean(conv)), "usable": float(np.mean(usable)), "on a bound": float(np.mean(bound))}
+            "converged": float(np.mean(conv)), "usable": float(np.mean(usable)), "on a bound": float(np.mean(bound)),
+            "views excluded": ((int(np.min(res["views_excluded"].values)), int(np.max(res["views_excluded"].values)))
+                               if "views_excluded" in res and res.attrs.get("exclude_near_source_deg", 0) else None)}
 
 
 def main(argv=None) -> int:
@@ -129,15 +131,16 @@ def main(argv=None) -> int:
         prospecular.convert(args.dataset_dir, meas, args.which, leaves, progress=False)
         t_read = time.perf_counter() - t0
         for name, kw in configs.items():
+            load = os.getloadavg()[0]
             t0 = time.perf_counter()
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", IdentifiabilityWarning)
                 res = fit_brdf(meas, progress=False, **kw)
             took = time.perf_counter() - t0
-            rows.append((name, took, summary(res)))
+            rows.append((name, took, load, summary(res)))
             spectra[name] = (res["wavelength"].values, np.nanmedian(res["nrmse"].values, axis=0))
-            print(f"{name}: {took:.0f} s, " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k}: {v}"
-                                                          for k, v in rows[-1][2].items()), flush=True)
+            print(f"{name}: {took:.0f} s (load {load:.1f}), " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k}: {v}"
+                                                          for k, v in rows[-1][3].items()), flush=True)
     fig, ax = plt.subplots(figsize=(8, 5.5))
     for name, (wl, y) in spectra.items():
         ax.plot(wl, y, lw=1.0, label=name)
@@ -160,13 +163,28 @@ def main(argv=None) -> int:
              f"{args.which} set (Li, Sun, Lu and Omasa 2023), read from the user's copy (not shipped); "
              f"{len(leaves)} leaves spread over the species, all 2,101 wavelengths (400-2500 nm), one source "
              f"zenith per leaf. Reading the workbooks took {t_read:.0f} s.", "",
-             "| configuration | wall time | median NRMSE 450-2300 nm (median over leaves) | 90th percentile | "
-             "converged | usable (converged, at no bound) | a parameter on a bound | which | median tilt |",
-             "|---|---|---|---|---|---|---|---|---|"]
-    lines += [f"| {n} | {t:.0f} s | {s['median NRMSE']:.4f} | {s['90th pct NRMSE']:.4f} | {100 * s['converged']:.1f} % | "
+             "| configuration | wall time | load at start | median NRMSE 450-2300 nm (median over leaves) | "
+             "90th percentile | converged | usable (converged, at no bound) | a parameter on a bound | which | "
+             "median tilt |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines += [f"| {n} | {t:.0f} s | {ld:.1f} | {s['median NRMSE']:.4f} | {s['90th pct NRMSE']:.4f} | {100 * s['converged']:.1f} % | "
               f"{100 * s['usable']:.1f} % | {100 * s['on a bound']:.1f} % | {s['bounds hit']} | "
               + ("-" if not np.isfinite(s["median tilt (deg)"]) else f"{s['median tilt (deg)']:.1f} deg") + " |"
-              for n, t, s in rows]
+              for n, t, ld, s in rows]
+    lines += ["", "Load at start: the machine's 1-minute load average when the configuration began; near or above "
+                  f"the {os.cpu_count()} cores, another process was sharing them and the wall time is longer than the "
+                  "fit's own."]
+    excluded = [s["views excluded"] for _, _, _, s in rows if s["views excluded"] is not None]
+    if excluded:
+        lo, hi = min(e[0] for e in excluded), max(e[1] for e in excluded)
+        lines += ["", f"Left out near the source: the views within {NEAR_SOURCE_DEG:g} deg of the source's direction "
+                      f"({lo}-{hi} per leaf), where the goniometer shades the spot it measures "
+                      "(`residuals.py` shows the model's residuals there and just beyond)."]
+    if args.which == "principal" and any(kw.get("anisotropic") for kw in configs.values()):
+        lines += ["", "In the principal plane the anisotropic lobe's `alpha_y` only scales the in-plane lobe (the "
+                      "distribution's normalisation), as `n` does through Fresnel: the fit warns that these views "
+                      "cannot separate them, and the anisotropic rows show what that freedom absorbs, not the "
+                      "leaves' anisotropy."]
     if args.which == "principal" and any(kw.get("tilt") for kw in configs.values()):
         lines += ["", "With views in the principal plane only, the tilt is not identified (the fit warns: a tilt "
                       "across the plane does not change these views, and one within it trades against the lobe's "
