@@ -169,9 +169,15 @@ def sample_vndf(wx, wy, wz, alpha, u1, u2):
     nx = p1 * t1x + p2 * t2x + p3 * vx
     ny = p1 * t1y + p2 * t2y + p3 * vy
     nz = p1 * t1z + p2 * t2z + p3 * vz
-    # unstretch
-    hx = alpha * nx
-    hy = alpha * ny
+    return unstretch(nx, ny, nz, alpha, alpha)
+
+
+@njit(cache=True)
+def unstretch(nx, ny, nz, ax, ay):
+    """The facet normal of a surface of roughness ``(ax, ay)`` whose unit-roughness (stretched)
+    image is ``n``: ``normalize(ax nx, ay ny, max(0, nz))``."""
+    hx = ax * nx
+    hy = ay * ny
     hz = max(0.0, nz)
     inv = 1.0 / math.sqrt(hx * hx + hy * hy + hz * hz)
     return hx * inv, hy * inv, hz * inv
@@ -273,11 +279,7 @@ def sample_vndf_aniso(wx, wy, wz, ax, ay, u1, u2):
     (:func:`sample_vndf` with roughness 1), unstretch by the same factors. Density
     :func:`vndf_pdf_aniso`."""
     nx, ny, nz = sample_vndf(ax * wx, ay * wy, wz, 1.0, u1, u2)
-    hx = ax * nx
-    hy = ay * ny
-    hz = max(0.0, nz)
-    inv = 1.0 / math.sqrt(hx * hx + hy * hy + hz * hz)
-    return hx * inv, hy * inv, hz * inv
+    return unstretch(nx, ny, nz, ax, ay)
 
 
 @njit(cache=True)

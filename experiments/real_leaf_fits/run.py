@@ -60,6 +60,22 @@ CONFIGS = {
 }
 
 
+def cpu_seconds():
+    """``(machine, own)``: CPU seconds the whole machine has been busy (``/proc/stat``, NaN where
+    there is none) and those of this process and its finished children (the fit's workers)."""
+    import resource
+
+    own = sum(getattr(resource.getrusage(w), f) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)
+              for f in ("ru_utime", "ru_stime"))
+    try:
+        with open("/proc/stat") as f:
+            v = [int(x) for x in f.readline().split()[1:9]]
+        busy = (v[0] + v[1] + v[2] + v[5] + v[6] + v[7]) / os.sysconf("SC_CLK_TCK")   # all but idle, iowait
+    except (OSError, ValueError, IndexError):
+        busy = float("nan")
+    return busy, own
+
+
 def leaves_of(dataset_dir, which, count):
     """``count`` leaf names of the set, spread over its species."""
     import prospecular
@@ -131,15 +147,17 @@ def main(argv=None) -> int:
         prospecular.convert(args.dataset_dir, meas, args.which, leaves, progress=False)
         t_read = time.perf_counter() - t0
         for name, kw in configs.items():
-            load = os.getloadavg()[0]
+            busy0, own0 = cpu_seconds()
             t0 = time.perf_counter()
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", IdentifiabilityWarning)
                 res = fit_brdf(meas, progress=False, **kw)
             took = time.perf_counter() - t0
-            rows.append((name, took, load, summary(res)))
+            busy1, own1 = cpu_seconds()
+            other = max(0.0, (busy1 - busy0) - (own1 - own0))   # CPU seconds other processes took meanwhile
+            rows.append((name, took, other, summary(res)))
             spectra[name] = (res["wavelength"].values, np.nanmedian(res["nrmse"].values, axis=0))
-            print(f"{name}: {took:.0f} s (load {load:.1f}), " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k}: {v}"
+            print(f"{name}: {took:.0f} s (others {other:.0f} CPU s), " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k}: {v}"
                                                           for k, v in rows[-1][3].items()), flush=True)
     fig, ax = plt.subplots(figsize=(8, 5.5))
     for name, (wl, y) in spectra.items():
@@ -163,17 +181,18 @@ def main(argv=None) -> int:
              f"{args.which} set (Li, Sun, Lu and Omasa 2023), read from the user's copy (not shipped); "
              f"{len(leaves)} leaves spread over the species, all 2,101 wavelengths (400-2500 nm), one source "
              f"zenith per leaf. Reading the workbooks took {t_read:.0f} s.", "",
-             "| configuration | wall time | load at start | median NRMSE 450-2300 nm (median over leaves) | "
+             "| configuration | wall time | other processes' CPU | median NRMSE 450-2300 nm (median over leaves) | "
              "90th percentile | converged | usable (converged, at no bound) | a parameter on a bound | which | "
              "median tilt |",
              "|---|---|---|---|---|---|---|---|---|---|"]
-    lines += [f"| {n} | {t:.0f} s | {ld:.1f} | {s['median NRMSE']:.4f} | {s['90th pct NRMSE']:.4f} | {100 * s['converged']:.1f} % | "
+    lines += [f"| {n} | {t:.0f} s | " + ("-" if not np.isfinite(ld) else f"{ld:.0f} s")
+              + f" | {s['median NRMSE']:.4f} | {s['90th pct NRMSE']:.4f} | {100 * s['converged']:.1f} % | "
               f"{100 * s['usable']:.1f} % | {100 * s['on a bound']:.1f} % | {s['bounds hit']} | "
               + ("-" if not np.isfinite(s["median tilt (deg)"]) else f"{s['median tilt (deg)']:.1f} deg") + " |"
               for n, t, ld, s in rows]
-    lines += ["", "Load at start: the machine's 1-minute load average when the configuration began; near or above "
-                  f"the {os.cpu_count()} cores, another process was sharing them and the wall time is longer than the "
-                  "fit's own."]
+    lines += ["", "Other processes' CPU: the CPU seconds the rest of the machine used while the configuration ran "
+                  f"(its {os.cpu_count()} cores' busy time from /proc/stat less this run's own): near 0, the wall "
+                  "time is the fit's own; a large share of the wall time means the fit was sharing the cores."]
     excluded = [s["views excluded"] for _, _, _, s in rows if s["views excluded"] is not None]
     if excluded:
         lo, hi = min(e[0] for e in excluded), max(e[1] for e in excluded)
