@@ -65,9 +65,9 @@ Processing steps, in this order:
 6. **Views near the source** (``exclude_near_source=deg``, reflectance only): views whose
    direction lies within ``deg`` of the source's direction are left out of every fit (NaN). There
    the goniometer's own detector and arm shade the spot they look at: on the PROSPECULAR leaves
-   the views within ~15 deg of the source read 3-13 % below every smooth model, leaf after leaf,
-   always darker (``experiments/real_leaf_fits/``). The result's ``views_excluded`` counts them
-   per sample.
+   the views within ~15 deg of the source read darker than the fitted leaf, 3-5 % in the median
+   outside the water bands (``experiments/real_leaf_fits/residuals.py``). The result's
+   ``views_excluded`` counts them per sample.
 7. **Tilt** (``tilt=True``): each sample's tilt is fitted first (:mod:`canopyrt.fit.tilt`) and
    the sample's views and values (smoothed, outliers removed) are turned into the leaf's frame
    before they are fitted (and before a tie's profile search).

@@ -136,10 +136,14 @@ def main(argv=None) -> int:
             continue
         cells = [f"{100 * np.median(rel[sel & (wl == w)]):+.1f}" if np.any(sel & (wl == w)) else "-" for w in wls]
         lines.append(f"| {lo:g}-{lo + 10:g} deg | {int(np.sum(sel & (wl == wls[0])))} | " + " | ".join(cells) + " |")
-    p10, p50, p90 = 100 * np.percentile(rel_all[near], [10, 50, 90])
-    lines += ["", f"At the views left out, model minus measurement is {p10:+.1f} to {p90:+.1f} % of the leaf's mean "
-                  f"(10th-90th percentile over leaves, views and the wavelengths above; median {p50:+.1f} %): "
-                  "positive, the views read darker than the leaf."]
+    lines += ["", "At the views left out (model minus measurement, % of the leaf's mean; positive: the view reads "
+                  "darker than the model):", "",
+              "| wavelength | median | 10th-90th percentile | darker than the model |", "|---|---|---|---|"]
+    for w in wls:
+        v = 100 * rel_all[near & (wl_all == w)]
+        if v.size:
+            p10, p50, p90 = np.percentile(v, [10, 50, 90])
+            lines.append(f"| {w:g} nm | {p50:+.1f} | {p10:+.1f} to {p90:+.1f} | {100 * np.mean(v > 0):.0f} % |")
     for w in wls:
         sel = wl == w
         zs, azs = sorted(set(to[sel])), sorted(set(po[sel]))

@@ -43,9 +43,9 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
 NEAR_SOURCE_DEG = 15.0
-"""Views within this angle of the source are left out in the last two configurations: on these
-leaves they read 3-13 % below every smooth model, leaf after leaf (the goniometer's shadow on
-the spot it measures; see the report)."""
+"""Views within this angle of the source are left out in the configurations that say so: on these
+leaves they read darker than the fitted leaf, 3-5 % in the median outside the water bands (the
+goniometer's shadow on the spot it measures; ``residuals.py`` measures it)."""
 
 CONFIGS = {
     "ks and n free": {"free": ("ks",)},
