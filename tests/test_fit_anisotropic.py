@@ -39,6 +39,9 @@ def test_an_anisotropic_leaf_is_recovered():
 
 
 def test_an_isotropic_leaf_gives_equal_roughnesses():
+    """Also the engine's retry of a fit on a bound: from the common start, 501 nm here slides
+    into the corner alpha 0.02 / alpha_y 1 (NRMSE 0.85) once n may reach 10; the retry from
+    the neighbouring wavelength's answer finds the generator's leaf."""
     iso = dict(ANISO, alpha_y=ANISO["alpha"])
     res = fit_brdf(tilted_measurements(0.0, 0.0, sets=iso), anisotropic=True, workers=1, progress=False)
     assert res["alpha_y"].values == pytest.approx(res["alpha"].values, rel=0.01)

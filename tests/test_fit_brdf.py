@@ -147,7 +147,7 @@ def test_a_fixed_parameter_is_held_and_the_others_fitted():
 
 
 @pytest.mark.parametrize("fixed,match", [
-    ({"n": 6.0}, "fixed n = 6.0 lies outside its bounds"),
+    ({"n": 11.0}, "fixed n = 11.0 lies outside its bounds"),
     ({"nn": 1.5}, "unknown parameters"),
     ({"kd": 0.1, "ks": 0.2, "n": 1.5, "alpha": 0.3}, "every parameter is fixed"),
 ])

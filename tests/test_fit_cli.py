@@ -554,7 +554,7 @@ def test_fix_holds_a_parameter_from_the_command_line(tmp_path, capsys):
     with xr.open_dataset(out, engine="h5netcdf") as got:
         np.testing.assert_allclose(got["ks"].values, lib["ks"].values, rtol=1e-12)
         assert got.attrs["fixed_n"] == 1.5 and "--fix n=1.5" in got.attrs["command"]
-    for bad, said in ((["--fix", "n=6"], "--fix n=6 lies outside the default bounds 1..5 of n"),
+    for bad, said in ((["--fix", "n=11"], "--fix n=11 lies outside the default bounds 1..10 of n"),
                       (["--fix", "kd=0.1", "ks=0.2", "n=1.5", "alpha=0.3"], "leave at least one to fit"),
                       (["--fix", "q=1"], "no parameter 'q'")):
         assert main(["fit", str(src), "-o", str(tmp_path / "x.nc"), *bad]) == 2

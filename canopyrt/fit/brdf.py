@@ -9,10 +9,11 @@ from .engine import BRDF, BRDF_ANISO, fit_spectra
 DEFAULT_INIT = dict(BRDF.init)
 """Initial values: kd 0.05, ks 0.3, n 1.5, alpha 0.3."""
 DEFAULT_BOUNDS = {p: (BRDF.lower[p], BRDF.upper[p]) for p in BRDF.params}
-"""Bounds: kd [0, 0.6], ks [0, 1], n [1, 5], alpha [0.02, 1].
+"""Bounds: kd [0, 0.6], ks [0, 1], n [1, 10], alpha [0.02, 1].
 
 Chosen for leaves: kd is a leaf's diffuse reflectance (below ~0.6 at any wavelength), ks a
-scale of the Fresnel-weighted lobe (0..1), n the surface's index for the Fresnel term, alpha the
+scale of the Fresnel-weighted lobe (0..1), n the surface's index for the Fresnel term (up to
+the bsdf library's own limit, 10: with ``ks`` held at 1 it is the lobe's size, see :data:`HELD`), alpha the
 GGX roughness (0.02: nearly a mirror, where the 15-deg view grid can no longer resolve the lobe;
 1: nearly diffuse). The starting point is a dark, moderately glossy leaf in the visible.
 """
@@ -23,7 +24,10 @@ the views), so the fit holds the scale at 1 and lets ``n`` alone set the size, t
 Bousquet et al. (2005) and PROSPECULAR (Li et al. 2023). On 30 measured leaves of the PROSPECULAR
 sets this fits as well as ``ks`` and ``n`` both free and better than ``n`` held at 1.5, whose
 ``ks <= 1`` caps the lobe (``experiments/real_leaf_fits/``); ``n`` is then an effective index
-(up to 5 is allowed: the surface's hairs and waxes reflect more than a smooth cuticle).
+(up to 10 is allowed, a normal-incidence Fresnel reflectance of 0.67: the surface's hairs and
+waxes reflect more than a smooth cuticle). On the 30 measured leaves an upper bound of 5 held
+``n`` on it at 5 % of the wavelengths, four leaves' near-infrared spectra; with 10 it stays below
+the bound at all but 0.3 %.
 ``free=("ks",)`` fits the scale too.
 """
 

@@ -36,6 +36,11 @@ Processing steps, in this order:
    would pick among those by noise. A restart whose fit raises or returns non-finite parameters
    is not kept. The default threshold 0.1 is about a tenth of ``n``'s Table II range above 1
    and several times the standard error of ``n`` at the paper's SNR > 500.
+   Before that, a fit that ends on a bound (below) is tried once more from the previous
+   wavelength's parameters, and the lower ``X^2`` is kept (with or without ``stability``): from
+   the common start lmfit's bound transform can bend the path into a corner (one roughness at
+   its lower bound, the other at its upper, seen on noise-free anisotropic leaves once ``n`` may
+   reach 10) while the neighbour's answer lies in the right valley.
 4. **Outputs** per wavelength (the fit-result dataset): the parameters; their standard errors
    (``sqrt`` of the diagonal of lmfit's covariance, scaled by the reduced chi-square; NaN when
    lmfit cannot estimate it); these assume the same noise on every view, as eq. 31 does: with
@@ -47,7 +52,8 @@ Processing steps, in this order:
    the mean is not positive or no view is left); ``rmse`` (absolute) and ``nrmse_sample`` = RMSE /
    the sample's mean measured value over all its fitted wavelengths and views, one scale per
    sample, so that it stays finite and small where the signal vanishes (a detector's last
-   nanometres, where ``nrmse`` divides by a mean near 0 and explodes); ``restarts`` (stability restarts used); ``nfev``
+   nanometres, where ``nrmse`` divides by a mean near 0 and explodes); ``restarts`` (extra fits: the stability restarts, and the retry of a fit that
+   ended on a bound from the neighbouring wavelength's answer, kept if its chi-square is lower); ``nfev``
    (residual evaluations of all fits at that wavelength, as lmfit counts them: each Jacobian,
    three model evaluations, is not counted); ``success``: the fit converged (MINPACK ``ier``
    1-4, finite parameters); ``at_bound``, its own flag: a fitted parameter lies within
@@ -156,7 +162,7 @@ BRDF = ModelSpec(
     model="brdf", quantity="bcrf", params=K.BRDF_PARAMS,
     init={"kd": 0.05, "ks": 0.3, "n": 1.5, "alpha": 0.3},
     lower={"kd": 0.0, "ks": 0.0, "n": 1.0, "alpha": 0.02},
-    upper={"kd": 0.6, "ks": 1.0, "n": 5.0, "alpha": 1.0},
+    upper={"kd": 0.6, "ks": 1.0, "n": 10.0, "alpha": 1.0},
     long_names={"kd": "diffuse (Lambertian) reflectance", "ks": "specular scale",
                 "n": "surface refractive index (Fresnel)", "alpha": "GGX roughness"},
     held=(("ks", 1.0),),
@@ -367,7 +373,20 @@ def _fit_wavelength(fitter, y, init, prev, stability, threshold, k_stab):
         res["restarts"] = 0
         return res
     nfev = res["nfev"]
-    restarts = 0
+    restarts = retried = 0
+    if res["at_bound"] and prev is not None and np.all(np.isfinite(prev)):
+        # a fit that ends on a bound may have slid into a corner from the common start (lmfit's
+        # bound transform bends the path): try again from the neighbouring wavelength's answer,
+        # keep the lower chi-square
+        try:
+            new = fitter.fit(prev)
+        except Exception:  # noqa: BLE001
+            new = None
+        if new is not None:
+            nfev += new["nfev"]
+            retried = 1
+            if np.all(np.isfinite(new["p"])) and new["chi2"] < res["chi2"]:
+                res = new
     if stability and prev is not None and np.all(np.isfinite(prev)) and np.all(np.isfinite(res["p"])):
         while restarts < MAX_RESTARTS and abs(res["p"][k_stab] - prev[k_stab]) > threshold:
             start = 0.5 * (prev + res["p"])
@@ -383,7 +402,7 @@ def _fit_wavelength(fitter, y, init, prev, stability, threshold, k_stab):
                 break
             res = new
     res["nfev"] = nfev
-    res["restarts"] = restarts
+    res["restarts"] = restarts + retried
     return res
 
 
