@@ -1,0 +1,410 @@
+"""How far could any leaf BRDF go on these leaves? The adopted fit's headroom, measured.
+
+    python3 experiments/real_leaf_fits/headroom.py DATASET_DIR [--leaves 30] [--step 50]
+
+The study's target (median NRMSE <= 0.02 over 450-2300 nm) is not met by the adopted fit,
+``fit_brdf(anisotropic=True, tilt=True, exclude_near_source=15)``. This script asks what the
+data would allow, on ``--leaves`` leaves of the PROSPECULAR hemispherical set (read from your
+copy, as ``run.py`` does), from the adopted fit's residuals every ``--step`` nm:
+
+1. **Noise.** The measured spectra's scatter about a smooth spectrum (Savitzky-Golay, quadratic,
+   21 nm), relative to the mean, per view: what no model of the angles can remove.
+2. **What a residual is made of.** Per leaf, the correlation between wavelengths of the residuals
+   over the views: near 1, a leaf's misfit is one angular pattern at every wavelength.
+3. **A ladder of free smooth terms.** The residuals of each leaf and wavelength fitted, by linear
+   least squares, with the associated Legendre functions ``P_l^m(cos theta_o) cos(m phi_o)`` up
+   to degree ``L`` (3, 6, 10, 15 extra terms per wavelength); and with one free value per view
+   shared by all of a leaf's wavelengths. Fitted to the residuals after the fit, not jointly
+   with it: the NRMSE a model with that many more free parameters would reach is at most this.
+4. **Extensions refitted.** Each leaf and wavelength refitted with scipy's bounded least squares,
+   the leaf's fitted tilt held, starting from the adopted fit's parameters (the extension's
+   neutral value reproduces the adopted model, so a refit can only lower its NRMSE):
+
+   * ``adopted``: the adopted model itself, refitted by the same code (the baseline);
+   * ``oren-nayar``: the Lambertian term replaced by Oren and Nayar's (qualitative model,
+     roughness ``sigma`` in 0..1.5 per wavelength), brighter toward the source at grazing;
+   * ``second lobe``: a second, isotropic GGX lobe with the same ``n``, its own roughness
+     ``alpha2`` and share ``w`` (two more per wavelength): a sharp cuticle glint beside a broad one;
+   * ``tied``: both, with the two roughnesses one per leaf (surface properties, the same at every
+     wavelength; a 4 x 4 grid chosen on every third wavelength) and only the share per wavelength;
+   * ``fold``: the leaf as two halves leaning ``+-delta`` across a fold at azimuth ``beta`` (two
+     more per leaf, a grid of 6 x 6 chosen on every third wavelength), each half weighted by its
+     area seen from the view;
+   * ``all three``: the three together (seven per wavelength and two per leaf beyond the tilt).
+
+Writes ``headroom_hemispherical.md`` beside this script (or in ``--out``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import math
+import os
+import platform
+import sys
+import tempfile
+import time
+import warnings
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+
+NEAR_SOURCE_DEG = 15.0
+NOISE_WINDOW_NM = 21
+LADDER_DEGREES = (1, 2, 3, 4)
+FOLD_DELTAS = (2.0, 4.0, 6.0, 8.0, 10.0, 12.0)
+FOLD_AZIMUTHS = (0.0, 30.0, 60.0, 90.0, 120.0, 150.0)
+SIGMA_MAX = 1.5
+
+
+# --------------------------------------------------------------------------------- what the data allow
+
+def spectral_noise(bcrf, wavelengths):
+    """Median over 450-2300 nm of the RMS over views of ``bcrf - smooth(bcrf)``, relative to the
+    mean over views (``bcrf`` ``(views, wavelengths)`` at 1 nm)."""
+    from scipy.signal import savgol_filter
+
+    y = np.asarray(bcrf, float)
+    r = y - savgol_filter(y, NOISE_WINDOW_NM, 2, axis=1)
+    rel = np.sqrt(np.mean(r * r, axis=0)) / np.mean(y, axis=0)
+    band = (wavelengths >= 450.0) & (wavelengths <= 2300.0)
+    return float(np.median(rel[band]))
+
+
+def legendre_basis(theta_o_deg, phi_o_deg, degree):
+    """``P_l^m(cos theta_o) cos(m phi_o)`` for ``0 <= m <= l <= degree`` (columns)."""
+    from scipy.special import lpmv
+
+    x = np.cos(np.radians(theta_o_deg))
+    ph = np.radians(phi_o_deg)
+    return np.array([lpmv(m, l, x) * np.cos(m * ph) for l in range(degree + 1) for m in range(l + 1)]).T
+
+
+def ladder(table, leaves, wls):
+    """``{extra terms: median over leaves of the median NRMSE}``: the residuals less their least
+    squares fit by :func:`legendre_basis` per leaf and wavelength; ``"per view"``: less one value
+    per view shared by all wavelengths of a leaf."""
+    out = {0: [], "per view": []}
+    for d in LADDER_DEGREES:
+        out[sum(l + 1 for l in range(d + 1)) - 1] = []
+    for s in leaves:
+        per = {k: [] for k in out}
+        sel = table["leaf"] == s
+        key = table["theta_o"] * 1000.0 + table["phi_o"]
+        shared = {k: np.mean(table["rel"][sel & (key == k)]) for k in np.unique(key[sel])}
+        for w in wls:
+            m = sel & (table["wl"] == w)
+            r = table["rel"][m]
+            per[0].append(np.sqrt(np.mean(r * r)))
+            own = r - np.array([shared[k] for k in key[m]])
+            per["per view"].append(np.sqrt(np.mean(own * own)))
+            for d in LADDER_DEGREES:
+                b = legendre_basis(table["theta_o"][m], table["phi_o"][m], d)[:, 1:]   # the constant is kd's
+                c, *_ = np.linalg.lstsq(b, r - r.mean(), rcond=None)
+                rr = r - r.mean() - b @ c
+                per[b.shape[1]].append(np.sqrt(np.mean(rr * rr)))
+        for k in out:
+            out[k].append(np.median(per[k]))
+    return {k: float(np.median(v)) for k, v in out.items()}
+
+
+def wavelength_correlation(table, leaves, wls):
+    """Median over leaves of the correlation matrix, between ``wls``, of a leaf's residuals."""
+    mats = []
+    for s in leaves:
+        sel = table["leaf"] == s
+        mats.append(np.corrcoef(np.array([table["rel"][sel & (table["wl"] == w)] for w in wls])))
+    return np.median(np.array(mats), axis=0)
+
+
+# --------------------------------------------------------------------------------- extensions
+
+def facets(dirs, tx, ty, delta=0.0, beta=0.0):
+    """The leaf's halves as ``(leaf-frame dirs, cos_i'/cos_i, weight per view)``: one facet of tilt
+    ``(tx, ty)``, or two leaning ``+-delta`` (degrees) across a fold at azimuth ``beta``, each
+    weighted by its area seen from the view (``max(0, cos theta_o')``; 0 where a half turns
+    away from the source or the observer)."""
+    from canopyrt.fit.tilt import to_leaf_frame
+
+    b = math.radians(beta)
+    ux, uy = -math.sin(b), math.cos(b)
+    signs = (0.0,) if delta == 0.0 else (1.0, -1.0)
+    out = []
+    for s in signs:
+        d2, _, scale = to_leaf_frame(dirs, np.ones(len(dirs)), tx + s * delta * ux, ty + s * delta * uy)
+        ok = np.isfinite(scale)
+        d2 = np.where(ok[:, None], d2, np.array([0.0, 0.0, 1.0, 0.0, 0.0, 1.0]))
+        irr = np.where(ok, 1.0 / np.where(ok, scale, 1.0), 0.0)
+        seen = np.where(ok, np.maximum(d2[:, 5], 0.0), 0.0) if delta else np.ones(len(dirs))
+        out.append((np.ascontiguousarray(d2), irr, seen))
+    return out
+
+
+def oren_nayar_factor(d2, sigma):
+    """Oren and Nayar's qualitative factor ``A + B max(0, cos dphi) sin(a) tan(b)`` (1 at
+    ``sigma = 0``) for leaf-frame direction pairs ``d2`` ``(m, 6)``."""
+    s2 = sigma * sigma
+    a, b = 1.0 - 0.5 * s2 / (s2 + 0.33), 0.45 * s2 / (s2 + 0.09)
+    wi, wo = d2[:, :3], d2[:, 3:]
+    ti = np.arccos(np.clip(wi[:, 2], -1.0, 1.0))
+    to = np.arccos(np.clip(wo[:, 2], -1.0, 1.0))
+    si, so = np.hypot(wi[:, 0], wi[:, 1]), np.hypot(wo[:, 0], wo[:, 1])
+    ok = (si > 1e-9) & (so > 1e-9)
+    cphi = np.where(ok, (wi[:, 0] * wo[:, 0] + wi[:, 1] * wo[:, 1]) / np.where(ok, si * so, 1.0), 0.0)
+    return a + b * np.maximum(0.0, cphi) * np.sin(np.maximum(ti, to)) * np.tan(np.minimum(ti, to))
+
+
+EXTRAS = {
+    # name: (extra parameter names, lower, upper, neutral values, other starts)
+    "adopted": ((), (), (), (), ()),
+    "oren-nayar": (("sigma",), (0.0,), (SIGMA_MAX,), (0.0,), ((0.8,),)),
+    "second lobe": (("alpha2", "w"), (0.02, 0.0), (1.0, 1.0), (0.3, 0.0), ((0.6, 0.3), (0.08, 0.3))),
+    "share": (("w",), (0.0,), (1.0,), (0.0,), ((0.3,),)),      # the second lobe's share alone
+}
+TIED_SIGMAS = (0.0, 0.25, 0.5, 1.0)
+TIED_ALPHA2 = (0.06, 0.15, 0.35, 0.7)
+
+
+def model(parts, p, extra):
+    """The leaf's BCRF in the goniometer's frame for the adopted parameters ``p`` (kd, ks, n,
+    alpha, alpha_y) and the extension's ``extra``."""
+    from canopyrt.fit import kernels as K
+
+    num = den = 0.0
+    m = np.empty(parts[0][0].shape[0])
+    for d2, irr, seen in parts:
+        K.bcrf_model(d2, np.array([0.0, 1.0, p[2], p[3], p[4]]), m)
+        spec = m.copy()
+        diffuse = p[0] * (oren_nayar_factor(d2, extra["sigma"]) if "sigma" in extra else 1.0)
+        if "w" in extra:
+            K.bcrf_model(d2, np.array([0.0, 1.0, p[2], extra["alpha2"], extra["alpha2"]]), m)
+            spec = (1.0 - extra["w"]) * spec + extra["w"] * m
+        num = num + seen * (diffuse + spec) * irr
+        den = den + seen
+    return num / den
+
+
+def refit(parts, y, p0, kinds, lower, upper, held=None):
+    """``(nrmse, extra values, on a bound)`` of the best refit of one leaf and wavelength:
+    the adopted fit's free parameters (kd, n, alpha, alpha_y; ks held at 1) and the extras of
+    ``kinds``, from the adopted answer with the extras neutral, then from their other starts;
+    ``held``: extras held at a value (``{"sigma": 0.5}``)."""
+    from scipy.optimize import least_squares
+
+    names, lo, hi, neutral = [], [], [], []
+    for k in kinds:
+        names += EXTRAS[k][0]
+        lo += EXTRAS[k][1]
+        hi += EXTRAS[k][2]
+        neutral += EXTRAS[k][3]
+    starts = [list(neutral)]          # then each kind's other starts, the rest neutral
+    at = 0
+    for k in kinds:
+        size = len(EXTRAS[k][0])
+        for o in EXTRAS[k][4]:
+            starts.append(neutral[:at] + list(o) + neutral[at + size:])
+        at += size
+    free = [0, 2, 3, 4]
+    ql = np.r_[lower[free], lo]
+    qh = np.r_[upper[free], hi]
+
+    def resid(q):
+        p = p0.copy()
+        p[free] = q[:4]
+        return model(parts, p, dict(held or {}, **dict(zip(names, q[4:])))) - y
+
+    best = None
+    for extra in starts:
+        q0 = np.clip(np.r_[p0[free], extra], ql + 1e-9 * (qh - ql), qh - 1e-9 * (qh - ql))
+        sol = least_squares(resid, q0, bounds=(ql, qh), x_scale="jac")
+        if best is None or sol.cost < best.cost:
+            best = sol
+    pin = 1e-3 * (qh - ql)
+    on_bound = bool(np.any((best.x[4:] - ql[4:] < pin[4:]) | (qh[4:] - best.x[4:] < pin[4:])))
+    return float(np.sqrt(np.mean(best.fun ** 2)) / np.mean(y)), best.x[4:], on_bound
+
+
+# --------------------------------------------------------------------------------- driver
+
+def leaf_views(ds, res, leaf):
+    """``(sub-dataset, goniometer dirs of the views fitted, kept mask, tilt vector, result)``."""
+    from canopyrt.fit import kernels as K
+    from canopyrt.fit.engine import near_source
+
+    sub = ds.isel(view=np.asarray(ds["sample"].values).astype(str) == leaf)
+    r = res.sel(sample=leaf)
+    ti, to, po = (np.asarray(sub[k].values, float) for k in ("theta_i", "theta_o", "phi_o"))
+    dirs = K.goniometer_dirs(ti, to, po, transmission=False)
+    keep = ~near_source(dirs, NEAR_SOURCE_DEG)
+    t, a = float(r["tilt"]), math.radians(float(r["tilt_azimuth"]))
+    return sub, dirs[keep], keep, (t * math.cos(a), t * math.sin(a)), r
+
+
+def extensions(ds, res, leaves, wls, progress=True):
+    """``{name: (median over leaves of the median NRMSE, share of fits with an extra on a
+    bound, median fold per leaf or None)}``."""
+    from tqdm import tqdm
+
+    from canopyrt.fit.engine import BRDF_ANISO
+
+    names = str(res.attrs["parameters"]).split(",")
+    lower = np.array([BRDF_ANISO.lower[k] for k in names])
+    upper = np.array([BRDF_ANISO.upper[k] for k in names])
+    choose = wls[::3]
+    rows = {k: [] for k in ("adopted", "oren-nayar", "second lobe", "tied", "fold", "all three")}
+    bound = {k: [] for k in rows}
+    folds, tied = [], []
+    for s in tqdm(leaves, desc="refitting", unit="leaf", disable=not progress):
+        sub, dirs, keep, (tx, ty), r = leaf_views(ds, res, s)
+        ys = {w: np.asarray(sub["bcrf"].sel(wavelength=w).values, float)[keep] for w in wls}
+        start = np.array([BRDF_ANISO.init[k] for k in names])
+        p0s = {}
+        for w in wls:
+            p = np.array([float(r[k].sel(wavelength=w)) for k in names])
+            p0s[w] = np.where(np.isfinite(p), p, start)     # a failed adopted fit: its common start
+            p0s[w][1] = 1.0
+        level = facets(dirs, tx, ty)
+
+        def over(parts, kinds, these=wls, held=None):
+            got = [refit(parts, ys[w], p0s[w], kinds, lower, upper, held) for w in these]
+            return [g[0] for g in got], [g[2] for g in got]
+
+        for k, kinds in (("adopted", ("adopted",)), ("oren-nayar", ("oren-nayar",)),
+                         ("second lobe", ("second lobe",))):
+            nr, b = over(level, kinds)
+            rows[k].append(np.median(nr))
+            bound[k] += b
+        score = {(sg, a2): np.mean(np.square(over(level, ("share",), choose, {"sigma": sg, "alpha2": a2})[0]))
+                 for sg in TIED_SIGMAS for a2 in TIED_ALPHA2}
+        sg, a2 = min(score, key=score.get)
+        nr, b = over(level, ("share",), held={"sigma": sg, "alpha2": a2})
+        rows["tied"].append(np.median(nr))
+        bound["tied"] += b
+        tied.append((sg, a2))
+        score = {(0.0, 0.0): np.mean(np.square(over(level, ("adopted",), choose)[0]))}
+        for d in FOLD_DELTAS:
+            for be in FOLD_AZIMUTHS:
+                score[(d, be)] = np.mean(np.square(over(facets(dirs, tx, ty, d, be), ("adopted",), choose)[0]))
+        fold = min(score, key=score.get)
+        folds.append(fold)
+        parts = facets(dirs, tx, ty, *fold)
+        nr, _ = over(parts, ("adopted",))
+        rows["fold"].append(np.median(nr))
+        bound["fold"].append(fold[0] == FOLD_DELTAS[-1])
+        nr, b = over(parts, ("oren-nayar", "second lobe"))
+        rows["all three"].append(np.median(nr))
+        bound["all three"] += b
+    out = {k: (float(np.median(v)), 100.0 * float(np.mean(bound[k])) if bound[k] else 0.0) for k, v in rows.items()}
+    return out, folds, tied
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("dataset_dir")
+    ap.add_argument("--leaves", type=int, default=30)
+    ap.add_argument("--step", type=int, default=50, help="nm between the wavelengths analysed (a multiple of 10)")
+    ap.add_argument("--out", default=HERE)
+    args = ap.parse_args(argv)
+    if args.step <= 0 or args.step % 10:
+        ap.error("--step: a positive multiple of 10 nm (the adopted fit's grid)")
+
+    import xarray as xr
+
+    import prospecular
+    from canopyrt.fit import fit_brdf
+    from residuals import residual_table
+    from run import leaves_of
+
+    t0 = time.time()
+    leaves = leaves_of(args.dataset_dir, "hemispherical", args.leaves)
+    with tempfile.TemporaryDirectory() as tmp:
+        meas = os.path.join(tmp, "leaves.nc")
+        prospecular.convert(args.dataset_dir, meas, "hemispherical", leaves, progress=False)
+        ds = xr.open_dataset(meas).load()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = fit_brdf(ds, wavelengths=np.arange(450.0, 2301.0, 10.0), anisotropic=True, tilt=True,
+                       exclude_near_source=NEAR_SOURCE_DEG, progress=False)
+    wls = [float(w) for w in np.arange(450.0, 2301.0, float(args.step))]
+    rows = [r for r in residual_table(ds, res, leaves, wls) if not r[6]]
+    table = {"leaf": np.array([r[0] for r in rows]), "wl": np.array([r[1] for r in rows], float),
+             "theta_o": np.array([r[2] for r in rows], float), "phi_o": np.array([r[3] for r in rows], float),
+             "rel": np.array([r[5] for r in rows], float)}
+
+    wl_all = np.asarray(ds["wavelength"].values, float)
+    samples = np.asarray(ds["sample"].values).astype(str)
+    noise = float(np.median([spectral_noise(ds["bcrf"].values[samples == s], wl_all) for s in leaves]))
+    # the analysed wavelengths nearest the green, the near-infrared plateau, and the SWIR
+    corr_wls = sorted({min(wls, key=lambda w: abs(w - t)) for t in (550.0, 860.0, 1250.0, 1650.0, 2200.0)})
+    corr = np.atleast_2d(wavelength_correlation(table, leaves, corr_wls))
+    steps = ladder(table, leaves, wls)
+    ext, folds, tied = extensions(ds, res, leaves, wls)
+    wall = time.time() - t0
+
+    stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    lines = ["# How far could a leaf BRDF go on these leaves?", "",
+             f"Produced by `python3 experiments/real_leaf_fits/headroom.py DATASET_DIR --leaves {args.leaves} "
+             f"--step {args.step}` on {platform.machine()} ({os.cpu_count()} cores), {stamp}, {wall:.0f} s. "
+             f"The PROSPECULAR hemispherical set (Li, Sun, Lu and Omasa 2023, the user's copy), {len(leaves)} "
+             f"leaves; the adopted fit `fit_brdf(anisotropic=True, tilt=True, exclude_near_source=15)` every "
+             f"10 nm over 450-2300 nm, analysed every {args.step} nm ({len(wls)} wavelengths; the views "
+             "within 15 deg of the source left out, as by the fit). NRMSE = RMSE / mean measured value "
+             "of a leaf and wavelength; each figure is the median over leaves of the median over "
+             "wavelengths, as in the study's target (<= 0.02).", "",
+             "## Noise", "",
+             f"The measured spectra scatter about a smooth spectrum (Savitzky-Golay, quadratic, "
+             f"{NOISE_WINDOW_NM} nm) by {100 * noise:.2f} % of the mean (median over leaves and "
+             "wavelengths): the instrument's noise is far below the misfit, which is the angles' "
+             "structure, not noise.", "",
+             "## A leaf's misfit is one angular pattern", "",
+             "Median over leaves of the correlation, between wavelengths, of a leaf's residuals over "
+             "its views:", "",
+             "| | " + " | ".join(f"{w:g} nm" for w in corr_wls) + " |", "|---|" + "---|" * len(corr_wls)]
+    for w, row in zip(corr_wls, corr):
+        lines.append(f"| {w:g} nm | " + " | ".join(f"{c:.2f}" for c in row) + " |")
+    lines += ["", "## Free smooth terms added to the adopted model", "",
+              "The residuals of each leaf and wavelength less their least squares fit by associated "
+              "Legendre functions of the view (`P_l^m(cos theta_o) cos(m phi_o)`, the constant left to "
+              "`kd`); fitted after the model rather than with it, so a model with that many more free "
+              "parameters could do at most this well:", "",
+              "| extra free terms per wavelength | median NRMSE |", "|---|---|"]
+    for k, v in steps.items():
+        if k != "per view":
+            lines.append(f"| {k} | {v:.4f} |")
+    lines += [f"| one free value per view, shared by the leaf's wavelengths (about 35 per leaf) | "
+              f"{steps['per view']:.4f} |", "",
+              "## Extensions of the lobe and of the leaf, refitted", "",
+              "Each leaf and wavelength refitted with the extension (scipy's bounded least squares, "
+              "the leaf's fitted tilt held, starting from the adopted fit; the extension's neutral "
+              "value is the adopted model):", "",
+              "| model | parameters beyond the adopted fit | median NRMSE | fits with an added parameter on a bound |",
+              "|---|---|---|---|"]
+    extra = {"adopted": "-", "oren-nayar": "sigma per wavelength", "second lobe": "alpha2, w per wavelength",
+             "tied": "w per wavelength; sigma, alpha2 per leaf",
+             "fold": "delta, beta per leaf", "all three": "sigma, alpha2, w per wavelength; delta, beta per leaf"}
+    for k, (v, b) in ext.items():
+        lines.append(f"| {k} | {extra[k]} | {v:.4f} | {b:.0f} % |")
+    deltas = np.array([f[0] for f in folds])
+    lines += ["", "`tied`: Oren-Nayar's roughness and the second lobe's, properties of the surface the same "
+              "at every wavelength, one per leaf (a grid of "
+              f"{len(TIED_SIGMAS)} x {len(TIED_ALPHA2)} chosen on every third wavelength), only the second "
+              "lobe's share per wavelength; on a bound counts the share at 0 or 1. Chosen: median sigma "
+              f"{np.median([t[0] for t in tied]):g}, median alpha2 {np.median([t[1] for t in tied]):g}.",
+              "", f"Folds chosen: {int(np.sum(deltas > 0))} of {len(folds)} leaves folded, median half-angle "
+              f"{np.median(deltas):g} deg (grid {FOLD_DELTAS[0]:g}-{FOLD_DELTAS[-1]:g} deg; `fold` counts as "
+              "on a bound where the largest was chosen).", "",
+              "Leaves: " + ", ".join(leaves) + "."]
+    os.makedirs(args.out, exist_ok=True)
+    md = os.path.join(args.out, "headroom_hemispherical.md")
+    with open(md, "w") as f:
+        f.write("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    print(f"wrote {md}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
