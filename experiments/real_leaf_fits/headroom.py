@@ -102,10 +102,10 @@ def ladder(table, leaves, wls):
             own = r - np.array([shared[k] for k in key[m]])
             per["per view"].append(np.sqrt(np.mean(own * own)))
             for d in LADDER_DEGREES:
-                b = legendre_basis(table["theta_o"][m], table["phi_o"][m], d)[:, 1:]   # the constant is kd's
-                c, *_ = np.linalg.lstsq(b, r - r.mean(), rcond=None)
-                rr = r - r.mean() - b @ c
-                per[b.shape[1]].append(np.sqrt(np.mean(rr * rr)))
+                b = legendre_basis(table["theta_o"][m], table["phi_o"][m], d)   # its constant is kd's
+                c, *_ = np.linalg.lstsq(b, r, rcond=None)
+                rr = r - b @ c
+                per[b.shape[1] - 1].append(np.sqrt(np.mean(rr * rr)))
         for k in out:
             out[k].append(np.median(per[k]))
     return {k: float(np.median(v)) for k, v in out.items()}
