@@ -632,3 +632,77 @@ def test_gltf_node_hierarchy_and_primitives(tmp_path):
     assert {tuple(map(float, r)) for r in np.round(md.vertices, 12)} == \
         {(x, -z, y) for x, y, z in expected}
     np.testing.assert_allclose(md.normals(), [[0.0, -1.0, 0.0]] * 3, atol=TOL)
+
+
+# ------------------------------------------------------------------------ texture coordinates
+
+def _uv_quad_obj(path, angle_deg, extra=""):
+    """A unit square in z = 0.5, two triangles, with texture coordinates ``u = x cos a + y sin a``,
+    ``v = -x sin a + y cos a`` (the square's ``(x, y)`` turned by ``-a``), so that ``dP/du`` is
+    ``(cos a, sin a, 0)`` and ``dP/dv`` is ``(-sin a, cos a, 0)`` (a rotation's inverse is its
+    transpose)."""
+    a = math.radians(angle_deg)
+    xy = [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)]
+    lines = [f"v {x} {y} 0.5" for x, y in xy]
+    lines += [f"vt {x * math.cos(a) + y * math.sin(a)} {-x * math.sin(a) + y * math.cos(a)}" for x, y in xy]
+    lines += ["f 1/1 2/2 3/3", "f 1/-4 3/-2 4/-1", extra]
+    path.write_text("\n".join(lines) + "\n")
+    return str(path)
+
+
+@pytest.mark.parametrize("angle", [0.0, 30.0, 115.0])
+def test_texture_tangents_follow_the_texture_axes(tmp_path, angle):
+    # reference: the texture map written by construction (absolute and relative vt indices)
+    md = load_mesh(_uv_quad_obj(tmp_path / "q.obj", angle), uv=True)
+    a = math.radians(angle)
+    du, dv = np.array([math.cos(a), math.sin(a), 0.0]), np.array([-math.sin(a), math.cos(a), 0.0])
+    for axis, ref in (("u", du), ("v", dv)):
+        t = md.texture_tangents(axis)
+        assert t.shape == (2, 3)
+        np.testing.assert_allclose(np.abs(t @ ref), 1.0, atol=1e-12)      # the line; the sign is free
+    # scaling the mesh unevenly bends the tangent as the surface's map: dP/dv of (2x, y)
+    md2 = load_mesh(_uv_quad_obj(tmp_path / "q.obj", angle), uv=True, scale=(2.0, 1.0, 1.0))
+    ref = dv * np.array([2.0, 1.0, 0.0])
+    np.testing.assert_allclose(np.abs(md2.texture_tangents("v") @ (ref / np.linalg.norm(ref))), 1.0, atol=1e-12)
+
+
+def test_faces_without_texture_coordinates_have_no_tangent(tmp_path):
+    p = _uv_quad_obj(tmp_path / "q.obj", 30.0, extra="v 0 0 1\nf 1 2 5\nf 1//1 5//1 2//1")
+    md = load_mesh(p, uv=True)
+    assert md.uv.shape == (4, 3, 2) and np.isnan(md.uv[2:]).all() and np.isfinite(md.uv[:2]).all()
+    t = md.texture_tangents("v")
+    assert np.isfinite(t[:2]).all() and np.isnan(t[2:]).all()
+    # without uv=True nothing is read and the tangents say how to get them
+    plain = load_mesh(p)
+    assert plain.uv is None
+    with pytest.raises(ValueError, match="uv=True"):
+        plain.texture_tangents("v")
+    with pytest.raises(ValueError, match="'u' or 'v'"):
+        md.texture_tangents("w")
+    np.testing.assert_array_equal(plain.triangles, md.triangles)        # same triangles either way
+
+
+def test_collinear_texture_coordinates_and_bad_indices(tmp_path):
+    p = tmp_path / "c.obj"
+    p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 2 0\nf 1/1 2/2 3/3\n")
+    assert np.isnan(load_mesh(str(p), uv=True).texture_tangents("v")).all()
+    p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 2/2 3/3\n")
+    with pytest.raises(ValueError, match="texture coordinate 3 but the file defines only 1"):
+        load_mesh(str(p), uv=True)
+    p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/-2 2/1 3/1\n")
+    with pytest.raises(ValueError, match="line 5: texture index -2"):
+        load_mesh(str(p), uv=True)
+
+
+def test_glb_texture_coordinates(tmp_path):
+    # reference: a mesh exported by trimesh with known per-vertex uv; glTF flips v, which only
+    # turns the tangent's sign
+    v = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]])
+    f = np.array([[0, 1, 2], [0, 2, 3]])
+    uv = np.array([[0.0, 0.0], [0.0, 1.0], [1.0, 1.0], [1.0, 0.0]])     # u along y, v along x
+    m = trimesh.Trimesh(v, f, visual=trimesh.visual.TextureVisuals(uv=uv), process=False)
+    path = str(tmp_path / "q.glb")
+    m.export(path)
+    md = load_mesh(path, uv=True)
+    np.testing.assert_allclose(np.abs(md.texture_tangents("v") @ [1.0, 0.0, 0.0]), 1.0, atol=1e-6)
+    np.testing.assert_allclose(np.abs(md.texture_tangents("u") @ [0.0, 1.0, 0.0]), 1.0, atol=1e-6)

@@ -16,7 +16,8 @@ The midrib is read from the built geometry (``Geometry.leaf_axes``, which the ou
 placement writes), the frame is built here from it and the leaf's normal, independently of the
 tracer's :func:`canopyrt.trace.kernels.leaf_frame`. The sun is placed along the midrib and across
 it, where the lobe differs by far more than the tolerance; with the roughnesses swapped the two
-answers swap.
+answers swap. An imported mesh (the plot's square, ``midrib = "v"``) meets the same references
+with the frame built from the midrib written into its texture coordinates.
 """
 
 from __future__ import annotations
@@ -131,3 +132,70 @@ def test_isotropic_scenes_keep_onb_frames(tmp_path):
         rec = _triangle_table(geo, EmbreeScene(geo.vertices, geo.triangles, periodic=sc.plot.size))
         assert rec.dtype.itemsize == 32
         assert np.all(np.isfinite(rec["spin"])) == has and (np.all(np.isnan(rec["spin"])) != has)
+
+
+MESH_MIDRIB_DEG = 30.0
+"""The mesh's texture ``v`` axis, counter-clockwise from +x: the midrib it is given."""
+
+
+def uv_sheet(path):
+    """The plot's square as one horizontal two-triangle mesh at 0.5 m whose texture ``v`` grows
+    along :data:`MESH_MIDRIB_DEG`: ``u = x cos a + y sin a``, ``v = -x sin a + y cos a`` with
+    ``a`` 90 deg less, so that ``dP/dv = (-sin a, cos a, 0)`` is the midrib."""
+    a = math.radians(MESH_MIDRIB_DEG - 90.0)          # u along a, v along a + 90 deg
+    xy = [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)]
+    lines = [f"v {x} {y} 0.5" for x, y in xy]
+    lines += [f"vt {x * math.cos(a) + y * math.sin(a)} {-x * math.sin(a) + y * math.cos(a)}" for x, y in xy]
+    lines += ["f 1/1 2/2 3/3", "f 1/1 3/3 4/4"]
+    path.write_text("\n".join(lines) + "\n")
+    return str(path)
+
+
+def test_a_mesh_takes_its_midribs_from_its_texture(tmp_path):
+    """The same references as the leaf's, for an imported mesh with ``midrib = "v"``: its one
+    sheet covers the plot, and the frame is built from the midrib written into the texture."""
+    path = leaf_file(tmp_path / "leaf.nc", 0.05, 0.8)
+    mesh = {"kind": "mesh", "name": "sheet", "path": uv_sheet(tmp_path / "sheet.obj"), "material": "leaf",
+            "midrib": "v"}
+    sc = load_scene(scene(path, 0.0, canopy=[mesh]))
+    geo = build_geometry(sc)
+    m = np.array([math.cos(math.radians(MESH_MIDRIB_DEG)), math.sin(math.radians(MESH_MIDRIB_DEG)), 0.0])
+    assert geo.triangle_axes.shape == (2, 3)
+    np.testing.assert_allclose(np.abs(geo.triangle_axes @ m), 1.0, atol=1e-12)
+    n = np.array([0.0, 0.0, 1.0])
+    assert np.allclose(geo.normals(), n)
+    frame = np.stack([m, np.cross(n, m), n])
+    axis_azimuth = math.degrees(math.atan2(m[0], m[1]))                # clockwise from +y
+    bsdf = sc.materials["leaf"].bsdf()
+    got = {}
+    for label, turn in (("along", 0.0), ("across", 90.0)):
+        sc = load_scene(scene(path, axis_azimuth + turn, canopy=[mesh]))
+        li = frame @ -sc.illumination.sun_direction()
+        ref = float(bsdf.reflectance(SUN_ZENITH, "front", phi_i_deg=math.degrees(math.atan2(li[1], li[0])))[0])
+        ds = canopyrt.run(sc, progress=False)
+        r = float(ds["canopy_reflectance"].values[0])
+        se = float(ds["canopy_reflectance_stderr"].values[0])
+        assert abs(r - ref) <= 4.0 * se + 1e-3, (label, r, se, ref)
+        got[label] = ref
+        brf = ds["brf_brf"].isel(wavelength=0).values
+        brf_se = ds["brf_brf_stderr"].isel(wavelength=0).values
+        for k in range(len(VIEWS)):
+            wo = direction(float(ds["brf_view_zenith"].values[k]), float(ds["brf_view_azimuth"].values[k]))
+            f = float(bsdf.eval(li, frame @ wo).ravel()[0])
+            assert abs(brf[k] - math.pi * f) <= 4.0 * brf_se[k] + 1e-9, (label, k, brf[k], brf_se[k], math.pi * f)
+    assert abs(got["along"] - got["across"]) > 0.05, got
+
+
+def test_a_mesh_midrib_needs_texture_coordinates(tmp_path):
+    from canopyrt.geometry.mesh import write_mesh
+
+    path = leaf_file(tmp_path / "leaf.nc", 0.05, 0.8)
+    v = np.array([[0.1, 0.1, 0.5], [0.9, 0.1, 0.5], [0.5, 0.9, 0.5]])
+    write_mesh(str(tmp_path / "m.obj"), v, np.array([[0, 1, 2]]))
+    d = scene(path, 0.0, canopy=[{"kind": "mesh", "path": str(tmp_path / "m.obj"), "material": "leaf",
+                                  "midrib": "v"}])
+    with pytest.raises(SceneError, match=r"midrib.*no usable texture coordinates"):
+        build_geometry(load_scene(d))
+    d["canopy"][0]["midrib"] = "w"
+    with pytest.raises(SceneError, match="midrib"):
+        load_scene(d)

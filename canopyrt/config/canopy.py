@@ -111,6 +111,7 @@ class MeshCanopy:
     translate: tuple = (0.0, 0.0, 0.0)
     up: str = "z"
     degenerate: str = "drop"
+    midrib: str | None = None       # "u" / "v": the texture axis along the leaves' midribs
     kind: str = "mesh"
 
 
@@ -327,7 +328,7 @@ def parse_canopy(node: Node, index: int, materials: dict, plot: tuple[float, flo
                      trunk_r, trunk_m, table)
     # mesh
     node.allow("kind", "name", "path", "material", "materials", "map_by", "scale", "rotate",
-               "translate", "up", "degenerate", context="mesh")
+               "translate", "up", "degenerate", "midrib", context="mesh")
     path = node.path_value("path", what="mesh file")
     default = parse_material_ref(node, "material", materials) if node.has("material") else None
     mapping = {}
@@ -350,4 +351,7 @@ def parse_canopy(node: Node, index: int, materials: dict, plot: tuple[float, flo
     translate = tuple(node.floats("translate", [0.0, 0.0, 0.0], length=3, unit="m"))
     up = node.str("up", "z", choices=("z", "y"))
     degenerate = node.str("degenerate", "drop", choices=("drop", "error"))
-    return MeshCanopy(name, path, default, mapping, map_by, scale, rotate, translate, up, degenerate)
+    midrib = node.str("midrib", None, choices=("u", "v"),
+                      hint="the texture coordinate that runs along the leaves' midribs (\"v\" for a leaf "
+                           "texture drawn upright)")
+    return MeshCanopy(name, path, default, mapping, map_by, scale, rotate, translate, up, degenerate, midrib)

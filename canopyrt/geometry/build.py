@@ -26,6 +26,8 @@ class _Collector:
         self.scene = scene
         self.plot = scene.plot.size
         self.v, self.t, self.m, self.g, self.l, self.axes = [], [], [], [], [], []
+        self.tri_axes = []          # per added triangle: its own midrib (meshes), NaN elsewhere
+        self.any_tri_axes = False
         self.nv = 0
         self.nleaf = 0
         self.materials, self.material_names, self.group_names = [], [], []
@@ -41,19 +43,35 @@ class _Collector:
             self.group_names.append(name)
         return self.group_names.index(name)
 
-    def add(self, vertices, triangles, material, group, leaf=None) -> tuple[int, float, float]:
-        """Wrap and add triangles; ``material`` (T,) ids; ``leaf`` (T,) local leaf ids or None.
-        Returns (triangle count, non-opaque area, opaque area)."""
+    def add(self, vertices, triangles, material, group, leaf=None, axes=None) -> tuple[int, float, float]:
+        """Wrap and add triangles; ``material`` (T,) ids; ``leaf`` (T,) local leaf ids or None;
+        ``axes`` (T, 3) each triangle's own midrib (a mesh's texture tangent; NaN rows: none) or
+        None. Returns (triangle count, non-opaque area, opaque area)."""
         if triangles.shape[0] == 0:
             return 0, 0.0, 0.0
         if leaf is None:
-            for i in np.unique(np.asarray(material)):
-                if getattr(self.materials[i], "anisotropic", False):
+            material = np.asarray(material)
+            for i in np.unique(material):
+                if not getattr(self.materials[i], "anisotropic", False):
+                    continue
+                lacking = 0 if axes is None else int(np.sum(~np.all(np.isfinite(axes[material == i]), axis=1)))
+                if axes is None:
                     raise ValueError(
                         f"material {self.material_names[i]!r} has an anisotropic reflection lobe (alpha_y "
                         "differs from alpha), which turns with each leaf's midrib, but these triangles "
-                        "(a mesh or trunks) have no leaves and no midribs: give them an isotropic material")
+                        "(a mesh or trunks) have no leaves and no midribs: for a mesh with texture "
+                        "coordinates give midrib = \"v\" (or \"u\": the texture axis along the leaves' "
+                        "midribs), or give them an isotropic material")
+                if lacking:
+                    raise ValueError(
+                        f"material {self.material_names[i]!r} has an anisotropic reflection lobe, but "
+                        f"{lacking} of its {int(np.sum(material == i))} mesh triangles have no usable texture "
+                        "coordinates (none in the file, or collinear in the texture), so no midrib: give "
+                        "every such face its vt indices, or an isotropic material")
         v2, t2, parent = wrap_mesh(vertices, triangles, *self.plot)
+        if axes is not None:
+            self.any_tri_axes = True
+        self.tri_axes.append(None if axes is None else np.asarray(axes, dtype=np.float64)[parent])
         mat = np.asarray(material, dtype=np.int32)[parent]
         self.v.append(v2)
         self.t.append(t2 + self.nv)
@@ -77,10 +95,14 @@ class _Collector:
     def geometry(self, entries) -> Geometry:
         def cat(parts, shape, dtype):
             return np.concatenate(parts).astype(dtype, copy=False) if parts else np.zeros(shape, dtype)
+        tri_axes = np.zeros((0, 3))
+        if self.any_tri_axes:
+            tri_axes = np.concatenate([np.full((t.shape[0], 3), np.nan) if a is None else a
+                                       for t, a in zip(self.t, self.tri_axes)])
         return Geometry(cat(self.v, (0, 3), np.float64), cat(self.t, (0, 3), np.int64),
                         cat(self.m, (0,), np.int32), cat(self.g, (0,), np.int32), cat(self.l, (0,), np.int64),
                         self.materials, self.material_names, self.group_names, self.plot, entries,
-                        cat(self.axes, (0, 3), np.float64))
+                        cat(self.axes, (0, 3), np.float64), tri_axes)
 
 
 def build_geometry(scene, progress: bool = False) -> Geometry:
@@ -133,7 +155,7 @@ def _above_ground(md, mat, path, e):
     if below:
         import dataclasses
         md = dataclasses.replace(md, triangles=md.triangles[keep], group=md.group[keep],
-                                 material=md.material[keep])
+                                 material=md.material[keep], uv=None if md.uv is None else md.uv[keep])
         mat = mat[keep]
     return md, mat, below
 
@@ -197,7 +219,7 @@ def _mesh(col, e: MeshCanopy, path: str) -> EntrySummary:
     from .mesh import load_mesh
 
     md = load_mesh(e.path, scale=e.scale, rotate=e.rotate, translate=e.translate, up=e.up,
-                   degenerate=e.degenerate)
+                   degenerate=e.degenerate, uv=e.midrib is not None)
     names = md.group_names if e.map_by == "group" else md.material_names
     per_face = md.group if e.map_by == "group" else md.material
     for k in e.materials:
@@ -222,6 +244,16 @@ def _mesh(col, e: MeshCanopy, path: str) -> EntrySummary:
     md, mat, below = _above_ground(md, mat, path, e)
     if below:
         notes.append(f"dropped {below} triangles wholly below the ground (z < 0): no light reaches them")
+    axes = None
+    if e.midrib is not None:
+        axes = md.texture_tangents(e.midrib)
+        lacking = int(np.sum(~np.all(np.isfinite(axes), axis=1)))
+        if lacking == len(axes):
+            raise SceneError(f"{path}.midrib", f"{e.path} has no usable texture coordinates (vt), so no "
+                                               "midribs: remove midrib, or export the mesh with its texture "
+                                               "coordinates")
+        if lacking:
+            notes.append(f"{lacking} triangles without usable texture coordinates have no midrib")
     counts = [0, 0.0, 0.0]
     gnames = md.group_names
     for gi, gname in enumerate(gnames):
@@ -229,6 +261,7 @@ def _mesh(col, e: MeshCanopy, path: str) -> EntrySummary:
         if not np.any(sel):
             continue
         label = e.name if len(gnames) == 1 else f"{e.name}/{gname}"
-        c = col.add(md.vertices, md.triangles[sel], mat[sel], col.group_id(label))
+        c = col.add(md.vertices, md.triangles[sel], mat[sel], col.group_id(label),
+                    axes=None if axes is None else axes[sel])
         counts = [a + b for a, b in zip(counts, c)]
     return _summary(e.name, e.kind, 0, tuple(counts), col.plot[0] * col.plot[1], None, notes)

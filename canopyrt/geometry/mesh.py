@@ -23,8 +23,9 @@ How each format is read
   after the object until the next ``g``; a bare ``g`` returns to the object's group; faces
   outside any ``o``/``g`` belong to a group named after the file stem. The material is the
   name of the last ``usemtl`` (``""`` before any). Negative (relative) vertex indices are
-  supported; ``vt``/``vn`` indices, vertex colours, ``mtllib``, ``s``, ``l`` and ``p`` lines
-  are ignored.
+  supported; ``vn`` indices, vertex colours, ``mtllib``, ``s``, ``l`` and ``p`` lines are
+  ignored, and so are ``vt`` texture coordinates unless ``load_mesh(..., uv=True)`` asks for
+  them (an anisotropic leaf lobe takes its midrib from them).
 - **GLB / glTF** are read with trimesh (``process=False``, so nothing is merged, reordered or
   dropped). Each node's world transform is applied; a node whose transform mirrors
   (determinant < 0) has its triangles' winding reversed, as the glTF specification asks, so that
@@ -91,6 +92,9 @@ class MeshData:
     dropped_nonfinite: int = 0
     dropped_degenerate: int = 0
     source: str = ""
+    uv: np.ndarray | None = None
+    """(T, 3, 2) texture coordinates ``(u, v)`` of each triangle's corners (NaN where the file
+    gives none), read with ``load_mesh(..., uv=True)``; None otherwise."""
 
     def _cross_products(self) -> np.ndarray:
         v = np.asarray(self.vertices, dtype=np.float64)
@@ -110,6 +114,36 @@ class MeshData:
         normalised (right-hand rule)."""
         c = self._cross_products()
         return c / np.linalg.norm(c, axis=1)[:, None]
+
+    def texture_tangents(self, axis: str = "v") -> np.ndarray:
+        """(T, 3) unit direction, in the mesh's frame, in which the texture coordinate ``axis``
+        (``"u"`` or ``"v"``) grows across each triangle: ``dP/du`` or ``dP/dv`` of the affine map
+        from a triangle's texture coordinates to its corners, the tangent renderers orient
+        anisotropic surfaces by. NaN where a corner has no texture coordinate or the triangle's
+        are degenerate (collinear in the texture). A leaf texture drawn with the leaf upright has
+        its midrib along ``v``; only the line matters to a lobe, not its sign."""
+        if axis not in ("u", "v"):
+            raise ValueError(f"axis must be 'u' or 'v' (a texture coordinate), got {axis!r}")
+        if self.uv is None:
+            raise ValueError(f"{os.path.basename(self.source) or 'this mesh'} was loaded without texture "
+                             "coordinates: load it with uv=True")
+        v = np.asarray(self.vertices, dtype=np.float64)
+        t = np.asarray(self.triangles, dtype=np.int64)
+        e1 = v[t[:, 1]] - v[t[:, 0]]
+        e2 = v[t[:, 2]] - v[t[:, 0]]
+        d1 = self.uv[:, 1] - self.uv[:, 0]
+        d2 = self.uv[:, 2] - self.uv[:, 0]
+        det = d1[:, 0] * d2[:, 1] - d2[:, 0] * d1[:, 1]
+        if axis == "u":
+            g = d2[:, 1:2] * e1 - d1[:, 1:2] * e2        # det * dP/du
+        else:
+            g = d1[:, 0:1] * e2 - d2[:, 0:1] * e1        # det * dP/dv
+        scale = np.maximum(np.sum(d1 * d1, axis=1), np.sum(d2 * d2, axis=1))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ok = np.isfinite(det) & (np.abs(det) > 1e-12 * scale)
+            out = g / np.linalg.norm(g, axis=1, keepdims=True)
+        out[~ok] = np.nan
+        return out
 
     def __repr__(self) -> str:
         return (f"MeshData({os.path.basename(self.source)!r}, {len(self.vertices)} vertices, "
@@ -175,9 +209,11 @@ def _check_scale(scale) -> np.ndarray:
 
 # ----------------------------------------------------------------------------------- OBJ reader
 
-def _read_obj(path: str, stem: str):
+def _read_obj(path: str, stem: str, uv: bool = False):
     """Parse an OBJ file: (vertices (V,3), triangles (T,3), group ids, group names, material
-    ids, material names), polygons fan-triangulated, triangles in file order."""
+    ids, material names), polygons fan-triangulated, triangles in file order; with ``uv``, also
+    the texture coordinates of each triangle's corners (T, 3, 2), NaN where a corner has none
+    (read by the line-by-line parser)."""
     with open(path, "rb") as f:
         data = f.read()
     try:
@@ -186,6 +222,8 @@ def _read_obj(path: str, stem: str):
         text = data.decode("latin-1")
     text = text.replace("\\\r\n", " ").replace("\\\n", " ")      # line continuations
     name = os.path.basename(path)
+    if uv:
+        return _parse_obj_lines(text, stem, name, uv=True)
     try:
         return _parse_obj_fast(text, stem, name)
     except _SlowPath:
@@ -348,10 +386,14 @@ def _parse_obj_fast(text: str, stem: str, name: str):
             np.repeat(face_mat, ntri), list(materials))
 
 
-def _parse_obj_lines(text: str, stem: str, name: str):
+def _parse_obj_lines(text: str, stem: str, name: str, uv: bool = False):
     """Line-by-line OBJ parser: the reference for :func:`_parse_obj_fast`, and the fallback
-    that reports malformed lines with their number."""
+    that reports malformed lines with their number; with ``uv`` it also reads ``vt`` lines and
+    the faces' ``v/vt`` indices and returns the corners' texture coordinates as a 7th output."""
     coords: list[float] = []
+    tex: list[float] = []
+    tri_tex: list[int] = []
+    ntex = 0
     tris: list[int] = []
     tri_group: list[int] = []
     tri_mat: list[int] = []
@@ -376,16 +418,28 @@ def _parse_obj_lines(text: str, stem: str, name: str):
                 raise ValueError(f"{name}, line {lineno}: a vertex needs 3 coordinates, got "
                                  f"{line.strip()!r}; fix the line") from None
             nv += 1
+        elif key == "vt" and uv:
+            try:
+                tex.append(float(parts[1]))
+                tex.append(float(parts[2]) if len(parts) > 2 else 0.0)
+            except (IndexError, ValueError):
+                raise ValueError(f"{name}, line {lineno}: a texture coordinate needs u (and v), got "
+                                 f"{line.strip()!r}; fix the line") from None
+            ntex += 1
         elif key == "f" or key == "fo":
             idx = []
+            tidx = []
             for tok in parts[1:]:
                 if tok.startswith("#"):
                     break
+                pieces = tok.split("/")
                 try:
-                    i = int(tok.split("/", 1)[0])
+                    i = int(pieces[0])
                 except ValueError:
                     raise ValueError(f"{name}, line {lineno}: cannot read vertex index "
                                      f"{tok!r} of face {line.strip()!r}") from None
+                if uv:
+                    tidx.append(_texture_index(pieces, ntex, name, lineno, line))
                 if i > 0:
                     idx.append(i - 1)
                 elif i < 0:
@@ -410,6 +464,8 @@ def _parse_obj_lines(text: str, stem: str, name: str):
                 tris.append(idx[k + 1])
                 tri_group.append(gid)
                 tri_mat.append(mid)
+                if uv:
+                    tri_tex += (tidx[0], tidx[k], tidx[k + 1])
         elif key == "g":
             group_name = " ".join(parts[1:]) or object_name
             gid = -1
@@ -426,8 +482,33 @@ def _parse_obj_lines(text: str, stem: str, name: str):
         bad = int(triangles.max()) + 1
         raise ValueError(f"{name}: a face uses vertex {bad} but the file defines only {nv} "
                          "vertices; fix the face indices")
-    return (vertices, triangles, np.array(tri_group, dtype=np.int64), list(groups),
-            np.array(tri_mat, dtype=np.int64), list(materials))
+    out = (vertices, triangles, np.array(tri_group, dtype=np.int64), list(groups),
+           np.array(tri_mat, dtype=np.int64), list(materials))
+    if not uv:
+        return out
+    table = np.concatenate([np.array(tex, dtype=np.float64).reshape(-1, 2), np.full((1, 2), np.nan)])
+    ti = np.array(tri_tex, dtype=np.int64).reshape(-1, 3)
+    if ti.size and ti.max() >= ntex:
+        raise ValueError(f"{name}: a face uses texture coordinate {int(ti.max()) + 1} but the file "
+                         f"defines only {ntex}; fix the face indices")
+    return out + (table[np.where(ti < 0, ntex, ti)],)
+
+
+def _texture_index(pieces, ntex: int, name: str, lineno: int, line: str) -> int:
+    """The 0-based ``vt`` index of a face token split at ``/`` (``-1``: the token has none)."""
+    if len(pieces) < 2 or pieces[1] == "":
+        return -1
+    try:
+        j = int(pieces[1])
+    except ValueError:
+        raise ValueError(f"{name}, line {lineno}: cannot read texture index {pieces[1]!r} of face "
+                         f"{line.strip()!r}") from None
+    if j > 0:
+        return j - 1                  # checked against all the file's vt lines at the end
+    if j < 0 and -j <= ntex:
+        return ntex + j
+    raise ValueError(f"{name}, line {lineno}: texture index {j} of face {line.strip()!r} points outside "
+                     f"the {ntex} texture coordinates defined so far")
 
 
 # ---------------------------------------------------------------------- other formats (trimesh)
@@ -449,8 +530,9 @@ def _ply_group_comments(path: str) -> dict[int, str]:
     return names
 
 
-def _read_with_trimesh(path: str, ext: str, stem: str):
-    """Read PLY, STL, GLB or glTF with trimesh: same outputs as :func:`_read_obj`."""
+def _read_with_trimesh(path: str, ext: str, stem: str, uv: bool = False):
+    """Read PLY, STL, GLB or glTF with trimesh: same outputs as :func:`_read_obj` (with ``uv``,
+    the corners' texture coordinates from the geometry's ``visual.uv`` where trimesh gives one)."""
     import trimesh
 
     kwargs = {"process": False}
@@ -463,7 +545,7 @@ def _read_with_trimesh(path: str, ext: str, stem: str):
                          f"the file is a valid {ext.upper()} file") from e
 
     parents = scene.graph.transforms.parents
-    verts, tris, tgroup, tmat = [], [], [], []
+    verts, tris, tgroup, tmat, tuv = [], [], [], [], []
     groups: dict[str, int] = {}
     materials: dict[str, int] = {}
     offset = 0
@@ -499,15 +581,22 @@ def _read_with_trimesh(path: str, ext: str, stem: str):
             if gids is None:
                 gids = np.full(len(f), groups.setdefault(stem, len(groups)), dtype=np.int64)
         verts.append(v)
+        if uv:
+            t = getattr(getattr(geom, "visual", None), "uv", None)
+            t = None if t is None else np.asarray(t, dtype=np.float64)
+            tuv.append(t[:, :2] if t is not None and t.ndim == 2 and t.shape[0] == len(v) and t.shape[1] >= 2
+                       else np.full((len(v), 2), np.nan))
         tris.append(f + offset)
         offset += len(v)
         tgroup.append(gids)
         tmat.append(np.full(len(f), materials.setdefault(mname, len(materials)), dtype=np.int64))
     if not tris:
         none = np.zeros(0, dtype=np.int64)
-        return np.zeros((n_loose, 3)), np.zeros((0, 3), dtype=np.int64), none, [], none, []
-    return (np.concatenate(verts), np.concatenate(tris), np.concatenate(tgroup), list(groups),
-            np.concatenate(tmat), list(materials))
+        out = np.zeros((n_loose, 3)), np.zeros((0, 3), dtype=np.int64), none, [], none, []
+        return out + (np.zeros((0, 3, 2)),) if uv else out
+    out = (np.concatenate(verts), np.concatenate(tris), np.concatenate(tgroup), list(groups),
+           np.concatenate(tmat), list(materials))
+    return out + (np.concatenate(tuv)[out[1]],) if uv else out
 
 
 def _ply_groups(geom, n_faces: int, path: str, groups: dict[str, int]):
@@ -533,7 +622,7 @@ def _count(n: int, what: str) -> str:
 
 
 def load_mesh(path, *, scale=1.0, rotate=(0.0, 0.0, 0.0), translate=(0.0, 0.0, 0.0), up="z",
-              degenerate="drop", area_tol=None) -> MeshData:
+              degenerate="drop", area_tol=None, uv=False) -> MeshData:
     """Load the triangles of a mesh file (OBJ, PLY, STL, GLB, glTF) as a :class:`MeshData`.
 
     The file's coordinates are transformed in this order: ``up="y"`` first turns a Y-up file
@@ -547,6 +636,11 @@ def load_mesh(path, *, scale=1.0, rotate=(0.0, 0.0, 0.0), translate=(0.0, 0.0, 0
     ``degenerate="drop"`` drops triangles with a non-finite vertex or an area ``<= area_tol``
     (m^2; default ``1e-12`` times the squared bounding-box diagonal) and counts them;
     ``degenerate="error"`` raises ``ValueError`` if there are any.
+
+    ``uv=True`` also reads the texture coordinates of each triangle's corners into
+    :attr:`MeshData.uv` (OBJ ``vt`` with the faces' ``v/vt`` indices, read line by line, so
+    more slowly; GLB/glTF where trimesh gives them; NaN where a corner has none), from which
+    :meth:`MeshData.texture_tangents` gives each triangle's direction of a texture axis.
 
     Raises ``FileNotFoundError`` for a missing file and ``ValueError`` for an unsupported or
     unreadable file, a file without triangles, a file whose triangles are all bad, and invalid
@@ -580,10 +674,9 @@ def load_mesh(path, *, scale=1.0, rotate=(0.0, 0.0, 0.0), translate=(0.0, 0.0, 0
     if not os.path.isfile(apath):
         raise FileNotFoundError(f"no such mesh file '{apath}'")
 
-    if ext == "obj":
-        v, tri, grp, gnames, mat, mnames = _read_obj(apath, stem)
-    else:
-        v, tri, grp, gnames, mat, mnames = _read_with_trimesh(apath, ext, stem)
+    read = _read_obj(apath, stem, uv=bool(uv)) if ext == "obj" else _read_with_trimesh(apath, ext, stem, uv=bool(uv))
+    v, tri, grp, gnames, mat, mnames = read[:6]
+    corners_uv = read[6] if uv else None
     if len(tri) == 0:
         raise ValueError(f"'{apath}' contains no triangles ({len(v)} vertices and no faces: "
                          "an empty file or a point cloud); give a mesh with faces")
@@ -646,6 +739,7 @@ def load_mesh(path, *, scale=1.0, rotate=(0.0, 0.0, 0.0), translate=(0.0, 0.0, 0
         dropped_nonfinite=n_nonfinite,
         dropped_degenerate=n_degenerate,
         source=apath,
+        uv=None if corners_uv is None else np.ascontiguousarray(corners_uv[good], dtype=np.float64),
     )
 
 

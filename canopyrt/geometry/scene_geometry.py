@@ -33,7 +33,9 @@ class Geometry:
     leaf (element) each triangle belongs to, counted over the whole scene (-1: not a leaf, e.g.
     trunks and imported meshes); ``entries``: one :class:`EntrySummary` per canopy entry;
     ``leaf_axes`` (leaves, 3) each leaf's midrib (unit, in its plane), the ``x`` axis of an
-    anisotropic leaf BRDF (:meth:`axis_spins`).
+    anisotropic leaf BRDF (:meth:`axis_spins`); ``triangle_axes`` (T, 3) the midrib of each
+    triangle that is not part of a leaf (a mesh's texture tangent, ``midrib = "v"``; NaN rows
+    elsewhere), or (0, 3) when no entry gives one.
     """
 
     vertices: np.ndarray
@@ -47,6 +49,7 @@ class Geometry:
     plot: tuple
     entries: list = field(default_factory=list)
     leaf_axes: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    triangle_axes: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
     @property
     def ntriangles(self) -> int:
@@ -83,17 +86,23 @@ class Geometry:
     def axis_spins(self) -> np.ndarray:
         """Per triangle, the angle (radians) of its leaf's midrib from the first tangent of the
         tracer's frame of the triangle's normal (:func:`canopyrt.trace.kernels.onb`), about the
-        normal: the midrib is ``cos(s) t1 + sin(s) t2``. The midrib is projected onto the
-        triangle's plane first (a no-op on flat leaves). NaN where a triangle has no leaf
-        (trunks, imported meshes) or its leaf no axis."""
+        normal: the midrib is ``cos(s) t1 + sin(s) t2``. The midrib (a leaf's, or a mesh
+        triangle's own, :attr:`triangle_axes`) is projected onto the triangle's plane first (a
+        no-op on flat leaves). NaN where a triangle has neither (trunks, meshes without
+        ``midrib``)."""
         from ..trace.kernels import onb_array
 
         out = np.full(self.ntriangles, np.nan)
-        keep = (self.leaf >= 0) & (self.leaf < self.leaf_axes.shape[0])
+        axes = np.full((self.ntriangles, 3), np.nan)
+        if self.triangle_axes.shape[0] == self.ntriangles:
+            axes[:] = self.triangle_axes
+        of_leaf = (self.leaf >= 0) & (self.leaf < self.leaf_axes.shape[0])
+        axes[of_leaf] = self.leaf_axes[self.leaf[of_leaf]]
+        keep = np.all(np.isfinite(axes), axis=1)
         if not np.any(keep):
             return out
         n = self.normals()[keep]
-        a = self.leaf_axes[self.leaf[keep]]
+        a = axes[keep]
         a = a - np.sum(a * n, axis=1, keepdims=True) * n
         t1, t2 = onb_array(n)
         s = np.arctan2(np.sum(a * t2, axis=1), np.sum(a * t1, axis=1))
@@ -134,7 +143,8 @@ class Geometry:
 
     def nbytes(self) -> int:
         """Memory held by the arrays, bytes."""
-        return int(sum(x.nbytes for x in (self.vertices, self.triangles, self.material, self.group, self.leaf)))
+        return int(sum(x.nbytes for x in (self.vertices, self.triangles, self.material, self.group, self.leaf,
+                                          self.leaf_axes, self.triangle_axes)))
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         if self.vertices.size == 0:
