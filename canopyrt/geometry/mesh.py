@@ -638,8 +638,8 @@ def load_mesh(path, *, scale=1.0, rotate=(0.0, 0.0, 0.0), translate=(0.0, 0.0, 0
     ``degenerate="error"`` raises ``ValueError`` if there are any.
 
     ``uv=True`` also reads the texture coordinates of each triangle's corners into
-    :attr:`MeshData.uv` (OBJ ``vt`` with the faces' ``v/vt`` indices, read line by line, so
-    more slowly; GLB/glTF where trimesh gives them; NaN where a corner has none), from which
+    :attr:`MeshData.uv` (OBJ ``vt`` with the faces' ``v/vt`` indices, read by the line-by-line
+    parser; GLB/glTF where trimesh gives them; NaN where a corner has none), from which
     :meth:`MeshData.texture_tangents` gives each triangle's direction of a texture axis.
 
     Raises ``FileNotFoundError`` for a missing file and ``ValueError`` for an unsupported or
