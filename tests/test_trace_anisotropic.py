@@ -83,13 +83,19 @@ def test_reflectance_and_brf_follow_the_midrib(tmp_path, roughness):
     sc = load_scene(scene(path, 0.0))
     geo = build_geometry(sc)
     frame = leaf_frame(geo)
-    axis_azimuth = math.degrees(math.atan2(frame[0, 0], frame[0, 1]))   # clockwise from +y
-    bsdf = sc.materials["leaf"].bsdf()
+    along_and_across(path, frame, sc.materials["leaf"].bsdf())
+
+
+def along_and_across(path, frame, bsdf, canopy=None):
+    """Trace the scene with the sun along the midrib (``frame[0]``) and across it: the canopy
+    reflectance against the leaf's own for the sun's direction in ``frame``, and each view's
+    BRF against ``pi f``; the lobe must tell along from across."""
+    m = frame[0]
+    axis_azimuth = math.degrees(math.atan2(m[0], m[1]))               # clockwise from +y
     got = {}
     for label, turn in (("along", 0.0), ("across", 90.0)):
-        sc = load_scene(scene(path, axis_azimuth + turn))
-        wi = -sc.illumination.sun_direction()
-        li = frame @ wi
+        sc = load_scene(scene(path, axis_azimuth + turn, canopy=canopy))
+        li = frame @ -sc.illumination.sun_direction()
         side = "front" if li[2] > 0 else "back"
         phi = math.degrees(math.atan2(li[1], li[0]))
         ref = float(bsdf.reflectance(SUN_ZENITH, side, phi_i_deg=phi)[0])
@@ -164,26 +170,7 @@ def test_a_mesh_takes_its_midribs_from_its_texture(tmp_path):
     np.testing.assert_allclose(np.abs(geo.triangle_axes @ m), 1.0, atol=1e-12)
     n = np.array([0.0, 0.0, 1.0])
     assert np.allclose(geo.normals(), n)
-    frame = np.stack([m, np.cross(n, m), n])
-    axis_azimuth = math.degrees(math.atan2(m[0], m[1]))                # clockwise from +y
-    bsdf = sc.materials["leaf"].bsdf()
-    got = {}
-    for label, turn in (("along", 0.0), ("across", 90.0)):
-        sc = load_scene(scene(path, axis_azimuth + turn, canopy=[mesh]))
-        li = frame @ -sc.illumination.sun_direction()
-        ref = float(bsdf.reflectance(SUN_ZENITH, "front", phi_i_deg=math.degrees(math.atan2(li[1], li[0])))[0])
-        ds = canopyrt.run(sc, progress=False)
-        r = float(ds["canopy_reflectance"].values[0])
-        se = float(ds["canopy_reflectance_stderr"].values[0])
-        assert abs(r - ref) <= 4.0 * se + 1e-3, (label, r, se, ref)
-        got[label] = ref
-        brf = ds["brf_brf"].isel(wavelength=0).values
-        brf_se = ds["brf_brf_stderr"].isel(wavelength=0).values
-        for k in range(len(VIEWS)):
-            wo = direction(float(ds["brf_view_zenith"].values[k]), float(ds["brf_view_azimuth"].values[k]))
-            f = float(bsdf.eval(li, frame @ wo).ravel()[0])
-            assert abs(brf[k] - math.pi * f) <= 4.0 * brf_se[k] + 1e-9, (label, k, brf[k], brf_se[k], math.pi * f)
-    assert abs(got["along"] - got["across"]) > 0.05, got
+    along_and_across(path, np.stack([m, np.cross(n, m), n]), sc.materials["leaf"].bsdf(), canopy=[mesh])
 
 
 def test_a_mesh_midrib_needs_texture_coordinates(tmp_path):

@@ -43,16 +43,15 @@ import math
 import os
 import platform
 import sys
-import tempfile
 import time
-import warnings
 
 import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
-NEAR_SOURCE_DEG = 15.0
+from residuals import NEAR_SOURCE_DEG  # noqa: E402  (the adopted fit's, as residuals.py uses it)
+
 NOISE_WINDOW_NM = 21
 LADDER_DEGREES = (1, 2, 3, 4)
 FOLD_DELTAS = (2.0, 4.0, 6.0, 8.0, 10.0, 12.0)
@@ -311,23 +310,10 @@ def main(argv=None) -> int:
     if args.step <= 0 or args.step % 10:
         ap.error("--step: a positive multiple of 10 nm (the adopted fit's grid)")
 
-    import xarray as xr
-
-    import prospecular
-    from canopyrt.fit import fit_brdf
-    from residuals import residual_table
-    from run import leaves_of
+    from residuals import adopted_fit, residual_table, write_report
 
     t0 = time.time()
-    leaves = leaves_of(args.dataset_dir, "hemispherical", args.leaves)
-    with tempfile.TemporaryDirectory() as tmp:
-        meas = os.path.join(tmp, "leaves.nc")
-        prospecular.convert(args.dataset_dir, meas, "hemispherical", leaves, progress=False)
-        ds = xr.open_dataset(meas).load()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        res = fit_brdf(ds, wavelengths=np.arange(450.0, 2301.0, 10.0), anisotropic=True, tilt=True,
-                       exclude_near_source=NEAR_SOURCE_DEG, progress=False)
+    leaves, ds, res = adopted_fit(args.dataset_dir, args.leaves)
     wls = [float(w) for w in np.arange(450.0, 2301.0, float(args.step))]
     rows = [r for r in residual_table(ds, res, leaves, wls) if not r[6]]
     table = {"leaf": np.array([r[0] for r in rows]), "wl": np.array([r[1] for r in rows], float),
@@ -397,12 +383,7 @@ def main(argv=None) -> int:
               f"{np.median(deltas):g} deg (grid {FOLD_DELTAS[0]:g}-{FOLD_DELTAS[-1]:g} deg; `fold` counts as "
               "on a bound where the largest was chosen).", "",
               "Leaves: " + ", ".join(leaves) + "."]
-    os.makedirs(args.out, exist_ok=True)
-    md = os.path.join(args.out, "headroom_hemispherical.md")
-    with open(md, "w") as f:
-        f.write("\n".join(lines) + "\n")
-    print("\n".join(lines))
-    print(f"wrote {md}")
+    write_report(args.out, "headroom_hemispherical.md", lines)
     return 0
 
 

@@ -68,6 +68,40 @@ def residual_table(ds, res, leaves, wavelengths):
     return rows
 
 
+def adopted_fit(dataset_dir, count):
+    """``(leaves, measurements, fit)``: ``count`` leaves of the hemispherical set (spread over
+    the species, read from ``dataset_dir``) and the adopted fit of them every 10 nm over
+    450-2300 nm (the tilt from 16 of those wavelengths)."""
+    import xarray as xr
+
+    import prospecular
+    from canopyrt.fit import fit_brdf
+    from run import leaves_of
+
+    leaves = leaves_of(dataset_dir, "hemispherical", count)
+    with tempfile.TemporaryDirectory() as tmp:
+        meas = os.path.join(tmp, "leaves.nc")
+        prospecular.convert(dataset_dir, meas, "hemispherical", leaves, progress=False)
+        ds = xr.open_dataset(meas).load()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = fit_brdf(ds, wavelengths=np.arange(450.0, 2301.0, 10.0), anisotropic=True, tilt=True,
+                       exclude_near_source=NEAR_SOURCE_DEG, progress=False)
+    return leaves, ds, res
+
+
+def write_report(out, name, lines):
+    """Write ``lines`` as the markdown file ``name`` in the folder ``out`` (made if missing) and
+    print them; its path."""
+    os.makedirs(out, exist_ok=True)
+    md = os.path.join(out, name)
+    with open(md, "w") as f:
+        f.write("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    print(f"wrote {md}")
+    return md
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("dataset_dir")
@@ -79,21 +113,7 @@ def main(argv=None) -> int:
     if any(w % 10 or not 450 <= w <= 2300 for w in wls):
         ap.error("--wavelengths: give multiples of 10 nm within 450-2300 (the fitted grid)")
 
-    import xarray as xr
-
-    import prospecular
-    from canopyrt.fit import fit_brdf
-    from run import leaves_of
-
-    leaves = leaves_of(args.dataset_dir, "hemispherical", args.leaves)
-    with tempfile.TemporaryDirectory() as tmp:
-        meas = os.path.join(tmp, "leaves.nc")
-        prospecular.convert(args.dataset_dir, meas, "hemispherical", leaves, progress=False)
-        ds = xr.open_dataset(meas).load()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        res = fit_brdf(ds, wavelengths=np.arange(450.0, 2301.0, 10.0), anisotropic=True, tilt=True,
-                       exclude_near_source=NEAR_SOURCE_DEG, progress=False)
+    leaves, ds, res = adopted_fit(args.dataset_dir, args.leaves)
     rows = residual_table(ds, res, leaves, wls)
     near = np.array([r[6] for r in rows], bool)
     g_all, rel_all, wl_all = (np.array([r[k] for r in rows], float) for k in (4, 5, 1))
@@ -157,11 +177,7 @@ def main(argv=None) -> int:
                 cells.append(f"{100 * np.median(v):+.1f}" if v.size >= len(leaves) // 2 else "")
             lines.append(f"| {z:g} | " + " | ".join(cells) + " |")
     lines += ["", "Leaves: " + ", ".join(sorted(set(leaf))) + "."]
-    md = os.path.join(args.out, "residuals_hemispherical.md")
-    with open(md, "w") as f:
-        f.write("\n".join(lines) + "\n")
-    print("\n".join(lines))
-    print(f"wrote {md}")
+    write_report(args.out, "residuals_hemispherical.md", lines)
     return 0
 
 
