@@ -24,8 +24,7 @@ the views), so the fit holds the scale at 1 and lets ``n`` alone set the size, t
 Bousquet et al. (2005) and PROSPECULAR (Li et al. 2023). On 30 measured leaves of the PROSPECULAR
 hemispherical set this fits as well as ``ks`` and ``n`` both free (in the principal plane, whose
 few views cannot separate them, both free fit closer but sit on a bound at 31 % of the
-wavelengths against 4 %)
-and better than ``n`` held at 1.5, whose ``ks <= 1`` caps the lobe
+wavelengths against 4 %) and better than ``n`` held at 1.5, whose ``ks <= 1`` caps the lobe
 (``experiments/real_leaf_fits/``); ``n`` is then an effective index (up to 10 is allowed, a
 normal-incidence Fresnel reflectance of 0.67: the surface's hairs and waxes reflect more than a
 smooth cuticle). On those leaves an upper bound of 5 held ``n`` on it at 5 % of the wavelengths
