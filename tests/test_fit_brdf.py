@@ -263,3 +263,39 @@ def test_a_fixed_value_replaces_the_held_ks():
     ds = goniometer(stack([TRUE_SETS[0]] * 2), np.array([500.0, 501.0]), model="brdf")
     res = fit_brdf(ds, fixed={"ks": 0.3}, workers=1, progress=False)
     assert res.attrs["fixed_ks"] == 0.3 and res["n"].values == pytest.approx([1.5, 1.5], rel=0.01)
+
+
+class _ScriptedFitter:
+    """Stands in for the engine's fitter: answers each ``fit(start)`` with the next scripted
+    result and remembers the starts (the retry rule alone, without an optimiser's path)."""
+
+    def __init__(self, *answers):
+        self.answers = list(answers)
+        self.starts = []
+
+    def prepare(self, y):
+        return True
+
+    def fit(self, start):
+        self.starts.append(np.array(start, dtype=float))
+        return dict(self.answers[len(self.starts) - 1])
+
+
+@pytest.mark.parametrize("retry_chi2,kept", [(1.0, "retry"), (9.0, "first")])
+def test_a_fit_on_a_bound_is_retried_from_the_neighbours_answer(retry_chi2, kept):
+    from canopyrt.fit.engine import _fit_wavelength
+
+    init = np.array([0.05, 1.0, 1.5, 0.3])
+    prev = np.array([0.2, 1.0, 1.6, 0.25])
+    first = {"p": np.array([0.0, 1.0, 2.0, 1.0]), "at_bound": True, "chi2": 5.0, "nfev": 10}
+    retry = {"p": np.array([0.21, 1.0, 1.61, 0.24]), "at_bound": False, "chi2": retry_chi2, "nfev": 7}
+    f = _ScriptedFitter(first, retry)
+    res = _fit_wavelength(f, None, init, prev, False, 0.1, 2)
+    assert len(f.starts) == 2 and np.array_equal(f.starts[0], init) and np.array_equal(f.starts[1], prev)
+    assert res["chi2"] == (retry_chi2 if kept == "retry" else 5.0)
+    assert res["nfev"] == 17 and res["restarts"] == 1
+    # not on a bound, or no neighbour: one fit
+    for p, answer in ((prev, dict(first, at_bound=False)), (None, first)):
+        f = _ScriptedFitter(answer)
+        res = _fit_wavelength(f, None, init, p, False, 0.1, 2)
+        assert len(f.starts) == 1 and res["restarts"] == 0 and res["chi2"] == 5.0
