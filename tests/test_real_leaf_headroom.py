@@ -9,7 +9,8 @@ References, each independent of the code under test:
 * Oren and Nayar's factor against its own limits (1 at ``sigma = 0``; reciprocity) and against
   the candidates' implementation (candidates.py, written for a source at azimuth 0);
 * the ladder against residuals built from its own basis (removed to rounding from the degree
-  that holds them) and a per-view pattern repeated at every wavelength (removed entirely).
+  that holds them) and a per-view pattern repeated at every wavelength (removed entirely);
+* the held-out views of noise-free data: predicted to rounding by the model that made them.
 """
 
 from __future__ import annotations
@@ -123,7 +124,21 @@ def test_a_refit_of_noise_free_two_lobe_data_reaches_rounding():
     upper = np.array([0.6, 1.0, 10.0, 1.0, 1.0])
     start = np.array([0.12, 1.0, 1.6, 0.25, 0.25])
     level = H.facets(d, 0.0, 0.0)
-    adopted, _, _ = H.refit(level, y, start, ("adopted",), lower, upper)
-    two, extra, _ = H.refit(level, y, start, ("second lobe",), lower, upper)
+    adopted, _, _, _ = H.refit(level, y, start, ("adopted",), lower, upper)
+    two, extra, _, _ = H.refit(level, y, start, ("second lobe",), lower, upper)
     assert two < 1e-6 < adopted
     assert extra == pytest.approx([a2, w], rel=1e-3)
+    # views held out: the model that made the data predicts them; the adopted one no better
+    # than it fits them
+    assert H.held_out_nrmse(level, y, start, ("second lobe",), lower, upper) < 1e-5
+    assert H.held_out_nrmse(level, y, start, ("adopted",), lower, upper) > adopted
+
+
+def test_an_extension_at_its_neutral_value_is_unused_not_on_a_bound():
+    names, lo, hi, neutral = ["sigma", "alpha2", "w"], [0.0, 0.02, 0.0], [1.5, 1.0, 1.0], [0.0, 0.3, 0.0]
+    state = lambda x: H.extension_state(names, x, lo, hi, neutral)  # noqa: E731
+    assert state([0.0, 1.0, 0.0]) == H.UNUSED          # no share: alpha2 means nothing, even on a bound
+    assert state([0.0, 0.5, 0.2]) == H.IN_USE
+    assert state([1.5, 0.5, 0.2]) == H.FAR_BOUND       # sigma would go beyond 1.5
+    assert state([0.4, 0.02, 0.3]) == H.FAR_BOUND      # a used lobe as sharp as allowed
+    assert state([0.4, 0.3, 1.0]) == H.FAR_BOUND       # all the light in the second lobe

@@ -13,7 +13,8 @@ copy, as ``run.py`` does), from the adopted fit's residuals every ``--step`` nm:
    over the views: near 1, a leaf's misfit is one angular pattern at every wavelength.
 3. **A ladder of free smooth terms.** The residuals of each leaf and wavelength fitted, by linear
    least squares, with the associated Legendre functions ``P_l^m(cos theta_o) cos(m phi_o)`` up
-   to degree ``L`` (3, 6, 10, 15 extra terms per wavelength); and with one free value per view
+   to degree ``L`` (2, 5, 9, 14 terms beside the constant, which is ``kd``'s, per wavelength);
+   and with one free value per view
    shared by all of a leaf's wavelengths. Fitted to the residuals after the fit, not jointly
    with it: the NRMSE a model with that many more free parameters would reach is at most this.
 4. **Extensions refitted.** Each leaf and wavelength refitted with scipy's bounded least squares,
@@ -31,6 +32,14 @@ copy, as ``run.py`` does), from the adopted fit's residuals every ``--step`` nm:
      more per leaf, a grid of 6 x 6 chosen on every third wavelength), each half weighted by its
      area seen from the view;
    * ``all three``: the three together (seven per wavelength and two per leaf beyond the tilt).
+
+   Each extension's fits are counted as not using it (its parameters at their neutral values:
+   the adopted model) or as having a parameter on its far bound (the data would take it
+   beyond, :func:`extension_state`). For the adopted model and the per-wavelength extensions
+   also the NRMSE of views held out of the fit (five folds of each leaf's views, every third
+   wavelength; ``tied`` with its per-leaf roughnesses chosen from all views): freedom that
+   describes the leaf predicts its other views; freedom that only bends the model through the
+   views it was given does not.
 
 Writes ``headroom_hemispherical.md`` beside this script (or in ``--out``).
 """
@@ -186,11 +195,12 @@ def model(parts, p, extra):
     return num / den
 
 
-def refit(parts, y, p0, kinds, lower, upper, held=None):
-    """``(nrmse, extra values, on a bound)`` of the best refit of one leaf and wavelength:
-    the adopted fit's free parameters (kd, n, alpha, alpha_y; ks held at 1) and the extras of
-    ``kinds``, from the adopted answer with the extras neutral, then from their other starts;
-    ``held``: extras held at a value (``{"sigma": 0.5}``)."""
+def refit(parts, y, p0, kinds, lower, upper, held=None, train=None):
+    """``(nrmse, extra values, what became of them (:func:`extension_state`), residuals)`` of
+    the best refit of one leaf and wavelength: the adopted fit's free parameters (kd, n, alpha,
+    alpha_y; ks held at 1) and the extras of ``kinds``, from the adopted answer with the extras
+    neutral, then from their other starts; ``held``: extras held at a value (``{"sigma": 0.5}``); ``train``: fit to these views
+    only (a mask), the residuals of all views returned (the others are then predictions)."""
     from scipy.optimize import least_squares
 
     names, lo, hi, neutral = [], [], [], []
@@ -210,10 +220,15 @@ def refit(parts, y, p0, kinds, lower, upper, held=None):
     ql = np.r_[lower[free], lo]
     qh = np.r_[upper[free], hi]
 
-    def resid(q):
+    use = np.ones(y.size, bool) if train is None else train
+
+    def everywhere(q):
         p = p0.copy()
         p[free] = q[:4]
         return model(parts, p, dict(held or {}, **dict(zip(names, q[4:])))) - y
+
+    def resid(q):
+        return everywhere(q)[use]
 
     best = None
     for extra in starts:
@@ -221,9 +236,44 @@ def refit(parts, y, p0, kinds, lower, upper, held=None):
         sol = least_squares(resid, q0, bounds=(ql, qh), x_scale="jac")
         if best is None or sol.cost < best.cost:
             best = sol
-    pin = 1e-3 * (qh - ql)
-    on_bound = bool(np.any((best.x[4:] - ql[4:] < pin[4:]) | (qh[4:] - best.x[4:] < pin[4:])))
-    return float(np.sqrt(np.mean(best.fun ** 2)) / np.mean(y)), best.x[4:], on_bound
+    return float(np.sqrt(np.mean(best.fun ** 2)) / np.mean(y[use])), best.x[4:], \
+        extension_state(names, best.x[4:], lo, hi, neutral), everywhere(best.x)
+
+
+UNUSED, IN_USE, FAR_BOUND = "unused", "in use", "far bound"
+
+
+def extension_state(names, x, lo, hi, neutral):
+    """What a refit made of its added parameters: :data:`FAR_BOUND` when one sits on a bound
+    that is not its neutral value (the data would take it beyond), :data:`UNUSED` when every one
+    sits at its neutral value (the adopted model: Oren-Nayar's ``sigma`` 0, the second lobe's
+    share ``w`` 0, which leaves its ``alpha2`` without meaning), :data:`IN_USE` otherwise."""
+    x, lo, hi, neutral = (np.asarray(v, float) for v in (x, lo, hi, neutral))
+    pin = 1e-3 * (hi - lo)
+    at_neutral = np.abs(x - neutral) < pin
+    moot = np.zeros(x.size, bool)
+    if "alpha2" in names and "w" in names and at_neutral[names.index("w")]:
+        moot[names.index("alpha2")] = True
+    on_bound = (x - lo < pin) | (hi - x < pin)
+    if np.any(on_bound & ~at_neutral & ~moot):
+        return FAR_BOUND
+    return UNUSED if np.all(at_neutral | moot) else IN_USE
+
+
+CV_FOLDS = 5
+"""Held-out views: each leaf's views dealt into this many folds (view ``k`` to fold ``k mod 5``),
+each predicted by the fit to the others."""
+
+
+def held_out_nrmse(parts, y, p0, kinds, lower, upper, held=None):
+    """The NRMSE of views predicted by fits that did not see them (:data:`CV_FOLDS` folds):
+    what an extension's extra freedom buys beyond the views it was fitted to."""
+    folds = np.arange(y.size) % CV_FOLDS
+    pred = np.empty(y.size)
+    for k in range(CV_FOLDS):
+        test = folds == k
+        pred[test] = refit(parts, y, p0, kinds, lower, upper, held, train=~test)[3][test]
+    return float(np.sqrt(np.mean(pred ** 2)) / np.mean(y))
 
 
 # --------------------------------------------------------------------------------- driver
@@ -256,6 +306,7 @@ def extensions(ds, res, leaves, wls, progress=True):
     rows = {k: [] for k in ("adopted", "oren-nayar", "second lobe", "tied", "fold", "all three")}
     bound = {k: [] for k in rows}
     folds, tied = [], []
+    cv = {k: [] for k in ("adopted", "oren-nayar", "second lobe", "tied", "all three")}
     for s in tqdm(leaves, desc="refitting", unit="leaf", disable=not progress):
         sub, dirs, keep, (tx, ty), r = leaf_views(ds, res, s)
         ys = {w: np.asarray(sub["bcrf"].sel(wavelength=w).values, float)[keep] for w in wls}
@@ -271,6 +322,9 @@ def extensions(ds, res, leaves, wls, progress=True):
             got = [refit(parts, ys[w], p0s[w], kinds, lower, upper, held) for w in these]
             return [g[0] for g in got], [g[2] for g in got]
 
+        def predicted(parts, kinds, held=None):
+            return np.median([held_out_nrmse(parts, ys[w], p0s[w], kinds, lower, upper, held) for w in choose])
+
         for k, kinds in (("adopted", ("adopted",)), ("oren-nayar", ("oren-nayar",)),
                          ("second lobe", ("second lobe",))):
             nr, b = over(level, kinds)
@@ -283,6 +337,7 @@ def extensions(ds, res, leaves, wls, progress=True):
         rows["tied"].append(np.median(nr))
         bound["tied"] += b
         tied.append((sg, a2))
+        cv["tied"].append(predicted(level, ("share",), {"sigma": sg, "alpha2": a2}))
         score = {(0.0, 0.0): np.mean(np.square(over(level, ("adopted",), choose)[0]))}
         for d in FOLD_DELTAS:
             for be in FOLD_AZIMUTHS:
@@ -292,11 +347,18 @@ def extensions(ds, res, leaves, wls, progress=True):
         parts = facets(dirs, tx, ty, *fold)
         nr, _ = over(parts, ("adopted",))
         rows["fold"].append(np.median(nr))
-        bound["fold"].append(fold[0] == FOLD_DELTAS[-1])
+        bound["fold"].append(UNUSED if fold[0] == 0.0 else FAR_BOUND if fold[0] == FOLD_DELTAS[-1] else IN_USE)
         nr, b = over(parts, ("oren-nayar", "second lobe"))
         rows["all three"].append(np.median(nr))
         bound["all three"] += b
-    out = {k: (float(np.median(v)), 100.0 * float(np.mean(bound[k])) if bound[k] else 0.0) for k, v in rows.items()}
+        for k, kinds, geometry in (("adopted", ("adopted",), level), ("oren-nayar", ("oren-nayar",), level),
+                                   ("second lobe", ("second lobe",), level),
+                                   ("all three", ("oren-nayar", "second lobe"), parts)):
+            cv[k].append(predicted(geometry, kinds))
+    out = {k: (float(np.median(v)),
+               100.0 * float(np.mean([b == UNUSED for b in bound[k]])) if bound[k] else 100.0,
+               100.0 * float(np.mean([b == FAR_BOUND for b in bound[k]])) if bound[k] else 0.0,
+               float(np.median(cv[k])) if k in cv else None) for k, v in rows.items()}
     return out, folds, tied
 
 
@@ -366,22 +428,28 @@ def main(argv=None) -> int:
               "Each leaf and wavelength refitted with the extension (scipy's bounded least squares, "
               "the leaf's fitted tilt held, starting from the adopted fit; the extension's neutral "
               "value is the adopted model):", "",
-              "| model | parameters beyond the adopted fit | median NRMSE | fits with an added parameter on a bound |",
-              "|---|---|---|---|"]
+              "| model | parameters beyond the adopted fit | median NRMSE | fits not using the extension | "
+              "fits with an added parameter on its far bound | views held out: median NRMSE |",
+              "|---|---|---|---|---|---|"]
     extra = {"adopted": "-", "oren-nayar": "sigma per wavelength", "second lobe": "alpha2, w per wavelength",
              "tied": "w per wavelength; sigma, alpha2 per leaf",
              "fold": "delta, beta per leaf", "all three": "sigma, alpha2, w per wavelength; delta, beta per leaf"}
-    for k, (v, b) in ext.items():
-        lines.append(f"| {k} | {extra[k]} | {v:.4f} | {b:.0f} % |")
+    for k, (v, unused, far, c) in ext.items():
+        cells = "- | -" if k == "adopted" else f"{unused:.0f} % | {far:.0f} %"
+        lines.append(f"| {k} | {extra[k]} | {v:.4f} | {cells} | {'-' if c is None else f'{c:.4f}'} |")
     deltas = np.array([f[0] for f in folds])
-    lines += ["", "`tied`: Oren-Nayar's roughness and the second lobe's, properties of the surface the same "
+    lines += ["", f"Views held out: each leaf's views dealt into {CV_FOLDS} folds, each fold predicted by the "
+              "refit to the other four, at every third analysed wavelength (the fold of `all three` and "
+              "the roughnesses of `tied` were chosen with all views): the error on views a fit did not see, which extra freedom lowers "
+              "only where it describes the leaf.",
+              "", "`tied`: Oren-Nayar's roughness and the second lobe's, properties of the surface the same "
               "at every wavelength, one per leaf (a grid of "
               f"{len(TIED_SIGMAS)} x {len(TIED_ALPHA2)} chosen on every third wavelength), only the second "
-              "lobe's share per wavelength; on a bound counts the share at 0 or 1. Chosen: median sigma "
+              "lobe's share per wavelength (not used: the share at 0; far bound: at 1). Chosen: median sigma "
               f"{np.median([t[0] for t in tied]):g}, median alpha2 {np.median([t[1] for t in tied]):g}.",
               "", f"Folds chosen: {int(np.sum(deltas > 0))} of {len(folds)} leaves folded, median half-angle "
-              f"{np.median(deltas):g} deg (grid {FOLD_DELTAS[0]:g}-{FOLD_DELTAS[-1]:g} deg; `fold` counts as "
-              "on a bound where the largest was chosen).", "",
+              f"{np.median(deltas):g} deg (grid {FOLD_DELTAS[0]:g}-{FOLD_DELTAS[-1]:g} deg; a level leaf is the "
+              "extension not used, the largest fold its far bound).", "",
               "Leaves: " + ", ".join(leaves) + "."]
     write_report(args.out, "headroom_hemispherical.md", lines)
     return 0
