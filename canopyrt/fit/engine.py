@@ -52,9 +52,10 @@ Processing steps, in this order:
    the mean is not positive or no view is left); ``rmse`` (absolute) and ``nrmse_sample`` = RMSE /
    the sample's mean measured value over all its fitted wavelengths and views, one scale per
    sample, so that it stays finite and small where the signal vanishes (a detector's last
-   nanometres, where ``nrmse`` divides by a mean near 0 and explodes); ``restarts`` (extra fits: the stability restarts, and the retry of a fit that
-   ended on a bound from the neighbouring wavelength's answer, kept if its chi-square is lower); ``nfev``
-   (residual evaluations of all fits at that wavelength, as lmfit counts them: each Jacobian,
+   nanometres, where ``nrmse`` divides by a mean near 0 and explodes); ``restarts`` (extra
+   fits: the stability restarts, and the retry of a fit that ended on a bound from the
+   neighbouring wavelength's answer, kept if its chi-square is lower); ``nfev`` (residual
+   evaluations of all fits at that wavelength, as lmfit counts them: each Jacobian,
    three model evaluations, is not counted); ``success``: the fit converged (MINPACK ``ier``
    1-4, finite parameters); ``at_bound``, its own flag: a fitted parameter lies within
    ``PIN_RTOL`` (0.1 %) of the bound range from a bound (pinned: the data would have it

@@ -199,8 +199,9 @@ def refit(parts, y, p0, kinds, lower, upper, held=None, train=None):
     """``(nrmse, extra values, what became of them (:func:`extension_state`), residuals)`` of
     the best refit of one leaf and wavelength: the adopted fit's free parameters (kd, n, alpha,
     alpha_y; ks held at 1) and the extras of ``kinds``, from the adopted answer with the extras
-    neutral, then from their other starts; ``held``: extras held at a value (``{"sigma": 0.5}``); ``train``: fit to these views
-    only (a mask), the residuals of all views returned (the others are then predictions)."""
+    neutral, then from their other starts; ``held``: extras held at a value
+    (``{"sigma": 0.5}``); ``train``: fit to these views only (a mask), the residuals of all
+    views returned (the others are then predictions)."""
     from scipy.optimize import least_squares
 
     names, lo, hi, neutral = [], [], [], []
@@ -440,8 +441,8 @@ def main(argv=None) -> int:
     deltas = np.array([f[0] for f in folds])
     lines += ["", f"Views held out: each leaf's views dealt into {CV_FOLDS} folds, each fold predicted by the "
               "refit to the other four, at every third analysed wavelength (the fold of `all three` and "
-              "the roughnesses of `tied` were chosen with all views): the error on views a fit did not see, which extra freedom lowers "
-              "only where it describes the leaf.",
+              "the roughnesses of `tied` were chosen with all views): the error on views a fit did not "
+              "see, which extra freedom lowers only where it describes the leaf.",
               "", "`tied`: Oren-Nayar's roughness and the second lobe's, properties of the surface the same "
               "at every wavelength, one per leaf (a grid of "
               f"{len(TIED_SIGMAS)} x {len(TIED_ALPHA2)} chosen on every third wavelength), only the second "
