@@ -167,6 +167,7 @@ def test_a_mesh_takes_its_midribs_from_its_texture(tmp_path):
     geo = build_geometry(sc)
     m = np.array([math.cos(math.radians(MESH_MIDRIB_DEG)), math.sin(math.radians(MESH_MIDRIB_DEG)), 0.0])
     assert geo.triangle_axes.shape == (2, 3)
+    assert "midribs along the texture's v axis on 2 of 2 triangles" in geo.entries[0].notes
     np.testing.assert_allclose(np.abs(geo.triangle_axes @ m), 1.0, atol=1e-12)
     n = np.array([0.0, 0.0, 1.0])
     assert np.allclose(geo.normals(), n)

@@ -252,8 +252,8 @@ def _mesh(col, e: MeshCanopy, path: str) -> EntrySummary:
             raise SceneError(f"{path}.midrib", f"{e.path} has no usable texture coordinates (vt), so no "
                                                "midribs: remove midrib, or export the mesh with its texture "
                                                "coordinates")
-        if lacking:
-            notes.append(f"{lacking} triangles without usable texture coordinates have no midrib")
+        notes.append(f"midribs along the texture's {e.midrib} axis on {len(axes) - lacking} of {len(axes)} triangles"
+                     + (f" ({lacking} without usable texture coordinates have none)" if lacking else ""))
     counts = [0, 0.0, 0.0]
     gnames = md.group_names
     for gi, gname in enumerate(gnames):
