@@ -26,8 +26,7 @@ class _Collector:
         self.scene = scene
         self.plot = scene.plot.size
         self.v, self.t, self.m, self.g, self.l, self.axes = [], [], [], [], [], []
-        self.tri_axes = []          # per added triangle: its own midrib (meshes), NaN elsewhere
-        self.any_tri_axes = False
+        self.tri_axes = []          # per add(): its triangles' own midribs (meshes), or None
         self.nv = 0
         self.nleaf = 0
         self.materials, self.material_names, self.group_names = [], [], []
@@ -54,7 +53,6 @@ class _Collector:
             for i in np.unique(material):
                 if not getattr(self.materials[i], "anisotropic", False):
                     continue
-                lacking = 0 if axes is None else int(np.sum(~np.all(np.isfinite(axes[material == i]), axis=1)))
                 if axes is None:
                     raise ValueError(
                         f"material {self.material_names[i]!r} has an anisotropic reflection lobe (alpha_y "
@@ -62,6 +60,7 @@ class _Collector:
                         "(a mesh or trunks) have no leaves and no midribs: for a mesh with texture "
                         "coordinates give midrib = \"v\" (or \"u\": the texture axis along the leaves' "
                         "midribs), or give them an isotropic material")
+                lacking = int(np.sum(~np.all(np.isfinite(axes[material == i]), axis=1)))
                 if lacking:
                     raise ValueError(
                         f"material {self.material_names[i]!r} has an anisotropic reflection lobe, but "
@@ -69,8 +68,6 @@ class _Collector:
                         "coordinates (none in the file, or collinear in the texture), so no midrib: give "
                         "every such face its vt indices, or an isotropic material")
         v2, t2, parent = wrap_mesh(vertices, triangles, *self.plot)
-        if axes is not None:
-            self.any_tri_axes = True
         self.tri_axes.append(None if axes is None else np.asarray(axes, dtype=np.float64)[parent])
         mat = np.asarray(material, dtype=np.int32)[parent]
         self.v.append(v2)
@@ -96,7 +93,7 @@ class _Collector:
         def cat(parts, shape, dtype):
             return np.concatenate(parts).astype(dtype, copy=False) if parts else np.zeros(shape, dtype)
         tri_axes = np.zeros((0, 3))
-        if self.any_tri_axes:
+        if any(a is not None for a in self.tri_axes):
             tri_axes = np.concatenate([np.full((t.shape[0], 3), np.nan) if a is None else a
                                        for t, a in zip(self.t, self.tri_axes)])
         return Geometry(cat(self.v, (0, 3), np.float64), cat(self.t, (0, 3), np.int64),
