@@ -31,7 +31,8 @@ import math
 import numpy as np
 from numba import njit
 
-from ..bsdf.kernels.dispatch import eval_pdf
+from ..bsdf.kernels.dispatch import LAMBERTIAN, eval_pdf
+from ..bsdf.kernels.lambertian import lambertian_eval_pdf
 from ..constants import LIGHT_SPEED
 from . import kernels as K
 from .records import HIT_GROUND
@@ -43,7 +44,7 @@ MAX_RAYS = 1 << 18
 PART_SINGLE_CANOPY, PART_SINGLE_GROUND, PART_MULTIPLE = range(3)
 
 
-@njit(cache=True, nogil=True)
+@K.inlined
 def _leaf_frame(n, spin, wi):
     """The leaf frame of unit normal ``n`` and midrib angle ``spin`` (tangents ``t1, t2``, see
     :func:`canopyrt.trace.kernels.leaf_frame`) and ``wi`` (world, toward the light's origin) in
@@ -55,7 +56,7 @@ def _leaf_frame(n, spin, wi):
     return t1, t2, wix, wiy, wiz
 
 
-@njit(cache=True, nogil=True)
+@K.inlined
 def _leaf_f(model, params, m, nb, n, frame, ws, w, out):
     """``w_b f_b(wi -> ws) |n . ws|`` per band for material ``m`` (``frame``: the
     :func:`_leaf_frame` of ``n`` and ``wi``; ``ws`` world); returns ``n . ws``."""
@@ -64,16 +65,20 @@ def _leaf_f(model, params, m, nb, n, frame, ws, w, out):
     woy = ws[0] * t2[0] + ws[1] * t2[1] + ws[2] * t2[2]
     woz = ws[0] * n[0] + ws[1] * n[1] + ws[2] * n[2]
     P = params[m]
+    lambertian = model[m] == LAMBERTIAN
     for b in range(nb):
         if w[b] == 0.0 or woz == 0.0 or wiz == 0.0:
             out[b] = 0.0
+        elif lambertian:      # the small kernel called directly, not through the dispatch
+            f, _ = lambertian_eval_pdf(wix, wiy, wiz, wox, woy, woz, P[b, 0], P[b, 1], P[b, 2])
+            out[b] = w[b] * f * abs(woz)
         else:
             f, _ = eval_pdf(model[m], P, b, wix, wiy, wiz, wox, woy, woz)
             out[b] = w[b] * f * abs(woz)
     return woz
 
 
-@njit(cache=True, nogil=True)
+@K.inlined
 def _shadow_origin(e, cn, eps, ray_o, j):
     """The event's point moved off its surface to the side the shadow ray leaves by."""
     if e.hit == HIT_GROUND:
