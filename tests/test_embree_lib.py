@@ -143,3 +143,33 @@ def test_the_query_kernels_load_from_numba_cache_in_a_second_process(tmp_path):
     first, second = (json.loads(r.stdout.strip().splitlines()[-1]) for r in runs)
     assert all(misses == 1 for _, misses in first.values())            # compiled once ...
     assert all(hits == 1 and misses == 0 for hits, misses in second.values())   # ... then loaded
+
+
+@pytest.mark.parametrize("n", [1, 3, 4, 5, 4099])
+def test_occlusion_in_packets_of_four_answers_each_ray_as_a_single_ray_query(n):
+    """The shadow rays go to Embree four at a time (``rtcOccluded4``, ``embree._occluded_chunk``);
+    the reference is Embree's own single-ray query (``rtcOccluded1``) on the same float32 rays:
+    every lane must get its own ray's answer, whatever the lanes left empty at the end, the
+    order the rays come in, and ``tfar`` ending just short of, exactly at, or past a hit."""
+    from canopyrt.trace import embree as E
+
+    v, tri, v32, t32, o, d = _scene_and_rays(seed=11, nrays=n)
+    dev = L.Device()
+    scene = dev.scene(v32, t32)
+    o32, d32 = o.astype(np.float32), d.astype(np.float32)
+    prim, t = np.empty(n, np.int32), np.empty(n, np.float32)
+    L.intersect_rays(dev.lib.rtcIntersect1, scene.handle, o32, d32, np.full(n, np.inf, np.float32),
+                     L.rayhit_buffer(n), prim, t)
+    rng = np.random.default_rng(n)
+    pick = rng.integers(0, 3, n)            # short of the hit, exactly at it, past it
+    tfar = np.where(prim < 0, np.float32(10.0), np.where(pick == 0, np.nextafter(t, np.float32(0)),
+                                                         np.where(pick == 1, t, t * np.float32(1.5))))
+    tfar = tfar.astype(np.float32)
+    single = np.empty(n, np.uint8)
+    L.occluded_rays(dev.lib.rtcOccluded1, scene.handle, o32, d32, tfar, L.rayhit_buffer(n), single)
+    assert 0 < single.sum() < n or n < 5
+    for order in (np.arange(n), rng.permutation(n)):
+        packets = np.empty(n, np.bool_)
+        E._occluded_chunk(dev.lib.rtcOccluded4, scene.handle, o32.astype(np.float64), d32.astype(np.float64),
+                          tfar.astype(np.float64), np.zeros(3), order.astype(np.int64), 0, n, packets)
+        np.testing.assert_array_equal(packets, single == 1)

@@ -11,7 +11,7 @@ the Python loop on the same Embree device.
 The arguments come in groups (numba tuples), each built once per batch by
 :func:`canopyrt.trace.engine.trace_range`:
 
-* ``embree``: ``(rtcIntersect1, rtcOccluded1, scene handle, offset)``
+* ``embree``: ``(rtcIntersect1, rtcOccluded4, scene handle, offset)``
   (:meth:`~canopyrt.trace.embree.EmbreeScene.kernel_args`);
 * ``state``: the photons ``(ph, w)``: :data:`~canopyrt.trace.records.PHOTON_DTYPE` records and
   their per-band weights;
@@ -62,7 +62,7 @@ def _log_query(log, pos, dirn, tfar, n):
 @njit(cache=True, nogil=True)
 def trace_batch(n, embree, state, work, tri, scene, rows, tally, peel, targets, buffers, log):
     """Trace the ``n`` photons of ``state`` to their end (module docstring)."""
-    intersect1, occluded1, handle, offset = embree
+    intersect1, occluded4, handle, offset = embree
     ph, w = state
     prim, thit, tfar, endkind, keys, sort_order, scratch, wbefore = work
     model, params, ground_rho, wood, lx, ly, z_top, halo, eps, seed, max_order, rr_threshold = scene
@@ -83,7 +83,7 @@ def trace_batch(n, embree, state, work, tri, scene, rows, tally, peel, targets, 
         counters[K.C_QUERIES] += n
         K.bounce(n, ph, w, prim, thit, tfar, endkind, tri, scene, tally, acc, first, atom, wbefore, counters, peel)
         if peel_on and n_events[0] > 0:
-            peel_kernel(occluded1, handle, offset, n_events[0], events, ev_w, acc, lidar, views, view_off, receiver,
+            peel_kernel(occluded4, handle, offset, n_events[0], events, ev_w, acc, lidar, views, view_off, receiver,
                         area, cos_half_fov, t0, tbin, nt, wave_off, out_off, model, params, ground_rho, nb, eps,
                         lx, ly, halo, z_top, ray_o, ray_d, ray_slot, ray_share, ray_atom, ray_c, buf, vis)
             counters[K.C_SHADOW] += n_events[0]

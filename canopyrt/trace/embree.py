@@ -16,8 +16,8 @@ Embree is called directly: the Embree 4 library that the ``embreex`` wheel insta
 (:mod:`canopyrt.trace.embree_lib`), on a device pinned to one instruction set (``isa``, default
 :data:`~canopyrt.trace.embree_lib.DEFAULT_ISA`) so that every x86-64 machine gives the same hit
 distances bit for bit. A numba loop gathers the rays block by block (:data:`BLOCK`) into a
-small float32 pack, writes each into one ``RTCRayHit``, calls ``rtcIntersect1`` (or
-``rtcOccluded1``) and scatters the answers back: no Python per ray. The same loop runs inside
+small float32 pack, writes each into one ``RTCRayHit``, calls ``rtcIntersect1`` (or, four rays
+at a time, ``rtcOccluded4``) and scatters the answers back: no Python per ray. The same loop runs inside
 the batch kernel (:func:`intersect_batch`, :func:`occluded_batch`). What shows through this
 class (pinned by ``tests/test_trace_embree.py``):
 
@@ -49,7 +49,7 @@ import numpy as np
 from numba import njit
 
 from ..progress import log
-from .embree_lib import DEFAULT_ISA, INVALID_ID, Device, rayhit_buffer, rayhit_row, set_ray
+from .embree_lib import DEFAULT_ISA, INVALID_ID, Device, ray4_block, rayhit_buffer, set_ray, set_ray4
 from .ray_order import coherent_order, coherent_order_into
 
 __all__ = ["EmbreeScene", "MIN_CHUNK"]
@@ -129,18 +129,32 @@ def _intersect_chunk(intersect1, scene, origins, directions, tfar, offset, order
 
 
 @njit(cache=True, nogil=True)
-def _occluded_chunk(occluded1, scene, origins, directions, tfar, offset, order, a, b, row, hit_out):
-    """Whether the rays ``order[a:b]`` are blocked (``occluded1``: ``rtcOccluded1``, which sets
-    ``tfar`` to -inf on a hit)."""
+def _occluded_chunk(occluded4, scene, origins, directions, tfar, offset, order, a, b, hit_out):
+    """Whether the rays ``order[a:b]`` are blocked, four consecutive rays of the coherent order
+    per call of ``occluded4`` (``rtcOccluded4``, which sets a blocked lane's ``tfar`` to -inf).
+    Each lane's answer is that ray's own (the same as ``rtcOccluded1``'s, which a test checks);
+    neighbours in the coherent order start close together, often from one point (a peel-off
+    event's views), so the packet shares the traversal's first nodes: about 1.2 times the rays
+    per second of single-ray queries on the peel-off benchmark's shadow rays (2026-12-24)."""
     pack = np.empty((BLOCK, 7), np.float32)
     blocked = np.empty(BLOCK, np.bool_)
+    ray4, valid = ray4_block()
     for a0 in range(a, b, BLOCK):
         b0 = min(b, a0 + BLOCK)
         _gather(origins, directions, tfar, offset, order, a0, b0, pack)
-        for k in range(b0 - a0):
-            _load(row, pack, k)
-            occluded1(scene, row.ctypes.data, 0)
-            blocked[k] = row[8] == -np.inf
+        for k0 in range(0, b0 - a0, 4):
+            lanes = min(4, b0 - a0 - k0)
+            for k in range(4):
+                if k < lanes:
+                    j = k0 + k
+                    set_ray4(ray4, k, pack[j, 0], pack[j, 1], pack[j, 2], pack[j, 3], pack[j, 4], pack[j, 5],
+                             pack[j, 6])
+                    valid[k] = -1
+                else:
+                    valid[k] = 0
+            occluded4(valid.ctypes.data, scene, ray4.ctypes.data, 0)
+            for k in range(lanes):
+                blocked[k0 + k] = ray4[32 + k] == -np.inf
         for k in range(b0 - a0):
             hit_out[order[a0 + k]] = blocked[k]
 
@@ -162,15 +176,15 @@ def intersect_batch(intersect1, handle, offset, origins, directions, tfar, n, pr
 
 
 @njit(cache=True, nogil=True)
-def occluded_batch(occluded1, handle, offset, origins, directions, tfar, n, hit_out, keys, order, scratch, row):
-    """:meth:`EmbreeScene.occluded` from inside a numba kernel, arguments as
-    :func:`intersect_batch`."""
+def occluded_batch(occluded4, handle, offset, origins, directions, tfar, n, hit_out, keys, order, scratch):
+    """:meth:`EmbreeScene.occluded` from inside a numba kernel (``occluded4``:
+    ``rtcOccluded4``), arguments as :func:`intersect_batch`."""
     if handle == 0:
         for i in range(n):
             hit_out[i] = False
         return
     coherent_order_into(origins, directions, n, keys, order, scratch)
-    _occluded_chunk(occluded1, handle, origins, directions, tfar, offset, order, 0, n, row, hit_out)
+    _occluded_chunk(occluded4, handle, origins, directions, tfar, offset, order, 0, n, hit_out)
 
 
 @njit(cache=True, nogil=True)
@@ -264,12 +278,12 @@ class EmbreeScene:
                   self.build_seconds["bvh"], isa or "the processor's widest instruction set")
 
     def kernel_args(self):
-        """``(rtcIntersect1, rtcOccluded1, scene handle, offset)``: what numba kernels take to
+        """``(rtcIntersect1, rtcOccluded4, scene handle, offset)``: what numba kernels take to
         query this scene (:func:`intersect_batch`, :func:`occluded_batch`); the handle is 0 for
         a scene without triangles."""
         from .embree_lib import embree_library
         lib = self._device.lib if self._scene is not None else embree_library()
-        return lib.rtcIntersect1, lib.rtcOccluded1, (self._scene.handle if self._scene is not None else 0), self.offset
+        return lib.rtcIntersect1, lib.rtcOccluded4, (self._scene.handle if self._scene is not None else 0), self.offset
 
     def __repr__(self):
         return f"EmbreeScene({self.ntriangles} triangles, offset={self.offset.tolist()}, isa={self.isa!r})"
@@ -365,7 +379,7 @@ class EmbreeScene:
 
         def one(a, b):
             if a < b:
-                _occluded_chunk(lib.rtcOccluded1, handle, origins, directions, tfar, self.offset, order, a, b,
-                                rayhit_buffer(1)[0], hit_out)
+                _occluded_chunk(lib.rtcOccluded4, handle, origins, directions, tfar, self.offset, order, a, b,
+                                hit_out)
 
         self._run(n, threads, one)

@@ -27,7 +27,10 @@ Struct layout used by the kernels (Embree 4, one instance level, 16-byte aligned
 ``RTCRayHit`` is 24 float32 slots: ray ``org`` 0-2, ``tnear`` 3, ``dir`` 4-6, ``time`` 7,
 ``tfar`` 8, ``mask`` 9, ``id`` 10, ``flags`` 11; hit ``Ng`` 12-14, ``u`` 15, ``v`` 16,
 ``primID`` 17, ``geomID`` 18, ``instID`` 19; ``rtcOccluded1`` reads the first 12 (an
-``RTCRay``) and sets ``tfar`` to ``-inf`` when the ray is blocked.
+``RTCRay``) and sets ``tfar`` to ``-inf`` when the ray is blocked. An ``RTCRay4`` (for
+``rtcOccluded4``, :func:`ray4_block`) holds the same twelve fields for four rays field by field
+(slot ``4 * field + lane``), beside a ``valid`` mask of four int32 (-1: a ray, 0: an empty
+lane), both 16-byte aligned.
 """
 
 from __future__ import annotations
@@ -122,6 +125,8 @@ _SIGNATURES = {
     # the queries: (scene, RTCRayHit* or RTCRay*, arguments* = NULL), called from numba
     "rtcIntersect1": ([ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p], None),
     "rtcOccluded1": ([ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p], None),
+    # (valid*, scene, RTCRay4*, arguments* = NULL): four rays at once
+    "rtcOccluded4": ([ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p], None),
 }
 
 
@@ -288,6 +293,37 @@ def rayhit_row():
     raw = np.zeros(RAYHIT_SLOTS + 4, dtype=np.float32)
     skip = ((16 - raw.ctypes.data % 16) % 16) // 4
     return raw[skip:skip + RAYHIT_SLOTS]
+
+
+RAY4_SLOTS = 48
+"""float32 slots of one ``RTCRay4`` (four rays, 192 bytes)."""
+
+
+@njit(cache=True, nogil=True)
+def ray4_block():
+    """One 16-byte aligned ``RTCRay4`` (float32 slots) and its ``valid`` mask (int32, 4), made
+    inside numba, every field zero."""
+    raw = np.zeros(RAY4_SLOTS + 4 + 4, dtype=np.float32)
+    skip = ((16 - raw.ctypes.data % 16) % 16) // 4
+    return raw[skip:skip + RAY4_SLOTS], raw[skip + RAY4_SLOTS:skip + RAY4_SLOTS + 4].view(np.int32)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def set_ray4(r, k, ox, oy, oz, dx, dy, dz, tfar):
+    """Write a ray into lane ``k`` of the ``RTCRay4`` ``r`` (float32 slots)."""
+    ri = r.view(np.uint32)
+    r[k] = ox
+    r[4 + k] = oy
+    r[8 + k] = oz
+    r[12 + k] = 0.0             # tnear
+    r[16 + k] = dx
+    r[20 + k] = dy
+    r[24 + k] = dz
+    r[28 + k] = 0.0             # time
+    r[32 + k] = tfar
+    ri[36 + k] = INVALID_ID     # mask: every geometry
+    ri[40 + k] = 0              # id
+    ri[44 + k] = 0              # flags
 
 
 @njit(cache=True, nogil=True, inline="always")

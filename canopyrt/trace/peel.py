@@ -212,7 +212,7 @@ def add_visible(m, ray_slot, ray_share, ray_atom, ray_c, vis, acc):
 
 
 @njit(cache=True, nogil=True)
-def peel_kernel(occluded1, handle, offset, nrec, events, ev_w, acc, lidar, views, view_off, receiver, area,
+def peel_kernel(occluded4, handle, offset, nrec, events, ev_w, acc, lidar, views, view_off, receiver, area,
                 cos_half_fov, t0, tbin, nt, wave_off, out_off, model, params, ground_rho, nb, eps, lx, ly, halo,
                 z_top, ray_o, ray_d, ray_slot, ray_share, ray_atom, ray_c, buf, vis):
     """Cast the shadow rays of ``nrec`` records toward the peel-off targets (BRF ``views``, or
@@ -231,7 +231,7 @@ def peel_kernel(occluded1, handle, offset, nrec, events, ev_w, acc, lidar, views
                          ray_o, ray_d, ray_slot, ray_share, ray_atom, ray_c, buf)
         if m == 0:
             continue
-        visible_kernel(occluded1, handle, offset, ray_o, ray_d, m, lx, ly, halo, z_top, vis)
+        visible_kernel(occluded4, handle, offset, ray_o, ray_d, m, lx, ly, halo, z_top, vis)
         add_visible(m, ray_slot, ray_share, ray_atom, ray_c, vis, acc)
 
 

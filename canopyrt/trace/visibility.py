@@ -13,7 +13,6 @@ from numba import njit
 
 from . import kernels as K
 from .embree import occluded_batch
-from .embree_lib import rayhit_row
 
 MAX_ROUNDS = 100_000
 """Wall crossings after which a (near-horizontal) ray counts as blocked."""
@@ -49,9 +48,9 @@ def _advance(pos, dirn, n, tfar, endkind, hit, lx, ly, halo, visible, idx):
 
 
 @njit(cache=True, nogil=True)
-def visible_kernel(occluded1, handle, offset, origins, directions, m, lx, ly, halo, z_top, out):
+def visible_kernel(occluded4, handle, offset, origins, directions, m, lx, ly, halo, z_top, out):
     """``out[:m]``: whether each of the first ``m`` rays reaches the top (see :func:`visible`);
-    from inside numba, querying the scene ``handle`` through ``occluded1`` (``rtcOccluded1``;
+    from inside numba, querying the scene ``handle`` through ``occluded4`` (``rtcOccluded4``;
     ``handle`` 0: no triangles)."""
     for i in range(m):
         out[i] = False
@@ -66,11 +65,10 @@ def visible_kernel(occluded1, handle, offset, origins, directions, m, lx, ly, ha
     keys = np.empty(m, np.int64)
     order = np.empty(m, np.int64)
     scratch = np.empty(m, np.int64)
-    row = rayhit_row()
     live = m
     for _ in range(MAX_ROUNDS):
         K.segment_limits(pos, dirn, live, lx, ly, z_top, halo, tfar, endkind)
-        occluded_batch(occluded1, handle, offset, pos, dirn, tfar, live, hit, keys, order, scratch, row)
+        occluded_batch(occluded4, handle, offset, pos, dirn, tfar, live, hit, keys, order, scratch)
         live = _advance(pos, dirn, live, tfar, endkind, hit, lx, ly, halo, out, idx)
         if live == 0:
             break
@@ -88,10 +86,10 @@ def visible(origins, directions, embree, plot, halo: float, z_top: float) -> np.
     if embree is None:
         from .embree_lib import embree_library
         lib = embree_library()
-        occluded1, handle, offset = lib.rtcOccluded1, 0, np.zeros(3)
+        occluded4, handle, offset = lib.rtcOccluded4, 0, np.zeros(3)
     else:
-        _, occluded1, handle, offset = embree.kernel_args()
-    visible_kernel(occluded1, handle, offset, np.ascontiguousarray(origins, dtype=np.float64),
+        _, occluded4, handle, offset = embree.kernel_args()
+    visible_kernel(occluded4, handle, offset, np.ascontiguousarray(origins, dtype=np.float64),
                    np.ascontiguousarray(directions, dtype=np.float64), n, float(plot[0]), float(plot[1]),
                    float(halo), float(z_top), out)
     return out
