@@ -15,7 +15,14 @@ the tracer builds it (the plot's primitives once, its eight periodic neighbours 
 3. build quality low / medium / high: build seconds and rays/s, on the pinned set;
 4. the whole tracer (``canopyrt.run`` of the benchmark scene, 1e6 photons, 2 threads) with
    ``simulation.embree_isa = "pinned"`` and ``"native"``, in alternating pairs (the machine's
-   speed drifts; the ratio is taken pair by pair): what the pin costs a run.
+   speed drifts; the ratio is taken pair by pair): what the pin costs a run;
+5. packets of four rays (``rtcIntersect4`` / ``rtcOccluded4``) against single rays, 1 thread,
+   pinned set: the nearest hits of the logged rays in coherent order, and shadow rays from the
+   logged scattering points (the origins of every query after the first) toward 62 views in
+   two vertical planes (zenith -75 to 75 deg by 5 deg, as a default ``brf`` sensor), each
+   point's views consecutive, in coherent order (the engine's occlusion queries go four at a
+   time, ``canopyrt.trace.embree._occluded_chunk``); every packet answer checked against the
+   single ray's.
 
 Every route must return the same nearest hits as the tracer's own scene (checked; quads up to
 rays along a leaf's diagonal, which the two splits of a quad may give to either half). Best
@@ -172,9 +179,120 @@ def main() -> int:
     for quality in ("low", "medium", "high"):
         r2, build = case(quality, pinned, t32, quality)
         figure(f"Embree: rtcIntersect1 rays/s, {quality} build quality, 2 threads", r2, "Mrays/s")
+    packets(lib, emb, geo, plan, log, pinned)
     if L.X86_64:
         tracer_pairs(tt)
     return 0
+
+
+INVALID_ID = 0xFFFFFFFF     # Embree's RTC_INVALID_GEOMETRY_ID
+
+
+def _intersect4_rays(intersect4, scene, o32, d32, tf32, prim_out, t_out):
+    """Nearest hits four rays at a time through ``rtcIntersect4`` (an ``RTCRayHit4``: the
+    twelve ray fields, then the hit's, four lanes each; ``primID`` at slot 68, ``geomID`` 72)."""
+    raw = np.zeros(96 + 8 + 4, np.float32)
+    skip = ((16 - raw.ctypes.data % 16) % 16) // 4
+    r = raw[skip:skip + 96]
+    valid = raw[skip + 96:skip + 100].view(np.int32)
+    ri = r.view(np.uint32)
+    n = o32.shape[0]
+    for a in range(0, n, 4):
+        lanes = min(4, n - a)
+        for k in range(4):
+            valid[k] = -1 if k < lanes else 0
+            if k < lanes:
+                i = a + k
+                r[k], r[4 + k], r[8 + k], r[12 + k] = o32[i, 0], o32[i, 1], o32[i, 2], 0.0
+                r[16 + k], r[20 + k], r[24 + k], r[28 + k] = d32[i, 0], d32[i, 1], d32[i, 2], 0.0
+                r[32 + k] = tf32[i]
+                ri[36 + k], ri[40 + k], ri[44 + k] = INVALID_ID, 0, 0
+                ri[68 + k], ri[72 + k] = INVALID_ID, INVALID_ID
+        intersect4(valid.ctypes.data, scene, r.ctypes.data, 0)
+        for k in range(lanes):
+            hit = ri[72 + k] != INVALID_ID
+            prim_out[a + k] = ri[68 + k] if hit else -1
+            t_out[a + k] = r[32 + k] if hit else tf32[a + k]
+
+
+def packets(lib, emb, geo, plan, log, isa, views_per_plane: int = 31) -> None:
+    """Part 5: packets of four against single rays (module docstring)."""
+    import ctypes
+
+    import numba
+    from figures import figure
+
+    from canopyrt.trace import embree_lib as L
+    from canopyrt.trace import kernels as K
+    from canopyrt.trace.embree import _occluded_chunk
+    from canopyrt.trace.ray_order import coherent_order
+
+    intersect4 = lib.rtcIntersect4
+    intersect4.argtypes, intersect4.restype = [ctypes.c_void_p] * 4, None
+    kernel = numba.njit(_intersect4_rays)
+    numba.set_num_threads(1)
+    try:
+        handle, off = emb.kernel_args()[2], np.asarray(emb.offset, np.float64)
+        rays = []
+        for o, d, tf in log:
+            k = coherent_order(o, d)
+            rays.append((np.ascontiguousarray(o[k] - off, np.float32), np.ascontiguousarray(d[k], np.float32),
+                         np.ascontiguousarray(tf[k], np.float32)))
+        n = sum(r[0].shape[0] for r in rays)
+        m = max(r[0].shape[0] for r in rays)
+        buf = L.rayhit_buffer(m)
+        p1, t1, p4, t4 = np.empty(m, np.int32), np.empty(m, np.float32), np.empty(m, np.int32), np.empty(m, np.float32)
+        same, best1, best4 = True, np.inf, np.inf
+        for _ in range(3):
+            a = b = 0.0
+            for o32, d32, tf32 in rays:
+                q = o32.shape[0]
+                t0 = time.perf_counter()
+                L.intersect_rays(lib.rtcIntersect1, handle, o32, d32, tf32, buf[:q], p1[:q], t1[:q])
+                a += time.perf_counter() - t0
+                t0 = time.perf_counter()
+                kernel(intersect4, handle, o32, d32, tf32, p4[:q], t4[:q])
+                b += time.perf_counter() - t0
+                same &= bool(np.array_equal(p1[:q], p4[:q]) and np.array_equal(t1[:q], t4[:q]))
+            best1, best4 = min(best1, a), min(best4, b)
+        # shadow rays: the scattering points of the log, each toward the views of two planes
+        points = np.concatenate([o for o, _, _ in log[1:]])
+        zen = np.radians(np.linspace(-75.0, 75.0, views_per_plane))
+        views = np.concatenate([np.column_stack([np.sin(zen), np.zeros_like(zen), np.cos(zen)]),
+                                np.column_stack([np.zeros_like(zen), np.sin(zen), np.cos(zen)])])
+        so = np.repeat(points, views.shape[0], axis=0)
+        sd = np.ascontiguousarray(np.tile(views, (points.shape[0], 1)))
+        ns = so.shape[0]
+        tfar, end = np.empty(ns), np.empty(ns, np.int64)
+        lx, ly = geo.plot
+        K.segment_limits(so, sd, ns, float(lx), float(ly), float(plan.z_top), float(plan.halo), tfar, end)
+        order = coherent_order(so, sd)
+        o32 = np.ascontiguousarray(so[order] - off, np.float32)
+        d32 = np.ascontiguousarray(sd[order], np.float32)
+        tf32 = np.ascontiguousarray(tfar[order], np.float32)
+        tf32 = np.where(tf32 > tfar[order], np.nextafter(tf32, np.float32(0)), tf32)   # toward zero, as the engine
+        hit1, hit4 = np.empty(ns, np.uint8), np.empty(ns, np.bool_)
+        sbuf = L.rayhit_buffer(ns)
+        s1 = s4 = np.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            L.occluded_rays(lib.rtcOccluded1, handle, o32, d32, tf32, sbuf, hit1)
+            s1 = min(s1, time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            _occluded_chunk(lib.rtcOccluded4, handle, so, sd, tfar, off, order, 0, ns, hit4)
+            s4 = min(s4, time.perf_counter() - t0)
+        differ = int(np.sum((hit1 == 1) != hit4[order]))
+    finally:
+        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    print(f"\n5. packets of four against single rays (pinned {L.isa_label(isa)}, 1 thread, best of 3)")
+    print(f"   {'':<44}{'single':>9}{'packets':>9}{'ratio':>7}   (Mrays/s)")
+    print(f"   {'nearest hits, the logged rays':<44}{n / best1 / 1e6:>9.2f}{n / best4 / 1e6:>9.2f}"
+          f"{best1 / best4:>7.2f}   {'same hits' if same else 'DIFFERENT hits'}")
+    print(f"   {f'occlusion, {points.shape[0]:,} points x {views.shape[0]} views':<44}{ns / s1 / 1e6:>9.2f}"
+          f"{ns / s4 / 1e6:>9.2f}{s1 / s4:>7.2f}   {'same answers' if not differ else f'{differ} DIFFERENT answers'}"
+          f" ({np.mean(hit1):.3f} blocked)")
+    figure("Embree: packets of 4 / single rays, nearest hits, 1 thread", best1 / best4, "1")
+    figure("Embree: packets of 4 / single rays, shadow rays toward 62 views, 1 thread", s1 / s4, "1")
 
 
 def tracer_pairs(tt, pairs: int = 5, photons: int = 1_000_000) -> None:

@@ -147,10 +147,13 @@ def test_the_query_kernels_load_from_numba_cache_in_a_second_process(tmp_path):
 
 @pytest.mark.parametrize("n", [1, 3, 4, 5, 4099])
 def test_occlusion_in_packets_of_four_answers_each_ray_as_a_single_ray_query(n):
-    """The shadow rays go to Embree four at a time (``rtcOccluded4``, ``embree._occluded_chunk``);
-    the reference is Embree's own single-ray query (``rtcOccluded1``) on the same float32 rays:
-    every lane must get its own ray's answer, whatever the lanes left empty at the end, the
-    order the rays come in, and ``tfar`` ending just short of, exactly at, or past a hit."""
+    """The shadow rays go to Embree four at a time (``rtcOccluded4``, ``embree._occluded_chunk``).
+    References: Embree's own single-ray query (``rtcOccluded1``) on the same float32 rays, and
+    the float64 brute force. Every lane must get its own ray's answer, whatever the lanes left
+    empty at the end, the order the rays come in, and ``tfar`` ending just short of, exactly at,
+    or past a hit; except on rays that graze a triangle's edge (the brute force's ``ambiguous``),
+    where the packet and single-ray tests may round differently (``benchmarks/embree_direct.py``
+    counts them: a few in ten million shadow rays)."""
     from canopyrt.trace import embree as E
 
     v, tri, v32, t32, o, d = _scene_and_rays(seed=11, nrays=n)
@@ -168,8 +171,13 @@ def test_occlusion_in_packets_of_four_answers_each_ray_as_a_single_ray_query(n):
     single = np.empty(n, np.uint8)
     L.occluded_rays(dev.lib.rtcOccluded1, scene.handle, o32, d32, tfar, L.rayhit_buffer(n), single)
     assert 0 < single.sum() < n or n < 5
+    ref_prim, _, ambiguous = brute_force(v, tri, o32.astype(np.float64), d32.astype(np.float64))
+    clear = ~ambiguous
+    assert clear.mean() > 0.9
+    past = clear & ((prim < 0) | (pick == 2))       # tfar far from any hit: the brute force decides
     for order in (np.arange(n), rng.permutation(n)):
         packets = np.empty(n, np.bool_)
         E._occluded_chunk(dev.lib.rtcOccluded4, scene.handle, o32.astype(np.float64), d32.astype(np.float64),
                           tfar.astype(np.float64), np.zeros(3), order.astype(np.int64), 0, n, packets)
-        np.testing.assert_array_equal(packets, single == 1)
+        np.testing.assert_array_equal(packets[clear], single[clear] == 1)
+        np.testing.assert_array_equal(packets[past], ref_prim[past] >= 0)

@@ -132,10 +132,15 @@ def _intersect_chunk(intersect1, scene, origins, directions, tfar, offset, order
 def _occluded_chunk(occluded4, scene, origins, directions, tfar, offset, order, a, b, hit_out):
     """Whether the rays ``order[a:b]`` are blocked, four consecutive rays of the coherent order
     per call of ``occluded4`` (``rtcOccluded4``, which sets a blocked lane's ``tfar`` to -inf).
-    Each lane's answer is that ray's own (the same as ``rtcOccluded1``'s, which a test checks);
-    neighbours in the coherent order start close together, often from one point (a peel-off
-    event's views), so the packet shares the traversal's first nodes: about 1.2 times the rays
-    per second of single-ray queries on the peel-off benchmark's shadow rays (2026-12-24)."""
+    Each lane's answer is that ray's own: the same as ``rtcOccluded1``'s except on rays that
+    graze a triangle's edge, where the packet's and the single ray's tests may round
+    differently (4 of 10.7 million shadow rays in ``benchmarks/embree_direct.py``); on a device
+    pinned to one instruction set the answers are the same on every machine all the same.
+    Neighbours in the coherent order start close together, often from one point (a peel-off
+    event's views), so the packet shares the traversal's first nodes: 1.14 times the rays per
+    second of single-ray queries on the peel-off benchmark's shadow rays
+    (``benchmarks/trace_breakdown.py``, 2026-12-24), 1.08 on the trace benchmark's sparser
+    canopy (``benchmarks/embree_direct.py``)."""
     pack = np.empty((BLOCK, 7), np.float32)
     blocked = np.empty(BLOCK, np.bool_)
     ray4, valid = ray4_block()
