@@ -542,9 +542,15 @@ def bounce(n, ph, w, prim, thit, tfar, endkind, tri, scene, tally, acc, first_at
     for k in range(cross.shape[0]):
         if not cross[k].ground:
             planes = True
+    shift = -1                # atoms of a power of two photons (ATOM = 256): a shift, not a division
+    if atom_size > 0 and atom_size & (atom_size - 1) == 0:
+        shift = 0
+        while (1 << shift) < atom_size:
+            shift += 1
     for i in range(n):
         p = ph[i]
-        a = (p.photon - first_atom_photon) // atom_size
+        d = p.photon - first_atom_photon      # >= 0: the batch's photons follow its first
+        a = d >> shift if shift >= 0 else d // atom_size
         row = acc[a]
         hit = prim[i]
         direct = (p.flags & UNCOLLIDED) != 0 and (p.flags & SKY) == 0
