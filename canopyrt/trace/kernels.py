@@ -84,44 +84,48 @@ MAX_WALLS = 100_000
 layer) is stopped; its weight is tallied as truncated and counted."""
 
 
+@inlined
+def segment_limit(x, y, z, dx, dy, dz, lx, ly, ztop, halo):
+    """``(t, kind)``: the distance from ``(x, y, z)`` (inside the plot) to the wall of the
+    extended box ``[-halo, Lx + halo] x [-halo, Ly + halo]``, the ground or the top plane along
+    ``(dx, dy, dz)``, whichever comes first, and which one it is."""
+    t = math.inf
+    k = END_TOP
+    if dx > 0.0:
+        t = (lx + halo - x) / dx
+        k = END_WALL_X
+    elif dx < 0.0:
+        t = (-halo - x) / dx
+        k = END_WALL_X
+    if dy > 0.0:
+        ty = (ly + halo - y) / dy
+        if ty < t:
+            t = ty
+            k = END_WALL_Y
+    elif dy < 0.0:
+        ty = (-halo - y) / dy
+        if ty < t:
+            t = ty
+            k = END_WALL_Y
+    if dz < 0.0:
+        tz = -z / dz
+        if tz <= t:
+            t = tz
+            k = END_GROUND
+    elif dz > 0.0:
+        tz = (ztop - z) / dz
+        if tz <= t:
+            t = tz
+            k = END_TOP
+    return max(t, 0.0), k
+
+
 @njit(cache=True, nogil=True)
 def segment_limits(pos, dirn, n, lx, ly, ztop, halo, tfar, endkind):
-    """Distance from each origin (inside the plot) to the wall of the extended box
-    ``[-halo, Lx + halo] x [-halo, Ly + halo]``, the ground or the top plane along its
-    direction, whichever comes first, and which one it is."""
+    """:func:`segment_limit` of each of the first ``n`` rays, into ``tfar`` and ``endkind``."""
     for i in range(n):
-        x, y, z = pos[i, 0], pos[i, 1], pos[i, 2]
-        dx, dy, dz = dirn[i, 0], dirn[i, 1], dirn[i, 2]
-        t = math.inf
-        k = END_TOP
-        if dx > 0.0:
-            t = (lx + halo - x) / dx
-            k = END_WALL_X
-        elif dx < 0.0:
-            t = (-halo - x) / dx
-            k = END_WALL_X
-        if dy > 0.0:
-            ty = (ly + halo - y) / dy
-            if ty < t:
-                t = ty
-                k = END_WALL_Y
-        elif dy < 0.0:
-            ty = (-halo - y) / dy
-            if ty < t:
-                t = ty
-                k = END_WALL_Y
-        if dz < 0.0:
-            tz = -z / dz
-            if tz <= t:
-                t = tz
-                k = END_GROUND
-        elif dz > 0.0:
-            tz = (ztop - z) / dz
-            if tz <= t:
-                t = tz
-                k = END_TOP
-        tfar[i] = max(t, 0.0)
-        endkind[i] = k
+        tfar[i], endkind[i] = segment_limit(pos[i, 0], pos[i, 1], pos[i, 2], dirn[i, 0], dirn[i, 1], dirn[i, 2],
+                                            lx, ly, ztop, halo)
 
 
 @inlined

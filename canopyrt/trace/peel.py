@@ -35,8 +35,9 @@ from ..bsdf.kernels.dispatch import LAMBERTIAN, eval_pdf
 from ..bsdf.kernels.lambertian import lambertian_eval_pdf
 from ..constants import LIGHT_SPEED
 from . import kernels as K
+from .embree_lib import ray4_block, set_ray4
 from .records import HIT_GROUND
-from .visibility import visible_kernel
+from .visibility import MAX_ROUNDS, visible_kernel
 
 MAX_RAYS = 1 << 18
 """Shadow rays per round: records are taken in chunks so that memory stays bounded."""
@@ -92,44 +93,121 @@ def _shadow_origin(e, cn, eps, ray_o, j):
     ray_o[j, 2] = max(ray_o[j, 2], 0.0)
 
 
+@K.inlined
+def _visible_lane(occluded4, handle, offset, ray4, valid, x, y, z, dx, dy, dz, t, kind, lx, ly, halo, z_top):
+    """Whether a shadow ray that was not blocked before ``t`` (where it meets the boundary
+    ``kind`` of the extended box) reaches the top: at a wall it continues alone from the
+    opposite side (``visibility.visible_kernel``'s rule, in the same float32 arithmetic), until
+    it reaches the top, is blocked, or has crossed :data:`~canopyrt.trace.visibility.MAX_ROUNDS` walls."""
+    for _ in range(MAX_ROUNDS):
+        if kind == K.END_TOP:
+            return True
+        if kind == K.END_GROUND:
+            return False
+        x1 = x + t * dx
+        y1 = y + t * dy
+        z = z + t * dz
+        x, y = K.opposite_wall(x1, y1, dx, dy, kind, lx, ly, halo)
+        t, kind = K.segment_limit(x, y, z, dx, dy, dz, lx, ly, z_top, halo)
+        _lane(ray4, valid, 0, x, y, z, dx, dy, dz, t, offset)
+        for j in range(1, 4):
+            valid[j] = 0
+        occluded4(valid.ctypes.data, handle, ray4.ctypes.data, 0)
+        if ray4[32] == -np.inf:
+            return False
+    return False
+
+
+@K.inlined
+def _lane(ray4, valid, k, x, y, z, dx, dy, dz, t, offset):
+    """Lane ``k`` of ``ray4``: the ray in float32, shifted by ``offset``, ``tfar`` rounded toward
+    zero (as :func:`canopyrt.trace.embree._gather` writes every query's rays)."""
+    tf = np.float32(t)
+    if tf > t:
+        tf = np.nextafter(tf, np.float32(0.0))
+    set_ray4(ray4, k, np.float32(x - offset[0]), np.float32(y - offset[1]), np.float32(z - offset[2]),
+             np.float32(dx), np.float32(dy), np.float32(dz), tf)
+    valid[k] = -1
+
+
 @njit(cache=True, nogil=True)
-def brf_rays(r0, r1, events, ev_w, views, view_off, model, params, ground_rho, nb, eps,
-             ray_o, ray_d, ray_slot, ray_share, ray_atom, ray_c, buf):
-    """Shadow rays of events ``r0 .. r1-1`` toward every BRF view; returns their count."""
-    j = 0
+def brf_events(occluded4, handle, offset, nrec, events, ev_w, views, view_off, model, params, ground_rho, nb,
+               eps, lx, ly, halo, z_top, acc):
+    """The shadow rays of records ``0 .. nrec-1`` toward every BRF view, event by event: each
+    event's views (those it sends light to) go to Embree four at a time straight from here, one
+    point's views sharing the traversal's first nodes and no ray kept in memory; what the
+    visible ones carry is added to their atom's row at once, in the order of the records and
+    then of the views (as the records were always summed). ``handle`` 0: nothing blocks."""
+    ray4, valid = ray4_block()
     nv = views.shape[0]
-    for r in range(r0, r1):
+    lane_v = np.empty(4, np.int64)
+    lane_c = np.empty((4, nb))
+    lane_r = np.empty((4, 5))          # origin, tfar, boundary kind
+    blocked = np.empty(4, np.bool_)
+    buf = np.empty(nb)
+    o = np.empty((1, 3))
+    for r in range(nrec):
         e = events[r]
         part = PART_MULTIPLE if e.order >= 2 else (PART_SINGLE_GROUND if e.hit == HIT_GROUND
                                                     else PART_SINGLE_CANOPY)
         w = ev_w[r]
+        row = acc[e.atom]
         frame = _leaf_frame(e.normal, e.spin, e.wi)   # once per event, not per view
-        for v in range(nv):
-            ws = views[v]
-            if e.hit == HIT_GROUND:
-                cn = ws[2]
+        k = 0
+        for v in range(nv + 1):
+            if v < nv:
+                ws = views[v]
+                if e.hit == HIT_GROUND:
+                    cn = ws[2]
+                    for b in range(nb):
+                        buf[b] = w[b] * ground_rho[b]
+                else:
+                    cn = _leaf_f(model, params, e.material, nb, e.normal, frame, ws, w, buf)
+                    for b in range(nb):
+                        buf[b] = math.pi * buf[b] / ws[2]
+                nz = False
                 for b in range(nb):
-                    buf[b] = w[b] * ground_rho[b]
-            else:
-                cn = _leaf_f(model, params, e.material, nb, e.normal, frame, ws, w, buf)
-                for b in range(nb):
-                    buf[b] = math.pi * buf[b] / ws[2]
-            nz = False
-            for b in range(nb):
-                if buf[b] != 0.0:
-                    nz = True
-            if not nz:
+                    if buf[b] != 0.0:
+                        nz = True
+                if nz:
+                    _shadow_origin(e, cn, eps, o, 0)
+                    t, kind = K.segment_limit(o[0, 0], o[0, 1], o[0, 2], ws[0], ws[1], ws[2], lx, ly, z_top, halo)
+                    _lane(ray4, valid, k, o[0, 0], o[0, 1], o[0, 2], ws[0], ws[1], ws[2], t, offset)
+                    lane_v[k] = v
+                    for b in range(nb):
+                        lane_c[k, b] = buf[b]
+                    lane_r[k, 0] = o[0, 0]
+                    lane_r[k, 1] = o[0, 1]
+                    lane_r[k, 2] = o[0, 2]
+                    lane_r[k, 3] = t
+                    lane_r[k, 4] = kind
+                    k += 1
+            if k == 0 or (k < 4 and v < nv):
                 continue
-            _shadow_origin(e, cn, eps, ray_o, j)
-            for c in range(3):
-                ray_d[j, c] = ws[c]
-            for b in range(nb):
-                ray_c[j, b] = buf[b]
-            ray_slot[j, 0] = view_off[v] + part * nb
-            ray_slot[j, 1] = -1
-            ray_atom[j] = e.atom
-            j += 1
-    return j
+            for j in range(k, 4):
+                valid[j] = 0
+            if handle != 0:
+                occluded4(valid.ctypes.data, handle, ray4.ctypes.data, 0)
+                for j in range(k):
+                    blocked[j] = ray4[32 + j] == -np.inf
+            else:
+                for j in range(k):
+                    blocked[j] = False
+            for j in range(k):      # in view order
+                if blocked[j]:
+                    continue
+                ws = views[lane_v[j]]
+                if handle != 0:
+                    seen = _visible_lane(occluded4, handle, offset, ray4, valid, lane_r[j, 0], lane_r[j, 1],
+                                         lane_r[j, 2], ws[0], ws[1], ws[2], lane_r[j, 3], int(lane_r[j, 4]),
+                                         lx, ly, halo, z_top)
+                else:
+                    seen = True
+                if seen:
+                    base = view_off[lane_v[j]] + part * nb
+                    for b in range(nb):
+                        row[base + b] += lane_c[j, b]
+            k = 0
 
 
 @njit(cache=True, nogil=True)
@@ -217,18 +295,18 @@ def peel_kernel(occluded4, handle, offset, nrec, events, ev_w, acc, lidar, views
                 z_top, ray_o, ray_d, ray_slot, ray_share, ray_atom, ray_c, buf, vis):
     """Cast the shadow rays of ``nrec`` records toward the peel-off targets (BRF ``views``, or
     with ``lidar`` the ``receiver``; see :class:`~canopyrt.trace.plan.PeelTargets`) and add
-    what the visible ones carry to ``acc``, in record order; the records are taken in chunks
-    that fill the ray buffers (``ray_o`` ... ``vis``), so memory stays bounded."""
-    per = 1 if lidar else max(1, views.shape[0])
-    chunk = max(1, ray_o.shape[0] // per)
+    what the visible ones carry to ``acc``, in record order: BRF views event by event
+    (:func:`brf_events`), a lidar's rays in chunks that fill the ray buffers (``ray_o`` ...
+    ``vis``), so memory stays bounded."""
+    if not lidar:
+        brf_events(occluded4, handle, offset, nrec, events, ev_w, views, view_off, model, params, ground_rho, nb,
+                   eps, lx, ly, halo, z_top, acc)
+        return
+    chunk = max(1, ray_o.shape[0])
     for r0 in range(0, nrec, chunk):
         r1 = min(nrec, r0 + chunk)
-        if lidar:
-            m = lidar_rays(r0, r1, events, ev_w, receiver, area, cos_half_fov, t0, tbin, nt, wave_off, out_off,
-                           model, params, ground_rho, nb, eps, ray_o, ray_d, ray_slot, ray_share, ray_atom, ray_c, buf)
-        else:
-            m = brf_rays(r0, r1, events, ev_w, views, view_off, model, params, ground_rho, nb, eps,
-                         ray_o, ray_d, ray_slot, ray_share, ray_atom, ray_c, buf)
+        m = lidar_rays(r0, r1, events, ev_w, receiver, area, cos_half_fov, t0, tbin, nt, wave_off, out_off,
+                       model, params, ground_rho, nb, eps, ray_o, ray_d, ray_slot, ray_share, ray_atom, ray_c, buf)
         if m == 0:
             continue
         visible_kernel(occluded4, handle, offset, ray_o, ray_d, m, lx, ly, halo, z_top, vis)
@@ -239,8 +317,9 @@ def peel_buffers(plan, records: int):
     """The shadow-ray buffers of :func:`peel_kernel` for up to ``records`` records per call:
     ``(ray_o, ray_d, ray_slot, ray_share, ray_atom, ray_c, buf, vis)``, at most :data:`MAX_RAYS` rays."""
     pt = plan.peel
-    per = max(1, pt.views.shape[0]) if pt.receiver is None else 1
-    return _buffers(max(per, min(max(records, 1), max(1, MAX_RAYS // per)) * per), plan.nbands)
+    if pt.receiver is None:          # BRF views need none (brf_events)
+        return _buffers(0, plan.nbands)
+    return _buffers(min(max(records, 1), MAX_RAYS), plan.nbands)
 
 
 def _buffers(cap: int, nb: int):
