@@ -32,23 +32,16 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 
 
 def capture(scene):
-    """Run ``canopyrt.run`` on ``scene`` once (compiling or loading the kernels) and return the
-    geometry, plan and Embree scene it traced with."""
-    import canopyrt
-    from canopyrt.trace import engine
+    """The geometry, plan and Embree scene ``canopyrt.run`` builds for ``scene`` before it
+    traces."""
+    from canopyrt.config import load_scene
+    from canopyrt.trace.plan import make_plan
+    from canopyrt.trace.workspace import Workspace
 
-    seen, original = {}, engine.trace
-
-    def spy(geo, plan, embree, *args, **kwargs):
-        seen.update(geo=geo, plan=plan, embree=embree)
-        return original(geo, plan, embree, *args, **kwargs)
-
-    engine.trace = spy
-    try:
-        canopyrt.run(scene, progress=False, threads=1)
-    finally:
-        engine.trace = original
-    return seen["geo"], seen["plan"], seen["embree"]
+    scene = load_scene(scene)
+    ws = Workspace()
+    geo = ws.geometry(scene)
+    return geo, make_plan(scene, geo), ws.embree(scene, geo)
 
 
 def written_out(ctx, first, count, clock):

@@ -15,16 +15,18 @@ from __future__ import annotations
 
 import numpy as np
 
-import canopyrt
-from canopyrt.trace import engine, kernels as K
+from canopyrt.config import load_scene
+from canopyrt.trace import kernels as K
 from canopyrt.trace.peel import PART_MULTIPLE, PART_SINGLE_CANOPY, PART_SINGLE_GROUND, brf_events, peel_targets
+from canopyrt.trace.plan import make_plan
 from canopyrt.trace.records import EVENT_DTYPE, HIT_GROUND, HIT_LEAF
 from canopyrt.trace.visibility import visible
+from canopyrt.trace.workspace import Workspace
 
 RHO, TAU, SOIL = 0.42, 0.37, 0.2
 
 
-def _captured():
+def _built():
     scene = {
         "name": "peel-events", "plot": {"size": [2.0, 2.0]}, "spectral": {"bands": [550.0, 865.0]},
         "materials": {"leaf": {"kind": "lambertian", "reflectance": [RHO, RHO + 0.1], "transmittance": [TAU, TAU]},
@@ -35,18 +37,10 @@ def _captured():
         "illumination": {"sun_zenith": 30.0, "sun_azimuth": 180.0, "diffuse_fraction": 0.0},
         "sensors": [{"kind": "brf", "name": "brf"}],
     }
-    seen, original = {}, engine.trace
-
-    def spy(geo, plan, embree, *args, **kwargs):
-        seen.update(geo=geo, plan=plan, embree=embree)
-        return original(geo, plan, embree, *args, **kwargs)
-
-    engine.trace = spy
-    try:
-        canopyrt.run(scene, photons=512, seed=1, threads=1, progress=False)
-    finally:
-        engine.trace = original
-    return seen["geo"], seen["plan"], seen["embree"]
+    scene = load_scene(scene)
+    ws = Workspace()                # what canopyrt.run builds before it traces
+    geo = ws.geometry(scene)
+    return geo, make_plan(scene, geo), ws.embree(scene, geo)
 
 
 def _events(rng, n, leaf_material, lx, ly):
@@ -71,7 +65,7 @@ def _events(rng, n, leaf_material, lx, ly):
 
 
 def test_brf_events_add_each_visible_view_its_closed_form_contribution():
-    geo, plan, emb = _captured()
+    geo, plan, emb = _built()
     lx, ly = geo.plot
     nb = plan.nbands
     mats = plan.materials
