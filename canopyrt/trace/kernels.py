@@ -32,9 +32,9 @@ inlined = njit(cache=True, nogil=True, inline="always")
 frames and walls): numba inlines each into its caller before compiling, so an event is
 optimised together with the loop around it and no call passes the argument tuples (every array
 in them is several machine words). Results are bitwise those of separate calls; on the trace
-benchmark's scene it halves the time of :func:`bounce` (880 -> 450 ns per photon path,
-2026-12-24). Compilation (on a scene's first run only; cached afterwards) takes as long as
-before."""
+benchmark's scene it halves the time of :func:`bounce` (970 -> 490 ns per photon path,
+``benchmarks/trace_breakdown.py``, 2026-12-24). Compilation (on a scene's first run only;
+cached afterwards) takes as long as before."""
 
 # where a segment ends when nothing is hit before it
 END_WALL_X = 0
