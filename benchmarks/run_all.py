@@ -26,6 +26,7 @@ SCRIPTS = (
     ("fit_speed.py", ["--skip-serial"], ["--skip-serial"]),
     ("trace_throughput.py", [], ["--quick"]),
     ("peel_throughput.py", [], ["--photons", "100000"]),
+    ("trace_breakdown.py", [], ["--photons", "300000", "--peel-photons", "16384"]),
     ("embree_direct.py", [], []),
     ("scaling.py", [], ["--quick"]),
     ("roulette_efficiency.py", [], ["--photons", "200000"]),

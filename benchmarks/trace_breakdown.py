@@ -114,7 +114,7 @@ def written_out(ctx, first, count, clock):
     return acc, counters
 
 
-def breakdown(title, geo, plan, emb, photons, batch):
+def breakdown(title, geo, plan, emb, photons, batch, label=None):
     from canopyrt.trace.engine import BatchContext, trace_range
 
     ctx = BatchContext(geo, plan, emb, 1)
@@ -136,6 +136,11 @@ def breakdown(title, geo, plan, emb, photons, batch):
         print(f"   {k:32s} {v:7.3f} {100 * v / total:6.1f}% {1e9 * v / photons:9.0f}")
     print(f"   Embree nearest-hit queries: {1e9 * clock['Embree nearest hit'] / clock['rays']:.0f} ns a ray "
           f"({clock['rays'] / photons:.3f} per path)")
+    if label:
+        from figures import figure
+        figure(f"{label}: event kernel per photon path, 1 thread", 1e9 * clock["event kernel"] / photons, "ns")
+        figure(f"{label}: Embree nearest-hit queries' share of the time, 1 thread",
+               100 * clock["Embree nearest hit"] / total, "%")
     if clock["shadow events"]:
         e = clock["shadow events"]
         print(f"   shadow rays: {e / photons:.2f} events per photon, "
@@ -157,7 +162,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     print(f"machine: {machine_description()}")
     print(f"command: python3 benchmarks/trace_breakdown.py {' '.join(sys.argv[1:])}".rstrip())
-    breakdown("1. the trace benchmark scene", *capture(trace_throughput.scene_dict()), args.photons, DEFAULT_BATCH)
+    breakdown("1. the trace benchmark scene", *capture(trace_throughput.scene_dict()), args.photons, DEFAULT_BATCH,
+              label="breakdown")
     brf = capture(peel_throughput.scene([{"kind": "brf", "name": "brf"}], 2000))
     breakdown("2. the peel-off benchmark, brf with 62 views", *brf, args.peel_photons, DEFAULT_BATCH)
     return 0
