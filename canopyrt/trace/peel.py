@@ -40,7 +40,8 @@ from .records import HIT_GROUND
 from .visibility import MAX_ROUNDS, visible_kernel
 
 MAX_RAYS = 1 << 18
-"""Shadow rays per round: records are taken in chunks so that memory stays bounded."""
+"""A lidar's shadow rays per round: its records are taken in chunks so that memory stays
+bounded (BRF views need no buffer: :func:`brf_events`)."""
 
 PART_SINGLE_CANOPY, PART_SINGLE_GROUND, PART_MULTIPLE = range(3)
 
