@@ -32,6 +32,20 @@ from canopyrt.bsdf.leaf import ALBEDO_CHECK_ANGLES, ALBEDO_TOLERANCE
 
 ONE_MINUS = np.nextafter(1.0, 0.0)
 WEIGHT_BOUND = 1e3  # a generous bound on any sampling weight (bounded weights: design page)
+# except for an Oren-Nayar base, whose f grows as tan of the smaller zenith of wi and wo while the
+# diffuse lobe is cosine-sampled: its weight kd ON / p_diffuse is bounded by a multiple of
+# 1 + tan(theta_i) (ON <= A + B tan(min(theta_i, theta_o)); design page, "Oren-Nayar base")
+
+
+def weight_limit(model, wi):
+    """The weight bound per sample: :data:`WEIGHT_BOUND`, times ``1 + tan(theta_i)`` for a
+    model with a rough (Oren-Nayar) diffuse base."""
+    sides = [model.front, model.back] if isinstance(model, Leaf) else [model]
+    rough = any(isinstance(b, MicrofacetBRDF) and np.any(np.asarray(b.sigma) > 0.0) for b in sides)
+    if not rough:
+        return np.full(wi.shape[0], WEIGHT_BOUND)
+    z = np.abs(wi[:, 2])
+    return WEIGHT_BOUND * (1.0 + np.sqrt(np.maximum(0.0, 1.0 - z * z)) / np.maximum(z, 1e-300))
 
 # ---------------------------------------------------------------------------------------------
 # the grid
@@ -45,6 +59,8 @@ ALPHA2_GRID = [0.0, 0.5, 1.0]
 BETA_GRID = [0.0, 4.0, 50.0]
 KL_GRID = [0.0, 0.3]
 ALPHA_Y_GRID = [None, 1e-4, 10.0]  # None: isotropic (alpha_y = alpha)
+SIGMA_GRID = [0.0, 1e-6, 0.5, 10.0]  # Oren-Nayar roughness of the diffuse base
+LOBE_B_GRID = [(1e-4, 1e-9), (1e-4, 0.5), (10.0, 0.5), (0.3, 1.0)]  # second lobe (alpha_b, w_b)
 
 
 def grid_directions():
@@ -84,11 +100,17 @@ def btdf_grid():
 
 
 def brdf_grid():
-    """Columns kd, ks, n, alpha, alpha_y: each roughness isotropic (alpha_y = alpha) and paired
-    with the grid's extremes across (a mirror one way and nearly flat-diffuse the other)."""
-    rows = [(kd, ks, n, a, a if ay is None else ay)
+    """Columns kd, ks, n, alpha, alpha_y, sigma, alpha_b, w_b: each roughness isotropic (alpha_y =
+    alpha) and paired with the grid's extremes across (a mirror one way and nearly flat-diffuse
+    the other); each of those once with the one-lobe Lambertian-based model (sigma = w_b = 0)
+    and once with a rough base and a second lobe cycled through their grids (a mirror-sharp or
+    flat second lobe, a share just above 0, a half, all of it)."""
+    base = [(kd, ks, n, a, a if ay is None else ay)
             for kd, ks, n, a, ay in itertools.product([0.0, 0.3], [0.0, 0.5, 1.0], N_GRID, ALPHA_GRID,
                                                       ALPHA_Y_GRID)]
+    rows = [r + (0.0, r[3], 0.0) for r in base]
+    rows += [r + (SIGMA_GRID[k % len(SIGMA_GRID)],) + LOBE_B_GRID[(k // 5) % len(LOBE_B_GRID)]
+             for k, r in enumerate(base)]
     return np.array(rows)
 
 
@@ -104,7 +126,8 @@ def leaf_rows():
     rows = []
     nb = len(BRDF_P)
     for k, t in enumerate(BTDF_P):
-        rows.append((BRDF_P[k % nb], BRDF_P[(7 * k + 3) % nb], t))
+        # front: the one-lobe rows at even k, their rough two-lobe twins at odd k
+        rows.append((BRDF_P[(k % (nb // 2) + (k % 2) * (nb // 2)) % nb], BRDF_P[(7 * k + 3) % nb], t))
     return rows
 
 
@@ -120,7 +143,7 @@ def make_btdf(p):
 
 
 def make_brdf(p):
-    return MicrofacetBRDF(kd=p[0], ks=p[1], n=p[2], alpha=p[3], alpha_y=p[4], check=False)
+    return MicrofacetBRDF(*p, check=False)
 
 
 def make_leaf(front, back, t):
@@ -133,15 +156,13 @@ def all_btdf_bands():
 
 
 def all_brdf_bands():
-    return MicrofacetBRDF(kd=BRDF_P[:, 0], ks=BRDF_P[:, 1], n=BRDF_P[:, 2], alpha=BRDF_P[:, 3],
-                          alpha_y=BRDF_P[:, 4], check=False)
+    return MicrofacetBRDF(*BRDF_P.T, check=False)
 
 
 def all_leaf_bands():
     f = np.array([r[0] for r in LEAF_ROWS])
     b = np.array([r[1] for r in LEAF_ROWS])
-    return Leaf(MicrofacetBRDF(f[:, 0], f[:, 1], f[:, 2], f[:, 3], f[:, 4], check=False),
-                MicrofacetBRDF(b[:, 0], b[:, 1], b[:, 2], b[:, 3], b[:, 4], check=False), all_btdf_bands(),
+    return Leaf(MicrofacetBRDF(*f.T, check=False), MicrofacetBRDF(*b.T, check=False), all_btdf_bands(),
                 check=False)
 
 
@@ -202,14 +223,15 @@ def check_samples(model, wi, u, kind, stats=None, label=""):
         np.testing.assert_allclose(w[ok], f * np.abs(b[:, 2]) / p, rtol=1e-12, err_msg=label)
         np.testing.assert_allclose(pdf[ok], p, rtol=1e-12, err_msg=label)
     wmax = float(w.max()) if w.size else 0.0
+    over = bool(np.any(w >= weight_limit(model, wi)))
     if stats is not None:
         if wmax > stats.get("max", (0.0,))[0]:
             stats["max"] = (wmax, label)
         stats["fail"] = stats.get("fail", 0) + int(np.sum(~ok))
         stats["n"] = stats.get("n", 0) + u.shape[0]
-        stats.setdefault("over", []).extend([label] if wmax >= WEIGHT_BOUND else [])
+        stats.setdefault("over", []).extend([label] if over else [])
     else:
-        assert wmax < WEIGHT_BOUND, f"weight {wmax:.4g} >= {WEIGHT_BOUND:g} for {label}"
+        assert not over, f"weight {wmax:.4g} over its bound ({WEIGHT_BOUND:g}) for {label}"
     return wmax
 
 
@@ -297,7 +319,7 @@ def test_grid_sample_btdf():
 
 
 def test_grid_sample_brdf():
-    models = [(f"BRDF(kd,ks,n,alpha,alpha_y)={fmt(p)}", make_brdf(p)) for p in BRDF_P]
+    models = [(f"BRDF(kd,ks,n,alpha,alpha_y,sigma,alpha_b,w_b)={fmt(p)}", make_brdf(p)) for p in BRDF_P]
     _sample_grid(models, "R", "MicrofacetBRDF", 2)
 
 

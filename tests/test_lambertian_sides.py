@@ -209,7 +209,7 @@ def test_kernel_lobe_probs_follow_lit_side():
     xs, ws = albedo.gauss_legendre_01(8)
     for wiz, r in ((0.6, rho), (-0.6, rho_b)):
         probs = dispatch.lobe_probs(dispatch.LAMBERTIAN, P, 0, 0.8, 0.0, wiz)
-        np.testing.assert_allclose(probs, (r / (r + tau), tau / (r + tau), 0.0, 0.0, 0.0), rtol=1e-15)
+        np.testing.assert_allclose(probs, (r / (r + tau), tau / (r + tau), 0.0, 0.0, 0.0, 0.0), rtol=1e-15)
         refl, tran = albedo._sampling_space(dispatch.LAMBERTIAN, P, 0, 0.8, 0.0, wiz, xs, ws)
         assert refl == pytest.approx(r, rel=1e-13) and tran == pytest.approx(tau, rel=1e-13)
 

@@ -34,6 +34,7 @@ if _HERE not in sys.path:  # make ``from chi2 import ...`` work in every pytest 
 from chi2 import chi2_test, directions, integrate_bins, sample_chi2  # noqa: E402
 
 from canopyrt.bsdf import DualMicrofacetBTDF, Lambertian, Leaf, MicrofacetBRDF  # noqa: E402
+from canopyrt.bsdf.kernels.leaf import BTDF_AT, BTDF_SPECULAR  # noqa: E402
 
 N_CHI2 = 1_000_000
 N_DHT = 1_000_000
@@ -112,6 +113,12 @@ BRDF_CASES = [
     ("aniso-oblique", (0.1, 0.8, 1.6, 0.1, 0.8), 0.5, 35.0, (80, 160)),
     ("aniso-grazing", (0.05, 1.0, 1.4, 0.3, 0.06), 0.02, 60.0, (80, 160)),
     ("aniso-back", (0.2, 0.5, 1.5, 0.6, 0.15), -0.7, 120.0, (40, 80)),
+    # rough base and second lobe: MicrofacetBRDF(kd, ks, n, alpha, alpha_y, sigma, alpha_b, w_b)
+    ("oren-nayar", (0.4, 0.3, 1.5, 0.3, 0.3, 0.8), 0.5, 0.0, (40, 80)),
+    ("oren-nayar-grazing", (0.5, 0.2, 1.4, 0.4, 0.4, 0.5), 0.05, 20.0, (40, 80)),
+    ("two-lobes", (0.05, 1.0, 1.5, 0.05, 0.05, 0.0, 0.6, 0.4), 0.7, 0.0, (80, 160)),
+    ("two-lobes-aniso-rough", (0.1, 0.8, 1.6, 0.08, 0.3, 0.3, 0.5, 0.3), 0.4, 35.0, (80, 160)),
+    ("lobe-b-only-back", (0.0, 1.0, 1.5, 0.3, 0.3, 0.0, 0.1, 1.0), -0.6, 10.0, (80, 160)),
 ]
 
 B, T = MicrofacetBRDF, DualMicrofacetBTDF
@@ -126,6 +133,8 @@ LEAVES = {
     "G": lambda: Leaf(Lambertian(0.3), B(0.05, 0.4, 1.5, 0.15), T(0.05, 1.8, 0.4, 0.6, 0.4)),
     "H": lambda: Leaf(B(0.1, 0.4, 1.5, 0.2), Lambertian(0.2), Lambertian(0.0, 0.4)),
     "I": lambda: Leaf(B(0.05, 0.4, 1.5, 0.1, 0.35), B(0.1, 0.2, 1.4, 0.5, 0.2), T(0.1, 1.4, 0.5, 0.3, 0.5)),
+    "J": lambda: Leaf(B(0.05, 0.5, 1.5, 0.1, 0.3, 0.4, 0.7, 0.3), B(0.1, 0.3, 1.4, 0.4, 0.4, 0.6, 0.1, 0.5),
+                      T(0.1, 1.4, 0.5, 0.3, 0.5)),
 }
 
 LEAF_CASES = [
@@ -144,6 +153,8 @@ LEAF_CASES = [
     ("H-lambertian-btdf", "H", -0.4, 0.0, (40, 80)),
     ("I-aniso-front", "I", 0.7, 40.0, (80, 160)),
     ("I-aniso-back", "I", -0.5, 100.0, (40, 80)),
+    ("J-two-lobes-front", "J", 0.6, 30.0, (80, 160)),
+    ("J-two-lobes-back", "J", -0.4, 200.0, (80, 160)),
 ]
 
 LAMBERTIAN_CASES = [
@@ -372,6 +383,11 @@ ALBEDO_CASES = [
     ("brdf-aniso-sharp-y-50", functools.partial(B, 0.0, 1.0, 1.5, 0.05, 0.4), 50.0, "front", 90.0),
     ("brdf-aniso-oblique-70-back", functools.partial(B, 0.1, 0.8, 1.6, 0.1, 0.8), 70.0, "back", 35.0),
     ("leaf-I-40", LEAVES["I"], 40.0, "front", 60.0),
+    ("brdf-oren-nayar-60", functools.partial(B, 0.4, 0.3, 1.5, 0.3, 0.3, 0.8), 60.0, "front"),
+    ("brdf-oren-nayar-85-back", functools.partial(B, 0.5, 0.2, 1.4, 0.4, 0.4, 0.3), 85.0, "back", 20.0),
+    ("brdf-two-lobes-30", functools.partial(B, 0.05, 1.0, 1.5, 0.05, 0.05, 0.0, 0.6, 0.4), 30.0, "front"),
+    ("leaf-J-50", LEAVES["J"], 50.0, "front", 30.0),
+    ("leaf-J-20-back", LEAVES["J"], 20.0, "back", 200.0),
 ]
 ALBEDO_IDS = [c[0] for c in ALBEDO_CASES]
 _ALBEDO = {c[0]: c for c in ALBEDO_CASES}
@@ -598,7 +614,8 @@ def test_btdf_reciprocity_well_conditioned(params):
 
 
 @pytest.mark.parametrize("params", [(0.1, 0.5, 1.5, 0.05), (0.0, 1.0, 2.0, 0.5), (0.5, 0.05, 1.3, 1.0),
-                                    (0.05, 0.8, 1.5, 0.05, 0.6), (0.0, 1.0, 2.0, 1.0, 0.1)])
+                                    (0.05, 0.8, 1.5, 0.05, 0.6), (0.0, 1.0, 2.0, 1.0, 0.1),
+                                    (0.4, 0.3, 1.5, 0.2, 0.2, 0.9), (0.1, 0.8, 1.5, 0.05, 0.3, 0.4, 0.7, 0.35)])
 def test_brdf_reciprocity(params):
     """BRDF: f(wi, wo) == f(wo, wi) for pairs on the same side (either side), relative 1e-10."""
     bsdf = MicrofacetBRDF(*params)
@@ -621,8 +638,8 @@ def test_leaf_reciprocity(leaf):
         _assert_close(bsdf.eval(wi, wo), bsdf.eval(wo, wi), 1e-10, "reflection f(wi, wo) vs f(wo, wi)")
         wi, wo = _pairs(f"rleafT{leaf}{sign}", sign)
         keep = np.ones(N_RECIP, dtype=bool)
-        if p[15] > 0:   # the leaf row: the BTDF's specular flag and its n (kernels/leaf.py)
+        if p[BTDF_SPECULAR] > 0:   # the leaf row: the BTDF's specular flag and its n (kernels/leaf.py)
             front, back = (wi, wo) if sign > 0 else (wo, wi)
-            keep = _well_conditioned(front, back, max(p[11], 1.0 + 1e-4))
+            keep = _well_conditioned(front, back, max(p[BTDF_AT + 1], 1.0 + 1e-4))
         a, b = wi[keep], wo[keep]
         _assert_close(bsdf.eval(a, b), bsdf.eval(b, a), 1e-10, "transmission f(wi, wo) vs f(wo, wi)")

@@ -5,17 +5,17 @@ from __future__ import annotations
 import numpy as np
 
 from .base import ALBEDO_CHECK_ANGLES, ALBEDO_TOLERANCE, BSDF  # noqa: F401 (re-exported)
-from .brdf import MicrofacetBRDF
+from .brdf import MicrofacetBRDF, describe_side
 from .dual_btdf import DualMicrofacetBTDF
 from .kernels import dispatch
-from .kernels.leaf import LEAF_NPARAM
+from .kernels.leaf import BACK, BTDF_AT, FRONT, LEAF_NPARAM
 from .lambertian import Lambertian
 
 
 
 def _reflection_columns(side, name):
     if isinstance(side, MicrofacetBRDF):
-        return side.params  # kd, ks, n, alpha_x, alpha_y
+        return side.params  # kd, ks, n, alpha_x, alpha_y, sigma, alpha_b, w_b
     if isinstance(side, Lambertian):
         if np.any(side.params[:, 1] != 0.0):
             raise ValueError(
@@ -27,7 +27,7 @@ def _reflection_columns(side, name):
                 f"Lambertian(rho) for the {name} side (the other side is the other argument)")
         rho = side.params[:, :1]
         one = np.ones_like(rho)
-        return np.hstack([rho, 0.0 * rho, 1.5 * one, 0.3 * one, 0.3 * one])
+        return np.hstack([rho, 0.0 * rho, 1.5 * one, 0.3 * one, 0.3 * one, 0.0 * one, 0.3 * one, 0.0 * one])
     raise TypeError(f"{name} must be a MicrofacetBRDF or a Lambertian, got {type(side).__name__}")
 
 
@@ -82,17 +82,14 @@ class Leaf(BSDF):
     def anisotropic(self) -> bool:
         """Whether either side's reflection lobe is anisotropic (``alpha_y != alpha``)."""
         p = self._P
-        return bool(np.any(p[:, 3] != p[:, 4]) or np.any(p[:, 8] != p[:, 9]))
+        return bool(np.any(p[:, FRONT + 3] != p[:, FRONT + 4]) or np.any(p[:, BACK + 3] != p[:, BACK + 4]))
 
     def _check_albedo(self):
-        def side(p, o):
-            a = f"alpha={p[o + 3]:.4g}" + (f" alpha_y={p[o + 4]:.4g}" if p[o + 4] != p[o + 3] else "")
-            return f"kd={p[o]:.4g} ks={p[o + 1]:.4g} n={p[o + 2]:.4g} {a}"
-
         def describe(b):
             p = self._P[b]
-            return (f"front {side(p, 0)}, back {side(p, 5)}, btdf kL={p[10]:.4g} "
-                    f"n={p[11]:.4g} alpha={p[12]:.4g} alpha2={p[13]:.4g} beta={p[14]:.4g}")
+            t = p[BTDF_AT:BTDF_AT + 5]
+            return (f"front {describe_side(p[FRONT:FRONT + 8])}, back {describe_side(p[BACK:BACK + 8])}, "
+                    f"btdf kL={t[0]:.4g} n={t[1]:.4g} alpha={t[2]:.4g} alpha2={t[3]:.4g} beta={t[4]:.4g}")
         self._refuse_albedo_above_one(("front", "back"), "leaf", describe,
                                       "Lower kd/ks/kL so that the leaf absorbs something.")
 

@@ -98,6 +98,11 @@ class FittedMaterial:
     def describe(self) -> str:
         src = f"shipped set {self.leaf!r}" if self.leaf else self.path
         lobe = "anisotropic BRDF lobes (along/across the midrib)" if self.anisotropic else "BRDF lobes"
+        p = self.parameters
+        used = [what for k, what in (("sigma", "an Oren-Nayar base"), ("w_b", "a second lobe"))
+                if any(f"{s}_{k}" in p and bool(np.any(p[f"{s}_{k}"].values != 0.0)) for s in ("front", "back"))]
+        if used:
+            lobe += " with " + " and ".join(used)
         return f"fitted leaf ({src}): {lobe} per side + dual-microfacet BTDF"
 
 

@@ -12,7 +12,9 @@ parameter vector ``p``. All values are *factors*, i.e. ``pi`` times the BSDF:
 * BCRF (reflection) ``= pi f_R = kd + pi ks F D G2 / (4 |wi.z| |wo.z|)``, ``p = (kd, ks, n,
   alpha)``, or ``(kd, ks, n, alpha, alpha_y)`` for the anisotropic lobe (``alpha`` along the
   frame's ``x`` axis, ``alpha_y`` along ``y``), through
-  :func:`canopyrt.bsdf.kernels.brdf.brdf_eval_pdf`.
+  :func:`canopyrt.bsdf.kernels.brdf.brdf_eval_pdf`; either followed by ``(sigma, alpha_b,
+  w_b)`` for Oren-Nayar's rough base ``kd (A + B groove)`` and a second, isotropic lobe holding
+  the share ``w_b`` of the specular term (:data:`BRDF_LAYOUTS`).
 
 Directions on the wrong sides (a reflection pair for the BCTF, a transmission pair for the BCRF,
 a tangent direction) give 0, as the models do.
@@ -32,6 +34,7 @@ import numpy as np
 from numba import njit
 
 from ..bsdf.kernels.brdf import brdf_eval_pdf
+from ..bsdf.kernels.oren_nayar import oren_nayar_ab, oren_nayar_ab_slope, oren_nayar_groove
 from ..bsdf.kernels.dual_btdf import (
     ALPHA_MIN,
     ETA_MIN,
@@ -47,6 +50,12 @@ BRDF_PARAMS = ("kd", "ks", "n", "alpha")
 """Parameter order of the BCRF kernels."""
 BRDF_ANISO_PARAMS = ("kd", "ks", "n", "alpha", "alpha_y")
 """Parameter order of the BCRF kernels for the anisotropic lobe (a fifth column)."""
+BRDF_LOBE_PARAMS = ("sigma", "alpha_b", "w_b")
+"""Parameters appended for the rough diffuse base and the second lobe (Oren-Nayar roughness,
+the second lobe's roughness and its share of the specular term)."""
+BRDF_LAYOUTS = (BRDF_PARAMS, BRDF_ANISO_PARAMS, BRDF_PARAMS + BRDF_LOBE_PARAMS,
+                BRDF_ANISO_PARAMS + BRDF_LOBE_PARAMS)
+"""The BCRF kernels' parameter vectors, told apart by their lengths (4, 5, 7, 8)."""
 
 _FD_REL = 1e-7
 
@@ -166,26 +175,47 @@ def _brdf_lobe(d, k, n, ax, ay):
     -1 for a view that is not a reflection."""
     if d[k, 2] * d[k, 5] <= 0.0:
         return -1.0
-    return brdf_eval_pdf(d[k, 0], d[k, 1], d[k, 2], d[k, 3], d[k, 4], d[k, 5], 0.0, 1.0, n, ax, ay)[0]
+    return brdf_eval_pdf(d[k, 0], d[k, 1], d[k, 2], d[k, 3], d[k, 4], d[k, 5], 0.0, 1.0, n, ax, ay,
+                         0.0, ax, 0.0)[0]
 
 
 @njit(cache=True)
-def _roughness(p):
-    """``(alpha_x, alpha_y)`` of a BCRF parameter vector (4 entries: isotropic), clamped."""
+def _groove(d, k):
+    """Oren-Nayar's geometric part at view ``k`` (a reflection view, either side)."""
+    if d[k, 2] > 0.0:
+        return oren_nayar_groove(d[k, 0], d[k, 1], d[k, 2], d[k, 3], d[k, 4], d[k, 5])
+    return oren_nayar_groove(d[k, 0], d[k, 1], -d[k, 2], d[k, 3], d[k, 4], -d[k, 5])
+
+
+@njit(cache=True)
+def _unpack(p):
+    """``(kd, ks, n, alpha_x, alpha_y, sigma, alpha_b, w_b)`` of a BCRF parameter vector of any
+    layout of :data:`BRDF_LAYOUTS` (told apart by length), roughnesses clamped."""
+    npar = p.shape[0]
+    aniso = npar == 5 or npar == 8
     ax = max(p[3], ALPHA_MIN)
-    if p.shape[0] > 4:
-        return ax, max(p[4], ALPHA_MIN)
-    return ax, ax
+    ay = max(p[4], ALPHA_MIN) if aniso else ax
+    if npar < 7:
+        return p[0], p[1], p[2], ax, ay, 0.0, ax, 0.0
+    o = 5 if aniso else 4
+    return p[0], p[1], p[2], ax, ay, p[o], max(p[o + 1], ALPHA_MIN), p[o + 2]
 
 
 @njit(cache=True)
 def bcrf_model(dirs, p, out):
-    """BCRF ``pi f_R`` at every view of ``dirs`` for ``p = (kd, ks, n, alpha[, alpha_y])``,
+    """BCRF ``pi f_R`` at every view of ``dirs`` for ``p`` in one of :data:`BRDF_LAYOUTS`,
     into ``out``."""
-    ax, ay = _roughness(p)
+    kd, ks, n, ax, ay, sigma, ab, wb = _unpack(p)
+    a, b = oren_nayar_ab(sigma)
     for k in range(dirs.shape[0]):
-        s = _brdf_lobe(dirs, k, p[2], ax, ay)
-        out[k] = 0.0 if s < 0.0 else p[0] + math.pi * p[1] * s
+        s = _brdf_lobe(dirs, k, n, ax, ay)
+        if s < 0.0:
+            out[k] = 0.0
+            continue
+        diffuse = kd if sigma <= 0.0 else kd * (a + b * _groove(dirs, k))
+        if wb > 0.0:
+            s = (1.0 - wb) * s + wb * _brdf_lobe(dirs, k, n, ab, ab)
+        out[k] = diffuse + math.pi * ks * s
 
 
 @njit(cache=True)
@@ -197,35 +227,58 @@ def bcrf_residual(dirs, meas, p, out):
 
 @njit(cache=True)
 def bcrf_jacobian(dirs, p, jac):
-    """``d BCRF / d p`` into ``jac`` (m, 4 or 5), columns in :data:`BRDF_PARAMS` (or
-    :data:`BRDF_ANISO_PARAMS`) order. In the isotropic case ``alpha`` moves the one roughness;
-    in the anisotropic case ``alpha`` and ``alpha_y`` move their own axis each."""
-    ks = p[1]
+    """``d BCRF / d p`` into ``jac`` (m, len(p)), columns in the order of ``p``'s layout
+    (:data:`BRDF_LAYOUTS`). In the isotropic layouts ``alpha`` moves the one roughness of lobe
+    ``a``; in the anisotropic ones ``alpha`` and ``alpha_y`` move their own axis each.
+    ``kd``, ``ks``, ``w_b`` and ``sigma`` are analytic, the others forward differences."""
     npar = p.shape[0]
-    ax, ay = _roughness(p)
+    aniso = npar == 5 or npar == 8
+    ext = npar >= 7
+    kd, ks, n, ax, ay, sigma, ab, wb = _unpack(p)
+    a, b = oren_nayar_ab(sigma)
+    da, db = oren_nayar_ab_slope(sigma)
     hn = _FD_REL * max(1.0, abs(p[2]))
     ha = _FD_REL * max(1.0, abs(p[3]))
     ax_h = max(p[3] + ha, ALPHA_MIN)
     hy = ha
     ay_h = ax_h
-    if npar > 4:
+    if aniso:
         hy = _FD_REL * max(1.0, abs(p[4]))
         ay_h = max(p[4] + hy, ALPHA_MIN)
+    o = 5 if aniso else 4
+    hb = _FD_REL * max(1.0, abs(p[o + 1])) if ext else 0.0
+    ab_h = max(p[o + 1] + hb, ALPHA_MIN) if ext else ab
+    wa = 1.0 - wb
     for k in range(dirs.shape[0]):
-        s = _brdf_lobe(dirs, k, p[2], ax, ay)
+        s = _brdf_lobe(dirs, k, n, ax, ay)
         if s < 0.0:
             for j in range(npar):
                 jac[k, j] = 0.0
             continue
-        s_n = _brdf_lobe(dirs, k, p[2] + hn, ax, ay)
-        jac[k, 0] = 1.0
-        jac[k, 1] = math.pi * s
-        jac[k, 2] = math.pi * ks * (s_n - s) / hn
-        if npar > 4:
-            s_a = _brdf_lobe(dirs, k, p[2], ax_h, ay)
-            s_y = _brdf_lobe(dirs, k, p[2], ax, ay_h)
-            jac[k, 3] = math.pi * ks * (s_a - s) / ha
-            jac[k, 4] = math.pi * ks * (s_y - s) / hy
+        s_n = _brdf_lobe(dirs, k, n + hn, ax, ay)
+        if aniso:
+            s_a = _brdf_lobe(dirs, k, n, ax_h, ay)
+            s_y = _brdf_lobe(dirs, k, n, ax, ay_h)
         else:
-            s_a = _brdf_lobe(dirs, k, p[2], ax_h, ax_h)
+            s_a = _brdf_lobe(dirs, k, n, ax_h, ax_h)
+            s_y = s
+        g = _groove(dirs, k) if ext else 0.0
+        jac[k, 0] = 1.0 if sigma <= 0.0 else a + b * g
+        if not ext:
+            jac[k, 1] = math.pi * s
+            jac[k, 2] = math.pi * ks * (s_n - s) / hn
             jac[k, 3] = math.pi * ks * (s_a - s) / ha
+            if aniso:
+                jac[k, 4] = math.pi * ks * (s_y - s) / hy
+            continue
+        sb = _brdf_lobe(dirs, k, n, ab, ab)
+        sb_n = _brdf_lobe(dirs, k, n + hn, ab, ab)
+        sb_h = _brdf_lobe(dirs, k, n, ab_h, ab_h)
+        jac[k, 1] = math.pi * (wa * s + wb * sb)
+        jac[k, 2] = math.pi * ks * (wa * (s_n - s) + wb * (sb_n - sb)) / hn
+        jac[k, 3] = math.pi * ks * wa * (s_a - s) / ha
+        if aniso:
+            jac[k, 4] = math.pi * ks * wa * (s_y - s) / hy
+        jac[k, o] = kd * (da + db * g)
+        jac[k, o + 1] = math.pi * ks * wb * (sb_h - sb) / hb
+        jac[k, o + 2] = math.pi * ks * (sb - s)

@@ -38,10 +38,14 @@ _NAMES = ("maple", "sweetgum", "oak")
 PARAMETERS = ("front_kd", "front_ks", "front_n", "front_alpha", "back_kd", "back_ks", "back_n",
               "back_alpha", "kL", "n", "alpha", "alpha2", "beta")
 """The model parameters every set holds (all dimensionless, over ``wavelength`` in nm)."""
-OPTIONAL = ("front_alpha_y", "back_alpha_y")
-"""Parameters a set may hold: a side's GGX roughness across the leaf's midrib (its ``alpha`` is
-then the roughness along it; an anisotropic lobe, :class:`canopyrt.bsdf.MicrofacetBRDF`);
-absent, the side is isotropic (``alpha_y = alpha``)."""
+EXTENSION = ("alpha_y", "sigma", "alpha_b", "w_b")
+"""A side's optional BRDF parameters (:class:`canopyrt.bsdf.MicrofacetBRDF`) and what their
+absence means: ``alpha_y``, the GGX roughness across the leaf's midrib (its ``alpha`` is then the
+roughness along it; absent: isotropic, ``alpha_y = alpha``); ``sigma``, Oren and Nayar's
+roughness of the diffuse base (absent: 0, Lambertian); ``alpha_b`` and ``w_b``, the second
+lobe's roughness and share of the specular term (absent: no second lobe)."""
+OPTIONAL = tuple(f"{side}_{k}" for side in ("front", "back") for k in EXTENSION)
+"""Parameters a set may hold beyond :data:`PARAMETERS` (see :data:`EXTENSION`)."""
 
 
 def side_brdf(p, side: str):
@@ -50,9 +54,14 @@ def side_brdf(p, side: str):
     covers it)."""
     from ..bsdf import MicrofacetBRDF
 
-    ay = p[f"{side}_alpha_y"] if f"{side}_alpha_y" in p else None
+    def opt(k, default):
+        return p[f"{side}_{k}"] if f"{side}_{k}" in p else default
+
+    w_b = opt("w_b", 0.0)
     return MicrofacetBRDF(p[f"{side}_kd"], p[f"{side}_ks"], p[f"{side}_n"], p[f"{side}_alpha"],
-                          alpha_y=ay, check=False)
+                          alpha_y=opt("alpha_y", None), sigma=opt("sigma", 0.0),
+                          alpha_b=opt("alpha_b", None), w_b=w_b,
+                          check=False)
 
 _cache: dict[str, xr.Dataset] = {}
 

@@ -26,8 +26,9 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .dispatch import BRDF, BTDF, LAMBERTIAN, eval_pdf, lobe_probs, sample
+from .dispatch import BRDF, BTDF, LAMBERTIAN, NLOBES, eval_pdf, lobe_probs, sample
 from .dual_btdf import ALPHA_MIN, ETA_MIN
+from .leaf import BACK, BTDF_AT, BTDF_SPECULAR, FRONT
 
 # numba's on-disk cache (cache=True) is keyed on this file only: it does not notice changes to
 # the kernels these loops call from .dispatch and the model modules. After changing a model's
@@ -52,17 +53,24 @@ def lobe_width(model, P, b):
     if model == LAMBERTIAN:  # diffuse on both sides, whatever the row (rho, tau, rho_back)
         return w
     if model == BRDF:
-        if P[b, 1] > 0.0:
-            w = min(w, max(min(P[b, 3], P[b, 4]), ALPHA_MIN))
-        return w
+        return _brdf_width(P, b, 0, w)
     if model == BTDF:
         return min(w, max(P[b, 2], ALPHA_MIN) * (max(P[b, 1], ETA_MIN) - 1.0))
     # leaf
-    for o in (0, 5):
-        if P[b, o + 1] > 0.0:
+    w = _brdf_width(P, b, FRONT, _brdf_width(P, b, BACK, w))
+    if P[b, BTDF_SPECULAR] > 0.0:
+        w = min(w, max(P[b, BTDF_AT + 2], ALPHA_MIN) * (max(P[b, BTDF_AT + 1], ETA_MIN) - 1.0))
+    return w
+
+
+@njit(cache=True)
+def _brdf_width(P, b, o, w):
+    """``w`` narrowed to the sharpest specular lobe of the BRDF at column ``o`` of row ``b``."""
+    if P[b, o + 1] > 0.0:
+        if P[b, o + 7] < 1.0:
             w = min(w, max(min(P[b, o + 3], P[b, o + 4]), ALPHA_MIN))
-    if P[b, 15] > 0.0:
-        w = min(w, max(P[b, 12], ALPHA_MIN) * (max(P[b, 11], ETA_MIN) - 1.0))
+        if P[b, o + 7] > 0.0:
+            w = min(w, max(P[b, o + 6], ALPHA_MIN))
     return w
 
 
@@ -78,8 +86,8 @@ def transmission_edges(model, P, b, wiz):
         k = 1
     elif model == LAMBERTIAN or model == BRDF:
         return -1.0, -1.0
-    elif P[b, 15] > 0.0:
-        k = 11
+    elif P[b, BTDF_SPECULAR] > 0.0:
+        k = BTDF_AT + 1
     else:
         return -1.0, -1.0
     eta = max(P[b, k], ETA_MIN)
@@ -177,7 +185,7 @@ def _sampling_space(model, P, b, wix, wiy, wiz, xs, ws):
     r = 0.0
     t = 0.0
     start = 0.0
-    for lobe in range(5):
+    for lobe in range(NLOBES):
         pl = probs[lobe]
         if pl > 0.0:
             u0 = start + 0.5 * pl

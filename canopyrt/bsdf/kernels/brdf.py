@@ -1,11 +1,20 @@
-"""Leaf reflection: Lambertian + GGX specular lobe (Bousquet et al. 2005 form).
+"""Leaf reflection: a rough diffuse term + two GGX specular lobes (Bousquet et al. 2005 form).
 
-``f_R = kd/pi + ks F(wi.h; n) D(h) G2r(wi, wo) / (4 |wi.z| |wo.z|)``, ``h = normalize(wi + wo)``,
-reflection only (``wi.z * wo.z > 0``); light from the back is the mirror image.
+``f_R = kd/pi ON(wi, wo; sigma) + ks F(wi.h; n) [(1 - wb) D_a G2_a + wb D_b G2_b] / (4 |wi.z| |wo.z|)``,
+``h = normalize(wi + wo)``, reflection only (``wi.z * wo.z > 0``); light from the back is the
+mirror image.
 
-The GGX surface has roughness ``ax`` along the frame's ``x`` axis and ``ay`` along ``y``
-(a leaf's midrib and across it); ``ax == ay`` is the isotropic lobe, computed by the isotropic
-functions (the anisotropic ones agree with them to rounding, not bit for bit).
+* ``ON`` is Oren and Nayar's factor (:mod:`.oren_nayar`), exactly 1 at ``sigma = 0``;
+* lobe ``a`` is a GGX surface of roughness ``ax`` along the frame's ``x`` axis and ``ay`` along
+  ``y`` (a leaf's midrib and across it); ``ax == ay`` is the isotropic lobe, computed by the
+  isotropic functions (the anisotropic ones agree with them to rounding, not bit for bit);
+* lobe ``b`` is an isotropic GGX surface of roughness ``ab`` holding the share ``wb`` (0..1) of
+  the specular term, both lobes under the same Fresnel factor: a broad sheen beside a sharp
+  glint, or the reverse. ``wb = 0`` is the one-lobe model, bit for bit.
+
+Sampling picks the diffuse term with the probability of :func:`brdf_lobe_probs`, then lobe ``a``
+or ``b`` in the proportions ``1 - wb : wb``; :func:`brdf_lobes` gives those three probabilities
+in the order in which ``u0`` selects them.
 """
 
 import math
@@ -25,6 +34,7 @@ from ..microfacet import (
     smith_lambda_aniso,
 )
 from .lambertian import cosine_hemisphere
+from .oren_nayar import oren_nayar_factor
 
 
 @njit(cache=True)
@@ -41,15 +51,34 @@ def brdf_lobe_probs(wiz, kd, ks, n):
 
 
 @njit(cache=True)
-def brdf_eval_pdf(wix, wiy, wiz, wox, woy, woz, kd, ks, n, ax, ay):
-    """``(f, pdf)`` of the microfacet BRDF; zero for transmission or tangent directions."""
+def brdf_lobes(wiz, kd, ks, n, wb):
+    """``(diffuse, lobe a, lobe b)``: the probabilities with which :func:`brdf_sample` picks its
+    lobes, in the order ``u0`` selects them."""
+    pd = brdf_lobe_probs(wiz, kd, ks, n)
+    ps = 1.0 - pd
+    return pd, ps * (1.0 - wb), ps * wb
+
+
+@njit(cache=True)
+def _ggx_terms(wix, wiy, wiz, wox, woy, woz, hx, hy, hz, ax, ay):
+    """``(D(h), Lambda(wi), Lambda(wo))`` of a GGX surface (isotropic when ``ax == ay``)."""
+    if ax == ay:
+        return (ggx_d(hx, hy, hz, ax), smith_lambda(wix, wiy, wiz, ax),
+                smith_lambda(wox, woy, woz, ax))
+    return (ggx_d_aniso(hx, hy, hz, ax, ay), smith_lambda_aniso(wix, wiy, wiz, ax, ay),
+            smith_lambda_aniso(wox, woy, woz, ax, ay))
+
+
+@njit(cache=True)
+def brdf_eval_pdf(wix, wiy, wiz, wox, woy, woz, kd, ks, n, ax, ay, sigma, ab, wb):
+    """``(f, pdf)`` of the leaf BRDF; zero for transmission or tangent directions."""
     if wiz * woz <= 0.0:
         return 0.0, 0.0
     if wiz < 0.0:
         wiz = -wiz
         woz = -woz
     pd = brdf_lobe_probs(wiz, kd, ks, n)
-    f = kd * INV_PI
+    f = kd * INV_PI * oren_nayar_factor(wix, wiy, wiz, wox, woy, woz, sigma)
     pdf = pd * woz * INV_PI
     if ks > 0.0:
         hx = wix + wox
@@ -61,31 +90,36 @@ def brdf_eval_pdf(wix, wiy, wiz, wox, woy, woz, kd, ks, n, ax, ay):
         hz *= inv
         c = wix * hx + wiy * hy + wiz * hz
         if c > 0.0:
-            if ax == ay:
-                d = ggx_d(hx, hy, hz, ax)
-                lam_i = smith_lambda(wix, wiy, wiz, ax)
-                lam_o = smith_lambda(wox, woy, woz, ax)
-            else:
-                d = ggx_d_aniso(hx, hy, hz, ax, ay)
-                lam_i = smith_lambda_aniso(wix, wiy, wiz, ax, ay)
-                lam_o = smith_lambda_aniso(wox, woy, woz, ax, ay)
-            f += ks * fresnel_dielectric(c, n) * d * g2_reflection(lam_i, lam_o) / (4.0 * wiz * woz)
+            fr = fresnel_dielectric(c, n)
             # visible-normal density G1(wi) (wi.h) D / wi.z, times the reflection Jacobian 1/(4 wo.h)
-            pdf += (1.0 - pd) * d / ((1.0 + lam_i) * 4.0 * wiz)
+            if wb < 1.0:
+                d, lam_i, lam_o = _ggx_terms(wix, wiy, wiz, wox, woy, woz, hx, hy, hz, ax, ay)
+                da = (1.0 - wb) * d                 # exactly d when wb = 0
+                f += ks * fr * da * g2_reflection(lam_i, lam_o) / (4.0 * wiz * woz)
+                pdf += (1.0 - pd) * da / ((1.0 + lam_i) * 4.0 * wiz)
+            if wb > 0.0:
+                d, lam_i, lam_o = _ggx_terms(wix, wiy, wiz, wox, woy, woz, hx, hy, hz, ab, ab)
+                db = wb * d
+                f += ks * fr * db * g2_reflection(lam_i, lam_o) / (4.0 * wiz * woz)
+                pdf += (1.0 - pd) * db / ((1.0 + lam_i) * 4.0 * wiz)
     return f, pdf
 
 
 @njit(cache=True)
-def brdf_sample(wix, wiy, wiz, u0, u1, u2, kd, ks, n, ax, ay):
-    """Diffuse lobe by cosine sampling, specular lobe by visible normals and mirror reflection."""
+def brdf_sample(wix, wiy, wiz, u0, u1, u2, kd, ks, n, ax, ay, sigma, ab, wb):
+    """Diffuse term by cosine sampling, a specular lobe by its visible normals and mirror
+    reflection; ``u0`` picks the lobe (:func:`brdf_lobes`)."""
     if wiz == 0.0:
         return -wix, -wiy, -wiz, 0.0, 0.0
     side = 1.0 if wiz > 0.0 else -1.0
     az = abs(wiz)
-    if u0 < brdf_lobe_probs(az, kd, ks, n):
+    pd = brdf_lobe_probs(az, kd, ks, n)
+    if u0 < pd:
         wox, woy, woz = cosine_hemisphere(u1, u2, side)
     else:
-        if ax == ay:
+        if wb > 0.0 and u0 - pd >= (1.0 - pd) * (1.0 - wb):
+            hx, hy, hz = sample_vndf(wix, wiy, az, ab, u1, u2)
+        elif ax == ay:
             hx, hy, hz = sample_vndf(wix, wiy, az, ax, u1, u2)
         else:
             hx, hy, hz = sample_vndf_aniso(wix, wiy, az, ax, ay, u1, u2)
@@ -93,7 +127,7 @@ def brdf_sample(wix, wiy, wiz, u0, u1, u2, kd, ks, n, ax, ay):
         if woz <= 0.0:
             return -wix, -wiy, -wiz, 0.0, 0.0
         woz *= side
-    f, pdf = brdf_eval_pdf(wix, wiy, wiz, wox, woy, woz, kd, ks, n, ax, ay)
+    f, pdf = brdf_eval_pdf(wix, wiy, wiz, wox, woy, woz, kd, ks, n, ax, ay, sigma, ab, wb)
     if pdf <= 0.0:
         return -wix, -wiy, -wiz, 0.0, 0.0
     return wox, woy, woz, f, pdf

@@ -6,15 +6,17 @@ loops run in parallel over directions (``prange``). The tracer dispatches materi
 
 from numba import njit, prange
 
-from .brdf import brdf_eval_pdf, brdf_lobe_probs, brdf_sample
+from .brdf import brdf_eval_pdf, brdf_lobes, brdf_sample
 from .dual_btdf import dual_btdf_eval_pdf, dual_btdf_lobe_probs, dual_btdf_sample
 from .lambertian import lambertian_eval_pdf, lambertian_lobe_probs, lambertian_sample
 from .leaf import leaf_eval_pdf, leaf_lobe_probs, leaf_sample
 
 LAMBERTIAN = 0  # P row: rho (front), tau, rho_back
-BRDF = 1  # P row: kd, ks, n, alpha_x, alpha_y
+BRDF = 1  # P row: kd, ks, n, alpha_x, alpha_y, sigma, alpha_b, w_b
 BTDF = 2  # P row: kL, n, alpha, alpha2, beta
 LEAF = 3  # P row: see kernels.leaf
+NLOBES = 6
+"""Lobes of the widest model (the leaf: three reflection lobes, three transmission lobes)."""
 
 
 @njit(cache=True)
@@ -23,7 +25,8 @@ def eval_pdf(model, P, b, wix, wiy, wiz, wox, woy, woz):
     if model == LAMBERTIAN:
         return lambertian_eval_pdf(wix, wiy, wiz, wox, woy, woz, P[b, 0], P[b, 1], P[b, 2])
     if model == BRDF:
-        return brdf_eval_pdf(wix, wiy, wiz, wox, woy, woz, P[b, 0], P[b, 1], P[b, 2], P[b, 3], P[b, 4])
+        return brdf_eval_pdf(wix, wiy, wiz, wox, woy, woz, P[b, 0], P[b, 1], P[b, 2], P[b, 3], P[b, 4],
+                             P[b, 5], P[b, 6], P[b, 7])
     if model == BTDF:
         return dual_btdf_eval_pdf(wix, wiy, wiz, wox, woy, woz,
                                   P[b, 0], P[b, 1], P[b, 2], P[b, 3], P[b, 4])
@@ -36,7 +39,8 @@ def sample(model, P, b, wix, wiy, wiz, u0, u1, u2):
     if model == LAMBERTIAN:
         return lambertian_sample(wix, wiy, wiz, u0, u1, u2, P[b, 0], P[b, 1], P[b, 2])
     if model == BRDF:
-        return brdf_sample(wix, wiy, wiz, u0, u1, u2, P[b, 0], P[b, 1], P[b, 2], P[b, 3], P[b, 4])
+        return brdf_sample(wix, wiy, wiz, u0, u1, u2, P[b, 0], P[b, 1], P[b, 2], P[b, 3], P[b, 4],
+                           P[b, 5], P[b, 6], P[b, 7])
     if model == BTDF:
         return dual_btdf_sample(wix, wiy, wiz, u0, u1, u2,
                                 P[b, 0], P[b, 1], P[b, 2], P[b, 3], P[b, 4])
@@ -45,20 +49,21 @@ def sample(model, P, b, wix, wiy, wiz, u0, u1, u2):
 
 @njit(cache=True)
 def lobe_probs(model, P, b, wix, wiy, wiz):
-    """The probabilities with which ``sample`` picks its lobes, padded to five."""
+    """The probabilities with which ``sample`` picks its lobes, in the order ``u0`` selects
+    them, padded to :data:`NLOBES`."""
     if model == LAMBERTIAN:
         pr = lambertian_lobe_probs(wiz, P[b, 0], P[b, 1], P[b, 2])
-        return pr, 1.0 - pr, 0.0, 0.0, 0.0
+        return pr, 1.0 - pr, 0.0, 0.0, 0.0, 0.0
     if model == BRDF:
-        pd = brdf_lobe_probs(abs(wiz), P[b, 0], P[b, 1], P[b, 2])
-        return pd, 1.0 - pd, 0.0, 0.0, 0.0
+        pd, pa, pb = brdf_lobes(abs(wiz), P[b, 0], P[b, 1], P[b, 2], P[b, 7])
+        return pd, pa, pb, 0.0, 0.0, 0.0
     if model == BTDF:
         if wiz > 0.0:
             pd, pa, pb = dual_btdf_lobe_probs(wix, wiy, wiz, P[b, 0], P[b, 1], P[b, 2], P[b, 3], P[b, 4])
         else:
             pd, pa, pb = dual_btdf_lobe_probs(wix, wiy, -wiz, P[b, 0], P[b, 1], P[b, 2],
                                               1.0 - P[b, 3], P[b, 4])
-        return pd, pa, pb, 0.0, 0.0
+        return pd, pa, pb, 0.0, 0.0, 0.0
     return leaf_lobe_probs(wix, wiy, wiz, P[b])
 
 
