@@ -269,6 +269,8 @@ class _ScriptedFitter:
     """Stands in for the engine's fitter: answers each ``fit(start)`` with the next scripted
     result and remembers the starts (the retry rule alone, without an optimiser's path)."""
 
+    two_lobes = False          # no free second lobe: the retry follows a bound alone
+
     def __init__(self, *answers):
         self.answers = list(answers)
         self.starts = []
@@ -299,3 +301,8 @@ def test_a_fit_on_a_bound_is_retried_from_the_neighbours_answer(retry_chi2, kept
         f = _ScriptedFitter(answer)
         res = _fit_wavelength(f, None, init, p, False, 0.1, 2)
         assert len(f.starts) == 1 and res["restarts"] == 0 and res["chi2"] == 5.0
+    # a free second lobe (the lobes may swap roles): retried off a bound too
+    f = _ScriptedFitter(dict(first, at_bound=False), retry)
+    f.two_lobes = True
+    res = _fit_wavelength(f, None, init, prev, False, 0.1, 2)
+    assert len(f.starts) == 2 and res["chi2"] == min(retry_chi2, 5.0)

@@ -26,9 +26,11 @@ import warnings
 from . import CommandError
 
 PARAMETERS = {"btdf": ("kL", "n", "alpha", "alpha2", "beta"), "brdf": ("kd", "ks", "n", "alpha"),
-              "brdf-aniso": ("kd", "ks", "n", "alpha", "alpha_y")}
+              "brdf-aniso": ("kd", "ks", "n", "alpha", "alpha_y"),
+              "brdf-ext": ("kd", "ks", "n", "alpha", "sigma", "alpha_b", "w_b"),
+              "brdf-aniso-ext": ("kd", "ks", "n", "alpha", "alpha_y", "sigma", "alpha_b", "w_b")}
 """Fitted parameters per model (the names of the fit result's variables); ``brdf-aniso`` is the
-BRDF with ``--anisotropic``."""
+BRDF with ``--anisotropic``, ``-ext`` the BRDF with ``--extended``."""
 
 MODEL_OF_QUANTITY = {"bctf": "btdf", "bcrf": "brdf"}
 """The model fitted by default to each measured quantity."""
@@ -251,6 +253,9 @@ def add_parser(subparsers):
     g.add_argument("--anisotropic", action="store_true",
                    help="BRDF: fit the anisotropic lobe, roughness alpha along the principal plane and "
                         "alpha_y across it (curved or folded leaves; the leaf's axis in the principal plane)")
+    g.add_argument("--extended", action="store_true",
+                   help="BRDF: add Oren-Nayar's roughness sigma of the diffuse base and a second lobe "
+                        "(alpha_b, its share w_b), held at 0 / none unless freed or tied: e.g. --tie sigma")
     g.add_argument("--exclude-near-source", dest="exclude_near_source", type=float, default=0.0, metavar="DEG",
                    help="leave out the reflectance views within DEG degrees of the source's direction, where "
                         "the goniometer shades the spot it measures (e.g. 15; default 0: keep every view)")
@@ -302,6 +307,8 @@ def command_line(args):
         argv.append("--tilt")
     if getattr(args, "anisotropic", False):
         argv.append("--anisotropic")
+    if getattr(args, "extended", False):
+        argv.append("--extended")
     if getattr(args, "exclude_near_source", 0.0):
         argv += ["--exclude-near-source", f"{args.exclude_near_source:g}"]
     if args.report_dir is not None:
@@ -490,6 +497,8 @@ def _fit_kwargs(wavelengths, args, init, bounds, fixed=None):
         kw["exclude_near_source"] = args.exclude_near_source
     if getattr(args, "anisotropic", False):
         kw["anisotropic"] = True
+    if getattr(args, "extended", False):
+        kw["extended"] = True
     if getattr(args, "free", None):
         kw["free"] = tuple(args.free)
     return kw
@@ -574,6 +583,11 @@ def run(args) -> int:
                 raise CommandError("--anisotropic is a reflection lobe's option: it applies to reflectance "
                                    "(bcrf) data and --model brdf")
             model = "brdf-aniso"
+        if getattr(args, "extended", False):
+            if not model.startswith("brdf"):
+                raise CommandError("--extended is a reflection model's option: it applies to reflectance "
+                                   "(bcrf) data and --model brdf")
+            model += "-ext"
         init = parse_init(args.init, model)
         bounds = parse_bounds(args.bounds, model)
         fixed = parse_init(getattr(args, "fix", None), model, "--fix")

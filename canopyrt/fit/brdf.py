@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import xarray as xr
 
-from .engine import BRDF, BRDF_ANISO, fit_spectra
+from .engine import BRDF, BRDF_ANISO, BRDF_ANISO_EXT, BRDF_EXT, fit_spectra
 
 DEFAULT_INIT = dict(BRDF.init)
 """Initial values: kd 0.05, ks 0.3, n 1.5, alpha 0.3."""
@@ -36,7 +36,7 @@ def fit_brdf(measurements, wavelengths=None, sample=None, init=None, bounds=None
              stability=True, stability_threshold=0.1, smooth_nm=0, remove_outliers=False,
              workers=None, progress=True, fixed=None, tie=None, tie_by="sample",
              tie_smooth_nm=None, tilt=False, free=None, exclude_near_source=0.0,
-             anisotropic=False) -> xr.Dataset:
+             anisotropic=False, extended=False) -> xr.Dataset:
     """Fit :class:`~canopyrt.bsdf.MicrofacetBRDF` ``(kd, ks, n, alpha)`` per wavelength, ``ks`` held
     at 1 unless freed (:data:`HELD`; ``free=("ks",)``, or ``tie``/``fixed`` naming it).
 
@@ -62,8 +62,19 @@ def fit_brdf(measurements, wavelengths=None, sample=None, init=None, bounds=None
     those of ``alpha``. In the principal plane ``alpha_y`` only scales the lobe (the
     distribution's normalisation), as ``n`` does: a principal-plane set alone cannot separate
     them, and the identifiability warning says so.
+
+    ``extended=True`` adds the parameters of the extended leaf BRDF
+    (``MicrofacetBRDF(..., sigma, alpha_b, w_b)``): Oren and Nayar's roughness ``sigma`` of the
+    diffuse base (0..1.5 rad) and a second, isotropic lobe of roughness ``alpha_b`` holding the
+    share ``w_b`` of the specular term. They are held at their neutral values (0, moot, 0: the
+    plain model) unless ``free``, ``tie`` or ``fixed`` names them. A surface's roughness is the
+    same at every wavelength and one wavelength's views determine it only weakly, so tie it:
+    ``fit_brdf(..., extended=True, tie="sigma")`` gives each leaf one ``sigma``.
     """
-    spec = BRDF_ANISO if anisotropic else BRDF
+    if extended:
+        spec = BRDF_ANISO_EXT if anisotropic else BRDF_EXT
+    else:
+        spec = BRDF_ANISO if anisotropic else BRDF
     return fit_spectra(spec, measurements, wavelengths=wavelengths, sample=sample, init=init,
                        bounds=bounds, stability=stability,
                        stability_threshold=stability_threshold, smooth_nm=smooth_nm,

@@ -133,7 +133,7 @@ IQR_FACTOR = 1.5
 class ModelSpec:
     """What the engine needs to know about a model."""
 
-    model: str  # "btdf" | "brdf" | "brdf-aniso"
+    model: str  # "btdf" | "brdf" | "brdf-aniso" | "brdf-ext" | "brdf-aniso-ext"
     quantity: str  # "bctf" | "bcrf"
     params: tuple
     init: dict
@@ -183,9 +183,38 @@ BRDF_ANISO = ModelSpec(
 principal plane (``alpha``, the frame's ``x`` axis, ``phi_o = 0/180``) and one across it
 (``alpha_y``); the leaf's axis is taken to lie in the principal plane."""
 
-SPECS = {"btdf": BTDF, "brdf": BRDF, "brdf-aniso": BRDF_ANISO}
+_LOBES = dict(
+    init={"sigma": 0.0, "alpha_b": 0.6, "w_b": 0.0},
+    lower={"sigma": 0.0, "alpha_b": 0.02, "w_b": 0.0},
+    upper={"sigma": 1.5, "alpha_b": 1.0, "w_b": 1.0},
+    long_names={"sigma": "Oren-Nayar roughness of the diffuse base (rad)",
+                "alpha_b": "GGX roughness of the second lobe",
+                "w_b": "share of the specular term in the second lobe"},
+    held=(("sigma", 0.0), ("alpha_b", 0.6), ("w_b", 0.0)),
+)
+"""The extension's parameters: start, bounds (sigma up to 1.5 rad, beyond which Oren and Nayar's
+A and B barely change) and holds (the neutral values: a Lambertian base, no second lobe)."""
+
+
+def _extended(spec, model):
+    return ModelSpec(
+        model=model, quantity="bcrf", params=spec.params + K.BRDF_LOBE_PARAMS,
+        init={**spec.init, **_LOBES["init"]}, lower={**spec.lower, **_LOBES["lower"]},
+        upper={**spec.upper, **_LOBES["upper"]}, long_names={**spec.long_names, **_LOBES["long_names"]},
+        held=spec.held + _LOBES["held"])
+
+
+BRDF_EXT = _extended(BRDF, "brdf-ext")
+""":data:`BRDF` extended by an Oren-Nayar base (``sigma``) and a second isotropic lobe
+(``alpha_b``, ``w_b``), all three held at their neutral values unless freed, tied or fixed."""
+BRDF_ANISO_EXT = _extended(BRDF_ANISO, "brdf-aniso-ext")
+""":data:`BRDF_ANISO` extended as :data:`BRDF_EXT`."""
+
+SPECS = {"btdf": BTDF, "brdf": BRDF, "brdf-aniso": BRDF_ANISO, "brdf-ext": BRDF_EXT,
+         "brdf-aniso-ext": BRDF_ANISO_EXT}
 _KERNELS = {"btdf": (K.bctf_residual, K.bctf_jacobian), "brdf": (K.bcrf_residual, K.bcrf_jacobian),
-            "brdf-aniso": (K.bcrf_residual, K.bcrf_jacobian)}
+            "brdf-aniso": (K.bcrf_residual, K.bcrf_jacobian), "brdf-ext": (K.bcrf_residual, K.bcrf_jacobian),
+            "brdf-aniso-ext": (K.bcrf_residual, K.bcrf_jacobian)}
 
 
 # --------------------------------------------------------------------------------- preprocessing
@@ -255,6 +284,8 @@ class _Fitter:
         self.np = len(self.names)
         self.free = np.ones(self.np, dtype=bool) if free is None else np.asarray(free, dtype=bool)
         self.nfree = int(self.free.sum())
+        # a free second lobe makes the least squares multimodal (see _fit_wavelength)
+        self.two_lobes = any(self.free[j] for j, k in enumerate(self.names) if k in ("alpha_b", "w_b"))
         self.held = None       # values of the fixed parameters at the wavelength being fitted
         self.residual_kernel, self.jacobian_kernel = _KERNELS[model]
         self.dirs = np.ascontiguousarray(dirs, dtype=np.float64)
@@ -375,10 +406,11 @@ def _fit_wavelength(fitter, y, init, prev, stability, threshold, k_stab):
         return res
     nfev = res["nfev"]
     restarts = retried = 0
-    if res["at_bound"] and prev is not None and np.all(np.isfinite(prev)):
+    if (res["at_bound"] or fitter.two_lobes) and prev is not None and np.all(np.isfinite(prev)):
         # a fit that ends on a bound may have slid into a corner from the common start (lmfit's
-        # bound transform bends the path): try again from the neighbouring wavelength's answer,
-        # keep the lower chi-square
+        # bound transform bends the path), and two free specular lobes may end up in each
+        # other's roles: try again from the neighbouring wavelength's answer, keep the lower
+        # chi-square
         try:
             new = fitter.fit(prev)
         except Exception:  # noqa: BLE001

@@ -1,0 +1,137 @@
+"""Fitting the extended leaf BRDF (``extended=True`` / ``--extended``): Oren-Nayar's ``sigma`` and
+a second lobe (``alpha_b``, ``w_b``).
+
+Independent reference: goniometer measurements made here through the public
+``MicrofacetBRDF(..., sigma=, alpha_b=, w_b=).eval`` (test_fit_tilt's generator: one source
+zenith of 30 deg, 43 views over the hemisphere). Noise free, the fit recovers the generator's
+parameters and fits to rounding. The fit kernels' Jacobian is checked against central
+differences of the fit kernels' own model, within the kernel's forward-difference truncation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from canopyrt.cli import main
+from canopyrt.fit import IdentifiabilityWarning
+from canopyrt.fit import kernels as K
+from canopyrt.fit.brdf import fit_brdf
+from test_fit_tilt import SETS, hemisphere_views, tilted_measurements
+
+ROUGH = dict(SETS, sigma=np.full(6, 0.5))
+"""test_fit_tilt's leaf with an Oren-Nayar base of roughness 0.5 rad at every wavelength."""
+TWO = dict(SETS, alpha=np.full(6, 0.08), alpha_b=np.full(6, 0.6), w_b=np.linspace(0.2, 0.5, 6))
+"""A sharp glint (alpha 0.08) beside a broad sheen holding 20-50 % of the specular term."""
+
+
+@pytest.mark.parametrize("layout", [7, 8])
+def test_jacobian_matches_central_differences(layout):
+    dirs = K.goniometer_dirs(*hemisphere_views(), transmission=False)
+    ps = {7: (np.array([0.1, 1.0, 1.7, 0.15, 0.5, 0.6, 0.3]), np.array([0.3, 0.7, 2.5, 0.5, 1.2, 0.05, 0.8])),
+          8: (np.array([0.1, 1.0, 1.7, 0.15, 0.4, 0.5, 0.6, 0.3]),
+              np.array([0.02, 0.6, 2.5, 0.6, 0.08, 0.9, 0.2, 0.6]))}[layout]
+    names = K.BRDF_LAYOUTS[2 if layout == 7 else 3]
+    for p in ps:
+        jac = np.empty((dirs.shape[0], layout))
+        K.bcrf_jacobian(dirs, p, jac)
+        for j in range(layout):
+            h = 1e-6 * max(1.0, abs(p[j]))
+            up, dn = p.copy(), p.copy()
+            up[j] += h
+            dn[j] -= h
+            a, b = np.empty(dirs.shape[0]), np.empty(dirs.shape[0])
+            K.bcrf_model(dirs, up, a)
+            K.bcrf_model(dirs, dn, b)
+            ref = (a - b) / (2 * h)
+            np.testing.assert_allclose(jac[:, j], ref, rtol=1e-4, atol=1e-5 * np.abs(ref).max() + 1e-12,
+                                       err_msg=f"column {names[j]}")
+
+
+def test_the_kernel_model_is_the_bsdf_library_s():
+    """The fit kernels' BCRF is pi times MicrofacetBRDF.eval for every layout."""
+    from canopyrt.bsdf import MicrofacetBRDF
+
+    dirs = K.goniometer_dirs(*hemisphere_views(), transmission=False)
+    wi, wo = dirs[:, :3], dirs[:, 3:]
+    for p, kw in (([0.1, 1.0, 1.7, 0.15, 0.5, 0.6, 0.3], dict(alpha_y=None)),
+                  ([0.1, 0.9, 1.7, 0.15, 0.4, 0.5, 0.6, 0.3], {})):
+        out = np.empty(dirs.shape[0])
+        K.bcrf_model(dirs, np.array(p), out)
+        if len(p) == 7:
+            b = MicrofacetBRDF(*p[:4], None, *p[4:])
+        else:
+            b = MicrofacetBRDF(*p)
+        np.testing.assert_allclose(out, np.pi * b.eval(wi, wo), rtol=1e-12)
+
+
+def test_held_extension_is_the_plain_fit():
+    """Nothing freed: sigma, alpha_b and w_b stay at their neutral values and the fit is the
+    plain BRDF's, to the optimiser's rounding."""
+    ds = tilted_measurements(0.0, 0.0)
+    plain = fit_brdf(ds, workers=1, progress=False)
+    ext = fit_brdf(ds, extended=True, workers=1, progress=False)
+    assert ext.attrs["model"] == "brdf-ext"
+    assert set(ext.attrs["held"].split(",")) == {"ks", "sigma", "alpha_b", "w_b"}
+    assert np.all(ext["sigma"].values == 0.0) and np.all(ext["w_b"].values == 0.0)
+    for k in ("kd", "n", "alpha"):
+        np.testing.assert_allclose(ext[k].values, plain[k].values, rtol=1e-6)
+
+
+def test_a_rough_base_is_recovered_free_and_tied():
+    ds = tilted_measurements(0.0, 0.0, sets=ROUGH)
+    with pytest.warns(IdentifiabilityWarning, match="kd from sigma|sigma from kd"):
+        # one wavelength's views barely tell the base's level from its groove term
+        free = fit_brdf(ds, extended=True, free=("sigma",), workers=1, progress=False)
+    assert free["sigma"].values == pytest.approx(0.5, rel=0.01)
+    assert np.all(free["nrmse"].values < 1e-6) and not free["at_bound"].any()
+    tied = fit_brdf(ds, extended=True, tie="sigma", workers=1, progress=False)
+    assert np.all(tied["sigma"].values == tied["sigma"].values[0])
+    assert float(tied["sigma"].values[0]) == pytest.approx(0.5, rel=1e-3)
+    for k in ("kd", "n", "alpha"):
+        assert tied[k].values == pytest.approx(ROUGH[k], rel=1e-3), k
+    # the Lambertian base cannot: its misfit is the groove term's, smallest at the darkest kd (0.05)
+    assert np.all(fit_brdf(ds, workers=1, progress=False)["nrmse"].values > 0.005)
+
+
+def two_source_measurements(sets, zeniths=(20.0, 50.0)):
+    """A level leaf seen from test_fit_tilt's 43 views at each source zenith of ``zeniths``."""
+    from canopyrt.bsdf import MicrofacetBRDF
+
+    ti, to, po = (np.concatenate(x) for x in zip(*(hemisphere_views(z) for z in zeniths)))
+    dirs = K.goniometer_dirs(ti, to, po, transmission=False)
+    v = np.pi * MicrofacetBRDF(**sets, check=False).eval(dirs[:, :3], dirs[:, 3:])
+    return xr.Dataset({"bcrf": (("view", "wavelength"), v, {"units": "1"})},
+                      coords={"wavelength": np.arange(600.0, 606.0), "sample": ("view", np.full(ti.size, "leaf")),
+                              "theta_i": ("view", ti), "theta_o": ("view", to), "phi_o": ("view", po)},
+                      attrs={"quantity": "bcrf", "source": "test"})
+
+
+def test_a_second_lobe_is_recovered_from_two_source_zeniths():
+    """With one source zenith a broad second lobe trades against kd and n (the identifiability
+    warning says so); two zeniths separate them."""
+    with pytest.warns(IdentifiabilityWarning, match="w_b"):
+        fit_brdf(tilted_measurements(0.0, 0.0, sets=TWO), extended=True, free=("alpha_b", "w_b"),
+                 workers=1, progress=False)
+    res = fit_brdf(two_source_measurements(TWO), extended=True, free=("alpha_b", "w_b"), workers=1,
+                   progress=False, init={"alpha": 0.1, "w_b": 0.3})
+    for k in ("kd", "n", "alpha", "alpha_b", "w_b"):
+        assert res[k].values == pytest.approx(TWO[k], rel=0.01), k
+    assert np.all(res["nrmse"].values < 1e-6)
+
+
+def test_cli_extended(tmp_path, capsys):
+    path = tmp_path / "m.nc"
+    tilted_measurements(0.0, 0.0, sets=ROUGH).to_netcdf(path)
+    out = tmp_path / "p.nc"
+    assert main(["fit", str(path), "-o", str(out), "--workers", "1", "--extended", "--tie", "sigma",
+                 "--quiet", "--no-report"]) == 0, capsys.readouterr().err
+    with xr.open_dataset(out) as res:
+        assert float(res["sigma"].values[0]) == pytest.approx(0.5, rel=1e-3)
+        assert "--extended" in res.attrs["command"] and res.attrs["model"] == "brdf-ext"
+    capsys.readouterr()
+    bctf = tilted_measurements(0.0, 0.0).rename(bcrf="bctf").assign_attrs(quantity="bctf")
+    bctf.to_netcdf(tmp_path / "t.nc")
+    assert main(["fit", str(tmp_path / "t.nc"), "-o", str(tmp_path / "r.nc"), "--extended"]) == 2
+    assert "--extended" in capsys.readouterr().err
