@@ -56,7 +56,8 @@ def test_plot_writes_png(tmp_path, capsys):
 @pytest.mark.parametrize("extra", [["--model", "leaf", "--log", "--side", "back"],
                                    ["--model", "leaf", "--plane"],
                                    ["--model", "brdf", "--plane", "--log"],
-                                   ["--model", "leaf", "--alpha-r", "0.1", "--alpha-y-r", "0.5"]])
+                                   ["--model", "leaf", "--alpha-r", "0.1", "--alpha-y-r", "0.5"],
+                                   ["--model", "brdf", "--sigma", "0.5", "--alpha-b", "0.6", "--w-b", "0.3"]])
 def test_plot_other_models(tmp_path, extra):
     out = tmp_path / "y.png"
     assert main(["bsdf", "plot", *extra, "--theta-i", "0", "45", "--resolution", "20",
@@ -68,6 +69,8 @@ def test_plot_other_models(tmp_path, extra):
     (["--n", "0.5"], ("n =", "--n")),
     (["--model", "brdf", "--alpha-r", "0"], ("alpha =", "--alpha-r")),
     (["--model", "brdf", "--alpha-y-r", "-1"], ("alpha_y =", "--alpha-y-r")),
+    (["--model", "brdf", "--sigma", "-0.5"], ("sigma =", "--sigma")),
+    (["--model", "brdf", "--w-b", "0.3"], ("alpha_b",)),
     (["--model", "leaf", "--kd", "0.6", "--kL", "0.6", "--beta", "0"], ("albedo",)),
     (["--theta-i", "95"], ("--theta-i",)),
 ])

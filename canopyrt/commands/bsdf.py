@@ -21,7 +21,8 @@ THETA_I_DEFAULT = (0.0, 15.0, 30.0, 45.0, 60.0, 75.0)
 
 # Parameter names in the classes' error messages -> the option that sets them.
 _BTDF_OPTS = {"kL": "--kL", "n": "--n", "alpha": "--alpha", "alpha2": "--alpha2", "beta": "--beta"}
-_BRDF_OPTS = {"kd": "--kd", "ks": "--ks", "n": "--n-r", "alpha": "--alpha-r", "alpha_y": "--alpha-y-r"}
+_BRDF_OPTS = {"kd": "--kd", "ks": "--ks", "n": "--n-r", "alpha": "--alpha-r", "alpha_y": "--alpha-y-r",
+              "sigma": "--sigma", "alpha_b": "--alpha-b", "w_b": "--w-b"}
 
 
 def add_parser(subparsers):
@@ -58,6 +59,12 @@ def add_parser(subparsers):
                    help="GGX roughness of the reflection lobe, > 0 (along x, with --alpha-y-r)")
     r.add_argument("--alpha-y-r", dest="alpha_y_r", type=float, default=None,
                    help="GGX roughness across x (along y), > 0: an anisotropic lobe (default: --alpha-r)")
+    r.add_argument("--sigma", type=float, default=0.0,
+                   help="Oren-Nayar roughness of the diffuse base in radians, >= 0 (0: Lambertian)")
+    r.add_argument("--alpha-b", dest="alpha_b", type=float, default=None,
+                   help="GGX roughness of a second reflection lobe, > 0 (with --w-b)")
+    r.add_argument("--w-b", dest="w_b", type=float, default=0.0,
+                   help="share of the specular term in the second lobe, 0..1 (0: one lobe)")
     v = plot.add_argument_group("view")
     v.add_argument("--theta-i", dest="theta_i", type=float, nargs="+", default=list(THETA_I_DEFAULT),
                    metavar="DEG", help="incidence zenith angles in degrees, each in [0, 90)")
@@ -98,7 +105,8 @@ def make_model(args):
                       alpha2=args.alpha2, beta=args.beta)
     if args.model in ("brdf", "leaf"):
         brdf = _build(MicrofacetBRDF, _BRDF_OPTS, "--kd, --ks", kd=args.kd, ks=args.ks, n=args.n_r, alpha=args.alpha_r,
-                      alpha_y=getattr(args, "alpha_y_r", None))
+                      alpha_y=getattr(args, "alpha_y_r", None), sigma=getattr(args, "sigma", 0.0),
+                      alpha_b=getattr(args, "alpha_b", None), w_b=getattr(args, "w_b", 0.0))
     if args.model == "btdf":
         return btdf, ("btdf",)
     if args.model == "brdf":
