@@ -135,3 +135,61 @@ def test_cli_extended(tmp_path, capsys):
     bctf.to_netcdf(tmp_path / "t.nc")
     assert main(["fit", str(tmp_path / "t.nc"), "-o", str(tmp_path / "r.nc"), "--extended"]) == 2
     assert "--extended" in capsys.readouterr().err
+
+
+TIED = dict(SETS, alpha=np.full(6, 0.08), sigma=np.full(6, 0.4), alpha_b=np.full(6, 0.5),
+            w_b=np.linspace(0.2, 0.5, 6))
+"""A rough leaf whose surface roughnesses are the same at every wavelength, its sheen's share not."""
+
+
+def test_two_tied_roughnesses_are_found_jointly():
+    """tie=("sigma", "alpha_b"): one value of each per leaf from the joint profile, the share
+    w_b fitted per wavelength; noise free, the generator's leaf to 1e-3."""
+    ds = two_source_measurements(TIED)
+    res = fit_brdf(ds, extended=True, tie=("sigma", "alpha_b"), free=("w_b",), workers=1, progress=False,
+                   init={"alpha": 0.1, "sigma": 0.2, "alpha_b": 0.3, "w_b": 0.3})
+    for k in ("sigma", "alpha_b"):
+        assert np.all(res[k].values == res[k].values[0]) and float(res.attrs[f"tied_{k}"]) == res[k].values[0]
+        assert float(res.attrs[f"tied_{k}"]) == pytest.approx(TIED[k][0], rel=1e-3), k
+    for k in ("kd", "n", "alpha", "w_b"):
+        assert res[k].values == pytest.approx(TIED[k], rel=1e-3), k
+
+
+def test_joint_profile_of_a_quadratic():
+    """profile_values on an exact quadratic X^2(v) = c + (v - a)^T A (v - a): the minimum a and
+    the standard errors of linearised least squares, cov = 2 s^2 H^-1 with the Hessian H = 2 A,
+    i.e. sqrt(s^2 (A^-1)_jj), s^2 = c / (observations - fitted)."""
+    from canopyrt.fit.tie import profile_values
+
+    a = np.array([0.3, 0.7])
+    A = np.array([[400.0, 120.0], [120.0, 90.0]])
+    c = 5.0
+
+    def chi2(v):
+        d = np.asarray(v) - a
+        return c + d @ A @ d
+
+    v, se = profile_values(chi2, [0.5, 0.5], [0.0, 0.0], [1.0, 1.0], 110, 10)
+    np.testing.assert_allclose(v, a, atol=2e-3)
+    ref = np.sqrt((c / 100.0) * np.diag(np.linalg.inv(A)))
+    np.testing.assert_allclose(se, ref, rtol=0.02)
+    # the minimum beyond a bound: the value on it, its error unknown
+    v, se = profile_values(lambda w: chi2(np.asarray(w) + [0.5, 0.0]), [0.5, 0.5], [0.0, 0.0], [1.0, 1.0], 110, 10)
+    assert v[0] == pytest.approx(0.0, abs=2e-3) and np.isnan(se[0])
+
+
+def test_cli_ties_several_parameters(tmp_path, capsys):
+    path = tmp_path / "m.nc"
+    two_source_measurements(TIED).to_netcdf(path)
+    out = tmp_path / "p.nc"
+    base = ["fit", str(path), "--workers", "1", "--extended", "--quiet", "--no-report"]
+    assert main(base + ["-o", str(out), "--tie", "sigma,alpha_b", "--free", "w_b", "--init", "alpha=0.1",
+                        "sigma=0.2", "alpha_b=0.3", "w_b=0.3"]) == 0, capsys.readouterr().err
+    with xr.open_dataset(out) as res:
+        assert float(res.attrs["tied_sigma"]) == pytest.approx(0.4, rel=1e-3)
+        assert float(res.attrs["tied_alpha_b"]) == pytest.approx(0.5, rel=1e-3)
+        assert "--tie sigma,alpha_b" in res.attrs["command"]
+    capsys.readouterr()
+    for bad, says in ((["--tie", "sigma,sigma"], "once"), (["--tie", "sigma,alpha_b", "--tie-smooth-nm", "50"], "one")):
+        assert main(base + ["-o", str(tmp_path / "q.nc")] + bad) == 2
+        assert says in capsys.readouterr().err

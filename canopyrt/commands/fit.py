@@ -240,9 +240,9 @@ def add_parser(subparsers):
     g.add_argument("--free", nargs="+", default=None, metavar="NAME",
                    help="fit a parameter the model holds by default (the BRDF holds ks at 1: its lobe's "
                         "size is set by n), e.g. --free ks")
-    g.add_argument("--tie", default=None, metavar="NAME",
+    g.add_argument("--tie", default=None, metavar="NAME[,NAME]",
                    help="give a parameter one value for every wavelength, the one that fits the whole "
-                        "spectrum best (a profile fit), e.g. n")
+                        "spectrum best (a profile fit), e.g. n; several, comma-separated, are found jointly")
     g.add_argument("--tie-by", dest="tie_by", choices=("sample", "species", "all"), default="sample",
                    help="with --tie: one value per sample, per species (a species column) or for all")
     g.add_argument("--tie-smooth-nm", dest="tie_smooth_nm", type=float, default=None, metavar="NM",
@@ -488,7 +488,8 @@ def _fit_kwargs(wavelengths, args, init, bounds, fixed=None):
     if fixed:
         kw["fixed"] = fixed
     if getattr(args, "tie", None):
-        kw["tie"], kw["tie_by"] = args.tie, args.tie_by
+        names = args.tie.split(",")
+        kw["tie"], kw["tie_by"] = (names[0] if len(names) == 1 else tuple(names)), args.tie_by
         if getattr(args, "tie_smooth_nm", None) is not None:
             kw["tie_smooth_nm"] = args.tie_smooth_nm
     if getattr(args, "tilt", False):
@@ -606,10 +607,16 @@ def run(args) -> int:
         if getattr(args, "tie_smooth_nm", None) is not None and not getattr(args, "tie", None):
             raise CommandError("--tie-smooth-nm needs --tie NAME: the parameter whose spectrum to smooth")
         if getattr(args, "tie", None):
-            args.tie = _canonical(args.tie.strip(), model, "--tie", args.tie)
-            if args.tie in fixed:
-                raise CommandError(f"--tie {args.tie} and --fix {args.tie}=...: a parameter is tied or fixed, not both")
+            names = [_canonical(k.strip(), model, "--tie", k) for k in args.tie.split(",") if k.strip()]
+            for k in names:
+                if k in fixed:
+                    raise CommandError(f"--tie {k} and --fix {k}=...: a parameter is tied or fixed, not both")
+            if len(set(names)) != len(names):
+                raise CommandError(f"--tie {args.tie}: name each parameter once")
+            args.tie = ",".join(names)
             smooth = getattr(args, "tie_smooth_nm", None)
+            if smooth is not None and len(names) > 1:
+                raise CommandError(f"--tie-smooth-nm smooths one parameter's spectrum, not {args.tie}: tie one")
             if smooth is not None and (not math.isfinite(smooth) or smooth <= 0 or args.tie_by != "sample"):
                 raise CommandError(f"--tie-smooth-nm {smooth:g}: give a width > 0 nm, with --tie-by sample "
                                    "(each sample's own spectrum is smoothed)")

@@ -878,7 +878,8 @@ def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bo
             kept.update({n: inputs(n) for n in names})
             tied = _tied_values(spec, tie, tie_by, ds, names, kept, ini, lo, hi, free, workers, box, progress)
         elif tie_smooth_nm is not None:
-            _check_tie(spec, tie, free)
+            if len(_check_tie(spec, tie, free)) != 1:
+                raise ValueError("tie_smooth_nm= smooths one parameter's spectrum: tie one parameter")
             if tie_by != "sample" or not (float(tie_smooth_nm) > 0):
                 raise ValueError("tie_smooth_nm= (a width in nm > 0) smooths each sample's own spectrum: "
                                  "give tie_by='sample'")
@@ -893,11 +894,12 @@ def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bo
                 held = (k, spectrum)
                 tied_s = (k, spectrum, np.nan, float(tie_smooth_nm))
             elif name in tied:
-                k, v, se, group = tied[name]
+                ks, vs, ses, group = tied[name]
                 ini_s = list(ini)
-                ini_s[k] = v
-                free_s = [f and j != k for j, f in enumerate(free)]
-                tied_s = (k, v, se, group)
+                for k, v in zip(ks, vs):
+                    ini_s[k] = float(v)
+                free_s = [f and j not in ks for j, f in enumerate(free)]
+                tied_s = (ks, vs, ses, group)
             desc = f"fit {spec.model}" + (f" {name}" if len(names) > 1 else "")
             raw = _run_fits(spec.model, dirs, src_index, sources.size, vals, ini_s, lo, hi,
                             stability, threshold, workers, progress, box, desc, free_s, held)
@@ -957,16 +959,19 @@ def near_source(dirs, deg):
     return c >= math.cos(math.radians(deg)) - 1e-12
 
 
-def _check_tie(spec, tie, free) -> int:
-    """The index of the one parameter ``tie`` names; errors say what to change."""
+def _check_tie(spec, tie, free) -> list:
+    """The indices of the parameters ``tie`` names (a name or a sequence of names); errors say
+    what to change."""
     names_t = [tie] if isinstance(tie, str) else list(tie or ())
-    if len(names_t) != 1 or names_t[0] not in spec.params:
-        raise ValueError(f"tie= takes one parameter of the {spec.model.upper()} model ({', '.join(spec.params)}), "
-                         f"not {tie!r}")
-    k = spec.params.index(names_t[0])
-    if not free[k]:
-        raise ValueError(f"{names_t[0]} is both fixed and tied: give it to one of fixed= or tie=")
-    return k
+    bad = [k for k in names_t if k not in spec.params]
+    if not names_t or bad or len(set(names_t)) != len(names_t):
+        raise ValueError(f"tie= takes parameters of the {spec.model.upper()} model ({', '.join(spec.params)}), "
+                         f"each once, not {tie!r}")
+    ks = [spec.params.index(k) for k in names_t]
+    both = [spec.params[k] for k in ks if not free[k]]
+    if both:
+        raise ValueError(f"{both[0]} is both fixed and tied: give it to one of fixed= or tie=")
+    return ks
 
 
 def _smooth_spectrum(spec, dirs, src_index, sources, vals, wl, k, ini, lo, hi, free, stability, threshold,
@@ -985,13 +990,14 @@ def _smooth_spectrum(spec, dirs, src_index, sources, vals, wl, k, ini, lo, hi, f
 
 
 def _tied_values(spec, tie, tie_by, ds, names, prepared, ini, lo, hi, free, workers, box, progress):
-    """``{sample: (parameter index, value, standard error, group)}`` of the tied parameter
-    (:mod:`canopyrt.fit.tie`; ``prepared``: each sample's fit inputs), one value per group of samples: each sample (``tie_by="sample"``),
+    """``{sample: (parameter indices, values, standard errors, group)}`` of the tied parameters
+    (:mod:`canopyrt.fit.tie`; ``prepared``: each sample's fit inputs), one value each per group
+    of samples (several parameters are found jointly): each sample (``tie_by="sample"``),
     each species (``"species"``: the measurements' per-view ``species`` coordinate) or all
     (``"all"``)."""
-    from .tie import profile_value, search_columns
+    from .tie import profile_values, search_columns
 
-    k = _check_tie(spec, tie, free)
+    ks = _check_tie(spec, tie, free)
     if tie_by == "sample":
         groups = {n: [n] for n in names}
     elif tie_by == "all":
@@ -1010,14 +1016,15 @@ def _tied_values(spec, tie, tie_by, ds, names, prepared, ini, lo, hi, free, work
             groups.setdefault(kinds[0], []).append(n)
     else:
         raise ValueError(f"tie_by must be 'sample', 'species' or 'all', not {tie_by!r}")
-    fixed_free = [f and j != k for j, f in enumerate(free)]
+    fixed_free = [f and j not in ks for j, f in enumerate(free)]
     out = {}
     for group, members in groups.items():
-        cols = {n: search_columns(prepared[n][3].shape[1]) for n in members}
+        cols = {n: search_columns(prepared[n][3].shape[1], len(ks)) for n in members}
 
         def chi2(v, members=members, cols=cols):
             start = list(ini)
-            start[k] = float(v)
+            for k, x in zip(ks, v):
+                start[k] = float(x)
             total = 0.0
             for n in members:
                 dirs, src, sources, vals = prepared[n]
@@ -1028,10 +1035,10 @@ def _tied_values(spec, tie, tie_by, ds, names, prepared, ini, lo, hi, free, work
             return total
 
         obs = sum(int(np.isfinite(prepared[n][3][:, cols[n]]).sum()) for n in members)
-        fitted = sum(cols[n].size for n in members) * int(sum(fixed_free)) + 1
-        v, se = profile_value(chi2, float(lo[k]), float(hi[k]), obs, fitted)
+        fitted = sum(cols[n].size for n in members) * int(sum(fixed_free)) + len(ks)
+        vs, ses = profile_values(chi2, [ini[k] for k in ks], [lo[k] for k in ks], [hi[k] for k in ks], obs, fitted)
         for n in members:
-            out[n] = (k, v, se, group)
+            out[n] = (ks, vs, ses, group)
     return out
 
 
@@ -1107,13 +1114,14 @@ def _to_dataset(spec, raw, wl, sources, name, ds, ini, lo, hi, smooth_nm, remove
         attrs[f"upper_{p}"] = float(hi[j])
         if free is not None and not free[j]:
             attrs[f"fixed_{p}"] = float(ini[j])
-    if tied is not None and np.ndim(tied[1]) == 0:      # one value for every wavelength: the profile fit
-        k, v, se, group = tied
-        p = names[k]
-        data[p + "_stderr"] = ("wavelength", np.full(wl.size, se), {
-            "units": "1", "long_name": f"standard error of the tied {p} (profile curvature)"})
-        attrs[f"tied_{p}"] = float(v)
-        attrs[f"tied_{p}_stderr"] = float(se)
+    if tied is not None and not isinstance(tied[0], (int, np.integer)):   # one value each: the profile fit
+        ks, vs, ses, group = tied
+        for k, v, se in zip(ks, vs, ses):
+            p = names[k]
+            data[p + "_stderr"] = ("wavelength", np.full(wl.size, float(se)), {
+                "units": "1", "long_name": f"standard error of the tied {p} (profile curvature)"})
+            attrs[f"tied_{p}"] = float(v)
+            attrs[f"tied_{p}_stderr"] = float(se)
         attrs["tie_group"] = str(group)
     elif tied is not None:                               # a smooth spectrum
         k, v, se, width = tied

@@ -440,7 +440,9 @@ class _quiet_nanmean:
 _PARAM_LABEL = {"kL": "kL (Lambertian transmittance)", "n": "n (refractive index)",
                 "alpha": "α (GGX roughness)", "alpha2": "α2 (weight of the rough-front slab)",
                 "beta": "β (optical depth)", "kd": "kd (diffuse reflectance)",
-                "ks": "ks (specular scale)"}
+                "ks": "ks (specular scale)", "alpha_y": "α_y (GGX roughness across)",
+                "sigma": "σ (Oren-Nayar roughness, rad)", "alpha_b": "α_b (second lobe's roughness)",
+                "w_b": "w_b (second lobe's share)"}
 
 
 def _attr_float(result, key, default):
@@ -492,6 +494,10 @@ def parameters_figure(result, sample=None):
                 ax.axhline(b, color="grey", ls="--", lw=0.8, label="fit bound" if first else None)
                 first = False
         _shade_failures(ax, wl, ok)
+        ax.ticklabel_format(axis="y", useOffset=False)
+        if yhi - ylo < 1e-6 * max(1.0, abs(yhi)):       # a held or tied value: a readable span about it
+            pad = max(0.05 * abs(yhi), 0.01)
+            ax.set_ylim(ylo - pad, yhi + pad)
         ax.set_title(_PARAM_LABEL.get(p, p), fontsize=9)
         ax.set_xlabel("wavelength (nm)")
         ax.grid(True, alpha=0.3)
