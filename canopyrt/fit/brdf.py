@@ -69,7 +69,12 @@ def fit_brdf(measurements, wavelengths=None, sample=None, init=None, bounds=None
     share ``w_b`` of the specular term. They are held at their neutral values (0, moot, 0: the
     plain model) unless ``free``, ``tie`` or ``fixed`` names them. A surface's roughness is the
     same at every wavelength and one wavelength's views determine it only weakly, so tie it:
-    ``fit_brdf(..., extended=True, tie="sigma")`` gives each leaf one ``sigma``.
+    ``fit_brdf(..., extended=True, tie="sigma")`` gives each leaf one ``sigma``: on 30 measured
+    leaves over the hemisphere, with ``anisotropic=True, tilt=True, exclude_near_source=15``, it
+    lowered the median NRMSE from 0.030 to 0.027 with 98 % of the wavelengths usable
+    (``experiments/real_leaf_fits/``). A second lobe with its roughness tied too
+    (``tie=("sigma", "alpha_b"), free=("w_b",)``) fits closer still (0.024) but leaves its share
+    on 0 at a sixth of the wavelengths.
     """
     if extended:
         spec = BRDF_ANISO_EXT if anisotropic else BRDF_EXT

@@ -6,7 +6,7 @@
 beside this script: the measured workbooks are public but unlicensed, so canopyrt ships none of
 them and nothing is fetched; they are read from where you put them). ``--leaves`` leaves, spread
 over the species, are converted to a measurement file in a temporary folder and fitted over all
-their 2,101 wavelengths (400-2500 nm) with ``canopyrt.fit.fit_brdf`` on all cores, eight ways:
+their 2,101 wavelengths (400-2500 nm) with ``canopyrt.fit.fit_brdf`` on all cores, ten ways (an eleventh on request):
 
 * ``ks and n free``: every parameter fitted at every wavelength (``free=("ks",)``);
 * ``n fixed at 1.5, ks free``: the cuticle's refractive index held instead (``fixed={"n": 1.5}``);
@@ -18,7 +18,14 @@ their 2,101 wavelengths (400-2500 nm) with ``canopyrt.fit.fit_brdf`` on all core
   within :data:`NEAR_SOURCE_DEG` of the source (``exclude_near_source``), where the instrument
   shades the spot it measures;
 * ``anisotropic, ...``: the anisotropic lobe (``anisotropic=True``: roughness ``alpha`` along the
-  principal plane, ``alpha_y`` across it), without and with the tilt, near-source views left out.
+  principal plane, ``alpha_y`` across it), without and with the tilt, near-source views left out;
+* ``..., Oren-Nayar base, sigma one per leaf``: the default and the last on a rough diffuse base
+  (``extended=True, tie="sigma"``), near-source views left out: Oren and Nayar's roughness, one
+  value per leaf (a property of its surface, the same at every wavelength), found by the profile
+  over 64 wavelengths (:mod:`canopyrt.fit.tie`);
+* ``the same with a second lobe, ...`` (only with ``--only``, see :data:`ON_REQUEST`): a second
+  GGX lobe beside it, its roughness tied per leaf with ``sigma`` (found jointly), its share
+  ``w_b`` fitted per wavelength.
 
 Per configuration: the wall time, the median over leaves of the median NRMSE over 450-2300 nm,
 the share of wavelengths that converged, that are usable (converged and at no bound) and that
@@ -57,7 +64,21 @@ CONFIGS = {
     "anisotropic, near-source views left out": {"anisotropic": True, "exclude_near_source": NEAR_SOURCE_DEG},
     "anisotropic, tilt fitted, near-source views left out": {"anisotropic": True, "tilt": True,
                                                               "exclude_near_source": NEAR_SOURCE_DEG},
+    "default, near-source views left out, Oren-Nayar base, sigma one per leaf": {
+        "exclude_near_source": NEAR_SOURCE_DEG, "extended": True, "tie": "sigma"},
+    "anisotropic, tilt fitted, near-source views left out, Oren-Nayar base, sigma one per leaf": {
+                                                             "anisotropic": True, "tilt": True,
+                                                             "exclude_near_source": NEAR_SOURCE_DEG,
+                                                             "extended": True, "tie": "sigma"},
+    "the same with a second lobe, its roughness one per leaf, its share per wavelength": {
+        "anisotropic": True, "tilt": True, "exclude_near_source": NEAR_SOURCE_DEG, "extended": True,
+        "tie": ("sigma", "alpha_b"), "free": ("w_b",), "init": {"w_b": 0.2}},
 }
+
+ON_REQUEST = ("the same with a second lobe, its roughness one per leaf, its share per wavelength",)
+"""Configurations run only when ``--only`` names them: the joint search of two tied roughnesses
+refits 24 wavelengths per step with the second lobe started twice (16 minutes for 30 leaves over
+the hemisphere on 2 cores), and the principal plane cannot identify its tilt."""
 
 
 def cpu_seconds():
@@ -103,6 +124,14 @@ def bounds_hit(res):
     return ", ".join(parts) or "none"
 
 
+def tied_values(res, name):
+    """``(name, values per leaf, lower bound, upper bound)`` of a parameter tied per leaf."""
+    from canopyrt.fit.report import per_sample
+
+    v = np.array([float(np.nanmedian(r[name].values)) for _, r in per_sample(res)])
+    return name, v, float(res.attrs[f"lower_{name}"]), float(res.attrs[f"upper_{name}"])
+
+
 def summary(res):
     from canopyrt.fit.report import flag_share, per_sample, success_share
 
@@ -129,9 +158,11 @@ def main(argv=None) -> int:
     ap.add_argument("--leaves", type=int, default=30)
     ap.add_argument("--set", dest="which", default="principal", choices=("principal", "hemispherical"))
     ap.add_argument("--out", default=HERE)
-    ap.add_argument("--only", default=None, help="configuration names separated by ';' (default: all)")
+    ap.add_argument("--only", default=None,
+                    help="configuration names separated by ';' (default: all but those of ON_REQUEST)")
     args = ap.parse_args(argv)
-    configs = CONFIGS if not args.only else {k.strip(): CONFIGS[k.strip()] for k in args.only.split(";")}
+    configs = ({k: v for k, v in CONFIGS.items() if k not in ON_REQUEST} if not args.only
+               else {k.strip(): CONFIGS[k.strip()] for k in args.only.split(";")})
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -140,7 +171,7 @@ def main(argv=None) -> int:
     from canopyrt.fit import IdentifiabilityWarning, fit_brdf
 
     leaves = leaves_of(args.dataset_dir, args.which, args.leaves)
-    rows, spectra = [], {}
+    rows, spectra, ties = [], {}, {}
     with tempfile.TemporaryDirectory() as tmp:
         meas = os.path.join(tmp, "leaves.nc")
         t0 = time.perf_counter()
@@ -156,6 +187,9 @@ def main(argv=None) -> int:
             busy1, own1 = cpu_seconds()
             other = max(0.0, (busy1 - busy0) - (own1 - own0))   # CPU seconds other processes took meanwhile
             rows.append((name, took, other, summary(res)))
+            if kw.get("tie"):
+                tie = (kw["tie"],) if isinstance(kw["tie"], str) else kw["tie"]
+                ties[name] = [tied_values(res, p) for p in tie]
             spectra[name] = (res["wavelength"].values, np.nanmedian(res["nrmse"].values, axis=0))
             print(f"{name}: {took:.0f} s (others {other:.0f} CPU s), " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k}: {v}"
                                                           for k, v in rows[-1][3].items()), flush=True)
@@ -168,9 +202,9 @@ def main(argv=None) -> int:
     ax.axvspan(400, 450, color="grey", alpha=0.12, lw=0)
     ax.axvspan(2300, 2500, color="grey", alpha=0.12, lw=0, label="outside 450-2300 nm")
     ax.grid(True, alpha=0.3, which="both")
-    # below the axes: eight curves leave no corner free
+    # below the axes: ten curves leave no corner free
     ax.legend(fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, frameon=False)
-    ax.set_title(f"Lambertian + GGX BRDF fitted to {len(leaves)} measured leaves ({args.which} set)", fontsize=9)
+    ax.set_title(f"Leaf BRDF fitted to {len(leaves)} measured leaves ({args.which} set)", fontsize=9)
     fig.tight_layout()
     png = os.path.join(args.out, f"nrmse_by_configuration_{args.which}.png")
     fig.savefig(png, dpi=110)
@@ -199,6 +233,19 @@ def main(argv=None) -> int:
         lines += ["", f"Left out near the source: the views within {NEAR_SOURCE_DEG:g} deg of the source's direction "
                       f"({lo}-{hi} per leaf), where the goniometer shades the spot it measures "
                       "(`residuals.py` shows the model's residuals there and just beyond)."]
+    for name, found in ties.items():
+        how = ("the profile over 64 wavelengths" if len(found) == 1 else
+               f"{' and '.join(p for p, *_ in found)} found jointly, the profile over 24 wavelengths")
+        parts = []
+        for p, v, lo, hi in found:
+            span = 1e-3 * (hi - lo)
+            parts.append(f"{p} median {np.median(v):.3g} (range {np.min(v):.2g}-{np.max(v):.2g}; "
+                         f"{int(np.sum(v - lo < span))} of {v.size} leaves at the lower bound {lo:g}, "
+                         f"{int(np.sum(hi - v < span))} at the upper {hi:g})")
+        lines += ["", f"`{name}`: one value per leaf ({how}, `canopyrt.fit.tie`): " + "; ".join(parts)
+                  + ". A tied value on the lower bound is the plain model (those leaves' views ask for no "
+                    "rough base or second lobe; the `which` column counts their wavelengths). The "
+                    "per-wavelength fits do not vary a tied value, so it never makes one of them 'on a bound'."]
     if args.which == "principal" and any(kw.get("anisotropic") for kw in configs.values()):
         lines += ["", "In the principal plane the anisotropic lobe's `alpha_y` only scales the in-plane lobe (the "
                       "distribution's normalisation), as `n` does through Fresnel: the fit warns that these views "
