@@ -78,7 +78,9 @@ def brdf_eval_pdf(wix, wiy, wiz, wox, woy, woz, kd, ks, n, ax, ay, sigma, ab, wb
         wiz = -wiz
         woz = -woz
     pd = brdf_lobe_probs(wiz, kd, ks, n)
-    f = kd * INV_PI * oren_nayar_factor(wix, wiy, wiz, wox, woy, woz, sigma)
+    f = kd * INV_PI
+    if sigma > 0.0:
+        f *= oren_nayar_factor(wix, wiy, wiz, wox, woy, woz, sigma)
     pdf = pd * woz * INV_PI
     if ks > 0.0:
         hx = wix + wox
