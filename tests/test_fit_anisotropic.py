@@ -3,9 +3,8 @@
 Independent reference: goniometer measurements made here through the public
 ``MicrofacetBRDF(..., alpha_y=...).eval`` (test_fit_tilt's generator, a level or tilted leaf).
 Noise free, the fit recovers the generator's parameters to 1 % and fits to rounding; the
-isotropic lobe cannot (its NRMSE is the anisotropy's). The fit kernels' Jacobian is checked
-against central differences of the fit kernels' own model (step 1e-6: truncation ~1e-12),
-within the kernel's own forward-difference truncation.
+isotropic lobe cannot (its NRMSE is the anisotropy's). The fit kernels' Jacobian of every
+layout is checked against central differences in test_fit_extended.py.
 """
 
 from __future__ import annotations
@@ -18,9 +17,8 @@ import xarray as xr
 
 from canopyrt.cli import main
 from canopyrt.fit import IdentifiabilityWarning
-from canopyrt.fit import kernels as K
 from canopyrt.fit.brdf import fit_brdf
-from test_fit_tilt import hemisphere_views, tilted_measurements
+from test_fit_tilt import tilted_measurements
 
 ANISO = dict(kd=np.linspace(0.05, 0.35, 6), ks=np.ones(6), n=np.linspace(2.2, 1.6, 6),
              alpha=np.linspace(0.12, 0.2, 6), alpha_y=np.linspace(0.3, 0.45, 6))
@@ -69,25 +67,6 @@ def test_principal_plane_views_cannot_separate_alpha_y_from_n():
         fit_brdf(ds, anisotropic=True, workers=1, progress=False)
     msgs = [str(x.message) for x in w if issubclass(x.category, IdentifiabilityWarning)]
     assert any("n from alpha_y" in m or "alpha_y from n" in m for m in msgs), msgs
-
-
-def test_jacobian_matches_central_differences():
-    dirs = K.goniometer_dirs(*hemisphere_views(), transmission=False)
-    for p in (np.array([0.1, 1.0, 1.7, 0.15, 0.4]), np.array([0.02, 0.6, 2.5, 0.6, 0.08])):
-        jac = np.empty((dirs.shape[0], 5))
-        K.bcrf_jacobian(dirs, p, jac)
-        for j in range(5):
-            h = 1e-6 * max(1.0, abs(p[j]))
-            up, dn = p.copy(), p.copy()
-            up[j] += h
-            dn[j] -= h
-            a, b = np.empty(dirs.shape[0]), np.empty(dirs.shape[0])
-            K.bcrf_model(dirs, up, a)
-            K.bcrf_model(dirs, dn, b)
-            ref = (a - b) / (2 * h)
-            # the kernel's forward differences (step 1e-7) are off by h f''/2: 1e-5 of the column
-            np.testing.assert_allclose(jac[:, j], ref, rtol=1e-4, atol=1e-5 * np.abs(ref).max(),
-                                       err_msg=f"column {K.BRDF_ANISO_PARAMS[j]}")
 
 
 def test_cli_anisotropic(tmp_path, capsys):

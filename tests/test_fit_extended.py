@@ -4,8 +4,9 @@ a second lobe (``alpha_b``, ``w_b``).
 Independent reference: goniometer measurements made here through the public
 ``MicrofacetBRDF(..., sigma=, alpha_b=, w_b=).eval`` (test_fit_tilt's generator: one source
 zenith of 30 deg, 43 views over the hemisphere). Noise free, the fit recovers the generator's
-parameters and fits to rounding. The fit kernels' Jacobian is checked against central
-differences of the fit kernels' own model, within the kernel's forward-difference truncation.
+parameters and fits to rounding. The fit kernels' Jacobian (every layout: isotropic,
+anisotropic, each extended) is checked against central differences of the fit kernels' own
+model, within the kernel's forward-difference truncation.
 """
 
 from __future__ import annotations
@@ -26,14 +27,20 @@ TWO = dict(SETS, alpha=np.full(6, 0.08), alpha_b=np.full(6, 0.6), w_b=np.linspac
 """A sharp glint (alpha 0.08) beside a broad sheen holding 20-50 % of the specular term."""
 
 
-@pytest.mark.parametrize("layout", [7, 8])
+JACOBIAN_POINTS = {
+    4: ([0.1, 1.0, 1.7, 0.15], [0.02, 0.6, 2.5, 0.6]),
+    5: ([0.1, 1.0, 1.7, 0.15, 0.4], [0.02, 0.6, 2.5, 0.6, 0.08]),
+    7: ([0.1, 1.0, 1.7, 0.15, 0.5, 0.6, 0.3], [0.3, 0.7, 2.5, 0.5, 1.2, 0.05, 0.8]),
+    8: ([0.1, 1.0, 1.7, 0.15, 0.4, 0.5, 0.6, 0.3], [0.02, 0.6, 2.5, 0.6, 0.08, 0.9, 0.2, 0.6]),
+}
+"""Two parameter vectors of each layout of ``K.BRDF_LAYOUTS`` (told apart by length)."""
+
+
+@pytest.mark.parametrize("layout", sorted(JACOBIAN_POINTS))
 def test_jacobian_matches_central_differences(layout):
     dirs = K.goniometer_dirs(*hemisphere_views(), transmission=False)
-    ps = {7: (np.array([0.1, 1.0, 1.7, 0.15, 0.5, 0.6, 0.3]), np.array([0.3, 0.7, 2.5, 0.5, 1.2, 0.05, 0.8])),
-          8: (np.array([0.1, 1.0, 1.7, 0.15, 0.4, 0.5, 0.6, 0.3]),
-              np.array([0.02, 0.6, 2.5, 0.6, 0.08, 0.9, 0.2, 0.6]))}[layout]
-    names = K.BRDF_LAYOUTS[2 if layout == 7 else 3]
-    for p in ps:
+    names = next(x for x in K.BRDF_LAYOUTS if len(x) == layout)
+    for p in map(np.array, JACOBIAN_POINTS[layout]):
         jac = np.empty((dirs.shape[0], layout))
         K.bcrf_jacobian(dirs, p, jac)
         for j in range(layout):
@@ -45,7 +52,8 @@ def test_jacobian_matches_central_differences(layout):
             K.bcrf_model(dirs, up, a)
             K.bcrf_model(dirs, dn, b)
             ref = (a - b) / (2 * h)
-            np.testing.assert_allclose(jac[:, j], ref, rtol=1e-4, atol=1e-5 * np.abs(ref).max() + 1e-12,
+            # the kernel's forward differences (step 1e-7) are off by h f''/2: 1e-5 of the column
+            np.testing.assert_allclose(jac[:, j], ref, rtol=1e-4, atol=1e-5 * np.abs(ref).max(),
                                        err_msg=f"column {names[j]}")
 
 
