@@ -287,3 +287,37 @@ def test_a_closed_pipe_ends_quietly(tmp_path):
     p.wait(timeout=300)
     assert p.returncode == 141 and "Traceback" not in stderr and "BrokenPipe" not in stderr, stderr
     assert out.exists()                             # the result was written before the summary
+
+
+@pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_during_a_checkpoint_write_lets_it_finish(tmp_path, capsys, monkeypatch, signum, code):
+    """Ctrl-C or SIGTERM that arrives while a periodic checkpoint is being written waits for the
+    write to finish (a library interrupted mid-call can leave half-built objects whose clean-up
+    fails at exit, printing a traceback after the one-line message), then stops the run: the
+    checkpoint is whole and the run resumes from it to the uninterrupted result."""
+    from canopyrt.results import output
+
+    photons = 6 * UNIT
+    out = tmp_path / "w.nc"
+    real = output.write_netcdf_atomic
+    calls = {"n": 0, "finished": []}
+
+    def writer(ds, path):
+        calls["n"] += 1
+        n = calls["n"]
+        if n == 2:                                # the second periodic checkpoint
+            os.kill(os.getpid(), signum)
+        real(ds, path)
+        calls["finished"].append(n)
+
+    monkeypatch.setattr(output, "write_netcdf_atomic", writer)
+    assert run("-o", out, "--checkpoint-every", 1, photons=photons) == code
+    assert 2 in calls["finished"], calls          # the interrupted write ran to its end
+    msg = one_line(capsys.readouterr().err)
+    assert "interrupted after" in msg and "--resume" in msg
+    monkeypatch.setattr(output, "write_netcdf_atomic", real)
+    assert run("--resume", tmp_path / "w.checkpoint.nc", photons=photons) == 0
+    whole = tmp_path / "whole.nc"
+    assert run("-o", whole, photons=photons) == 0
+    with xr.open_dataset(out, engine="h5netcdf") as a, xr.open_dataset(whole, engine="h5netcdf") as b:
+        np.testing.assert_array_equal(a["canopy_absorption"].values, b["canopy_absorption"].values)

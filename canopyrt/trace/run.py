@@ -234,6 +234,7 @@ def _sun_pass(scene, geo, plan, emb, opts: RunOptions, client, judge=None):
     ``judge`` (:class:`~canopyrt.trace.targets.Judge`) they stop once its targets hold."""
     import time
 
+    from ..interrupts import Terminated, deferred_interrupts
     from ..results.dataset import trace_dataset
     from ..results.output import write_netcdf_atomic as write_atomic
     from .checkpoint import checkpoint_dataset, load_checkpoint
@@ -260,7 +261,12 @@ def _sun_pass(scene, geo, plan, emb, opts: RunOptions, client, judge=None):
 
     def every(s):
         if s.units_done % max(1, int(opts.checkpoint_every)) == 0:
-            save(s)
+            # a signal waits for the checkpoint to be written whole (interrupting the NetCDF
+            # library mid-call leaves half-built objects behind), then stops the run as it would have
+            with deferred_interrupts() as received:
+                save(s)
+            if received:
+                raise Terminated() if received[0] == "SIGTERM" else KeyboardInterrupt()
 
     on_unit = every if checkpoint else None
     try:
