@@ -262,7 +262,7 @@ def bcrf_jacobian(dirs, p, jac):
         else:
             s_a = _brdf_lobe(dirs, k, n, ax_h, ax_h)
             s_y = s
-        g = _groove(dirs, k) if ext else 0.0
+        g = _groove(dirs, k) if ext and sigma > 0.0 else 0.0   # at sigma = 0 its column is 0 anyway
         jac[k, 0] = 1.0 if sigma <= 0.0 else a + b * g
         if not ext:
             jac[k, 1] = math.pi * s
@@ -272,8 +272,10 @@ def bcrf_jacobian(dirs, p, jac):
                 jac[k, 4] = math.pi * ks * (s_y - s) / hy
             continue
         sb = _brdf_lobe(dirs, k, n, ab, ab)
-        sb_n = _brdf_lobe(dirs, k, n + hn, ab, ab)
-        sb_h = _brdf_lobe(dirs, k, n, ab_h, ab_h)
+        sb_n = sb_h = sb                  # without a share, lobe b moves neither n's column nor its own
+        if wb > 0.0:
+            sb_n = _brdf_lobe(dirs, k, n + hn, ab, ab)
+            sb_h = _brdf_lobe(dirs, k, n, ab_h, ab_h)
         jac[k, 1] = math.pi * (wa * s + wb * sb)
         jac[k, 2] = math.pi * ks * (wa * (s_n - s) + wb * (sb_n - sb)) / hn
         jac[k, 3] = math.pi * ks * wa * (s_a - s) / ha
