@@ -212,9 +212,10 @@ BRDF_ANISO_EXT = _extended(BRDF_ANISO, "brdf-aniso-ext")
 
 SPECS = {"btdf": BTDF, "brdf": BRDF, "brdf-aniso": BRDF_ANISO, "brdf-ext": BRDF_EXT,
          "brdf-aniso-ext": BRDF_ANISO_EXT}
-_KERNELS = {"btdf": (K.bctf_residual, K.bctf_jacobian), "brdf": (K.bcrf_residual, K.bcrf_jacobian),
-            "brdf-aniso": (K.bcrf_residual, K.bcrf_jacobian), "brdf-ext": (K.bcrf_residual, K.bcrf_jacobian),
-            "brdf-aniso-ext": (K.bcrf_residual, K.bcrf_jacobian)}
+_KERNELS = {name: ((K.bctf_residual, K.bctf_jacobian) if spec.quantity == "bctf" else
+                   (K.bcrf_residual, K.bcrf_jacobian)) for name, spec in SPECS.items()}
+"""Residual and Jacobian kernels per model: one pair per measured quantity (the BCRF kernels
+tell the layouts apart by the parameter vector's length)."""
 
 
 # --------------------------------------------------------------------------------- preprocessing
