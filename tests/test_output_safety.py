@@ -321,3 +321,41 @@ def test_a_signal_during_a_checkpoint_write_lets_it_finish(tmp_path, capsys, mon
     assert run("-o", whole, photons=photons) == 0
     with xr.open_dataset(out, engine="h5netcdf") as a, xr.open_dataset(whole, engine="h5netcdf") as b:
         np.testing.assert_array_equal(a["canopy_absorption"].values, b["canopy_absorption"].values)
+
+
+@pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_second_signal_during_the_final_save_lets_it_finish(tmp_path, capsys, monkeypatch, signum, code):
+    """An impatient second Ctrl-C (or a SIGTERM after it) that arrives while the interrupted run
+    writes its last checkpoint waits for that write: the run still ends with the one-line message,
+    the checkpoint holds the photons the message counts, and resuming from it gives the
+    uninterrupted run's result bit for bit (the reference: the uninterrupted run itself)."""
+    from canopyrt.results import output
+
+    photons = 6 * UNIT
+    out = tmp_path / "w.nc"
+    real = output.write_netcdf_atomic
+    calls = {"n": 0, "finished": []}
+
+    def writer(ds, path):
+        calls["n"] += 1
+        n = calls["n"]
+        if n in (2, 3):      # the first signal in the second periodic write; the second in the final save
+            os.kill(os.getpid(), signum)
+        real(ds, path)
+        calls["finished"].append(n)
+
+    monkeypatch.setattr(output, "write_netcdf_atomic", writer)
+    assert run("-o", out, "--checkpoint-every", 1, photons=photons) == code
+    assert calls["finished"] == [1, 2, 3], calls      # the final save ran to its end
+    msg = one_line(capsys.readouterr().err)
+    assert "interrupted after" in msg and "--resume" in msg
+    checkpoint = tmp_path / "w.checkpoint.nc"
+    with xr.open_dataset(checkpoint, engine="h5netcdf") as ck:
+        done = int(ck.attrs["checkpoint_units_done"]) * UNIT    # every unit holds UNIT photons here
+    assert f"after {done:,} " in msg, (done, msg)
+    monkeypatch.setattr(output, "write_netcdf_atomic", real)
+    assert run("--resume", checkpoint, photons=photons) == 0
+    whole = tmp_path / "whole.nc"
+    assert run("-o", whole, photons=photons) == 0
+    with xr.open_dataset(out, engine="h5netcdf") as a, xr.open_dataset(whole, engine="h5netcdf") as b:
+        np.testing.assert_array_equal(a["canopy_absorption"].values, b["canopy_absorption"].values)

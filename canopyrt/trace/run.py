@@ -281,7 +281,8 @@ def _sun_pass(scene, geo, plan, emb, opts: RunOptions, client, judge=None):
         from ..interrupts import signal_number
         signum = signal_number(exc)
         if checkpoint and sums.units_done > 0:
-            save(sums, final=True)
+            with deferred_interrupts():       # a second Ctrl-C waits for the last checkpoint too
+                save(sums, final=True)
             raise RunInterrupted(checkpoint, sums.photons_done, photons, signum) from None
         raise RunInterrupted(None, sums.photons_done, photons, signum) from None
 
