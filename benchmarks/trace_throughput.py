@@ -29,7 +29,9 @@ What it prints:
    (1e7 with ``--quick``), and their ratio (one of 65,536 photons shows the set-up's share);
 5. the targets, met or not: >= 850,000 complete paths/s on 2 cores, >= 90 % of the ceiling
    (raw direct Embree rays/s in coherent order on 2 threads over Embree queries per path), peak
-   memory flat in photon count within 10 %.
+   memory flat in photon count within 10 %; and what share of a path's time each throughput
+   target leaves for everything the tracer does outside Embree's queries (a path takes at least
+   its queries' time at the raw rate), beside today's share.
 
 Other processes on the machine slow some runs; the load average is printed before and after
 each part. The full run takes 5 to 8 minutes on two cores (the 1e8-photon process most of it):
@@ -388,6 +390,16 @@ def main(argv=None):
     label = f"peak memory flat within 10 % (1e6 -> {exp10(mem['big'])})"
     print(f"   {label:<48}{grow:>+14.1%}  {verdict(abs(grow) <= TARGET_MEMORY)}"
           + ("  (--quick: 1e7, not 1e8)" if args.quick else ""))
+    # what each throughput target leaves for everything outside Embree's queries: a path's time is
+    # at least its queries' time at the raw rate, so paths/s = ceiling * (1 - share outside)
+    ceiling2 = raw["coherent2"] / qpp
+    print("\n   what the throughput targets leave for the work outside Embree's queries (events, limits,")
+    print("   ordering, compaction), as a share of a path's time, at today's raw rate:")
+    print(f"   {'':<48}{'allowed':>14}  today")
+    for label, need in ((f"{TARGET_PATHS:,.0f} paths/s", TARGET_PATHS / ceiling2),
+                        (f"{TARGET_CEILING:.0%} of the ceiling", TARGET_CEILING)):
+        allowed = f"{1.0 - need:.1%}" if need <= 1.0 else "none (above the ceiling)"
+        print(f"   {label:<48}{allowed:>14}  {1.0 - of_ceiling:.1%}")
     print(f"\n{load()}")
     from figures import figure
     figure("trace: complete photon paths/s, 2 threads", paths2, "paths/s", TARGET_PATHS)
