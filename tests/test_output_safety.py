@@ -289,33 +289,41 @@ def test_a_closed_pipe_ends_quietly(tmp_path):
     assert out.exists()                             # the result was written before the summary
 
 
-@pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_a_signal_during_a_checkpoint_write_lets_it_finish(tmp_path, capsys, monkeypatch, signum, code):
-    """Ctrl-C or SIGTERM that arrives while a periodic checkpoint is being written waits for the
-    write to finish (a library interrupted mid-call can leave half-built objects whose clean-up
-    fails at exit, printing a traceback after the one-line message), then stops the run: the
-    checkpoint is whole and the run resumes from it to the uninterrupted result."""
+def signalling_writer(monkeypatch, signum, at):
+    """Replace the NetCDF writer by one that sends ``signum`` to this process at the start of its
+    calls numbered ``at`` (1 = the first), then writes as the real one; returns the record of
+    calls (``finished``: the calls that wrote to the end). ``monkeypatch.undo()`` restores it."""
     from canopyrt.results import output
 
-    photons = 6 * UNIT
-    out = tmp_path / "w.nc"
     real = output.write_netcdf_atomic
     calls = {"n": 0, "finished": []}
 
     def writer(ds, path):
         calls["n"] += 1
         n = calls["n"]
-        if n == 2:                                # the second periodic checkpoint
+        if n in at:
             os.kill(os.getpid(), signum)
         real(ds, path)
         calls["finished"].append(n)
 
     monkeypatch.setattr(output, "write_netcdf_atomic", writer)
+    return calls
+
+
+@pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_during_a_checkpoint_write_lets_it_finish(tmp_path, capsys, monkeypatch, signum, code):
+    """Ctrl-C or SIGTERM that arrives while a periodic checkpoint is being written waits for the
+    write to finish (a library interrupted mid-call can leave half-built objects whose clean-up
+    fails at exit, printing a traceback after the one-line message), then stops the run: the
+    checkpoint is whole and the run resumes from it to the uninterrupted result."""
+    photons = 6 * UNIT
+    out = tmp_path / "w.nc"
+    calls = signalling_writer(monkeypatch, signum, (2,))      # in the second periodic checkpoint
     assert run("-o", out, "--checkpoint-every", 1, photons=photons) == code
     assert 2 in calls["finished"], calls          # the interrupted write ran to its end
     msg = one_line(capsys.readouterr().err)
     assert "interrupted after" in msg and "--resume" in msg
-    monkeypatch.setattr(output, "write_netcdf_atomic", real)
+    monkeypatch.undo()                            # the real writer again
     assert run("--resume", tmp_path / "w.checkpoint.nc", photons=photons) == 0
     whole = tmp_path / "whole.nc"
     assert run("-o", whole, photons=photons) == 0
@@ -329,22 +337,10 @@ def test_a_second_signal_during_the_final_save_lets_it_finish(tmp_path, capsys, 
     writes its last checkpoint waits for that write: the run still ends with the one-line message,
     the checkpoint holds the photons the message counts, and resuming from it gives the
     uninterrupted run's result bit for bit (the reference: the uninterrupted run itself)."""
-    from canopyrt.results import output
-
     photons = 6 * UNIT
     out = tmp_path / "w.nc"
-    real = output.write_netcdf_atomic
-    calls = {"n": 0, "finished": []}
-
-    def writer(ds, path):
-        calls["n"] += 1
-        n = calls["n"]
-        if n in (2, 3):      # the first signal in the second periodic write; the second in the final save
-            os.kill(os.getpid(), signum)
-        real(ds, path)
-        calls["finished"].append(n)
-
-    monkeypatch.setattr(output, "write_netcdf_atomic", writer)
+    # the first signal in the second periodic write, the second in the final save
+    calls = signalling_writer(monkeypatch, signum, (2, 3))
     assert run("-o", out, "--checkpoint-every", 1, photons=photons) == code
     assert calls["finished"] == [1, 2, 3], calls      # the final save ran to its end
     msg = one_line(capsys.readouterr().err)
@@ -353,7 +349,7 @@ def test_a_second_signal_during_the_final_save_lets_it_finish(tmp_path, capsys, 
     with xr.open_dataset(checkpoint, engine="h5netcdf") as ck:
         done = int(ck.attrs["checkpoint_units_done"]) * UNIT    # every unit holds UNIT photons here
     assert f"after {done:,} " in msg, (done, msg)
-    monkeypatch.setattr(output, "write_netcdf_atomic", real)
+    monkeypatch.undo()                            # the real writer again
     assert run("--resume", checkpoint, photons=photons) == 0
     whole = tmp_path / "whole.nc"
     assert run("-o", whole, photons=photons) == 0
