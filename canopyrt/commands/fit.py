@@ -250,6 +250,9 @@ def add_parser(subparsers):
     g.add_argument("--tilt", action="store_true",
                    help="fit each sample's tilt too (the leaf leaning from the goniometer's axis, one "
                         "value for all wavelengths); the parameters are then in the leaf's own frame")
+    g.add_argument("--fold", action="store_true",
+                   help="BRDF: fit each sample's fold too (its two halves leaning apart across the midrib, "
+                        "one value for all wavelengths, after the tilt); the parameters are then either half's")
     g.add_argument("--anisotropic", action="store_true",
                    help="BRDF: fit the anisotropic lobe, roughness alpha along the principal plane and "
                         "alpha_y across it (curved or folded leaves; the leaf's axis in the principal plane)")
@@ -305,6 +308,8 @@ def command_line(args):
             argv += ["--tie-smooth-nm", f"{args.tie_smooth_nm:g}"]
     if getattr(args, "tilt", False):
         argv.append("--tilt")
+    if getattr(args, "fold", False):
+        argv.append("--fold")
     if getattr(args, "anisotropic", False):
         argv.append("--anisotropic")
     if getattr(args, "extended", False):
@@ -494,6 +499,8 @@ def _fit_kwargs(wavelengths, args, init, bounds, fixed=None):
             kw["tie_smooth_nm"] = args.tie_smooth_nm
     if getattr(args, "tilt", False):
         kw["tilt"] = True
+    if getattr(args, "fold", False):
+        kw["fold"] = True
     if getattr(args, "exclude_near_source", 0.0):
         kw["exclude_near_source"] = args.exclude_near_source
     if getattr(args, "anisotropic", False):
@@ -584,6 +591,9 @@ def run(args) -> int:
                 raise CommandError("--anisotropic is a reflection lobe's option: it applies to reflectance "
                                    "(bcrf) data and --model brdf")
             model = "brdf-aniso"
+        if getattr(args, "fold", False) and not model.startswith("brdf"):
+            raise CommandError("--fold fits a folded sample's reflectance (two halves seen at once): it "
+                               "applies to reflectance (bcrf) data and --model brdf")
         if getattr(args, "extended", False):
             if not model.startswith("brdf"):
                 raise CommandError("--extended is a reflection model's option: it applies to reflectance "

@@ -36,7 +36,7 @@ def fit_brdf(measurements, wavelengths=None, sample=None, init=None, bounds=None
              stability=True, stability_threshold=0.1, smooth_nm=0, remove_outliers=False,
              workers=None, progress=True, fixed=None, tie=None, tie_by="sample",
              tie_smooth_nm=None, tilt=False, free=None, exclude_near_source=0.0,
-             anisotropic=False, extended=False) -> xr.Dataset:
+             anisotropic=False, extended=False, fold=False) -> xr.Dataset:
     """Fit :class:`~canopyrt.bsdf.MicrofacetBRDF` ``(kd, ks, n, alpha)`` per wavelength, ``ks`` held
     at 1 unless freed (:data:`HELD`; ``free=("ks",)``, or ``tie``/``fixed`` naming it).
 
@@ -75,6 +75,14 @@ def fit_brdf(measurements, wavelengths=None, sample=None, init=None, bounds=None
     (``experiments/real_leaf_fits/``). A second lobe with its roughness tied too
     (``tie=("sigma", "alpha_b"), free=("w_b",)``) fits closer still (0.024) but leaves its share
     on 0 at a sixth of the wavelengths.
+
+    ``fold=True`` fits each sample's fold too (:mod:`canopyrt.fit.fold`): the leaf as two flat
+    halves leaning apart across its midrib, each seen by the detector in proportion to the area it
+    shows, one fold per sample found from many wavelengths after the tilt (``tilt=True``; a level
+    mean normal without it). Variables ``fold`` (each half's lean from the mean normal) and
+    ``fold_azimuth`` (the fold line's azimuth, 0-180, counted like ``phi_o``), degrees, with their
+    standard errors; the parameters are then those of either half. Only views off the principal
+    plane identify a fold.
     """
     if extended:
         spec = BRDF_ANISO_EXT if anisotropic else BRDF_EXT
@@ -85,4 +93,4 @@ def fit_brdf(measurements, wavelengths=None, sample=None, init=None, bounds=None
                        stability_threshold=stability_threshold, smooth_nm=smooth_nm,
                        remove_outliers=remove_outliers, workers=workers, progress=progress, fixed=fixed,
                        tie=tie, tie_by=tie_by, tie_smooth_nm=tie_smooth_nm, tilt=tilt, free=free,
-                       exclude_near_source=exclude_near_source)
+                       exclude_near_source=exclude_near_source, fold=fold)

@@ -78,6 +78,10 @@ Processing steps, in this order:
 7. **Tilt** (``tilt=True``): each sample's tilt is fitted first (:mod:`canopyrt.fit.tilt`) and
    the sample's views and values (smoothed, outliers removed) are turned into the leaf's frame
    before they are fitted (and before a tie's profile search).
+8. **Fold** (``fold=True``, reflectance only): then each sample's fold is fitted about that tilt
+   (:mod:`canopyrt.fit.fold`), and the views become the two halves' (``dirs`` of 14 columns:
+   each half's directions and weight, which the BCRF kernels sum), on the values rescaled as for
+   the tilt alone; at no fold the fit is the tilt's.
 
 Parallel runs: the wavelengths are split into ``workers`` contiguous chunks, each processed
 sequentially by its own chain of tasks (blocks of ``BLOCK`` wavelengths, each block started
@@ -803,7 +807,7 @@ def _samples(ds, sample):
 def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bounds=None,
                 stability=True, stability_threshold=0.1, smooth_nm=0, remove_outliers=False,
                 workers=None, progress=True, fixed=None, tie=None, tie_by="sample", tie_smooth_nm=None,
-                tilt=False, free=None, exclude_near_source=0.0):
+                tilt=False, free=None, exclude_near_source=0.0, fold=False):
     """Fit ``spec``'s model per wavelength (see the module docstring); returns the fit-result dataset.
 
     Arguments as :func:`canopyrt.fit.fit_btdf`; ``spec`` is :data:`BTDF`, :data:`BRDF` or
@@ -826,6 +830,9 @@ def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bo
             raise ValueError(f"workers must be >= 1 (or None for one per core), not {workers}")
 
     near = _check_near_source(spec, exclude_near_source)
+    if fold and spec.quantity != "bcrf":
+        raise ValueError("fold=True fits a folded sample's reflectance (two halves seen at once); "
+                         "a transmittance fit takes the leaf as one facet: leave fold off")
     ds = _load(measurements, spec)
     q = spec.quantity
     from .measurements import warn_if_mirrored
@@ -864,13 +871,18 @@ def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bo
             vals = np.where(close[:, None], np.nan, vals)
             excluded[name] = int(np.count_nonzero(close))
         sources = np.unique(ti_all[sel])
-        prepared = dirs_all[sel], np.searchsorted(sources, ti_all[sel]), sources, vals
+        measured = dirs_all[sel], np.searchsorted(sources, ti_all[sel]), sources, vals
+        prepared = measured
         if tilt:
-            prepared, tilts[name] = _level(spec, prepared, ini, lo, hi, free, workers, box)
+            prepared, tilts[name] = _level(spec, measured, ini, lo, hi, free, workers, box)
+        if fold:
+            t = tilts[name][:2] if tilt else (0.0, 0.0)
+            prepared, folds[name] = _fold(spec, measured, t, ini, lo, hi, free, workers, box)
         return prepared
 
     tied = {}
     tilts = {}         # sample: (tx, ty, covariance) of the fitted tilt (canopyrt.fit.tilt)
+    folds = {}         # sample: (gx, gy, covariance) of the fitted fold (canopyrt.fit.fold)
     excluded = {}      # sample: views left out near the source
     results = []
     box = {"pool": None}
@@ -910,7 +922,7 @@ def fit_spectra(spec, measurements, wavelengths=None, sample=None, init=None, bo
             raw["nrmse_sample"] = raw["rmse"] / scale if scale > 0 else np.full(n_wl, np.nan)
             results.append(_to_dataset(spec, raw, all_wl[idx], sources, name, ds, ini_s, lo, hi,
                                        smooth_nm, remove_outliers, stability, threshold, free, tied_s,
-                                       tilts.get(name)))
+                                       tilts.get(name), folds.get(name)))
             if held_names:      # fixed by the model's default, not by the caller (fixed_<name> has the value)
                 results[-1].attrs["held"] = ",".join(held_names)
             if near > 0:
@@ -1043,25 +1055,55 @@ def _tied_values(spec, tie, tie_by, ds, names, prepared, ini, lo, hi, free, work
     return out
 
 
-def _level(spec, prepared, ini, lo, hi, free, workers, box):
-    """``(inputs in the leaf's frame, (tx, ty, covariance))``: one sample's fit inputs turned by
-    its fitted tilt (:mod:`canopyrt.fit.tilt`, the profile over a few wavelengths)."""
-    from .identifiability import IdentifiabilityWarning
-    from .tilt import in_one_plane, profile_tilt, search_columns, to_leaf_frame
+_ONE_PLANE = {
+    "tilt": "a tilt across it is not identified and one within it trades against the lobe's shape, so the "
+            "fitted tilt absorbs model error",
+    "fold": "a fold's two halves lean across the plane and out of it alike, so the fitted fold absorbs "
+            "model error",
+}
+"""Why a sample geometry fitted to views in one plane is not the sample's (the warning's words)."""
 
-    dirs, src, sources, vals = prepared
+
+def _level(spec, measured, ini, lo, hi, free, workers, box):
+    """``(inputs in the leaf's frame, (tx, ty, covariance))``: one sample's fit inputs turned by
+    its fitted tilt (:mod:`canopyrt.fit.tilt`)."""
+    from .tilt import to_leaf_frame
+
+    return _sample_geometry(spec, measured, to_leaf_frame, "tilt", ini, lo, hi, free, workers, box)
+
+
+def _fold(spec, measured, t, ini, lo, hi, free, workers, box):
+    """``(inputs as the sample's two halves, (gx, gy, covariance))``: one sample's fit inputs
+    as the halves of its fitted fold about the tilt ``t`` (:mod:`canopyrt.fit.fold`)."""
+    from .fold import facet_dirs
+
+    def halves(dirs, values, gx, gy):
+        return facet_dirs(dirs, values, t[0], t[1], gx, gy)
+    return _sample_geometry(spec, measured, halves, "fold", ini, lo, hi, free, workers, box)
+
+
+def _sample_geometry(spec, measured, frame, what, ini, lo, hi, free, workers, box):
+    """``(inputs through frame, (x, y, covariance))``: a sample's geometry (its tilt or fold, a
+    vector ``(x, y)`` in degrees) fitted as the profile over a few wavelengths
+    (:func:`canopyrt.fit.tilt.profile_tilt`), and the sample's fit inputs ``measured`` (in the
+    goniometer's frame) seen through it. ``frame(dirs, values, x, y)`` gives the kernels'
+    directions, the values rescaled to the leaf's irradiance and that scale, whose mean square
+    divides the profile (the values' own size changes with the geometry)."""
+    from .identifiability import IdentifiabilityWarning
+    from .tilt import in_one_plane, profile_tilt, search_columns
+
+    dirs, src, sources, vals = measured
     if in_one_plane(dirs):
-        warnings.warn("tilt=True with views in one plane (the principal plane): a tilt across it is not "
-                      "identified and one within it trades against the lobe's shape, so the fitted tilt "
-                      "absorbs model error; fit a tilt only to views off the plane (a hemispherical set)",
-                      IdentifiabilityWarning, stacklevel=4)
+        warnings.warn(f"{what}=True with views in one plane (the principal plane): {_ONE_PLANE[what]}; fit a "
+                      f"{what} only to views off the plane (a hemispherical set)",
+                      IdentifiabilityWarning, stacklevel=5)
     cols = search_columns(vals.shape[1])
     sub = vals[:, cols]
 
-    warm = {"p": None}     # each wavelength's fit starts where the previous tilt's ended
+    warm = {"p": None}     # each wavelength's fit starts where the previous step's ended
 
-    def chi2(tx, ty):
-        d, v, scale = to_leaf_frame(dirs, sub, tx, ty)
+    def chi2(x, y):
+        d, v, scale = frame(dirs, sub, x, y)
         raw = _run_fits(spec.model, d, src, sources.size, v, ini, lo, hi, False, 1.0, workers, False,
                         box, "", free, starts=warm["p"])
         warm["p"] = raw["p"]
@@ -1070,13 +1112,13 @@ def _level(spec, prepared, ini, lo, hi, free, workers, box):
 
     obs = int(np.isfinite(sub).sum())
     fitted = cols.size * int(sum(bool(f) for f in free)) + 2
-    tx, ty, cov = profile_tilt(chi2, obs, fitted)
-    d, v, _scale = to_leaf_frame(dirs, vals, tx, ty)
-    return (d, src, sources, v), (tx, ty, cov)
+    x, y, cov = profile_tilt(chi2, obs, fitted)
+    d, v, _scale = frame(dirs, vals, x, y)
+    return (d, src, sources, v), (x, y, cov)
 
 
 def _to_dataset(spec, raw, wl, sources, name, ds, ini, lo, hi, smooth_nm, remove_outliers,
-                stability, threshold, free=None, tied=None, tilt=None):
+                stability, threshold, free=None, tied=None, tilt=None, fold=None):
     from .. import __version__
 
     names = list(spec.params)
@@ -1143,6 +1185,19 @@ def _to_dataset(spec, raw, wl, sources, name, ds, ini, lo, hi, smooth_nm, remove
             data[key + "_stderr"] = ((), sd if key == "tilt" else sa, {
                 "units": "deg", "long_name": f"standard error of {key} (profile curvature)"})
         attrs["tilt_fitted"] = 1
+    if fold is not None:
+        from .fold import fold_polar
+
+        d, a, sd, sa = fold_polar(*fold)
+        for key, value, se, text in (
+                ("fold", d, sd, "the sample's fold: the half-angle between each half's normal and the mean normal"),
+                ("fold_azimuth", a, sa, "azimuth of the fold's line (the midrib), in [0, 180), counted like "
+                                        "phi_o from the source")):
+            data[key] = ((), value, {"units": "deg", "long_name": text + " (fitted; the parameters are "
+                                                                  "those of either flat half)"})
+            data[key + "_stderr"] = ((), se, {"units": "deg",
+                                              "long_name": f"standard error of {key} (profile curvature)"})
+        attrs["fold_fitted"] = 1
     attrs.update({
         "smoothing_nm": float(smooth_nm),
         "outlier_removal": int(bool(remove_outliers)),

@@ -19,6 +19,11 @@ parameter vector ``p``. All values are *factors*, i.e. ``pi`` times the BSDF:
 Directions on the wrong sides (a reflection pair for the BCTF, a transmission pair for the BCRF,
 a tangent direction) give 0, as the models do.
 
+A folded sample (:mod:`canopyrt.fit.fold`) is seen as several flat facets at once: its BCRF
+``dirs`` are then ``(m, 7 F)``, per facet the six leaf-frame directions and the facet's weight
+``c``, and the model at a view is ``sum_f c_f BCRF(dirs_f)`` (the Jacobian likewise). A plain
+``(m, 6)`` array is the one flat facet of weight 1.
+
 The Jacobians ``d model / d p`` (``(m, len(p))``, row per view) are analytic in the parameters the
 models are linear or exponential in (``kL``, ``alpha2``, ``beta``; ``kd``, ``ks``) and forward
 differences in ``n`` and the roughnesses (step ``1e-7 max(1, |p|)``, relative accuracy ~1e-7, ample for
@@ -201,10 +206,31 @@ def _unpack(p):
     return p[0], p[1], p[2], ax, ay, p[o], max(p[o + 1], ALPHA_MIN), p[o + 2]
 
 
+FACET_COLUMNS = 7
+"""Columns of one facet in a folded sample's ``dirs``: six directions, then its weight."""
+
+
 @njit(cache=True)
 def bcrf_model(dirs, p, out):
-    """BCRF ``pi f_R`` at every view of ``dirs`` for ``p`` in one of :data:`BRDF_LAYOUTS`,
-    into ``out``."""
+    """BCRF ``pi f_R`` at every view of ``dirs`` (one flat facet ``(m, 6)``, or facets
+    ``(m, 7 F)``: the module docstring) for ``p`` in one of :data:`BRDF_LAYOUTS`, into ``out``."""
+    if dirs.shape[1] == 6:
+        _bcrf_facet(dirs, p, out)
+        return
+    m = dirs.shape[0]
+    part = np.empty(m)
+    for k in range(m):
+        out[k] = 0.0
+    for f in range(dirs.shape[1] // FACET_COLUMNS):
+        o = f * FACET_COLUMNS
+        _bcrf_facet(dirs[:, o:o + 6], p, part)
+        for k in range(m):
+            out[k] += dirs[k, o + 6] * part[k]
+
+
+@njit(cache=True)
+def _bcrf_facet(dirs, p, out):
+    """:func:`bcrf_model` of one flat facet ``(m, 6)``."""
     kd, ks, n, ax, ay, sigma, ab, wb = _unpack(p)
     a, b = oren_nayar_ab(sigma)
     for k in range(dirs.shape[0]):
@@ -228,9 +254,30 @@ def bcrf_residual(dirs, meas, p, out):
 @njit(cache=True)
 def bcrf_jacobian(dirs, p, jac):
     """``d BCRF / d p`` into ``jac`` (m, len(p)), columns in the order of ``p``'s layout
-    (:data:`BRDF_LAYOUTS`). In the isotropic layouts ``alpha`` moves the one roughness of lobe
-    ``a``; in the anisotropic ones ``alpha`` and ``alpha_y`` move their own axis each.
-    ``kd``, ``ks``, ``w_b`` and ``sigma`` are analytic, the others forward differences."""
+    (:data:`BRDF_LAYOUTS`); ``dirs`` as for :func:`bcrf_model`. In the isotropic layouts
+    ``alpha`` moves the one roughness of lobe ``a``; in the anisotropic ones ``alpha`` and
+    ``alpha_y`` move their own axis each. ``kd``, ``ks``, ``w_b`` and ``sigma`` are analytic,
+    the others forward differences."""
+    if dirs.shape[1] == 6:
+        _bcrf_facet_jacobian(dirs, p, jac)
+        return
+    m, npar = jac.shape
+    part = np.empty((m, npar))
+    for k in range(m):
+        for j in range(npar):
+            jac[k, j] = 0.0
+    for f in range(dirs.shape[1] // FACET_COLUMNS):
+        o = f * FACET_COLUMNS
+        _bcrf_facet_jacobian(dirs[:, o:o + 6], p, part)
+        for k in range(m):
+            c = dirs[k, o + 6]
+            for j in range(npar):
+                jac[k, j] += c * part[k, j]
+
+
+@njit(cache=True)
+def _bcrf_facet_jacobian(dirs, p, jac):
+    """:func:`bcrf_jacobian` of one flat facet ``(m, 6)``."""
     npar = p.shape[0]
     aniso = npar == 5 or npar == 8
     ext = npar >= 7

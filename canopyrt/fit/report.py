@@ -630,6 +630,8 @@ def _sample_section(name, res, figures, level="##"):
             lines.append(f"Fixed (not fitted): {', '.join(fixed)}.")
         if "tilt" in res:
             lines.append(_tilt_text(res))
+        if "fold" in res:
+            lines.append(_fold_text(res))
         lines += [f"- {f.message()}" for f in found] if found else [
             "The views separate every fitted parameter: no pair has |r| >= 0.95, and none lies on a bound, "
             "at half the wavelengths or more."]
@@ -681,6 +683,16 @@ def _tilt_text(res):
     err = (lambda v: f" ± {v:.2f}°" if np.isfinite(v) else "")
     return (f"Sample tilt (fitted, one value for all wavelengths): {d:.2f}°{err(sd)} toward azimuth "
             f"{a:.1f}°{err(sa)} (0° = toward the source); the parameters are in the leaf's own frame.")
+
+
+def _fold_text(res):
+    """One sentence on the sample's fitted fold (:mod:`canopyrt.fit.fold`)."""
+    d, a = float(res["fold"].values), float(res["fold_azimuth"].values)
+    sd, sa = float(res["fold_stderr"].values), float(res["fold_azimuth_stderr"].values)
+    err = (lambda v: f" ± {v:.2f}°" if np.isfinite(v) else "")
+    return (f"Sample fold (fitted, one value for all wavelengths): each half leans {d:.2f}°{err(sd)} from "
+            f"the mean normal, about a line at azimuth {a:.1f}°{err(sa)} (0° = toward the source); the "
+            "parameters are those of either flat half.")
 
 
 def _provenance(result):
