@@ -6,7 +6,7 @@
 beside this script: the measured workbooks are public but unlicensed, so canopyrt ships none of
 them and nothing is fetched; they are read from where you put them). ``--leaves`` leaves, spread
 over the species, are converted to a measurement file in a temporary folder and fitted over all
-their 2,101 wavelengths (400-2500 nm) with ``canopyrt.fit.fit_brdf`` on all cores, ten ways (an eleventh on request):
+their 2,101 wavelengths (400-2500 nm) with ``canopyrt.fit.fit_brdf`` on all cores, eleven ways (a twelfth on request):
 
 * ``ks and n free``: every parameter fitted at every wavelength (``free=("ks",)``);
 * ``n fixed at 1.5, ks free``: the cuticle's refractive index held instead (``fixed={"n": 1.5}``);
@@ -23,6 +23,9 @@ their 2,101 wavelengths (400-2500 nm) with ``canopyrt.fit.fit_brdf`` on all core
   (``extended=True, tie="sigma"``), near-source views left out: Oren and Nayar's roughness, one
   value per leaf (a property of its surface, the same at every wavelength), found by the profile
   over 64 wavelengths (:mod:`canopyrt.fit.tie`);
+* ``the same with each leaf's fold fitted``: the last with the leaf as two flat halves leaning
+  apart across its midrib (``fold=True``, :mod:`canopyrt.fit.fold`), one fold per leaf found
+  after its tilt;
 * ``the same with a second lobe, ...`` (only with ``--only``, see :data:`ON_REQUEST`): a second
   GGX lobe beside it, its roughness tied per leaf with ``sigma`` (found jointly), its share
   ``w_b`` fitted per wavelength.
@@ -70,6 +73,9 @@ CONFIGS = {
                                                              "anisotropic": True, "tilt": True,
                                                              "exclude_near_source": NEAR_SOURCE_DEG,
                                                              "extended": True, "tie": "sigma"},
+    "the same with each leaf's fold fitted": {
+        "anisotropic": True, "tilt": True, "fold": True, "exclude_near_source": NEAR_SOURCE_DEG,
+        "extended": True, "tie": "sigma"},
     "the same with a second lobe, its roughness one per leaf, its share per wavelength": {
         "anisotropic": True, "tilt": True, "exclude_near_source": NEAR_SOURCE_DEG, "extended": True,
         "tie": ("sigma", "alpha_b"), "free": ("w_b",), "init": {"w_b": 0.2}},
@@ -132,6 +138,12 @@ def tied_values(res, name):
     return name, v, float(res.attrs[f"lower_{name}"]), float(res.attrs[f"upper_{name}"])
 
 
+def _median(v):
+    """The median of the finite values of ``v``; NaN (quietly) when there is none."""
+    v = np.asarray(v, float)
+    return float(np.median(v[np.isfinite(v)])) if np.isfinite(v).any() else float("nan")
+
+
 def summary(res):
     from canopyrt.fit.report import flag_share, per_sample, success_share
 
@@ -144,8 +156,9 @@ def summary(res):
         usable.append(success_share(d))
         bound.append(flag_share(d, "at_bound"))
     tilt = np.atleast_1d(res["tilt"].values) if "tilt" in res else np.array([np.nan])
+    fold = np.atleast_1d(res["fold"].values) if "fold" in res else np.array([np.nan])
     return {"bounds hit": bounds_hit(res.sel(wavelength=slice(450, 2300))),
-            "median tilt (deg)": float(np.nanmedian(tilt)),
+            "median tilt (deg)": _median(tilt), "median fold (deg)": _median(fold),
             "median NRMSE": float(np.nanmedian(med)), "90th pct NRMSE": float(np.nanpercentile(med, 90)),
             "converged": float(np.mean(conv)), "usable": float(np.mean(usable)), "on a bound": float(np.mean(bound)),
             "views excluded": ((int(np.min(res["views_excluded"].values)), int(np.max(res["views_excluded"].values)))
@@ -171,7 +184,7 @@ def main(argv=None) -> int:
     from canopyrt.fit import IdentifiabilityWarning, fit_brdf
 
     leaves = leaves_of(args.dataset_dir, args.which, args.leaves)
-    rows, spectra, ties = [], {}, {}
+    rows, spectra, ties, folds = [], {}, {}, {}
     with tempfile.TemporaryDirectory() as tmp:
         meas = os.path.join(tmp, "leaves.nc")
         t0 = time.perf_counter()
@@ -190,12 +203,15 @@ def main(argv=None) -> int:
             if kw.get("tie"):
                 tie = (kw["tie"],) if isinstance(kw["tie"], str) else kw["tie"]
                 ties[name] = [tied_values(res, p) for p in tie]
+            if kw.get("fold"):
+                folds[name] = tuple(np.atleast_1d(res[k].values) for k in ("fold", "fold_stderr", "fold_azimuth"))
             spectra[name] = (res["wavelength"].values, np.nanmedian(res["nrmse"].values, axis=0))
             print(f"{name}: {took:.0f} s (others {other:.0f} CPU s), " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k}: {v}"
                                                           for k, v in rows[-1][3].items()), flush=True)
     fig, ax = plt.subplots(figsize=(8, 5.5))
-    for name, (wl, y) in spectra.items():
-        ax.plot(wl, y, lw=1.0, label=name)
+    colours = plt.cm.tab20(np.r_[0:20:2, 1:20:2] / 20.0 + 0.025)     # 20 distinct: dark shades first
+    for k, (name, (wl, y)) in enumerate(spectra.items()):
+        ax.plot(wl, y, lw=1.0, label=name, color=colours[k % 20])
     ax.set_yscale("log")
     ax.set_xlabel("wavelength (nm)")
     ax.set_ylabel("median NRMSE over the leaves")
@@ -203,7 +219,7 @@ def main(argv=None) -> int:
     ax.axvspan(2300, 2500, color="grey", alpha=0.12, lw=0, label="outside 450-2300 nm")
     ax.grid(True, alpha=0.3, which="both")
     # below the axes: ten curves leave no corner free
-    ax.legend(fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, frameon=False)
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, frameon=False)
     ax.set_title(f"Leaf BRDF fitted to {len(leaves)} measured leaves ({args.which} set)", fontsize=9)
     fig.tight_layout()
     png = os.path.join(args.out, f"nrmse_by_configuration_{args.which}.png")
@@ -217,12 +233,13 @@ def main(argv=None) -> int:
              f"zenith per leaf. Reading the workbooks took {t_read:.0f} s.", "",
              "| configuration | wall time | other processes' CPU | median NRMSE 450-2300 nm (median over leaves) | "
              "90th percentile | converged | usable (converged, at no bound) | a parameter on a bound | which | "
-             "median tilt |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "median tilt | median fold |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     lines += [f"| {n} | {t:.0f} s | " + ("-" if not np.isfinite(ld) else f"{ld:.0f} s")
               + f" | {s['median NRMSE']:.4f} | {s['90th pct NRMSE']:.4f} | {100 * s['converged']:.1f} % | "
               f"{100 * s['usable']:.1f} % | {100 * s['on a bound']:.1f} % | {s['bounds hit']} | "
-              + ("-" if not np.isfinite(s["median tilt (deg)"]) else f"{s['median tilt (deg)']:.1f} deg") + " |"
+              + ("-" if not np.isfinite(s["median tilt (deg)"]) else f"{s['median tilt (deg)']:.1f} deg") + " | "
+              + ("-" if not np.isfinite(s["median fold (deg)"]) else f"{s['median fold (deg)']:.1f} deg") + " |"
               for n, t, ld, s in rows]
     lines += ["", "Other processes' CPU: the CPU seconds the rest of the machine used while the configuration ran "
                   f"(its {os.cpu_count()} cores' busy time from /proc/stat less this run's own): near 0, the wall "
@@ -246,6 +263,14 @@ def main(argv=None) -> int:
                   + ". A tied value on the lower bound is the plain model (those leaves' views ask for no "
                     "rough base or second lobe; the `which` column counts their wavelengths). The "
                     "per-wavelength fits do not vary a tied value, so it never makes one of them 'on a bound'."]
+    for name, (fold, se, line) in folds.items():
+        lines += ["", f"`{name}`: each leaf's fold (`canopyrt.fit.fold`, one per leaf, after its tilt): each half "
+                      f"leans {np.median(fold):.1f} deg from the mean normal in the median (range "
+                      f"{np.min(fold):.1f}-{np.max(fold):.1f} deg; {int(np.sum(fold < 0.5))} of {fold.size} leaves "
+                      f"below 0.5 deg), with a median standard error of {np.nanmedian(se):.2f} deg "
+                      f"({int(np.sum(~np.isfinite(se)))} without one: a flat profile or the 20 deg limit); the fold "
+                      f"lines lie at azimuths {', '.join(f'{a:.0f}' for a in np.sort(line))} deg (0 and 180: along "
+                      "the principal plane)."]
     if args.which == "principal" and any(kw.get("anisotropic") for kw in configs.values()):
         lines += ["", "In the principal plane the anisotropic lobe's `alpha_y` only scales the in-plane lobe (the "
                       "distribution's normalisation), as `n` does through Fresnel: the fit warns that these views "
@@ -257,6 +282,9 @@ def main(argv=None) -> int:
                       "shape). The tilted fit's lower NRMSE here comes from leaning each leaf by the median tilt "
                       "above to mimic a specular lobe that falls off beyond the mirror faster than GGX's: read it "
                       "as the model's error, not as the leaves' mounting."]
+    if args.which == "principal" and any(kw.get("fold") for kw in configs.values()):
+        lines += ["", "Nor is a fold (the fit warns): its two halves lean across the plane and out of it alike, "
+                      "and the fold row's folds are what the lobe's shape left over."]
     lines += ["", f"![median NRMSE against wavelength]({os.path.basename(png)})", "",
               "Leaves: " + ", ".join(leaves) + ".", "",
               "Targets of issue 23 (for the model the project adopts): median NRMSE <= 0.02 over 450-2300 nm with "
