@@ -26,17 +26,7 @@ from canopyrt.fit.brdf import fit_brdf
 from canopyrt.fit.fold import facet_dirs, fold_polar
 from canopyrt.fit.identifiability import IdentifiabilityWarning
 from canopyrt.fit.tilt import to_leaf_frame
-from test_fit_tilt import SETS, normal
-
-
-def hemisphere_views(theta_i):
-    ti, to, po = [theta_i], [0.0], [0.0]
-    for z in (10.0, 20.0, 30.0, 40.0, 50.0, 60.0):
-        for a in range(0, 360, 30):
-            ti.append(theta_i)
-            to.append(z)
-            po.append(float(a))
-    return ti, to, po
+from test_fit_tilt import SETS, hemisphere_views, normal
 
 
 def frame_of(n):
@@ -50,10 +40,10 @@ def folded_measurements(delta, beta, sources=(20.0, 40.0), sets=None):
     ``delta = 0``: flat and level."""
     ti, to, po = [], [], []
     for s in sources:
-        a, b, c = hemisphere_views(s)
-        ti += a
-        to += b
-        po += c
+        a, b, c = hemisphere_views(s, range(0, 360, 30))      # the whole azimuth circle
+        ti += list(a)
+        to += list(b)
+        po += list(c)
     ti, to, po = np.array(ti), np.array(to), np.array(po)
     t, o, p = np.radians(ti), np.radians(to), np.radians(po)
     wi = np.stack([np.sin(t), 0 * t, np.cos(t)], 1)

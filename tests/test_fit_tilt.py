@@ -33,10 +33,10 @@ def normal(tilt, azimuth):
     return np.array([math.sin(d) * math.cos(a), math.sin(d) * math.sin(a), math.cos(d)])
 
 
-def hemisphere_views(theta_i=30.0):
+def hemisphere_views(theta_i=30.0, azimuths=range(0, 181, 30)):
     ti, to, po = [theta_i], [0.0], [0.0]
     for z in (10.0, 20.0, 30.0, 40.0, 50.0, 60.0):
-        for a in range(0, 181, 30):
+        for a in azimuths:
             ti.append(theta_i)
             to.append(z)
             po.append(float(a))
