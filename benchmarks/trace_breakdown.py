@@ -75,6 +75,7 @@ def written_out(ctx, first, count, clock):
     acc = np.zeros((-(-count // ATOM), lay.length))
     counters = np.zeros(K.NCOUNTERS, np.int64)
     prim, thit, tfar = np.empty(count, np.int32), np.empty(count), np.empty(count)
+    inst = np.empty(count, np.int32)
     endkind, keys, order, scratch = (np.empty(count, np.int64) for _ in range(4))
     wbefore = np.empty(nb)
     scene = (mats.model, mats.params, mats.ground, mats.wood, float(lx), float(ly), float(plan.z_top),
@@ -89,7 +90,7 @@ def written_out(ctx, first, count, clock):
         if plan.peel.receiver is not None:
             raise SystemExit("trace_breakdown.py writes out BRF views only, not a lidar")
         views, view_off = PL.peel_targets(plan)[1:3]
-    intersect1, occluded4, handle, offset = ctx.embree_args
+    intersect1, occluded4, handle, offset, inst_base = ctx.embree_args
     row = rayhit_row()
     pos, dirn = ph["pos"], ph["dir"]
     clock["start"] += time.perf_counter() - t0
@@ -98,10 +99,10 @@ def written_out(ctx, first, count, clock):
         timed("segment limits", K.segment_limits, pos, dirn, n, lx, ly, plan.z_top, plan.halo, tfar, endkind)
         timed("ray order", coherent_order_into, pos, dirn, n, keys, order, scratch)
         timed("Embree nearest hit", _intersect_chunk, intersect1, handle, pos, dirn, tfar, offset, order, 0, n, row,
-              prim, thit)
+              prim, thit, inst_base, inst)
         counters[K.C_QUERIES] += n
         clock["rays"] += n
-        timed("event kernel", K.bounce, n, ph, w, prim, thit, tfar, endkind, ctx.tri, scene, tally, acc, first,
+        timed("event kernel", K.bounce, n, ph, w, prim, inst, thit, tfar, endkind, ctx.surfaces, scene, tally, acc, first,
               ATOM, wbefore, counters, peel)
         if peel_on and n_events[0] > 0:
             timed("shadow rays (brf_events)", PL.brf_events, occluded4, handle, offset, n_events[0], events, ev_w,

@@ -80,7 +80,7 @@ def test_brf_events_add_each_visible_view_its_closed_form_contribution():
     views, view_off = peel_targets(plan)[1:3]
     nv = views.shape[0]
     acc = np.zeros((4, plan.layout.length))
-    _, occluded4, handle, offset = emb.kernel_args()
+    _, occluded4, handle, offset, _ = emb.kernel_args()
     brf_events(occluded4, handle, offset, n, ev, w, views, view_off, mats.model, mats.params, mats.ground, nb,
                float(plan.eps), float(lx), float(ly), float(plan.halo), float(plan.z_top), acc)
 

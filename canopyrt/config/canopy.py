@@ -19,7 +19,7 @@ LAD_NAMES = ("spherical", "planophile", "erectophile", "plagiophile", "extremoph
 SHAPES = ("disk", "square", "maple", "sweetgum", "oak")
 """Leaf outlines; each has the area of a disk of radius ``size``."""
 CROWNS = ("ellipsoid", "cone", "cylinder")
-KINDS = ("random_leaves", "trees", "mesh")
+KINDS = ("random_leaves", "trees", "mesh", "instances")
 NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
 
 
@@ -326,10 +326,19 @@ def parse_canopy(node: Node, index: int, materials: dict, plot: tuple[float, flo
                                                "(metres) to add them")
         return Trees(name, crown, radius, height, base, pos, count, lai, lad_v, leaf, seed,
                      trunk_r, trunk_m, table)
-    # mesh
-    node.allow("kind", "name", "path", "material", "materials", "map_by", "scale", "rotate",
-               "translate", "up", "degenerate", "midrib", context="mesh")
-    path = node.path_value("path", what="mesh file")
+    if kind == "instances":
+        return _parse_instances(node, name, materials, default_seed)
+    node.allow("kind", "name", "path", *_MESH_KEYS, context="mesh")
+    return _parse_mesh(node, name, materials, "path")
+
+
+_MESH_KEYS = ("material", "materials", "map_by", "scale", "rotate", "translate", "up", "degenerate", "midrib")
+"""What a mesh entry, and an instances entry whose template is a mesh file, may set beside the path."""
+
+
+def _parse_mesh(node: Node, name: str, materials: dict, path_key: str) -> "MeshCanopy":
+    """The mesh whose file is at ``path_key`` of ``node``, with its materials and transform."""
+    path = node.path_value(path_key, what="mesh file")
     default = parse_material_ref(node, "material", materials) if node.has("material") else None
     mapping = {}
     if node.has("materials"):
@@ -355,3 +364,86 @@ def parse_canopy(node: Node, index: int, materials: dict, plot: tuple[float, flo
                       hint="the texture coordinate that runs along the leaves' midribs (\"v\" for a leaf "
                            "texture drawn upright)")
     return MeshCanopy(name, path, default, mapping, map_by, scale, rotate, translate, up, degenerate, midrib)
+
+
+@dataclass(frozen=True)
+class TreeTemplate:
+    """One procedural tree standing at the origin: a crown of leaves (``leaf_area`` m^2, or
+    ``leaf_area_density`` m^2 per m^3 of crown) and optionally a trunk."""
+
+    crown: str
+    crown_radius: float
+    crown_height: float
+    crown_base: float
+    leaf_area: float | None
+    leaf_area_density: float | None
+    leaf: LeafSpec
+    seed: int
+    trunk_radius: float | None = None
+    trunk_material: MaterialRef | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class Instances:
+    """A template (a mesh file or a :class:`TreeTemplate`) placed many times
+    (:mod:`canopyrt.geometry.instances`): held once, however many trees it makes."""
+
+    name: str
+    template: "MeshCanopy | TreeTemplate"
+    placements: object          # canopyrt.geometry.instances.Placements
+    placements_path: str
+    kind: str = "instances"
+
+    @property
+    def leaf(self) -> "LeafSpec | None":
+        return getattr(self.template, "leaf", None)
+
+
+def _parse_instances(node: Node, name: str, materials: dict, default_seed: int) -> Instances:
+    from ..geometry.instances import read_placements
+
+    t = node.raw("template")
+    if isinstance(t, str):
+        node.allow("kind", "name", "template", "placements", *_MESH_KEYS, context="instances")
+        template = _parse_mesh(node, name, materials, "template")
+    elif isinstance(t, dict):
+        node.allow("kind", "name", "template", "placements",
+                   context="instances with a procedural template (the tree's keys go inside template = { ... })")
+        template = _parse_tree_template(node.table("template"), materials, default_seed)
+    else:
+        raise node.error("template", f"must be a mesh file path or a procedural tree "
+                                     f"{{ crown = \"ellipsoid\", crown_radius = ..., ... }}, got {t!r}")
+    full = node.path_value("placements", what="placements CSV")
+    try:
+        placements = read_placements(full)
+    except ValueError as exc:
+        raise node.error("placements", str(exc)) from None
+    return Instances(name, template, placements, full)
+
+
+def _parse_tree_template(node: Node, materials: dict, default_seed: int) -> TreeTemplate:
+    node.allow("crown", "crown_radius", "crown_height", "crown_base", "leaf_area", "leaf_area_density",
+               "trunk_radius", "trunk_material", *_LEAF_KEYS, context="a procedural tree template")
+    crown = node.str("crown", "ellipsoid", choices=CROWNS)
+    radius = node.float("crown_radius", lo=0.0, lo_open=True, unit="m")
+    height = node.float("crown_height", lo=0.0, lo_open=True, unit="m")
+    base = node.float("crown_base", 0.0, lo=0.0, unit="m")
+    if node.has("leaf_area") == node.has("leaf_area_density"):
+        raise node.error(None, "give either leaf_area (m^2 of leaf on the tree) or leaf_area_density "
+                               "(m^2 leaf per m^3 crown), not " + ("both" if node.has("leaf_area") else "neither"))
+    area = node.float("leaf_area", None, lo=0.0, unit="m^2")
+    density = node.float("leaf_area_density", None, lo=0.0, unit="m^2/m^3")
+    leaf = _parse_leaf(node, materials)
+    seed = node.int("seed", default_seed, lo=0)
+    trunk_r = node.float("trunk_radius", None, lo=0.0, lo_open=True, unit="m")
+    trunk_m = None
+    if trunk_r is not None:
+        if trunk_r >= radius:
+            raise node.error("trunk_radius", f"{trunk_r:g} m is not smaller than the crown radius {radius:g} m")
+        if base <= 0:
+            raise node.error("crown_base", "a trunk needs the crown to start above the ground: give "
+                                           "crown_base > 0 (metres)")
+        trunk_m = parse_material_ref(node, "trunk_material", materials)
+    elif node.has("trunk_material"):
+        raise node.error("trunk_material", "is set but there is no trunk: give trunk_radius (metres) to add one")
+    return TreeTemplate(crown, radius, height, base, area, density, leaf, seed, trunk_r, trunk_m)

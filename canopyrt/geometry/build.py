@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..config.canopy import MeshCanopy, RandomLeaves, Trees
+from ..config.canopy import Instances, MeshCanopy, RandomLeaves, Trees
 from ..config.errors import SceneError, closest
 from .crowns import Crown
 from .lad import make_lad
 from .leaves import random_leaves
 from .periodic import wrap_mesh
-from .scene_geometry import EntrySummary, Geometry
+from .scene_geometry import EntrySummary, Geometry, Template
 from .trees import crown_leaves, tree_positions, trunk_mesh
 
 
@@ -20,16 +20,24 @@ def lad_of(spec):
 
 
 class _Collector:
-    """Accumulates wrapped triangles with their material, group and leaf ids."""
+    """Accumulates wrapped triangles with their material, group and leaf ids; with ``parent``,
+    a template's triangles in their own frame (not wrapped), numbered with the parent's
+    materials and groups."""
 
-    def __init__(self, scene):
+    def __init__(self, scene, parent: "_Collector | None" = None):
         self.scene = scene
         self.plot = scene.plot.size
+        self.wrap = parent is None
         self.v, self.t, self.m, self.g, self.l, self.axes = [], [], [], [], [], []
         self.tri_axes = []          # per add(): its triangles' own midribs (meshes), or None
         self.nv = 0
         self.nleaf = 0
-        self.materials, self.material_names, self.group_names = [], [], []
+        self.templates = []
+        if parent is None:
+            self.materials, self.material_names, self.group_names = [], [], []
+        else:
+            self.materials, self.material_names, self.group_names = (parent.materials, parent.material_names,
+                                                                      parent.group_names)
 
     def material_id(self, ref) -> int:
         if ref.key not in self.material_names:
@@ -67,7 +75,12 @@ class _Collector:
                         f"{lacking} of its {int(np.sum(material == i))} mesh triangles have no usable texture "
                         "coordinates (none in the file, or collinear in the texture), so no midrib: give "
                         "every such face its vt indices, or an isotropic material")
-        v2, t2, parent = wrap_mesh(vertices, triangles, *self.plot)
+        if self.wrap:
+            v2, t2, parent = wrap_mesh(vertices, triangles, *self.plot)
+        else:
+            v2 = np.asarray(vertices, dtype=np.float64)
+            t2 = np.asarray(triangles, dtype=np.int64)
+            parent = np.arange(t2.shape[0])
         self.tri_axes.append(None if axes is None else np.asarray(axes, dtype=np.float64)[parent])
         mat = np.asarray(material, dtype=np.int32)[parent]
         self.v.append(v2)
@@ -99,7 +112,7 @@ class _Collector:
         return Geometry(cat(self.v, (0, 3), np.float64), cat(self.t, (0, 3), np.int64),
                         cat(self.m, (0,), np.int32), cat(self.g, (0,), np.int32), cat(self.l, (0,), np.int64),
                         self.materials, self.material_names, self.group_names, self.plot, entries,
-                        cat(self.axes, (0, 3), np.float64), tri_axes)
+                        cat(self.axes, (0, 3), np.float64), tri_axes, self.templates)
 
 
 def build_geometry(scene, progress: bool = False) -> Geometry:
@@ -132,7 +145,9 @@ def _entry(col, entry, scene, path):
         return _trees(col, entry, scene)
     if isinstance(entry, MeshCanopy):
         return _mesh(col, entry, path)
-    raise TypeError(f"unknown canopy entry {entry!r}")  # pragma: no cover - config makes only the three
+    if isinstance(entry, Instances):
+        return _instances(col, entry, scene, path)
+    raise TypeError(f"unknown canopy entry {entry!r}")  # pragma: no cover - config makes only these
 
 
 def _above_ground(md, mat, path, e):
@@ -262,3 +277,45 @@ def _mesh(col, e: MeshCanopy, path: str) -> EntrySummary:
                     axes=None if axes is None else axes[sel])
         counts = [a + b for a, b in zip(counts, c)]
     return _summary(e.name, e.kind, 0, tuple(counts), col.plot[0] * col.plot[1], None, notes)
+
+
+def _tree_template(col, e, name: str) -> tuple:
+    """One procedural tree (a :class:`~canopyrt.config.canopy.TreeTemplate`) at the origin into
+    the template collector ``col``: its counts and notes."""
+    rng = np.random.default_rng(e.seed)
+    crown = Crown(e.crown, 0.0, 0.0, e.crown_base, e.crown_height, e.crown_radius)
+    area = e.leaf_area if e.leaf_area is not None else e.leaf_area_density * crown.volume
+    ls = crown_leaves([crown], np.array([area]), lad_of(e.leaf.lad), e.leaf.shape, e.leaf.size, rng, e.leaf.sides)
+    counts = list(col.add_leaves(ls, col.material_id(e.leaf.material), col.group_id(name)))
+    notes = _size_note(e.leaf, ls.size)
+    if e.trunk_radius is not None:
+        v, t = trunk_mesh(0.0, 0.0, e.trunk_radius, e.crown_base)
+        c2 = col.add(v, t, np.full(t.shape[0], col.material_id(e.trunk_material)), col.group_id(f"{name}_trunks"))
+        counts = [a + b for a, b in zip(counts, c2)]
+        notes.append("a trunk")
+    return ls.count, tuple(counts), notes
+
+
+def _instances(col, e: Instances, scene, path: str) -> EntrySummary:
+    """A template held once and its placements (:mod:`canopyrt.geometry.instances`)."""
+    from .instances import describe
+
+    tc = _Collector(scene, parent=col)
+    if isinstance(e.template, MeshCanopy):
+        inner = _mesh(tc, e.template, f"{path}.template")
+        leaves, counts, notes = 0, (inner.triangles, inner.leaf_area, inner.woody_area), list(inner.notes)
+        what = f"the mesh {e.template.path}"
+    else:
+        leaves, counts, notes = _tree_template(tc, e.template, e.name)
+        what = f"one {e.template.crown} tree"
+    mesh = tc.geometry([])
+    if mesh.ntriangles == 0:
+        raise SceneError(f"{path}.template", "the template has no triangles")
+    n = len(e.placements)
+    s2 = float(np.sum(e.placements.scale ** 2))
+    col.templates.append(Template(e.name, mesh, e.placements))
+    ntri, leaf_area, woody = counts
+    notes = [f"template: {what}, {ntri:,} triangles held once; {describe(e.placements)} "
+             f"from {e.placements_path}"] + notes
+    return EntrySummary(e.name, e.kind, leaves * n, ntri * n, leaf_area * s2, woody * s2,
+                        leaf_area * s2 / scene.plot.area, None, notes, resident=ntri)

@@ -1,4 +1,5 @@
-"""The triangles of a whole scene, with per-triangle material and group ids."""
+"""The triangles of a whole scene, with per-triangle material and group ids, and the templates
+placed many times (held once: :mod:`canopyrt.geometry.instances`)."""
 
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ class EntrySummary:
     lai: float             # leaf_area / plot area
     requested_lai: float | None = None
     notes: list = field(default_factory=list)
+    resident: int | None = None   # instances: the template's triangles, held once (``triangles`` counts every tree)
 
 
 @dataclass
@@ -50,10 +52,31 @@ class Geometry:
     entries: list = field(default_factory=list)
     leaf_axes: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     triangle_axes: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    templates: list = field(default_factory=list)
 
     @property
     def ntriangles(self) -> int:
+        """Triangles held explicitly in the plot (not those of :attr:`templates`)."""
         return int(self.triangles.shape[0])
+
+    @property
+    def instanced_triangles(self) -> int:
+        """Triangles the templates' placements put in the plot (each tree counted once)."""
+        return int(sum(t.mesh.ntriangles * len(t.placements) for t in self.templates))
+
+    @property
+    def resident_triangles(self) -> int:
+        """Triangles held in memory: the plot's and each template's once."""
+        return self.ntriangles + int(sum(t.mesh.ntriangles for t in self.templates))
+
+    @property
+    def empty(self) -> bool:
+        """Nothing but the ground: no triangle in the plot and no placed template."""
+        return self.ntriangles == 0 and self.instanced_triangles == 0
+
+    def zmax(self) -> float:
+        """Highest point of any surface (m), 0 with none."""
+        return float(self.bounds()[1][2]) if not self.empty else 0.0
 
     def corners(self) -> np.ndarray:
         """(T, 3, 3) corner coordinates."""
@@ -120,7 +143,11 @@ class Geometry:
             keep = ~opaque[self.material] if self.materials else np.ones(self.ntriangles, bool)
             if group is not None:
                 keep &= self.group == self.group_names.index(group)
-            cache[key] = float(self.triangle_areas()[keep].sum())
+            area = float(self.triangle_areas()[keep].sum())
+            for t in self.templates:      # each placement: the template's area times scale^2
+                if group is None or group in t.mesh.group_names:
+                    area += t.mesh.leaf_area(group) * float(np.sum(t.placements.scale ** 2))
+            cache[key] = area
         return cache[key]
 
     def lai(self, group: str | None = None) -> float:
@@ -129,25 +156,69 @@ class Geometry:
 
     def g_function(self, view_zenith_deg, view_azimuth_deg=0.0, group: str | None = None) -> np.ndarray:
         """Area-weighted mean ``|n . v|`` of the leaves (the G-function of the built canopy)
-        for view zenith(s) in degrees: compare with the LAD's analytic G."""
-        a = self.triangle_areas()
-        n = self.normals()
-        keep = self.leaf >= 0
-        if group is not None:
-            keep &= self.group == self.group_names.index(group)
+        for view zenith(s) in degrees: compare with the LAD's analytic G. Placed templates count
+        with each placement's turn (the view turned into the template's frame) and area."""
         t = np.radians(np.atleast_1d(np.asarray(view_zenith_deg, dtype=np.float64)))
         p = np.radians(view_azimuth_deg)
         v = np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)], axis=1)
-        w = a[keep]
-        return np.abs(n[keep] @ v.T).T @ w / w.sum()
+
+        def leaves(geo):
+            keep = geo.leaf >= 0
+            if group is not None:
+                keep &= geo.group == geo.group_names.index(group)
+            return geo.normals()[keep], geo.triangle_areas()[keep]
+
+        n, a = leaves(self)
+        num, den = np.abs(n @ v.T).T @ a, a.sum()
+        for tp in self.templates:
+            if group is not None and group not in tp.mesh.group_names:
+                continue
+            n, a = leaves(tp.mesh)
+            for R, s in zip(tp.placements.rotations(), tp.placements.scale):
+                num = num + s * s * (np.abs(n @ (v @ R).T).T @ a)      # n . R^T v = (R n) . v
+                den += s * s * a.sum()
+        return num / den
 
     def nbytes(self) -> int:
         """Memory held by the arrays, bytes."""
-        return int(sum(x.nbytes for x in (self.vertices, self.triangles, self.material, self.group, self.leaf,
-                                          self.leaf_axes, self.triangle_axes)))
+        own = sum(x.nbytes for x in (self.vertices, self.triangles, self.material, self.group, self.leaf,
+                                     self.leaf_axes, self.triangle_axes))
+        return int(own + sum(t.mesh.nbytes() for t in self.templates))
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        if self.vertices.size == 0:
+        """``(lo, hi)`` (3,) of every surface: the plot's triangles and the placed templates
+        (each placement's box of its moved template box); zeros for a bare plot."""
+        los, his = [], []
+        if self.vertices.size:
+            los.append(self.vertices.min(axis=0))
+            his.append(self.vertices.max(axis=0))
+        for t in self.templates:
+            lo, hi = t.placed_bounds()
+            los.append(lo.min(axis=0))
+            his.append(hi.max(axis=0))
+        if not los:
             z = np.zeros(3)
             return z, z
-        return self.vertices.min(axis=0), self.vertices.max(axis=0)
+        return np.min(los, axis=0), np.max(his, axis=0)
+
+
+@dataclass
+class Template:
+    """A template placed many times: ``mesh``, a :class:`Geometry` in the template's own frame
+    (not wrapped into the plot; its materials and groups numbered as the scene's), and its
+    ``placements`` (:class:`~canopyrt.geometry.instances.Placements`); ``name``: the canopy
+    entry's."""
+
+    name: str
+    mesh: "Geometry"
+    placements: object
+
+    def placed_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """World bounds (N, 3) of every placement (:func:`~canopyrt.geometry.instances.placed_bounds`)."""
+        from .instances import placed_bounds
+
+        cached = self.__dict__.get("_bounds")
+        if cached is None:
+            lo, hi = self.mesh.vertices.min(axis=0), self.mesh.vertices.max(axis=0)
+            cached = self.__dict__["_bounds"] = placed_bounds(lo, hi, self.placements)
+        return cached

@@ -49,8 +49,12 @@ def scene_summary(scene, geo, effects: list[str] | None = None, memory: dict | N
         if e.leaves:
             line += f", {e.leaves:,} leaves"
         line += f", {e.triangles:,} triangles"
+        if e.resident is not None:
+            line += f" ({e.resident:,} held)"
         out.append(line)
-        if e.kind in ("random_leaves", "trees"):
+        if e.kind == "instances":
+            pass                       # the template and placements are the entry's first note
+        elif e.kind in ("random_leaves", "trees"):
             lad = entry.leaf.lad
             lad_s = lad.name if lad.name != "beta" else f"beta(mu={lad.mu:g}, nu={lad.nu:g})"
             mat = entry.leaf.material.key
@@ -65,7 +69,14 @@ def scene_summary(scene, geo, effects: list[str] | None = None, memory: dict | N
             out.append(f"    woody (opaque) area {e.woody_area:,.4g} m^2")
         for note in e.notes:
             out.append(f"    {note}")
-    out.append(f"  total: LAI {geo.lai():.4f}, {geo.ntriangles:,} triangles, {geo.vertices.shape[0]:,} vertices")
+    if geo.templates:
+        places = sum(len(t.placements) for t in geo.templates)
+        out.append(f"  total: LAI {geo.lai():.4f}, {geo.ntriangles + geo.instanced_triangles:,} triangles "
+                   f"({geo.instanced_triangles:,} instanced by {places:,} placements of {len(geo.templates)} "
+                   f"template{'s' if len(geo.templates) > 1 else ''}); {geo.resident_triangles:,} resident "
+                   f"({geo.ntriangles:,} in the plot, the templates' once)")
+    else:
+        out.append(f"  total: LAI {geo.lai():.4f}, {geo.ntriangles:,} triangles, {geo.vertices.shape[0]:,} vertices")
     gname = next(n for n, m in scene.materials.items() if m is scene.ground)
     out.append(f"ground: {gname}")
     il = scene.illumination

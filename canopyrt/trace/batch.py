@@ -11,13 +11,15 @@ the Python loop on the same Embree device.
 The arguments come in groups (numba tuples), each built once per batch by
 :func:`canopyrt.trace.engine.trace_range`:
 
-* ``embree``: ``(rtcIntersect1, rtcOccluded4, scene handle, offset)``
+* ``embree``: ``(rtcIntersect1, rtcOccluded4, scene handle, offset, instance_base)``
   (:meth:`~canopyrt.trace.embree.EmbreeScene.kernel_args`);
 * ``state``: the photons ``(ph, w)``: :data:`~canopyrt.trace.records.PHOTON_DTYPE` records and
   their per-band weights;
-* ``work``: per-iteration arrays ``(prim, thit, tfar, endkind, keys, sort_order, scratch,
+* ``work``: per-iteration arrays ``(prim, inst, thit, tfar, endkind, keys, sort_order, scratch,
   wbefore)``;
-* ``tri``: the :data:`~canopyrt.trace.kernels.TRI_DTYPE` record of every triangle;
+* ``surfaces``: ``(tri, rotation, turned)``: the :data:`~canopyrt.trace.kernels.TRI_DTYPE`
+  record of every triangle held (the plot's, then each template's), and per Embree instance
+  its rotation and whether it turns (:func:`~canopyrt.trace.kernels.bounce`);
 * ``scene``: ``(model, params, ground_rho, wood, lx, ly, z_top, halo, eps, seed, max_order,
   rr_threshold)``;
 * ``tally``: ``(acc, first, atom, counters)`` and ``(off, nb, layer_dz, nlayers, cross)``: ``off``
@@ -60,11 +62,11 @@ def _log_query(log, pos, dirn, tfar, n):
 
 
 @njit(cache=True, nogil=True)
-def trace_batch(n, embree, state, work, tri, scene, rows, tally, peel, targets, buffers, log):
+def trace_batch(n, embree, state, work, surfaces, scene, rows, tally, peel, targets, buffers, log):
     """Trace the ``n`` photons of ``state`` to their end (module docstring)."""
-    intersect1, occluded4, handle, offset = embree
+    intersect1, occluded4, handle, offset, inst_base = embree
     ph, w = state
-    prim, thit, tfar, endkind, keys, sort_order, scratch, wbefore = work
+    prim, inst, thit, tfar, endkind, keys, sort_order, scratch, wbefore = work
     model, params, ground_rho, wood, lx, ly, z_top, halo, eps, seed, max_order, rr_threshold = scene
     acc, first, atom, counters = rows
     nb = tally[1]
@@ -79,9 +81,11 @@ def trace_batch(n, embree, state, work, tri, scene, rows, tally, peel, targets, 
         K.segment_limits(pos, dirn, n, lx, ly, z_top, halo, tfar, endkind)
         if logging:
             _log_query(log, pos, dirn, tfar, n)
-        intersect_batch(intersect1, handle, offset, pos, dirn, tfar, n, prim, thit, keys, sort_order, scratch, row)
+        intersect_batch(intersect1, handle, offset, inst_base, pos, dirn, tfar, n, prim, thit, inst, keys, sort_order,
+                        scratch, row)
         counters[K.C_QUERIES] += n
-        K.bounce(n, ph, w, prim, thit, tfar, endkind, tri, scene, tally, acc, first, atom, wbefore, counters, peel)
+        K.bounce(n, ph, w, prim, inst, thit, tfar, endkind, surfaces, scene, tally, acc, first, atom, wbefore,
+                 counters, peel)
         if peel_on and n_events[0] > 0:
             peel_kernel(occluded4, handle, offset, n_events[0], events, ev_w, acc, lidar, views, view_off, receiver,
                         area, cos_half_fov, t0, tbin, nt, wave_off, out_off, model, params, ground_rho, nb, eps,

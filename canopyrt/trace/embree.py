@@ -103,13 +103,18 @@ def _load(row, pack, k):
 
 
 @njit(cache=True, nogil=True)
-def _intersect_chunk(intersect1, scene, origins, directions, tfar, offset, order, a, b, row, prim_out, t_out):
+def _intersect_chunk(intersect1, scene, origins, directions, tfar, offset, order, a, b, row, prim_out, t_out,
+                     inst_base, inst_out):
     """Nearest hits of the rays ``order[a:b]`` (``intersect1``: ``rtcIntersect1``), written to
-    the caller's positions; a miss gets ``prim = -1``, ``t = tfar``."""
+    the caller's positions; a miss gets ``prim = -1``, ``t = tfar``. A hit's ``prim`` is the
+    record index ``inst_base[instance] + primID`` and ``inst_out`` its instance (-1: a scene
+    without instances, whose ``prim`` is Embree's ``primID``)."""
     ids = row.view(np.uint32)
     pack = np.empty((BLOCK, 7), np.float32)
     hit_p = np.empty(BLOCK, np.int32)
+    hit_i = np.empty(BLOCK, np.int32)
     hit_t = np.empty(BLOCK, np.float32)
+    placed = inst_base.shape[0] > 0
     for a0 in range(a, b, BLOCK):
         b0 = min(b, a0 + BLOCK)
         _gather(origins, directions, tfar, offset, order, a0, b0, pack)
@@ -117,14 +122,21 @@ def _intersect_chunk(intersect1, scene, origins, directions, tfar, offset, order
             _load(row, pack, k)
             intersect1(scene, row.ctypes.data, 0)
             if ids[18] != INVALID_ID:
-                hit_p[k] = np.int32(ids[17])
+                if placed and ids[19] != INVALID_ID:
+                    hit_i[k] = np.int32(ids[19])
+                    hit_p[k] = np.int32(inst_base[ids[19]] + ids[17])
+                else:
+                    hit_i[k] = -1
+                    hit_p[k] = np.int32(ids[17])
                 hit_t[k] = row[8]
             else:
                 hit_p[k] = -1
+                hit_i[k] = -1
         for k in range(b0 - a0):
             i = order[a0 + k]
             p = hit_p[k]
             prim_out[i] = p
+            inst_out[i] = hit_i[k]
             t_out[i] = tfar[i] if p < 0 else np.float64(hit_t[k])
 
 
@@ -165,8 +177,8 @@ def _occluded_chunk(occluded4, scene, origins, directions, tfar, offset, order, 
 
 
 @njit(cache=True, nogil=True)
-def intersect_batch(intersect1, handle, offset, origins, directions, tfar, n, prim_out, t_out,
-                    keys, order, scratch, row):
+def intersect_batch(intersect1, handle, offset, inst_base, origins, directions, tfar, n, prim_out, t_out,
+                    inst_out, keys, order, scratch, row):
     """:meth:`EmbreeScene.intersect` from inside a numba kernel, for the first ``n`` rays
     (``handle`` 0: a scene without triangles, every ray misses): sorted into the coherent
     order with the work arrays ``keys``, ``order``, ``scratch`` (int64, >= n), answered in the
@@ -174,10 +186,12 @@ def intersect_batch(intersect1, handle, offset, origins, directions, tfar, n, pr
     if handle == 0:
         for i in range(n):
             prim_out[i] = -1
+            inst_out[i] = -1
             t_out[i] = tfar[i]
         return
     coherent_order_into(origins, directions, n, keys, order, scratch)
-    _intersect_chunk(intersect1, handle, origins, directions, tfar, offset, order, 0, n, row, prim_out, t_out)
+    _intersect_chunk(intersect1, handle, origins, directions, tfar, offset, order, 0, n, row, prim_out, t_out,
+                     inst_base, inst_out)
 
 
 @njit(cache=True, nogil=True)
@@ -222,6 +236,24 @@ def _check_out(name, a, n, dtype):
         raise ValueError(f"{name} is read-only: it is written in place")
 
 
+def _check_mesh(vertices, triangles, what: str = ""):
+    v = np.asarray(vertices)
+    tri = np.asarray(triangles)
+    if v.ndim != 2 or v.shape[1] != 3 or not np.issubdtype(v.dtype, np.floating):
+        raise ValueError(f"{what}vertices must be a (V, 3) float array (m), got shape {v.shape} dtype {v.dtype}")
+    if tri.ndim != 2 or tri.shape[1] != 3 or not np.issubdtype(tri.dtype, np.integer):
+        raise ValueError(f"{what}triangles must be a (T, 3) integer array of vertex indices, "
+                         f"got shape {tri.shape} dtype {tri.dtype}")
+    if v.shape[0] >= 2**31 or tri.shape[0] >= 2**31:
+        raise ValueError(f"{what}at most 2**31 - 1 vertices and triangles")
+    if tri.size and (tri.min() < 0 or tri.max() >= v.shape[0]):
+        raise ValueError(f"{what}triangle vertex indices must lie in [0, {v.shape[0] - 1}] ({v.shape[0]} "
+                         f"vertices), got [{tri.min()}, {tri.max()}]")
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"{what}vertices must be finite (found NaN or inf)")
+    return v, tri
+
+
 class EmbreeScene:
     """An Embree BVH over triangles, queried with batches of rays from any number of threads.
 
@@ -235,60 +267,95 @@ class EmbreeScene:
     instances (a hit's primitive index is the original triangle's on every copy). A scene with
     no triangles is valid: every ray misses and Embree is never called.
 
-    Attributes: ``ntriangles``; ``offset`` ((3,) float64); ``isa``; ``build_seconds`` (dict:
-    ``"mesh"``, the float32 conversion of the vertices, ``"bvh"``, the BVH build).
+    ``templates``: meshes held once and seen many times, a list of ``(vertices, triangles,
+    linear, shift)``: each mesh in its own frame and its copies' affine maps ``x -> linear x +
+    shift`` ((k, 3, 3) and (k, 3), m), every copy one Embree instance (the periodic copies
+    are the caller's to list: :func:`canopyrt.geometry.instances.periodic_images`). A hit on
+    template ``j``'s triangle ``p`` reports ``prim = T + (triangles of templates before j) + p``
+    (``T`` the plot's triangles): the row of the plot's and the templates' triangles stacked.
+    ``instance_template`` (m,) says which template each instance copies (-1: the plot) and
+    ``instance_copy`` which of its copies (a row of its ``linear``; the plot's periodic
+    neighbours count 0-8).
+
+    Attributes: ``ntriangles`` (the plot's and the templates' triangles, each held once);
+    ``offset`` ((3,) float64); ``isa``; ``build_seconds`` (dict: ``"mesh"``, the float32
+    conversion of the vertices, ``"bvh"``, the BVH builds).
     """
 
     def __init__(self, vertices, triangles, *, offset=(0.0, 0.0, 0.0), isa: str | None = DEFAULT_ISA,
-                 periodic: tuple | None = None):
-        v = np.asarray(vertices)
-        tri = np.asarray(triangles)
-        if v.ndim != 2 or v.shape[1] != 3 or not np.issubdtype(v.dtype, np.floating):
-            raise ValueError(f"vertices must be a (V, 3) float array (m), got shape {v.shape} dtype {v.dtype}")
-        if tri.ndim != 2 or tri.shape[1] != 3 or not np.issubdtype(tri.dtype, np.integer):
-            raise ValueError(f"triangles must be a (T, 3) integer array of vertex indices, "
-                             f"got shape {tri.shape} dtype {tri.dtype}")
+                 periodic: tuple | None = None, templates=()):
+        v, tri = _check_mesh(vertices, triangles)
         off = np.asarray(offset, dtype=np.float64)
         if off.shape != (3,) or not np.all(np.isfinite(off)):
             raise ValueError(f"offset must be 3 finite numbers (m), got {offset!r}")
-        if v.shape[0] >= 2**31 or tri.shape[0] >= 2**31:
-            raise ValueError("at most 2**31 - 1 vertices and triangles")
-        if tri.size and (tri.min() < 0 or tri.max() >= v.shape[0]):
-            raise ValueError(f"triangle vertex indices must lie in [0, {v.shape[0] - 1}] ({v.shape[0]} vertices), "
-                             f"got [{tri.min()}, {tri.max()}]")
-        if not np.all(np.isfinite(v)):
-            raise ValueError("vertices must be finite (found NaN or inf)")
+        meshes = []
+        for j, (tv, tt, lin, shift) in enumerate(templates):
+            tv, tt = _check_mesh(tv, tt, f"template {j}: ")
+            lin = np.asarray(lin, dtype=np.float64)
+            shift = np.asarray(shift, dtype=np.float64)
+            if shift.ndim != 2 or shift.shape[1] != 3 or lin.shape != (shift.shape[0], 3, 3):
+                raise ValueError(f"template {j}: linear maps must be (k, 3, 3) and shifts (k, 3)")
+            if tt.shape[0]:
+                meshes.append((j, tv, tt, lin, shift))
         self.offset = off
         self.isa = isa
-        self.ntriangles = int(tri.shape[0])
+        self.ntriangles = int(tri.shape[0]) + sum(m[2].shape[0] for m in meshes)
         self.build_seconds = {"mesh": 0.0, "bvh": 0.0}
+        self.instance_template = np.zeros(0, np.int32)
+        self.instance_copy = np.zeros(0, np.int64)
+        self.instance_base = np.zeros(0, np.int64)
         self._scene = None
         if self.ntriangles == 0:
             return
         t0 = time.perf_counter()
         v32 = np.ascontiguousarray(v - off, dtype=np.float32)
         t32 = np.ascontiguousarray(tri, dtype=np.uint32)
+        local = [(np.ascontiguousarray(tv, dtype=np.float32), np.ascontiguousarray(tt, dtype=np.uint32))
+                 for _, tv, tt, _, _ in meshes]
         t1 = time.perf_counter()
         self._device = Device(isa)
-        self._scene = self._device.scene(v32, t32)
-        if periodic is not None:      # the plot and its eight neighbours, the geometry held once
-            lx, ly = periodic
-            shifts = [(i * lx, j * ly, 0.0) for j in (-1, 0, 1) for i in (-1, 0, 1)]
-            self._plot = self._scene
-            self._scene = self._device.instances(self._plot, shifts)
+        parts, owner, copy, base = [], [], [], []
+        if tri.shape[0]:
+            self._plot = self._device.scene(v32, t32)
+            if periodic is None and not meshes:
+                self._scene = self._plot
+            else:     # the plot and its eight neighbours (or the plot alone), the geometry held once
+                lx, ly = periodic if periodic is not None else (0.0, 0.0)
+                shifts = ([(i * lx, j * ly, 0.0) for j in (-1, 0, 1) for i in (-1, 0, 1)]
+                          if periodic is not None else [(0.0, 0.0, 0.0)])
+                parts.append((self._plot, np.broadcast_to(np.eye(3), (len(shifts), 3, 3)), np.array(shifts)))
+                owner.append(np.full(len(shifts), -1, np.int32))
+                copy.append(np.arange(len(shifts)))
+                base.append(np.zeros(len(shifts), np.int64))
+        first = int(tri.shape[0])
+        self._templates = []
+        for (j, _, tt, lin, shift), (lv, lt) in zip(meshes, local):
+            child = self._device.scene(lv, lt)
+            self._templates.append(child)
+            parts.append((child, lin, shift - off))
+            owner.append(np.full(shift.shape[0], j, np.int32))
+            copy.append(np.arange(shift.shape[0]))
+            base.append(np.full(shift.shape[0], first, np.int64))
+            first += tt.shape[0]
+        if parts:
+            self._scene = self._device.place(parts)
+            self.instance_template = np.concatenate(owner)
+            self.instance_copy = np.concatenate(copy).astype(np.int64)
+            self.instance_base = np.concatenate(base)
         self.build_seconds = {"mesh": t1 - t0, "bvh": time.perf_counter() - t1}
-        log.debug("Embree scene: %d triangles, %d vertices (%.0f MB of float32 buffers)%s; "
-                  "built in %.2f s on %s", self.ntriangles, v32.shape[0], (v32.nbytes + t32.nbytes) / 1e6,
-                  ", the plot and its 8 neighbours as instances" if periodic is not None else "",
-                  self.build_seconds["bvh"], isa or "the processor's widest instruction set")
+        log.debug("Embree scene: %d triangles held (%d in the plot, %d in %d templates), %d instances; "
+                  "built in %.2f s on %s", self.ntriangles, tri.shape[0], self.ntriangles - tri.shape[0],
+                  len(meshes), self.instance_template.size, self.build_seconds["bvh"],
+                  isa or "the processor's widest instruction set")
 
     def kernel_args(self):
-        """``(rtcIntersect1, rtcOccluded4, scene handle, offset)``: what numba kernels take to
-        query this scene (:func:`intersect_batch`, :func:`occluded_batch`); the handle is 0 for
-        a scene without triangles."""
+        """``(rtcIntersect1, rtcOccluded4, scene handle, offset, instance_base)``: what numba
+        kernels take to query this scene (:func:`intersect_batch`, :func:`occluded_batch`); the
+        handle is 0 for a scene without triangles."""
         from .embree_lib import embree_library
         lib = self._device.lib if self._scene is not None else embree_library()
-        return lib.rtcIntersect1, lib.rtcOccluded4, (self._scene.handle if self._scene is not None else 0), self.offset
+        return (lib.rtcIntersect1, lib.rtcOccluded4, (self._scene.handle if self._scene is not None else 0),
+                self.offset, self.instance_base)
 
     def __repr__(self):
         return f"EmbreeScene({self.ntriangles} triangles, offset={self.offset.tolist()}, isa={self.isa!r})"
@@ -333,7 +400,7 @@ class EmbreeScene:
 
     # -- queries --------------------------------------------------------------------------------
 
-    def intersect(self, origins, directions, tfar, prim_out, t_out, threads=1) -> None:
+    def intersect(self, origins, directions, tfar, prim_out, t_out, threads=1, inst_out=None) -> None:
         """Nearest triangle along each ray within ``[0, tfar]``.
 
         ``origins`` (n, 3) float64, m; ``directions`` (n, 3) float64 (unit vectors of travel;
@@ -341,7 +408,8 @@ class EmbreeScene:
         to look (m, in units of the direction's length; ``inf``: no limit); written in place:
         ``prim_out`` (n,) int32, the triangle index (row of ``triangles``) or -1 for no hit
         within ``tfar``; ``t_out`` (n,) float64, the hit distance (m, float32 precision) or
-        ``tfar`` itself for a miss. ``threads``: the batch is split into at most that many
+        ``tfar`` itself for a miss; ``inst_out`` (n,) int32, if given: the instance hit (-1: a
+        miss, or a scene without instances). ``threads``: the batch is split into at most that many
         contiguous chunks run in parallel (at least :data:`MIN_CHUNK` rays each); the answers
         do not depend on it.
 
@@ -353,8 +421,12 @@ class EmbreeScene:
         n, directions = self._check_rays(origins, directions, tfar, threads)
         _check_out("prim_out", prim_out, n, np.int32)
         _check_out("t_out", t_out, n, np.float64)
+        if inst_out is None:
+            inst_out = np.empty(n, np.int32)
+        _check_out("inst_out", inst_out, n, np.int32)
         if self._scene is None:
             prim_out.fill(-1)
+            inst_out.fill(-1)
             t_out[:] = tfar
             return
         lib, handle = self._device.lib, self._scene.handle
@@ -363,7 +435,7 @@ class EmbreeScene:
         def one(a, b):
             if a < b:
                 _intersect_chunk(lib.rtcIntersect1, handle, origins, directions, tfar, self.offset, order, a, b,
-                                 rayhit_buffer(1)[0], prim_out, t_out)
+                                 rayhit_buffer(1)[0], prim_out, t_out, self.instance_base, inst_out)
 
         self._run(n, threads, one)
 

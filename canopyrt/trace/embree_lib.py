@@ -199,7 +199,18 @@ class Device:
         float, m) as Embree instances (a two-level BVH): the geometry is held once. A hit's
         ``primID`` is the primitive of ``scene`` whatever copy it lies on (``instID`` says
         which); distances are those of the ray moved into the copy's frame (in float32)."""
-        return InstanceScene(self, scene, translations, quality)
+        t = np.asarray(translations, dtype=np.float64)
+        if t.ndim != 2 or t.shape[1] != 3 or not np.all(np.isfinite(t)):
+            raise ValueError("translations must be a (k, 3) array of finite offsets (m)")
+        return self.place([(scene, np.broadcast_to(np.eye(3), (t.shape[0], 3, 3)), t)], quality)
+
+    def place(self, parts, quality: str = "medium") -> "Scene":
+        """A committed scene of instances: ``parts`` is a list of ``(scene, linear, shift)``,
+        each ``linear`` (k, 3, 3) and ``shift`` (k, 3) the affine maps ``x -> linear x + shift``
+        of k copies of ``scene``. Instances are numbered (Embree's ``instID``) in the order of
+        the parts, then of their copies. A hit's ``primID`` is the primitive of the copied scene;
+        its distance is in units of the world ray (Embree moves the ray, not the distance)."""
+        return InstanceScene(self, parts, quality)
 
     def __del__(self):
         if getattr(self, "handle", None):
@@ -257,26 +268,37 @@ class Scene:
 
 
 class InstanceScene(Scene):
-    """Instances of one :class:`Scene` (see :meth:`Device.instances`); keeps it alive."""
+    """Instances of :class:`Scene` objects (see :meth:`Device.place`); keeps them alive."""
 
-    def __init__(self, device: Device, scene: Scene, translations, quality: str = "medium"):
-        t = np.asarray(translations, dtype=np.float64)
-        if t.ndim != 2 or t.shape[1] != 3 or not np.all(np.isfinite(t)):
-            raise ValueError("translations must be a (k, 3) array of finite offsets (m)")
+    def __init__(self, device: Device, parts, quality: str = "medium"):
         if quality not in BUILD_QUALITY:
             raise ValueError(f"quality must be one of {', '.join(BUILD_QUALITY)}, not {quality!r}")
-        if scene.device is not device:
-            raise ValueError("an instance and the scene it copies must be on the same device")
         lib = device.lib
-        self.device, self.child, self._keep = device, scene, []
+        self.device, self.children, self._keep = device, [], []
+        self.count = 0
+        xfms = []
+        for scene, linear, shift in parts:
+            lin = np.asarray(linear, dtype=np.float64)
+            t = np.asarray(shift, dtype=np.float64)
+            if t.ndim != 2 or t.shape[1] != 3 or lin.shape != (t.shape[0], 3, 3):
+                raise ValueError("each part needs linear maps (k, 3, 3) and shifts (k, 3)")
+            if not (np.all(np.isfinite(t)) and np.all(np.isfinite(lin))):
+                raise ValueError("instance transforms must be finite")
+            if scene.device is not device:
+                raise ValueError("an instance and the scene it copies must be on the same device")
+            # column-major 3x4: the linear map's columns, then the shift
+            x = np.concatenate([np.swapaxes(lin, 1, 2).reshape(-1, 9), t], axis=1).astype(np.float32)
+            xfms.append((scene, np.ascontiguousarray(x)))
+            self.children.append(scene)
         self.handle = lib.rtcNewScene(device.handle)
-        for tx, ty, tz in t:
-            g = lib.rtcNewGeometry(device.handle, GEOMETRY_INSTANCE)
-            lib.rtcSetGeometryInstancedScene(g, scene.handle)
-            xfm = np.array([1, 0, 0, 0, 1, 0, 0, 0, 1, tx, ty, tz], dtype=np.float32)   # columns, then the shift
-            lib.rtcSetGeometryTransform(g, 0, FORMAT_FLOAT3X4_COLUMN_MAJOR, xfm.ctypes.data)
-            self._keep.append(xfm)
-            _attach(lib, self.handle, g)
+        for scene, x in xfms:
+            for row in x:
+                g = lib.rtcNewGeometry(device.handle, GEOMETRY_INSTANCE)
+                lib.rtcSetGeometryInstancedScene(g, scene.handle)
+                lib.rtcSetGeometryTransform(g, 0, FORMAT_FLOAT3X4_COLUMN_MAJOR, row.ctypes.data)
+                _attach(lib, self.handle, g)
+                self.count += 1
+            self._keep.append(x)
         _commit(device, self.handle, quality, "build the instance scene")
 
 

@@ -74,33 +74,51 @@ class BatchContext:
         self.embree = embree
         self.seed = int(seed)
         self.plot = geo.plot
-        self.has_triangles = bool(geo.ntriangles)
-        self.tri = _triangle_table(geo, embree)
+        self.has_triangles = not geo.empty
+        self.surfaces = _surfaces(geo, embree)
         self.embree_args = embree.kernel_args()
         self.no_peel = no_peel(plan.nbands)       # the arguments of a batch without peel-off
         self.no_log = ray_log(0, 0)
         self.engine_off = plan.layout.offsets(ENGINE_BLOCKS)   # in the order of kernels.T_*
 
 
+def _triangle_records(geo) -> np.ndarray:
+    """The :data:`~canopyrt.trace.kernels.TRI_DTYPE` records of ``geo``'s own triangles."""
+    if not geo.ntriangles:
+        return np.zeros(0, K.TRI_DTYPE)
+    # the leaf's midrib only where the material's lobe is anisotropic: elsewhere the frame's
+    # azimuth is unseen, and onb's frame keeps isotropic scenes' paths as they were
+    aniso = np.array([bool(getattr(m, "anisotropic", False)) for m in geo.materials] or [False])
+    mat = np.asarray(geo.material)
+    spin = np.where(aniso[mat], geo.axis_spins(), np.nan) if aniso.any() else None
+    return K.triangle_records(geo.normals(), mat, np.asarray(geo.group), spin)
+
+
 def _triangle_table(geo, embree) -> np.ndarray:
-    """The :data:`~canopyrt.trace.kernels.TRI_DTYPE` records of ``geo``'s triangles (Embree's
-    primitive index on every periodic instance), built once and kept on the Embree scene (a run's
-    passes and a lidar's pulses share them; a material variant sharing the Embree scene brings
-    another ``geo`` and gets its own)."""
+    """The :data:`~canopyrt.trace.kernels.TRI_DTYPE` records of every triangle the Embree scene
+    holds: ``geo``'s, then each template's in its own frame (Embree's primitive index on every
+    periodic instance, plus the template's first row), built once and kept on the Embree scene (a
+    run's passes and a lidar's pulses share them; a material variant sharing the Embree scene
+    brings another ``geo`` and gets its own)."""
+    from .placed import triangle_geometries
+
     cached = getattr(embree, "_tri_records", None)
     if cached is not None and cached[0] is geo:
         return cached[1]
-    if geo.ntriangles:
-        # the leaf's midrib only where the material's lobe is anisotropic: elsewhere the frame's
-        # azimuth is unseen, and onb's frame keeps isotropic scenes' paths as they were
-        aniso = np.array([bool(getattr(m, "anisotropic", False)) for m in geo.materials] or [False])
-        mat = np.asarray(geo.material)
-        spin = np.where(aniso[mat], geo.axis_spins(), np.nan) if aniso.any() else None
-        rec = K.triangle_records(geo.normals(), mat, np.asarray(geo.group), spin)
-    else:
+    rec = np.concatenate([_triangle_records(g) for g in triangle_geometries(geo)])
+    if rec.size == 0:
         rec = np.zeros(1, K.TRI_DTYPE)
     embree._tri_records = (geo, rec)
     return rec
+
+
+def _surfaces(geo, embree) -> tuple:
+    """``(records, rotation, turned)``: what :func:`~canopyrt.trace.kernels.bounce` reads of a
+    hit (:func:`_triangle_table`, :func:`canopyrt.trace.placed.instance_table`)."""
+    from .placed import instance_table
+
+    rot, turned, _ = instance_table(geo, embree)
+    return _triangle_table(geo, embree), rot, turned
 
 
 def trace_range(ctx: BatchContext, first: int, count: int, ray_log=None):
@@ -130,8 +148,9 @@ def trace_range(ctx: BatchContext, first: int, count: int, ray_log=None):
     acc = np.zeros((natoms, lay.length))
     counters = np.zeros(K.NCOUNTERS, np.int64)
     mats = plan.materials
-    work = (np.empty(count, np.int32), np.empty(count), np.empty(count), np.empty(count, np.int64),
-            np.empty(count, np.int64), np.empty(count, np.int64), np.empty(count, np.int64), np.empty(nb))
+    work = (np.empty(count, np.int32), np.empty(count, np.int32), np.empty(count), np.empty(count),
+            np.empty(count, np.int64), np.empty(count, np.int64), np.empty(count, np.int64), np.empty(count, np.int64),
+            np.empty(nb))
     scene = (mats.model, mats.params, mats.ground, mats.wood, float(lx), float(ly), float(plan.z_top),
              float(plan.halo), float(plan.eps), int(ctx.seed), int(plan.max_order), float(plan.rr_threshold))
     rows = (acc, int(first), int(ATOM), counters)
@@ -141,7 +160,7 @@ def trace_range(ctx: BatchContext, first: int, count: int, ray_log=None):
     else:
         targets, buffers = ctx.no_peel
     log = ray_log if ray_log is not None else ctx.no_log
-    trace_batch(count, ctx.embree_args, (ph, w), work, ctx.tri, scene, rows, tally,
+    trace_batch(count, ctx.embree_args, (ph, w), work, ctx.surfaces, scene, rows, tally,
                 (peel, events, ev_w, np.zeros(1, np.int64)), targets, buffers, log)
     return acc, counters
 

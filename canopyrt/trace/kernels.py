@@ -60,6 +60,9 @@ material is anisotropic (its BRDF's ``x`` axis), NaN elsewhere (the frame is the
 whose azimuth an isotropic BSDF does not see). One record instead of several arrays is one cache
 miss per hit instead of several, on scenes whose triangles do not fit in the caches."""
 
+NO_INSTANCES = (np.zeros((0, 3, 3)), np.zeros(0, np.bool_))
+"""The instance table of a scene without placed templates: ``(rotation, turned)``."""
+
 MAX_IDS = int(np.iinfo(np.int16).max) + 1
 """Materials, and canopy groups, a scene may have (the record's 16-bit ids)."""
 
@@ -159,6 +162,32 @@ def leaf_frame(nx, ny, nz, spin):
     s = math.sin(spin)
     return ((c * t1[0] + s * t2[0], c * t1[1] + s * t2[1], c * t1[2] + s * t2[2]),
             (c * t2[0] - s * t1[0], c * t2[1] - s * t1[1], c * t2[2] - s * t1[2]))
+
+
+@inlined
+def placed_record(tr, R, out):
+    """``tr`` (a :data:`TRI_DTYPE` record of a template's triangle, in the template's frame)
+    as seen on an instance turned by the rotation ``R`` (3, 3), into ``out``: the normal
+    ``R n``, and the midrib's angle from :func:`onb`'s first tangent of that normal (the midrib
+    is the first tangent of :func:`leaf_frame` in the template, ``R`` of it in the world; NaN
+    stays NaN: no midrib)."""
+    nx = R[0, 0] * tr.nx + R[0, 1] * tr.ny + R[0, 2] * tr.nz
+    ny = R[1, 0] * tr.nx + R[1, 1] * tr.ny + R[1, 2] * tr.nz
+    nz = R[2, 0] * tr.nx + R[2, 1] * tr.ny + R[2, 2] * tr.nz
+    spin = tr.spin
+    if spin == spin:
+        m, _ = leaf_frame(tr.nx, tr.ny, tr.nz, spin)
+        mx = R[0, 0] * m[0] + R[0, 1] * m[1] + R[0, 2] * m[2]
+        my = R[1, 0] * m[0] + R[1, 1] * m[1] + R[1, 2] * m[2]
+        mz = R[2, 0] * m[0] + R[2, 1] * m[1] + R[2, 2] * m[2]
+        u1, u2 = onb(nx, ny, nz)
+        spin = math.atan2(mx * u2[0] + my * u2[1] + mz * u2[2], mx * u1[0] + my * u1[1] + mz * u1[2])
+    out.nx = nx
+    out.ny = ny
+    out.nz = nz
+    out.material = tr.material
+    out.group = tr.group
+    out.spin = spin
 
 
 @inlined
@@ -531,17 +560,22 @@ def wall_event(p, w, i, k, row, t, lx, ly, ztop, halo, off, nb, counters):
 
 
 @njit(cache=True, nogil=True)
-def bounce(n, ph, w, prim, thit, tfar, endkind, tri, scene, tally, acc, first_atom_photon, atom_size,
+def bounce(n, ph, w, prim, inst, thit, tfar, endkind, surfaces, scene, tally, acc, first_atom_photon, atom_size,
            wbefore, counters, peel):
     """Resolve one segment per live photon (rows ``0..n-1`` of ``ph`` and ``w``): its sensor
     crossings, then the event that ends it: a leaf (scatter), the ground (absorb and reflect),
     the top plane (escape) or a wall (wrap to the opposite side). Tallies go to
-    ``acc[atom]``; dead photons get ``alive = 0``. ``scene``: ``(model, params, ground_rho,
+    ``acc[atom]``; dead photons get ``alive = 0``. ``prim``, ``inst``: the triangle record
+    and the instance each segment hit; ``surfaces``: ``(tri, rotation, turned)``, the
+    :data:`TRI_DTYPE` records and, per instance, its rotation (3, 3) and whether it turns
+    (a hit on a turned instance sees its record through :func:`placed_record`). ``scene``: ``(model, params, ground_rho,
     wood, lx, ly, z_top, halo, eps, seed, max_order, rr_threshold)``; ``tally``: ``(off, nb,
     layer_dz, nlayers, cross)``; ``peel``: ``(on, events, weights, count)``: with ``on`` every
     scattering event is recorded (:mod:`canopyrt.trace.peel` sends its shadow rays)."""
     lx, ly, ztop, halo = scene[4], scene[5], scene[6], scene[7]
     off, nb, cross = tally[0], tally[1], tally[4]
+    tri, rotation, turned = surfaces
+    seen = np.empty(1, TRI_DTYPE)     # a hit triangle as a turned instance shows it
     planes = False            # any shape above the ground: segments can cross it
     for k in range(cross.shape[0]):
         if not cross[k].ground:
@@ -561,7 +595,12 @@ def bounce(n, ph, w, prim, thit, tfar, endkind, tri, scene, tally, acc, first_at
         if planes:
             count_crossings(cross, row, p, w, i, nb, thit[i] if hit >= 0 else tfar[i], direct, lx, ly)
         if hit >= 0:
-            leaf_event(p, w, i, a, row, tri[hit], thit[i], scene, tally, wbefore, counters, peel)
+            tr = tri[hit]
+            k = inst[i]
+            if k >= 0 and turned[k]:
+                placed_record(tr, rotation[k], seen[0])
+                tr = seen[0]
+            leaf_event(p, w, i, a, row, tr, thit[i], scene, tally, wbefore, counters, peel)
         elif endkind[i] == END_GROUND:
             ground_event(p, w, i, a, row, direct, scene, tally, wbefore, counters, peel)
         elif endkind[i] == END_TOP:

@@ -127,7 +127,7 @@ def make_plan(scene, geo) -> Plan:
     """The plan of ``scene`` with its built ``geo`` (a :class:`canopyrt.geometry.Geometry`)."""
     lam = scene.wavelengths
     mats = pack_materials(geo.materials, scene.ground, lam.size)
-    zmax = float(geo.vertices[:, 2].max()) if geo.ntriangles else 0.0
+    zmax = geo.zmax()
     scale = max(scene.plot.size[0], scene.plot.size[1], zmax, 1e-3)
     eps = 2e-6 * scale
     top = max([zmax] + [s.top for s in scene.sensors if s.top is not None])
@@ -142,7 +142,7 @@ def make_plan(scene, geo) -> Plan:
         effects.append(Effect("sun", f"sun beam at zenith {il.sun_zenith:g} deg, azimuth {il.sun_azimuth:g} deg"))
     if il.diffuse_fraction > 0.0 and sim.photons > 0:
         effects.append(Effect("sky", f"diffuse sky ({il.sky}), {100 * il.diffuse_fraction:g} % of the irradiance"))
-    if geo.ntriangles:
+    if not geo.empty:
         if mats.lambertian:
             effects.append(Effect("leaves", f"bi-Lambertian leaves: all {lam.size} bands ride on one path"))
         else:
@@ -152,7 +152,7 @@ def make_plan(scene, geo) -> Plan:
     else:
         effects.append(Effect("no_canopy", "no canopy: bare ground"))
     effects.append(Effect("ground", "Lambertian ground (analytic plane z = 0)"))
-    halo = halo_width(scene.plot.size) if geo.ntriangles else 0.0
+    halo = halo_width(scene.plot.size) if not geo.empty else 0.0
     if halo > 0:
         effects.append(Effect("walls", f"periodic plot walls; the plot's eight neighbours are Embree instances "
                                        f"of its geometry, so rays cross the walls within {halo:.3g} m without stopping"))

@@ -88,7 +88,7 @@ def visible(origins, directions, embree, plot, halo: float, z_top: float) -> np.
         lib = embree_library()
         occluded4, handle, offset = lib.rtcOccluded4, 0, np.zeros(3)
     else:
-        _, occluded4, handle, offset = embree.kernel_args()
+        _, occluded4, handle, offset, _ = embree.kernel_args()
     visible_kernel(occluded4, handle, offset, np.ascontiguousarray(origins, dtype=np.float64),
                    np.ascontiguousarray(directions, dtype=np.float64), n, float(plot[0]), float(plot[1]),
                    float(halo), float(z_top), out)

@@ -55,10 +55,11 @@ class Workspace:
 
     def embree(self, scene, geo, progress: bool = False):
         """The Embree scene of ``geo``: the plot's triangles once, its eight periodic neighbours
-        as instances (:mod:`canopyrt.trace.halo`), on a device pinned to the scene's
+        as instances (:mod:`canopyrt.trace.halo`), each placed template once with its copies as
+        instances (:mod:`canopyrt.trace.placed`), on a device pinned to the scene's
         ``simulation.embree_isa``; material or band variants of one canopy share it."""
-        from .embree import EmbreeScene
         from .embree_lib import resolve_isa
+        from .placed import build_embree
 
         isa = resolve_isa(scene.simulation.embree_isa)
         key = (shape_key(scene), isa)
@@ -66,6 +67,10 @@ class Workspace:
             from ..progress import phase
 
             self._embree = (None, None)
-            with phase(f"building Embree's BVH of {geo.ntriangles:,} triangles", progress):
-                self._embree = (key, EmbreeScene(geo.vertices, geo.triangles, isa=isa, periodic=scene.plot.size))
+            what = f"{geo.resident_triangles:,} triangles"
+            if geo.templates:
+                what += (f" ({geo.instanced_triangles:,} placed by {sum(len(t.placements) for t in geo.templates):,} "
+                         f"instances of {len(geo.templates)} template{'s' if len(geo.templates) > 1 else ''})")
+            with phase(f"building Embree's BVH of {what}", progress):
+                self._embree = (key, build_embree(geo, isa))
         return self._embree[1]
