@@ -80,7 +80,7 @@ def written_out(ctx, first, count, clock):
     wbefore = np.empty(nb)
     scene = (mats.model, mats.params, mats.ground, mats.wood, float(lx), float(ly), float(plan.z_top),
              float(plan.halo), float(plan.eps), int(ctx.seed), int(plan.max_order), float(plan.rr_threshold))
-    tally = (ctx.engine_off, int(nb), float(plan.layer_dz), int(lay.nlayers), plan.crossings)
+    tally = (ctx.engine_off, int(nb), float(plan.layer_dz), int(lay.nlayers), plan.crossings, ctx.slots)
     peel_on = plan.peel is not None
     events = np.empty(count if peel_on else 0, EVENT_DTYPE)
     ev_w = np.empty((count if peel_on else 0, nb))

@@ -313,6 +313,7 @@ def test_a_placed_stand_matches_its_expanded_twin(tmp_path, leaf):
         for d in (a, b):
             d["materials"]["leaf"] = {"kind": "fitted", "leaf": "maple"}
             d["spectral"] = {"bands": [550.0, 865.0]}
+    a["simulation"]["absorption_by"] = "placement"
     ga, gb = build_geometry(load_scene(a)), build_geometry(load_scene(b))
     assert ga.lai() == pytest.approx(gb.lai(), rel=1e-12)
     assert ga.instanced_triangles == 302 * 5 and ga.resident_triangles == 302
@@ -323,6 +324,10 @@ def test_a_placed_stand_matches_its_expanded_twin(tmp_path, leaf):
         se = np.hypot(ra[f"{v}_stderr"].values, rb[f"{v}_stderr"].values)
         assert np.all(np.abs(x - y) < 4 * se + 1e-12), (v, x, y, se)
     np.testing.assert_allclose(sum(ra[f].values for f in FLUXES), 1.0, rtol=0, atol=1e-12)
+    # the trees split the stand's absorption (leaves and stems) to rounding, and its leaf area
+    np.testing.assert_allclose(ra.absorption_by_placement.sum("placement").values,
+                               ra.absorption_by_group.sum("group").values, rtol=1e-12)
+    assert float(ra.placement_leaf_area.sum()) == pytest.approx(ga.leaf_area(), rel=1e-12)
     # the uncollided beam meets the same surfaces: the same photons reach the ground unscattered
     np.testing.assert_allclose(ra.ground_irradiance_direct.values, rb.ground_irradiance_direct.values, rtol=2e-3)
 
@@ -412,3 +417,54 @@ def test_procedural_template_and_plan(tmp_path):
     with pytest.raises(SceneError, match="inside template"):
         load_scene(_scene([{"kind": "instances", "name": "trees", "template": tree, "placements": pl,
                             "material": "leaf"}]))
+
+
+def test_absorption_by_placement(tmp_path):
+    """Per-tree absorption: three black horizontal leaves of scales 0.5, 1 and 0.8, shadows
+    apart, each intercept s^2 A / (Lx Ly) of the direct beam (the binomial standard error); the
+    trees sum to the canopy's absorption to rounding, and keep the table's ids."""
+    v, t = _square("z")
+    write_mesh(str(tmp_path / "leaf.obj"), v, t)
+    rows = [(0.5, 0.6, 0.0, 0.0, 0.5, 7), (2.2, 0.9, 0.2, 30.0, 1.0, 3), (1.2, 2.3, 0.0, 70.0, 0.8, 11)]
+    pl = _write_placements(tmp_path / "p.csv", rows, "x,y,z,rotation,scale,id")
+    d = _scene([{"kind": "instances", "name": "leaf", "template": str(tmp_path / "leaf.obj"), "material": "leaf",
+                 "placements": pl}], sun=20.0, photons=60_000)
+    d["simulation"]["absorption_by"] = "placement"
+    ds = _run(d)
+    a = ds.absorption_by_placement.isel(wavelength=0).values
+    np.testing.assert_array_equal(ds.placement_id.values, [7, 3, 11])
+    for k, r in enumerate(rows):
+        p = r[4] ** 2 / 9.0
+        assert abs(a[k] - p) < 4 * math.sqrt(p * (1 - p) / 60_000), (k, a[k], p)
+    assert a.sum() == pytest.approx(float(ds.canopy_absorption.values[0]), rel=1e-12)
+    # without the option there is no per-tree block; with it and no instances, the scene says why
+    assert "absorption_by_placement" not in _run(_scene(d["canopy"], photons=2_000))
+    bad = _scene([], photons=1000)
+    bad["simulation"]["absorption_by"] = "placement"
+    with pytest.raises(SceneError, match="no \\[\\[canopy\\]\\] entry of kind"):
+        load_scene(bad)
+
+
+def test_the_shipped_hectare(tmp_path):
+    """``scenes/forest_hectare.toml``: its placements are what the committed script writes, its
+    LAI is each template's leaf area times the scales squared over the hectare, and a short run
+    closes energy with the trees splitting the canopy's absorption."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    sys.path.insert(0, os.path.join(root, "scenes"))
+    import make_forest_hectare as M
+    M.main(["--out", str(tmp_path)])
+    names = ("maples", "oaks", "spruces")
+    for name in names:
+        with open(os.path.join(root, "scenes", f"forest_hectare_{name}.csv")) as a, \
+                open(tmp_path / f"forest_hectare_{name}.csv") as b:
+            assert a.read() == b.read(), name
+    sc = load_scene(os.path.join(root, "scenes", "forest_hectare.toml"))
+    want = sum(e.template.leaf_area * float(np.sum(e.placements.scale ** 2)) for e in sc.canopy) / 1e4
+    geo = build_geometry(sc)
+    assert geo.lai() == pytest.approx(want, rel=1e-9)
+    assert 1e8 < geo.instanced_triangles and geo.resident_triangles < 2e6
+    ds = canopyrt.run(sc, photons=16_384, progress=False)
+    np.testing.assert_allclose(sum(ds[f].values for f in FLUXES), 1.0, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ds.absorption_by_placement.sum("placement").values, ds.canopy_absorption.values,
+                               rtol=1e-12)
+    assert sorted(ds.placement_id.values.tolist()) == list(range(500))

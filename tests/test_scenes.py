@@ -14,7 +14,7 @@ from canopyrt.geometry import build_geometry
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = sorted(glob.glob(os.path.join(ROOT, "scenes", "*.toml")))
-EXPECTED = {"quickstart", "rami_hom03", "maple_stand", "oak_stand", "sweetgum_stand"}
+EXPECTED = {"quickstart", "rami_hom03", "maple_stand", "oak_stand", "sweetgum_stand", "forest_hectare"}
 
 
 def test_expected_scenes_ship():

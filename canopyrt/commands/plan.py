@@ -55,8 +55,12 @@ def run(args) -> int:
     print(scene_summary(scene, geo, effects=make_plan(scene, geo).effects, memory=memory))
     if args.export:
         from ..geometry.mesh import write_mesh
-        write_mesh(args.export, geo.vertices, geo.triangles, geo.group, geo.group_names)
-        print(f"wrote {geo.ntriangles:,} triangles to {args.export}")
+        try:
+            out = geo.expanded()           # placed templates written out as explicit triangles
+        except ValueError as exc:
+            raise ValueError(f"--export: {exc}") from None
+        write_mesh(args.export, out.vertices, out.triangles, out.group, out.group_names)
+        print(f"wrote {out.ntriangles:,} triangles to {args.export}")
     if args.plot:
         from ..results.scene_plots import scene_figure
         scene_figure(scene, geo).savefig(args.plot, dpi=110)

@@ -92,6 +92,13 @@ class Simulation:
     roulette_weight: float = 0.05
     embree_isa: str = "pinned"
     target: object = None            # a canopyrt.trace.targets.Targets: photons is then the cap
+    absorption_by: str = "group"     # "placement": also each placed tree's absorption
+
+
+ABSORPTION_BY = ("group", "placement")
+"""``simulation.absorption_by``: what the absorbed light is split by beside the height layers:
+``group`` (the default: each canopy group, ``absorption_by_group``), ``placement`` (also each
+tree an ``instances`` entry places, ``absorption_by_placement``, with the placements' ids)."""
 
 
 EMBREE_ISAS = ("pinned", "native", "sse2", "sse4.2", "avx", "avx2", "avx512")
@@ -436,7 +443,8 @@ def _parse(data: dict, base: str, source: str | None) -> Scene:
         sensor.check_bands(n, lam)
 
     s = root.table("simulation", {})
-    s.allow("photons", "seed", "max_order", "batch_size", "roulette_weight", "embree_isa", "target")
+    s.allow("photons", "seed", "max_order", "batch_size", "roulette_weight", "embree_isa", "target",
+            "absorption_by")
     simulation = Simulation(
         photons=_photons(s, sensors),
         seed=s.int("seed", 1, lo=0, hi=2**63 - 1),
@@ -446,7 +454,12 @@ def _parse(data: dict, base: str, source: str | None) -> Scene:
                                 hint="the photon weight below which Russian roulette is played, "
                                      "0 < w <= 1 (lower: longer paths, less roulette noise)"),
         embree_isa=s.str("embree_isa", "pinned", choices=EMBREE_ISAS),
-        target=_targets(s))
+        target=_targets(s),
+        absorption_by=s.str("absorption_by", "group", choices=ABSORPTION_BY))
+    if simulation.absorption_by == "placement" and not any(e.kind == "instances" for e in canopy):
+        raise s.error("absorption_by", "\"placement\" splits the absorption by the trees an instances entry "
+                                       "places, and this scene has no [[canopy]] entry of kind = \"instances\": "
+                                       "use \"group\", or place the trees as instances")
     if not illumination.given and simulation.photons > 0:
         raise root.error("illumination", "missing: add an [illumination] table (sun_zenith, or time, latitude "
                                          "and longitude); only a scene traced by its lidars alone "

@@ -185,6 +185,39 @@ class Geometry:
                                      self.leaf_axes, self.triangle_axes))
         return int(own + sum(t.mesh.nbytes() for t in self.templates))
 
+    def expanded(self, limit: int = 20_000_000) -> "Geometry":
+        """This geometry with every placed template written out as explicit triangles (moved by
+        each placement, then wrapped into the plot like any mesh): what ``plan --export``
+        writes. Group, material and leaf ids are kept (placed leaves numbered after the
+        plot's, tree by tree). Refuses (``ValueError``) more than ``limit`` triangles."""
+        from .periodic import wrap_mesh
+
+        if not self.templates:
+            return self
+        total = self.ntriangles + self.instanced_triangles
+        if total > limit:
+            raise ValueError(f"the scene places {total:,} triangles; writing them out stops at {limit:,}: "
+                             "export a template on its own (a scene with one placement), or fewer placements")
+        v, t, m, g, leaf = [self.vertices], [self.triangles], [self.material], [self.group], [self.leaf]
+        nv, nleaf = self.vertices.shape[0], (int(self.leaf.max()) + 1 if self.leaf.size else 0)
+        for tp in self.templates:
+            mesh, P = tp.mesh, tp.placements
+            lin = P.linear()
+            per = int(mesh.leaf.max()) + 1 if mesh.leaf.size and mesh.leaf.max() >= 0 else 0
+            for k in range(len(P)):
+                v2, t2, parent = wrap_mesh(mesh.vertices @ lin[k].T + P.xyz[k], mesh.triangles, *self.plot)
+                v.append(v2)
+                t.append(t2 + nv)
+                nv += v2.shape[0]
+                m.append(mesh.material[parent])
+                g.append(mesh.group[parent])
+                lf = mesh.leaf[parent]
+                leaf.append(np.where(lf >= 0, lf + nleaf, -1))
+                nleaf += per
+        return Geometry(np.concatenate(v), np.concatenate(t), np.concatenate(m), np.concatenate(g),
+                        np.concatenate(leaf), self.materials, self.material_names, self.group_names, self.plot,
+                        self.entries)
+
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """``(lo, hi)`` (3,) of every surface: the plot's triangles and the placed templates
         (each placement's box of its moved template box); zeros for a bare plot."""

@@ -35,7 +35,8 @@ SCALARS = (("canopy_absorption", "absorbed by the canopy"),
                                     "wall-crossing limit of stuck photons (attribute rays_stuck_photons)"))
 
 
-RESERVED = {n for n, _ in SCALARS} | {"absorption_profile", "absorption_by_group", "ground_ppfd",
+RESERVED = {n for n, _ in SCALARS} | {"absorption_profile", "absorption_by_group", "absorption_by_placement",
+                                         "ground_ppfd",
                                          "ground_ppfd_direct", "incident_ppfd", "transmitted_par",
                                          "ground_par_diffuse_share"}
 
@@ -193,6 +194,36 @@ def _add_par_statistics(scene, data, incident):
         data[qdim] = (qdim, np.array(QUANTILES), {"units": "1", "long_name": "quantile"})
 
 
+def _placements(res, geo, lay, mean, se) -> None:
+    """``absorption_by_placement`` (``wavelength``, ``placement``): each placed tree's absorbed
+    fraction, with the placements' ids, entries, positions, scales and leaf areas as coordinates
+    (``simulation.absorption_by = "placement"``)."""
+    ids, entry, xyz, scale, area = [], [], [], [], []
+    for t in geo.templates:
+        p = t.placements
+        ids.append(p.ids)
+        entry += [t.name] * len(p)
+        xyz.append(p.xyz)
+        scale.append(p.scale)
+        area.append(t.mesh.leaf_area() * p.scale ** 2)
+    xyz = np.concatenate(xyz)
+    res.put("absorption_by_placement", ("wavelength", "placement"), lay.view(mean, "absorption_by_placement").T,
+            lay.view(se, "absorption_by_placement").T, "fraction absorbed by each placed tree (all its "
+            "periodic copies; leaves and wood)")
+    res.coords.update({
+        "placement": ("placement", np.arange(xyz.shape[0]), {"long_name": "placed tree, in the order of the "
+                      "instances entries and of their placements tables"}),
+        "placement_id": ("placement", np.concatenate(ids), {"long_name": "the tree's id in its placements table"}),
+        "placement_entry": ("placement", np.array(entry, dtype=object), {"long_name": "the instances entry"}),
+        "placement_x": ("placement", xyz[:, 0], {"units": "m", "long_name": "the tree's x"}),
+        "placement_y": ("placement", xyz[:, 1], {"units": "m", "long_name": "the tree's y"}),
+        "placement_z": ("placement", xyz[:, 2], {"units": "m", "long_name": "the tree's base height"}),
+        "placement_scale": ("placement", np.concatenate(scale), {"units": "1", "long_name": "the tree's scale"}),
+        "placement_leaf_area": ("placement", np.concatenate(area), {"units": "m2", "long_name":
+                                "the tree's one-sided leaf area"}),
+    })
+
+
 def trace_dataset(scene, geo, plan, totals, seed: int) -> xr.Dataset:
     """Assemble the Dataset from the engine's block sums: the engine's tallies, then every
     sensor's variables (and PPFD with an incident PPFD or spectrum)."""
@@ -212,6 +243,8 @@ def trace_dataset(scene, geo, plan, totals, seed: int) -> xr.Dataset:
                     "positive": "up"}),
         "group": ("group", np.array(geo.group_names if ng else [], dtype=object),
                   {"long_name": "canopy group: a canopy entry (its trunks <entry>_trunks, a mesh's parts by group)"})})
+    if getattr(lay, "nplacements", 0):
+        _placements(res, geo, lay, mean, se)
     for sensor in scene.sensors:
         sensor.variables(res)
     if il_par(scene):

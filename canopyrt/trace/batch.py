@@ -22,9 +22,10 @@ The arguments come in groups (numba tuples), each built once per batch by
   its rotation and whether it turns (:func:`~canopyrt.trace.kernels.bounce`);
 * ``scene``: ``(model, params, ground_rho, wood, lx, ly, z_top, halo, eps, seed, max_order,
   rr_threshold)``;
-* ``tally``: ``(acc, first, atom, counters)`` and ``(off, nb, layer_dz, nlayers, cross)``: ``off``
-  the offsets of the engine's blocks (:data:`~canopyrt.trace.plan.ENGINE_BLOCKS`), ``cross`` the
-  sensors' :mod:`~canopyrt.tally.crossings` table;
+* ``tally``: ``(acc, first, atom, counters)`` and ``(off, nb, layer_dz, nlayers, cross, slots)``:
+  ``off`` the offsets of the engine's blocks (:data:`~canopyrt.trace.plan.ENGINE_BLOCKS`), ``cross``
+  the sensors' :mod:`~canopyrt.tally.crossings` table, ``slots`` per Embree instance the row of
+  the placed trees' block (empty: no such block);
 * ``peel``: ``(on, events, weights, count)``: the scattering events recorded for the peel-off
   (:data:`~canopyrt.trace.records.EVENT_DTYPE`), its targets
   (:func:`~canopyrt.trace.peel.peel_targets`) and buffers (:func:`~canopyrt.trace.peel.peel_buffers`);

@@ -9,7 +9,8 @@ The figures are estimates from the sizes the tracer allocates, rounded up:
   triangles and vertices of one leaf outline, at :data:`BYTES_PER_TRIANGLE` and
   :data:`BYTES_PER_VERTEX` (numpy arrays, Embree's BVH and buffers, the per-triangle records;
   the plot's periodic neighbours are instances and cost nothing per triangle); mesh entries at their file size times
-  :data:`MESH_BYTES_PER_FILE_BYTE`;
+  :data:`MESH_BYTES_PER_FILE_BYTE`; an ``instances`` entry's template once, as either, and
+  :data:`BYTES_PER_INSTANCE` for up to nine periodic copies of every placement;
 * tallies: the tally row of :func:`~canopyrt.trace.plan.scene_layout` (sensors, bands, layers,
   groups) held by the 32 statistics blocks and by every batch in flight (two per thread);
 * lidar: each pulse's waveforms (time bins x bands x the order and hit classes, with standard
@@ -25,6 +26,8 @@ import math
 import os
 from dataclasses import dataclass
 
+import numpy as np
+
 BYTES_PER_TRIANGLE = 400
 """Per triangle: vertex indices, material, group and leaf ids (48 B), its normal and record
 (56 B), Embree's BVH share and index buffer (76 B), doubled for headroom (set when leaves near
@@ -33,6 +36,9 @@ generous, not less)."""
 BYTES_PER_VERTEX = 80
 """Per vertex: float64 coordinates (24 B) and Embree's float32 buffer (16 B), doubled likewise."""
 MESH_BYTES_PER_FILE_BYTE = 20
+BYTES_PER_INSTANCE = 512
+"""Per Embree instance (a placement's periodic copy): Embree's instance and its share of the
+top-level BVH, and the tracer's per-instance rotation, slot and record offset, with headroom."""
 """Memory per byte of a mesh file (a text OBJ holds ~40 B per triangle, a binary PLY ~13 B)."""
 MEMORY_SHARE = 0.8
 """Share of the machine's memory a run may plan to use."""
@@ -106,14 +112,46 @@ def leaf_area(entry, plot_area: float) -> float:
                         for r in rows)
 
 
+def _template_leaf_area(t) -> float:
+    """One-sided leaf area (m2) of one procedural tree template."""
+    from ..geometry.crowns import Crown
+
+    if t.leaf_area is not None:
+        return t.leaf_area
+    return t.leaf_area_density * Crown(t.crown, 0.0, 0.0, t.crown_base, t.crown_height, t.crown_radius).volume
+
+
+def _instances_part(e, key: str, where: str) -> tuple[int, int, str]:
+    """``(bytes, triangles held, what)`` of an ``instances`` entry: its template once (as a
+    mesh or a procedural tree is costed) and :data:`BYTES_PER_INSTANCE` for each of up to
+    nine periodic copies of every placement."""
+    from ..config.canopy import MeshCanopy
+
+    t = e.template
+    copies = 9 * len(e.placements)
+    if isinstance(t, MeshCanopy):
+        size = os.path.getsize(t.path) if os.path.exists(t.path) else 0
+        return (size * MESH_BYTES_PER_FILE_BYTE + copies * BYTES_PER_INSTANCE, 0,
+                f"{where}: the template mesh {t.path}, {len(e.placements):,} placements")
+    leaves = _template_leaf_area(t) / (math.pi * t.leaf.size ** 2)
+    tri, ver = _leaf_triangles(t.leaf)
+    n = int(min(leaves, 1e30) * tri)
+    return (int(min(leaves, 1e30) * (tri * BYTES_PER_TRIANGLE + ver * BYTES_PER_VERTEX)) + copies * BYTES_PER_INSTANCE,
+            n, f"{where}: a template of {leaves:.3g} leaves, {n:.3g} triangles held once, {len(e.placements):,} "
+               f"placements; lower {key}.template.leaf_area or raise its size")
+
+
 def _canopy_parts(scene) -> list[tuple[int, int, str]]:
     """``(bytes, triangles, what)`` per canopy entry."""
-    from ..config.canopy import MeshCanopy, RandomLeaves, Trees
+    from ..config.canopy import Instances, MeshCanopy, RandomLeaves, Trees
 
     out = []
     area = scene.plot.area
     for i, e in enumerate(scene.canopy):
         key, where = f"canopy[{i}]", f"canopy[{i}] ({e.name})"
+        if isinstance(e, Instances):
+            out.append(_instances_part(e, key, where))
+            continue
         if isinstance(e, MeshCanopy):
             size = os.path.getsize(e.path) if os.path.exists(e.path) else 0
             out.append((size * MESH_BYTES_PER_FILE_BYTE, 0, f"{where}: the mesh file {e.path}"))
@@ -134,13 +172,18 @@ def _canopy_parts(scene) -> list[tuple[int, int, str]]:
 
 def _z_top(scene) -> float:
     """The highest point the procedural canopies reach (meshes: unknown before loading, 0)."""
-    from ..config.canopy import RandomLeaves, Trees
+    from ..config.canopy import Instances, RandomLeaves, Trees
     z = 0.0
     for e in scene.canopy:
         if isinstance(e, RandomLeaves):
             z = max(z, e.height[1])
         elif isinstance(e, Trees):
             z = max(z, *(r[4] + r[3] for r in crown_rows(e)))
+        elif isinstance(e, Instances) and not hasattr(e.template, "path"):
+            p, t = e.placements, e.template      # the crown's top under the tallest placement; leaning,
+            top = t.crown_base + t.crown_height   # within the reach of its bounding box's top corners
+            reach = np.where(p.tilt != 0, np.hypot(top, math.sqrt(2.0) * t.crown_radius), top)
+            z = max(z, float(np.max(p.xyz[:, 2] + p.scale * reach)))
     return z
 
 

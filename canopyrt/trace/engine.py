@@ -75,7 +75,7 @@ class BatchContext:
         self.seed = int(seed)
         self.plot = geo.plot
         self.has_triangles = not geo.empty
-        self.surfaces = _surfaces(geo, embree)
+        self.surfaces, self.slots = _surfaces(geo, embree, plan.layout)
         self.embree_args = embree.kernel_args()
         self.no_peel = no_peel(plan.nbands)       # the arguments of a batch without peel-off
         self.no_log = ray_log(0, 0)
@@ -112,13 +112,18 @@ def _triangle_table(geo, embree) -> np.ndarray:
     return rec
 
 
-def _surfaces(geo, embree) -> tuple:
-    """``(records, rotation, turned)``: what :func:`~canopyrt.trace.kernels.bounce` reads of a
-    hit (:func:`_triangle_table`, :func:`canopyrt.trace.placed.instance_table`)."""
+def _surfaces(geo, embree, layout) -> tuple:
+    """``((records, rotation, turned), slots)``: what :func:`~canopyrt.trace.kernels.bounce`
+    reads of a hit (:func:`_triangle_table`, :func:`canopyrt.trace.placed.instance_table`), and
+    per instance the row of the placed trees' tally block it adds to (the placement; none when
+    the layout has no such block)."""
     from .placed import instance_table
 
-    rot, turned, _ = instance_table(geo, embree)
-    return _triangle_table(geo, embree), rot, turned
+    rot, turned, place = instance_table(geo, embree)
+    slots = place if getattr(layout, "nplacements", 0) else np.zeros(0, np.int64)
+    if slots.size and slots.max() >= layout.nplacements:    # pragma: no cover - one count of the placements
+        raise RuntimeError("the tally's placements and the geometry's disagree")
+    return (_triangle_table(geo, embree), rot, turned), slots
 
 
 def trace_range(ctx: BatchContext, first: int, count: int, ray_log=None):
@@ -154,7 +159,7 @@ def trace_range(ctx: BatchContext, first: int, count: int, ray_log=None):
     scene = (mats.model, mats.params, mats.ground, mats.wood, float(lx), float(ly), float(plan.z_top),
              float(plan.halo), float(plan.eps), int(ctx.seed), int(plan.max_order), float(plan.rr_threshold))
     rows = (acc, int(first), int(ATOM), counters)
-    tally = (ctx.engine_off, int(nb), float(plan.layer_dz), int(lay.nlayers), plan.crossings)
+    tally = (ctx.engine_off, int(nb), float(plan.layer_dz), int(lay.nlayers), plan.crossings, ctx.slots)
     if peel:
         targets, buffers = peel_targets(plan), peel_buffers(plan, count)
     else:

@@ -45,7 +45,7 @@ END_TOP = 3
 
 # the engine's blocks (indices into ``off``; ground irradiance and its direct part are counted
 # through the crossing table's ground cell)
-T_CANOPY, T_GROUND, T_REFLECT, T_GIRR, T_GDIR, T_TRUNC, T_PROFILE, T_GROUPS = range(8)
+T_CANOPY, T_GROUND, T_REFLECT, T_GIRR, T_GDIR, T_TRUNC, T_PROFILE, T_GROUPS, T_PLACES = range(9)
 
 # counters
 C_QUERIES, C_LEAF, C_GROUND, C_WALL, C_ESCAPE, C_MICROFACET, C_ROULETTE, C_TRUNCATED, C_STUCK, C_SHADOW = range(10)
@@ -422,12 +422,13 @@ def scatter_hero(w, i, nb, model, P, h, wix, wiy, wiz, u0, u1, u2):
 
 
 @inlined
-def leaf_event(p, w, i, a, row, tr, t, scene, tally, wbefore, counters, peel):
+def leaf_event(p, w, i, a, row, tr, slot, t, scene, tally, wbefore, counters, peel):
     """Photon ``p`` hits leaf triangle ``tr`` (a :data:`TRI_DTYPE` record) after ``t`` m: it is
     truncated at the order limit, or scatters off the leaf's BSDF (the absorbed weight tallied
-    per band, layer and group), plays Russian roulette and leaves from the side it exits by."""
+    per band, layer and group, and in the placement's ``slot`` of the placed trees' block unless
+    it is -1), plays Russian roulette and leaves from the side it exits by."""
     model, params, ground_rho, wood, lx, ly, ztop, halo, eps, seed, max_order, rr_threshold = scene
-    off, nb, layer_dz, nlayers, cross = tally
+    off, nb, layer_dz, nlayers, cross, _ = tally
     peel_on, events, ev_w, n_events = peel
     counters[C_LEAF] += 1
     rx = p.pos[0] + t * p.dir[0]
@@ -476,6 +477,8 @@ def leaf_event(p, w, i, a, row, tr, t, scene, tally, wbefore, counters, peel):
         row[off[T_CANOPY] + b] += d
         row[off[T_PROFILE] + lay * nb + b] += d
         row[off[T_GROUPS] + g * nb + b] += d
+        if slot >= 0:
+            row[off[T_PLACES] + slot * nb + b] += d
     if not ok:
         p.alive = 0
         return
@@ -494,7 +497,7 @@ def ground_event(p, w, i, a, row, direct, scene, tally, wbefore, counters, peel)
     shapes, then it is truncated at the order limit, or reflected diffusely with the ground's
     reflectance (the rest absorbed) after Russian roulette."""
     model, params, ground_rho, wood, lx, ly, ztop, halo, eps, seed, max_order, rr_threshold = scene
-    off, nb, layer_dz, nlayers, cross = tally
+    off, nb, layer_dz, nlayers, cross, _ = tally
     peel_on, events, ev_w, n_events = peel
     counters[C_GROUND] += 1
     t = -p.pos[2] / p.dir[2]
@@ -573,7 +576,7 @@ def bounce(n, ph, w, prim, inst, thit, tfar, endkind, surfaces, scene, tally, ac
     layer_dz, nlayers, cross)``; ``peel``: ``(on, events, weights, count)``: with ``on`` every
     scattering event is recorded (:mod:`canopyrt.trace.peel` sends its shadow rays)."""
     lx, ly, ztop, halo = scene[4], scene[5], scene[6], scene[7]
-    off, nb, cross = tally[0], tally[1], tally[4]
+    off, nb, cross, slots = tally[0], tally[1], tally[4], tally[5]
     tri, rotation, turned = surfaces
     seen = np.empty(1, TRI_DTYPE)     # a hit triangle as a turned instance shows it
     planes = False            # any shape above the ground: segments can cross it
@@ -600,7 +603,8 @@ def bounce(n, ph, w, prim, inst, thit, tfar, endkind, surfaces, scene, tally, ac
             if k >= 0 and turned[k]:
                 placed_record(tr, rotation[k], seen[0])
                 tr = seen[0]
-            leaf_event(p, w, i, a, row, tr, thit[i], scene, tally, wbefore, counters, peel)
+            slot = slots[k] if k >= 0 and k < slots.shape[0] else -1
+            leaf_event(p, w, i, a, row, tr, slot, thit[i], scene, tally, wbefore, counters, peel)
         elif endkind[i] == END_GROUND:
             ground_event(p, w, i, a, row, direct, scene, tally, wbefore, counters, peel)
         elif endkind[i] == END_TOP:

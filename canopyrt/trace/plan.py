@@ -27,25 +27,36 @@ STAT_BLOCKS = 32
 
 
 ENGINE_BLOCKS = ("canopy_absorption", "ground_absorption", "canopy_reflectance", "ground_irradiance",
-                 "ground_irradiance_direct", "truncated", "absorption_profile", "absorption_by_group")
+                 "ground_irradiance_direct", "truncated", "absorption_profile", "absorption_by_group",
+                 "absorption_by_placement")
 """The engine's own tally blocks, in the order of the kernel's ``off`` (``kernels.T_*``): the
-per-band scalars, then the profile (layers x bands) and the groups (groups x bands)."""
+per-band scalars, then the profile (layers x bands), the groups (groups x bands) and the placed
+trees (placements x bands; none unless ``simulation.absorption_by = "placement"``)."""
 
 
-def engine_layout(nb: int, nlayers: int, ngroups: int) -> TallyLayout:
+def engine_layout(nb: int, nlayers: int, ngroups: int, nplacements: int = 0) -> TallyLayout:
     """A tally row holding the engine's blocks (:data:`ENGINE_BLOCKS`); sensors add theirs."""
     lay = TallyLayout(nb)
     for name in ENGINE_BLOCKS[:6]:
         lay.add(name)
     lay.add("absorption_profile", nlayers)
     lay.add("absorption_by_group", ngroups)
-    lay.nlayers, lay.ngroups = int(nlayers), int(ngroups)
+    lay.add("absorption_by_placement", nplacements)
+    lay.nlayers, lay.ngroups, lay.nplacements = int(nlayers), int(ngroups), int(nplacements)
     return lay
+
+
+def tallied_placements(scene) -> int:
+    """Trees whose absorption the scene splits out: every placement of its ``instances``
+    entries with ``simulation.absorption_by = "placement"``, else none."""
+    if scene.simulation.absorption_by != "placement":
+        return 0
+    return int(sum(len(e.placements) for e in scene.canopy if e.kind == "instances"))
 
 
 def scene_layout(scene, ngroups: int) -> TallyLayout:
     """The sun/sky pass's row: the engine's blocks, then every sensor's, in the scene's order."""
-    lay = engine_layout(scene.spectral.nbands, PROFILE_LAYERS, ngroups)
+    lay = engine_layout(scene.spectral.nbands, PROFILE_LAYERS, ngroups, tallied_placements(scene))
     for s in scene.sensors:
         s.tally(lay)
     return lay
@@ -158,6 +169,16 @@ def make_plan(scene, geo) -> Plan:
                                        f"of its geometry, so rays cross the walls within {halo:.3g} m without stopping"))
     else:
         effects.append(Effect("walls", "periodic plot walls"))
+    if geo.templates:
+        places = sum(len(t.placements) for t in geo.templates)
+        held = sum(t.mesh.ntriangles for t in geo.templates)
+        effects.append(Effect("instances", f"{places:,} placed trees of {len(geo.templates)} template"
+                              f"{'s' if len(geo.templates) > 1 else ''} as Embree instances (each template's "
+                              f"{held:,} triangles held once for {geo.instanced_triangles:,} placed; every copy "
+                              "that the plot's periodic neighbours need is an instance too)"))
+    if layout.nplacements:
+        effects.append(Effect("per_tree", f"absorption split by placed tree ({layout.nplacements:,} trees x "
+                              f"{lam.size} bands)"))
     if sim.max_order is not None:
         effects.append(Effect("order_limit", f"scattering truncated after order {sim.max_order}"))
     effects.append(Effect("roulette", f"Russian roulette below weight {sim.roulette_weight:g}"))
