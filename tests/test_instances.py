@@ -32,6 +32,7 @@ from canopyrt.geometry.mesh import write_mesh
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from test_trace_embree import brute_force  # noqa: E402
+from test_trace_halo import random_rays  # noqa: E402
 
 FLUXES = ("canopy_absorption", "ground_absorption", "canopy_reflectance", "truncated")
 
@@ -134,14 +135,7 @@ def test_embree_templates_see_every_placed_copy():
     ref_t = np.arange(ref_v.shape[0]).reshape(-1, 3)
     ref_src = np.concatenate(ref_src)
     n = 4000
-    h = min(lx, ly)
-    o = np.column_stack([rng.random(n) * lx, rng.random(n) * ly, rng.random(n) * 2.0])
-    dirs = rng.normal(size=(n, 3))
-    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-    with np.errstate(divide="ignore"):
-        tx = np.where(dirs[:, 0] > 0, (lx + h - o[:, 0]) / dirs[:, 0], (-h - o[:, 0]) / dirs[:, 0])
-        ty = np.where(dirs[:, 1] > 0, (ly + h - o[:, 1]) / dirs[:, 1], (-h - o[:, 1]) / dirs[:, 1])
-    tfar = np.minimum(tx, ty)
+    o, dirs, tfar = random_rays(rng, n, lx, ly, 0.0, 2.0, min(lx, ly))
     prim, t, inst = np.empty(n, np.int32), np.empty(n), np.empty(n, np.int32)
     es.intersect(o, dirs, tfar, prim, t, inst_out=inst)
     bp, bt, amb = brute_force(ref_v, ref_t, o, dirs)

@@ -15,6 +15,18 @@ from canopyrt.trace.embree import EmbreeScene  # noqa: E402
 from canopyrt.trace.halo import halo_width  # noqa: E402
 
 
+def random_rays(rng, n, lx, ly, z0, z1, h):
+    """``n`` rays from random points of the plot at heights ``z0``-``z1`` in random directions,
+    and each ray's distance to the extended box's walls ``[-h, L + h]`` (where the tracer wraps)."""
+    o = np.column_stack([rng.random(n) * lx, rng.random(n) * ly, z0 + rng.random(n) * (z1 - z0)])
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    with np.errstate(divide="ignore"):
+        tx = np.where(d[:, 0] > 0, (lx + h - o[:, 0]) / d[:, 0], (-h - o[:, 0]) / d[:, 0])
+        ty = np.where(d[:, 1] > 0, (ly + h - o[:, 1]) / d[:, 1], (-h - o[:, 1]) / d[:, 1])
+    return o, d, np.minimum(tx, ty)
+
+
 def test_instances_see_the_periodic_canopy():
     rng = np.random.default_rng(5)
     lx, ly = 2.0, 1.5
@@ -31,14 +43,7 @@ def test_instances_see_the_periodic_canopy():
     tiles_t = np.arange(tiles_v.shape[0]).reshape(-1, 3)
     tiles_src = np.tile(np.arange(600), 9)
     n = 3000
-    o = np.column_stack([rng.random(n) * lx, rng.random(n) * ly, rng.random(n) * 1.2 - 0.1])
-    d = rng.normal(size=(n, 3))
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    # tfar to the extended box's walls
-    with np.errstate(divide="ignore"):
-        tx = np.where(d[:, 0] > 0, (lx + h - o[:, 0]) / d[:, 0], (-h - o[:, 0]) / d[:, 0])
-        ty = np.where(d[:, 1] > 0, (ly + h - o[:, 1]) / d[:, 1], (-h - o[:, 1]) / d[:, 1])
-    tfar = np.minimum(tx, ty)
+    o, d, tfar = random_rays(rng, n, lx, ly, -0.1, 1.1, h)
     es = EmbreeScene(verts, tris, periodic=(lx, ly))
     prim = np.empty(n, np.int32)
     t = np.empty(n)

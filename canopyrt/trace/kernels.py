@@ -60,9 +60,6 @@ material is anisotropic (its BRDF's ``x`` axis), NaN elsewhere (the frame is the
 whose azimuth an isotropic BSDF does not see). One record instead of several arrays is one cache
 miss per hit instead of several, on scenes whose triangles do not fit in the caches."""
 
-NO_INSTANCES = (np.zeros((0, 3, 3)), np.zeros(0, np.bool_))
-"""The instance table of a scene without placed templates: ``(rotation, turned)``."""
-
 MAX_IDS = int(np.iinfo(np.int16).max) + 1
 """Materials, and canopy groups, a scene may have (the record's 16-bit ids)."""
 
