@@ -50,6 +50,7 @@ def written_out(ctx, first, count, clock):
     from canopyrt.trace import kernels as K
     from canopyrt.trace import peel as PL
     from canopyrt.trace.embree import _intersect_chunk
+    from canopyrt.trace.engine import NO_ELEMENT_LOG
     from canopyrt.trace.embree_lib import rayhit_row
     from canopyrt.trace.plan import ATOM
     from canopyrt.trace.ray_order import coherent_order_into
@@ -80,7 +81,8 @@ def written_out(ctx, first, count, clock):
     wbefore = np.empty(nb)
     scene = (mats.model, mats.params, mats.ground, mats.wood, float(lx), float(ly), float(plan.z_top),
              float(plan.halo), float(plan.eps), int(ctx.seed), int(plan.max_order), float(plan.rr_threshold))
-    tally = (ctx.engine_off, int(nb), float(plan.layer_dz), int(lay.nlayers), plan.crossings, ctx.slots)
+    tally = (ctx.engine_off, int(nb), float(plan.layer_dz), int(lay.nlayers), plan.crossings, ctx.slots,
+             ctx.element_maps, NO_ELEMENT_LOG)
     peel_on = plan.peel is not None
     events = np.empty(count if peel_on else 0, EVENT_DTYPE)
     ev_w = np.empty((count if peel_on else 0, nb))

@@ -55,7 +55,8 @@ def _python_loop(ctx, first, count):
     mats = plan.materials
     scene = (mats.model, mats.params, mats.ground, mats.wood, float(lx), float(ly), float(plan.z_top),
              float(plan.halo), float(plan.eps), int(ctx.seed), int(plan.max_order), float(plan.rr_threshold))
-    tally = (ctx.engine_off, int(nb), float(plan.layer_dz), int(lay.nlayers), plan.crossings, ctx.slots)
+    tally = (ctx.engine_off, int(nb), float(plan.layer_dz), int(lay.nlayers), plan.crossings, ctx.slots,
+             ctx.element_maps, E.NO_ELEMENT_LOG)
     _, occluded1, handle, offset, _ = ctx.embree_args
     n = count
     while n > 0:

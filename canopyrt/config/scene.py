@@ -95,10 +95,12 @@ class Simulation:
     absorption_by: str = "group"     # "placement": also each placed tree's absorption
 
 
-ABSORPTION_BY = ("group", "placement")
+ABSORPTION_BY = ("group", "placement", "leaf", "triangle")
 """``simulation.absorption_by``: what the absorbed light is split by beside the height layers:
 ``group`` (the default: each canopy group, ``absorption_by_group``), ``placement`` (also each
-tree an ``instances`` entry places, ``absorption_by_placement``, with the placements' ids)."""
+tree an ``instances`` entry places, ``absorption_by_placement``, with the placements' ids),
+``leaf`` or ``triangle`` (also each leaf, or each triangle, ``absorption_by_element``, with its
+area and sunlit share)."""
 
 
 EMBREE_ISAS = ("pinned", "native", "sse2", "sse4.2", "avx", "avx2", "avx512")

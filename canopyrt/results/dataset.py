@@ -36,6 +36,7 @@ SCALARS = (("canopy_absorption", "absorbed by the canopy"),
 
 
 RESERVED = {n for n, _ in SCALARS} | {"absorption_profile", "absorption_by_group", "absorption_by_placement",
+                                         "absorption_by_element", "sunlit_fraction",
                                          "ground_ppfd",
                                          "ground_ppfd_direct", "incident_ppfd", "transmitted_par",
                                          "ground_par_diffuse_share"}
@@ -224,6 +225,39 @@ def _placements(res, geo, lay, mean, se) -> None:
     })
 
 
+def _elements(res, sums, table) -> None:
+    """``absorption_by_element`` (``wavelength``, ``element``): each leaf's (or triangle's)
+    absorbed fraction, and ``sunlit_fraction`` (``element``): the share of its area the sun's
+    beam reaches uncollided (the uncollided sunlight it intercepts over what it would intercept
+    unshaded), with the elements' areas, centres and sources as coordinates
+    (``simulation.absorption_by = "leaf"`` or ``"triangle"``)."""
+    m, s, dm, ds = sums.stats()
+    res.put("absorption_by_element", ("wavelength", "element"), m.T, s.T,
+            f"fraction absorbed by each {table.by} (sums per {table.by}, atom by atom)")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        beam = table.beam
+        lit = np.where(beam > 0, dm / beam, np.nan)
+        lit_se = np.where(beam > 0, ds / beam, np.nan)
+    res.put("sunlit_fraction", ("element",), lit, lit_se, f"share of the {table.by}'s area in uncollided sunlight "
+            "(the uncollided sunlight it intercepts over what it would intercept unshaded; NaN: edge-on, or no sun)",
+            "1")
+    res.coords.update({
+        "element": ("element", np.arange(table.count), {"long_name": f"{table.by}: the plot's own, then each placed "
+                    "template's, placement by placement", "element_kind": table.by}),
+        "element_leaf": ("element", table.leaf, {"long_name": "index of the leaf in the plot or in its template "
+                         "(-1: not a leaf)"}),
+        "element_triangle": ("element", table.triangle, {"long_name": "index of its (first) triangle in the plot's "
+                             "triangles or in its template's"}),
+        "element_group": ("element", table.group, {"long_name": "index of its canopy group (coordinate group)"}),
+        "element_placement": ("element", table.placement, {"long_name": "id of the placed tree it is on (-1: the "
+                              "plot's own canopy)"}),
+        "element_area": ("element", table.area, {"units": "m2", "long_name": "one-sided area"}),
+        "element_x": ("element", table.centre[:, 0], {"units": "m", "long_name": "centre x (in the plot)"}),
+        "element_y": ("element", table.centre[:, 1], {"units": "m", "long_name": "centre y (in the plot)"}),
+        "element_z": ("element", table.centre[:, 2], {"units": "m", "long_name": "centre height"}),
+    })
+
+
 def trace_dataset(scene, geo, plan, totals, seed: int) -> xr.Dataset:
     """Assemble the Dataset from the engine's block sums: the engine's tallies, then every
     sensor's variables (and PPFD with an incident PPFD or spectrum)."""
@@ -245,6 +279,8 @@ def trace_dataset(scene, geo, plan, totals, seed: int) -> xr.Dataset:
                   {"long_name": "canopy group: a canopy entry (its trunks <entry>_trunks, a mesh's parts by group)"})})
     if getattr(lay, "nplacements", 0):
         _placements(res, geo, lay, mean, se)
+    if getattr(totals, "elements", None) is not None:
+        _elements(res, totals.elements, totals.element_table)
     for sensor in scene.sensors:
         sensor.variables(res)
     if il_par(scene):

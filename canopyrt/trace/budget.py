@@ -170,6 +170,37 @@ def _canopy_parts(scene) -> list[tuple[int, int, str]]:
     return out
 
 
+def _elements(scene) -> int:
+    """Elements a per-leaf (or per-triangle) split holds: the procedural canopies' leaves (or
+    their triangles) and each placed template's times its placements; mesh files' faces are
+    counted at their file size (a face per 40 bytes of OBJ, an estimate from above)."""
+    from ..config.canopy import Instances, MeshCanopy, RandomLeaves, Trees
+
+    by = scene.simulation.absorption_by
+    area = scene.plot.area
+    _entry_leaf_area = leaf_area
+    n = 0.0
+    for e in scene.canopy:
+        spec, repeat, mesh = None, 1, None
+        if isinstance(e, Instances):
+            repeat = len(e.placements)
+            if isinstance(e.template, MeshCanopy):
+                mesh = e.template.path
+            else:
+                spec, held = e.template.leaf, _template_leaf_area(e.template)
+        elif isinstance(e, MeshCanopy):
+            mesh = e.path
+        elif isinstance(e, (RandomLeaves, Trees)):
+            spec, held = e.leaf, _entry_leaf_area(e, area)
+        if mesh is not None:
+            if by == "triangle" and os.path.exists(mesh):
+                n += repeat * os.path.getsize(mesh) / 40.0
+            continue
+        leaves = held / (math.pi * spec.size ** 2)
+        n += repeat * leaves * (_leaf_triangles(spec)[0] if by == "triangle" else 1)
+    return int(min(n, 1e15))
+
+
 def _z_top(scene) -> float:
     """The highest point the procedural canopies reach (meshes: unknown before loading, 0)."""
     from ..config.canopy import Instances, RandomLeaves, Trees
@@ -207,6 +238,13 @@ def estimate(scene, threads: int | None = None) -> Budget:
         if grid is not None:
             mine = sum(b.size for b in layout.blocks() if b.name.startswith(f"{s.name}/"))
             parts.append((8 * mine * rows, f"sensor {s.name}: {grid[1]:,} x {grid[2]:,} cells; raise its cell size"))
+    if scene.simulation.absorption_by in ("leaf", "triangle"):
+        from .plan import ELEMENT_TABLE_BYTES
+        n = _elements(scene)
+        size = n * (16 * (len(scene.wavelengths) + 1) + ELEMENT_TABLE_BYTES)
+        tallies += size
+        parts.append((size, f"simulation.absorption_by = \"{scene.simulation.absorption_by}\": about {n:,} "
+                            "elements; split by group or placement instead, or fewer leaves"))
     lidar, pulses, lidar_photons = 0, 0, 0
     z_top = _z_top(scene)
     for s in scene.sensors:

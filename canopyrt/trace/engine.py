@@ -45,6 +45,8 @@ class TraceTotals:
     elapsed: float
     photons: int
     threads: int = 1
+    elements: object = None        # canopyrt.tally.elements.ElementSums (absorption by leaf)
+    element_table: object = None   # canopyrt.trace.elements.ElementTable
 
     @property
     def total(self) -> np.ndarray:
@@ -80,6 +82,38 @@ class BatchContext:
         self.no_peel = no_peel(plan.nbands)       # the arguments of a batch without peel-off
         self.no_log = ray_log(0, 0)
         self.engine_off = plan.layout.offsets(ENGINE_BLOCKS)   # in the order of kernels.T_*
+        self.elements = _elements(geo, embree, plan) if plan.elements else None
+        self.element_maps = ((self.elements.of_record, self.elements.base) if self.elements is not None
+                             else (np.zeros(0, np.int64), np.zeros(0, np.int64)))
+
+
+def _elements(geo, embree, plan):
+    """The :class:`~canopyrt.trace.elements.ElementTable` of ``geo``, built once and kept on
+    the Embree scene, like the triangle records."""
+    from .elements import element_table
+
+    cached = getattr(embree, "_element_table", None)
+    if cached is not None and cached[0] is geo:
+        return cached[1]
+    table = element_table(geo, embree, plan.sun_direction, plan.diffuse_fraction, plan.elements)
+    embree._element_table = (geo, table)
+    return table
+
+
+EVENTS_PER_PHOTON = 4
+"""Room in a batch's element log, events per photon (a fuller batch is traced again with twice
+the room: the result is the same)."""
+
+
+def element_log(count: int, nb: int, per_photon: int = EVENTS_PER_PHOTON):
+    """An empty element log for :func:`canopyrt.trace.kernels.log_element` with room for
+    ``per_photon`` events per photon of a batch of ``count``."""
+    cap = max(256, int(count) * int(per_photon))
+    return (np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty((cap, nb)), np.empty(cap),
+            np.zeros(2, np.int64))
+
+
+NO_ELEMENT_LOG = element_log(0, 1, 0)
 
 
 def _triangle_records(geo) -> np.ndarray:
@@ -126,11 +160,13 @@ def _surfaces(geo, embree, layout) -> tuple:
     return (_triangle_table(geo, embree), rot, turned), slots
 
 
-def trace_range(ctx: BatchContext, first: int, count: int, ray_log=None):
+def trace_range(ctx: BatchContext, first: int, count: int, ray_log=None, events=None, _room=EVENTS_PER_PHOTON):
     """Trace photons ``first .. first+count-1`` to the end in one numba call
     (:func:`canopyrt.trace.batch.trace_batch`); returns (atom rows, counters). ``ray_log``: a
     :func:`ray_log` whose buffers receive every Embree query's rays (origins, directions, tfar),
-    for benchmarks that replay them."""
+    for benchmarks that replay them. With per-leaf tallies (``ctx.elements``), ``events`` (a
+    list) receives the batch's element events ``(atom, element, absorbed, direct)``; a log that
+    fills up is traced again with twice the room."""
     plan = ctx.plan
     lay = plan.layout
     nb = plan.nbands
@@ -146,7 +182,7 @@ def trace_range(ctx: BatchContext, first: int, count: int, ray_log=None):
         start_laser_kernel(ctx.seed, first, count, lx, ly, plan.z_top, plan.laser, plan.laser_sigma,
                            ph["pos"], ph["dir"], ph["dist"], ph["shift"])
     peel = plan.peel is not None
-    events = np.empty(count if peel else 0, EVENT_DTYPE)
+    peel_events = np.empty(count if peel else 0, EVENT_DTYPE)
     ev_w = np.empty((count if peel else 0, nb))
     w = np.ones((count, nb))
     natoms = -(-count // ATOM)
@@ -159,14 +195,22 @@ def trace_range(ctx: BatchContext, first: int, count: int, ray_log=None):
     scene = (mats.model, mats.params, mats.ground, mats.wood, float(lx), float(ly), float(plan.z_top),
              float(plan.halo), float(plan.eps), int(ctx.seed), int(plan.max_order), float(plan.rr_threshold))
     rows = (acc, int(first), int(ATOM), counters)
-    tally = (ctx.engine_off, int(nb), float(plan.layer_dz), int(lay.nlayers), plan.crossings, ctx.slots)
+    elog = element_log(count, nb, _room) if ctx.elements is not None else NO_ELEMENT_LOG
+    tally = (ctx.engine_off, int(nb), float(plan.layer_dz), int(lay.nlayers), plan.crossings, ctx.slots,
+             ctx.element_maps, elog)
     if peel:
         targets, buffers = peel_targets(plan), peel_buffers(plan, count)
     else:
         targets, buffers = ctx.no_peel
     log = ray_log if ray_log is not None else ctx.no_log
     trace_batch(count, ctx.embree_args, (ph, w), work, ctx.surfaces, scene, rows, tally,
-                (peel, events, ev_w, np.zeros(1, np.int64)), targets, buffers, log)
+                (peel, peel_events, ev_w, np.zeros(1, np.int64)), targets, buffers, log)
+    if ctx.elements is not None:
+        n, full = int(elog[4][0]), bool(elog[4][1])
+        if full:                       # the same photons again, with room for all their events
+            return trace_range(ctx, first, count, ray_log, events, 2 * _room)
+        if events is not None:
+            events.append((elog[0][:n], elog[1][:n], elog[2][:n], elog[3][:n]))
     return acc, counters
 
 
@@ -237,8 +281,34 @@ def trace(geo, plan, embree, photons: int, seed: int, threads: int | None = None
                    desc="tracing" if stop is None else "tracing (to the targets; the cap)")
     t0 = time.perf_counter()
 
+    elements = None
+    if ctx.elements is not None:
+        from ..tally.elements import ElementSums
+        elements = sums.elements
+        if elements is None:
+            if sums.units_done:
+                raise ValueError("per-leaf tallies cannot continue a run that started without them")
+            elements = sums.elements = ElementSums(photons, ctx.elements.count, plan.nbands, ATOM)
+    waiting = deque()          # (first atom, its batch's element events, atoms) not merged yet
+
     def job(first):
-        return first, trace_range(ctx, first, min(batch, end - first))
+        events = [] if elements is not None else None
+        out = trace_range(ctx, first, min(batch, end - first), events=events)
+        return first, out, (events[0] if events else None)
+
+    def merge_elements(unit):
+        """The element events of ``unit``'s atoms, from the batches that hold them, in order."""
+        lo = unit * UNIT_ATOMS
+        hi = min(lo + UNIT_ATOMS, sums.natoms)
+        while waiting:
+            fa, ev, nat = waiting[0]
+            a, b = max(lo, fa), min(hi, fa + nat)
+            if a < b:
+                elements.add(fa, ev, a, b)
+            if fa + nat <= hi:
+                waiting.popleft()
+            else:
+                break
 
     def ordered_results(pool):
         # a sliding window of 2 x threads batches in flight: memory stays flat in photon count
@@ -259,14 +329,18 @@ def trace(geo, plan, embree, photons: int, seed: int, threads: int | None = None
     try:
         with ThreadPoolExecutor(max_workers=threads) as pool:
             results = ordered_results(pool) if not stopped else iter(())
-            for first, (acc, cnt) in results:   # in photon order
+            for first, (acc, cnt), ev in results:   # in photon order
                 counts += cnt
                 a = first // ATOM
+                if elements is not None:
+                    waiting.append((a, ev, acc.shape[0]))
                 for j in range(acc.shape[0]):
                     rows.append(acc[j])
                     unit = (a + j) // UNIT_ATOMS
                     if len(rows) == UNIT_ATOMS or a + j + 1 == sums.natoms:
                         sums.merge(unit, sums.unit_partials(unit, np.asarray(rows)), counts)
+                        if elements is not None:
+                            merge_elements(unit)
                         rows, counts = [], np.zeros(K.NCOUNTERS, np.int64)
                         if on_unit is not None:
                             on_unit(sums)
@@ -282,10 +356,12 @@ def trace(geo, plan, embree, photons: int, seed: int, threads: int | None = None
         if bar is not None:
             bar.close()
     elapsed = time.perf_counter() - t0
-    return totals_of(sums, elapsed, threads)
+    totals = totals_of(sums, elapsed, threads)
+    totals.element_table = ctx.elements
+    return totals
 
 
 def totals_of(sums, elapsed: float, threads: int) -> TraceTotals:
     """The :class:`TraceTotals` of merged block sums."""
     return TraceTotals(sums.blocks, sums.sizes, dict(zip(COUNTER_NAMES, (int(c) for c in sums.counters))),
-                       elapsed, sums.photons_done, threads)
+                       elapsed, sums.photons_done, threads, getattr(sums, "elements", None))

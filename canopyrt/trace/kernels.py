@@ -419,13 +419,35 @@ def scatter_hero(w, i, nb, model, P, h, wix, wiy, wiz, u0, u1, u2):
 
 
 @inlined
-def leaf_event(p, w, i, a, row, tr, slot, t, scene, tally, wbefore, counters, peel):
+def log_element(elog, a, elem, wbefore, w, i, nb, direct, absorbed):
+    """Append one event of element ``elem`` to the element log ``elog`` = ``(atom, element,
+    absorbed (cap, nb), direct, count)``: the batch's atom ``a``, the weight absorbed per band
+    (``wbefore - w[i]``, or none when not ``absorbed``), and ``direct``, the uncollided
+    sunlight the element intercepted. A full log sets ``count[1]`` and drops the event: the
+    batch is then traced again with more room (:func:`canopyrt.trace.engine.trace_range`)."""
+    ev_atom, ev_elem, ev_d, ev_direct, ev_n = elog
+    k = ev_n[0]
+    if k >= ev_atom.shape[0]:
+        ev_n[1] = 1
+        return
+    ev_atom[k] = a
+    ev_elem[k] = elem
+    for b in range(nb):
+        ev_d[k, b] = wbefore[b] - w[i, b] if absorbed else 0.0
+    ev_direct[k] = direct
+    ev_n[0] = k + 1
+
+
+@inlined
+def leaf_event(p, w, i, a, row, tr, slot, elem, direct, t, scene, tally, wbefore, counters, peel):
     """Photon ``p`` hits leaf triangle ``tr`` (a :data:`TRI_DTYPE` record) after ``t`` m: it is
     truncated at the order limit, or scatters off the leaf's BSDF (the absorbed weight tallied
     per band, layer and group, and in the placement's ``slot`` of the placed trees' block unless
-    it is -1), plays Russian roulette and leaves from the side it exits by."""
+    it is -1), plays Russian roulette and leaves from the side it exits by. With ``elem`` >= 0
+    the event is also logged for its element (:func:`log_element`), with the weight of
+    uncollided sunlight (``direct``) it intercepts."""
     model, params, ground_rho, wood, lx, ly, ztop, halo, eps, seed, max_order, rr_threshold = scene
-    off, nb, layer_dz, nlayers, cross, _ = tally
+    off, nb, layer_dz, nlayers, cross, _, _, elog = tally
     peel_on, events, ev_w, n_events = peel
     counters[C_LEAF] += 1
     rx = p.pos[0] + t * p.dir[0]
@@ -438,7 +460,10 @@ def leaf_event(p, w, i, a, row, tr, slot, t, scene, tally, wbefore, counters, pe
     p.shift[1] += ry - hy
     lay = min(max(int(hz / layer_dz), 0), nlayers - 1)
     g = tr.group
+    sun = 1.0 if direct else 0.0      # uncollided sunlight arrives with weight 1 in every band
     if max_order > 0 and p.order >= max_order:
+        if elem >= 0 and direct:
+            log_element(elog, a, elem, wbefore, w, i, nb, sun, False)
         _truncate(p, w, i, nb, row, off[T_TRUNC], counters)
         return
     nx, ny, nz = tr.nx, tr.ny, tr.nz
@@ -476,6 +501,8 @@ def leaf_event(p, w, i, a, row, tr, slot, t, scene, tally, wbefore, counters, pe
         row[off[T_GROUPS] + g * nb + b] += d
         if slot >= 0:
             row[off[T_PLACES] + slot * nb + b] += d
+    if elem >= 0:
+        log_element(elog, a, elem, wbefore, w, i, nb, sun, True)
     if not ok:
         p.alive = 0
         return
@@ -494,7 +521,7 @@ def ground_event(p, w, i, a, row, direct, scene, tally, wbefore, counters, peel)
     shapes, then it is truncated at the order limit, or reflected diffusely with the ground's
     reflectance (the rest absorbed) after Russian roulette."""
     model, params, ground_rho, wood, lx, ly, ztop, halo, eps, seed, max_order, rr_threshold = scene
-    off, nb, layer_dz, nlayers, cross, _ = tally
+    off, nb, layer_dz, nlayers, cross, _, _, _ = tally
     peel_on, events, ev_w, n_events = peel
     counters[C_GROUND] += 1
     t = -p.pos[2] / p.dir[2]
@@ -574,6 +601,8 @@ def bounce(n, ph, w, prim, inst, thit, tfar, endkind, surfaces, scene, tally, ac
     scattering event is recorded (:mod:`canopyrt.trace.peel` sends its shadow rays)."""
     lx, ly, ztop, halo = scene[4], scene[5], scene[6], scene[7]
     off, nb, cross, slots = tally[0], tally[1], tally[4], tally[5]
+    elem_of_record, elem_base = tally[6]
+    elements = elem_of_record.shape[0] > 0
     tri, rotation, turned = surfaces
     seen = np.empty(1, TRI_DTYPE)     # a hit triangle as a turned instance shows it
     planes = False            # any shape above the ground: segments can cross it
@@ -601,7 +630,12 @@ def bounce(n, ph, w, prim, inst, thit, tfar, endkind, surfaces, scene, tally, ac
                 placed_record(tr, rotation[k], seen[0])
                 tr = seen[0]
             slot = slots[k] if k >= 0 and k < slots.shape[0] else -1
-            leaf_event(p, w, i, a, row, tr, slot, thit[i], scene, tally, wbefore, counters, peel)
+            elem = -1
+            if elements:
+                elem = elem_of_record[hit]
+                if elem >= 0 and k >= 0 and k < elem_base.shape[0]:
+                    elem += elem_base[k]
+            leaf_event(p, w, i, a, row, tr, slot, elem, direct, thit[i], scene, tally, wbefore, counters, peel)
         elif endkind[i] == END_GROUND:
             ground_event(p, w, i, a, row, direct, scene, tally, wbefore, counters, peel)
         elif endkind[i] == END_TOP:

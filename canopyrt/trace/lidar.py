@@ -55,7 +55,7 @@ def lidar_plan(plan: Plan, geo, sensor) -> Plan:
                f"and field of view {sensor.fov:g} rad; peel-off toward the receiver at every "
                f"scattering event, {nt} time bins of {sensor.bin:g} ns from {t0:g} ns")]
     effects += [e for e in plan.effects if e.tag in SHARED_WITH_LIDAR]
-    return replace(plan, wavelengths=plan.wavelengths[idx], materials=plan.materials.bands(idx),
+    return replace(plan, elements=None, wavelengths=plan.wavelengths[idx], materials=plan.materials.bands(idx),
                    layout=layout, diffuse_fraction=0.0, crossings=crossing_table([], layout), effects=effects, peel=peel,
                    laser=pulses[0].copy(), laser_sigma=0.25 * sensor.divergence)
 

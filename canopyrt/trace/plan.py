@@ -46,6 +46,11 @@ def engine_layout(nb: int, nlayers: int, ngroups: int, nplacements: int = 0) -> 
     return lay
 
 
+ELEMENT_TABLE_BYTES = 112
+"""Bytes of an element's description (:class:`canopyrt.trace.elements.ElementTable`: area,
+centre, ids, beam, the map from records) beside its sums."""
+
+
 def tallied_placements(scene) -> int:
     """Trees whose absorption the scene splits out: every placement of its ``instances``
     entries with ``simulation.absorption_by = "placement"``, else none."""
@@ -109,6 +114,7 @@ class Plan:
     peel: "PeelTargets | None" = None
     laser: np.ndarray | None = None     # (x, y, z, dx, dy, dz): the source is this laser pulse
     laser_sigma: float = 0.0            # rad, per axis across the beam
+    elements: str | None = None         # "leaf" / "triangle": absorption split so (canopyrt.trace.elements)
 
     @property
     def nbands(self) -> int:
@@ -176,6 +182,10 @@ def make_plan(scene, geo) -> Plan:
                               f"{'s' if len(geo.templates) > 1 else ''} as Embree instances (each template's "
                               f"{held:,} triangles held once for {geo.instanced_triangles:,} placed; every copy "
                               "that the plot's periodic neighbours need is an instance too)"))
+    if sim.absorption_by in ("leaf", "triangle"):
+        effects.append(Effect("per_element", f"absorption split by {sim.absorption_by} (sums and sums of squares "
+                              f"per {sim.absorption_by} and band: {16 * lam.size + 16} bytes each, plus "
+                              f"{ELEMENT_TABLE_BYTES} of its description)"))
     if layout.nplacements:
         effects.append(Effect("per_tree", f"absorption split by placed tree ({layout.nplacements:,} trees x "
                               f"{lam.size} bands)"))
@@ -203,4 +213,5 @@ def make_plan(scene, geo) -> Plan:
     return Plan(lam, mats, layout, z_top, halo, eps, z_top / PROFILE_LAYERS,
                 0 if sim.max_order is None else int(sim.max_order), float(sim.roulette_weight),
                 il.sun_direction(), il.diffuse_fraction, il.sky == "cie_overcast",
-                crossing_table(scene.sensors, layout), effects, peel)
+                crossing_table(scene.sensors, layout), effects, peel,
+                elements=sim.absorption_by if sim.absorption_by in ("leaf", "triangle") else None)

@@ -45,6 +45,7 @@ class BlockSums:
         self.sizes = np.zeros(self.nblocks)
         self.counters = np.zeros(K.NCOUNTERS, np.int64)
         self.units_done = 0
+        self.elements = None     # canopyrt.tally.elements.ElementSums, with per-leaf tallies
 
     @property
     def nunits(self) -> int:

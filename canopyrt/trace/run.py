@@ -73,6 +73,10 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     check_budget(scene, allow_big=allow_big, threads=threads)    # before anything is built
     check_reach(scene)                                           # photons that could not finish
     sim = scene.simulation
+    if sim.absorption_by in ("leaf", "triangle") and (scheduler or dask_workers or checkpoint):
+        where = "the Dask cluster (scheduler / dask_workers)" if scheduler or dask_workers else "the checkpoint"
+        raise ValueError(f"simulation.absorption_by = \"{sim.absorption_by}\" runs on this machine only for now, "
+                         f"without a checkpoint: drop {where}, or split the absorption by group or placement instead")
     if resume and checkpoint and (photons is None or seed is None):
         from .checkpoint import stored_run
         stored = stored_run(checkpoint)          # a resumed run continues with what it started with
