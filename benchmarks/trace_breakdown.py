@@ -81,8 +81,8 @@ def written_out(ctx, first, count, clock):
     wbefore = np.empty(nb)
     scene = (mats.model, mats.params, mats.ground, mats.wood, float(lx), float(ly), float(plan.z_top),
              float(plan.halo), float(plan.eps), int(ctx.seed), int(plan.max_order), float(plan.rr_threshold))
-    tally = (ctx.engine_off, int(nb), float(plan.layer_dz), int(lay.nlayers), plan.crossings, ctx.slots,
-             ctx.element_maps, NO_ELEMENT_LOG)
+    tally = (ctx.engine_off, int(nb), float(plan.layer_dz), int(lay.nlayers), plan.crossings)
+    split = (ctx.slots, *ctx.element_maps, NO_ELEMENT_LOG)
     peel_on = plan.peel is not None
     events = np.empty(count if peel_on else 0, EVENT_DTYPE)
     ev_w = np.empty((count if peel_on else 0, nb))
@@ -104,7 +104,7 @@ def written_out(ctx, first, count, clock):
               prim, thit, inst_base, inst)
         counters[K.C_QUERIES] += n
         clock["rays"] += n
-        timed("event kernel", K.bounce, n, ph, w, prim, inst, thit, tfar, endkind, ctx.surfaces, scene, tally, acc, first,
+        timed("event kernel", K.bounce, n, ph, w, prim, inst, thit, tfar, endkind, ctx.surfaces, scene, tally, split, acc, first,
               ATOM, wbefore, counters, peel)
         if peel_on and n_events[0] > 0:
             timed("shadow rays (brf_events)", PL.brf_events, occluded4, handle, offset, n_events[0], events, ev_w,

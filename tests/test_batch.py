@@ -55,8 +55,8 @@ def _python_loop(ctx, first, count):
     mats = plan.materials
     scene = (mats.model, mats.params, mats.ground, mats.wood, float(lx), float(ly), float(plan.z_top),
              float(plan.halo), float(plan.eps), int(ctx.seed), int(plan.max_order), float(plan.rr_threshold))
-    tally = (ctx.engine_off, int(nb), float(plan.layer_dz), int(lay.nlayers), plan.crossings, ctx.slots,
-             ctx.element_maps, E.NO_ELEMENT_LOG)
+    tally = (ctx.engine_off, int(nb), float(plan.layer_dz), int(lay.nlayers), plan.crossings)
+    split = (ctx.slots, *ctx.element_maps, E.NO_ELEMENT_LOG)
     _, occluded1, handle, offset, _ = ctx.embree_args
     n = count
     while n > 0:
@@ -64,7 +64,7 @@ def _python_loop(ctx, first, count):
         K.segment_limits(pos, dirn, n, lx, ly, plan.z_top, plan.halo, tfar, endkind)
         ctx.embree.intersect(pos, dirn, tfar[:n], prim[:n], thit[:n], inst_out=inst[:n])
         counters[K.C_QUERIES] += n
-        K.bounce(n, ph, w, prim, inst, thit, tfar, endkind, ctx.surfaces, scene, tally, acc, first, ATOM, np.empty(nb),
+        K.bounce(n, ph, w, prim, inst, thit, tfar, endkind, ctx.surfaces, scene, tally, split, acc, first, ATOM, np.empty(nb),
                  counters, (peel, events, ev_w, n_events))
         if peel and n_events[0]:
             peel_kernel(occluded1, handle, offset, int(n_events[0]), events, ev_w, acc, *peel_targets(plan),

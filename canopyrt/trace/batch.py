@@ -22,10 +22,12 @@ The arguments come in groups (numba tuples), each built once per batch by
   its rotation and whether it turns (:func:`~canopyrt.trace.kernels.bounce`);
 * ``scene``: ``(model, params, ground_rho, wood, lx, ly, z_top, halo, eps, seed, max_order,
   rr_threshold)``;
-* ``tally``: ``(acc, first, atom, counters)`` and ``(off, nb, layer_dz, nlayers, cross, slots)``:
-  ``off`` the offsets of the engine's blocks (:data:`~canopyrt.trace.plan.ENGINE_BLOCKS`), ``cross``
-  the sensors' :mod:`~canopyrt.tally.crossings` table, ``slots`` per Embree instance the row of
-  the placed trees' block (empty: no such block);
+* ``tally``: ``(acc, first, atom, counters)`` and ``(off, nb, layer_dz, nlayers, cross)``: ``off``
+  the offsets of the engine's blocks (:data:`~canopyrt.trace.plan.ENGINE_BLOCKS`), ``cross`` the
+  sensors' :mod:`~canopyrt.tally.crossings` table;
+* ``split``: ``(slots, element of record, element base, element log)``: per Embree instance the
+  row of the placed trees' block (empty: none), and the per-element tallies' maps and log
+  (:func:`~canopyrt.trace.kernels.bounce`);
 * ``peel``: ``(on, events, weights, count)``: the scattering events recorded for the peel-off
   (:data:`~canopyrt.trace.records.EVENT_DTYPE`), its targets
   (:func:`~canopyrt.trace.peel.peel_targets`) and buffers (:func:`~canopyrt.trace.peel.peel_buffers`);
@@ -63,7 +65,7 @@ def _log_query(log, pos, dirn, tfar, n):
 
 
 @njit(cache=True, nogil=True)
-def trace_batch(n, embree, state, work, surfaces, scene, rows, tally, peel, targets, buffers, log):
+def trace_batch(n, embree, state, work, surfaces, scene, rows, tally, split, peel, targets, buffers, log):
     """Trace the ``n`` photons of ``state`` to their end (module docstring)."""
     intersect1, occluded4, handle, offset, inst_base = embree
     ph, w = state
@@ -85,7 +87,7 @@ def trace_batch(n, embree, state, work, surfaces, scene, rows, tally, peel, targ
         intersect_batch(intersect1, handle, offset, inst_base, pos, dirn, tfar, n, prim, thit, inst, keys, sort_order,
                         scratch, row)
         counters[K.C_QUERIES] += n
-        K.bounce(n, ph, w, prim, inst, thit, tfar, endkind, surfaces, scene, tally, acc, first, atom, wbefore,
+        K.bounce(n, ph, w, prim, inst, thit, tfar, endkind, surfaces, scene, tally, split, acc, first, atom, wbefore,
                  counters, peel)
         if peel_on and n_events[0] > 0:
             peel_kernel(occluded4, handle, offset, n_events[0], events, ev_w, acc, lidar, views, view_off, receiver,

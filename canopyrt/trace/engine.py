@@ -196,14 +196,14 @@ def trace_range(ctx: BatchContext, first: int, count: int, ray_log=None, events=
              float(plan.halo), float(plan.eps), int(ctx.seed), int(plan.max_order), float(plan.rr_threshold))
     rows = (acc, int(first), int(ATOM), counters)
     elog = element_log(count, nb, _room) if ctx.elements is not None else NO_ELEMENT_LOG
-    tally = (ctx.engine_off, int(nb), float(plan.layer_dz), int(lay.nlayers), plan.crossings, ctx.slots,
-             ctx.element_maps, elog)
+    tally = (ctx.engine_off, int(nb), float(plan.layer_dz), int(lay.nlayers), plan.crossings)
+    split = (ctx.slots, *ctx.element_maps, elog)
     if peel:
         targets, buffers = peel_targets(plan), peel_buffers(plan, count)
     else:
         targets, buffers = ctx.no_peel
     log = ray_log if ray_log is not None else ctx.no_log
-    trace_batch(count, ctx.embree_args, (ph, w), work, ctx.surfaces, scene, rows, tally,
+    trace_batch(count, ctx.embree_args, (ph, w), work, ctx.surfaces, scene, rows, tally, split,
                 (peel, peel_events, ev_w, np.zeros(1, np.int64)), targets, buffers, log)
     if ctx.elements is not None:
         n, full = int(elog[4][0]), bool(elog[4][1])

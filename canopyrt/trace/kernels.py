@@ -439,15 +439,14 @@ def log_element(elog, a, elem, wbefore, w, i, nb, direct, absorbed):
 
 
 @inlined
-def leaf_event(p, w, i, a, row, tr, slot, elem, direct, t, scene, tally, wbefore, counters, peel):
+def leaf_event(p, w, i, a, row, tr, slot, t, scene, tally, wbefore, counters, peel):
     """Photon ``p`` hits leaf triangle ``tr`` (a :data:`TRI_DTYPE` record) after ``t`` m: it is
-    truncated at the order limit, or scatters off the leaf's BSDF (the absorbed weight tallied
-    per band, layer and group, and in the placement's ``slot`` of the placed trees' block unless
-    it is -1), plays Russian roulette and leaves from the side it exits by. With ``elem`` >= 0
-    the event is also logged for its element (:func:`log_element`), with the weight of
-    uncollided sunlight (``direct``) it intercepts."""
+    truncated at the order limit (returns False), or scatters off the leaf's BSDF (the absorbed
+    weight ``wbefore - w[i]`` tallied per band, layer and group, and in the placement's ``slot``
+    of the placed trees' block unless it is -1; returns True), plays Russian roulette and leaves
+    from the side it exits by."""
     model, params, ground_rho, wood, lx, ly, ztop, halo, eps, seed, max_order, rr_threshold = scene
-    off, nb, layer_dz, nlayers, cross, _, _, elog = tally
+    off, nb, layer_dz, nlayers, cross = tally
     peel_on, events, ev_w, n_events = peel
     counters[C_LEAF] += 1
     rx = p.pos[0] + t * p.dir[0]
@@ -460,12 +459,9 @@ def leaf_event(p, w, i, a, row, tr, slot, elem, direct, t, scene, tally, wbefore
     p.shift[1] += ry - hy
     lay = min(max(int(hz / layer_dz), 0), nlayers - 1)
     g = tr.group
-    sun = 1.0 if direct else 0.0      # uncollided sunlight arrives with weight 1 in every band
     if max_order > 0 and p.order >= max_order:
-        if elem >= 0 and direct:
-            log_element(elog, a, elem, wbefore, w, i, nb, sun, False)
         _truncate(p, w, i, nb, row, off[T_TRUNC], counters)
-        return
+        return False
     nx, ny, nz = tr.nx, tr.ny, tr.nz
     t1, t2 = leaf_frame(nx, ny, nz, tr.spin)
     # wi = -direction, in the leaf frame
@@ -501,11 +497,9 @@ def leaf_event(p, w, i, a, row, tr, slot, elem, direct, t, scene, tally, wbefore
         row[off[T_GROUPS] + g * nb + b] += d
         if slot >= 0:
             row[off[T_PLACES] + slot * nb + b] += d
-    if elem >= 0:
-        log_element(elog, a, elem, wbefore, w, i, nb, sun, True)
     if not ok:
         p.alive = 0
-        return
+        return True
     # new direction in world space, origin offset to the side it leaves by
     dx = wox * t1[0] + woy * t2[0] + woz * nx
     dy = wox * t1[1] + woy * t2[1] + woz * ny
@@ -513,6 +507,7 @@ def leaf_event(p, w, i, a, row, tr, slot, elem, direct, t, scene, tally, wbefore
     s = eps if woz > 0.0 else -eps
     norm = math.sqrt(dx * dx + dy * dy + dz * dz)
     _leave(p, hx + s * nx, hy + s * ny, max(hz + s * nz, 0.0), dx / norm, dy / norm, dz / norm)
+    return True
 
 
 @inlined
@@ -521,7 +516,7 @@ def ground_event(p, w, i, a, row, direct, scene, tally, wbefore, counters, peel)
     shapes, then it is truncated at the order limit, or reflected diffusely with the ground's
     reflectance (the rest absorbed) after Russian roulette."""
     model, params, ground_rho, wood, lx, ly, ztop, halo, eps, seed, max_order, rr_threshold = scene
-    off, nb, layer_dz, nlayers, cross, _, _, _ = tally
+    off, nb, layer_dz, nlayers, cross = tally
     peel_on, events, ev_w, n_events = peel
     counters[C_GROUND] += 1
     t = -p.pos[2] / p.dir[2]
@@ -587,21 +582,25 @@ def wall_event(p, w, i, k, row, t, lx, ly, ztop, halo, off, nb, counters):
 
 
 @njit(cache=True, nogil=True)
-def bounce(n, ph, w, prim, inst, thit, tfar, endkind, surfaces, scene, tally, acc, first_atom_photon, atom_size,
-           wbefore, counters, peel):
+def bounce(n, ph, w, prim, inst, thit, tfar, endkind, surfaces, scene, tally, split, acc, first_atom_photon,
+           atom_size, wbefore, counters, peel):
     """Resolve one segment per live photon (rows ``0..n-1`` of ``ph`` and ``w``): its sensor
     crossings, then the event that ends it: a leaf (scatter), the ground (absorb and reflect),
     the top plane (escape) or a wall (wrap to the opposite side). Tallies go to
     ``acc[atom]``; dead photons get ``alive = 0``. ``prim``, ``inst``: the triangle record
-    and the instance each segment hit; ``surfaces``: ``(tri, rotation, turned)``, the
+    and the instance each segment hit; ``split``: ``(slots, element of record, element base,
+    element log)``: per instance the row of the placed trees' block (empty: none), and the
+    per-element tallies' maps and log (:mod:`canopyrt.trace.elements`; empty maps: none), kept
+    out of ``tally`` because every array in a tuple an event function takes costs each event a
+    reference count (measured: 20 % of the event kernel with ten arrays, ``trace_breakdown.py``); ``surfaces``: ``(tri, rotation, turned)``, the
     :data:`TRI_DTYPE` records and, per instance, its rotation (3, 3) and whether it turns
     (a hit on a turned instance sees its record through :func:`placed_record`). ``scene``: ``(model, params, ground_rho,
     wood, lx, ly, z_top, halo, eps, seed, max_order, rr_threshold)``; ``tally``: ``(off, nb,
     layer_dz, nlayers, cross)``; ``peel``: ``(on, events, weights, count)``: with ``on`` every
     scattering event is recorded (:mod:`canopyrt.trace.peel` sends its shadow rays)."""
     lx, ly, ztop, halo = scene[4], scene[5], scene[6], scene[7]
-    off, nb, cross, slots = tally[0], tally[1], tally[4], tally[5]
-    elem_of_record, elem_base = tally[6]
+    off, nb, cross = tally[0], tally[1], tally[4]
+    slots, elem_of_record, elem_base, elog = split
     elements = elem_of_record.shape[0] > 0
     tri, rotation, turned = surfaces
     seen = np.empty(1, TRI_DTYPE)     # a hit triangle as a turned instance shows it
@@ -635,7 +634,12 @@ def bounce(n, ph, w, prim, inst, thit, tfar, endkind, surfaces, scene, tally, ac
                 elem = elem_of_record[hit]
                 if elem >= 0 and k >= 0 and k < elem_base.shape[0]:
                     elem += elem_base[k]
-            leaf_event(p, w, i, a, row, tr, slot, elem, direct, thit[i], scene, tally, wbefore, counters, peel)
+            tallied = leaf_event(p, w, i, a, row, tr, slot, thit[i], scene, tally, wbefore, counters, peel)
+            if elem >= 0:             # uncollided sunlight arrives with weight 1 in every band
+                if tallied:
+                    log_element(elog, a, elem, wbefore, w, i, nb, 1.0 if direct else 0.0, True)
+                elif direct:
+                    log_element(elog, a, elem, wbefore, w, i, nb, 1.0, False)
         elif endkind[i] == END_GROUND:
             ground_event(p, w, i, a, row, direct, scene, tally, wbefore, counters, peel)
         elif endkind[i] == END_TOP:
