@@ -31,6 +31,7 @@ SCRIPTS = (
     ("scaling.py", [], ["--quick"]),
     ("roulette_efficiency.py", [], ["--photons", "200000"]),
     ("forest_scale.py", [], ["--photons", "200000"]),
+    ("leaf_tallies.py", [], ["--photons", "300000", "--pairs", "2"]),
 )
 
 

@@ -50,8 +50,15 @@ class ElementTable:
         return int(self.area.shape[0])
 
     def nbytes(self) -> int:
+        """Bytes of the description: per element (area, centre, ids, beam: 80) and the map from
+        the held triangle records (4 a triangle) and instances (8 an instance)."""
         return int(sum(getattr(self, f).nbytes for f in ("of_record", "base", "area", "centre", "leaf", "triangle",
                                                           "group", "placement", "entry", "beam")))
+
+    def element_bytes(self) -> int:
+        """Bytes of the description per element, the map aside."""
+        return int(sum(getattr(self, f).itemsize * (3 if f == "centre" else 1)
+                       for f in ("area", "centre", "leaf", "triangle", "group", "placement", "entry", "beam")))
 
 
 def _units(geo, by: str):
@@ -128,5 +135,5 @@ def element_table(geo, embree, sun_direction, diffuse_fraction: float, by: str =
         if np.any(sel):
             base[sel] = bases[j][per_copy[j][embree.instance_copy[sel]]]
     cat = [np.concatenate([p[i] for p in parts]) for i in range(8)]
-    return ElementTable(by, np.concatenate(of_record), base, cat[0], cat[1].reshape(-1, 3), cat[2], cat[3],
+    return ElementTable(by, np.concatenate(of_record).astype(np.int32), base, cat[0], cat[1].reshape(-1, 3), cat[2], cat[3],
                         cat[4], cat[5], cat[6], names, cat[7])

@@ -46,9 +46,9 @@ def engine_layout(nb: int, nlayers: int, ngroups: int, nplacements: int = 0) -> 
     return lay
 
 
-ELEMENT_TABLE_BYTES = 112
+ELEMENT_TABLE_BYTES = 80
 """Bytes of an element's description (:class:`canopyrt.trace.elements.ElementTable`: area,
-centre, ids, beam, the map from records) beside its sums."""
+centre, ids, beam) beside its sums; the map from the held triangles adds 4 bytes a triangle."""
 
 
 def tallied_placements(scene) -> int:
