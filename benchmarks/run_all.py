@@ -1,9 +1,9 @@
 """Run every benchmark script and print one table of their headline figures, each with its
 target and whether it is met.
 
-    python3 benchmarks/run_all.py            # everything: about 16 minutes on 2 cores
+    python3 benchmarks/run_all.py            # everything: about 15 minutes on 2 cores
     python3 benchmarks/run_all.py --quick    # smaller runs (trace memory at 1e7, scaling at 1e6-3e6
-                                             # photons and to 1e5 leaves, fewer BSDF samples): ~11 min
+                                             # photons and to 1e5 leaves, fewer BSDF samples): ~10 min
 
 Each script runs in its own process, one after the other (so they do not compete for the
 cores); its full output goes to ``--logs`` (default ``benchmarks/logs/<script>.log``) and its
