@@ -128,23 +128,16 @@ def tiled(tiles: int, folder: str) -> dict:
 
 
 def expanded(d: dict, folder: str) -> dict:
-    """The scene with every placed tree written out as explicit triangles (one PLY mesh, the
-    leaves and trunks in one material): the instances' twin."""
+    """The scene with every placed tree written out as explicit triangles
+    (:meth:`~canopyrt.geometry.Geometry.expanded`: one PLY mesh, the leaves and trunks in one
+    material): the instances' twin."""
     from canopyrt.config import load_scene
     from canopyrt.geometry import build_geometry
     from canopyrt.geometry.mesh import write_mesh
 
-    geo = build_geometry(load_scene(d, base_dir=ROOT))
-    vs, ts, off = [], [], 0
-    for t in geo.templates:
-        lin, xyz = t.placements.linear(), t.placements.xyz
-        for k in range(len(t.placements)):
-            vs.append(t.mesh.vertices @ lin[k].T + xyz[k])
-            ts.append(t.mesh.triangles + off)
-            off += t.mesh.vertices.shape[0]
-    import numpy as np
+    out = build_geometry(load_scene(d, base_dir=ROOT)).expanded()
     path = os.path.join(folder, "expanded.ply")
-    write_mesh(path, np.concatenate(vs), np.concatenate(ts))
+    write_mesh(path, out.vertices, out.triangles)
     return dict(d, canopy=[{"kind": "mesh", "name": "stand", "path": path, "material": "leaf"}])
 
 

@@ -84,7 +84,7 @@ class BatchContext:
         self.engine_off = plan.layout.offsets(ENGINE_BLOCKS)   # in the order of kernels.T_*
         self.elements = _elements(geo, embree, plan) if plan.elements else None
         self.element_maps = ((self.elements.of_record, self.elements.base) if self.elements is not None
-                             else (np.zeros(0, np.int64), np.zeros(0, np.int64)))
+                             else (np.zeros(0, np.int32), np.zeros(0, np.int64)))
 
 
 def _elements(geo, embree, plan):
