@@ -145,8 +145,7 @@ class Geometry:
                 keep &= self.group == self.group_names.index(group)
             area = float(self.triangle_areas()[keep].sum())
             for t in self.templates:      # each placement: the template's area times scale^2
-                if group is None or group in t.mesh.group_names:
-                    area += t.mesh.leaf_area(group) * float(np.sum(t.placements.scale ** 2))
+                area += t.mesh.leaf_area(group) * float(np.sum(t.placements.scale ** 2))
             cache[key] = area
         return cache[key]
 
@@ -170,9 +169,7 @@ class Geometry:
 
         n, a = leaves(self)
         num, den = np.abs(n @ v.T).T @ a, a.sum()
-        for tp in self.templates:
-            if group is not None and group not in tp.mesh.group_names:
-                continue
+        for tp in self.templates:          # (templates number their groups as the scene does)
             n, a = leaves(tp.mesh)
             for R, s in zip(tp.placements.rotations(), tp.placements.scale):
                 num = num + s * s * (np.abs(n @ (v @ R).T).T @ a)      # n . R^T v = (R n) . v
