@@ -14,7 +14,10 @@ References:
   azimuth along a side (0 at nadir sun);
 - the standard errors against the spread of the values over independent seeds (chi-square per
   degree of freedom near 1);
-- bitwise the same for any batch size and thread count, as the dense tallies.
+- bitwise the same for any batch size and thread count, as the dense tallies, on a Dask cluster,
+  and when an interrupted run resumes from its checkpoint (the local run is the reference);
+- the absorbed PPFD of a horizontal leaf, ``sum_b Q_b (1 - rho_b - tau_b)`` per unit leaf area,
+  and its standard error against the binomial one and against the spread over seeds.
 """
 
 from __future__ import annotations
@@ -158,6 +161,106 @@ def test_placed_trees_split_by_leaf(tmp_path):
                                [0.6, 0.6 * 0.64], rtol=1e-9)
 
 
-def test_refused_where_not_supported_yet(tmp_path):
-    with pytest.raises(ValueError, match="checkpoint"):
-        _run(_scene(LAYER, photons=1000), checkpoint=str(tmp_path / "c.nc"))
+def test_absorbed_ppfd_of_a_horizontal_leaf(tmp_path):
+    # A horizontal leaf intercepts the horizontal irradiance per unit of its area, whatever the
+    # sun's zenith, and absorbs 1 - rho - tau of it per band: its absorbed PPFD is
+    # sum_b Q_b (1 - rho_b - tau_b), Q_b the bands' incident photon flux (a flat spectrum: the
+    # PPFD shared by band width). Each photon absorbs K or nothing, with p = A / (Lx Ly) of them
+    # hitting, so the standard error is K sqrt(p (1 - p) / N) / p.
+    path = tmp_path / "tri.obj"
+    write_mesh(str(path), np.array([[0.5, 0.5, 1.0], [1.5, 0.5, 1.0], [0.5, 1.5, 1.0]]), np.array([[0, 1, 2]]))
+    canopy = [{"kind": "mesh", "name": "leaves", "path": str(path), "material": "leaf"}]
+    n = 80_000
+    d = _scene(canopy, by="triangle", bands=(475.0, 625.0), rho=(0.1, 0.3), tau=(0.05, 0.2), soil=0.0, sun=35.0,
+               diffuse=0.0, photons=n)
+    d["spectral"]["widths"] = [150.0, 150.0]
+    d["illumination"]["ppfd"] = 1500.0
+    ds = _run(d)
+    want = 750.0 * 0.85 + 750.0 * 0.5
+    p = 0.125                                   # A / (Lx Ly)
+    se = want * math.sqrt(p * (1 - p) / n) / p
+    got, got_se = float(ds.absorbed_ppfd.values[0]), float(ds.absorbed_ppfd_stderr.values[0])
+    assert ds.absorbed_ppfd.attrs["units"] == "umol m-2 s-1"
+    assert abs(got - want) < 4 * se, (got, want, se)
+    # the reported error from the per-atom sums of squares: 312 atoms, so within ~4 x 4 %
+    assert abs(got_se / se - 1.0) < 0.16, (got_se, se)
+    # and it is the PAR-weighted absorption per leaf area
+    q = np.array([750.0, 750.0])
+    np.testing.assert_allclose(got, float(q @ ds.absorption_by_element.values[:, 0]) * 4.0 / 0.5, rtol=1e-12)
+
+
+def test_absorbed_ppfd_errors_match_the_spread_over_seeds():
+    runs = []
+    for s in range(1, 9):
+        d = _scene(LAYER, bands=(475.0, 625.0), photons=20_000, seed=s)
+        d["spectral"]["widths"] = [150.0, 150.0]
+        d["illumination"]["ppfd"] = 1000.0
+        runs.append(_run(d))
+    x = np.stack([r.absorbed_ppfd.values for r in runs])
+    se = np.stack([r.absorbed_ppfd_stderr.values for r in runs])
+    keep = x.mean(axis=0) > 0
+    dev = x[:, keep] - x[:, keep].mean(axis=0)
+    chi2 = float(np.sum(dev ** 2 / np.mean(se[:, keep] ** 2, axis=0)) / (keep.sum() * (len(runs) - 1)))
+    assert 0.85 < chi2 < 1.15, chi2
+
+
+UNITS3 = 3 * 128 * 256 + 1000         # three whole units and a partial one
+
+
+def _same(a, b):
+    assert set(a.data_vars) == set(b.data_vars)
+    for v in a.data_vars:
+        np.testing.assert_array_equal(a[v].values, b[v].values, err_msg=v)
+
+
+def test_on_a_dask_cluster_bitwise_the_local_run():
+    pytest.importorskip("distributed")
+    d = _scene(LAYER, photons=UNITS3)
+    _same(_run(d, dask_workers=2), _run(d))
+
+
+def test_an_interrupted_run_resumes_to_the_same_elements(tmp_path, interrupted_at_unit):
+    from canopyrt.trace.checkpoint import CheckpointError
+    from canopyrt.trace.run import RunInterrupted
+
+    d = _scene(LAYER, photons=UNITS3)
+    out = str(tmp_path / "run.nc")
+    with interrupted_at_unit(2), pytest.raises(RunInterrupted):
+        _run(d, checkpoint=out, checkpoint_every=1)
+    import xarray as xr
+    with xr.open_dataset(out, engine="h5netcdf") as part:
+        part = part.load()
+    assert part.attrs["checkpoint_units_done"] == 2 and "checkpoint_element_S" in part
+    _same(_run(d, checkpoint=out, resume=True), _run(d))
+    # a checkpoint without the element sums cannot continue a per-leaf run
+    bare = part.drop_vars([v for v in part.data_vars if v.startswith("checkpoint_element_")])
+    bare.encoding = {}
+    bare.to_netcdf(tmp_path / "bare.nc", engine="h5netcdf")
+    with pytest.raises(CheckpointError, match="without them"):
+        _run(d, checkpoint=str(tmp_path / "bare.nc"), resume=True)
+
+
+def test_triangles_join_back_to_the_mesh_file(tmp_path):
+    # faces 0 and 2 of the file are leaves; face 1 has zero area (dropped on loading) and face 2
+    # straddles the plot's corner, so wrapping cuts it into pieces: still one element, with its
+    # whole area (the triangle's, by hand) and its index in the file
+    v = np.array([[0.2, 0.2, 1.0], [0.8, 0.2, 1.0], [0.2, 0.8, 1.0],        # face 0: area 0.18
+                  [0.5, 0.5, 1.0], [0.6, 0.6, 1.0], [0.7, 0.7, 1.0],        # face 1: collinear
+                  [1.7, 1.7, 1.2], [2.5, 1.7, 1.2], [1.7, 2.5, 1.2]])       # face 2: area 0.32, across x = y = 2
+    path = tmp_path / "m.obj"
+    write_mesh(str(path), v, np.array([[0, 1, 2], [3, 4, 5], [6, 7, 8]]))
+    canopy = [{"kind": "mesh", "name": "leaves", "path": str(path), "material": "leaf", "degenerate": "drop"}]
+    ds = _run(_scene(canopy, by="triangle", photons=20_000))
+    assert ds.sizes["element"] == 2
+    np.testing.assert_array_equal(ds.element_face.values, [0, 2])
+    np.testing.assert_allclose(ds.element_area.values, [0.18, 0.32], rtol=1e-12)
+    assert list(ds.element_entry.values) == ["leaves", "leaves"]
+    np.testing.assert_allclose(ds.absorption_by_element.sum("element").values, ds.canopy_absorption.values,
+                               rtol=1e-12)
+
+
+def test_leaf_split_of_a_scene_without_leaves_says_what_to_give(tmp_path):
+    from canopyrt.config import SceneError
+
+    with pytest.raises(SceneError, match="triangle"):
+        _run(_scene(_square(tmp_path, "one.obj", [1.0]), by="leaf", photons=1000))

@@ -28,7 +28,8 @@ class _Collector:
         self.scene = scene
         self.plot = scene.plot.size
         self.wrap = parent is None
-        self.v, self.t, self.m, self.g, self.l, self.axes = [], [], [], [], [], []
+        self.v, self.t, self.m, self.g, self.l, self.axes, self.f = [], [], [], [], [], [], []
+        self.nface = 0              # generated triangles so far in the current entry (their face ids)
         self.tri_axes = []          # per add(): its triangles' own midribs (meshes), or None
         self.nv = 0
         self.nleaf = 0
@@ -50,12 +51,20 @@ class _Collector:
             self.group_names.append(name)
         return self.group_names.index(name)
 
-    def add(self, vertices, triangles, material, group, leaf=None, axes=None) -> tuple[int, float, float]:
+    def begin_entry(self) -> None:
+        """Number the next generated triangles' faces from 0 (a new canopy entry)."""
+        self.nface = 0
+
+    def add(self, vertices, triangles, material, group, leaf=None, axes=None, face=None) -> tuple[int, float, float]:
         """Wrap and add triangles; ``material`` (T,) ids; ``leaf`` (T,) local leaf ids or None;
         ``axes`` (T, 3) each triangle's own midrib (a mesh's texture tangent; NaN rows: none) or
-        None. Returns (triangle count, non-opaque area, opaque area)."""
+        None; ``face`` (T,) their ids in the input (a mesh's file), None: numbered on from the
+        entry's last. Returns (triangle count, non-opaque area, opaque area)."""
         if triangles.shape[0] == 0:
             return 0, 0.0, 0.0
+        if face is None:
+            face = self.nface + np.arange(triangles.shape[0], dtype=np.int64)
+            self.nface += triangles.shape[0]
         if leaf is None:
             material = np.asarray(material)
             for i in np.unique(material):
@@ -89,6 +98,7 @@ class _Collector:
         self.m.append(mat)
         self.g.append(np.full(t2.shape[0], group, dtype=np.int32))
         self.l.append(np.full(t2.shape[0], -1, np.int64) if leaf is None else leaf[parent] + self.nleaf)
+        self.f.append(np.asarray(face, dtype=np.int64)[parent])
         c = v2[t2]
         area = 0.5 * np.linalg.norm(np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]), axis=1)
         opaque = np.array([bool(getattr(m, "opaque", False)) for m in self.materials])[mat]
@@ -112,7 +122,7 @@ class _Collector:
         return Geometry(cat(self.v, (0, 3), np.float64), cat(self.t, (0, 3), np.int64),
                         cat(self.m, (0,), np.int32), cat(self.g, (0,), np.int32), cat(self.l, (0,), np.int64),
                         self.materials, self.material_names, self.group_names, self.plot, entries,
-                        cat(self.axes, (0, 3), np.float64), tri_axes, self.templates)
+                        cat(self.axes, (0, 3), np.float64), tri_axes, self.templates, cat(self.f, (0,), np.int64))
 
 
 def build_geometry(scene, progress: bool = False) -> Geometry:
@@ -129,6 +139,7 @@ def build_geometry(scene, progress: bool = False) -> Geometry:
         path = f"canopy[{i}]"
         try:
             with phase(f"building {path} '{entry.name}' ({entry.kind})", progress):
+                col.begin_entry()
                 entries.append(_entry(col, entry, scene, path))
         except SceneError:
             raise
@@ -166,8 +177,10 @@ def _above_ground(md, mat, path, e):
     below = int((~keep).sum())
     if below:
         import dataclasses
+        face = md.face if md.face is not None else np.arange(md.triangles.shape[0], dtype=np.int64)
         md = dataclasses.replace(md, triangles=md.triangles[keep], group=md.group[keep],
-                                 material=md.material[keep], uv=None if md.uv is None else md.uv[keep])
+                                 material=md.material[keep], uv=None if md.uv is None else md.uv[keep],
+                                 face=face[keep])
         mat = mat[keep]
     return md, mat, below
 
@@ -273,8 +286,9 @@ def _mesh(col, e: MeshCanopy, path: str) -> EntrySummary:
         if not np.any(sel):
             continue
         label = e.name if len(gnames) == 1 else f"{e.name}/{gname}"
+        face = md.face if md.face is not None else np.arange(md.triangles.shape[0], dtype=np.int64)
         c = col.add(md.vertices, md.triangles[sel], mat[sel], col.group_id(label),
-                    axes=None if axes is None else axes[sel])
+                    axes=None if axes is None else axes[sel], face=face[sel])
         counts = [a + b for a, b in zip(counts, c)]
     return _summary(e.name, e.kind, 0, tuple(counts), col.plot[0] * col.plot[1], None, notes)
 

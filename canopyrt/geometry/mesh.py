@@ -92,6 +92,9 @@ class MeshData:
     dropped_nonfinite: int = 0
     dropped_degenerate: int = 0
     source: str = ""
+    face: np.ndarray | None = None
+    """(T,) each triangle's index among the file's triangles (polygons split in file order,
+    dropped triangles counted), so that results join back to the file; None: 0 .. T-1."""
     uv: np.ndarray | None = None
     """(T, 3, 2) texture coordinates ``(u, v)`` of each triangle's corners (NaN where the file
     gives none), read with ``load_mesh(..., uv=True)``; None otherwise."""
@@ -739,6 +742,7 @@ def load_mesh(path, *, scale=1.0, rotate=(0.0, 0.0, 0.0), translate=(0.0, 0.0, 0
         dropped_nonfinite=n_nonfinite,
         dropped_degenerate=n_degenerate,
         source=apath,
+        face=np.flatnonzero(good).astype(np.int64),
         uv=None if corners_uv is None else np.ascontiguousarray(corners_uv[good], dtype=np.float64),
     )
 

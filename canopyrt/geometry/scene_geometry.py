@@ -37,7 +37,8 @@ class Geometry:
     ``leaf_axes`` (leaves, 3) each leaf's midrib (unit, in its plane), the ``x`` axis of an
     anisotropic leaf BRDF (:meth:`axis_spins`); ``triangle_axes`` (T, 3) the midrib of each
     triangle that is not part of a leaf (a mesh's texture tangent, ``midrib = "v"``; NaN rows
-    elsewhere), or (0, 3) when no entry gives one.
+    elsewhere), or (0, 3) when no entry gives one; ``face`` (T,) the input triangle each one was
+    cut from (:meth:`faces`).
     """
 
     vertices: np.ndarray
@@ -53,6 +54,17 @@ class Geometry:
     leaf_axes: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     triangle_axes: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     templates: list = field(default_factory=list)
+    face: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+
+    def faces(self) -> np.ndarray:
+        """(T,) per triangle the input triangle it was cut from (wrapping at the plot's edges
+        cuts one into several): for a mesh entry its index among the file's triangles
+        (polygons split into triangles in file order, dropped ones counted), for generated
+        leaves and trunks their running index in the entry; a geometry built without them
+        (``expanded``, hand-made): each triangle itself."""
+        if self.face.shape[0] == self.ntriangles:
+            return self.face
+        return np.arange(self.ntriangles, dtype=np.int64)
 
     @property
     def ntriangles(self) -> int:

@@ -13,7 +13,9 @@ map, quantum and line sensor also has ``<name>_irradiance_direct`` and ``<name>_
 (all but uncollided sunlight); maps on another grid than the first get dims ``<name>_y``, ``<name>_x``. Each has ``<name>_stderr``, the Monte Carlo standard error from
 independent photon blocks. With an incident PPFD or spectrum (``[illumination] ppfd``,
 ``spectrum``) there are also ``ground_ppfd``, ``ground_ppfd_direct``, ``<map>_ppfd`` (and a plane
-map's ``<name>_ppfd_direct``) in umol m-2 s-1, and ``incident_ppfd``.
+map's ``<name>_ppfd_direct``) in umol m-2 s-1, and ``incident_ppfd``. Split by leaf or triangle
+(``simulation.absorption_by``): ``absorption_by_element`` (``wavelength``, ``element``),
+``sunlit_fraction`` (``element``) and, in PPFD, ``absorbed_ppfd`` (umol m-2 s-1 of leaf area).
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ SCALARS = (("canopy_absorption", "absorbed by the canopy"),
 
 
 RESERVED = {n for n, _ in SCALARS} | {"absorption_profile", "absorption_by_group", "absorption_by_placement",
-                                         "absorption_by_element", "sunlit_fraction",
+                                         "absorption_by_element", "sunlit_fraction", "absorbed_ppfd",
                                          "ground_ppfd",
                                          "ground_ppfd_direct", "incident_ppfd", "transmitted_par",
                                          "ground_par_diffuse_share"}
@@ -241,13 +243,22 @@ def _elements(res, sums, table) -> None:
     res.put("sunlit_fraction", ("element",), lit, lit_se, f"share of the {table.by}'s area in uncollided sunlight "
             "(the uncollided sunlight it intercepts over what it would intercept unshaded; NaN: edge-on, or no sun)",
             "1")
+    if sums.weights is not None:
+        wm, ws = sums.weighted_stats()
+        with np.errstate(divide="ignore", invalid="ignore"):
+            per_area = np.where(table.area > 0, res.plot_area / table.area, np.nan)
+        res.put("absorbed_ppfd", ("element",), wm * per_area, ws * per_area,
+                f"PAR photons absorbed by each {table.by} per unit of its one-sided area (400-700 nm)", PPFD_UNIT)
     res.coords.update({
         "element": ("element", np.arange(table.count), {"long_name": f"{table.by}: the plot's own, then each placed "
                     "template's, placement by placement", "element_kind": table.by}),
         "element_leaf": ("element", table.leaf, {"long_name": "index of the leaf in the plot or in its template "
                          "(-1: not a leaf)"}),
-        "element_triangle": ("element", table.triangle, {"long_name": "index of its (first) triangle in the plot's "
-                             "triangles or in its template's"}),
+        "element_face": ("element", table.face, {"long_name": "index of its (first) input triangle in its canopy "
+                         "entry: for a mesh its triangle in the file (polygons split in file order), else in the "
+                         "entry's generated triangles (a template's, for placed trees)"}),
+        "element_entry": ("element", np.array([table.entries[i] if i >= 0 else "" for i in table.entry], dtype=object),
+                          {"long_name": "the canopy entry it belongs to"}),
         "element_group": ("element", table.group, {"long_name": "index of its canopy group (coordinate group)"}),
         "element_placement": ("element", table.placement, {"long_name": "id of the placed tree it is on (-1: the "
                               "plot's own canopy)"}),

@@ -4,7 +4,9 @@ A checkpoint is the result NetCDF of the photons traced so far (every variable n
 ``photons_done``; attribute ``complete = 0``) plus the raw state: ``checkpoint_blocks``
 (block, tally), ``checkpoint_sizes``, ``checkpoint_counters`` and the attributes
 ``checkpoint_units_done``, ``checkpoint_photons``, ``checkpoint_seed``,
-``checkpoint_scene_sha256`` and ``checkpoint_tally_layout`` (which tally lives where in a row).
+``checkpoint_scene_sha256`` and ``checkpoint_tally_layout`` (which tally lives where in a row);
+with per-element tallies also their sums (``checkpoint_element_S``, ...:
+:meth:`canopyrt.tally.elements.ElementSums.state`).
 It is written atomically (a temporary file, then a rename), so a crash leaves the previous
 checkpoint whole. :func:`load_checkpoint` refuses a file of another scene, seed, photon count or
 tally layout, or a damaged one, with a message that says what to do.
@@ -60,6 +62,10 @@ def checkpoint_dataset(ds, sums, seed: int, scene_sha256: str, layout: str):
     out["checkpoint_blocks"] = (("checkpoint_block", "checkpoint_tally"), sums.blocks)
     out["checkpoint_sizes"] = (("checkpoint_block",), sums.sizes)
     out["checkpoint_counters"] = (("checkpoint_counter",), sums.counters.astype(np.int64))
+    if sums.elements is not None:
+        for key, arr in sums.elements.state().items():
+            dims = (("checkpoint_last",) if key.startswith("last") else ("checkpoint_element",))
+            out[f"checkpoint_element_{key}"] = (dims + ("checkpoint_band",) * (arr.ndim - 1), arr)
     out.attrs.update({"complete": int(sums.units_done == sums.nunits),
                       "photons_done": int(sums.photons_done),
                       "checkpoint_units_done": int(sums.units_done), "checkpoint_photons": int(sums.photons),
@@ -124,4 +130,6 @@ def load_checkpoint(path: str, photons: int, seed: int, scene_sha256: str, lengt
     sums.sizes[:] = f["checkpoint_sizes"].values
     sums.counters[:] = f["checkpoint_counters"].values
     sums.units_done = int(a["checkpoint_units_done"])
+    stored = {k[len("checkpoint_element_"):]: f[k].values for k in f.data_vars if k.startswith("checkpoint_element_")}
+    sums.element_state = stored or None      # the run's element sums restore from it (engine.attach_elements)
     return sums

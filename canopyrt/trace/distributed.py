@@ -68,14 +68,23 @@ def _context(config_json: str, base_dir: str, seed: int, lidar=None):
 
 
 def trace_unit(config_json: str, base_dir: str, seed: int, photons: int, unit: int, lidar=None):
-    """Trace one unit on this worker: ``(unit, partial sums, counters)``."""
-    from .engine import trace_range
+    """Trace one unit on this worker: ``(unit, partial sums, counters, element partial)`` (the
+    last None without per-element tallies: :func:`canopyrt.tally.elements.unit_partial`)."""
+    from ..tally.elements import unit_partial
+    from .engine import concat_events, trace_range
+    from .plan import ATOM
     from .reduce import unit_partials, unit_range
 
     ctx = _context(config_json, base_dir, seed, lidar)
     first, count = unit_range(photons, unit)
-    acc, counters = trace_range(ctx, first, count)
-    return unit, unit_partials(unit, acc, photons), counters
+    events = [] if ctx.elements is not None else None
+    acc, counters = trace_range(ctx, first, count, events=events)
+    elements = None
+    if events is not None:
+        ev = concat_events(events, ctx.plan.nbands)
+        ev = (ev[0] + first // ATOM, *ev[1:])
+        elements = unit_partial(unit, ev, photons, ATOM, ctx.plan.element_weights)
+    return unit, unit_partials(unit, acc, photons), counters, elements
 
 
 def trace_on_cluster(client, scene, plan, photons: int, seed: int, sums=None, on_unit=None,
@@ -128,14 +137,14 @@ def trace_passes(client, scene, passes: list, progress: bool = True, desc: str =
     try:
         for fut in pending:
             p = fut.canopyrt_pass
-            unit, partials, counters = fut.result()
+            unit, partials, counters, elements = fut.result()
             fut.release()
             sums = passes[p].sums
             if p not in stopped:
-                done[(p, unit)] = (partials, counters)
+                done[(p, unit)] = (partials, counters, elements)
             while p not in stopped and (p, sums.units_done) in done:      # merge in unit order
-                pa, c = done.pop((p, sums.units_done))
-                sums.merge(sums.units_done, pa, np.asarray(c))
+                pa, c, el = done.pop((p, sums.units_done))
+                sums.merge(sums.units_done, pa, np.asarray(c), el)
                 if bar is not None:
                     bar.update(1)
                 if passes[p].on_unit is not None:

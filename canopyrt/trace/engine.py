@@ -82,12 +82,12 @@ class BatchContext:
         self.no_peel = no_peel(plan.nbands)       # the arguments of a batch without peel-off
         self.no_log = ray_log(0, 0)
         self.engine_off = plan.layout.offsets(ENGINE_BLOCKS)   # in the order of kernels.T_*
-        self.elements = _elements(geo, embree, plan) if plan.elements else None
+        self.elements = element_table_of(geo, embree, plan) if plan.elements else None
         self.element_maps = ((self.elements.of_record, self.elements.base) if self.elements is not None
                              else (np.zeros(0, np.int32), np.zeros(0, np.int64)))
 
 
-def _elements(geo, embree, plan):
+def element_table_of(geo, embree, plan):
     """The :class:`~canopyrt.trace.elements.ElementTable` of ``geo``, built once and kept on
     the Embree scene, like the triangle records."""
     from .elements import element_table
@@ -114,6 +114,33 @@ def element_log(count: int, nb: int, per_photon: int = EVENTS_PER_PHOTON):
 
 
 NO_ELEMENT_LOG = element_log(0, 1, 0)
+
+
+def concat_events(pieces: list, nb: int):
+    """One ``(atom, element, absorbed, direct)`` of several, in order (none: empty arrays)."""
+    if not pieces:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, nb)), np.zeros(0)
+    return tuple(np.concatenate([p[i] for p in pieces]) for i in range(4))
+
+
+def attach_elements(sums, plan, table):
+    """The :class:`~canopyrt.tally.elements.ElementSums` of ``sums`` (a
+    :class:`~canopyrt.trace.reduce.BlockSums`) for the per-element tallies of ``plan`` over the
+    elements of ``table`` (:func:`element_table_of`): made on first use, or restored from a
+    checkpoint's state (``sums.element_state``)."""
+    from ..tally.elements import ElementSums
+
+    if sums.elements is not None:
+        return sums.elements
+    state = getattr(sums, "element_state", None)
+    if sums.units_done and state is None:
+        raise ValueError("per-leaf tallies cannot continue a run that started without them")
+    el = ElementSums(sums.photons, table.count, plan.nbands, ATOM, UNIT_ATOMS, plan.element_weights, table)
+    if state is not None:
+        el.restore(state, sums.units_done)
+        sums.element_state = None
+    sums.elements = el
+    return el
 
 
 def _triangle_records(geo) -> np.ndarray:
@@ -281,14 +308,7 @@ def trace(geo, plan, embree, photons: int, seed: int, threads: int | None = None
                    desc="tracing" if stop is None else "tracing (to the targets; the cap)")
     t0 = time.perf_counter()
 
-    elements = None
-    if ctx.elements is not None:
-        from ..tally.elements import ElementSums
-        elements = sums.elements
-        if elements is None:
-            if sums.units_done:
-                raise ValueError("per-leaf tallies cannot continue a run that started without them")
-            elements = sums.elements = ElementSums(photons, ctx.elements.count, plan.nbands, ATOM)
+    elements = attach_elements(sums, plan, ctx.elements) if ctx.elements is not None else None
     waiting = deque()          # (first atom, its batch's element events, atoms) not merged yet
 
     def job(first):
@@ -296,19 +316,26 @@ def trace(geo, plan, embree, photons: int, seed: int, threads: int | None = None
         out = trace_range(ctx, first, min(batch, end - first), events=events)
         return first, out, (events[0] if events else None)
 
-    def merge_elements(unit):
-        """The element events of ``unit``'s atoms, from the batches that hold them, in order."""
+    def unit_elements(unit):
+        """The element events of ``unit``'s atoms, from the batches that hold them (in photon
+        order), as one partial (None without per-element tallies)."""
+        if elements is None:
+            return None
         lo = unit * UNIT_ATOMS
         hi = min(lo + UNIT_ATOMS, sums.natoms)
+        pieces = []
         while waiting:
             fa, ev, nat = waiting[0]
             a, b = max(lo, fa), min(hi, fa + nat)
             if a < b:
-                elements.add(fa, ev, a, b)
+                g = ev[0] + fa
+                sel = (g >= a) & (g < b)
+                pieces.append((g[sel], ev[1][sel], ev[2][sel], ev[3][sel]))
             if fa + nat <= hi:
                 waiting.popleft()
             else:
                 break
+        return elements.partial(unit, concat_events(pieces, plan.nbands))
 
     def ordered_results(pool):
         # a sliding window of 2 x threads batches in flight: memory stays flat in photon count
@@ -338,9 +365,7 @@ def trace(geo, plan, embree, photons: int, seed: int, threads: int | None = None
                     rows.append(acc[j])
                     unit = (a + j) // UNIT_ATOMS
                     if len(rows) == UNIT_ATOMS or a + j + 1 == sums.natoms:
-                        sums.merge(unit, sums.unit_partials(unit, np.asarray(rows)), counts)
-                        if elements is not None:
-                            merge_elements(unit)
+                        sums.merge(unit, sums.unit_partials(unit, np.asarray(rows)), counts, unit_elements(unit))
                         rows, counts = [], np.zeros(K.NCOUNTERS, np.int64)
                         if on_unit is not None:
                             on_unit(sums)
@@ -356,12 +381,11 @@ def trace(geo, plan, embree, photons: int, seed: int, threads: int | None = None
         if bar is not None:
             bar.close()
     elapsed = time.perf_counter() - t0
-    totals = totals_of(sums, elapsed, threads)
-    totals.element_table = ctx.elements
-    return totals
+    return totals_of(sums, elapsed, threads)
 
 
 def totals_of(sums, elapsed: float, threads: int) -> TraceTotals:
-    """The :class:`TraceTotals` of merged block sums."""
+    """The :class:`TraceTotals` of merged block sums (with their element sums and table)."""
+    el = getattr(sums, "elements", None)
     return TraceTotals(sums.blocks, sums.sizes, dict(zip(COUNTER_NAMES, (int(c) for c in sums.counters))),
-                       elapsed, sums.photons_done, threads, getattr(sums, "elements", None))
+                       elapsed, sums.photons_done, threads, el, el.table if el is not None else None)

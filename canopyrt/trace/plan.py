@@ -115,6 +115,7 @@ class Plan:
     laser: np.ndarray | None = None     # (x, y, z, dx, dy, dz): the source is this laser pulse
     laser_sigma: float = 0.0            # rad, per axis across the beam
     elements: str | None = None         # "leaf" / "triangle": absorption split so (canopyrt.trace.elements)
+    element_weights: np.ndarray | None = None   # band photon fluxes (umol m-2 s-1): the elements' absorbed PPFD
 
     @property
     def nbands(self) -> int:
@@ -138,6 +139,22 @@ class PeelTargets:
     nt: int = 0
     wave_off: int = 0
     out_off: int = 0
+
+
+def _check_leaves(geo, effects) -> None:
+    """Per-leaf tallies need leaves: imported meshes have triangles, not numbered leaves."""
+    from ..config.errors import SceneError
+
+    def has(g):
+        return bool(g.leaf.size and g.leaf.max() >= 0)
+    meshes = [e.name for e in geo.entries if e.kind == "mesh"] + [t.name for t in geo.templates if not has(t.mesh)]
+    if not has(geo) and not any(has(t.mesh) for t in geo.templates):
+        raise SceneError("simulation.absorption_by", "\"leaf\" splits the absorbed light by generated leaf, but "
+                         "this scene has none (a mesh's triangles are not numbered as leaves): give \"triangle\" "
+                         "(every triangle of the mesh, joined back to the file by element_face)")
+    if meshes:
+        effects.append(Effect("per_element_meshes", f"the meshes of {', '.join(meshes)} have no numbered leaves: "
+                              "their light is not split by leaf (absorption_by = \"triangle\" splits it)"))
 
 
 def make_plan(scene, geo) -> Plan:
@@ -210,8 +227,13 @@ def make_plan(scene, geo) -> Plan:
     if sim.photons == 0:
         effects.append(Effect("no_photons", "no sun or sky photons (simulation.photons = 0)"))
     effects.append(Effect("tallies", "tallies: " + ", ".join(tallies)))
+    per_element = sim.absorption_by if sim.absorption_by in ("leaf", "triangle") else None
+    if per_element == "leaf":
+        _check_leaves(geo, effects)
+    weights = (np.asarray(il.band_ppfd(lam, scene.spectral.widths), dtype=np.float64)
+               if per_element and getattr(il, "par_units", False) else None)
     return Plan(lam, mats, layout, z_top, halo, eps, z_top / PROFILE_LAYERS,
                 0 if sim.max_order is None else int(sim.max_order), float(sim.roulette_weight),
                 il.sun_direction(), il.diffuse_fraction, il.sky == "cie_overcast",
                 crossing_table(scene.sensors, layout), effects, peel,
-                elements=sim.absorption_by if sim.absorption_by in ("leaf", "triangle") else None)
+                elements=per_element, element_weights=weights)

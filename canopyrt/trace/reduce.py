@@ -46,6 +46,7 @@ class BlockSums:
         self.counters = np.zeros(K.NCOUNTERS, np.int64)
         self.units_done = 0
         self.elements = None     # canopyrt.tally.elements.ElementSums, with per-leaf tallies
+        self.element_state = None  # their state read from a checkpoint, until they are made
 
     @property
     def nunits(self) -> int:
@@ -59,10 +60,15 @@ class BlockSums:
         """``[(block, row sum, photons)]`` of the unit's atom rows ``acc`` (in atom order)."""
         return unit_partials(unit, acc, self.photons)
 
-    def merge(self, unit: int, partials: list, counters=None) -> None:
-        """Add unit ``unit``'s partial sums (units must arrive in order)."""
+    def merge(self, unit: int, partials: list, counters=None, elements=None) -> None:
+        """Add unit ``unit``'s partial sums (units must arrive in order), and its per-element
+        partial (:class:`canopyrt.tally.elements.UnitPartial`) with per-element tallies."""
         if unit != self.units_done:
             raise RuntimeError(f"unit {unit} merged out of order (expected {self.units_done})")
+        if (elements is None) != (self.elements is None):
+            raise RuntimeError(f"unit {unit}: per-element tallies {'missing' if elements is None else 'unexpected'}")
+        if elements is not None:
+            self.elements.merge(elements)
         for blk, row, n in partials:
             self.blocks[blk] += row
             self.sizes[blk] += n

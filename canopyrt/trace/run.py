@@ -73,10 +73,6 @@ def run(scene, photons: int | None = None, seed: int | None = None, threads: int
     check_budget(scene, allow_big=allow_big, threads=threads)    # before anything is built
     check_reach(scene)                                           # photons that could not finish
     sim = scene.simulation
-    if sim.absorption_by in ("leaf", "triangle") and (scheduler or dask_workers or checkpoint):
-        where = "the Dask cluster (scheduler / dask_workers)" if scheduler or dask_workers else "the checkpoint"
-        raise ValueError(f"simulation.absorption_by = \"{sim.absorption_by}\" runs on this machine only for now, "
-                         f"without a checkpoint: drop {where}, or split the absorption by group or placement instead")
     if resume and checkpoint and (photons is None or seed is None):
         from .checkpoint import stored_run
         stored = stored_run(checkpoint)          # a resumed run continues with what it started with
@@ -241,7 +237,7 @@ def _sun_pass(scene, geo, plan, emb, opts: RunOptions, client, judge=None):
     from ..interrupts import Terminated, deferred_interrupts
     from ..results.dataset import trace_dataset
     from ..results.output import write_netcdf_atomic as write_atomic
-    from .checkpoint import checkpoint_dataset, load_checkpoint
+    from .checkpoint import CheckpointError, checkpoint_dataset, load_checkpoint
     from .engine import totals_of, trace
     from .passes import Pass
     from .reduce import BlockSums
@@ -252,6 +248,12 @@ def _sun_pass(scene, geo, plan, emb, opts: RunOptions, client, judge=None):
     sums = (load_checkpoint(checkpoint, photons, seed, scene.sha256, plan.layout.length,
                             plan.layout.signature()) if opts.resume
             else BlockSums(photons, plan.layout.length))
+    if plan.elements:
+        from .engine import attach_elements, element_table_of
+        try:
+            attach_elements(sums, plan, element_table_of(geo, emb, plan))
+        except ValueError as exc:
+            raise CheckpointError(f"{checkpoint}: {exc}; run without --resume to start again") from None
     t0 = time.perf_counter()
     workers = 1
 
