@@ -63,6 +63,12 @@ def add_parser(subparsers) -> None:
                         "stem ends with it (needs pip install \"canopyrt[lidar]\")")
     p.add_argument("--laz", action="store_true",
                    help="like --las, but LAZ-compressed (.laz; needs lazrs, in canopyrt[lidar])")
+    p.add_argument("--table", metavar="FILE.csv|FILE.parquet",
+                   help="also write the per-leaf (or per-triangle) result as a table, one row per element "
+                        "with the ids that join it to your mesh (entry, placement, leaf, face), its area, "
+                        "sunlit share, absorbed PPFD and per-band absorption (the scene needs "
+                        "[simulation] absorption_by = \"leaf\" or \"triangle\"; Parquet needs "
+                        "pip install \"canopyrt[table]\")")
     p.add_argument("--detection-threshold", type=_fraction, default=None, metavar="F",
                    help="with --las/--laz: the weakest return peak, as a fraction of each waveform's "
                         "strongest bin (default: each lidar's detection_threshold, 1e-3 unless the scene "
@@ -102,6 +108,7 @@ def run(args) -> int:
     if args.scheduler and args.dask_workers:
         raise CommandError("give --scheduler (an existing cluster) or --dask-workers (a local one), not both")
     out, checkpoint, resume = _output_paths(args, scene)
+    table = _table_path(args, scene, (out, checkpoint)) if args.table else None
     las_paths = _las_paths(args, out, lidars, scene.inputs()) if args.las else {}
     import warnings
 
@@ -126,6 +133,9 @@ def run(args) -> int:
         write_netcdf_atomic(ds, out)
         if checkpoint != out and os.path.exists(checkpoint):
             os.remove(checkpoint)              # the run it belonged to is finished and saved
+        if table:
+            from ..results.element_table import write_table
+            write_table(ds, table)
         if las_paths:
             from ..results.las import write_returns_las
             for (name, w), path in las_paths.items():
@@ -135,6 +145,8 @@ def run(args) -> int:
               "complete", file=sys.stderr)
         return 128 + int(signal.Signals[received[0]])
     _summary(ds, scene, out, las_paths)
+    if table:
+        print(f"  wrote {ds.sizes['element']:,} {ds['element'].attrs.get('element_kind', 'element')}s to {table}")
     sys.stdout.flush()
     for message in dict.fromkeys(other + lost):       # each once, one line each
         print(f"canopyrt run: warning: {message}", file=sys.stderr)
@@ -149,6 +161,8 @@ def _resume_command(args, out) -> str:
             words += [option, str(value)]
     for name, value in args.target or ():
         words += ["--target", f"{value:g}" if name == "*" else f"{name}={value:g}"]
+    if args.table:
+        words += ["--table", args.table]
     if args.las:
         words.append("--laz" if args.laz else "--las")
         if args.detection_threshold is not None:
@@ -221,6 +235,29 @@ def _targets(given):
 
 def _fraction(text: str) -> float:
     return _open_fraction(text, "a fraction of the waveform's strongest bin")
+
+
+def _table_path(args, scene, taken) -> str:
+    """The real path ``--table`` writes, checked before tracing like ``-o``: the scene splits
+    its light by element, the format is known, and an existing file there is a table canopyrt
+    wrote (else ``--force``); never one of the run's other outputs ``taken``."""
+    from ..results.element_table import check_table_path, written_by_canopyrt
+    from ..results.output import prepare_output
+    from . import CommandError
+
+    by = scene.simulation.absorption_by
+    if by not in ("leaf", "triangle"):
+        raise CommandError(f"--table writes one row per leaf or triangle, but the scene splits the absorbed light "
+                           f"by {by or 'nothing'}: set [simulation] absorption_by = \"leaf\" (or \"triangle\")")
+    try:
+        check_table_path(args.table)
+    except ValueError as exc:
+        raise CommandError(str(exc)) from None
+    if os.path.realpath(args.table) in {os.path.realpath(p) for p in taken}:
+        raise CommandError(f"--table {args.table} is the run's NetCDF result or its checkpoint: give the table "
+                           "its own file name")
+    return prepare_output(args.table, "--table", replaceable=lambda p: None if written_by_canopyrt(p) else
+                          "is not a table canopyrt wrote", force=args.force, inputs=scene.inputs())
 
 
 def _las_paths(args, out, lidars, inputs):
