@@ -32,6 +32,7 @@ def main(argv=None) -> None:
     sys.path.insert(0, HERE)
     import canopyrt
     from canopyrt.config import load_scene
+    from canopyrt.tally.elements import ElementSums
     from canopyrt.trace.workspace import Workspace
     from figures import figure
     from trace_throughput import load, machine_lines
@@ -64,7 +65,7 @@ def main(argv=None) -> None:
     ratios = [g / lf for g, lf in zip(rates["group"], rates["leaf"])]
     n = last.sizes["element"]
     nb = last.sizes["wavelength"]
-    sums = 16 * nb + 16
+    sums = ElementSums.bytes_per_element(nb)
     table = getattr(ws.embree(leafy, ws.geometry(leafy)), "_element_table", (None, None))[1]
     desc = table.element_bytes()
     per_tri = table.of_record.itemsize
@@ -79,7 +80,7 @@ def main(argv=None) -> None:
     print(f"   memory per leaf: {sums} bytes of sums ({nb} bands) and {desc} bytes of description, and "
           f"{per_tri} bytes per held triangle of the map from triangles to leaves ({ntri:,} triangles): "
           f"{(n * (sums + desc) + ntri * per_tri) / 1e6:.1f} MB in all here; a million leaves in 30 bands: "
-          f"{1e6 * (16 * 30 + 16 + desc) / 1e9:.2f} GB and the map")
+          f"{1e6 * (ElementSums.bytes_per_element(30) + desc) / 1e9:.2f} GB and the map")
     figure("leaf tallies: paths/s cost against none (maple stand)", 100 * slower, "%", 100 * TARGET, "<=")
     figure("leaf tallies: bytes per leaf (sums and description, the map aside)", sums + desc, "B")
 

@@ -14,6 +14,28 @@ from .runner import SIGNIFICANCE, axis_names
 
 MAX_BANDS_LISTED = 6
 """With more bands than this the tables show the band mean (weighted by band width)."""
+MAX_ENTRIES_LISTED = 24
+"""A dimension longer than this (leaves, cells) is summarised by its mean, not listed."""
+
+
+def _entries_reduce(val, se, dif, dse, dims):
+    """Mean over every dimension longer than :data:`MAX_ENTRIES_LISTED` (besides ``variant``,
+    the sweep axes and the bands), NaN entries left out; the errors in quadrature as if the
+    entries were independent. Returns the four arrays, the dimensions reduced and, per
+    variant, how many entries differ significantly from the reference on their own."""
+    long = [d for d in val.dims if d not in ("variant", "wavelength", *dims) and val.sizes[d] > MAX_ENTRIES_LISTED]
+    if not long:
+        return val, se, dif, dse, [], {}
+    sig = ((np.abs(dif) > SIGNIFICANCE * dse) & (dse > 0))
+    counts = {str(v): (int(sig.sel(variant=v).sum()), int(sig.sel(variant=v).size)) for v in val["variant"].values}
+    n = val.notnull().sum(long)
+
+    def mean(a):
+        return a.sum(long, skipna=True) / n
+
+    def quad(a):
+        return np.sqrt((a ** 2).sum(long, skipna=True)) / n
+    return mean(val), quad(se), mean(dif), quad(dse), long, counts
 
 
 def _band_reduce(da, widths):
@@ -61,6 +83,14 @@ def write_report(exp, ds, out_dir: str, command: str) -> str:
         lines.append("")
         lines.append(f"{ds[var].attrs.get('long_name', '')} [{unit_text(ds[var])}]")
         lines.append("")
+        val, se, dif, dse, long, counts = _entries_reduce(val, se, dif, dse, dims)
+        if long:
+            sizes = " x ".join(f"{ds.sizes[d]:,} {d}s" for d in long)
+            lines.append(f"Over {sizes}: the table shows their mean (entries without a value left out; its "
+                         "error treats the entries as independent); entries that differ significantly on their "
+                         "own: " + ", ".join(f"`{v}` {k:,} of {n:,}" for v, (k, n) in counts.items()
+                                             if v != exp.reference) + ".")
+            lines.append("")
         extra = [d for d in val.dims if d not in ("variant", *dims)]
         head = dims + extra + ["variant", "value", "difference to reference", "relative", "significant"]
         lines.append("| " + " | ".join(head) + " |")

@@ -43,7 +43,7 @@ from .keypath import assign, flatten, parse_path
 
 RESULT_VARIABLES = ("canopy_absorption", "ground_absorption", "canopy_reflectance", "ground_irradiance",
                     "ground_irradiance_direct", "truncated", "absorption_profile", "absorption_by_group",
-                    "absorption_by_placement", "absorption_by_element", "sunlit_fraction", "ground_ppfd", "ground_ppfd_direct", "transmitted_par", "ground_par_diffuse_share",
+                    "absorption_by_placement", "absorption_by_element", "sunlit_fraction", "absorbed_ppfd", "ground_ppfd", "ground_ppfd_direct", "transmitted_par", "ground_par_diffuse_share",
                     "absorption_profile_par", "incident_ppfd")
 SENSOR_SUFFIXES = ("_irradiance", "_irradiance_up", "_irradiance_direct", "_irradiance_diffuse",
                    "_irradiance_map", "_ppfd", "_ppfd_direct", "_par_cv", "_par_cv_noise", "_par_distribution",

@@ -263,6 +263,9 @@ def _elements(res, sums, table) -> None:
         "element_placement": ("element", table.placement, {"long_name": "id of the placed tree it is on (-1: the "
                               "plot's own canopy)"}),
         "element_area": ("element", table.area, {"units": "m2", "long_name": "one-sided area"}),
+        "element_beam_unshaded": ("element", table.beam, {"units": "1", "long_name": "share of the incident "
+                                  "horizontal irradiance it would intercept of the sun's beam if nothing shaded it "
+                                  "(the reference of sunlit_fraction)"}),
         "element_x": ("element", table.centre[:, 0], {"units": "m", "long_name": "centre x (in the plot)"}),
         "element_y": ("element", table.centre[:, 1], {"units": "m", "long_name": "centre y (in the plot)"}),
         "element_z": ("element", table.centre[:, 2], {"units": "m", "long_name": "centre height"}),

@@ -11,6 +11,7 @@ metadata under ``canopyrt``.
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 
@@ -74,12 +75,9 @@ def check_table_path(path: str) -> str:
     ext = os.path.splitext(os.fspath(path))[1].lower()
     if ext not in TABLE_SUFFIXES:
         raise ValueError(f"--table {path}: give a .csv or .parquet file name")
-    if ext == ".parquet":
-        try:
-            import pyarrow  # noqa: F401
-        except ImportError:
-            raise ValueError(f"--table {path}: Parquet needs pyarrow: pip install \"canopyrt[table]\", or write a "
-                             ".csv table") from None
+    if ext == ".parquet" and importlib.util.find_spec("pyarrow") is None:
+        raise ValueError(f"--table {path}: Parquet needs pyarrow: pip install \"canopyrt[table]\", or write a "
+                         ".csv table")
     return ext
 
 

@@ -137,6 +137,11 @@ class ElementSums:
     def nbytes(self) -> int:
         return int(sum(getattr(self, f).nbytes for f in self.STATE))
 
+    @staticmethod
+    def bytes_per_element(nb: int) -> int:
+        """Bytes of the sums per element in ``nb`` bands: ``S`` and ``Q`` per band, ``D``, ``QD``, ``QW``."""
+        return 8 * (2 * int(nb) + 3)
+
     @property
     def atoms_done(self) -> int:
         return min(self.natoms, self.units_done * self.unit_atoms)

@@ -239,9 +239,10 @@ def estimate(scene, threads: int | None = None) -> Budget:
             mine = sum(b.size for b in layout.blocks() if b.name.startswith(f"{s.name}/"))
             parts.append((8 * mine * rows, f"sensor {s.name}: {grid[1]:,} x {grid[2]:,} cells; raise its cell size"))
     if scene.simulation.absorption_by in ("leaf", "triangle"):
+        from ..tally.elements import ElementSums
         from .plan import ELEMENT_TABLE_BYTES
         n = _elements(scene)
-        size = n * (16 * (len(scene.wavelengths) + 1) + ELEMENT_TABLE_BYTES)
+        size = n * (ElementSums.bytes_per_element(len(scene.wavelengths)) + ELEMENT_TABLE_BYTES)
         tallies += size
         parts.append((size, f"simulation.absorption_by = \"{scene.simulation.absorption_by}\": about {n:,} "
                             "elements; split by group or placement instead, or fewer leaves"))

@@ -200,8 +200,9 @@ def make_plan(scene, geo) -> Plan:
                               f"{held:,} triangles held once for {geo.instanced_triangles:,} placed; every copy "
                               "that the plot's periodic neighbours need is an instance too)"))
     if sim.absorption_by in ("leaf", "triangle"):
+        from ..tally.elements import ElementSums
         effects.append(Effect("per_element", f"absorption split by {sim.absorption_by} (sums and sums of squares "
-                              f"per {sim.absorption_by} and band: {16 * lam.size + 16} bytes each, plus "
+                              f"per {sim.absorption_by} and band: {ElementSums.bytes_per_element(lam.size)} bytes each, plus "
                               f"{ELEMENT_TABLE_BYTES} of its description)"))
     if layout.nplacements:
         effects.append(Effect("per_tree", f"absorption split by placed tree ({layout.nplacements:,} trees x "
