@@ -83,7 +83,7 @@ def experiment_toml(hours: list, photons: int) -> str:
              "# the hour's clear-sky diffuse share and PPFD (pvlib Ineichen, ASTM G173 PAR photons per joule).",
              "#   canopyrt experiment experiments/leaf_light_day/experiment.toml -o day_results",
              'scene = "../../scenes/maple_stand.toml"', 'reference = "lambertian"',
-             'compare = ["absorbed_ppfd", "sunlit_fraction", "canopy_absorption"]',
+             'compare = ["absorbed_ppfd", "sunlit_fraction", "canopy_absorption", "absorption_by_group"]',
              f"photons = {photons}", "",
              "[base]",
              '"simulation.absorption_by" = "leaf"',
