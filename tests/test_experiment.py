@@ -228,3 +228,20 @@ def test_an_experiment_with_a_target(tmp_path, capsys):
             assert one.attrs["target_met"] == 1 and one.attrs["photons"] % 32_768 == 0
             assert one.attrs["photons"] < 2_000_000
     assert "canopy_absorption_diff" in ds
+
+
+def test_a_per_leaf_comparison_is_summarised_not_listed(tmp_path):
+    # thousands of leaves: the report gives their mean per case (reference: the mean of the
+    # combined result's values, computed here) and how many differ significantly, not a row each
+    e = experiment(compare=["absorption_by_element"], sweep={"illumination.sun_zenith": [20.0]})
+    e["scene"]["simulation"]["absorption_by"] = "leaf"
+    ds = run_experiment(e, out_dir=str(tmp_path), progress=False)
+    n = ds.sizes["element"]
+    assert n > 1000
+    report = (tmp_path / "report.md").read_text()
+    assert f"Over {n:,} elements" in report and "entries that differ significantly on their own" in report
+    mean = float(ds.absorption_by_element.sel(variant="base", wavelength=550.0).mean())
+    rows = [line for line in report.splitlines() if line.startswith("| 20 | 550 | `base` |")]
+    assert len(rows) == 1
+    np.testing.assert_allclose(float(rows[0].split("|")[4].split("±")[0]), mean, rtol=1e-4)   # 5 digits shown
+    assert len(report.splitlines()) < 60

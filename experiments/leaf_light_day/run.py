@@ -214,7 +214,7 @@ def _table(tot, err, coords, path) -> None:
                           "daily_par_fitted_mol_m2_d_stderr": err.sel(variant="fitted").values,
                           "daily_par_lambertian_mol_m2_d": tot.sel(variant="lambertian").values,
                           "daily_par_lambertian_mol_m2_d_stderr": err.sel(variant="lambertian").values})
-    frame.to_csv(path, index=False, float_format="%.6g")
+    frame.to_csv(path, index=False, float_format="%.9g")
 
 
 def _figure(ds, hours, tot, cls, edges, rows, path) -> None:
