@@ -284,7 +284,7 @@ def _report(rows, tot, err, area, hours, incident, left_out, ds) -> list:
              f"class: {biggest['diff']:+.3f} ± {biggest['diff_se']:.3f} mol m-2 d-1 "
              f"({100 * biggest['diff'] / biggest['lambertian']:+.1f} %); "
              + (f"{len(sig)} of {len(rows)} classes differ by more than 3 standard errors."
-                if sig else f"no class differs by more than 3 standard errors."),
+                if sig else "no class differs by more than 3 standard errors."),
              f"- Per leaf, the daily value's standard error is {100 * rel_err:.1f} % (median over leaves); Monte "
              f"Carlo noise makes {100 * min(r['fitted_noise'] for r in rows):.1f} to "
              f"{100 * max(r['fitted_noise'] for r in rows):.1f} % of the variance of the per-leaf values within a "
