@@ -99,8 +99,9 @@ ABSORPTION_BY = ("group", "placement", "leaf", "triangle")
 """``simulation.absorption_by``: what the absorbed light is split by beside the height layers:
 ``group`` (the default: each canopy group, ``absorption_by_group``), ``placement`` (also each
 tree an ``instances`` entry places, ``absorption_by_placement``, with the placements' ids),
-``leaf`` or ``triangle`` (also each leaf, or each triangle, ``absorption_by_element``, with its
-area and sunlit share)."""
+``leaf`` or ``triangle`` (also each generated leaf, or each input triangle, a mesh's as its file
+numbers them: ``absorption_by_element``, with its area, sunlit share and, in PPFD units, its
+absorbed PPFD per leaf area)."""
 
 
 EMBREE_ISAS = ("pinned", "native", "sse2", "sse4.2", "avx", "avx2", "avx512")
