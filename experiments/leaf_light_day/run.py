@@ -155,6 +155,7 @@ def main(argv=None) -> int:
         with xr.open_dataset(os.path.join(cache, f"{case.key}.nc"), engine="h5netcdf") as one:
             beam.append(one["element_beam_unshaded"].values)
     coords["beam"] = np.array(beam)
+    coords["quadrature"] = _quadrature_ratios(cache, exp.cases)
     tot, err = daily(ds, hours)
     z, area = coords["element_z"], coords["element_area"]
     edges, cls = height_classes(z)
@@ -162,7 +163,7 @@ def main(argv=None) -> int:
     rows = _classes(tot, err, ds, z, area, cls, edges, coords["beam"])
     _table(tot, err, coords, os.path.join(results, "leaf_daily_par.csv"))
     _figure(ds, hours, tot, cls, edges, rows, os.path.join(args.out, "leaf_par_by_height.png"))
-    lines = _report(rows, tot, err, area, hours, incident, left_out, ds)
+    lines = _report(rows, tot, err, area, hours, incident, left_out, ds, coords["quadrature"])
     lines += ["", f"- command: `{command}`", f"- canopyrt {__version__}; machine: {machine_description()}",
               f"- date: {datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')}",
               f"- {args.photons:,} photons per hour and variant, independent seeds; {len(hours)} cases per variant; "
@@ -203,6 +204,23 @@ def _classes(tot, err, ds, z, area, cls, edges, beam) -> list:
         row["diff_se"] = float(np.hypot(row["fitted_se"], row["lambertian_se"]))
         rows.append(row)
     return rows
+
+
+def _quadrature_ratios(cache, cases) -> np.ndarray:
+    """Per case, the leaves' errors added in quadrature over the exact error of their sum (the
+    leaf group's dense tally, from independent blocks), in the middle band: how far treating the
+    leaves as independent is from the truth (above 1: their estimates are anticorrelated, since
+    a photon absorbed by one leaf is not absorbed by another)."""
+    import xarray as xr
+
+    out = []
+    for case in cases:
+        with xr.open_dataset(os.path.join(cache, f"{case.key}.nc"), engine="h5netcdf") as one:
+            b = one.sizes["wavelength"] // 2
+            quad = float(np.sqrt((one["absorption_by_element_stderr"].isel(wavelength=b) ** 2).sum()))
+            exact = float(one["absorption_by_group_stderr"].isel(wavelength=b).sel(group="maples"))
+            out.append(quad / exact)
+    return np.array(out)
 
 
 def _table(tot, err, coords, path) -> None:
@@ -261,7 +279,7 @@ def _figure(ds, hours, tot, cls, edges, rows, path) -> None:
     plt.close(fig)
 
 
-def _report(rows, tot, err, area, hours, incident, left_out, ds) -> list:
+def _report(rows, tot, err, area, hours, incident, left_out, ds, quadrature) -> list:
     mean = {v: float(np.sum(area * tot.sel(variant=v).values) / area.sum()) for v in ("lambertian", "fitted")}
     se = {v: float(np.sqrt(np.sum((area * err.sel(variant=v).values) ** 2)) / area.sum()) for v in mean}
     rel_err = float(np.median(err.sel(variant="fitted").values / np.maximum(tot.sel(variant="fitted").values, 1e-300)))
@@ -273,8 +291,8 @@ def _report(rows, tot, err, area, hours, incident, left_out, ds) -> list:
              f"- The day brings {incident:.1f} mol m-2 of PAR onto the stand ({len(hours)} hours from "
              f"{hours[0]['label']} to {hours[-1]['label']} CEST; the hours left out, sun below "
              f"{90 - MAX_ZENITH:g} degrees, carry {100 * left_out:.2f} % of the day's light).",
-             f"- A leaf absorbs on average {mean['lambertian']:.2f} (± {se['lambertian']:.2f}) mol m-2 d-1 with "
-             f"bi-Lambertian leaves and {mean['fitted']:.2f} (± {se['fitted']:.2f}) with fitted ones "
+             f"- A leaf absorbs on average {mean['lambertian']:.3f} (± {se['lambertian']:.3f}) mol m-2 d-1 with "
+             f"bi-Lambertian leaves and {mean['fitted']:.3f} (± {se['fitted']:.3f}) with fitted ones "
              f"({100 * (mean['fitted'] / mean['lambertian'] - 1):+.1f} %).",
              f"- Leaves of the top class ({top['lo']:.1f}-{top['hi']:.1f} m) absorb {top['fitted']:.1f} mol m-2 d-1, "
              f"those of the bottom class ({bottom['lo']:.1f}-{bottom['hi']:.1f} m) {bottom['fitted']:.1f} "
@@ -289,9 +307,14 @@ def _report(rows, tot, err, area, hours, incident, left_out, ds) -> list:
              f"Carlo noise makes {100 * min(r['fitted_noise'] for r in rows):.1f} to "
              f"{100 * max(r['fitted_noise'] for r in rows):.1f} % of the variance of the per-leaf values within a "
              "height class (fitted leaves), the rest is the canopy's own spread of leaf light.", "",
-             "Class means are leaf-area weighted; their standard errors treat the leaves' estimates as "
-             "independent (a single run's leaves share photons, so these are approximate), the hours and "
-             "variants being independent runs.", "",
+             "Class means are leaf-area weighted; their standard errors add the leaves' errors in quadrature, "
+             "the hours and variants being independent runs. The leaves of one run are not independent: for "
+             f"all leaves together that gives {quadrature.min():.1f} to {quadrature.max():.1f} times the exact "
+             "error of their sum (the leaf group's tally, from independent photon blocks; the leaves' estimates "
+             "are anticorrelated, a photon absorbed by one leaf being lost to the others), so the class errors "
+             "here overstate the noise and the differences called significant are so a fortiori. The sunlit "
+             "shares of the two leaf models agree, as they must: the uncollided beam does not depend on how "
+             "leaves scatter.", "",
              "![daily leaf PAR by height](leaf_par_by_height.png)", "",
              "| height class | leaves | leaf area share | Lambertian (mol m-2 d-1) | fitted | fitted - Lambertian | "
              "relative | per-leaf 10 / 50 / 90 % (L) | (F) | sunlit at 13:30 (L / F) |",
