@@ -112,18 +112,18 @@ def test_an_interrupted_target_run_resumes_to_the_same_result(tmp_path, interrup
 
 
 def test_the_resume_command_keeps_the_targets():
-    # reference: the CLI's own parser reads the printed command back to the same targets
-    import argparse
+    # reference: the CLI's own parser reads the printed command back to the same options
     import shlex
 
     from canopyrt.cli import build_parser
     from canopyrt.commands.run import _resume_command
 
-    args = argparse.Namespace(scene="s.toml", resume=None, output="o.nc", variant=None, photons=None, seed=None,
-                              target=[("*", 0.005), ("ground_irradiance", 0.002)], las=True, laz=False,
-                              detection_threshold=0.01)
+    args = build_parser().parse_args(["run", "s.toml", "-o", "o.nc", "--target", "0.005", "--target",
+                                      "ground_irradiance=0.002", "--las", "--detection-threshold", "0.01",
+                                      "--table", "leaves.csv"])
     again = build_parser().parse_args(shlex.split(_resume_command(args, "o.nc"))[1:])
-    assert again.target == args.target and again.resume == "o.nc" and again.las
+    assert again.target == args.target == [("*", 0.005), ("ground_irradiance", 0.002)]
+    assert again.resume == "o.nc" and again.las and again.table == "leaves.csv"
     assert again.detection_threshold == 0.01
 
 
