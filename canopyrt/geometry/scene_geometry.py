@@ -191,7 +191,7 @@ class Geometry:
     def nbytes(self) -> int:
         """Memory held by the arrays, bytes."""
         own = sum(x.nbytes for x in (self.vertices, self.triangles, self.material, self.group, self.leaf,
-                                     self.leaf_axes, self.triangle_axes))
+                                     self.face, self.leaf_axes, self.triangle_axes))
         return int(own + sum(t.mesh.nbytes() for t in self.templates))
 
     def expanded(self, limit: int = 20_000_000) -> "Geometry":

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 BYTES_PER_TRIANGLE = 400
-"""Per triangle: vertex indices, material, group and leaf ids (48 B), its normal and record
+"""Per triangle: vertex indices, material, group, leaf and input-face ids (56 B), its normal and record
 (56 B), Embree's BVH share and index buffer (76 B), doubled for headroom (set when leaves near
 the walls were copied into Embree; the periodic instances that replaced the copies made it more
 generous, not less)."""
