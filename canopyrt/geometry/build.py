@@ -177,10 +177,9 @@ def _above_ground(md, mat, path, e):
     below = int((~keep).sum())
     if below:
         import dataclasses
-        face = md.face if md.face is not None else np.arange(md.triangles.shape[0], dtype=np.int64)
         md = dataclasses.replace(md, triangles=md.triangles[keep], group=md.group[keep],
                                  material=md.material[keep], uv=None if md.uv is None else md.uv[keep],
-                                 face=face[keep])
+                                 face=md.faces()[keep])
         mat = mat[keep]
     return md, mat, below
 
@@ -286,9 +285,8 @@ def _mesh(col, e: MeshCanopy, path: str) -> EntrySummary:
         if not np.any(sel):
             continue
         label = e.name if len(gnames) == 1 else f"{e.name}/{gname}"
-        face = md.face if md.face is not None else np.arange(md.triangles.shape[0], dtype=np.int64)
         c = col.add(md.vertices, md.triangles[sel], mat[sel], col.group_id(label),
-                    axes=None if axes is None else axes[sel], face=face[sel])
+                    axes=None if axes is None else axes[sel], face=md.faces()[sel])
         counts = [a + b for a, b in zip(counts, c)]
     return _summary(e.name, e.kind, 0, tuple(counts), col.plot[0] * col.plot[1], None, notes)
 

@@ -104,6 +104,13 @@ class MeshData:
         t = np.asarray(self.triangles, dtype=np.int64)
         return np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
 
+    def faces(self) -> np.ndarray:
+        """(T,) each triangle's index among the file's triangles (:attr:`face`; 0 .. T-1 when
+        it was not recorded)."""
+        if self.face is not None:
+            return np.asarray(self.face, dtype=np.int64)
+        return np.arange(np.asarray(self.triangles).shape[0], dtype=np.int64)
+
     def triangle_areas(self) -> np.ndarray:
         """One-sided area of each triangle, (T,) float64 in m^2."""
         return 0.5 * np.linalg.norm(self._cross_products(), axis=1)
