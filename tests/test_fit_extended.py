@@ -1,5 +1,5 @@
-"""Fitting the extended leaf BRDF (``extended=True`` / ``--extended``): Oren-Nayar's ``sigma`` and
-a second lobe (``alpha_b``, ``w_b``).
+"""Fitting the extended leaf BRDF (``extended=True`` / ``--extended``): Oren-Nayar's ``sigma``, a
+second lobe (``alpha_b``, ``w_b``) and the lobes' masking roughness (``masking``).
 
 Independent reference: goniometer measurements made here through the public
 ``MicrofacetBRDF(..., sigma=, alpha_b=, w_b=).eval`` (test_fit_tilt's generator: one source
@@ -30,8 +30,8 @@ TWO = dict(SETS, alpha=np.full(6, 0.08), alpha_b=np.full(6, 0.6), w_b=np.linspac
 JACOBIAN_POINTS = {
     4: ([0.1, 1.0, 1.7, 0.15], [0.02, 0.6, 2.5, 0.6]),
     5: ([0.1, 1.0, 1.7, 0.15, 0.4], [0.02, 0.6, 2.5, 0.6, 0.08]),
-    7: ([0.1, 1.0, 1.7, 0.15, 0.5, 0.6, 0.3], [0.3, 0.7, 2.5, 0.5, 1.2, 0.05, 0.8]),
-    8: ([0.1, 1.0, 1.7, 0.15, 0.4, 0.5, 0.6, 0.3], [0.02, 0.6, 2.5, 0.6, 0.08, 0.9, 0.2, 0.6]),
+    8: ([0.1, 1.0, 1.7, 0.15, 0.5, 0.6, 0.3, 1.4], [0.3, 0.7, 2.5, 0.5, 1.2, 0.05, 0.8, 6.0]),
+    9: ([0.1, 1.0, 1.7, 0.15, 0.4, 0.5, 0.6, 0.3, 2.0], [0.02, 0.6, 2.5, 0.6, 0.08, 0.9, 0.2, 0.6, 1.2]),
 }
 """Two parameter vectors of each layout of ``K.BRDF_LAYOUTS`` (told apart by length)."""
 
@@ -63,11 +63,11 @@ def test_the_kernel_model_is_the_bsdf_library_s():
 
     dirs = K.goniometer_dirs(*hemisphere_views(), transmission=False)
     wi, wo = dirs[:, :3], dirs[:, 3:]
-    for p, kw in (([0.1, 1.0, 1.7, 0.15, 0.5, 0.6, 0.3], dict(alpha_y=None)),
-                  ([0.1, 0.9, 1.7, 0.15, 0.4, 0.5, 0.6, 0.3], {})):
+    for p, kw in (([0.1, 1.0, 1.7, 0.15, 0.5, 0.6, 0.3, 2.5], dict(alpha_y=None)),
+                  ([0.1, 0.9, 1.7, 0.15, 0.4, 0.5, 0.6, 0.3, 1.6], {})):
         out = np.empty(dirs.shape[0])
         K.bcrf_model(dirs, np.array(p), out)
-        if len(p) == 7:
+        if len(p) == 8:
             b = MicrofacetBRDF(*p[:4], None, *p[4:])
         else:
             b = MicrofacetBRDF(*p)
@@ -75,14 +75,15 @@ def test_the_kernel_model_is_the_bsdf_library_s():
 
 
 def test_held_extension_is_the_plain_fit():
-    """Nothing freed: sigma, alpha_b and w_b stay at their neutral values and the fit is the
-    plain BRDF's, to the optimiser's rounding."""
+    """Nothing freed: sigma, alpha_b, w_b and masking stay at their neutral values and the fit is
+    the plain BRDF's, to the optimiser's rounding."""
     ds = tilted_measurements(0.0, 0.0)
     plain = fit_brdf(ds, workers=1, progress=False)
     ext = fit_brdf(ds, extended=True, workers=1, progress=False)
     assert ext.attrs["model"] == "brdf-ext"
-    assert set(ext.attrs["held"].split(",")) == {"ks", "sigma", "alpha_b", "w_b"}
+    assert set(ext.attrs["held"].split(",")) == {"ks", "sigma", "alpha_b", "w_b", "masking"}
     assert np.all(ext["sigma"].values == 0.0) and np.all(ext["w_b"].values == 0.0)
+    assert np.all(ext["masking"].values == 1.0)
     for k in ("kd", "n", "alpha"):
         np.testing.assert_allclose(ext[k].values, plain[k].values, rtol=1e-6)
 
@@ -101,6 +102,23 @@ def test_a_rough_base_is_recovered_free_and_tied():
         assert tied[k].values == pytest.approx(ROUGH[k], rel=1e-3), k
     # the Lambertian base cannot: its misfit is the groove term's, smallest at the darkest kd (0.05)
     assert np.all(fit_brdf(ds, workers=1, progress=False)["nrmse"].values > 0.005)
+
+
+MASKED = dict(SETS, masking=np.full(6, 4.0))
+"""test_fit_tilt's leaf whose glint is masked by a surface four times rougher than its facets."""
+
+
+def test_a_masking_roughness_is_recovered_tied():
+    """One masking per leaf from the views of one source zenith: the generator's 4, and its
+    other parameters, to the profile's tolerance; the plain lobe cannot fit these views."""
+    ds = tilted_measurements(0.0, 0.0, sets=MASKED)
+    tied = fit_brdf(ds, extended=True, tie="masking", workers=1, progress=False)
+    assert np.all(tied["masking"].values == tied["masking"].values[0])
+    assert float(tied["masking"].values[0]) == pytest.approx(4.0, rel=1e-3)
+    for k in ("kd", "n", "alpha"):
+        assert tied[k].values == pytest.approx(MASKED[k], rel=1e-3), k
+    assert np.all(tied["nrmse"].values < 1e-5)
+    assert np.all(fit_brdf(ds, workers=1, progress=False)["nrmse"].values > 10 * tied["nrmse"].values.max())
 
 
 def two_source_measurements(sets, zeniths=(20.0, 50.0)):

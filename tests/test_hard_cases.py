@@ -61,6 +61,7 @@ KL_GRID = [0.0, 0.3]
 ALPHA_Y_GRID = [None, 1e-4, 10.0]  # None: isotropic (alpha_y = alpha)
 SIGMA_GRID = [0.0, 1e-6, 0.5, 10.0]  # Oren-Nayar roughness of the diffuse base
 LOBE_B_GRID = [(1e-4, 1e-9), (1e-4, 0.5), (10.0, 0.5), (0.3, 1.0)]  # second lobe (alpha_b, w_b)
+MASKING_GRID = [1.0 + 1e-9, 2.5, 20.0, 1e3]  # masking roughness, a multiple of the lobes' own
 
 
 def grid_directions():
@@ -100,17 +101,18 @@ def btdf_grid():
 
 
 def brdf_grid():
-    """Columns kd, ks, n, alpha, alpha_y, sigma, alpha_b, w_b: each roughness isotropic (alpha_y =
-    alpha) and paired with the grid's extremes across (a mirror one way and nearly flat-diffuse
-    the other); each of those once with the one-lobe Lambertian-based model (sigma = w_b = 0)
-    and once with a rough base and a second lobe cycled through their grids (a mirror-sharp or
-    flat second lobe, a share just above 0, a half, all of it)."""
+    """Columns kd, ks, n, alpha, alpha_y, sigma, alpha_b, w_b, masking: each roughness isotropic
+    (alpha_y = alpha) and paired with the grid's extremes across (a mirror one way and nearly
+    flat-diffuse the other); each of those once with the one-lobe Lambertian-based model
+    (sigma = w_b = 0, masking 1) and once with a rough base, a second lobe and a masking cycled
+    through their grids (a mirror-sharp or flat second lobe, a share just above 0, a half, all of
+    it; masking from just above the lobe's own to the largest allowed)."""
     base = [(kd, ks, n, a, a if ay is None else ay)
             for kd, ks, n, a, ay in itertools.product([0.0, 0.3], [0.0, 0.5, 1.0], N_GRID, ALPHA_GRID,
                                                       ALPHA_Y_GRID)]
-    rows = [r + (0.0, r[3], 0.0) for r in base]
+    rows = [r + (0.0, r[3], 0.0, 1.0) for r in base]
     rows += [r + (SIGMA_GRID[k % len(SIGMA_GRID)],) + LOBE_B_GRID[(k // 5) % len(LOBE_B_GRID)]
-             for k, r in enumerate(base)]
+             + (MASKING_GRID[(k // 3) % len(MASKING_GRID)],) for k, r in enumerate(base)]
     return np.array(rows)
 
 
@@ -319,7 +321,7 @@ def test_grid_sample_btdf():
 
 
 def test_grid_sample_brdf():
-    models = [(f"BRDF(kd,ks,n,alpha,alpha_y,sigma,alpha_b,w_b)={fmt(p)}", make_brdf(p)) for p in BRDF_P]
+    models = [(f"BRDF(kd,ks,n,alpha,alpha_y,sigma,alpha_b,w_b,masking)={fmt(p)}", make_brdf(p)) for p in BRDF_P]
     _sample_grid(models, "R", "MicrofacetBRDF", 2)
 
 
@@ -590,7 +592,7 @@ def test_bad_btdf_parameter(name, value):
 
 
 BAD_BRDF = [("kd", -0.1), ("kd", 1.1), ("ks", -0.1), ("ks", 2.0), ("n", 0.5), ("alpha", 0.0),
-            ("alpha", -2.0)] + [(k, math.nan) for k in GOOD_BRDF]
+            ("alpha", -2.0), ("masking", 0.5), ("masking", 1e4), ("masking", math.nan)] + [(k, math.nan) for k in GOOD_BRDF]
 
 
 @pytest.mark.parametrize("name,value", BAD_BRDF, ids=[f"{k}={v}" for k, v in BAD_BRDF])

@@ -119,6 +119,9 @@ BRDF_CASES = [
     ("two-lobes", (0.05, 1.0, 1.5, 0.05, 0.05, 0.0, 0.6, 0.4), 0.7, 0.0, (80, 160)),
     ("two-lobes-aniso-rough", (0.1, 0.8, 1.6, 0.08, 0.3, 0.3, 0.5, 0.3), 0.4, 35.0, (80, 160)),
     ("lobe-b-only-back", (0.0, 1.0, 1.5, 0.3, 0.3, 0.0, 0.1, 1.0), -0.6, 10.0, (80, 160)),
+    # masking: MicrofacetBRDF(..., masking), the lobes' masking roughness a multiple of their own
+    ("masked", (0.1, 1.0, 1.5, 0.3, 0.3, 0.3, 0.3, 0.0, 4.0), 0.6, 0.0, (40, 80)),
+    ("masked-grazing-two-lobes", (0.0, 1.0, 1.6, 0.1, 0.4, 0.0, 0.7, 0.4, 20.0), 0.05, 30.0, (80, 160)),
 ]
 
 B, T = MicrofacetBRDF, DualMicrofacetBTDF

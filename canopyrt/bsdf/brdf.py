@@ -29,14 +29,20 @@ class MicrofacetBRDF(BSDF):
     gives that share of the specular term to a second, isotropic GGX lobe of roughness
     ``alpha_b`` under the same Fresnel factor, ``ks F [(1 - w_b) D G2 + w_b D_b G2_b] / (4 |wi.z|
     |wo.z|)``: a broad sheen beside a sharp glint (``alpha_b`` is required when ``w_b > 0``).
-    Both keep the BRDF reciprocal; the albedo check refuses parameters that reflect more than
+    ``masking`` (``>= 1``, default 1: Smith's masking of the lobe's own surface) is the roughness
+    of what masks and shadows the glinting facets, as a multiple of theirs: the lobes' ``G2`` is
+    Smith's of ``masking * alpha`` (``masking * alpha_y``, ``masking * alpha_b``). Structures
+    coarser than the facets (hairs, the relief of the epidermal cells) hide more of the glint
+    toward grazing views and pull its peak back toward the mirror direction; the lobe then
+    reflects less, never more, than the plain one.
+    All keep the BRDF reciprocal; the albedo check refuses parameters that reflect more than
     they receive (Oren-Nayar's base alone reaches ``1.015 kd`` at grazing incidence).
     """
 
     _model = dispatch.BRDF
 
-    def __init__(self, kd, ks, n=1.5, alpha=0.3, alpha_y=None, sigma=0.0, alpha_b=None, w_b=0.0, *,
-                 check=True):
+    def __init__(self, kd, ks, n=1.5, alpha=0.3, alpha_y=None, sigma=0.0, alpha_b=None, w_b=0.0,
+                 masking=1.0, *, check=True):
         if alpha_b is None:
             if np.any(np.asarray(w_b, dtype=np.float64) != 0.0):
                 raise ValueError("w_b > 0 gives a share of the specular term to a second lobe: give its "
@@ -47,7 +53,7 @@ class MicrofacetBRDF(BSDF):
             ("n", n, 1.0, 10.0, False), ("alpha", alpha, 0.0, 100.0, True),
             ("alpha_y", alpha if alpha_y is None else alpha_y, 0.0, 100.0, True),
             ("sigma", sigma, 0.0, 10.0, False), ("alpha_b", alpha_b, 0.0, 100.0, True),
-            ("w_b", w_b, 0.0, 1.0, False))
+            ("w_b", w_b, 0.0, 1.0, False), ("masking", masking, 1.0, 1e3, False))
         self._P[:, 3:5] = self._P[:, 3:5].clip(min=ALPHA_MIN)
         self._P[:, 6] = self._P[:, 6].clip(min=ALPHA_MIN)
         if check:   # the back is the mirror image: one side tells
@@ -68,6 +74,7 @@ class MicrofacetBRDF(BSDF):
     sigma = property(lambda self: self._get(5), doc="Oren-Nayar roughness of the diffuse base (rad) per band.")
     alpha_b = property(lambda self: self._get(6), doc="GGX roughness of the second lobe per band.")
     w_b = property(lambda self: self._get(7), doc="Share of the specular term in the second lobe per band.")
+    masking = property(lambda self: self._get(8), doc="Masking roughness, a multiple of the lobes' own, per band.")
 
     @property
     def anisotropic(self) -> bool:
@@ -85,12 +92,14 @@ class MicrofacetBRDF(BSDF):
             extra += f", sigma={self.sigma!r}"
         if np.any(self._P[:, 7] != 0.0):
             extra += f", alpha_b={self.alpha_b!r}, w_b={self.w_b!r}"
+        if np.any(self._P[:, 8] != 1.0):
+            extra += f", masking={self.masking!r}"
         return f"MicrofacetBRDF(kd={self.kd!r}, ks={self.ks!r}, n={self.n!r}, alpha={self.alpha!r}{extra})"
 
 
 def describe_side(row) -> str:
-    """One band's BRDF parameters (a row of 8: kd, ks, n, alpha, alpha_y, sigma, alpha_b, w_b),
-    the optional ones only where they are in use."""
+    """One band's BRDF parameters (a row of 9: kd, ks, n, alpha, alpha_y, sigma, alpha_b, w_b,
+    masking), the optional ones only where they are in use."""
     s = f"kd={row[0]:.6g} ks={row[1]:.6g} n={row[2]:.6g} alpha={row[3]:.6g}"
     if row[4] != row[3]:
         s += f" alpha_y={row[4]:.6g}"
@@ -98,4 +107,6 @@ def describe_side(row) -> str:
         s += f" sigma={row[5]:.6g}"
     if row[7] != 0.0:
         s += f" alpha_b={row[6]:.6g} w_b={row[7]:.6g}"
+    if row[8] != 1.0:
+        s += f" masking={row[8]:.6g}"
     return s

@@ -8,14 +8,14 @@ from .base import ALBEDO_CHECK_ANGLES, ALBEDO_TOLERANCE, BSDF  # noqa: F401 (re-
 from .brdf import MicrofacetBRDF, describe_side
 from .dual_btdf import DualMicrofacetBTDF
 from .kernels import dispatch
-from .kernels.leaf import BACK, BTDF_AT, FRONT, LEAF_NPARAM
+from .kernels.leaf import BACK, BTDF_AT, FRONT, LEAF_NPARAM, SIDE_NPARAM
 from .lambertian import Lambertian
 
 
 
 def _reflection_columns(side, name):
     if isinstance(side, MicrofacetBRDF):
-        return side.params  # kd, ks, n, alpha_x, alpha_y, sigma, alpha_b, w_b
+        return side.params  # kd, ks, n, alpha_x, alpha_y, sigma, alpha_b, w_b, masking
     if isinstance(side, Lambertian):
         if np.any(side.params[:, 1] != 0.0):
             raise ValueError(
@@ -27,7 +27,7 @@ def _reflection_columns(side, name):
                 f"Lambertian(rho) for the {name} side (the other side is the other argument)")
         rho = side.params[:, :1]
         one = np.ones_like(rho)
-        return np.hstack([rho, 0.0 * rho, 1.5 * one, 0.3 * one, 0.3 * one, 0.0 * one, 0.3 * one, 0.0 * one])
+        return np.hstack([rho, 0.0 * rho, 1.5 * one, 0.3 * one, 0.3 * one, 0.0 * one, 0.3 * one, 0.0 * one, one])
     raise TypeError(f"{name} must be a MicrofacetBRDF or a Lambertian, got {type(side).__name__}")
 
 
@@ -88,7 +88,7 @@ class Leaf(BSDF):
         def describe(b):
             p = self._P[b]
             t = p[BTDF_AT:BTDF_AT + 5]
-            return (f"front {describe_side(p[FRONT:FRONT + 8])}, back {describe_side(p[BACK:BACK + 8])}, "
+            return (f"front {describe_side(p[FRONT:FRONT + SIDE_NPARAM])}, back {describe_side(p[BACK:BACK + SIDE_NPARAM])}, "
                     f"btdf kL={t[0]:.4g} n={t[1]:.4g} alpha={t[2]:.4g} alpha2={t[3]:.4g} beta={t[4]:.4g}")
         self._refuse_albedo_above_one(("front", "back"), "leaf", describe,
                                       "Lower kd/ks/kL so that the leaf absorbs something.")

@@ -22,7 +22,7 @@ THETA_I_DEFAULT = (0.0, 15.0, 30.0, 45.0, 60.0, 75.0)
 # Parameter names in the classes' error messages -> the option that sets them.
 _BTDF_OPTS = {"kL": "--kL", "n": "--n", "alpha": "--alpha", "alpha2": "--alpha2", "beta": "--beta"}
 _BRDF_OPTS = {"kd": "--kd", "ks": "--ks", "n": "--n-r", "alpha": "--alpha-r", "alpha_y": "--alpha-y-r",
-              "sigma": "--sigma", "alpha_b": "--alpha-b", "w_b": "--w-b"}
+              "sigma": "--sigma", "alpha_b": "--alpha-b", "w_b": "--w-b", "masking": "--masking"}
 
 
 def add_parser(subparsers):
@@ -65,6 +65,8 @@ def add_parser(subparsers):
                    help="GGX roughness of a second reflection lobe, > 0 (with --w-b)")
     r.add_argument("--w-b", dest="w_b", type=float, default=0.0,
                    help="share of the specular term in the second lobe, 0..1 (0: one lobe)")
+    r.add_argument("--masking", type=float, default=1.0,
+                   help="masking roughness of the lobes as a multiple of their own, >= 1 (1: the lobe's own surface)")
     v = plot.add_argument_group("view")
     v.add_argument("--theta-i", dest="theta_i", type=float, nargs="+", default=list(THETA_I_DEFAULT),
                    metavar="DEG", help="incidence zenith angles in degrees, each in [0, 90)")
@@ -106,7 +108,8 @@ def make_model(args):
     if args.model in ("brdf", "leaf"):
         brdf = _build(MicrofacetBRDF, _BRDF_OPTS, "--kd, --ks", kd=args.kd, ks=args.ks, n=args.n_r, alpha=args.alpha_r,
                       alpha_y=getattr(args, "alpha_y_r", None), sigma=getattr(args, "sigma", 0.0),
-                      alpha_b=getattr(args, "alpha_b", None), w_b=getattr(args, "w_b", 0.0))
+                      alpha_b=getattr(args, "alpha_b", None), w_b=getattr(args, "w_b", 0.0),
+                      masking=getattr(args, "masking", 1.0))
     if args.model == "btdf":
         return btdf, ("btdf",)
     if args.model == "brdf":

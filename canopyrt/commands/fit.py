@@ -27,8 +27,8 @@ from . import CommandError
 
 PARAMETERS = {"btdf": ("kL", "n", "alpha", "alpha2", "beta"), "brdf": ("kd", "ks", "n", "alpha"),
               "brdf-aniso": ("kd", "ks", "n", "alpha", "alpha_y"),
-              "brdf-ext": ("kd", "ks", "n", "alpha", "sigma", "alpha_b", "w_b"),
-              "brdf-aniso-ext": ("kd", "ks", "n", "alpha", "alpha_y", "sigma", "alpha_b", "w_b")}
+              "brdf-ext": ("kd", "ks", "n", "alpha", "sigma", "alpha_b", "w_b", "masking"),
+              "brdf-aniso-ext": ("kd", "ks", "n", "alpha", "alpha_y", "sigma", "alpha_b", "w_b", "masking")}
 """Fitted parameters per model (the names of the fit result's variables); ``brdf-aniso`` is the
 BRDF with ``--anisotropic``, ``-ext`` the BRDF with ``--extended``."""
 

@@ -187,17 +187,22 @@ BRDF_ANISO = ModelSpec(
 principal plane (``alpha``, the frame's ``x`` axis, ``phi_o = 0/180``) and one across it
 (``alpha_y``); the leaf's axis is taken to lie in the principal plane."""
 
+MASKING_MAX = 20.0
+"""Upper bound of the fitted ``masking`` (a multiple of the lobe's roughness)."""
+
 _LOBES = dict(
-    init={"sigma": 0.0, "alpha_b": 0.6, "w_b": 0.0},
-    lower={"sigma": 0.0, "alpha_b": 0.02, "w_b": 0.0},
-    upper={"sigma": 1.5, "alpha_b": 1.0, "w_b": 1.0},
+    init={"sigma": 0.0, "alpha_b": 0.6, "w_b": 0.0, "masking": 1.0},
+    lower={"sigma": 0.0, "alpha_b": 0.02, "w_b": 0.0, "masking": 1.0},
+    upper={"sigma": 1.5, "alpha_b": 1.0, "w_b": 1.0, "masking": MASKING_MAX},
     long_names={"sigma": "Oren-Nayar roughness of the diffuse base (rad)",
                 "alpha_b": "GGX roughness of the second lobe",
-                "w_b": "share of the specular term in the second lobe"},
-    held=(("sigma", 0.0), ("alpha_b", 0.6), ("w_b", 0.0)),
+                "w_b": "share of the specular term in the second lobe",
+                "masking": "masking roughness of the lobes, a multiple of their own"},
+    held=(("sigma", 0.0), ("alpha_b", 0.6), ("w_b", 0.0), ("masking", 1.0)),
 )
 """The extension's parameters: start, bounds (sigma up to 1.5 rad, beyond which Oren and Nayar's
-A and B barely change) and holds (the neutral values: a Lambertian base, no second lobe)."""
+A and B barely change; masking from 1, the lobe's own surface, to :data:`MASKING_MAX`) and holds
+(the neutral values: a Lambertian base, no second lobe, the lobe's own masking)."""
 
 
 def _extended(spec, model):
@@ -210,7 +215,8 @@ def _extended(spec, model):
 
 BRDF_EXT = _extended(BRDF, "brdf-ext")
 """:data:`BRDF` extended by an Oren-Nayar base (``sigma``) and a second isotropic lobe
-(``alpha_b``, ``w_b``), all three held at their neutral values unless freed, tied or fixed."""
+(``alpha_b``, ``w_b``) and a masking roughness (``masking``), all four held at their neutral values
+unless freed, tied or fixed."""
 BRDF_ANISO_EXT = _extended(BRDF_ANISO, "brdf-aniso-ext")
 """:data:`BRDF_ANISO` extended as :data:`BRDF_EXT`."""
 

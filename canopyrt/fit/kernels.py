@@ -13,8 +13,9 @@ parameter vector ``p``. All values are *factors*, i.e. ``pi`` times the BSDF:
   alpha)``, or ``(kd, ks, n, alpha, alpha_y)`` for the anisotropic lobe (``alpha`` along the
   frame's ``x`` axis, ``alpha_y`` along ``y``), through
   :func:`canopyrt.bsdf.kernels.brdf.brdf_eval_pdf`; either followed by ``(sigma, alpha_b,
-  w_b)`` for Oren-Nayar's rough base ``kd (A + B groove)`` and a second, isotropic lobe holding
-  the share ``w_b`` of the specular term (:data:`BRDF_LAYOUTS`).
+  w_b, masking)`` for Oren-Nayar's rough base ``kd (A + B groove)``, a second, isotropic lobe
+  holding the share ``w_b`` of the specular term and the lobes' masking roughness as a multiple of
+  their own (:data:`BRDF_LAYOUTS`).
 
 Directions on the wrong sides (a reflection pair for the BCTF, a transmission pair for the BCRF,
 a tangent direction) give 0, as the models do.
@@ -55,12 +56,13 @@ BRDF_PARAMS = ("kd", "ks", "n", "alpha")
 """Parameter order of the BCRF kernels."""
 BRDF_ANISO_PARAMS = ("kd", "ks", "n", "alpha", "alpha_y")
 """Parameter order of the BCRF kernels for the anisotropic lobe (a fifth column)."""
-BRDF_LOBE_PARAMS = ("sigma", "alpha_b", "w_b")
-"""Parameters appended for the rough diffuse base and the second lobe (Oren-Nayar roughness,
-the second lobe's roughness and its share of the specular term)."""
+BRDF_LOBE_PARAMS = ("sigma", "alpha_b", "w_b", "masking")
+"""Parameters appended for the rough diffuse base, the second lobe and the masking (Oren-Nayar
+roughness, the second lobe's roughness and its share of the specular term, the masking
+roughness as a multiple of the lobes' own)."""
 BRDF_LAYOUTS = (BRDF_PARAMS, BRDF_ANISO_PARAMS, BRDF_PARAMS + BRDF_LOBE_PARAMS,
                 BRDF_ANISO_PARAMS + BRDF_LOBE_PARAMS)
-"""The BCRF kernels' parameter vectors, told apart by their lengths (4, 5, 7, 8)."""
+"""The BCRF kernels' parameter vectors, told apart by their lengths (4, 5, 8, 9)."""
 
 _FD_REL = 1e-7
 
@@ -175,13 +177,13 @@ def bctf_jacobian(dirs, p, jac):
 
 
 @njit(cache=True)
-def _brdf_lobe(d, k, n, ax, ay):
+def _brdf_lobe(d, k, n, ax, ay, masking):
     """Specular lobe ``F D G2 / (4 |wi.z| |wo.z|)`` (1/sr, for ``ks = 1``) at view ``k``;
     -1 for a view that is not a reflection."""
     if d[k, 2] * d[k, 5] <= 0.0:
         return -1.0
     return brdf_eval_pdf(d[k, 0], d[k, 1], d[k, 2], d[k, 3], d[k, 4], d[k, 5], 0.0, 1.0, n, ax, ay,
-                         0.0, ax, 0.0)[0]
+                         0.0, ax, 0.0, masking)[0]
 
 
 @njit(cache=True)
@@ -194,16 +196,17 @@ def _groove(d, k):
 
 @njit(cache=True)
 def _unpack(p):
-    """``(kd, ks, n, alpha_x, alpha_y, sigma, alpha_b, w_b)`` of a BCRF parameter vector of any
-    layout of :data:`BRDF_LAYOUTS` (told apart by length), roughnesses clamped."""
+    """``(kd, ks, n, alpha_x, alpha_y, sigma, alpha_b, w_b, masking)`` of a BCRF parameter vector
+    of any layout of :data:`BRDF_LAYOUTS` (told apart by length), roughnesses clamped, the
+    masking at least 1."""
     npar = p.shape[0]
-    aniso = npar == 5 or npar == 8
+    aniso = npar == 5 or npar == 9
     ax = max(p[3], ALPHA_MIN)
     ay = max(p[4], ALPHA_MIN) if aniso else ax
-    if npar < 7:
-        return p[0], p[1], p[2], ax, ay, 0.0, ax, 0.0
+    if npar < 8:
+        return p[0], p[1], p[2], ax, ay, 0.0, ax, 0.0, 1.0
     o = 5 if aniso else 4
-    return p[0], p[1], p[2], ax, ay, p[o], max(p[o + 1], ALPHA_MIN), p[o + 2]
+    return p[0], p[1], p[2], ax, ay, p[o], max(p[o + 1], ALPHA_MIN), p[o + 2], max(p[o + 3], 1.0)
 
 
 FACET_COLUMNS = 7
@@ -231,16 +234,16 @@ def bcrf_model(dirs, p, out):
 @njit(cache=True)
 def _bcrf_facet(dirs, p, out):
     """:func:`bcrf_model` of one flat facet ``(m, 6)``."""
-    kd, ks, n, ax, ay, sigma, ab, wb = _unpack(p)
+    kd, ks, n, ax, ay, sigma, ab, wb, mk = _unpack(p)
     a, b = oren_nayar_ab(sigma)
     for k in range(dirs.shape[0]):
-        s = _brdf_lobe(dirs, k, n, ax, ay)
+        s = _brdf_lobe(dirs, k, n, ax, ay, mk)
         if s < 0.0:
             out[k] = 0.0
             continue
         diffuse = kd if sigma <= 0.0 else kd * (a + b * _groove(dirs, k))
         if wb > 0.0:
-            s = (1.0 - wb) * s + wb * _brdf_lobe(dirs, k, n, ab, ab)
+            s = (1.0 - wb) * s + wb * _brdf_lobe(dirs, k, n, ab, ab, mk)
         out[k] = diffuse + math.pi * ks * s
 
 
@@ -257,7 +260,7 @@ def bcrf_jacobian(dirs, p, jac):
     (:data:`BRDF_LAYOUTS`); ``dirs`` as for :func:`bcrf_model`. In the isotropic layouts
     ``alpha`` moves the one roughness of lobe ``a``; in the anisotropic ones ``alpha`` and
     ``alpha_y`` move their own axis each. ``kd``, ``ks``, ``w_b`` and ``sigma`` are analytic,
-    the others forward differences."""
+    the others (``masking`` among them) forward differences."""
     if dirs.shape[1] == 6:
         _bcrf_facet_jacobian(dirs, p, jac)
         return
@@ -279,9 +282,9 @@ def bcrf_jacobian(dirs, p, jac):
 def _bcrf_facet_jacobian(dirs, p, jac):
     """:func:`bcrf_jacobian` of one flat facet ``(m, 6)``."""
     npar = p.shape[0]
-    aniso = npar == 5 or npar == 8
-    ext = npar >= 7
-    kd, ks, n, ax, ay, sigma, ab, wb = _unpack(p)
+    aniso = npar == 5 or npar == 9
+    ext = npar >= 8
+    kd, ks, n, ax, ay, sigma, ab, wb, mk = _unpack(p)
     a, b = oren_nayar_ab(sigma)
     da, db = oren_nayar_ab_slope(sigma)
     hn = _FD_REL * max(1.0, abs(p[2]))
@@ -295,19 +298,21 @@ def _bcrf_facet_jacobian(dirs, p, jac):
     o = 5 if aniso else 4
     hb = _FD_REL * max(1.0, abs(p[o + 1])) if ext else 0.0
     ab_h = max(p[o + 1] + hb, ALPHA_MIN) if ext else ab
+    hm = _FD_REL * max(1.0, abs(p[o + 3])) if ext else 0.0
+    mk_h = mk + hm
     wa = 1.0 - wb
     for k in range(dirs.shape[0]):
-        s = _brdf_lobe(dirs, k, n, ax, ay)
+        s = _brdf_lobe(dirs, k, n, ax, ay, mk)
         if s < 0.0:
             for j in range(npar):
                 jac[k, j] = 0.0
             continue
-        s_n = _brdf_lobe(dirs, k, n + hn, ax, ay)
+        s_n = _brdf_lobe(dirs, k, n + hn, ax, ay, mk)
         if aniso:
-            s_a = _brdf_lobe(dirs, k, n, ax_h, ay)
-            s_y = _brdf_lobe(dirs, k, n, ax, ay_h)
+            s_a = _brdf_lobe(dirs, k, n, ax_h, ay, mk)
+            s_y = _brdf_lobe(dirs, k, n, ax, ay_h, mk)
         else:
-            s_a = _brdf_lobe(dirs, k, n, ax_h, ax_h)
+            s_a = _brdf_lobe(dirs, k, n, ax_h, ax_h, mk)
             s_y = s
         g = _groove(dirs, k) if ext and sigma > 0.0 else 0.0   # at sigma = 0 its column is 0 anyway
         jac[k, 0] = 1.0 if sigma <= 0.0 else a + b * g
@@ -318,11 +323,13 @@ def _bcrf_facet_jacobian(dirs, p, jac):
             if aniso:
                 jac[k, 4] = math.pi * ks * (s_y - s) / hy
             continue
-        sb = _brdf_lobe(dirs, k, n, ab, ab)
-        sb_n = sb_h = sb                  # without a share, lobe b moves neither n's column nor its own
+        sb = _brdf_lobe(dirs, k, n, ab, ab, mk)
+        sb_n = sb_h = sb_m = sb           # without a share, lobe b moves neither n's column nor its own
         if wb > 0.0:
-            sb_n = _brdf_lobe(dirs, k, n + hn, ab, ab)
-            sb_h = _brdf_lobe(dirs, k, n, ab_h, ab_h)
+            sb_n = _brdf_lobe(dirs, k, n + hn, ab, ab, mk)
+            sb_h = _brdf_lobe(dirs, k, n, ab_h, ab_h, mk)
+            sb_m = _brdf_lobe(dirs, k, n, ab, ab, mk_h)
+        s_m = _brdf_lobe(dirs, k, n, ax, ay, mk_h) if wa > 0.0 else s
         jac[k, 1] = math.pi * (wa * s + wb * sb)
         jac[k, 2] = math.pi * ks * (wa * (s_n - s) + wb * (sb_n - sb)) / hn
         jac[k, 3] = math.pi * ks * wa * (s_a - s) / ha
@@ -331,3 +338,4 @@ def _bcrf_facet_jacobian(dirs, p, jac):
         jac[k, o] = kd * (da + db * g)
         jac[k, o + 1] = math.pi * ks * wb * (sb_h - sb) / hb
         jac[k, o + 2] = math.pi * ks * (sb - s)
+        jac[k, o + 3] = math.pi * ks * (wa * (s_m - s) + wb * (sb_m - sb)) / hm

@@ -442,7 +442,7 @@ _PARAM_LABEL = {"kL": "kL (Lambertian transmittance)", "n": "n (refractive index
                 "beta": "β (optical depth)", "kd": "kd (diffuse reflectance)",
                 "ks": "ks (specular scale)", "alpha_y": "α_y (GGX roughness across)",
                 "sigma": "σ (Oren-Nayar roughness, rad)", "alpha_b": "α_b (second lobe's roughness)",
-                "w_b": "w_b (second lobe's share)"}
+                "w_b": "w_b (second lobe's share)", "masking": "masking (× the lobe's roughness)"}
 
 
 def _attr_float(result, key, default):

@@ -38,12 +38,13 @@ _NAMES = ("maple", "sweetgum", "oak")
 PARAMETERS = ("front_kd", "front_ks", "front_n", "front_alpha", "back_kd", "back_ks", "back_n",
               "back_alpha", "kL", "n", "alpha", "alpha2", "beta")
 """The model parameters every set holds (all dimensionless, over ``wavelength`` in nm)."""
-EXTENSION = ("alpha_y", "sigma", "alpha_b", "w_b")
+EXTENSION = ("alpha_y", "sigma", "alpha_b", "w_b", "masking")
 """A side's optional BRDF parameters (:class:`canopyrt.bsdf.MicrofacetBRDF`) and what their
 absence means: ``alpha_y``, the GGX roughness across the leaf's midrib (its ``alpha`` is then the
 roughness along it; absent: isotropic, ``alpha_y = alpha``); ``sigma``, Oren and Nayar's
 roughness of the diffuse base (absent: 0, Lambertian); ``alpha_b`` and ``w_b``, the second
-lobe's roughness and share of the specular term (absent: no second lobe)."""
+lobe's roughness and share of the specular term (absent: no second lobe); ``masking``, the lobes'
+masking roughness as a multiple of their own (absent: 1, the lobe's own surface)."""
 OPTIONAL = tuple(f"{side}_{k}" for side in ("front", "back") for k in EXTENSION)
 """Parameters a set may hold beyond :data:`PARAMETERS` (see :data:`EXTENSION`)."""
 
@@ -60,7 +61,7 @@ def side_brdf(p, side: str):
     w_b = opt("w_b", 0.0)
     return MicrofacetBRDF(p[f"{side}_kd"], p[f"{side}_ks"], p[f"{side}_n"], p[f"{side}_alpha"],
                           alpha_y=opt("alpha_y", None), sigma=opt("sigma", 0.0),
-                          alpha_b=opt("alpha_b", None), w_b=w_b,
+                          alpha_b=opt("alpha_b", None), w_b=w_b, masking=opt("masking", 1.0),
                           check=False)
 
 _cache: dict[str, xr.Dataset] = {}

@@ -4,13 +4,23 @@
 ``h = normalize(wi + wo)``, reflection only (``wi.z * wo.z > 0``); light from the back is the
 mirror image.
 
+Invariant: ``f_R`` is reciprocal and its albedo is at most the one-lobe GGX surface's plus the
+diffuse term's; ``masking = 1`` and ``wb = 0`` give the plain model bit for bit.
+
 * ``ON`` is Oren and Nayar's factor (:mod:`.oren_nayar`), exactly 1 at ``sigma = 0``;
 * lobe ``a`` is a GGX surface of roughness ``ax`` along the frame's ``x`` axis and ``ay`` along
   ``y`` (a leaf's midrib and across it); ``ax == ay`` is the isotropic lobe, computed by the
   isotropic functions (the anisotropic ones agree with them to rounding, not bit for bit);
 * lobe ``b`` is an isotropic GGX surface of roughness ``ab`` holding the share ``wb`` (0..1) of
   the specular term, both lobes under the same Fresnel factor: a broad sheen beside a sharp
-  glint, or the reverse. ``wb = 0`` is the one-lobe model, bit for bit.
+  glint, or the reverse. ``wb = 0`` is the one-lobe model, bit for bit;
+* ``masking`` (``>= 1``) is the roughness of what masks and shadows the glinting facets, as a
+  multiple of theirs: each lobe's ``G2`` is Smith's of the roughnesses ``masking * (ax, ay)``
+  (``masking * ab``). Coarser structures than the facets (hairs, the epidermal cells' relief)
+  hide more of them toward grazing, which pulls the glint back from grazing views. ``G2`` only
+  falls as the roughness grows and stays symmetric in ``wi, wo``, so the lobe stays reciprocal
+  and reflects no more than the plain one (``masking = 1``, bit for bit). Sampling is unchanged
+  (the facets' visible normals), so the pdf does not depend on it.
 
 Sampling picks the diffuse term with the probability of :func:`brdf_lobe_probs`, then lobe ``a``
 or ``b`` in the proportions ``1 - wb : wb``; :func:`brdf_lobes` gives those three probabilities
@@ -70,7 +80,18 @@ def _ggx_terms(wix, wiy, wiz, wox, woy, woz, hx, hy, hz, ax, ay):
 
 
 @njit(cache=True)
-def brdf_eval_pdf(wix, wiy, wiz, wox, woy, woz, kd, ks, n, ax, ay, sigma, ab, wb):
+def _lobe(wix, wiy, wiz, wox, woy, woz, hx, hy, hz, ax, ay, masking):
+    """``(D, G2, Lambda(wi))`` of a lobe: ``G2`` of the masking roughnesses ``masking * (ax,
+    ay)``, ``Lambda(wi)`` of the facets' own (their visible normals are what is sampled)."""
+    d, lam_i, lam_o = _ggx_terms(wix, wiy, wiz, wox, woy, woz, hx, hy, hz, ax, ay)
+    if masking == 1.0:
+        return d, g2_reflection(lam_i, lam_o), lam_i
+    _, mi, mo = _ggx_terms(wix, wiy, wiz, wox, woy, woz, hx, hy, hz, masking * ax, masking * ay)
+    return d, g2_reflection(mi, mo), lam_i
+
+
+@njit(cache=True)
+def brdf_eval_pdf(wix, wiy, wiz, wox, woy, woz, kd, ks, n, ax, ay, sigma, ab, wb, masking):
     """``(f, pdf)`` of the leaf BRDF; zero for transmission or tangent directions."""
     if wiz * woz <= 0.0:
         return 0.0, 0.0
@@ -95,20 +116,20 @@ def brdf_eval_pdf(wix, wiy, wiz, wox, woy, woz, kd, ks, n, ax, ay, sigma, ab, wb
             fr = fresnel_dielectric(c, n)
             # visible-normal density G1(wi) (wi.h) D / wi.z, times the reflection Jacobian 1/(4 wo.h)
             if wb < 1.0:
-                d, lam_i, lam_o = _ggx_terms(wix, wiy, wiz, wox, woy, woz, hx, hy, hz, ax, ay)
+                d, g2, lam_i = _lobe(wix, wiy, wiz, wox, woy, woz, hx, hy, hz, ax, ay, masking)
                 da = (1.0 - wb) * d                 # exactly d when wb = 0
-                f += ks * fr * da * g2_reflection(lam_i, lam_o) / (4.0 * wiz * woz)
+                f += ks * fr * da * g2 / (4.0 * wiz * woz)
                 pdf += (1.0 - pd) * da / ((1.0 + lam_i) * 4.0 * wiz)
             if wb > 0.0:
-                d, lam_i, lam_o = _ggx_terms(wix, wiy, wiz, wox, woy, woz, hx, hy, hz, ab, ab)
+                d, g2, lam_i = _lobe(wix, wiy, wiz, wox, woy, woz, hx, hy, hz, ab, ab, masking)
                 db = wb * d
-                f += ks * fr * db * g2_reflection(lam_i, lam_o) / (4.0 * wiz * woz)
+                f += ks * fr * db * g2 / (4.0 * wiz * woz)
                 pdf += (1.0 - pd) * db / ((1.0 + lam_i) * 4.0 * wiz)
     return f, pdf
 
 
 @njit(cache=True)
-def brdf_sample(wix, wiy, wiz, u0, u1, u2, kd, ks, n, ax, ay, sigma, ab, wb):
+def brdf_sample(wix, wiy, wiz, u0, u1, u2, kd, ks, n, ax, ay, sigma, ab, wb, masking):
     """Diffuse term by cosine sampling, a specular lobe by its visible normals and mirror
     reflection; ``u0`` picks the lobe (:func:`brdf_lobes`)."""
     if wiz == 0.0:
@@ -129,7 +150,7 @@ def brdf_sample(wix, wiy, wiz, u0, u1, u2, kd, ks, n, ax, ay, sigma, ab, wb):
         if woz <= 0.0:
             return -wix, -wiy, -wiz, 0.0, 0.0
         woz *= side
-    f, pdf = brdf_eval_pdf(wix, wiy, wiz, wox, woy, woz, kd, ks, n, ax, ay, sigma, ab, wb)
+    f, pdf = brdf_eval_pdf(wix, wiy, wiz, wox, woy, woz, kd, ks, n, ax, ay, sigma, ab, wb, masking)
     if pdf <= 0.0:
         return -wix, -wiy, -wiz, 0.0, 0.0
     return wox, woy, woz, f, pdf

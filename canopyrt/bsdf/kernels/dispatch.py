@@ -12,7 +12,7 @@ from .lambertian import lambertian_eval_pdf, lambertian_lobe_probs, lambertian_s
 from .leaf import leaf_eval_pdf, leaf_lobe_probs, leaf_sample
 
 LAMBERTIAN = 0  # P row: rho (front), tau, rho_back
-BRDF = 1  # P row: kd, ks, n, alpha_x, alpha_y, sigma, alpha_b, w_b
+BRDF = 1  # P row: kd, ks, n, alpha_x, alpha_y, sigma, alpha_b, w_b, masking
 BTDF = 2  # P row: kL, n, alpha, alpha2, beta
 LEAF = 3  # P row: see kernels.leaf
 NLOBES = 6
@@ -26,7 +26,7 @@ def eval_pdf(model, P, b, wix, wiy, wiz, wox, woy, woz):
         return lambertian_eval_pdf(wix, wiy, wiz, wox, woy, woz, P[b, 0], P[b, 1], P[b, 2])
     if model == BRDF:
         return brdf_eval_pdf(wix, wiy, wiz, wox, woy, woz, P[b, 0], P[b, 1], P[b, 2], P[b, 3], P[b, 4],
-                             P[b, 5], P[b, 6], P[b, 7])
+                             P[b, 5], P[b, 6], P[b, 7], P[b, 8])
     if model == BTDF:
         return dual_btdf_eval_pdf(wix, wiy, wiz, wox, woy, woz,
                                   P[b, 0], P[b, 1], P[b, 2], P[b, 3], P[b, 4])
@@ -40,7 +40,7 @@ def sample(model, P, b, wix, wiy, wiz, u0, u1, u2):
         return lambertian_sample(wix, wiy, wiz, u0, u1, u2, P[b, 0], P[b, 1], P[b, 2])
     if model == BRDF:
         return brdf_sample(wix, wiy, wiz, u0, u1, u2, P[b, 0], P[b, 1], P[b, 2], P[b, 3], P[b, 4],
-                           P[b, 5], P[b, 6], P[b, 7])
+                           P[b, 5], P[b, 6], P[b, 7], P[b, 8])
     if model == BTDF:
         return dual_btdf_sample(wix, wiy, wiz, u0, u1, u2,
                                 P[b, 0], P[b, 1], P[b, 2], P[b, 3], P[b, 4])
