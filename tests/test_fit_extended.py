@@ -219,3 +219,15 @@ def test_cli_ties_several_parameters(tmp_path, capsys):
     for bad, says in ((["--tie", "sigma,sigma"], "once"), (["--tie", "sigma,alpha_b", "--tie-smooth-nm", "50"], "one")):
         assert main(base + ["-o", str(tmp_path / "q.nc")] + bad) == 2
         assert says in capsys.readouterr().err
+
+
+def test_a_log_scale_bound_is_judged_on_the_logarithm():
+    """masking's bounds span three decades (1..1000): 1.4 is log(1.4) = 0.34 from the lower bound
+    on a log range of log(1000) = 6.9, far beyond the 0.1 % that counts as on it, though a linear
+    judgement (0.4 against 1.0) would call it pinned; 1.005 (0.005 < 0.0069) is on it."""
+    from canopyrt.fit.engine import BRDF_EXT, pinned_at
+
+    assert BRDF_EXT.log_scale == ("masking",)
+    got = pinned_at([1.4, 1.005, 995.0, 400.0], [1.0] * 4, [1000.0] * 4, [True] * 4)
+    assert list(got) == [False, True, True, False]
+    assert list(pinned_at([1.4], [1.0], [1000.0], [False])) == [True]

@@ -64,10 +64,12 @@ def fit_brdf(measurements, wavelengths=None, sample=None, init=None, bounds=None
     them, and the identifiability warning says so.
 
     ``extended=True`` adds the parameters of the extended leaf BRDF
-    (``MicrofacetBRDF(..., sigma, alpha_b, w_b)``): Oren and Nayar's roughness ``sigma`` of the
-    diffuse base (0..1.5 rad) and a second, isotropic lobe of roughness ``alpha_b`` holding the
-    share ``w_b`` of the specular term. They are held at their neutral values (0, moot, 0: the
-    plain model) unless ``free``, ``tie`` or ``fixed`` names them. A surface's roughness is the
+    (``MicrofacetBRDF(..., sigma, alpha_b, w_b, masking)``): Oren and Nayar's roughness ``sigma``
+    of the diffuse base (0..1.5 rad), a second, isotropic lobe of roughness ``alpha_b`` holding the
+    share ``w_b`` of the specular term, and the lobes' masking roughness ``masking`` as a multiple
+    of their own (1..1000; a tie searches it on its logarithm, and judges its bounds there). They
+    are held at their neutral values (0, moot, 0, 1: the plain model) unless ``free``, ``tie`` or
+    ``fixed`` names them. A surface's roughness is the
     same at every wavelength and one wavelength's views determine it only weakly, so tie it:
     ``fit_brdf(..., extended=True, tie="sigma")`` gives each leaf one ``sigma``: on 30 measured
     leaves over the hemisphere, with ``anisotropic=True, tilt=True, exclude_near_source=15``, it
@@ -75,6 +77,12 @@ def fit_brdf(measurements, wavelengths=None, sample=None, init=None, bounds=None
     (``experiments/real_leaf_fits/``). A second lobe with its roughness tied too
     (``tie=("sigma", "alpha_b"), free=("w_b",)``) fits closer still (0.024) but leaves its share
     on 0 at a sixth of the wavelengths.
+    ``tie=("sigma", "masking")`` gives each leaf one rough base and one masking, found jointly:
+    structures coarser than the glinting facets (hairs, the epidermal cells' relief) hide the
+    glint toward grazing views, where the plain lobe's ``1 / (cos_i cos_o)`` makes it rise. On 30
+    measured leaves of the PROSPECULAR principal plane (no tilt, ``exclude_near_source=15``) it
+    lowered the median NRMSE from 0.027 (``sigma`` alone) to 0.013 with 96 % of the wavelengths
+    usable.
 
     ``fold=True`` fits each sample's fold too (:mod:`canopyrt.fit.fold`): the leaf as two flat
     halves leaning apart across its midrib, each seen by the detector in proportion to the area it

@@ -149,6 +149,9 @@ class ModelSpec:
     """``((name, value), ...)``: parameters held at a value unless the caller frees them
     (``free=``, ``tie=`` or ``fixed=`` naming them): the model's own choice for what one source
     zenith cannot identify."""
+    log_scale: tuple = ()
+    """Parameters whose bounds span decades (positive lower bound): a tie's search runs over
+    their logarithm, and "on a bound" is judged on that scale (:func:`log_scaled`)."""
 
 
 BTDF = ModelSpec(
@@ -187,8 +190,11 @@ BRDF_ANISO = ModelSpec(
 principal plane (``alpha``, the frame's ``x`` axis, ``phi_o = 0/180``) and one across it
 (``alpha_y``); the leaf's axis is taken to lie in the principal plane."""
 
-MASKING_MAX = 20.0
-"""Upper bound of the fitted ``masking`` (a multiple of the lobe's roughness)."""
+MASKING_MAX = 1000.0
+"""Upper bound of the fitted ``masking`` (a multiple of the lobe's roughness), the bsdf library's
+own limit: on measured leaves whose glint fades fast toward grazing views the fit settles
+between 100 and 200 (``experiments/real_leaf_fits/``), where ``G2`` is nearly
+``2 / (masking alpha (tan theta_i + tan theta_o))`` and ``n`` restores the lobe's size."""
 
 _LOBES = dict(
     init={"sigma": 0.0, "alpha_b": 0.6, "w_b": 0.0, "masking": 1.0},
@@ -210,7 +216,7 @@ def _extended(spec, model):
         model=model, quantity="bcrf", params=spec.params + K.BRDF_LOBE_PARAMS,
         init={**spec.init, **_LOBES["init"]}, lower={**spec.lower, **_LOBES["lower"]},
         upper={**spec.upper, **_LOBES["upper"]}, long_names={**spec.long_names, **_LOBES["long_names"]},
-        held=spec.held + _LOBES["held"])
+        held=spec.held + _LOBES["held"], log_scale=("masking",))
 
 
 BRDF_EXT = _extended(BRDF, "brdf-ext")
@@ -308,6 +314,7 @@ class _Fitter:
         self.start_lo = self.lower + START_RTOL * span
         self.start_hi = self.upper - START_RTOL * span
         self.pin = PIN_RTOL * span
+        self.log_scale = np.array([k in self.spec.log_scale for k in self.names], dtype=bool)
 
     def failure(self, nfev=0):
         npar = self.np
@@ -387,10 +394,30 @@ class _Fitter:
             sel = self.src == s
             if sel.any():
                 by_src[s] = _nrmse(r[sel], self.y[sel])
-        pinned = bool(np.any(self.free & ((p - self.lower < self.pin) | (self.upper - p < self.pin))))
+        pinned = bool(np.any(self.free & pinned_at(p, self.lower, self.upper, self.log_scale)))
         return {"p": p, "se": se, "corr": corr, "nrmse": nrmse, "nrmse_src": by_src,
                 "rmse": math.sqrt(float(np.mean(r * r))), "success": bool(out.success), "at_bound": pinned,
                 "nfev": int(out.nfev), "chi2": chi2}
+
+
+def log_scaled(v, lower, upper, log_scale):
+    """``(v, lower, upper)`` on the scale "on a bound" is judged on: the logarithm for the
+    parameters flagged in ``log_scale`` (a :attr:`ModelSpec.log_scale` mask), as given for the rest."""
+    v, lower, upper = (np.asarray(x, dtype=np.float64) for x in (v, lower, upper))
+    ls = np.asarray(log_scale, dtype=bool)
+    if not ls.any():
+        return v, lower, upper
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return (np.where(ls, np.log(np.maximum(v, lower)), v), np.where(ls, np.log(lower), lower),
+                np.where(ls, np.log(upper), upper))
+
+
+def pinned_at(p, lower, upper, log_scale):
+    """Which of ``p`` lie within :data:`PIN_RTOL` of their bound range from a bound (on the
+    logarithmic scale for the ``log_scale`` ones)."""
+    v, lo, hi = log_scaled(p, lower, upper, log_scale)
+    pin = PIN_RTOL * (hi - lo)
+    return (v - lo < pin) | (hi - v < pin)
 
 
 def _nrmse(r, y):
@@ -1055,7 +1082,15 @@ def _tied_values(spec, tie, tie_by, ds, names, prepared, ini, lo, hi, free, work
 
         obs = sum(int(np.isfinite(prepared[n][3][:, cols[n]]).sum()) for n in members)
         fitted = sum(cols[n].size for n in members) * int(sum(fixed_free)) + len(ks)
-        vs, ses = profile_values(chi2, [ini[k] for k in ks], [lo[k] for k in ks], [hi[k] for k in ks], obs, fitted)
+        logs = np.array([spec.params[k] in spec.log_scale for k in ks], dtype=bool)
+
+        def chi2_scaled(u, chi2=chi2, logs=logs):       # the search's variable: log of a log-scale parameter
+            return chi2(np.where(logs, np.exp(u), u))
+
+        start, lower, upper = log_scaled([ini[k] for k in ks], [lo[k] for k in ks], [hi[k] for k in ks], logs)
+        us, ses = profile_values(chi2_scaled, start, lower, upper, obs, fitted)
+        vs = np.where(logs, np.exp(us), us)
+        ses = np.where(logs, ses * vs, ses)            # the delta method: se(v) = v se(log v)
         for n in members:
             out[n] = (ks, vs, ses, group)
     return out
@@ -1151,12 +1186,15 @@ def _to_dataset(spec, raw, wl, sources, name, ds, ini, lo, hi, smooth_nm, remove
     data["success"] = ("wavelength", raw["success"].astype(bool), {
         "long_name": "the fit converged (MINPACK ier 1-4, finite parameters)"})
     data["at_bound"] = ("wavelength", raw["at_bound"].astype(bool), {
-        "long_name": "a fitted parameter lies within 0.1 % of its bound range from a bound"})
+        "long_name": "a fitted parameter lies within 0.1 % of its bound range from a bound "
+                     "(of its logarithm's, for the log_scale attribute's parameters)"})
     data["restarts"] = ("wavelength", raw["restarts"].astype(np.int64), {
         "long_name": "stability-procedure restarts used"})
     data["nfev"] = ("wavelength", raw["nfev"].astype(np.int64), {
         "long_name": "residual evaluations (all fits at this wavelength)"})
     attrs = {"model": spec.model, "sample": name, "parameters": ",".join(names)}
+    if spec.log_scale:
+        attrs["log_scale"] = ",".join(spec.log_scale)
     for j, p in enumerate(names):
         attrs[f"init_{p}"] = float(ini[j])
         attrs[f"lower_{p}"] = float(lo[j])

@@ -25,7 +25,19 @@ on a bound. The candidates, all as pi x BRDF, the source at azimuth 0 and the mi
   ``kd (1 + b (1 - cos_i)(1 - cos_o))`` (kd, b, n, alpha);
 * ``lambert+beckmann n=1.5``: a Beckmann (Gaussian-slope) lobe, lighter tails than GGX, with its
   Smith masking (kd, ks, m);
-* ``oren-nayar+beckmann n=1.5``.
+* ``oren-nayar+beckmann n=1.5``;
+* ``lambert+masked-ggx ks=1`` and ``lambert+masked-aniso-ggx ks=1``: GGX's lobe (isotropic, or
+  with ``alpha_x, alpha_y``) under a stronger masking, Smith's of ``c`` times its roughness
+  (``c`` in 1..20; 1 is the plain lobe), which pulls the peak back from grazing: masking by
+  structures coarser than the glinting facets (``n`` up to 10, as ``canopyrt fit`` allows);
+* ``oren-nayar+masked-ggx ks=1``, ``oren-nayar+ggx ks=1`` (and their ``aniso`` forms): the same on Oren and Nayar's base
+  (``kd`` up to 1, its albedo; ``n`` up to 10);
+* ``lambert+ggx ks=1 n<=10``, ``lambert+aniso-ggx ks=1 n<=10``: the plain lobes with that bound
+  on ``n``, to compare with.
+
+``--tie-grid c=1,2,5`` (or ``"c=1,5;sigma=0,0.3"``, every combination) holds a parameter at one value per leaf (the listed value whose fits leave
+the least summed squares over the leaf's wavelengths) instead of fitting it per wavelength, as a
+property of the surface would be; ``--tilt`` fits each candidate through a tilted leaf.
 
 Prints a table and writes ``candidates.md`` beside the measurements' report folder given by
 ``--out`` (default: this folder). The numbers depend on the data you give: the report says which
@@ -36,6 +48,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import itertools
 import math
 import os
 import platform
@@ -134,6 +147,21 @@ def aniso_ggx_spec(wi, wo, ks, n, ax, ay):
     return np.pi * ks * f * d * g2 / (4.0 * wi[:, 2] * wo[:, 2])
 
 
+def masked_ggx_spec(wi, wo, ks, n, ax, ay, c):
+    """GGX's lobe (roughness ``ax`` along the principal plane, ``ay`` across it) under a stronger
+    masking: Smith's ``Lambda`` of the roughnesses ``c ax, c ay`` (``c >= 1``; ``c = 1`` is
+    :func:`aniso_ggx_spec`). Structures coarser than the glinting facets (hairs, the relief of the
+    epidermal cells) hide more of them toward grazing, which pulls the lobe's peak back from
+    grazing toward the mirror direction and below it. Reciprocal (``G2`` is symmetric) and, as
+    ``G2`` only falls, reflecting no more than the plain lobe; not a consistent microsurface
+    (``D`` and ``G`` no longer describe one surface), so a candidate, not a model for the tracer."""
+    h = _half(wi, wo)
+    d = 1.0 / (np.pi * ax * ay * ((h[:, 0] / ax) ** 2 + (h[:, 1] / ay) ** 2 + h[:, 2] ** 2) ** 2)
+    f = fresnel(np.sum(wi * h, -1), n)
+    g2 = 1.0 / (1.0 + smith_lambda(wi, c * ax, c * ay) + smith_lambda(wo, c * ax, c * ay))
+    return np.pi * ks * f * d * g2 / (4.0 * wi[:, 2] * wo[:, 2])
+
+
 def lambert(wi, wo, kd):
     return np.full(wi.shape[0], kd)
 
@@ -193,6 +221,33 @@ CANDIDATES = {
     "lambert+aniso-ggx ks=1": (("kd", "n", "alpha_x", "alpha_y"), (0, 1, 0.02, 0.02), (0.8, 5, 1, 1),
                                ((0.05, 1.5, 0.3, 0.3), (0.2, 1.4, 0.5, 0.3), (0.1, 2.0, 0.2, 0.4)),
                                lambda wi, wo, p: lambert(wi, wo, p[0]) + aniso_ggx_spec(wi, wo, 1.0, p[1], p[2], p[3])),
+    "lambert+masked-ggx ks=1": (("kd", "n", "alpha", "c"), (0, 1, 0.02, 1), (0.8, 10, 1, 20),
+                                ((0.05, 1.5, 0.3, 1.5), (0.2, 1.4, 0.5, 3.0), (0.1, 2.0, 0.2, 1.1)),
+                                lambda wi, wo, p: lambert(wi, wo, p[0]) + masked_ggx_spec(wi, wo, 1.0, p[1], p[2], p[2], p[3])),
+    "lambert+masked-aniso-ggx ks=1": (("kd", "n", "alpha_x", "alpha_y", "c"), (0, 1, 0.02, 0.02, 1), (0.8, 10, 1, 1, 20),
+                                      ((0.05, 1.5, 0.3, 0.3, 1.5), (0.2, 1.4, 0.5, 0.3, 3.0), (0.1, 2.0, 0.2, 0.4, 1.1)),
+                                      lambda wi, wo, p: lambert(wi, wo, p[0]) + masked_ggx_spec(wi, wo, 1.0, p[1], p[2], p[3], p[4])),
+    "oren-nayar+masked-ggx ks=1": (("kd", "sigma", "n", "alpha", "c"), (0, 0, 1, 0.02, 1), (1.0, 1.5, 10, 1, 20),
+                                   ((0.05, 0.3, 1.5, 0.3, 1.5), (0.2, 0.6, 1.4, 0.5, 3.0), (0.1, 0.1, 2.0, 0.2, 1.1)),
+                                   lambda wi, wo, p: oren_nayar(wi, wo, p[0], p[1]) + masked_ggx_spec(wi, wo, 1.0, p[2], p[3], p[3], p[4])),
+    "oren-nayar+masked-aniso-ggx ks=1": (("kd", "sigma", "n", "alpha_x", "alpha_y", "c"), (0, 0, 1, 0.02, 0.02, 1),
+                                         (1.0, 1.5, 10, 1, 1, 20),
+                                         ((0.05, 0.3, 1.5, 0.3, 0.3, 1.5), (0.2, 0.6, 1.4, 0.5, 0.3, 3.0),
+                                          (0.1, 0.1, 2.0, 0.2, 0.4, 1.1)),
+                                         lambda wi, wo, p: oren_nayar(wi, wo, p[0], p[1])
+                                         + masked_ggx_spec(wi, wo, 1.0, p[2], p[3], p[4], p[5])),
+    "oren-nayar+aniso-ggx ks=1": (("kd", "sigma", "n", "alpha_x", "alpha_y"), (0, 0, 1, 0.02, 0.02), (1.0, 1.5, 10, 1, 1),
+                                  ((0.05, 0.3, 1.5, 0.3, 0.3), (0.2, 0.6, 1.4, 0.5, 0.3), (0.1, 0.1, 2.0, 0.2, 0.4)),
+                                  lambda wi, wo, p: oren_nayar(wi, wo, p[0], p[1]) + aniso_ggx_spec(wi, wo, 1.0, p[2], p[3], p[4])),
+    "oren-nayar+ggx ks=1": (("kd", "sigma", "n", "alpha"), (0, 0, 1, 0.02), (1.0, 1.5, 10, 1),
+                            ((0.05, 0.3, 1.5, 0.3), (0.2, 0.6, 1.4, 0.5), (0.1, 0.1, 2.0, 0.2)),
+                            lambda wi, wo, p: oren_nayar(wi, wo, p[0], p[1]) + ggx_spec(wi, wo, 1.0, p[2], p[3])),
+    "lambert+aniso-ggx ks=1 n<=10": (("kd", "n", "alpha_x", "alpha_y"), (0, 1, 0.02, 0.02), (0.8, 10, 1, 1),
+                                     ((0.05, 1.5, 0.3, 0.3), (0.2, 1.4, 0.5, 0.3), (0.1, 2.0, 0.2, 0.4)),
+                                     lambda wi, wo, p: lambert(wi, wo, p[0]) + aniso_ggx_spec(wi, wo, 1.0, p[1], p[2], p[3])),
+    "lambert+ggx ks=1 n<=10": (("kd", "n", "alpha"), (0, 1, 0.02), (0.8, 10, 1),
+                               ((0.05, 1.5, 0.3), (0.2, 1.4, 0.5), (0.1, 2.0, 0.2)),
+                               lambda wi, wo, p: lambert(wi, wo, p[0]) + ggx_spec(wi, wo, 1.0, p[1], p[2])),
     "lambert+beckmann ks=1": (("kd", "n", "m"), (0, 1, 0.02), (0.8, 5, 1),
                               ((0.05, 1.5, 0.3), (0.2, 1.4, 0.5), (0.1, 2.0, 0.2)),
                               lambda wi, wo, p: lambert(wi, wo, p[0]) + beckmann_spec(wi, wo, 1.0, p[1], p[2])),
@@ -253,6 +308,40 @@ def fit_one(model, wi, wo, y):
     return best.x, rmse / float(np.mean(y)), pinned
 
 
+def hold(model, held):
+    """The candidate with its parameters held, ``held`` a list of ``(index, value)`` (fewer fitted)."""
+    names, lo, hi, starts, f = model
+    at = dict(held)
+    keep = [j for j in range(len(names)) if j not in at]
+
+    def g(wi, wo, p):
+        full = np.empty(len(names))
+        full[keep] = p
+        for j, v in at.items():
+            full[j] = v
+        return f(wi, wo, full)
+    return (tuple(names[j] for j in keep), tuple(lo[j] for j in keep), tuple(hi[j] for j in keep),
+            [tuple(s[j] for j in keep) for s in starts], g)
+
+
+def fit_leaf(model, wi, wo, ys, far, wls):
+    """``(NRMSEs, fits on a bound, summed squares, [(wavelength, NRMSE, parameters)])`` of one leaf's
+    fits at the wavelengths ``wls`` (measured values ``ys``, views ``far`` kept)."""
+    errs, pins, ss, rows = [], 0, 0.0, []
+    for w, y in zip(wls, ys):
+        ok = np.isfinite(y) & far
+        if ok.sum() <= len(model[0]) or not np.mean(y[ok]) > 0:
+            continue
+        p, e, pin = fit_one(model, wi[ok], wo[ok], y[ok])
+        if p is None:
+            continue
+        errs.append(e)
+        pins += int(pin)
+        ss += (e * float(np.mean(y[ok]))) ** 2 * int(ok.sum())
+        rows.append((w, e, dict(zip(model[0], p))))
+    return errs, pins, ss, rows
+
+
 def pick_leaves(ds, count):
     """``count`` leaves spread over the species (:func:`prospecular.spread_over_species`)."""
     import prospecular
@@ -275,6 +364,10 @@ def main(argv=None) -> int:
                     help="also write every fit's parameters to params.csv (candidate, leaf, wavelength, NRMSE, ...)")
     ap.add_argument("--tilt", action="store_true",
                     help="fit each candidate through a tilted leaf (two more parameters per wavelength)")
+    ap.add_argument("--tie-grid", dest="tie_grid", default=None, metavar="NAME=V1,V2,...[;NAME2=...]",
+                    help="hold parameters at one value per leaf, the listed values (every combination) whose fits "
+                         "over the leaf's wavelengths leave the least summed squares (a property of the surface, "
+                         "not of the wavelength)")
     args = ap.parse_args(argv)
     from canopyrt.fit import read_measurements
     from canopyrt.fit.engine import near_source
@@ -287,37 +380,51 @@ def main(argv=None) -> int:
     rows, table = [], []
     t_all = time.perf_counter()
     chosen = CANDIDATES if not args.only else {k: CANDIDATES[k] for k in args.only.split(",")}
+    tie = None
+    if args.tie_grid:
+        tie = []
+        for part in args.tie_grid.split(";"):
+            pname, _, vals = part.partition("=")
+            tie.append((pname.strip(), [float(v) for v in vals.split(",")]))
+            if not all(tie[-1][0] in m[0] for m in chosen.values()):
+                raise SystemExit(f"--tie-grid {tie[-1][0]}: every chosen candidate must have that parameter")
+        chosen = {f"{k}, {' and '.join(pn for pn, _ in tie)} one per leaf": v for k, v in chosen.items()}
     if args.tilt:
         chosen = {k + " + tilt": with_tilt(v) for k, v in chosen.items()}
     for name, model in chosen.items():
         t0 = time.perf_counter()
-        per_leaf, pinned, fits = [], 0, 0
+        per_leaf, pinned, fits, ends = [], 0, 0, []
         for leaf in leaves:
             sel = samples == leaf
             wi, wo = directions(ds["theta_i"].values[sel], ds["theta_o"].values[sel], ds["phi_o"].values[sel])
             far = ~near_source(np.concatenate([wi, wo], 1), args.near) if args.near > 0 else np.ones(len(wi), bool)
-            errs = []
-            for w in wls:
-                y = ds["bcrf"].sel(wavelength=w).values[sel]
-                ok = np.isfinite(y) & far
-                if ok.sum() <= len(model[0]) or not np.mean(y[ok]) > 0:
-                    continue
-                p, e, pin = fit_one(model, wi[ok], wo[ok], y[ok])
-                if args.params and p is not None:
-                    table.append((name, leaf, w, e, dict(zip(model[0], p))))
-                errs.append(e)
-                pinned += int(pin)
-                fits += 1
+            ys = [ds["bcrf"].sel(wavelength=w).values[sel] for w in wls]
+            if tie is None:
+                errs, pins, _, rows_ = fit_leaf(model, wi, wo, ys, far, wls)
+            else:       # one value per leaf: the grid point of least summed squares over its wavelengths
+                grid = list(itertools.product(*(vals for _, vals in tie)))
+                tries = [fit_leaf(hold(model, [(list(model[0]).index(pn), v) for (pn, _), v in zip(tie, point)]),
+                                  wi, wo, ys, far, wls) for point in grid]
+                best = int(np.argmin([t[2] for t in tries]))
+                errs, pins, _, rows_ = tries[best]
+                ends.append(any(v in (vals[0], vals[-1]) for (_, vals), v in zip(tie, grid[best])))
+                rows_ = [(w, e, {**p, **{pn: v for (pn, _), v in zip(tie, grid[best])}}) for w, e, p in rows_]
+            if args.params:
+                table += [(name, leaf, w, e, p) for w, e, p in rows_]
+            pinned += pins
+            fits += len(errs)
             per_leaf.append(float(np.nanmedian(errs)) if errs else math.nan)
-        rows.append((name, len(model[0]), float(np.nanmedian(per_leaf)), float(np.nanpercentile(per_leaf, 90)),
-                     pinned / max(fits, 1), time.perf_counter() - t0))
-        print(f"{name:28s} params {len(model[0])}  median NRMSE {rows[-1][2]:.4f}  90th pct {rows[-1][3]:.4f}  "
-              f"on a bound {100 * rows[-1][4]:.1f} %  ({rows[-1][5]:.0f} s)", flush=True)
+        rows.append((name, len(model[0]) - (len(tie) if tie else 0), float(np.nanmedian(per_leaf)),
+                     float(np.nanpercentile(per_leaf, 90)), pinned / max(fits, 1), time.perf_counter() - t0))
+        print(f"{name:28s} params {rows[-1][1]}  median NRMSE {rows[-1][2]:.4f}  90th pct {rows[-1][3]:.4f}  "
+              f"on a bound {100 * rows[-1][4]:.1f} %  ({rows[-1][5]:.0f} s)"
+              + (f"  {', '.join(pn for pn, _ in tie)} at a grid end for {sum(ends)} of {len(ends)} leaves" if ends else ""),
+              flush=True)
     stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     lines = ["# Candidate leaf BRDF lobes on measured leaves", "",
              f"Produced by `python3 experiments/real_leaf_fits/candidates.py {os.path.basename(args.measurements)} "
              f"--leaves {args.leaves} --step {args.step:g}" + (f" --only {args.only!r}" if args.only else "")
-             + (" --tilt" if args.tilt else "") + (f" --exclude-near-source {args.near:g}" if args.near > 0 else "")
+             + (" --tilt" if args.tilt else "") + (f" --tie-grid {args.tie_grid}" if args.tie_grid else "") + (f" --exclude-near-source {args.near:g}" if args.near > 0 else "")
              + f"` on {platform.machine()} ({os.cpu_count()} cores), {stamp}, "
              f"{time.perf_counter() - t_all:.0f} s. Data: {ds.attrs.get('source', args.measurements)}; "
              f"{len(leaves)} leaves spread over the species, {len(wls)} wavelengths from 450 to 2300 nm every "

@@ -6,7 +6,7 @@
 beside this script: the measured workbooks are public but unlicensed, so canopyrt ships none of
 them and nothing is fetched; they are read from where you put them). ``--leaves`` leaves, spread
 over the species, are converted to a measurement file in a temporary folder and fitted over all
-their 2,101 wavelengths (400-2500 nm) with ``canopyrt.fit.fit_brdf`` on all cores, eleven ways (a twelfth on request):
+their 2,101 wavelengths (400-2500 nm) with ``canopyrt.fit.fit_brdf`` on all cores, thirteen ways (a fourteenth on request):
 
 * ``ks and n free``: every parameter fitted at every wavelength (``free=("ks",)``);
 * ``n fixed at 1.5, ks free``: the cuticle's refractive index held instead (``fixed={"n": 1.5}``);
@@ -26,6 +26,10 @@ their 2,101 wavelengths (400-2500 nm) with ``canopyrt.fit.fit_brdf`` on all core
 * ``the same with each leaf's fold fitted``: the last with the leaf as two flat halves leaning
   apart across its midrib (``fold=True``, :mod:`canopyrt.fit.fold`), one fold per leaf found
   after its tilt;
+* ``..., Oren-Nayar base and masking, one each per leaf``: the default and the anisotropic, tilted
+  fit on a rough base with the lobes' masking roughness (``tie=("sigma", "masking")``, found
+  jointly, the masking's search on its logarithm): structures coarser than the glinting facets
+  hide them toward grazing views;
 * ``the same with a second lobe, ...`` (only with ``--only``, see :data:`ON_REQUEST`): a second
   GGX lobe beside it, its roughness tied per leaf with ``sigma`` (found jointly), its share
   ``w_b`` fitted per wavelength.
@@ -76,6 +80,11 @@ CONFIGS = {
     "the same with each leaf's fold fitted": {
         "anisotropic": True, "tilt": True, "fold": True, "exclude_near_source": NEAR_SOURCE_DEG,
         "extended": True, "tie": "sigma"},
+    "default, near-source views left out, Oren-Nayar base and masking, one each per leaf": {
+        "exclude_near_source": NEAR_SOURCE_DEG, "extended": True, "tie": ("sigma", "masking")},
+    "anisotropic, tilt fitted, near-source views left out, Oren-Nayar base and masking, one each per leaf": {
+        "anisotropic": True, "tilt": True, "exclude_near_source": NEAR_SOURCE_DEG, "extended": True,
+        "tie": ("sigma", "masking")},
     "the same with a second lobe, its roughness one per leaf, its share per wavelength": {
         "anisotropic": True, "tilt": True, "exclude_near_source": NEAR_SOURCE_DEG, "extended": True,
         "tie": ("sigma", "alpha_b"), "free": ("w_b",), "init": {"w_b": 0.2}},
@@ -113,15 +122,18 @@ def leaves_of(dataset_dir, which, count):
 
 def bounds_hit(res):
     """Which fitted parameter ends on which bound, as a share of all fits (as the engine's
-    ``at_bound``: within ``PIN_RTOL`` of the bound range), e.g. ``"n upper 6.1 %"``."""
-    from canopyrt.fit.engine import PIN_RTOL
+    ``at_bound``: within ``PIN_RTOL`` of the bound range, of its logarithm's for the result's
+    ``log_scale`` parameters), e.g. ``"n upper 6.1 %"``."""
+    from canopyrt.fit.engine import PIN_RTOL, log_scaled
 
     parts = []
+    logs = str(res.attrs.get("log_scale", "")).split(",")
     for p in str(res.attrs["parameters"]).split(","):
         if f"fixed_{p}" in res.attrs:
             continue
-        lo, hi = float(res.attrs[f"lower_{p}"]), float(res.attrs[f"upper_{p}"])
-        v = np.asarray(res[p].values, float)
+        v, lo, hi = log_scaled(res[p].values, float(res.attrs[f"lower_{p}"]), float(res.attrs[f"upper_{p}"]),
+                               p in logs)
+        lo, hi = float(lo), float(hi)
         tol = PIN_RTOL * (hi - lo)
         for side, hit in (("lower", v - lo < tol), ("upper", hi - v < tol)):
             share = np.count_nonzero(hit & np.isfinite(v)) / v.size
@@ -136,6 +148,16 @@ def tied_values(res, name):
 
     v = np.array([float(np.nanmedian(r[name].values)) for _, r in per_sample(res)])
     return name, v, float(res.attrs[f"lower_{name}"]), float(res.attrs[f"upper_{name}"])
+
+
+def on_bounds(v, lo, hi, log_scale=False):
+    """``(at the lower, at the upper)`` masks of values ``v`` in ``[lo, hi]``, as the engine judges a
+    bound (within ``PIN_RTOL`` of the range, of its logarithm's for a log-scale parameter)."""
+    from canopyrt.fit.engine import PIN_RTOL, log_scaled
+
+    x, a, b = log_scaled(v, lo, hi, log_scale)
+    tol = PIN_RTOL * (float(b) - float(a))
+    return x - a < tol, b - x < tol
 
 
 def _median(v):
@@ -250,18 +272,21 @@ def main(argv=None) -> int:
         lines += ["", f"Left out near the source: the views within {NEAR_SOURCE_DEG:g} deg of the source's direction "
                       f"({lo}-{hi} per leaf), where the goniometer shades the spot it measures "
                       "(`residuals.py` shows the model's residuals there and just beyond)."]
+    from canopyrt.fit.engine import BRDF_EXT
+
+    log_params = BRDF_EXT.log_scale
     for name, found in ties.items():
         how = ("the profile over 64 wavelengths" if len(found) == 1 else
                f"{' and '.join(p for p, *_ in found)} found jointly, the profile over 24 wavelengths")
         parts = []
         for p, v, lo, hi in found:
-            span = 1e-3 * (hi - lo)
+            low, high = on_bounds(v, lo, hi, p in log_params)
             parts.append(f"{p} median {np.median(v):.3g} (range {np.min(v):.2g}-{np.max(v):.2g}; "
-                         f"{int(np.sum(v - lo < span))} of {v.size} leaves at the lower bound {lo:g}, "
-                         f"{int(np.sum(hi - v < span))} at the upper {hi:g})")
+                         f"{int(np.sum(low))} of {v.size} leaves at the lower bound {lo:g}, "
+                         f"{int(np.sum(high))} at the upper {hi:g})")
         lines += ["", f"`{name}`: one value per leaf ({how}, `canopyrt.fit.tie`): " + "; ".join(parts)
                   + ". A tied value on the lower bound is the plain model (those leaves' views ask for no "
-                    "rough base or second lobe; the `which` column counts their wavelengths). The "
+                    "rough base, second lobe or coarser masking; the `which` column counts their wavelengths). The "
                     "per-wavelength fits do not vary a tied value, so it never makes one of them 'on a bound'."]
     for name, (fold, se, line) in folds.items():
         lines += ["", f"`{name}`: each leaf's fold (`canopyrt.fit.fold`, one per leaf, after its tilt): each half "
