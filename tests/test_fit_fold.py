@@ -112,12 +112,12 @@ def test_a_half_the_observer_sees_from_behind_adds_nothing():
 
 
 @pytest.mark.parametrize("layout", [("kd", "ks", "n", "alpha"), ("kd", "ks", "n", "alpha", "alpha_y"),
-                                    ("kd", "ks", "n", "alpha", "sigma", "alpha_b", "w_b")])
+                                    ("kd", "ks", "n", "alpha", "sigma", "alpha_b", "w_b", "masking")])
 def test_the_facet_kernels_are_the_weighted_sum_of_one_facet_calls(layout):
     ds = folded_measurements(6.0, 120.0)
     d, _, _ = facet_dirs(goniometer(ds), np.asarray(ds["bcrf"].values), 2.0, 1.0, *fold_vector(6.0, 120.0))
     values = {"kd": 0.2, "ks": 0.8, "n": 1.7, "alpha": 0.3, "alpha_y": 0.45, "sigma": 0.4, "alpha_b": 0.12,
-              "w_b": 0.3}
+              "w_b": 0.3, "masking": 2.0}
     p = np.array([values[k] for k in layout])
     m = d.shape[0]
     whole, a, b = np.empty(m), np.empty(m), np.empty(m)

@@ -1,11 +1,11 @@
-"""The tracer and the peel-off BRF use a fitted leaf's Oren-Nayar base and second lobe.
+"""The tracer and the peel-off BRF use a fitted leaf's Oren-Nayar base, second lobe and masking.
 
 Scene and references as in test_trace_anisotropic.py: one horizontal leaf covering the periodic
 plot over a black ground, lit by the sun alone, so the canopy reflectance is the leaf's own
 directional-hemispherical reflectance (``Leaf.reflectance``, a deterministic quadrature of
 :mod:`canopyrt.bsdf`, within 4 standard errors plus its 1e-3 allowance) and the BRF toward a view
 is ``pi f`` (``Leaf.eval``, within 4 standard errors). The leaf file gives each side its own
-``sigma``, ``alpha_b`` and ``w_b``; with them left out the leaf is the plain one and its BRF
+``sigma``, ``alpha_b`` and ``w_b`` (and the front its ``masking``); with them left out the leaf is the plain one and its BRF
 toward the source differs by more than the tolerance, so the test sees the extension.
 """
 
@@ -23,7 +23,7 @@ from canopyrt.leaves import OPTIONAL, PARAMETERS
 from canopyrt.sensors.brf import direction
 from test_trace_anisotropic import BTDF, leaf_frame, scene
 
-SIDES = {"front": dict(kd=0.3, ks=1.0, n=1.5, alpha=0.15, sigma=0.6, alpha_b=0.6, w_b=0.4),
+SIDES = {"front": dict(kd=0.3, ks=1.0, n=1.5, alpha=0.15, sigma=0.6, alpha_b=0.6, w_b=0.4, masking=3.0),
          "back": dict(kd=0.2, ks=1.0, n=1.4, alpha=0.3, sigma=0.3, alpha_b=0.08, w_b=0.5)}
 SUN_AZIMUTH = 30.0
 
