@@ -205,6 +205,7 @@ def main(argv=None) -> int:
     import prospecular
     from canopyrt.fit import IdentifiabilityWarning, fit_brdf
 
+    os.makedirs(args.out, exist_ok=True)      # before the fits: their report must have somewhere to go
     leaves = leaves_of(args.dataset_dir, args.which, args.leaves)
     rows, spectra, ties, folds = [], {}, {}, {}
     with tempfile.TemporaryDirectory() as tmp:
