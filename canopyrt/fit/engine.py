@@ -192,8 +192,8 @@ principal plane (``alpha``, the frame's ``x`` axis, ``phi_o = 0/180``) and one a
 
 MASKING_MAX = 1000.0
 """Upper bound of the fitted ``masking`` (a multiple of the lobe's roughness), the bsdf library's
-own limit: on measured leaves whose glint fades fast toward grazing views the fit settles
-between 100 and 200 (``experiments/real_leaf_fits/``), where ``G2`` is nearly
+own limit: on measured leaves whose glint fades fast toward grazing views the fit settles near
+100-200 (``experiments/real_leaf_fits/``), where ``G2`` is nearly
 ``2 / (masking alpha (tan theta_i + tan theta_o))`` and ``n`` restores the lobe's size."""
 
 _LOBES = dict(
@@ -313,7 +313,6 @@ class _Fitter:
         span = self.upper - self.lower
         self.start_lo = self.lower + START_RTOL * span
         self.start_hi = self.upper - START_RTOL * span
-        self.pin = PIN_RTOL * span
         self.log_scale = np.array([k in self.spec.log_scale for k in self.names], dtype=bool)
 
     def failure(self, nfev=0):
