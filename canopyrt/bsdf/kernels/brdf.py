@@ -86,7 +86,11 @@ def _lobe(wix, wiy, wiz, wox, woy, woz, hx, hy, hz, ax, ay, masking):
     d, lam_i, lam_o = _ggx_terms(wix, wiy, wiz, wox, woy, woz, hx, hy, hz, ax, ay)
     if masking == 1.0:
         return d, g2_reflection(lam_i, lam_o), lam_i
-    _, mi, mo = _ggx_terms(wix, wiy, wiz, wox, woy, woz, hx, hy, hz, masking * ax, masking * ay)
+    mx, my = masking * ax, masking * ay
+    if mx == my:
+        mi, mo = smith_lambda(wix, wiy, wiz, mx), smith_lambda(wox, woy, woz, mx)
+    else:
+        mi, mo = smith_lambda_aniso(wix, wiy, wiz, mx, my), smith_lambda_aniso(wox, woy, woz, mx, my)
     return d, g2_reflection(mi, mo), lam_i
 
 
