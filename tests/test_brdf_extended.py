@@ -77,14 +77,18 @@ def test_second_lobe_is_the_share_weighted_mixture(aniso):
 
 
 def test_neutral_values_are_the_one_lobe_model_bit_for_bit():
-    rng = np.random.default_rng(3)
-    wi, wo = _dirs(2000, rng), _dirs(2000, rng)
-    one = MicrofacetBRDF(0.2, 0.6, 1.5, 0.2, 0.4)
-    ext = MicrofacetBRDF(0.2, 0.6, 1.5, 0.2, 0.4, sigma=0.0, alpha_b=0.9, w_b=0.0)
-    for x, y in zip(one.eval_pdf(wi, wo), ext.eval_pdf(wi, wo)):
+    assert_same_bit_for_bit(MicrofacetBRDF(0.2, 0.6, 1.5, 0.2, 0.4),
+                            MicrofacetBRDF(0.2, 0.6, 1.5, 0.2, 0.4, sigma=0.0, alpha_b=0.9, w_b=0.0))
+
+
+def assert_same_bit_for_bit(a, b, seed=3, n=2000):
+    """``a`` and ``b`` give identical values, pdfs and samples on random directions of the front."""
+    rng = np.random.default_rng(seed)
+    wi, wo = _dirs(n, rng), _dirs(n, rng)
+    for x, y in zip(a.eval_pdf(wi, wo), b.eval_pdf(wi, wo)):
         np.testing.assert_array_equal(x, y)
-    u = rng.random((2000, 3))
-    for x, y in zip(one.sample(wi, u), ext.sample(wi, u)):
+    u = rng.random((n, 3))
+    for x, y in zip(a.sample(wi, u), b.sample(wi, u)):
         np.testing.assert_array_equal(x, y)
 
 

@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 from canopyrt.bsdf import DualMicrofacetBTDF, Leaf, MicrofacetBRDF
+from test_brdf_extended import assert_same_bit_for_bit
 
 
 def _dirs(n, rng, side=1.0):
@@ -63,15 +64,8 @@ def test_masked_lobe_is_the_formula(c):
 
 
 def test_masking_one_is_the_plain_model_bit_for_bit():
-    rng = np.random.default_rng(3)
-    wi, wo = _dirs(2000, rng), _dirs(2000, rng)
-    plain = MicrofacetBRDF(0.2, 0.6, 1.5, 0.2, 0.4, sigma=0.3, alpha_b=0.7, w_b=0.3)
-    one = MicrofacetBRDF(0.2, 0.6, 1.5, 0.2, 0.4, sigma=0.3, alpha_b=0.7, w_b=0.3, masking=1.0)
-    for x, y in zip(plain.eval_pdf(wi, wo), one.eval_pdf(wi, wo)):
-        np.testing.assert_array_equal(x, y)
-    u = rng.random((2000, 3))
-    for x, y in zip(plain.sample(wi, u), one.sample(wi, u)):
-        np.testing.assert_array_equal(x, y)
+    assert_same_bit_for_bit(MicrofacetBRDF(0.2, 0.6, 1.5, 0.2, 0.4, sigma=0.3, alpha_b=0.7, w_b=0.3),
+                            MicrofacetBRDF(0.2, 0.6, 1.5, 0.2, 0.4, sigma=0.3, alpha_b=0.7, w_b=0.3, masking=1.0))
 
 
 def test_masked_lobe_is_reciprocal_on_both_sides():
