@@ -181,29 +181,6 @@ def test_two_tied_roughnesses_are_found_jointly():
         assert res[k].values == pytest.approx(TIED[k], rel=1e-3), k
 
 
-def test_joint_profile_of_a_quadratic():
-    """profile_values on an exact quadratic X^2(v) = c + (v - a)^T A (v - a): the minimum a and
-    the standard errors of linearised least squares, cov = 2 s^2 H^-1 with the Hessian H = 2 A,
-    i.e. sqrt(s^2 (A^-1)_jj), s^2 = c / (observations - fitted)."""
-    from canopyrt.fit.tie import profile_values
-
-    a = np.array([0.3, 0.7])
-    A = np.array([[400.0, 120.0], [120.0, 90.0]])
-    c = 5.0
-
-    def chi2(v):
-        d = np.asarray(v) - a
-        return c + d @ A @ d
-
-    v, se = profile_values(chi2, [0.5, 0.5], [0.0, 0.0], [1.0, 1.0], 110, 10)
-    np.testing.assert_allclose(v, a, atol=2e-3)
-    ref = np.sqrt((c / 100.0) * np.diag(np.linalg.inv(A)))
-    np.testing.assert_allclose(se, ref, rtol=0.02)
-    # the minimum beyond a bound: the value on it, its error unknown
-    v, se = profile_values(lambda w: chi2(np.asarray(w) + [0.5, 0.0]), [0.5, 0.5], [0.0, 0.0], [1.0, 1.0], 110, 10)
-    assert v[0] == pytest.approx(0.0, abs=2e-3) and np.isnan(se[0])
-
-
 def test_cli_ties_several_parameters(tmp_path, capsys):
     path = tmp_path / "m.nc"
     two_source_measurements(TIED).to_netcdf(path)

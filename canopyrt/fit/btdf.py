@@ -53,7 +53,8 @@ def fit_btdf(measurements, wavelengths=None, sample=None, init=None, bounds=None
         (``"species"``: a per-view ``species`` coordinate) or for all samples together
         (``"all"``); attributes ``tied_<name>``, ``tied_<name>_stderr`` and ``tie_group``.
         Several names (``tie=("sigma", "alpha_b")``) are tied together, found jointly (a
-        bounded Powell search over 24 wavelengths, standard errors from the profile's Hessian).
+        Gauss-Newton search on the profile over 24 wavelengths, from the best point of a coarse
+        grid; standard errors from its Gauss-Newton Hessian).
         With ``tie_smooth_nm`` (nm) the parameter is a smooth spectrum instead: each sample's free
         fit at its usable wavelengths, averaged over that width, interpolated between, then held
         while the others are fitted again.

@@ -1040,7 +1040,7 @@ def _tied_values(spec, tie, tie_by, ds, names, prepared, ini, lo, hi, free, work
     of samples (several parameters are found jointly): each sample (``tie_by="sample"``),
     each species (``"species"``: the measurements' per-view ``species`` coordinate) or all
     (``"all"``)."""
-    from .tie import profile_values, search_columns
+    from .tie import profile_value, profile_values, reduced_terms, search_columns
 
     ks = _check_tie(spec, tie, free)
     if tie_by == "sample":
@@ -1061,33 +1061,59 @@ def _tied_values(spec, tie, tie_by, ds, names, prepared, ini, lo, hi, free, work
             groups.setdefault(kinds[0], []).append(n)
     else:
         raise ValueError(f"tie_by must be 'sample', 'species' or 'all', not {tie_by!r}")
-    fixed_free = [f and j not in ks for j, f in enumerate(free)]
+    fixed_free = np.array([f and j not in ks for j, f in enumerate(free)], dtype=bool)
+    logs = np.array([spec.params[k] in spec.log_scale for k in ks], dtype=bool)
+    all_logs = np.array([k in spec.log_scale for k in spec.params], dtype=bool)
+    residual_kernel, jacobian_kernel = _KERNELS[spec.model]
     out = {}
     for group, members in groups.items():
         cols = {n: search_columns(prepared[n][3].shape[1], len(ks)) for n in members}
 
-        def chi2(v, members=members, cols=cols):
-            start = list(ini)
-            for k, x in zip(ks, v):
-                start[k] = float(x)
-            total = 0.0
+        def refits(u, members=members, cols=cols):
+            """Each member's search wavelengths refitted with the tied values at ``u`` (the
+            search's variables: the logarithm of a log-scale parameter)."""
+            start = np.asarray(ini, dtype=np.float64).copy()
+            start[ks] = np.where(logs, np.exp(u), u)
             for n in members:
                 dirs, src, sources, vals = prepared[n]
-                raw = _run_fits(spec.model, dirs, src, sources.size, vals[:, cols[n]], start, lo, hi, False, 1.0,
+                y = vals[:, cols[n]]
+                raw = _run_fits(spec.model, dirs, src, sources.size, y, start, lo, hi, False, 1.0,
                                 workers, False, box, "", fixed_free)
-                c = raw["chi2"]
-                total += float(np.sum(c[np.isfinite(c)]))
-            return total
+                yield dirs, y, raw
+
+        def chi2(u):
+            return sum(float(np.sum(raw["chi2"][np.isfinite(raw["chi2"])])) for _, _, raw in refits(u))
+
+        def terms(u):
+            """``(X^2, gradient, half Gauss-Newton Hessian)`` of the profile at ``u``
+            (:func:`canopyrt.fit.tie.reduced_terms` at each refit's optimum)."""
+            scale = np.where(logs, np.exp(u), 1.0)        # d/du = v d/dv on a log scale
+            total, g, a = 0.0, np.zeros(len(ks)), np.zeros((len(ks), len(ks)))
+            for dirs, y, raw in refits(u):
+                for j in range(y.shape[1]):
+                    p, c = raw["p"][j], raw["chi2"][j]
+                    if not (np.isfinite(c) and np.all(np.isfinite(p))):
+                        continue
+                    ok = np.isfinite(y[:, j])
+                    d = np.ascontiguousarray(dirs[ok])
+                    r, jac = np.empty(d.shape[0]), np.empty((d.shape[0], p.size))
+                    residual_kernel(d, np.ascontiguousarray(y[ok, j]), p, r)
+                    jacobian_kernel(d, p, jac)
+                    refit = fixed_free & ~pinned_at(p, lo, hi, all_logs)    # on a bound: held there
+                    gj, aj = reduced_terms(r, jac[:, refit], jac[:, ks] * scale)
+                    total += float(c)
+                    g += gj
+                    a += aj
+            return total, g, a
 
         obs = sum(int(np.isfinite(prepared[n][3][:, cols[n]]).sum()) for n in members)
-        fitted = sum(cols[n].size for n in members) * int(sum(fixed_free)) + len(ks)
-        logs = np.array([spec.params[k] in spec.log_scale for k in ks], dtype=bool)
-
-        def chi2_scaled(u, chi2=chi2, logs=logs):       # the search's variable: log of a log-scale parameter
-            return chi2(np.where(logs, np.exp(u), u))
-
+        fitted = sum(cols[n].size for n in members) * int(fixed_free.sum()) + len(ks)
         start, lower, upper = log_scaled([ini[k] for k in ks], [lo[k] for k in ks], [hi[k] for k in ks], logs)
-        us, ses = profile_values(chi2_scaled, start, lower, upper, obs, fitted)
+        if len(ks) == 1:
+            u, se = profile_value(lambda x: chi2(np.array([x])), float(lower[0]), float(upper[0]), obs, fitted)
+            us, ses = np.array([u]), np.array([se])
+        else:
+            us, ses = profile_values(terms, start, lower, upper, obs, fitted)
         vs = np.where(logs, np.exp(us), us)
         ses = np.where(logs, ses * vs, ses)            # the delta method: se(v) = v se(log v)
         for n in members:
