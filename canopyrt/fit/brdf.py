@@ -76,13 +76,13 @@ def fit_brdf(measurements, wavelengths=None, sample=None, init=None, bounds=None
     lowered the median NRMSE from 0.030 to 0.027 with 98 % of the wavelengths usable
     (``experiments/real_leaf_fits/``). A second lobe with its roughness tied too
     (``tie=("sigma", "alpha_b"), free=("w_b",)``) fits closer still (0.024) but leaves its share
-    on 0 at a sixth of the wavelengths.
+    on 0 at about 15 % of the wavelengths.
     ``tie=("sigma", "masking")`` gives each leaf one rough base and one masking, found jointly:
     structures coarser than the glinting facets (hairs, the epidermal cells' relief) hide the
     glint toward grazing views, where the plain lobe's ``1 / (cos_i cos_o)`` makes it rise. On 30
     measured leaves of the PROSPECULAR principal plane (no tilt, ``exclude_near_source=15``) it
     lowered the median NRMSE from 0.027 (``sigma`` alone) to 0.013 with 96 % of the wavelengths
-    usable.
+    usable, in 104 s for the 30 leaves x 2,101 wavelengths on 2 cores.
 
     ``fold=True`` fits each sample's fold too (:mod:`canopyrt.fit.fold`): the leaf as two flat
     halves leaning apart across its midrib, each seen by the detector in proportion to the area it

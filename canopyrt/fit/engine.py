@@ -1040,7 +1040,7 @@ def _tied_values(spec, tie, tie_by, ds, names, prepared, ini, lo, hi, free, work
     of samples (several parameters are found jointly): each sample (``tie_by="sample"``),
     each species (``"species"``: the measurements' per-view ``species`` coordinate) or all
     (``"all"``)."""
-    from .tie import profile_value, profile_values, reduced_terms, search_columns
+    from .tie import profile_value, profile_values, search_columns
 
     ks = _check_tie(spec, tie, free)
     if tie_by == "sample":
@@ -1063,8 +1063,6 @@ def _tied_values(spec, tie, tie_by, ds, names, prepared, ini, lo, hi, free, work
         raise ValueError(f"tie_by must be 'sample', 'species' or 'all', not {tie_by!r}")
     fixed_free = np.array([f and j not in ks for j, f in enumerate(free)], dtype=bool)
     logs = np.array([spec.params[k] in spec.log_scale for k in ks], dtype=bool)
-    all_logs = np.array([k in spec.log_scale for k in spec.params], dtype=bool)
-    residual_kernel, jacobian_kernel = _KERNELS[spec.model]
     out = {}
     for group, members in groups.items():
         cols = {n: search_columns(prepared[n][3].shape[1], len(ks)) for n in members}
@@ -1085,26 +1083,11 @@ def _tied_values(spec, tie, tie_by, ds, names, prepared, ini, lo, hi, free, work
             return sum(float(np.sum(raw["chi2"][np.isfinite(raw["chi2"])])) for _, _, raw in refits(u))
 
         def terms(u):
-            """``(X^2, gradient, half Gauss-Newton Hessian)`` of the profile at ``u``
-            (:func:`canopyrt.fit.tie.reduced_terms` at each refit's optimum)."""
+            """``(X^2, gradient, half Gauss-Newton Hessian)`` of the profile at ``u``."""
             scale = np.where(logs, np.exp(u), 1.0)        # d/du = v d/dv on a log scale
-            total, g, a = 0.0, np.zeros(len(ks)), np.zeros((len(ks), len(ks)))
-            for dirs, y, raw in refits(u):
-                for j in range(y.shape[1]):
-                    p, c = raw["p"][j], raw["chi2"][j]
-                    if not (np.isfinite(c) and np.all(np.isfinite(p))):
-                        continue
-                    ok = np.isfinite(y[:, j])
-                    d = np.ascontiguousarray(dirs[ok])
-                    r, jac = np.empty(d.shape[0]), np.empty((d.shape[0], p.size))
-                    residual_kernel(d, np.ascontiguousarray(y[ok, j]), p, r)
-                    jacobian_kernel(d, p, jac)
-                    refit = fixed_free & ~pinned_at(p, lo, hi, all_logs)    # on a bound: held there
-                    gj, aj = reduced_terms(r, jac[:, refit], jac[:, ks] * scale)
-                    total += float(c)
-                    g += gj
-                    a += aj
-            return total, g, a
+            parts = [_profile_terms(spec, dirs, y, raw, ks, scale, fixed_free, lo, hi)
+                     for dirs, y, raw in refits(u)]
+            return tuple(sum(x) for x in zip(*parts))
 
         obs = sum(int(np.isfinite(prepared[n][3][:, cols[n]]).sum()) for n in members)
         fitted = sum(cols[n].size for n in members) * int(fixed_free.sum()) + len(ks)
@@ -1119,6 +1102,33 @@ def _tied_values(spec, tie, tie_by, ds, names, prepared, ini, lo, hi, free, work
         for n in members:
             out[n] = (ks, vs, ses, group)
     return out
+
+
+def _profile_terms(spec, dirs, y, raw, ks, scale, refitted, lo, hi):
+    """``(X^2, g, A)``: one sample's share of the profile, its gradient and half Gauss-Newton Hessian
+    in the tied parameters ``ks`` (their Jacobian columns times ``scale``), from its refits ``raw``
+    of the views ``y`` (view, wavelength): :func:`canopyrt.fit.tie.reduced_terms` at each refit's
+    optimum, the ``refitted`` parameters there not on a bound being the ones projected out."""
+    from .tie import reduced_terms
+
+    residual_kernel, jacobian_kernel = _KERNELS[spec.model]
+    log_scale = np.array([k in spec.log_scale for k in spec.params], dtype=bool)
+    total, g, a = 0.0, np.zeros(len(ks)), np.zeros((len(ks), len(ks)))
+    for j in range(y.shape[1]):
+        p, c = raw["p"][j], raw["chi2"][j]
+        if not (np.isfinite(c) and np.all(np.isfinite(p))):
+            continue                        # a failed refit: not in X^2 either
+        ok = np.isfinite(y[:, j])
+        d = np.ascontiguousarray(dirs[ok])
+        r, jac = np.empty(d.shape[0]), np.empty((d.shape[0], p.size))
+        residual_kernel(d, np.ascontiguousarray(y[ok, j]), p, r)
+        jacobian_kernel(d, p, jac)
+        moved = refitted & ~pinned_at(p, lo, hi, log_scale)        # one on a bound stays there
+        gj, aj = reduced_terms(r, jac[:, moved], jac[:, ks] * scale)
+        total += float(c)
+        g += gj
+        a += aj
+    return total, g, a
 
 
 _ONE_PLANE = {

@@ -91,9 +91,9 @@ CONFIGS = {
 }
 
 ON_REQUEST = ("the same with a second lobe, its roughness one per leaf, its share per wavelength",)
-"""Configurations run only when ``--only`` names them: the joint search of two tied roughnesses
-refits 24 wavelengths per step with the second lobe started twice (16 minutes for 30 leaves over
-the hemisphere on 2 cores), and the principal plane cannot identify its tilt."""
+"""Configurations run only when ``--only`` names them: every per-wavelength fit with a free second
+lobe is started twice (19 minutes for 30 leaves over the hemisphere on 2 cores), and the principal
+plane cannot identify its tilt."""
 
 
 def cpu_seconds():
