@@ -6,6 +6,9 @@ Independent references:
 * a linear least-squares problem, whose profile over the tied unknowns is computed here by brute
   force (numpy's ``lstsq`` for the others at every point, central differences across points): its
   gradient and half Hessian are what :func:`reduced_terms` must give;
+* least-squares profiles built to trip each of the search's guards, with known minima: one even in
+  a tied value (as Oren-Nayar's model is in ``sigma``), whose bound is a stationary point, reached
+  from the start grid, from a start on that bound, and by a step that overshoots it;
 * the real fit's profile, brute force: sums of squares of fits with the tied parameters *fixed* on a
   grid around the joint search's answer, a quadratic fitted through them. The search must sit at that
   quadratic's minimum and report its curvature's standard errors.
@@ -51,15 +54,49 @@ def test_joint_search_of_a_quadratic():
 
 
 def test_a_stationary_start_on_a_bound_is_left():
-    """A profile even in v0 (``X^2`` depends on ``v0^2``, as Oren-Nayar's model on ``sigma``) has a
-    zero gradient at ``v0 = 0`` whatever v1: a search started there must still find the minimum at
-    v0 = 0.12 (the start grid keeps off the bound: from its bound points, 0 would have the lowest X^2)."""
+    """A profile even in v0 has a zero gradient at ``v0 = 0`` whatever v1: a search started there
+    must still find the minimum at v0 = 0.12 (the start grid keeps off the bound: of its points on
+    the bound and off it, one on it, v0 = 0, would have the lowest X^2)."""
+    v, se = profile_values(even_profile(1.0), [0.0, 0.0], [0.0, 0.0], [1.5, 1.0], 40, 2)
+    assert np.all(np.isfinite(se))
+    np.testing.assert_array_less(np.abs(v - [0.12, 0.4]), 0.1 * se)
+
+
+def even_profile(weight_t):
+    """``evaluate`` of a least-squares profile even in v0 (it depends on ``v0^2``, as Oren-Nayar's
+    model on ``sigma``), its minimum at (0.12, 0.4); ``weight_t`` scales its residual in v1."""
     def evaluate(v):
         s, t = float(v[0]) ** 2, float(v[1])
-        r = np.array([s - 0.0144, t - 0.4, 0.3 * (s - 0.0144) + 0.1 * (t - 0.4), 0.02])
-        j = np.array([[2 * v[0], 0.0], [0.0, 1.0], [0.6 * v[0], 0.1], [0.0, 0.0]])
+        r = np.array([s - 0.0144, weight_t * (t - 0.4), 0.3 * (s - 0.0144) + 0.1 * (t - 0.4), 0.02])
+        j = np.array([[2 * v[0], 0.0], [0.0, weight_t], [0.6 * v[0], 0.1], [0.0, 0.0]])
         return float(r @ r), 2.0 * j.T @ r, j.T @ j
-    v, se = profile_values(evaluate, [0.0, 0.0], [0.0, 0.0], [1.5, 1.0], 40, 2)
+    return evaluate
+
+
+def test_a_start_on_a_stationary_bound_is_moved_inside():
+    """The given start (0, 0.4) has a lower X^2 than every point of the start grid (v1 far from 0.4
+    costs much); on the bound v0 = 0 its gradient is zero, so the search must move it inside to
+    find v0 = 0.12."""
+    evaluate = even_profile(10.0)
+    v, se = profile_values(evaluate, [0.0, 0.4], [0.0, 0.0], [1.5, 1.0], 40, 2)
+    assert np.all(np.isfinite(se))
+    np.testing.assert_array_less(np.abs(v - [0.12, 0.4]), 0.1 * se)
+
+
+def test_a_bound_is_approached_from_inside():
+    """A profile even in v0 through Oren-Nayar's shape ``h(s) = s / (s + 0.33)``, ``s = v0^2``
+    (convex near 0, concave beyond): from the start (1.125, 0.4), best of all (v1 is weighted
+    heavily), the first Gauss-Newton step overshoots v0 = 0. Clipped there it would stay (a zero
+    gradient); sent only most of the way, the search finds v0 = 0.12."""
+    def h(s):
+        return s / (s + 0.33)
+
+    def evaluate(v):
+        s, t = float(v[0]) ** 2, float(v[1])
+        r = np.array([h(s) - h(0.0144), 100.0 * (t - 0.4), 0.02])
+        j = np.array([[2 * v[0] * 0.33 / (s + 0.33) ** 2, 0.0], [0.0, 100.0], [0.0, 0.0]])
+        return float(r @ r), 2.0 * j.T @ r, j.T @ j
+    v, se = profile_values(evaluate, [1.125, 0.4], [0.0, 0.0], [1.5, 1.0], 30, 2)
     assert np.all(np.isfinite(se))
     np.testing.assert_array_less(np.abs(v - [0.12, 0.4]), 0.1 * se)
 

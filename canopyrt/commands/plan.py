@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 from . import MAX_THREADS, count_type, duration
 
 

@@ -15,9 +15,10 @@ masking) are found jointly, over :data:`JOINT_WAVELENGTHS` wavelengths, by a Gau
 the profile (Levenberg-Marquardt damped, kept in the bounds): each of its evaluations refits the
 wavelengths with the tied values held (a few milliseconds each) and returns, besides ``X^2(v)``, its
 gradient and Gauss-Newton Hessian, the variable-projection formulas of :func:`reduced_terms`. A
-step therefore costs one refit, not the dozens of a search without derivatives. The standard
-errors are those of linearised least squares, ``cov = s^2 A^-1`` with ``A`` the half Hessian
-(``X^2 ~ const + dv^T A dv``) at the minimum.
+step therefore costs one refit, not the dozens of a search without derivatives. It stops once the
+local quadratic puts the minimum within :data:`STEP_IN_SE` of a standard error of where it is. The
+standard errors are those of linearised least squares, ``cov = s^2 A^-1`` with ``A`` the half
+Hessian (``X^2 ~ const + dv^T A dv``) at the minimum.
 """
 
 from __future__ import annotations
@@ -35,8 +36,8 @@ all)."""
 XTOL = 1e-4
 """Brent's tolerance on the tied value, as a fraction of its bound range."""
 JOINT_XTOL = 1e-4
-"""The joint search stops once its step moves each tied value by less than this fraction of its
-bound range (Gauss-Newton's last steps shrink fast: this costs a step more than 1e-3)."""
+"""The joint search stops once its step would move each tied value by less than this fraction of
+its bound range."""
 STEP_IN_SE = 0.1
 """... or once the undamped Gauss-Newton step, the local quadratic's minimum, lies within this
 fraction of a standard error of each value (of those free to move), far inside what the data
