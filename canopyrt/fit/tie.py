@@ -28,6 +28,8 @@ import math
 
 import numpy as np
 
+from .engine import PIN_RTOL
+
 TIE_WAVELENGTHS = 64
 """Wavelengths of the profile search (evenly spread over the fitted ones); all when fewer."""
 JOINT_WAVELENGTHS = 24
@@ -43,9 +45,10 @@ STEP_IN_SE = 0.1
 fraction of a standard error of each value (of those free to move), far inside what the data
 determine. The refits switch between nearby optima as the tied values move, so the profile has
 small kinks, along which a search would otherwise creep in tiny steps."""
-ON_BOUND = 1e-3
-"""A jointly tied value within this fraction of its bound range of a bound is on it (no standard
-error: the data would put it beyond)."""
+ON_BOUND = PIN_RTOL
+"""A jointly tied value this close to a bound (a fraction of its bound range) is on it, as a
+per-wavelength parameter is (:data:`canopyrt.fit.engine.PIN_RTOL`): no standard error, the data
+would put it beyond."""
 START_GRID = (0.02, 0.2, 0.45, 0.75)
 """The joint search starts from the lowest ``X^2`` of the given start and the grid of these
 fractions of each tied value's range (4^k points); a coarse grid keeps it out of the shallower of
