@@ -10,7 +10,13 @@ References, each independent of the code under test:
   the candidates' implementation (candidates.py, written for a source at azimuth 0);
 * the ladder against residuals built from its own basis (removed to rounding from the degree
   that holds them) and a per-view pattern repeated at every wavelength (removed entirely);
-* the held-out views of noise-free data: predicted to rounding by the model that made them.
+* the held-out views of noise-free data: predicted to rounding by the model that made them;
+* the per-leaf patterns against residuals built from them: a gain, a diffuse shape and a lobe
+  factor per view removed to rounding (also when chosen on half the wavelengths), a smooth shape
+  predicted on held-out views to rounding, and a random gain per view not predicted by its
+  neighbours;
+* the residual table (residuals.py) on a tilted leaf made here: its diffuse part and lobe are
+  the made leaf's ``kd`` and library lobe in the leaf's frame, and add up to the residual.
 """
 
 from __future__ import annotations
@@ -142,3 +148,128 @@ def test_an_extension_at_its_neutral_value_is_unused_not_on_a_bound():
     assert state([1.5, 0.5, 0.2]) == H.FAR_BOUND       # sigma would go beyond 1.5
     assert state([0.4, 0.02, 0.3]) == H.FAR_BOUND      # a used lobe as sharp as allowed
     assert state([0.4, 0.3, 1.0]) == H.FAR_BOUND       # all the light in the second lobe
+
+
+# ----------------------------------------------------------------------- one pattern per leaf
+
+def _pattern_table(rel_of, rng, leaves=("a", "b"), wls=(500.0, 700.0, 900.0, 1300.0, 1600.0, 2100.0)):
+    """A residual table of the headroom's form whose residual is ``rel_of(meas, kd, spec, wl
+    index)`` (arrays over the views), with measured values, diffuse and lobe parts drawn here."""
+    rows = {k: [] for k in ("leaf", "wl", "theta_o", "phi_o", "rel", "meas", "kd", "spec")}
+    for s in leaves:
+        for i, w in enumerate(wls):
+            kd = rng.uniform(0.3, 0.9)
+            spec = rng.uniform(0.05, 0.6, THETA_O.size)
+            meas = kd + spec + rng.normal(0, 0.01, THETA_O.size)
+            rows["leaf"] += [s] * THETA_O.size
+            rows["wl"] += [w] * THETA_O.size
+            rows["theta_o"] += list(THETA_O)
+            rows["phi_o"] += list(PHI_O)
+            rows["rel"] += list(rel_of(meas, kd, spec, i))
+            rows["meas"] += list(meas)
+            rows["kd"] += [kd] * THETA_O.size
+            rows["spec"] += list(spec)
+    return {k: np.asarray(v) for k, v in rows.items()}, list(leaves), list(wls)
+
+
+def test_leaf_matrices_put_every_view_in_its_column_whatever_the_row_order():
+    rng = np.random.default_rng(2)
+    table, leaves, wls = _pattern_table(lambda m, kd, sp, i: np.full(THETA_O.size, i), rng)
+    order = rng.permutation(table["leaf"].size)                 # rows shuffled
+    shuffled = {k: v[order] for k, v in table.items()}
+    to, po, f = H.leaf_matrices(shuffled, "a", wls)
+    assert to.size == THETA_O.size
+    sel = table["leaf"] == "a"
+    for i, w in enumerate(wls):
+        m = sel & (table["wl"] == w)
+        for t, p, x in zip(table["theta_o"][m], table["phi_o"][m], table["meas"][m]):
+            j = np.flatnonzero((to == t) & (po == p))
+            assert j.size == 1 and f["meas"][i, j[0]] == x
+        assert np.all(f["rel"][i] == i)
+
+
+def test_patterns_remove_what_they_hold_and_predict_only_what_is_smooth():
+    rng = np.random.default_rng(7)
+    gain = rng.normal(0, 0.03, THETA_O.size)
+    table, leaves, wls = _pattern_table(lambda m, kd, sp, i: gain * m, rng)
+    out = H.patterns(table, leaves, wls)
+    base = out["adopted model"][1]
+    assert base > 1e-2
+    # a gain per view, the same at every wavelength: removed, and found again from half the wavelengths
+    assert out["a gain per view"][1] < 1e-12 and out["a gain per view"][2] < 1e-12
+    assert out["a gain per view"][0] == THETA_O.size and out["a gain per view"][3] is None
+    # a random gain per view is no smooth shape: its other views do not predict a held-out one
+    for d in H.PATTERN_DEGREES:
+        assert out[f"a smooth diffuse shape, degree {d}"][3] > 0.9 * base
+
+    shape = H.legendre_basis(THETA_O, PHI_O, 2) @ rng.normal(0, 0.02, 6)
+    table, leaves, wls = _pattern_table(lambda m, kd, sp, i: kd * shape, rng)
+    out = H.patterns(table, leaves, wls)
+    assert out["adopted model"][1] > 1e-3
+    assert out["a smooth diffuse shape, degree 1"][1] > 1e-4     # degree 1 cannot hold degree 2
+    for d in (2, 3, 4):                                           # from degree 2 on: removed and predicted
+        _, fitted, other, held = out[f"a smooth diffuse shape, degree {d}"]
+        assert fitted < 1e-12 and other < 1e-12 and held < 1e-12
+    assert out["a smooth diffuse shape, degree 2"][0] == 6 and out["a smooth diffuse shape, degree 4"][0] == 15
+    assert out["a diffuse shape per view"][1] < 1e-12
+
+    lobe = rng.normal(0, 0.05, THETA_O.size)
+    table, leaves, wls = _pattern_table(lambda m, kd, sp, i: kd * shape + sp * lobe, rng)
+    out = H.patterns(table, leaves, wls)
+    assert out["a diffuse shape per view"][1] > 1e-3             # the lobe's part is left
+    assert out["a diffuse shape and a lobe factor per view"][1] < 1e-12
+    assert out["a diffuse shape and a lobe factor per view"][0] == 2 * THETA_O.size
+    assert out["a smooth diffuse shape, degree 4"][3] > 1e-3      # the diffuse shape alone cannot predict the lobe's part
+
+    smooth_lobe = H.legendre_basis(THETA_O, PHI_O, 3) @ rng.normal(0, 0.03, 10)
+    table, leaves, wls = _pattern_table(lambda m, kd, sp, i: kd * shape + sp * smooth_lobe, rng)
+    out = H.patterns(table, leaves, wls)
+    assert out["a smooth diffuse shape and lobe factor, degree 2"][1] > 1e-4
+    for d in (3, 4):
+        _, fitted, other, held = out[f"a smooth diffuse shape and lobe factor, degree {d}"]
+        assert fitted < 1e-12 and other < 1e-12 and held < 1e-12
+    assert out["a smooth diffuse shape and lobe factor, degree 3"][0] == 20
+
+
+def test_the_residual_table_splits_the_model_into_its_diffuse_part_and_its_lobe():
+    """On a tilted leaf made here (Gram-Schmidt frame, the library's ``MicrofacetBRDF.eval``),
+    fitted without noise: the residuals vanish, the diffuse part is ``kd`` over the mean, the
+    lobe is the library's lobe alone in the leaf's frame over the mean, and the three fields add
+    up to the residual."""
+    import xarray as xr
+
+    from canopyrt.fit import fit_brdf
+
+    R = _load("residuals")
+    tilt, az, theta_i = 6.0, 50.0, 30.0
+    ti = np.r_[theta_i, np.full(THETA_O.size, theta_i)]
+    to, po = np.r_[0.0, THETA_O], np.r_[0.0, PHI_O]
+    t, o, p = np.radians(ti), np.radians(to), np.radians(po)
+    wi = np.stack([np.sin(t), 0 * t, np.cos(t)], 1)
+    wo = np.stack([np.sin(o) * np.cos(p), np.sin(o) * np.sin(p), np.cos(o)], 1)
+    nz = np.array([math.sin(math.radians(tilt)) * math.cos(math.radians(az)),
+                   math.sin(math.radians(tilt)) * math.sin(math.radians(az)), math.cos(math.radians(tilt))])
+    e1 = np.array([1.0, 0.0, 0.0]) - nz[0] * nz
+    e1 /= np.linalg.norm(e1)
+    frame = np.stack([e1, np.cross(nz, e1), nz])
+    li, lo = wi @ frame.T, wo @ frame.T
+    kd, n, alpha = np.array([0.1, 0.3]), np.array([1.7, 1.5]), np.array([0.25, 0.3])
+    lobe = np.pi * MicrofacetBRDF(np.zeros(2), np.ones(2), n, alpha, check=False).eval(li, lo).reshape(ti.size, 2)
+    y = (kd[None, :] + lobe) * (li[:, 2] / wi[:, 2])[:, None]
+    wl = np.array([600.0, 1200.0])
+    ds = xr.Dataset({"bcrf": (("view", "wavelength"), y, {"units": "1"})},
+                    coords={"wavelength": wl, "sample": ("view", np.full(ti.size, "leaf")), "theta_i": ("view", ti),
+                            "theta_o": ("view", to), "phi_o": ("view", po)}, attrs={"quantity": "bcrf", "source": "test"})
+    res = fit_brdf(ds, tilt=True, workers=1, progress=False)
+    rows = R.residual_table(ds, res, ["leaf"], list(wl))
+    for j, w in enumerate(wl):
+        got = [r for r in rows if r[1] == w and not r[6]]
+        rel, meas, diffuse, spec = (np.array([r[k] for r in got]) for k in (5, 7, 8, 9))
+        np.testing.assert_allclose(diffuse + spec - meas, rel, atol=1e-12)
+        assert np.max(np.abs(rel)) < 5e-3
+        # the leaf frame's measured value is the made BCRF before the tilt's rescaling: kd + lobe
+        views = [k for k in range(ti.size) if any(r[2] == to[k] and r[3] == po[k] for r in got)]
+        scale = np.mean(kd[j] + lobe[views, j])                   # the mean the fields are relative to
+        np.testing.assert_allclose(meas * scale, kd[j] + lobe[views, j], rtol=5e-3)
+        np.testing.assert_allclose(diffuse * scale, kd[j], rtol=5e-3)
+        np.testing.assert_allclose(spec * scale, lobe[views, j], rtol=5e-3, atol=1e-4)

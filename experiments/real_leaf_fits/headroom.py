@@ -2,10 +2,12 @@
 
     python3 experiments/real_leaf_fits/headroom.py DATASET_DIR [--leaves 30] [--step 50]
 
-The study's target (median NRMSE <= 0.02 over 450-2300 nm) is not met by the adopted fit,
-``fit_brdf(anisotropic=True, tilt=True, exclude_near_source=15)``. This script asks what the
-data would allow, on ``--leaves`` leaves of the PROSPECULAR hemispherical set (read from your
-copy, as ``run.py`` does), from the adopted fit's residuals every ``--step`` nm:
+The study's target (median NRMSE <= 0.02 over 450-2300 nm) is not met over the hemisphere.
+This script starts from the fit adopted when it was written (called "adopted" below),
+``fit_brdf(anisotropic=True, tilt=True, exclude_near_source=15)``; the rough base and the fold
+canopyrt adopts now are two of the extensions it refits (item 4). It asks what the data would
+allow, on ``--leaves`` leaves of the PROSPECULAR hemispherical set (read from your copy, as
+``run.py`` does), from that fit's residuals every ``--step`` nm:
 
 1. **Noise.** The measured spectra's scatter about a smooth spectrum (Savitzky-Golay, quadratic,
    21 nm), relative to the mean, per view: what no model of the angles can remove.
@@ -17,6 +19,12 @@ copy, as ``run.py`` does), from the adopted fit's residuals every ``--step`` nm:
    and with one free value per view
    shared by all of a leaf's wavelengths. Fitted to the residuals after the fit, not jointly
    with it: the NRMSE a model with that many more free parameters would reach is at most this.
+3b. **One pattern per leaf** (:func:`patterns`). Geometry is the same at every wavelength, so a
+   leaf's own shape shows as one angular pattern at all of them: the residuals less such a
+   pattern (a gain per view, a shape of the diffuse term per view or smooth, a factor on the lobe
+   per view), chosen on half the wavelengths and scored on the others (does the leaf keep it?),
+   and chosen on four fifths of the views and scored on the rest (could a BRDF, smooth in the
+   directions, predict it?).
 4. **Extensions refitted.** Each leaf and wavelength refitted with scipy's bounded least squares,
    the leaf's fitted tilt held, starting from the adopted fit's parameters (the extension's
    neutral value reproduces the adopted model, so a refit can only lower its NRMSE):
@@ -126,6 +134,111 @@ def wavelength_correlation(table, leaves, wls):
         sel = table["leaf"] == s
         mats.append(np.corrcoef(np.array([table["rel"][sel & (table["wl"] == w)] for w in wls])))
     return np.median(np.array(mats), axis=0)
+
+
+# --------------------------------------------------------------------------------- one pattern per leaf
+
+PATTERN_DEGREES = (1, 2, 3, 4)
+
+
+def leaf_matrices(table, leaf, wls):
+    """``(views theta_o, phi_o, {field: (wavelengths, views) array})`` of one leaf, for the
+    views it has at every one of ``wls`` (fields ``rel``, ``meas``, ``kd``, ``spec``)."""
+    sel = table["leaf"] == leaf
+    key = table["theta_o"] * 1000.0 + table["phi_o"]
+    common = None
+    for w in wls:
+        here = set(key[sel & (table["wl"] == w)])
+        common = here if common is None else common & here
+    views = np.array(sorted(common))
+    first = sel & (table["wl"] == wls[0])
+    where = np.searchsorted(np.sort(key[first]), views)
+    angles = [table[c][first][np.argsort(key[first])][where] for c in ("theta_o", "phi_o")]
+    fields = {}
+    for f in ("rel", "meas", "kd", "spec"):
+        mat = np.empty((len(wls), views.size))
+        for i, w in enumerate(wls):
+            m = sel & (table["wl"] == w)
+            order = np.argsort(key[m])
+            k, v = key[m][order], table[f][m][order]
+            mat[i] = v[np.searchsorted(k, views)]
+        fields[f] = mat
+    return angles[0], angles[1], fields
+
+
+def pattern_residual(r, scales, basis, fit_w=None, fit_v=None):
+    """``r`` ``(wavelengths, views)`` less its least squares fit by ``sum_j scales[j] * (basis
+    @ c_j)``: one angular pattern per scale, the same at every wavelength, drawn from the columns
+    of ``basis`` ``(views, terms)`` (the identity: one free value per view). The coefficients
+    are chosen on the wavelengths ``fit_w`` and views ``fit_v`` (masks; all by default), the
+    residual returned everywhere (elsewhere a prediction)."""
+    nw, nv = r.shape
+    fit_w = np.ones(nw, bool) if fit_w is None else fit_w
+    fit_v = np.ones(nv, bool) if fit_v is None else fit_v
+    design = np.concatenate([sc[:, :, None] * basis[None, :, :] for sc in scales], axis=2)
+    a = design[np.ix_(fit_w, fit_v)].reshape(-1, design.shape[2])
+    c, *_ = np.linalg.lstsq(a, r[np.ix_(fit_w, fit_v)].ravel(), rcond=None)
+    return r - design @ c
+
+
+def _median_rms(e):
+    """The median over wavelengths (rows) of the RMS over views: a leaf's median NRMSE when
+    ``e`` is relative to the leaf's mean."""
+    return float(np.median(np.sqrt(np.mean(e * e, axis=1))))
+
+
+def patterns(table, leaves, wls):
+    """``{row: (free values per leaf, NRMSE fitted, NRMSE of the other wavelengths, NRMSE of
+    views held out)}`` (medians over leaves of the median over wavelengths; ``None`` where a
+    column has no meaning): what one angular pattern per leaf, the same at every wavelength,
+    removes from the adopted fit's residuals. The pattern multiplies the measured value (a
+    gain per view), the diffuse part ``kd`` (a shape of the diffuse term), or each of the
+    diffuse part and the lobe; free per view, or smooth (:func:`legendre_basis` up to each
+    degree of :data:`PATTERN_DEGREES`, its constant included; the two parts' shapes from degree
+    2). *Other wavelengths*: chosen on
+    every other wavelength, scored on the rest (a pattern the leaf keeps, or one fitted to a
+    wavelength's own misfit). *Views held out*: chosen on the other :data:`CV_FOLDS` - 1 folds
+    of the views (view ``k`` in fold ``k mod 5``), at every wavelength, scored on the fold left
+    out (a pattern smooth enough for the other views to predict, as a BRDF's would be)."""
+    rows = {"adopted model": [], "a gain per view": [], "a diffuse shape per view": [],
+            "a diffuse shape and a lobe factor per view": []}
+    for d in PATTERN_DEGREES:
+        rows[f"a smooth diffuse shape, degree {d}"] = []
+    for d in PATTERN_DEGREES[1:]:
+        rows[f"a smooth diffuse shape and lobe factor, degree {d}"] = []
+    free = {name: [] for name in rows}
+    for s in leaves:
+        to, po, f = leaf_matrices(table, s, wls)
+        r, nv = f["rel"], to.size
+        even = np.arange(len(wls)) % 2 == 0
+        kd = f["kd"]
+        eye = np.eye(nv)
+        specs = {"a gain per view": ([f["meas"]], eye), "a diffuse shape per view": ([kd], eye),
+                 "a diffuse shape and a lobe factor per view": ([kd, f["spec"]], eye)}
+        for d in PATTERN_DEGREES:
+            specs[f"a smooth diffuse shape, degree {d}"] = ([kd], legendre_basis(to, po, d))
+        for d in PATTERN_DEGREES[1:]:
+            specs[f"a smooth diffuse shape and lobe factor, degree {d}"] = ([kd, f["spec"]], legendre_basis(to, po, d))
+        rows["adopted model"].append((_median_rms(r), _median_rms(r[~even]), _median_rms(r)))
+        free["adopted model"].append(0)
+        for name, (scales, basis) in specs.items():
+            free[name].append(len(scales) * basis.shape[1])
+            fitted = _median_rms(pattern_residual(r, scales, basis))
+            other = _median_rms(pattern_residual(r, scales, basis, fit_w=even)[~even])
+            held = None
+            if basis is not eye:
+                folds = np.arange(nv) % CV_FOLDS
+                e = np.empty_like(r)
+                for k in range(CV_FOLDS):
+                    test = folds == k
+                    e[:, test] = pattern_residual(r, scales, basis, fit_v=~test)[:, test]
+                held = _median_rms(e)
+            rows[name].append((fitted, other, held))
+    out = {}
+    for name, vals in rows.items():
+        cols = list(zip(*vals))
+        out[name] = (int(np.median(free[name])),) + tuple(None if c[0] is None else float(np.median(c)) for c in cols)
+    return out
 
 
 # --------------------------------------------------------------------------------- extensions
@@ -381,7 +494,8 @@ def main(argv=None) -> int:
     rows = [r for r in residual_table(ds, res, leaves, wls) if not r[6]]
     table = {"leaf": np.array([r[0] for r in rows]), "wl": np.array([r[1] for r in rows], float),
              "theta_o": np.array([r[2] for r in rows], float), "phi_o": np.array([r[3] for r in rows], float),
-             "rel": np.array([r[5] for r in rows], float)}
+             "rel": np.array([r[5] for r in rows], float), "meas": np.array([r[7] for r in rows], float),
+             "kd": np.array([r[8] for r in rows], float), "spec": np.array([r[9] for r in rows], float)}
 
     wl_all = np.asarray(ds["wavelength"].values, float)
     samples = np.asarray(ds["sample"].values).astype(str)
@@ -390,6 +504,7 @@ def main(argv=None) -> int:
     corr_wls = sorted({min(wls, key=lambda w: abs(w - t)) for t in (550.0, 860.0, 1250.0, 1650.0, 2200.0)})
     corr = np.atleast_2d(wavelength_correlation(table, leaves, corr_wls))
     steps = ladder(table, leaves, wls)
+    kept = patterns(table, leaves, wls)
     ext, folds, tied = extensions(ds, res, leaves, wls)
     wall = time.time() - t0
 
@@ -425,7 +540,22 @@ def main(argv=None) -> int:
             lines.append(f"| {k} | {v:.4f} |")
     lines += [f"| one free value per view, shared by the leaf's wavelengths (about 35 per leaf) | "
               f"{steps['per view']:.4f} |", "",
-              "## Extensions of the lobe and of the leaf, refitted", "",
+              "## What is left: each leaf's own pattern, the same at every wavelength", "",
+              "The residuals of each leaf less one angular pattern, the same at every wavelength, fitted "
+              "by least squares to all of the leaf's wavelengths at once: a gain on the measured value "
+              "per view; a shape of the diffuse term per view (the pattern times `kd`); that and a factor "
+              "on the lobe per view; or a smooth shape of the diffuse term, alone or with a smooth factor "
+              "on the lobe (associated Legendre functions up to a degree, the constant included). *Other wavelengths*: the pattern chosen on every "
+              "other analysed wavelength and scored on the rest. *Views held out*: chosen, at every "
+              f"wavelength, on {CV_FOLDS - 1} of {CV_FOLDS} folds of the leaf's views and scored on the "
+              "fold left out, as a BRDF would have to predict them (a free value per view predicts "
+              "nothing of another view). The adopted model's row is its residuals themselves.", "",
+              "| removed from the residuals | free values per leaf | median NRMSE, fitted | other "
+              "wavelengths | views held out |", "|---|---|---|---|---|"]
+    for name, (nfree, fitted, other, held) in kept.items():
+        lines.append(f"| {name} | {nfree} | {fitted:.4f} | {other:.4f} | "
+                     f"{'-' if held is None else f'{held:.4f}'} |")
+    lines += ["", "## Extensions of the lobe and of the leaf, refitted", "",
               "Each leaf and wavelength refitted with the extension (scipy's bounded least squares, "
               "the leaf's fitted tilt held, starting from the adopted fit; the extension's neutral "
               "value is the adopted model):", "",

@@ -37,9 +37,11 @@ NEAR_SOURCE_DEG = 15.0
 
 
 def residual_table(ds, res, leaves, wavelengths):
-    """Rows ``(leaf, wavelength, theta_o, phi_o, angle to source, residual, near)`` of every view,
-    residuals relative to the leaf's mean over the views the fit used; ``near``: a view within
-    :data:`NEAR_SOURCE_DEG` of the source, which the fit left out."""
+    """Rows ``(leaf, wavelength, theta_o, phi_o, angle to source, residual, near, measured,
+    diffuse, specular)`` of every view: the residual (model - measured), the measured value and
+    the model's two parts (``kd``, and the lobe alone) each relative to the leaf's mean over the
+    views the fit used; ``near``: a view within :data:`NEAR_SOURCE_DEG` of the source, which the
+    fit left out."""
     from canopyrt.fit import kernels as K
     from canopyrt.fit.engine import near_source
     from canopyrt.fit.tilt import to_leaf_frame
@@ -62,9 +64,13 @@ def residual_table(ds, res, leaves, wavelengths):
             p = np.array([float(r[k].sel(wavelength=w)) for k in names])
             m = np.empty(d2.shape[0])
             K.bcrf_model(d2, p, m)
+            lobe = np.empty(d2.shape[0])
+            K.bcrf_model(d2, np.where(np.array(names) == "kd", 0.0, p), lobe)
             ok = np.isfinite(y2)
-            rel = (m - y2) / np.mean(y2[ok & keep])
-            rows += [(s, w, to[k], po[k], g[k], rel[k], not keep[k]) for k in np.flatnonzero(ok)]
+            mean = np.mean(y2[ok & keep])
+            kd = p[names.index("kd")] / mean
+            rows += [(s, w, to[k], po[k], g[k], (m[k] - y2[k]) / mean, not keep[k], y2[k] / mean, kd, lobe[k] / mean)
+                     for k in np.flatnonzero(ok)]
     return rows
 
 
