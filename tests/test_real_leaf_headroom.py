@@ -219,7 +219,7 @@ def test_patterns_remove_what_they_hold_and_predict_only_what_is_smooth():
     assert out["a diffuse shape per view"][1] > 1e-3             # the lobe's part is left
     assert out["a diffuse shape and a lobe factor per view"][1] < 1e-12
     assert out["a diffuse shape and a lobe factor per view"][0] == 2 * THETA_O.size
-    assert out["a smooth diffuse shape, degree 4"][3] > 1e-3      # the diffuse shape alone cannot predict the lobe's part
+    assert out["a smooth diffuse shape, degree 4"][3] > 1e-3      # a diffuse shape cannot predict the lobe's part
 
     smooth_lobe = H.legendre_basis(THETA_O, PHI_O, 3) @ rng.normal(0, 0.03, 10)
     table, leaves, wls = _pattern_table(lambda m, kd, sp, i: kd * shape + sp * smooth_lobe, rng)
@@ -259,7 +259,8 @@ def test_the_residual_table_splits_the_model_into_its_diffuse_part_and_its_lobe(
     wl = np.array([600.0, 1200.0])
     ds = xr.Dataset({"bcrf": (("view", "wavelength"), y, {"units": "1"})},
                     coords={"wavelength": wl, "sample": ("view", np.full(ti.size, "leaf")), "theta_i": ("view", ti),
-                            "theta_o": ("view", to), "phi_o": ("view", po)}, attrs={"quantity": "bcrf", "source": "test"})
+                            "theta_o": ("view", to), "phi_o": ("view", po)},
+                    attrs={"quantity": "bcrf", "source": "test"})
     res = fit_brdf(ds, tilt=True, workers=1, progress=False)
     rows = R.residual_table(ds, res, ["leaf"], list(wl))
     for j, w in enumerate(wl):

@@ -5,7 +5,7 @@
 The study's target (median NRMSE <= 0.02 over 450-2300 nm) is not met over the hemisphere.
 This script starts from the fit adopted when it was written (called "adopted" below),
 ``fit_brdf(anisotropic=True, tilt=True, exclude_near_source=15)``; the rough base and the fold
-canopyrt adopts now are two of the extensions it refits (item 4). It asks what the data would
+canopyrt adopts now are two of the extensions it refits (item 5). It asks what the data would
 allow, on ``--leaves`` leaves of the PROSPECULAR hemispherical set (read from your copy, as
 ``run.py`` does), from that fit's residuals every ``--step`` nm:
 
@@ -19,13 +19,13 @@ allow, on ``--leaves`` leaves of the PROSPECULAR hemispherical set (read from yo
    and with one free value per view
    shared by all of a leaf's wavelengths. Fitted to the residuals after the fit, not jointly
    with it: the NRMSE a model with that many more free parameters would reach is at most this.
-3b. **One pattern per leaf** (:func:`patterns`). Geometry is the same at every wavelength, so a
+4. **One pattern per leaf** (:func:`patterns`). Geometry is the same at every wavelength, so a
    leaf's own shape shows as one angular pattern at all of them: the residuals less such a
    pattern (a gain per view, a shape of the diffuse term per view or smooth, a factor on the lobe
    per view), chosen on half the wavelengths and scored on the others (does the leaf keep it?),
    and chosen on four fifths of the views and scored on the rest (could a BRDF, smooth in the
    directions, predict it?).
-4. **Extensions refitted.** Each leaf and wavelength refitted with scipy's bounded least squares,
+5. **Extensions refitted.** Each leaf and wavelength refitted with scipy's bounded least squares,
    the leaf's fitted tilt held, starting from the adopted fit's parameters (the extension's
    neutral value reproduces the adopted model, so a refit can only lower its NRMSE):
 
@@ -195,11 +195,11 @@ def patterns(table, leaves, wls):
     gain per view), the diffuse part ``kd`` (a shape of the diffuse term), or each of the
     diffuse part and the lobe; free per view, or smooth (:func:`legendre_basis` up to each
     degree of :data:`PATTERN_DEGREES`, its constant included; the two parts' shapes from degree
-    2). *Other wavelengths*: chosen on
-    every other wavelength, scored on the rest (a pattern the leaf keeps, or one fitted to a
-    wavelength's own misfit). *Views held out*: chosen on the other :data:`CV_FOLDS` - 1 folds
-    of the views (view ``k`` in fold ``k mod 5``), at every wavelength, scored on the fold left
-    out (a pattern smooth enough for the other views to predict, as a BRDF's would be)."""
+    2). *Other wavelengths*: chosen on every other wavelength, scored on the rest (a pattern the
+    leaf keeps, or one fitted to a wavelength's own misfit). *Views held out*: chosen on the
+    other :data:`CV_FOLDS` - 1 folds of the views (view ``k`` in fold ``k mod 5``), at every
+    wavelength, scored on the fold left out (a pattern smooth enough for the other views to
+    predict, as a BRDF's would be)."""
     rows = {"adopted model": [], "a gain per view": [], "a diffuse shape per view": [],
             "a diffuse shape and a lobe factor per view": []}
     for d in PATTERN_DEGREES:
@@ -218,7 +218,8 @@ def patterns(table, leaves, wls):
         for d in PATTERN_DEGREES:
             specs[f"a smooth diffuse shape, degree {d}"] = ([kd], legendre_basis(to, po, d))
         for d in PATTERN_DEGREES[1:]:
-            specs[f"a smooth diffuse shape and lobe factor, degree {d}"] = ([kd, f["spec"]], legendre_basis(to, po, d))
+            specs[f"a smooth diffuse shape and lobe factor, degree {d}"] = ([kd, f["spec"]],
+                                                                             legendre_basis(to, po, d))
         rows["adopted model"].append((_median_rms(r), _median_rms(r[~even]), _median_rms(r)))
         free["adopted model"].append(0)
         for name, (scales, basis) in specs.items():
@@ -545,8 +546,9 @@ def main(argv=None) -> int:
               "by least squares to all of the leaf's wavelengths at once: a gain on the measured value "
               "per view; a shape of the diffuse term per view (the pattern times `kd`); that and a factor "
               "on the lobe per view; or a smooth shape of the diffuse term, alone or with a smooth factor "
-              "on the lobe (associated Legendre functions up to a degree, the constant included). *Other wavelengths*: the pattern chosen on every "
-              "other analysed wavelength and scored on the rest. *Views held out*: chosen, at every "
+              "on the lobe (associated Legendre functions up to a degree, the constant included). "
+              "*Other wavelengths*: the pattern chosen on every other analysed wavelength and scored on "
+              "the rest. *Views held out*: chosen, at every "
               f"wavelength, on {CV_FOLDS - 1} of {CV_FOLDS} folds of the leaf's views and scored on the "
               "fold left out, as a BRDF would have to predict them (a free value per view predicts "
               "nothing of another view). The adopted model's row is its residuals themselves.", "",
