@@ -102,26 +102,25 @@ def legendre_basis(theta_o_deg, phi_o_deg, degree):
 def ladder(table, leaves, wls):
     """``{extra terms: median over leaves of the median NRMSE}``: the residuals less their least
     squares fit by :func:`legendre_basis` per leaf and wavelength; ``"per view"``: less one value
-    per view shared by all wavelengths of a leaf."""
+    per view shared by all wavelengths of a leaf (:func:`pattern_residual` on its own)."""
     out = {0: [], "per view": []}
     for d in LADDER_DEGREES:
         out[sum(l + 1 for l in range(d + 1)) - 1] = []
     for s in leaves:
         per = {k: [] for k in out}
         sel = table["leaf"] == s
-        key = table["theta_o"] * 1000.0 + table["phi_o"]
-        shared = {k: np.mean(table["rel"][sel & (key == k)]) for k in np.unique(key[sel])}
         for w in wls:
             m = sel & (table["wl"] == w)
             r = table["rel"][m]
             per[0].append(np.sqrt(np.mean(r * r)))
-            own = r - np.array([shared[k] for k in key[m]])
-            per["per view"].append(np.sqrt(np.mean(own * own)))
             for d in LADDER_DEGREES:
                 b = legendre_basis(table["theta_o"][m], table["phi_o"][m], d)   # its constant is kd's
                 c, *_ = np.linalg.lstsq(b, r, rcond=None)
                 rr = r - b @ c
                 per[b.shape[1] - 1].append(np.sqrt(np.mean(rr * rr)))
+        _, _, f = leaf_matrices(table, s, wls, ("rel",))
+        r = f["rel"]
+        per["per view"] = [_median_rms(pattern_residual(r, [np.ones_like(r)], np.eye(r.shape[1])))]
         for k in out:
             out[k].append(np.median(per[k]))
     return {k: float(np.median(v)) for k, v in out.items()}
@@ -139,11 +138,19 @@ def wavelength_correlation(table, leaves, wls):
 # --------------------------------------------------------------------------------- one pattern per leaf
 
 PATTERN_DEGREES = (1, 2, 3, 4)
+CV_FOLDS = 5
+"""Held-out views: each leaf's views dealt into this many folds (view ``k`` to fold ``k mod 5``),
+each predicted by the fit to the others."""
 
 
-def leaf_matrices(table, leaf, wls):
+def view_folds(n):
+    """The fold of each of ``n`` views (:data:`CV_FOLDS`)."""
+    return np.arange(n) % CV_FOLDS
+
+
+def leaf_matrices(table, leaf, wls, names=("rel", "meas", "kd", "spec")):
     """``(views theta_o, phi_o, {field: (wavelengths, views) array})`` of one leaf, for the
-    views it has at every one of ``wls`` (fields ``rel``, ``meas``, ``kd``, ``spec``)."""
+    views it has at every one of ``wls`` (the table's fields ``names``)."""
     sel = table["leaf"] == leaf
     key = table["theta_o"] * 1000.0 + table["phi_o"]
     common = None
@@ -155,7 +162,7 @@ def leaf_matrices(table, leaf, wls):
     where = np.searchsorted(np.sort(key[first]), views)
     angles = [table[c][first][np.argsort(key[first])][where] for c in ("theta_o", "phi_o")]
     fields = {}
-    for f in ("rel", "meas", "kd", "spec"):
+    for f in names:
         mat = np.empty((len(wls), views.size))
         for i, w in enumerate(wls):
             m = sel & (table["wl"] == w)
@@ -228,7 +235,7 @@ def patterns(table, leaves, wls):
             other = _median_rms(pattern_residual(r, scales, basis, fit_w=even)[~even])
             held = None
             if basis is not eye:
-                folds = np.arange(nv) % CV_FOLDS
+                folds = view_folds(nv)
                 e = np.empty_like(r)
                 for k in range(CV_FOLDS):
                     test = folds == k
@@ -375,15 +382,12 @@ def extension_state(names, x, lo, hi, neutral):
     return UNUSED if np.all(at_neutral | moot) else IN_USE
 
 
-CV_FOLDS = 5
-"""Held-out views: each leaf's views dealt into this many folds (view ``k`` to fold ``k mod 5``),
-each predicted by the fit to the others."""
 
 
 def held_out_nrmse(parts, y, p0, kinds, lower, upper, held=None):
     """The NRMSE of views predicted by fits that did not see them (:data:`CV_FOLDS` folds):
     what an extension's extra freedom buys beyond the views it was fitted to."""
-    folds = np.arange(y.size) % CV_FOLDS
+    folds = view_folds(y.size)
     pred = np.empty(y.size)
     for k in range(CV_FOLDS):
         test = folds == k
