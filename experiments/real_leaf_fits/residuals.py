@@ -39,8 +39,9 @@ NEAR_SOURCE_DEG = 15.0
 def residual_table(ds, res, leaves, wavelengths):
     """Rows ``(leaf, wavelength, theta_o, phi_o, angle to source, residual, near, measured,
     diffuse, specular)`` of every view: the residual (model - measured), the measured value and
-    the model's two parts (``kd``, and the lobe alone) each relative to the leaf's mean over the
-    views the fit used; ``near``: a view within :data:`NEAR_SOURCE_DEG` of the source, which the
+    the model's two parts (the diffuse term, the model less its lobe, which is ``kd`` for a
+    Lambertian base; and the lobe alone, the model with ``kd = 0``) each relative to the leaf's
+    mean over the views the fit used; ``near``: a view within :data:`NEAR_SOURCE_DEG` of the source, which the
     fit left out."""
     from canopyrt.fit import kernels as K
     from canopyrt.fit.engine import near_source
@@ -68,9 +69,8 @@ def residual_table(ds, res, leaves, wavelengths):
             K.bcrf_model(d2, np.where(np.array(names) == "kd", 0.0, p), lobe)
             ok = np.isfinite(y2)
             mean = np.mean(y2[ok & keep])
-            kd = p[names.index("kd")] / mean
-            rows += [(s, w, to[k], po[k], g[k], (m[k] - y2[k]) / mean, not keep[k], y2[k] / mean, kd, lobe[k] / mean)
-                     for k in np.flatnonzero(ok)]
+            rows += [(s, w, to[k], po[k], g[k], (m[k] - y2[k]) / mean, not keep[k], y2[k] / mean,
+                      (m[k] - lobe[k]) / mean, lobe[k] / mean) for k in np.flatnonzero(ok)]
     return rows
 
 
